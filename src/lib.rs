@@ -1,0 +1,26 @@
+//! # bidirnet
+//!
+//! A from-scratch toolkit for sparse stacked auto-encoders and bidirectional (associative)
+//! fusion of classifiers, reproducing *Modelling of a Bidirectional Network* (2017).
+//!
+//! - [`autoencoder`]: the sparse auto-encoder cost (UFLDL) and its gradient;
+//! - [`softmax`]: the softmax head with cross-entropy and weight decay;
+//! - [`stack`]: greedy layer-wise stacking and fine-tuning;
+//! - [`optim`]: L-BFGS, scaled conjugate gradient and Adam behind [`objective::Objective`];
+//! - [`gradcheck`]: the numerical gradient check;
+//! - [`bam`]: Kosko's BAM and the thesis' association / fusion (Algorithms 1 and 2);
+//! - [`data`], [`metrics`], [`plot`], [`model_io`]: data sets, evaluation, figures, save/load.
+
+pub mod bam;
+pub mod data;
+pub mod error;
+pub mod io;
+pub mod metrics;
+pub mod objective;
+pub mod optim;
+pub mod plot;
+pub mod real;
+
+pub use error::{Error, Result};
+pub use objective::{BatchObjective, Objective};
+pub use real::Real;
