@@ -1,0 +1,104 @@
+//! The dense kernels the models are built from: GEMM, bias + transfer, and deterministic
+//! reductions.
+//!
+//! Every reduction over examples (column sums, sums of squares) is split into fixed chunks of
+//! rows whose partial sums are combined in order, so the result is bit-identical whatever the
+//! number of threads (the chunking does not depend on it). GEMM goes through ndarray's
+//! `general_mat_mul`, whose threaded path splits the output, not the inner dimension, and is
+//! therefore deterministic too.
+
+use crate::activation::Transfer;
+use crate::real::Real;
+use ndarray::{
+    linalg::general_mat_mul, Array1, Array2, ArrayView1, ArrayView2, ArrayViewMut2, Axis, Zip,
+};
+use rayon::prelude::*;
+
+/// Rows per chunk of a deterministic reduction.
+const CHUNK_ROWS: usize = 64;
+
+/// C ← α·A·B + β·C.   A: (m, k), B: (k, n), C: (m, n).
+pub fn gemm<F: Real>(
+    alpha: F,
+    a: ArrayView2<F>,
+    b: ArrayView2<F>,
+    beta: F,
+    c: &mut ArrayViewMut2<F>,
+) {
+    general_mat_mul(alpha, &a, &b, beta, c);
+}
+
+/// A ← f(A + 1·bᵀ): adds `bias` to every row, then applies `transfer`, in one sweep.
+pub fn bias_transfer<F: Real>(a: &mut Array2<F>, bias: ArrayView1<F>, transfer: Transfer) {
+    a.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .for_each(|mut row| {
+            Zip::from(&mut row)
+                .and(&bias)
+                .for_each(|x, &b| *x = transfer.apply(*x + b));
+        });
+}
+
+/// Σᵢ A[i, :] (a vector of column sums), deterministic.
+pub fn column_sums<F: Real>(a: ArrayView2<F>) -> Array1<F> {
+    let ncols = a.ncols();
+    let partials: Vec<Array1<F>> = a
+        .axis_chunks_iter(Axis(0), CHUNK_ROWS)
+        .into_par_iter()
+        .map(|chunk| chunk.sum_axis(Axis(0)))
+        .collect();
+    partials
+        .into_iter()
+        .fold(Array1::zeros(ncols), |acc, p| acc + p)
+}
+
+/// Σ x² over all elements, accumulated in f64, deterministic.
+pub fn sum_squares_f64<F: Real>(a: ArrayView2<F>) -> f64 {
+    let partials: Vec<f64> = a
+        .axis_chunks_iter(Axis(0), CHUNK_ROWS)
+        .into_par_iter()
+        .map(|chunk| chunk.iter().map(|x| x.as_f64() * x.as_f64()).sum())
+        .collect();
+    partials.into_iter().sum()
+}
+
+/// Copies the rows `rows` of `x` into `out` (resized to (rows.len(), x.ncols())).
+pub fn gather_rows<F: Real>(x: ArrayView2<F>, rows: &[usize], out: &mut Array2<F>) {
+    if out.dim() != (rows.len(), x.ncols()) {
+        *out = Array2::zeros((rows.len(), x.ncols()));
+    }
+    out.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .zip(rows.par_iter())
+        .for_each(|(mut dst, &r)| dst.assign(&x.row(r)));
+}
+
+/// Makes sure `buf` has shape `dim` (reallocating only when it differs).
+pub fn ensure_shape<F: Real>(buf: &mut Array2<F>, dim: (usize, usize)) {
+    if buf.dim() != dim {
+        *buf = Array2::zeros(dim);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn column_sums_match_sum_axis() {
+        let a = Array2::from_shape_fn((200, 3), |(i, j)| (i * 3 + j) as f64);
+        assert_eq!(column_sums(a.view()), a.sum_axis(Axis(0)));
+        assert_eq!(
+            sum_squares_f64(array![[1.0f32, 2.0], [3.0, 4.0]].view()),
+            30.0
+        );
+    }
+
+    #[test]
+    fn bias_transfer_adds_then_applies() {
+        let mut a = array![[0.0f64, 1.0], [2.0, 3.0]];
+        bias_transfer(&mut a, array![1.0, -1.0].view(), Transfer::Purelin);
+        assert_eq!(a, array![[1.0, 0.0], [3.0, 2.0]]);
+    }
+}
