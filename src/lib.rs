@@ -30,3 +30,4 @@ pub mod gradcheck;
 pub mod linalg;
 pub mod params;
 pub mod softmax;
+pub mod stack;
