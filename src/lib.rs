@@ -32,3 +32,4 @@ pub mod model_io;
 pub mod params;
 pub mod softmax;
 pub mod stack;
+pub mod train;

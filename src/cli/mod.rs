@@ -1,0 +1,109 @@
+//! Sub-commands of the `bidirnet` binary. Names of options follow MATLAB's
+//! `trainAutoencoder` / `trainSoftmaxLayer` where one exists.
+
+mod eval;
+mod poc;
+mod progress;
+mod synth_cmd;
+mod train;
+
+use anyhow::{bail, Context, Result};
+use bidirnet::data::{load_idx, load_image_folder, Dataset};
+use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+
+#[derive(Parser, Debug)]
+#[command(name = "bidirnet", version, about = "Sparse stacked auto-encoders and bidirectional fusion of classifiers")]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Write the proof-of-concept data (noisy shapes and patterns) as image folders.
+    Synth(synth_cmd::SynthArgs),
+    /// Train a stacked sparse auto-encoder classifier (greedy layer-wise + fine-tuning).
+    Train(train::TrainArgs),
+    /// Evaluate a saved model on labelled data: confusion matrix and per-class metrics.
+    Eval(eval::EvalArgs),
+    /// Run the thesis' proof of concept (section 4.1), data included.
+    Poc(poc::PocArgs),
+}
+
+/// Runs one command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Synth(a) => synth_cmd::run(a),
+        Command::Train(a) => train::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Poc(a) => poc::run(a),
+    }
+}
+
+/// Options shared by the commands that compute.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Common {
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl Common {
+    /// Sizes the thread pools (rayon, and the GEMM's through MATMUL_NUM_THREADS).
+    pub fn apply_threads(&self) -> Result<()> {
+        if let Some(n) = self.threads {
+            if n == 0 {
+                bail!("--threads must be at least 1");
+            }
+            // matrixmultiply reads this once, at its first threaded product.
+            std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build_global()
+                .context("cannot size the thread pool")?;
+        }
+        Ok(())
+    }
+}
+
+/// Loads a labelled data set: an image folder (one sub-folder per class), or IDX images with
+/// an IDX labels file.
+pub fn load_dataset(path: &Path, labels: Option<&PathBuf>, size: usize) -> Result<Dataset<f32>> {
+    let ds = if path.is_dir() {
+        if labels.is_some() {
+            bail!("{}: --labels is for IDX files, not image folders", path.display());
+        }
+        load_image_folder(path, size)?
+    } else {
+        load_idx(path, labels.map(|p| p.as_path()))?
+    };
+    Ok(ds)
+}
+
+/// Fails unless two data sets have the same classes (in the same order) and input size.
+pub fn check_compatible(train: &Dataset<f32>, test: &Dataset<f32>, test_path: &Path) -> Result<()> {
+    if train.n_features() != test.n_features() {
+        bail!(
+            "{}: inputs have {} values, the training data {}",
+            test_path.display(),
+            test.n_features(),
+            train.n_features()
+        );
+    }
+    if train.class_names != test.class_names {
+        bail!(
+            "{}: classes {:?} differ from the training classes {:?}",
+            test_path.display(),
+            test.class_names,
+            train.class_names
+        );
+    }
+    Ok(())
+}

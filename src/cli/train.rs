@@ -1,0 +1,205 @@
+//! `bidirnet train`: greedy layer-wise training, evaluation before and after fine-tuning,
+//! and a saved model directory with `report.json`.
+
+use super::progress::Bars;
+use super::{check_compatible, load_dataset, Common};
+use anyhow::{Context, Result};
+use bidirnet::activation::Transfer;
+use bidirnet::data::Dataset;
+use bidirnet::io::write_json;
+use bidirnet::metrics::EvalReport;
+use bidirnet::model_io::{Model, Preprocessing};
+use bidirnet::optim::OptimizerKind;
+use bidirnet::plot::confusion_png;
+use bidirnet::train::{evaluate, finetune, pretrain, StageReport, TrainConfig};
+use clap::Args;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Training data: an image folder (one sub-folder per class) or an IDX images file.
+    #[arg(long)]
+    data: PathBuf,
+    /// IDX labels file for --data.
+    #[arg(long)]
+    labels: Option<PathBuf>,
+    /// Test data (same kinds as --data).
+    #[arg(long)]
+    test: Option<PathBuf>,
+    /// IDX labels file for --test.
+    #[arg(long)]
+    test_labels: Option<PathBuf>,
+    /// Hidden layer sizes, comma-separated (MATLAB `hiddenSize` of each auto-encoder).
+    #[arg(long, value_delimiter = ',', default_value = "300,300")]
+    hidden: Vec<usize>,
+    /// ρ, target mean activation (MATLAB `SparsityProportion`).
+    #[arg(long, default_value_t = 0.25)]
+    sparsity_proportion: f64,
+    /// β, weight of the sparsity penalty (MATLAB `SparsityRegularization`).
+    #[arg(long, default_value_t = 1.0)]
+    sparsity_regularization: f64,
+    /// λ, L2 weight decay of the auto-encoders (MATLAB `L2WeightRegularization`).
+    #[arg(long, default_value_t = 0.003)]
+    l2_weight_regularization: f64,
+    /// λ of the softmax head.
+    #[arg(long, default_value_t = 1e-4)]
+    softmax_l2: f64,
+    /// Decoder transfer function (MATLAB `DecoderTransferFunction`).
+    #[arg(long, default_value = "logsig")]
+    decoder: Transfer,
+    /// Optimizer of every stage (MATLAB `TrainingAlgorithm`; scg is MATLAB's `trainscg`).
+    #[arg(long, default_value = "scg")]
+    optimizer: OptimizerKind,
+    /// Iterations of each auto-encoder and of the softmax (MATLAB `MaxEpochs`).
+    #[arg(long, default_value_t = 400)]
+    max_epochs: usize,
+    /// Iterations of fine-tuning (0 = no fine-tuning).
+    #[arg(long, default_value_t = 400)]
+    finetune_epochs: usize,
+    /// Images are resized to size × size.
+    #[arg(long, default_value_t = 50)]
+    size: usize,
+    #[command(flatten)]
+    common: Common,
+    /// Model directory to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+impl TrainArgs {
+    fn config(&self) -> TrainConfig {
+        let mut cfg = TrainConfig {
+            hidden_sizes: self.hidden.clone(),
+            sparsity_target: self.sparsity_proportion,
+            sparsity_weight: self.sparsity_regularization,
+            weight_decay: self.l2_weight_regularization,
+            decoder: self.decoder,
+            softmax_weight_decay: self.softmax_l2,
+            ..TrainConfig::default()
+        };
+        for (opt, iters) in [
+            (&mut cfg.pretrain, self.max_epochs),
+            (&mut cfg.softmax, self.max_epochs),
+            (&mut cfg.finetune, self.finetune_epochs),
+        ] {
+            opt.kind = self.optimizer;
+            opt.max_iterations = iters;
+        }
+        cfg
+    }
+}
+
+/// What `report.json` holds.
+#[derive(Serialize)]
+pub struct TrainReport {
+    pub bidirnet_version: String,
+    pub seed: u64,
+    pub config: TrainConfig,
+    pub train_examples: usize,
+    pub test_examples: Option<usize>,
+    pub classes: Vec<String>,
+    pub stages: Vec<StageReport>,
+    pub before_finetune: Option<EvalReport>,
+    pub after_finetune: Option<EvalReport>,
+}
+
+/// A trained model with its evaluations.
+pub struct Trained {
+    pub model: Model<f32>,
+    pub report: TrainReport,
+}
+
+/// Trains on `train`, evaluating on `test` before and after fine-tuning.
+pub fn train_and_evaluate(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    seed: u64,
+    bars: &mut Bars,
+) -> Result<Trained> {
+    cfg.validate()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut network, mut stages) = pretrain(train.inputs.view(), &train.labels, train.n_classes(), cfg, &mut rng, bars)?;
+    let eval = |net: &_| -> Result<Option<EvalReport>> {
+        Ok(match test {
+            Some(t) => Some(EvalReport::from(&evaluate(net, t)?)),
+            None => None,
+        })
+    };
+    let before_finetune = eval(&network)?;
+    if cfg.finetune.max_iterations > 0 {
+        stages.push(finetune(&mut network, train.inputs.view(), &train.labels, cfg, &mut rng, bars)?);
+    }
+    let after_finetune = if cfg.finetune.max_iterations > 0 { eval(&network)? } else { None };
+    let preprocessing = match train.image_size {
+        Some((h, w)) => Preprocessing::image(h, w, bidirnet::data::RESIZE_FILTER_NAME),
+        None => Preprocessing::vector(),
+    };
+    let training = serde_json::json!({ "seed": seed, "config": cfg });
+    let model = Model {
+        network,
+        class_names: train.class_names.clone(),
+        preprocessing,
+        training,
+    };
+    let report = TrainReport {
+        bidirnet_version: env!("CARGO_PKG_VERSION").into(),
+        seed,
+        config: cfg.clone(),
+        train_examples: train.len(),
+        test_examples: test.map(|t| t.len()),
+        classes: train.class_names.clone(),
+        stages,
+        before_finetune,
+        after_finetune,
+    };
+    Ok(Trained { model, report })
+}
+
+/// Saves the model, `report.json` and the confusion matrices into `out`.
+pub fn save_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
+    t.model.save(out)?;
+    write_json(&out.join("report.json"), &t.report)?;
+    for (name, eval) in [("before_finetune", &t.report.before_finetune), ("after_finetune", &t.report.after_finetune)] {
+        if let Some(e) = eval {
+            let cm = bidirnet::metrics::ConfusionMatrix::from_counts(e.classes.clone(), e.confusion.clone())?;
+            confusion_png(&cm, &format!("{title} ({})", name.replace('_', " ")), &out.join(format!("confusion_{name}.png")))?;
+        }
+    }
+    Ok(())
+}
+
+pub fn run(a: TrainArgs) -> Result<()> {
+    a.common.apply_threads()?;
+    let cfg = a.config();
+    cfg.validate()?;
+    let train = load_dataset(&a.data, a.labels.as_ref(), a.size)?;
+    let test = match &a.test {
+        Some(p) => {
+            let t = load_dataset(p, a.test_labels.as_ref(), a.size)?;
+            check_compatible(&train, &t, p)?;
+            Some(t)
+        }
+        None => None,
+    };
+    let mut bars = Bars::new(a.common.quiet, "");
+    bars.note(&format!(
+        "training {}-{}-{} on {} examples",
+        train.n_features(),
+        cfg.hidden_sizes.iter().map(|h| h.to_string()).collect::<Vec<_>>().join("-"),
+        train.n_classes(),
+        train.len()
+    ));
+    let trained = train_and_evaluate(&train, test.as_ref(), &cfg, a.common.seed, &mut bars)?;
+    save_trained(&trained, &a.out, "test").with_context(|| format!("saving {}", a.out.display()))?;
+    for (name, e) in [("before fine-tuning", &trained.report.before_finetune), ("after fine-tuning", &trained.report.after_finetune)] {
+        if let Some(e) = e {
+            println!("test accuracy {name}: {:.2}%", 100.0 * e.accuracy);
+        }
+    }
+    println!("model written to {}", a.out.display());
+    Ok(())
+}
