@@ -399,15 +399,11 @@ impl TryFrom<AssociationFile> for Association {
         expect_len("m3", f.m3.len(), s)?;
         expect_len("scene_counts", f.scene_counts.len(), s)?;
         expect_len("object_counts", f.object_counts.len(), o)?;
-        let m = matrix_of("m", f.m, (s, o))?;
-        if let Some(bad) = m.iter().find(|v| !v.is_finite()) {
-            return Err(format!("m holds the non-finite value {bad}"));
-        }
         Ok(Association {
-            m1: matrix_of("m1", f.m1, (s, s))?,
-            m2: matrix_of("m2", f.m2, (s, o))?,
+            m1: finite_matrix_of("m1", f.m1, (s, s))?,
+            m2: finite_matrix_of("m2", f.m2, (s, o))?,
             m3: f.m3,
-            m,
+            m: finite_matrix_of("m", f.m, (s, o))?,
             cooccurrence: matrix_of("cooccurrence", f.cooccurrence, (s, o))?,
             scene_names: f.scene_names,
             object_names: f.object_names,
@@ -436,6 +432,18 @@ fn matrix_of<T: Clone>(
     }
     let flat: Vec<T> = rows.into_iter().flatten().collect();
     Array2::from_shape_vec((n_rows, n_cols), flat).map_err(|e| e.to_string())
+}
+
+fn finite_matrix_of(
+    name: &str,
+    rows: Vec<Vec<f64>>,
+    shape: (usize, usize),
+) -> std::result::Result<Array2<f64>, String> {
+    let m = matrix_of(name, rows, shape)?;
+    match m.iter().find(|v| !v.is_finite()) {
+        Some(bad) => Err(format!("{name} holds the non-finite value {bad}")),
+        None => Ok(m),
+    }
 }
 
 fn expect_len(name: &str, actual: usize, expected: usize) -> std::result::Result<(), String> {
@@ -533,6 +541,11 @@ mod tests {
         // Line 20 read as M = M1ᵀ·M2 = I·M2.
         assert_close(&a.m, &toy_m());
         assert_eq!(a.scene_names[2], "scene_2");
+        let three_names = vec![String::new(); 3];
+        assert!(matches!(
+            a.with_names(three_names.clone(), three_names),
+            Err(Error::Shape(_))
+        ));
     }
 
     #[test]
@@ -817,6 +830,9 @@ mod tests {
         toy().save_json(&path).unwrap();
         rewrite(&path, |v| v["format_version"] = serde_json::json!(2));
         assert_format_error_naming(&path, "format_version 2");
+        toy().save_json(&path).unwrap();
+        rewrite(&path, |v| v["m3"] = serde_json::json!([3, 2]));
+        assert_format_error_naming(&path, "m3 has length 2, expected 3");
         std::fs::write(&path, "{ not json").unwrap();
         assert_format_error_naming(&path, "");
         let missing = dir.path().join("missing.json");
