@@ -1,0 +1,235 @@
+//! `bidirnet poc`: the thesis' proof of concept (section 4.1, Figures 5–11) as a thin driver
+//! over a declarative config in `experiments/` — synthetic shapes and patterns, one stacked
+//! network for each, and the bidirectional network fusing them in both directions.
+
+use super::progress::Bars;
+use super::train::{save_trained, train_and_evaluate};
+use super::Common;
+use anyhow::{bail, Context, Result};
+use bidirnet::bam::Association;
+use bidirnet::data::Dataset;
+use bidirnet::io::{write_atomic, write_json};
+use bidirnet::metrics::{ConfusionMatrix, EvalReport};
+use bidirnet::plot::confusion_png;
+use bidirnet::train::TrainConfig;
+use clap::Args;
+use ndarray::Array2;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The built-in experiment configs (the same files as in `experiments/`).
+const TEST1: &str = include_str!("../../experiments/poc_test1.toml");
+const TEST2: &str = include_str!("../../experiments/poc_test2.toml");
+
+#[derive(Args, Debug)]
+pub struct PocArgs {
+    /// Which test of section 4.1: 1 (H = 300, Figure 10) or 2 (H = 400, Figure 11).
+    #[arg(long, default_value_t = 1)]
+    test: u32,
+    /// Use this experiment config instead of the built-in one.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Small data and few iterations (same code path), for smoke tests.
+    #[arg(long)]
+    quick: bool,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// An experiment file of the proof of concept.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PocExperiment {
+    pub name: String,
+    /// The thesis figure this reproduces.
+    pub reproduces: String,
+    /// What the result should show.
+    pub expects: String,
+    pub seed: u64,
+    pub data: synth::PocConfig,
+    pub network: TrainConfig,
+    pub fusion: FusionConfig,
+    /// Overrides applied by `--quick`.
+    pub quick: QuickOverrides,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FusionConfig {
+    /// Candidates kept from the first classifier (Algorithm 2: 3).
+    pub top_k: usize,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QuickOverrides {
+    pub train_per_class: usize,
+    pub test_per_class: usize,
+    pub hidden_sizes: Vec<usize>,
+    pub max_iterations: usize,
+}
+
+impl PocExperiment {
+    /// Parses a TOML experiment; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Self> {
+        toml::from_str(text).with_context(|| format!("{origin}: invalid experiment config"))
+    }
+    /// Applies the `[quick]` overrides.
+    pub fn quick(mut self) -> Self {
+        self.data.train_per_class = self.quick.train_per_class;
+        self.data.test_per_class = self.quick.test_per_class;
+        self.network.hidden_sizes = self.quick.hidden_sizes.clone();
+        for o in [&mut self.network.pretrain, &mut self.network.softmax, &mut self.network.finetune] {
+            o.max_iterations = self.quick.max_iterations;
+        }
+        self
+    }
+}
+
+/// The accuracies of one run, as written to `summary.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PocSummary {
+    pub experiment: String,
+    pub reproduces: String,
+    pub seed: u64,
+    pub quick: bool,
+    pub hidden_sizes: Vec<usize>,
+    pub test_pairs: usize,
+    /// Shape network alone (after fine-tuning).
+    pub shapes_accuracy: f64,
+    /// Pattern network alone (after fine-tuning).
+    pub patterns_accuracy: f64,
+    pub shapes_accuracy_before_finetune: f64,
+    pub patterns_accuracy_before_finetune: f64,
+    /// Shape class from shape scores fused with pattern evidence through M.
+    pub fused_shapes_accuracy: f64,
+    /// Pattern class from pattern scores fused with shape evidence through Mᵀ.
+    pub fused_patterns_accuracy: f64,
+    /// fused > both single networks, in both directions.
+    pub fused_beats_both: bool,
+    pub seconds: f64,
+}
+
+fn load_experiment(a: &PocArgs) -> Result<PocExperiment> {
+    let exp = match (&a.config, a.test) {
+        (Some(p), _) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            PocExperiment::parse(&text, &p.display().to_string())?
+        }
+        (None, 1) => PocExperiment::parse(TEST1, "experiments/poc_test1.toml")?,
+        (None, 2) => PocExperiment::parse(TEST2, "experiments/poc_test2.toml")?,
+        (None, t) => bail!("--test must be 1 or 2, got {t}"),
+    };
+    Ok(if a.quick { exp.quick() } else { exp })
+}
+
+/// Rows of pixels and labels as a data set.
+fn to_dataset(samples: &[synth::Sample], size: u32) -> Dataset<f32> {
+    let d = (size * size) as usize;
+    let mut inputs = Array2::zeros((samples.len(), d));
+    for (mut row, s) in inputs.rows_mut().into_iter().zip(samples) {
+        row.assign(&ndarray::ArrayView1::from(&s.pixels_f32()[..]));
+    }
+    Dataset {
+        inputs,
+        labels: samples.iter().map(|s| s.label).collect(),
+        class_names: synth::Shape::ALL.iter().map(|s| s.name().to_string()).collect(),
+        image_size: Some((size as usize, size as usize)),
+    }
+}
+
+fn write_confusion(out: &Path, name: &str, title: &str, cm: &ConfusionMatrix) -> Result<()> {
+    write_json(&out.join(format!("confusion_{name}.json")), &EvalReport::from(cm))?;
+    confusion_png(cm, title, &out.join(format!("confusion_{name}.png")))?;
+    Ok(())
+}
+
+pub fn run(a: PocArgs) -> Result<()> {
+    a.common.apply_threads()?;
+    let exp = load_experiment(&a)?;
+    let seed = if a.common.seed != 1 || a.config.is_some() { a.common.seed } else { exp.seed };
+    let start = Instant::now();
+    std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
+    let resolved = toml::to_string_pretty(&exp).context("cannot serialize the resolved config")?;
+    write_atomic(&a.out.join("config.resolved.toml"), resolved.as_bytes())?;
+
+    // Seeds of the three random parts, drawn in a fixed order from the run's seed.
+    let mut master = ChaCha8Rng::seed_from_u64(seed);
+    let (data_seed, shapes_seed, patterns_seed): (u64, u64, u64) = (master.random(), master.random(), master.random());
+    let data = synth::generate_poc(&exp.data, &mut ChaCha8Rng::seed_from_u64(data_seed))?;
+    let size = exp.data.size;
+    let (shapes_train, shapes_test) = (to_dataset(&data.shapes_train, size), to_dataset(&data.shapes_test, size));
+    let (patterns_train, patterns_test) = (to_dataset(&data.patterns_train, size), to_dataset(&data.patterns_test, size));
+    if shapes_test.labels != patterns_test.labels || shapes_train.labels != patterns_train.labels {
+        bail!("internal: shape and pattern samples are not paired by class");
+    }
+
+    let mut bars = Bars::new(a.common.quiet, "shapes:");
+    bars.note(&format!("{}: {} ({} seed {seed})", exp.name, exp.reproduces, if a.quick { "quick," } else { "" }));
+    let shapes = train_and_evaluate(&shapes_train, Some(&shapes_test), &exp.network, shapes_seed, &mut bars)?;
+    let mut bars = Bars::new(a.common.quiet, "patterns:");
+    let patterns = train_and_evaluate(&patterns_train, Some(&patterns_test), &exp.network, patterns_seed, &mut bars)?;
+    save_trained(&shapes, &a.out.join("shapes_model"), "shapes")?;
+    save_trained(&patterns, &a.out.join("patterns_model"), "patterns")?;
+
+    // The bidirectional network: M from the paired training labels, fusion on paired test samples.
+    let classes = shapes_train.class_names.clone();
+    let assoc = Association::from_pairs(&shapes_train.labels, &patterns_train.labels, classes.len(), classes.len())?;
+    write_json(&a.out.join("association.json"), &assoc)?;
+    let ps = shapes.model.network.predict_proba(shapes_test.inputs.view()).mapv(|v| v as f64);
+    let pp = patterns.model.network.predict_proba(patterns_test.inputs.view()).mapv(|v| v as f64);
+    let fused_shapes = assoc.fuse_batch(ps.view(), pp.view(), exp.fusion.top_k)?;
+    let fused_patterns = assoc.transposed().fuse_batch(pp.view(), ps.view(), exp.fusion.top_k)?;
+
+    let truth = &shapes_test.labels;
+    let argmax = |p: &Array2<f64>| bidirnet::stack::argmax_rows(p.view());
+    let cms = [
+        ("shapes", "shape network", argmax(&ps)),
+        ("patterns", "pattern network", argmax(&pp)),
+        ("fused_shapes", "bidirectional: shapes", fused_shapes),
+        ("fused_patterns", "bidirectional: patterns", fused_patterns),
+    ]
+    .map(|(name, title, pred)| (name, title, ConfusionMatrix::from_predictions(classes.clone(), truth, &pred)));
+    let mut acc = Vec::new();
+    for (name, title, cm) in &cms {
+        let cm = cm.as_ref().map_err(|e| anyhow::anyhow!("{e}"))?;
+        write_confusion(&a.out, name, title, cm)?;
+        acc.push(cm.accuracy());
+    }
+    let before = |t: &super::train::Trained| t.report.before_finetune.as_ref().map_or(f64::NAN, |e| e.accuracy);
+    let summary = PocSummary {
+        experiment: exp.name.clone(),
+        reproduces: exp.reproduces.clone(),
+        seed,
+        quick: a.quick,
+        hidden_sizes: exp.network.hidden_sizes.clone(),
+        test_pairs: truth.len(),
+        shapes_accuracy: acc[0],
+        patterns_accuracy: acc[1],
+        shapes_accuracy_before_finetune: before(&shapes),
+        patterns_accuracy_before_finetune: before(&patterns),
+        fused_shapes_accuracy: acc[2],
+        fused_patterns_accuracy: acc[3],
+        fused_beats_both: acc[2] > acc[0].max(acc[1]) && acc[3] > acc[0].max(acc[1]),
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    write_json(&a.out.join("summary.json"), &summary)?;
+    println!(
+        "{}: shapes {:.1}%, patterns {:.1}%, fused shapes {:.1}%, fused patterns {:.1}% ({} test pairs, seed {seed}, {:.0} s)",
+        exp.name,
+        100.0 * acc[0],
+        100.0 * acc[1],
+        100.0 * acc[2],
+        100.0 * acc[3],
+        truth.len(),
+        summary.seconds
+    );
+    println!("results in {}", a.out.display());
+    Ok(())
+}
