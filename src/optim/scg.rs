@@ -1,0 +1,320 @@
+//! Scaled conjugate gradient (Møller, "A scaled conjugate gradient algorithm for fast
+//! supervised learning", *Neural Networks* 6(4), 525–533, 1993), as MATLAB's `trainscg`
+//! with its defaults σ = 5e-5, λ₁ = 5e-7.
+//!
+//! SCG replaces the line search of conjugate gradient by a Levenberg–Marquardt-scaled
+//! quadratic model along the direction p. With r = −∇J(w) and N = number of parameters:
+//!
+//! ```text
+//! 1. p₁ = r₁ = −∇J(w₁), λ̄₁ = 0, success = true
+//! 2. if success: σₖ = σ/|pₖ|,  sₖ = (∇J(wₖ + σₖpₖ) − ∇J(wₖ))/σₖ,  δₖ = pₖᵀsₖ   (≈ pᵀHp)
+//! 3. δₖ ← δₖ + (λₖ − λ̄ₖ)|pₖ|²                                          (scale)
+//! 4. if δₖ ≤ 0: λ̄ₖ = 2(λₖ − δₖ/|pₖ|²), δₖ = −δₖ + λₖ|pₖ|², λₖ = λ̄ₖ   (make H + λI p.d.)
+//! 5. μₖ = pₖᵀrₖ,  αₖ = μₖ/δₖ
+//! 6. Δₖ = 2δₖ(J(wₖ) − J(wₖ + αₖpₖ))/μₖ²                       (model/actual reduction)
+//! 7. if Δₖ ≥ 0: wₖ₊₁ = wₖ + αₖpₖ, rₖ₊₁ = −∇J(wₖ₊₁), λ̄ₖ = 0, success = true;
+//!      pₖ₊₁ = rₖ₊₁ if k mod N = 0 (restart), else rₖ₊₁ + βₖpₖ with
+//!      βₖ = (|rₖ₊₁|² − rₖ₊₁ᵀrₖ)/μₖ;   if Δₖ ≥ 0.75: λₖ = λₖ/4
+//!    else: λ̄ₖ = λₖ, success = false
+//! 8. if Δₖ < 0.25: λₖ = λₖ + δₖ(1 − Δₖ)/|pₖ|²
+//! 9. if rₖ₊₁ ≠ 0 (here: ‖∇J‖∞ > grad_tol): k ← k + 1, go to 2
+//! ```
+//!
+//! Each successful iteration costs two evaluations (the gradient at wₖ + σₖpₖ for the
+//! Hessian-vector estimate, and J, ∇J at the trial point); a rejected one costs one. Every
+//! pass through steps 2–8 is one iteration, as `trainscg` counts epochs.
+//!
+//! Safeguards beyond the paper: if p stops being a descent direction (μ ≤ 0, possible with
+//! rounding) it is reset to r; a trial point with non-finite J or ∇J counts as a rejected step
+//! with Δ = 0 in step 8 (λ grows), and after [`MAX_NON_FINITE`] such trials in a row the run
+//! stops with [`crate::Error::NonFinite`] at the last accepted point; λ above [`MAX_LAMBDA`]
+//! means the steps have shrunk to nothing ([`StopReason::NoProgress`]).
+
+use super::{
+    axpy_into, check_setup, finite_eval, inf_norm, no_progress, non_finite, OptimReport,
+    OptimizerConfig, Progress, StopReason,
+};
+use crate::error::Result;
+use crate::objective::Objective;
+use crate::real::{dot_f64, Real};
+
+/// σ of the finite-difference Hessian-vector estimate (`trainscg`'s default).
+pub const SIGMA: f64 = 5e-5;
+/// Initial scale λ₁ (`trainscg`'s default).
+pub const LAMBDA_INIT: f64 = 5e-7;
+/// Consecutive non-finite trial points tolerated before giving up.
+pub const MAX_NON_FINITE: usize = 30;
+/// λ beyond which the step αp is negligible and the run is declared stuck.
+pub const MAX_LAMBDA: f64 = 1e100;
+
+/// Buffers and scalars of one SCG run.
+struct State<F> {
+    /// ∇J(w).
+    g: Vec<F>,
+    /// Search direction p.
+    p: Vec<F>,
+    /// Trial point and its gradient.
+    x: Vec<F>,
+    gx: Vec<F>,
+    f: f64,
+    lambda: f64,
+    lambda_bar: f64,
+    delta: f64,
+    success: bool,
+}
+
+impl<F: Real> State<F> {
+    /// Step 2: δ = pᵀ(∇J(w + σₖp) − ∇J(w))/σₖ. Returns false if that gradient is non-finite.
+    fn curvature<O: Objective<F> + ?Sized>(&mut self, obj: &mut O, w: &[F], p_norm: f64) -> bool {
+        let sigma_k = SIGMA / p_norm;
+        axpy_into(&mut self.x, w, sigma_k, &self.p);
+        obj.cost_grad(&self.x, &mut self.gx);
+        if !self.gx.iter().all(|v| v.is_finite()) {
+            return false;
+        }
+        let ps: f64 = self
+            .p
+            .iter()
+            .zip(self.gx.iter().zip(&self.g))
+            .map(|(p, (a, b))| p.as_f64() * (a.as_f64() - b.as_f64()))
+            .sum();
+        self.delta = ps / sigma_k;
+        true
+    }
+
+    /// Steps 3–4: scale δ by λ and force it positive. Returns δ.
+    fn scale(&mut self, p2: f64) -> f64 {
+        self.delta += (self.lambda - self.lambda_bar) * p2;
+        if self.delta <= 0.0 {
+            self.lambda_bar = 2.0 * (self.lambda - self.delta / p2);
+            self.delta = -self.delta + self.lambda * p2;
+            self.lambda = self.lambda_bar;
+        }
+        self.delta
+    }
+
+    /// Step 7 (accepted): w ← trial, new direction by Polak–Ribière-like β or restart.
+    fn accept(&mut self, w: &mut [F], f_new: f64, mu: f64, restart: bool) {
+        w.copy_from_slice(&self.x);
+        std::mem::swap(&mut self.g, &mut self.gx); // gx now holds the old gradient
+        self.f = f_new;
+        // With r = −∇J: |r₊|² − r₊ᵀr = g₊ᵀg₊ − g₊ᵀg.
+        let beta = (dot_f64(&self.g, &self.g) - dot_f64(&self.g, &self.gx)) / mu;
+        let beta = F::lit(if restart { 0.0 } else { beta });
+        for (p, &g) in self.p.iter_mut().zip(&self.g) {
+            *p = beta * *p - g;
+        }
+        if dot_f64(&self.p, &self.g) >= 0.0 {
+            // Not a descent direction (rounding): restart along r.
+            for (p, &g) in self.p.iter_mut().zip(&self.g) {
+                *p = -g;
+            }
+        }
+        self.lambda_bar = 0.0;
+        self.success = true;
+    }
+}
+
+/// Minimizes `obj` from `theta` (updated in place) by Møller's scaled conjugate gradient;
+/// see the module docs for the steps and the safeguards.
+pub fn scg<F: Real, O: Objective<F> + ?Sized>(
+    cfg: &OptimizerConfig,
+    obj: &mut O,
+    theta: &mut [F],
+    monitor: &mut dyn FnMut(&Progress),
+) -> Result<OptimReport> {
+    check_setup(cfg, obj, theta)?;
+    let n = theta.len();
+    let mut st = State {
+        g: vec![F::zero(); n],
+        p: vec![F::zero(); n],
+        x: vec![F::zero(); n],
+        gx: vec![F::zero(); n],
+        f: 0.0,
+        lambda: LAMBDA_INIT,
+        lambda_bar: 0.0,
+        delta: 0.0,
+        success: true,
+    };
+    st.f = obj.cost_grad(theta, &mut st.g).as_f64();
+    if !finite_eval(st.f, &st.g) {
+        return Err(non_finite(0));
+    }
+    let mut report = OptimReport {
+        iterations: 0,
+        evaluations: 1,
+        initial_cost: st.f,
+        final_cost: st.f,
+        stop: StopReason::MaxIterations,
+        history: Vec::with_capacity(cfg.max_iterations.min(1 << 16)),
+    };
+    if inf_norm(&st.g) <= cfg.grad_tol {
+        report.stop = StopReason::GradientTolerance;
+        return Ok(report);
+    }
+    for (p, &g) in st.p.iter_mut().zip(&st.g) {
+        *p = -g;
+    }
+    let mut bad_trials = 0;
+
+    for k in 1..=cfg.max_iterations {
+        let p2 = dot_f64(&st.p, &st.p);
+        if st.success {
+            report.evaluations += 1;
+            if !st.curvature(obj, theta, p2.sqrt()) {
+                return Err(non_finite(k));
+            }
+        }
+        let delta = st.scale(p2);
+        let mu = -dot_f64(&st.p, &st.g);
+        let alpha = mu / delta;
+        axpy_into(&mut st.x, theta, alpha, &st.p);
+        let f_new = obj.cost_grad(&st.x, &mut st.gx).as_f64();
+        report.evaluations += 1;
+
+        let finite = finite_eval(f_new, &st.gx);
+        let big_delta = if finite {
+            2.0 * delta * (st.f - f_new) / (mu * mu)
+        } else {
+            f64::NEG_INFINITY
+        };
+        let f_old = st.f;
+        if big_delta >= 0.0 {
+            bad_trials = 0;
+            st.accept(theta, f_new, mu, k % n == 0);
+            if big_delta >= 0.75 {
+                st.lambda *= 0.25;
+            }
+        } else {
+            st.lambda_bar = st.lambda;
+            st.success = false;
+            if !finite {
+                bad_trials += 1;
+                if bad_trials >= MAX_NON_FINITE {
+                    return Err(non_finite(k));
+                }
+            }
+        }
+        if big_delta < 0.25 {
+            // A non-finite trial raises λ as Δ = 0 would (the paper's rule needs finite Δ).
+            st.lambda += delta * (1.0 - big_delta.max(0.0)) / p2;
+        }
+
+        report.iterations = k;
+        report.history.push(st.f);
+        let grad_norm = inf_norm(&st.g);
+        monitor(&Progress {
+            iteration: k,
+            max_iterations: cfg.max_iterations,
+            evaluations: report.evaluations,
+            cost: st.f,
+            grad_norm,
+        });
+        if st.success && grad_norm <= cfg.grad_tol {
+            report.stop = StopReason::GradientTolerance;
+            break;
+        }
+        if st.success && no_progress(f_old, st.f, cfg.rel_tol) {
+            report.stop = StopReason::NoProgress;
+            break;
+        }
+        if !(st.lambda <= MAX_LAMBDA) {
+            report.stop = StopReason::NoProgress;
+            break;
+        }
+    }
+    report.final_cost = st.f;
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::testfns::{max_abs_diff, Quadratic, Rosenbrock};
+    use super::*;
+    use crate::error::Error;
+
+    fn tight(max_iterations: usize) -> OptimizerConfig {
+        OptimizerConfig {
+            max_iterations,
+            grad_tol: 1e-10,
+            rel_tol: 0.0,
+            ..OptimizerConfig::default()
+        }
+    }
+
+    fn run<O: Objective<f64>>(cfg: &OptimizerConfig, obj: &mut O, x: &mut [f64]) -> OptimReport {
+        scg(cfg, obj, x, &mut |_| {}).unwrap()
+    }
+
+    #[test]
+    fn rosenbrock_2d_converges() {
+        let mut x = vec![-1.2, 1.0];
+        let rep = run(&tight(2000), &mut Rosenbrock::new(2), &mut x);
+        // The minimum of Rosenbrock's function is (1, 1).
+        assert!(max_abs_diff(&x, &[1.0, 1.0]) < 1e-5, "{x:?} {rep:?}");
+        assert!(rep.final_cost < rep.initial_cost);
+    }
+
+    #[test]
+    fn rosenbrock_10d_converges() {
+        let mut x = vec![-1.2; 10];
+        for (i, v) in x.iter_mut().enumerate() {
+            if i % 2 == 1 {
+                *v = 1.0;
+            }
+        }
+        let mut obj = Rosenbrock::new(10);
+        let rep = run(&tight(2000), &mut obj, &mut x);
+        assert!(max_abs_diff(&x, &[1.0; 10]) < 1e-5, "{x:?} {rep:?}");
+        assert_eq!(rep.evaluations, obj.calls, "evaluations are counted");
+    }
+
+    #[test]
+    fn quadratic_reaches_solution() {
+        let mut q = Quadratic::new(20, 100.0);
+        let mut x = vec![0.0; 20];
+        let rep = run(&tight(2000), &mut q, &mut x);
+        assert!(max_abs_diff(&x, &q.solution) < 1e-6, "{rep:?}");
+    }
+
+    #[test]
+    fn max_iterations_and_gradient_tolerance() {
+        let mut x = vec![-1.2, 1.0];
+        let mut calls = 0;
+        let rep = scg(&tight(9), &mut Rosenbrock::new(2), &mut x, &mut |_| calls += 1).unwrap();
+        assert_eq!((rep.iterations, calls), (9, 9));
+        assert_eq!(rep.stop, StopReason::MaxIterations);
+
+        // Well-conditioned (cond 2) quadratic: ‖∇J‖∞ ≤ 1e-5 long before 400 iterations.
+        let mut x = vec![0.0; 5];
+        let rep = run(&OptimizerConfig::default(), &mut Quadratic::new(5, 2.0), &mut x);
+        assert_eq!(rep.stop, StopReason::GradientTolerance);
+        assert!(rep.iterations < 50, "{rep:?}");
+    }
+
+    #[test]
+    fn nan_objective_returns_non_finite() {
+        struct NanAfter(Rosenbrock, usize);
+        impl Objective<f64> for NanAfter {
+            fn num_params(&self) -> usize {
+                2
+            }
+            fn cost_grad(&mut self, x: &[f64], g: &mut [f64]) -> f64 {
+                let f = self.0.cost_grad(x, g);
+                if self.0.calls > self.1 {
+                    g.fill(f64::NAN);
+                    f64::NAN
+                } else {
+                    f
+                }
+            }
+        }
+        let mut x = vec![-1.2, 1.0];
+        let err = scg(&tight(500), &mut NanAfter(Rosenbrock::new(2), 7), &mut x, &mut |_| {})
+            .unwrap_err();
+        assert!(matches!(err, Error::NonFinite { .. }));
+        let mut g = [0.0; 2];
+        // J(-1.2, 1) = 100·0.44² + 2.2² = 24.2: θ is an accepted, finite, better point.
+        assert!(Rosenbrock::new(2).cost_grad(&x, &mut g) <= 24.2);
+    }
+}
