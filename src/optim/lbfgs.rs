@@ -31,8 +31,8 @@
 use std::collections::VecDeque;
 
 use super::{
-    axpy_into, check_setup, finite_eval, inf_norm, l1_norm, no_progress, non_finite,
-    OptimReport, OptimizerConfig, Progress, StopReason,
+    axpy_into, check_setup, finite_eval, inf_norm, l1_norm, no_progress, non_finite, OptimReport,
+    OptimizerConfig, Progress, StopReason,
 };
 use crate::error::Result;
 use crate::objective::Objective;
@@ -316,6 +316,8 @@ struct History<F> {
     gamma: f64,
     /// Per-pair αᵢ of the two-loop recursion.
     alpha: Vec<f64>,
+    /// Buffers of pairs dropped by [`History::clear`], reused before allocating new ones.
+    spare: Vec<(Vec<F>, Vec<F>, f64)>,
 }
 
 impl<F: Real> History<F> {
@@ -325,7 +327,14 @@ impl<F: Real> History<F> {
             m,
             gamma: 1.0,
             alpha: vec![0.0; m],
+            spare: Vec::new(),
         }
+    }
+
+    /// Forgets every pair (keeping their buffers for reuse).
+    fn clear(&mut self) {
+        self.spare.extend(self.pairs.drain(..));
+        self.gamma = 1.0;
     }
 
     /// Stores (s, y) if sᵀy > [`MIN_CURVATURE`] by swapping them with a recycled pair.
@@ -338,7 +347,9 @@ impl<F: Real> History<F> {
         let mut pair = if self.pairs.len() == self.m {
             self.pairs.pop_front().expect("history is full")
         } else {
-            (vec![F::zero(); s.len()], vec![F::zero(); s.len()], 0.0)
+            self.spare
+                .pop()
+                .unwrap_or_else(|| (vec![F::zero(); s.len()], vec![F::zero(); s.len()], 0.0))
         };
         std::mem::swap(&mut pair.0, s);
         std::mem::swap(&mut pair.1, y);
@@ -355,7 +366,7 @@ impl<F: Real> History<F> {
             axpy_in_place(d, -a, y);
         }
         let gamma = F::lit(self.gamma);
-        d.iter_mut().for_each(|v| *v = *v * gamma);
+        d.iter_mut().for_each(|v| *v *= gamma);
         for (i, (s, y, rho)) in self.pairs.iter().enumerate() {
             let b = rho * dot_f64(y, d);
             axpy_in_place(d, self.alpha[i] - b, s);
@@ -368,8 +379,13 @@ impl<F: Real> History<F> {
 fn axpy_in_place<F: Real>(v: &mut [F], a: f64, w: &[F]) {
     let a = F::lit(a);
     for (vi, &wi) in v.iter_mut().zip(w) {
-        *vi = *vi + a * wi;
+        *vi += a * wi;
     }
+}
+
+/// ∇Jᵀd < 0 (false for NaN).
+fn is_descent(gtd: f64) -> bool {
+    gtd < 0.0
 }
 
 /// d ← −g; returns minFunc's first trial step min(1, 1/‖g‖₁).
@@ -425,13 +441,13 @@ pub fn lbfgs<F: Real, O: Objective<F> + ?Sized>(
             1.0
         };
         let mut gtd = dot_f64(&g, &d);
-        if !(gtd < 0.0) && !hist.pairs.is_empty() {
+        if !is_descent(gtd) && !hist.pairs.is_empty() {
             // H lost positive definiteness to rounding: forget it and restart.
-            hist.pairs.clear();
+            hist.clear();
             t0 = steepest_descent(&g, &mut d);
             gtd = dot_f64(&g, &d);
         }
-        if !(gtd < 0.0) {
+        if !is_descent(gtd) {
             report.stop = StopReason::NoProgress;
             break;
         }
@@ -450,7 +466,7 @@ pub fn lbfgs<F: Real, O: Objective<F> + ?Sized>(
         let t = F::lit(ls.t);
         for i in 0..n {
             s[i] = t * d[i];
-            theta[i] = theta[i] + t * d[i];
+            theta[i] += t * d[i];
             y[i] = ws.grad()[i] - g[i];
         }
         g.copy_from_slice(ws.grad());
@@ -574,7 +590,10 @@ mod tests {
             assert_eq!(ft, ls.f);
             assert_eq!(gt, ws.grad());
             assert!(ft <= f0 + params.c1 * ls.t * gtd0, "sufficient decrease");
-            assert!(dot_f64(&gt, &d).abs() <= params.c2 * gtd0.abs(), "curvature");
+            assert!(
+                dot_f64(&gt, &d).abs() <= params.c2 * gtd0.abs(),
+                "curvature"
+            );
             assert!(ls.evals <= params.max_evals);
         }
     }

@@ -146,10 +146,16 @@ impl OptimizerConfig {
         let bad = |msg: String| Err(Error::InvalidParameter(msg));
         let nonneg = |x: f64| x.is_finite() && x >= 0.0;
         if !nonneg(self.grad_tol) {
-            return bad(format!("grad_tol must be finite and >= 0, got {}", self.grad_tol));
+            return bad(format!(
+                "grad_tol must be finite and >= 0, got {}",
+                self.grad_tol
+            ));
         }
         if !nonneg(self.rel_tol) {
-            return bad(format!("rel_tol must be finite and >= 0, got {}", self.rel_tol));
+            return bad(format!(
+                "rel_tol must be finite and >= 0, got {}",
+                self.rel_tol
+            ));
         }
         if self.lbfgs_history == 0 {
             return bad("lbfgs_history must be >= 1".to_string());
@@ -168,7 +174,10 @@ impl OptimizerConfig {
             return bad(format!("adam.beta2 must be in [0, 1), got {}", a.beta2));
         }
         if !(a.epsilon.is_finite() && a.epsilon > 0.0) {
-            return bad(format!("adam.epsilon must be finite and > 0, got {}", a.epsilon));
+            return bad(format!(
+                "adam.epsilon must be finite and > 0, got {}",
+                a.epsilon
+            ));
         }
         if a.batch_size == 0 {
             return bad("adam.batch_size must be >= 1".to_string());
@@ -439,7 +448,11 @@ mod tests {
 
     #[test]
     fn kind_names_round_trip() {
-        for k in [OptimizerKind::Lbfgs, OptimizerKind::Scg, OptimizerKind::Adam] {
+        for k in [
+            OptimizerKind::Lbfgs,
+            OptimizerKind::Scg,
+            OptimizerKind::Adam,
+        ] {
             assert_eq!(k.to_string().parse::<OptimizerKind>().unwrap(), k);
             let json = serde_json::to_string(&k).unwrap();
             assert_eq!(json, format!("\"{k}\""));

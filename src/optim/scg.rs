@@ -218,7 +218,7 @@ pub fn scg<F: Real, O: Objective<F> + ?Sized>(
             report.stop = StopReason::NoProgress;
             break;
         }
-        if !(st.lambda <= MAX_LAMBDA) {
+        if st.lambda.is_nan() || st.lambda > MAX_LAMBDA {
             report.stop = StopReason::NoProgress;
             break;
         }
@@ -281,13 +281,20 @@ mod tests {
     fn max_iterations_and_gradient_tolerance() {
         let mut x = vec![-1.2, 1.0];
         let mut calls = 0;
-        let rep = scg(&tight(9), &mut Rosenbrock::new(2), &mut x, &mut |_| calls += 1).unwrap();
+        let rep = scg(&tight(9), &mut Rosenbrock::new(2), &mut x, &mut |_| {
+            calls += 1
+        })
+        .unwrap();
         assert_eq!((rep.iterations, calls), (9, 9));
         assert_eq!(rep.stop, StopReason::MaxIterations);
 
         // Well-conditioned (cond 2) quadratic: ‖∇J‖∞ ≤ 1e-5 long before 400 iterations.
         let mut x = vec![0.0; 5];
-        let rep = run(&OptimizerConfig::default(), &mut Quadratic::new(5, 2.0), &mut x);
+        let rep = run(
+            &OptimizerConfig::default(),
+            &mut Quadratic::new(5, 2.0),
+            &mut x,
+        );
         assert_eq!(rep.stop, StopReason::GradientTolerance);
         assert!(rep.iterations < 50, "{rep:?}");
     }
@@ -310,8 +317,13 @@ mod tests {
             }
         }
         let mut x = vec![-1.2, 1.0];
-        let err = scg(&tight(500), &mut NanAfter(Rosenbrock::new(2), 7), &mut x, &mut |_| {})
-            .unwrap_err();
+        let err = scg(
+            &tight(500),
+            &mut NanAfter(Rosenbrock::new(2), 7),
+            &mut x,
+            &mut |_| {},
+        )
+        .unwrap_err();
         assert!(matches!(err, Error::NonFinite { .. }));
         let mut g = [0.0; 2];
         // J(-1.2, 1) = 100·0.44² + 2.2² = 24.2: θ is an accepted, finite, better point.
