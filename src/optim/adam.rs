@@ -242,10 +242,15 @@ mod tests {
             &mut |_| {},
         )
         .unwrap();
+        // The 100× reduction is the brief's criterion (Adam does not converge precisely).
         assert!(
             rep.final_cost * 100.0 < rep.initial_cost,
             "{x:?} {}",
             rep.final_cost
+        );
+        assert_eq!(
+            (rep.iterations, rep.stop),
+            (3000, StopReason::MaxIterations)
         );
     }
 
@@ -264,6 +269,7 @@ mod tests {
         assert_eq!(rep.iterations, epochs);
         // 13 batches (12 of 16, one of 8) per epoch, plus the two full-batch evaluations.
         assert_eq!(rep.evaluations, rep.iterations * 13 + 2);
+        // Tolerances chosen for this test: "close" = 1e-2 in θ and 1e-4 of the initial cost.
         assert!(max_abs_diff(&x, &ls.theta_star) < 1e-2, "{x:?}");
         assert!(rep.final_cost < 1e-4 * rep.initial_cost);
     }

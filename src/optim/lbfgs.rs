@@ -527,6 +527,8 @@ mod tests {
         let rep = run(&tight(500), &mut Rosenbrock::new(2), &mut x);
         // The minimum of Rosenbrock's function is (1, 1) with J = 0.
         assert!(max_abs_diff(&x, &[1.0, 1.0]) < 1e-5, "{x:?} {rep:?}");
+        // J ≈ ½eᵀHe with ‖e‖ < 1e-5 and ‖H‖ ≈ 1002 at (1, 1) allows J up to ~1e-7; runs reach
+        // ~1e-20 here, so 1e-10 is a loose check that this is a real minimum.
         assert!(rep.final_cost < 1e-10);
         assert!(rep.final_cost < rep.initial_cost);
     }
@@ -563,8 +565,8 @@ mod tests {
         };
         let rep = lbfgs(&cfg, &mut q, &mut x, &mut |_| {}).unwrap();
         let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
-        // f32 has ~7 digits; with cond(A) = 100 the position is good to ~1e-3 at best-case
-        // gradient accuracy ~1e-5.
+        // 1e-3 is the brief's f32 target: with ~7 significant digits ∇J is resolved to ~1e-5,
+        // i.e. the position to about 1e-5·‖A⁻¹‖ = 1e-5 (smallest eigenvalue 1).
         assert!(max_abs_diff(&x64, &q.solution) < 1e-3, "{rep:?}");
     }
 
@@ -614,7 +616,9 @@ mod tests {
 
     #[test]
     fn gradient_tolerance_stops_early() {
-        // A well-conditioned quadratic (cond 2) is solved to ‖∇J‖∞ ≤ 1e-5 in a few steps.
+        // A well-conditioned quadratic (cond 2) is solved to ‖∇J‖∞ ≤ 1e-5 in a few steps: on a
+        // quadratic with exact line searches L-BFGS matches CG, which needs ≤ n = 5; 20 is slack
+        // for the inexact (Wolfe) searches.
         let mut q = Quadratic::new(5, 2.0);
         let mut x = vec![0.0; 5];
         let rep = run(&OptimizerConfig::default(), &mut q, &mut x);
@@ -652,7 +656,8 @@ mod tests {
         let err = lbfgs(&tight(100), &mut obj, &mut x, &mut |_| {}).unwrap_err();
         assert!(matches!(err, Error::NonFinite { iteration, .. } if iteration >= 1));
         assert!(x.iter().all(|v| v.is_finite()));
-        // θ is a point that was evaluated (finitely) and accepted: its cost is below J(θ₀).
+        // θ is a point that was evaluated (finitely) and accepted: its cost is below
+        // J(θ₀) = J(-1.2, 1) = 100·0.44² + 2.2² = 24.2.
         let mut g = [0.0; 2];
         assert!(Rosenbrock::new(2).cost_grad(&x, &mut g) < 24.2);
 

@@ -288,7 +288,8 @@ mod tests {
         assert_eq!((rep.iterations, calls), (9, 9));
         assert_eq!(rep.stop, StopReason::MaxIterations);
 
-        // Well-conditioned (cond 2) quadratic: ‖∇J‖∞ ≤ 1e-5 long before 400 iterations.
+        // Well-conditioned (cond 2) quadratic: SCG is CG with a model step, exact on a quadratic
+        // in ≤ n = 5 steps up to the λ scaling; 50 iterations is slack for rejected steps.
         let mut x = vec![0.0; 5];
         let rep = run(
             &OptimizerConfig::default(),
