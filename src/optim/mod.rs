@@ -2,11 +2,11 @@
 //!
 //! All three minimize a cost J(θ) over a flat parameter vector θ, updated in place:
 //!
-//! - [`lbfgs`]: limited-memory BFGS with a strong-Wolfe line search, as UFLDL's `minFunc`
+//! - [`lbfgs()`]: limited-memory BFGS with a strong-Wolfe line search, as UFLDL's `minFunc`
 //!   (Schmidt 2005; Nocedal & Wright, *Numerical Optimization*, 2nd ed., 2006, Alg. 7.4/7.5);
-//! - [`scg`]: Møller's scaled conjugate gradient (Neural Networks 6, 1993), as MATLAB's
+//! - [`scg()`]: Møller's scaled conjugate gradient (Neural Networks 6, 1993), as MATLAB's
 //!   `trainscg`;
-//! - [`adam`]: Adam on shuffled mini-batches (Kingma & Ba, ICLR 2015).
+//! - [`adam()`]: Adam on shuffled mini-batches (Kingma & Ba, ICLR 2015).
 //!
 //! Stopping rules shared by L-BFGS and SCG, checked after every (successful) iteration:
 //! ‖∇J‖∞ ≤ `grad_tol` (minFunc's `optTol`) gives [`StopReason::GradientTolerance`];

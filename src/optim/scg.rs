@@ -20,6 +20,9 @@
 //! 9. if rₖ₊₁ ≠ 0 (here: ‖∇J‖∞ > grad_tol): k ← k + 1, go to 2
 //! ```
 //!
+//! The λ/4 reduction and the step-8 increase follow the paper's steps 7–8; the code was not
+//! compared line by line with `trainscg`'s source, whose constants may differ.
+//!
 //! Each successful iteration costs two evaluations (the gradient at wₖ + σₖpₖ for the
 //! Hessian-vector estimate, and J, ∇J at the trial point); a rejected one costs one. Every
 //! pass through steps 2–8 is one iteration, as `trainscg` counts epochs.
