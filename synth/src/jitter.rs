@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct JitterConfig {
-    /// Largest shift along each axis, as a fraction of the box side (0.06 is 3 px on a
-    /// 50-px canvas and 1 px in the 16-px box of a pattern).
+    /// Largest shift along each axis, as a fraction of the box side (0.04 is 2 px on a
+    /// 50-px canvas and 0.7 px in the 16-px box of a pattern).
     pub max_shift: f64,
     /// Largest relative scale change: the scale is drawn in `[1 - s, 1 + s]`.
     pub max_scale: f64,
@@ -24,12 +24,14 @@ pub struct JitterConfig {
 }
 
 impl Default for JitterConfig {
-    /// 3 px of shift, ±10 % scale and ±5° of rotation on a 50-px canvas: small enough that
-    /// every shape stays recognisable (and vertical slabs never look horizontal), large
-    /// enough that no two samples are the same drawing.
+    /// 2 px of shift, ±10 % scale and ±5° of rotation on a 50-px canvas: small enough that
+    /// every shape stays recognisable (vertical slabs never look horizontal) and that a
+    /// nearest-clean-template classifier stays near perfect under the training noise (≈ 0.97
+    /// on the shapes; with 3 px of shift it drops to ≈ 0.93, square and circle drifting
+    /// towards pentagon), large enough that no two samples are the same drawing.
     fn default() -> Self {
         JitterConfig {
-            max_shift: 0.06,
+            max_shift: 0.04,
             max_scale: 0.10,
             max_rotation_deg: 5.0,
         }

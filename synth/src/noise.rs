@@ -45,12 +45,17 @@ impl NoiseConfig {
         gaussian_sigma: 0.1,
     };
 
-    /// Test ("excessive") noise: chosen so that a nearest-clean-template classifier on the
-    /// 50 × 50 shapes visibly errs while staying far above chance (see the crate tests,
-    /// which print the accuracies). Meant to be tuned per experiment.
+    /// Test ("excessive") noise: 80 % of the pixels replaced by salt or pepper, σ = 0.3 on
+    /// the rest. Chosen so that a nearest-clean-template classifier (correlation with the nine
+    /// clean shapes, `tests/classify.rs`) errs visibly while staying far above chance: with
+    /// the default jitter it scores ≈ 0.85 on shapes and 0.88–0.95 on patterns (seeds 1 and
+    /// 2017), against ≈ 0.97
+    /// and 1.0 under [`NoiseConfig::TRAIN`]. Template matching averages i.i.d. noise over
+    /// 2500 pixels so well that a density of 0.3 (σ 0.25) costs it nothing measurable; a
+    /// learned classifier will be more fragile, so tune this per experiment.
     pub const TEST: NoiseConfig = NoiseConfig {
-        salt_pepper: 0.3,
-        gaussian_sigma: 0.25,
+        salt_pepper: 0.8,
+        gaussian_sigma: 0.3,
     };
 
     /// Checks the ranges: density in [0, 1], σ finite and non-negative.

@@ -159,14 +159,20 @@ fn slabs(horizontal: bool) -> Vec<Primitive> {
 }
 
 /// The `k` vertices at radii `radius(i)`, evenly spaced in angle, the first straight up.
+/// The ring is then moved down so that its bounding box is vertically centred (an odd
+/// polygon with a vertex up reaches higher above its centre than below it).
 fn ring(k: usize, radius: impl Fn(usize) -> f64) -> Vec<(f64, f64)> {
-    (0..k)
+    let pts: Vec<(f64, f64)> = (0..k)
         .map(|i| {
             // y points down, so "up" is angle -π/2.
             let a = -PI / 2.0 + 2.0 * PI * i as f64 / k as f64;
             (radius(i) * a.cos(), radius(i) * a.sin())
         })
-        .collect()
+        .collect();
+    let top = pts.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+    let bottom = pts.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+    let dy = -(top + bottom) / 2.0;
+    pts.into_iter().map(|(x, y)| (x, y + dy)).collect()
 }
 
 /// A regular `n`-gon of circumradius `r`, one vertex up.
