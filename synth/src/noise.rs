@@ -49,8 +49,7 @@ impl NoiseConfig {
     /// the rest. Chosen so that a nearest-clean-template classifier (correlation with the nine
     /// clean shapes, `tests/classify.rs`) errs visibly while staying far above chance: with
     /// the default jitter it scores ≈ 0.85 on shapes and 0.88–0.95 on patterns (seeds 1 and
-    /// 2017), against ≈ 0.97
-    /// and 1.0 under [`NoiseConfig::TRAIN`]. Template matching averages i.i.d. noise over
+    /// 2017), against ≈ 0.97 and 1.0 under [`NoiseConfig::TRAIN`]. Template matching averages i.i.d. noise over
     /// 2500 pixels so well that a density of 0.3 (σ 0.25) costs it nothing measurable; a
     /// learned classifier will be more fragile, so tune this per experiment.
     pub const TEST: NoiseConfig = NoiseConfig {

@@ -80,7 +80,11 @@ pub struct Sample {
 impl Sample {
     /// The pixels as `f32` in [0, 1], row-major (byte / 255).
     pub fn pixels_f32(&self) -> Vec<f32> {
-        self.image.as_raw().iter().map(|&b| f32::from(b) / 255.0).collect()
+        self.image
+            .as_raw()
+            .iter()
+            .map(|&b| f32::from(b) / 255.0)
+            .collect()
     }
 }
 
@@ -136,10 +140,25 @@ pub fn generate_poc(cfg: &PocConfig, rng: &mut impl Rng) -> Result<PocData> {
     Ok(PocData {
         config: cfg.clone(),
         seed: None,
-        shapes_train: set(Kind::Shapes, cfg.train_per_class, &cfg.train_noise, seeds[0]),
+        shapes_train: set(
+            Kind::Shapes,
+            cfg.train_per_class,
+            &cfg.train_noise,
+            seeds[0],
+        ),
         shapes_test: set(Kind::Shapes, cfg.test_per_class, &cfg.test_noise, seeds[1]),
-        patterns_train: set(Kind::Patterns, cfg.train_per_class, &cfg.train_noise, seeds[2]),
-        patterns_test: set(Kind::Patterns, cfg.test_per_class, &cfg.test_noise, seeds[3]),
+        patterns_train: set(
+            Kind::Patterns,
+            cfg.train_per_class,
+            &cfg.train_noise,
+            seeds[2],
+        ),
+        patterns_test: set(
+            Kind::Patterns,
+            cfg.test_per_class,
+            &cfg.test_noise,
+            seeds[3],
+        ),
     })
 }
 
