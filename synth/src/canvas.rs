@@ -1,5 +1,6 @@
 //! A grey-level canvas of `f32` pixels in [0, 1] (0 = black, 1 = white), row-major, and the
-//! axis-aligned rectangles that the shape renderer draws into.
+//! axis-aligned rectangles that the shape renderer draws into: the drawing surface of the
+//! proof-of-concept images (thesis section 4.1, Figures 5–8).
 //!
 //! Drawing and noise work in `f32` so that Gaussian noise is added before quantisation; the
 //! result is quantised once to an 8-bit [`image::GrayImage`], which is what is stored and

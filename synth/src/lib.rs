@@ -10,7 +10,7 @@
 //! - [`jitter`]: per-sample shift / scale / rotation;
 //! - [`noise`]: salt-and-pepper and Gaussian noise;
 //! - [`poc`]: the configuration and deterministic generation of the four sets;
-//! - [`write`]: the image-folder output with `synth.json`.
+//! - [`write`](mod@crate::write): the image-folder output with `synth.json`.
 //!
 //! All randomness comes from an RNG the caller passes in (or a seed, via
 //! [`generate_poc_seeded`]); the same seed gives the same bytes.
