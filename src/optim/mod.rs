@@ -119,9 +119,9 @@ pub struct OptimizerConfig {
     /// Stop when |ΔJ| ≤ `rel_tol`·max(1, |J|) between iterations (default 1e-9, minFunc's
     /// `progTol` value).
     pub rel_tol: f64,
-    /// L-BFGS history m. Default 100, minFunc's `Corr`, because UFLDL (and so the thesis)
-    /// ran minFunc with its defaults; it costs 2·m·n floats of memory (≈ 250 MB in f32 for a
-    /// 300k-parameter layer). 3–20 (Nocedal & Wright) is a cheaper choice for huge models.
+    /// L-BFGS history m. Default 10 (scipy's `maxcor`, within Nocedal & Wright's 3–20):
+    /// the history costs 2·m·n floats, and minFunc's `Corr` = 100 would take ≈ 1.2 GB in f32
+    /// for the 1.5M parameters of a 2500→300 auto-encoder.
     pub lbfgs_history: usize,
     /// Adam's hyper-parameters (ignored by the other two).
     pub adam: AdamConfig,
@@ -134,7 +134,7 @@ impl Default for OptimizerConfig {
             max_iterations: 400,
             grad_tol: 1e-5,
             rel_tol: 1e-9,
-            lbfgs_history: 100,
+            lbfgs_history: 10,
             adam: AdamConfig::default(),
         }
     }
