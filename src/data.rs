@@ -1,1 +1,207 @@
-//! (to be written)
+//! Data sets: a matrix of examples (one row per example) with integer class labels.
+//!
+//! Two sources are supported:
+//! - an **image folder** ([`load_image_folder`]): one sub-folder per class, as the thesis'
+//!   object and scene data sets (Section 4, Table 1) are organised;
+//! - **IDX** files ([`load_idx`]), the MNIST format used by the UFLDL exercises the thesis'
+//!   sparse auto-encoder follows.
+//!
+//! Every image goes through the single preprocessing [`image_to_input`]: grayscale, resize to
+//! `S×S`, scale to `[0, 1]`, flatten **row-major** (`pixel (y, x)` is feature `y·S + x`).
+//! MATLAB flattens column-major (`img(:)`); since every stage of bidirnet (training, figures)
+//! uses the same row-major order, only weights exchanged with MATLAB code would need a
+//! transpose.
+
+mod folder;
+mod idx;
+
+pub use folder::{load_image_folder, load_image_folder_classes, MAX_IMAGE_ALLOC, MAX_IMAGE_SIDE};
+pub use idx::load_idx;
+
+use crate::error::{Error, Result};
+use crate::real::Real;
+use ndarray::{Array2, Axis};
+
+/// A labelled data set: `inputs` has one row per example.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset<F: Real> {
+    /// `(n_examples, n_features)`; rows are examples, values in `[0, 1]` for images.
+    pub inputs: Array2<F>,
+    /// The class index of every example, `< class_names.len()`.
+    pub labels: Vec<usize>,
+    /// The name of every class, indexed by label.
+    pub class_names: Vec<String>,
+    /// `(height, width)` of the images the rows came from, if they are images.
+    pub image_size: Option<(usize, usize)>,
+}
+
+impl<F: Real> Dataset<F> {
+    /// The number of examples.
+    pub fn len(&self) -> usize {
+        self.inputs.nrows()
+    }
+
+    /// Whether the data set has no example.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The number of features (columns) of every example.
+    pub fn n_features(&self) -> usize {
+        self.inputs.ncols()
+    }
+
+    /// The number of classes (the length of `class_names`).
+    pub fn n_classes(&self) -> usize {
+        self.class_names.len()
+    }
+
+    /// The examples at `rows` (in that order, repetitions allowed), same classes.
+    ///
+    /// # Panics
+    /// If a row index is `>= self.len()`.
+    pub fn subset(&self, rows: &[usize]) -> Self {
+        Dataset {
+            inputs: self.inputs.select(Axis(0), rows),
+            labels: rows.iter().map(|&r| self.labels[r]).collect(),
+            class_names: self.class_names.clone(),
+            image_size: self.image_size,
+        }
+    }
+
+    /// How many examples each class has (indexed by label).
+    pub fn class_counts(&self) -> Vec<usize> {
+        let mut counts = vec![0; self.n_classes()];
+        for &l in &self.labels {
+            if let Some(c) = counts.get_mut(l) {
+                *c += 1;
+            }
+        }
+        counts
+    }
+
+    /// Checks the invariants: one label per row, labels in range, at least one class, finite
+    /// inputs, and `image_size` consistent with `n_features`.
+    pub fn validate(&self) -> Result<()> {
+        if self.labels.len() != self.len() {
+            return Err(Error::Shape(format!(
+                "{} labels for {} examples",
+                self.labels.len(),
+                self.len()
+            )));
+        }
+        if self.class_names.is_empty() {
+            return Err(Error::Shape("a data set needs at least one class".into()));
+        }
+        if let Some((i, &l)) = self
+            .labels
+            .iter()
+            .enumerate()
+            .find(|(_, &l)| l >= self.n_classes())
+        {
+            return Err(Error::Shape(format!(
+                "label {l} of example {i} is not below the number of classes {}",
+                self.n_classes()
+            )));
+        }
+        if let Some((h, w)) = self.image_size {
+            if h.checked_mul(w) != Some(self.n_features()) {
+                return Err(Error::Shape(format!(
+                    "image size {h}x{w} does not match {} features",
+                    self.n_features()
+                )));
+            }
+        }
+        if self.inputs.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Shape(
+                "the inputs contain NaN or infinite values".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The one preprocessing of the toolkit: resize `img` to `size×size` and scale to `[0, 1]`.
+///
+/// The filter is Catmull-Rom, i.e. the Keys cubic with `a = -0.5`, which is MATLAB's
+/// `imresize` default `'bicubic'`; like MATLAB (`'Antialiasing', true`), `image`'s resampler
+/// widens the kernel by the shrink factor when down-sampling, so shrinking a 500×500 photo to
+/// 50×50 averages instead of aliasing. Output is row-major.
+pub fn image_to_input<F: Real>(img: &image::GrayImage, size: usize) -> Vec<F> {
+    let side = u32::try_from(size).unwrap_or(u32::MAX);
+    let resized;
+    // Resampling an image to its own size is the identity; skip the work.
+    let pixels = if img.dimensions() == (side, side) {
+        img
+    } else {
+        resized = image::imageops::resize(img, side, side, image::imageops::FilterType::CatmullRom);
+        &resized
+    };
+    pixels
+        .as_raw()
+        .iter()
+        .map(|&p| F::lit(f64::from(p) / 255.0))
+        .collect()
+}
+
+/// [`image_to_input`] for any decoded image: converted to 8-bit luma first (`to_luma8`
+/// handles RGB, RGBA — alpha is dropped — and 16-bit images).
+pub fn preprocess_dynamic<F: Real>(img: &image::DynamicImage, size: usize) -> Vec<F> {
+    image_to_input(&img.to_luma8(), size)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    fn tiny() -> Dataset<f64> {
+        Dataset {
+            inputs: array![[0.0, 0.1], [1.0, 1.1], [2.0, 2.1]],
+            labels: vec![0, 1, 1],
+            class_names: vec!["a".into(), "b".into()],
+            image_size: Some((1, 2)),
+        }
+    }
+
+    #[test]
+    fn accessors_and_subset() {
+        let d = tiny();
+        assert_eq!((d.len(), d.n_features(), d.n_classes()), (3, 2, 2));
+        assert_eq!(d.class_counts(), vec![1, 2]);
+        let s = d.subset(&[2, 0]);
+        assert_eq!(s.labels, vec![1, 0]);
+        assert_eq!(s.inputs, array![[2.0, 2.1], [0.0, 0.1]]);
+        assert!(s.validate().is_ok());
+    }
+
+    #[test]
+    fn validate_catches_broken_invariants() {
+        let mut d = tiny();
+        d.labels[0] = 2;
+        assert!(matches!(d.validate(), Err(Error::Shape(_))));
+        let mut d = tiny();
+        d.labels.pop();
+        assert!(d.validate().is_err());
+        let mut d = tiny();
+        d.image_size = Some((2, 2));
+        assert!(d.validate().is_err());
+        let mut d = tiny();
+        d.inputs[[0, 0]] = f64::NAN;
+        assert!(d.validate().is_err());
+    }
+
+    #[test]
+    fn image_to_input_scales_and_resizes() {
+        // A constant image stays constant under any normalised resampling kernel.
+        let img = image::GrayImage::from_pixel(7, 5, image::Luma([51]));
+        let v: Vec<f32> = image_to_input(&img, 4);
+        assert_eq!(v.len(), 16);
+        // 51/255 = 0.2 exactly in decimal.
+        assert!(v.iter().all(|&x| (x - 0.2).abs() < 1e-6));
+        // Same size: identity, row-major.
+        let img = image::GrayImage::from_fn(2, 2, |x, y| image::Luma([(y * 2 + x) as u8 * 85]));
+        let v: Vec<f64> = image_to_input(&img, 2);
+        assert_eq!(v, vec![0.0, 85.0 / 255.0, 170.0 / 255.0, 1.0]);
+    }
+}
