@@ -121,6 +121,9 @@ impl<F: Real> Dataset<F> {
     }
 }
 
+/// The resampling filter of [`image_to_input`], as recorded in `model.json`.
+pub const RESIZE_FILTER_NAME: &str = "catmull-rom";
+
 /// The one preprocessing of the toolkit: resize `img` to `size×size` and scale to `[0, 1]`.
 ///
 /// The filter is Catmull-Rom, i.e. the Keys cubic with `a = -0.5`, which is MATLAB's

@@ -115,6 +115,18 @@ impl ConfusionMatrix {
         Ok(cm)
     }
 
+    /// A matrix from its counts (rows = true class), checking that it is k × k.
+    ///
+    /// # Errors
+    /// [`Error::Shape`] if `counts` is not square with one row per class.
+    pub fn from_counts(classes: Vec<String>, counts: Vec<Vec<u64>>) -> Result<Self> {
+        let k = classes.len();
+        if counts.len() != k || counts.iter().any(|r| r.len() != k) {
+            return Err(Error::Shape(format!("confusion counts are not {k} × {k}")));
+        }
+        Ok(ConfusionMatrix { classes, counts })
+    }
+
     /// Counts one example of true class `truth` predicted as `pred`.
     ///
     /// # Panics

@@ -244,3 +244,9 @@ pub fn finetune<F: Real>(
     network.set_finetune_theta(&theta);
     Ok(report)
 }
+
+/// The confusion matrix of `network` on a labelled data set.
+pub fn evaluate<F: Real>(network: &StackedNetwork<F>, data: &crate::data::Dataset<F>) -> Result<crate::metrics::ConfusionMatrix> {
+    let predicted = network.predict(data.inputs.view());
+    crate::metrics::ConfusionMatrix::from_predictions(data.class_names.clone(), &data.labels, &predicted)
+}
