@@ -294,7 +294,7 @@ fn tile_levels(tile: &[f32], normalize_each: bool) -> Vec<f32> {
 
 /// Writes `tiles` (each `tile_h×tile_w`, row-major) as a grid of `cols` columns with 2 px black
 /// borders, as UFLDL's `display_network` shows learned features. Small tiles are magnified by
-/// an integer factor ([`tile_zoom`]); non-finite values are drawn red so they cannot hide.
+/// an integer factor (longer side ≥ ~64 px); non-finite values are drawn red so they cannot hide.
 /// With `labels`, each tile gets a caption (cut to the tile width).
 ///
 /// # Errors

@@ -150,7 +150,7 @@ fn limits() -> image::Limits {
     l
 }
 
-/// Decodes one image by content, under [`limits`].
+/// Decodes one image by content, under the loader limits.
 pub(crate) fn decode_image(path: &Path) -> Result<image::DynamicImage> {
     let mut reader = image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())
