@@ -91,17 +91,24 @@ impl TrainConfig {
     /// Checks every range once.
     pub fn validate(&self) -> Result<()> {
         if self.hidden_sizes.is_empty() {
-            return Err(Error::InvalidParameter("at least one hidden layer is needed".into()));
+            return Err(Error::InvalidParameter(
+                "at least one hidden layer is needed".into(),
+            ));
         }
         for l in 0..self.hidden_sizes.len() {
             self.layer_params(l).validate()?;
         }
         for (name, v) in [
             ("softmax weight decay", self.softmax_weight_decay),
-            ("fine-tuning encoder weight decay", self.finetune_encoder_weight_decay),
+            (
+                "fine-tuning encoder weight decay",
+                self.finetune_encoder_weight_decay,
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(Error::InvalidParameter(format!("{name} must be finite and ≥ 0, got {v}")));
+                return Err(Error::InvalidParameter(format!(
+                    "{name} must be finite and ≥ 0, got {v}"
+                )));
             }
         }
         self.pretrain.validate()?;
@@ -147,8 +154,10 @@ fn run_stage<F: Real, O: crate::objective::BatchObjective<F>>(
 ) -> Result<StageReport> {
     observer.stage_start(stage, cfg.max_iterations);
     let start = Instant::now();
-    let report = minimize(cfg, objective, theta, rng, &mut |p| observer.iteration(stage, p))
-        .map_err(|e| e.in_stage(stage))?;
+    let report = minimize(cfg, objective, theta, rng, &mut |p| {
+        observer.iteration(stage, p)
+    })
+    .map_err(|e| e.in_stage(stage))?;
     let stage_report = StageReport {
         stage: stage.to_string(),
         optimizer: cfg.kind.name().to_string(),
@@ -188,8 +197,18 @@ pub fn train_softmax<F: Real>(
 ) -> Result<(Softmax<F>, StageReport)> {
     let mut theta = Softmax::<F>::init(features.ncols(), classes, rng).to_theta();
     let mut objective = SoftmaxObjective::new(features, labels, classes, weight_decay)?;
-    let report = run_stage("softmax", optimizer, &mut objective, &mut theta, rng, observer)?;
-    Ok((Softmax::from_theta(&theta, features.ncols(), classes), report))
+    let report = run_stage(
+        "softmax",
+        optimizer,
+        &mut objective,
+        &mut theta,
+        rng,
+        observer,
+    )?;
+    Ok((
+        Softmax::from_theta(&theta, features.ncols(), classes),
+        report,
+    ))
 }
 
 /// Greedy layer-wise pre-training of every auto-encoder, then the softmax head (no fine-tuning).
@@ -207,7 +226,14 @@ pub fn pretrain<F: Real>(
     let mut features = x.to_owned();
     for l in 0..cfg.hidden_sizes.len() {
         let stage = format!("autoencoder {}", l + 1);
-        let (ae, report) = train_autoencoder(features.view(), &cfg.layer_params(l), &cfg.pretrain, &stage, rng, observer)?;
+        let (ae, report) = train_autoencoder(
+            features.view(),
+            &cfg.layer_params(l),
+            &cfg.pretrain,
+            &stage,
+            rng,
+            observer,
+        )?;
         features = ae.encode(features.view());
         autoencoders.push(ae);
         reports.push(report);
@@ -240,13 +266,27 @@ pub fn finetune<F: Real>(
     };
     let mut objective = FinetuneObjective::new(x, labels, &network.layer_sizes(), decay)?;
     let mut theta = network.to_finetune_theta();
-    let report = run_stage("fine-tuning", &cfg.finetune, &mut objective, &mut theta, rng, observer)?;
+    let report = run_stage(
+        "fine-tuning",
+        &cfg.finetune,
+        &mut objective,
+        &mut theta,
+        rng,
+        observer,
+    )?;
     network.set_finetune_theta(&theta);
     Ok(report)
 }
 
 /// The confusion matrix of `network` on a labelled data set.
-pub fn evaluate<F: Real>(network: &StackedNetwork<F>, data: &crate::data::Dataset<F>) -> Result<crate::metrics::ConfusionMatrix> {
+pub fn evaluate<F: Real>(
+    network: &StackedNetwork<F>,
+    data: &crate::data::Dataset<F>,
+) -> Result<crate::metrics::ConfusionMatrix> {
     let predicted = network.predict(data.inputs.view());
-    crate::metrics::ConfusionMatrix::from_predictions(data.class_names.clone(), &data.labels, &predicted)
+    crate::metrics::ConfusionMatrix::from_predictions(
+        data.class_names.clone(),
+        &data.labels,
+        &predicted,
+    )
 }

@@ -36,7 +36,10 @@ pub fn align_classes(data: &mut Dataset<f32>, model_classes: &[String], path: &P
     for name in &data.class_names {
         match model_classes.iter().position(|c| c == name) {
             Some(i) => map.push(i),
-            None => bail!("{}: class '{name}' is not one of the model's classes {model_classes:?}", path.display()),
+            None => bail!(
+                "{}: class '{name}' is not one of the model's classes {model_classes:?}",
+                path.display()
+            ),
         }
     }
     data.labels.iter_mut().for_each(|y| *y = map[*y]);
@@ -45,7 +48,11 @@ pub fn align_classes(data: &mut Dataset<f32>, model_classes: &[String], path: &P
 }
 
 /// Loads data prepared as the model expects (same image size), checking the input size.
-pub fn load_for_model(model: &Model<f32>, path: &Path, labels: Option<&PathBuf>) -> Result<Dataset<f32>> {
+pub fn load_for_model(
+    model: &Model<f32>,
+    path: &Path,
+    labels: Option<&PathBuf>,
+) -> Result<Dataset<f32>> {
     let size = model.preprocessing.image_height.unwrap_or(50);
     let mut data = load_dataset(path, labels, size)?;
     let expected = model.network.input_size();
@@ -67,7 +74,11 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let pred = model.network.predict(data.inputs.view());
     let cm = ConfusionMatrix::from_predictions(model.class_names.clone(), &data.labels, &pred)?;
     println!("{}", cm.to_markdown());
-    println!("accuracy: {:.2}% ({} examples)", 100.0 * cm.accuracy(), data.len());
+    println!(
+        "accuracy: {:.2}% ({} examples)",
+        100.0 * cm.accuracy(),
+        data.len()
+    );
     if let Some(p) = &a.json {
         write_json(p, &EvalReport::from(&cm))?;
     }

@@ -13,7 +13,11 @@ use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
-#[command(name = "bidirnet", version, about = "Sparse stacked auto-encoders and bidirectional fusion of classifiers")]
+#[command(
+    name = "bidirnet",
+    version,
+    about = "Sparse stacked auto-encoders and bidirectional fusion of classifiers"
+)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -44,9 +48,9 @@ pub fn run(cli: Cli) -> Result<()> {
 /// Options shared by the commands that compute.
 #[derive(clap::Args, Debug, Clone)]
 pub struct Common {
-    /// Seed of every random draw.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// Seed of every random draw (default: the experiment's, or 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -56,8 +60,17 @@ pub struct Common {
 }
 
 impl Common {
+    /// The seed given on the command line, or `default`.
+    pub fn seed_or(&self, default: u64) -> u64 {
+        self.seed.unwrap_or(default)
+    }
     /// Sizes the thread pools (rayon, and the GEMM's through MATMUL_NUM_THREADS).
     pub fn apply_threads(&self) -> Result<()> {
+        // matrixmultiply counts physical cores, rayon logical ones: give both the same count.
+        if self.threads.is_none() && std::env::var_os("MATMUL_NUM_THREADS").is_none() {
+            let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+            std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
+        }
         if let Some(n) = self.threads {
             if n == 0 {
                 bail!("--threads must be at least 1");
@@ -78,7 +91,10 @@ impl Common {
 pub fn load_dataset(path: &Path, labels: Option<&PathBuf>, size: usize) -> Result<Dataset<f32>> {
     let ds = if path.is_dir() {
         if labels.is_some() {
-            bail!("{}: --labels is for IDX files, not image folders", path.display());
+            bail!(
+                "{}: --labels is for IDX files, not image folders",
+                path.display()
+            );
         }
         load_image_folder(path, size)?
     } else {

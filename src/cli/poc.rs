@@ -85,7 +85,11 @@ impl PocExperiment {
         self.data.train_per_class = self.quick.train_per_class;
         self.data.test_per_class = self.quick.test_per_class;
         self.network.hidden_sizes = self.quick.hidden_sizes.clone();
-        for o in [&mut self.network.pretrain, &mut self.network.softmax, &mut self.network.finetune] {
+        for o in [
+            &mut self.network.pretrain,
+            &mut self.network.softmax,
+            &mut self.network.finetune,
+        ] {
             o.max_iterations = self.quick.max_iterations;
         }
         self
@@ -119,7 +123,8 @@ pub struct PocSummary {
 fn load_experiment(a: &PocArgs) -> Result<PocExperiment> {
     let exp = match (&a.config, a.test) {
         (Some(p), _) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("{}: cannot read", p.display()))?;
             PocExperiment::parse(&text, &p.display().to_string())?
         }
         (None, 1) => PocExperiment::parse(TEST1, "experiments/poc_test1.toml")?,
@@ -139,13 +144,19 @@ fn to_dataset(samples: &[synth::Sample], size: u32) -> Dataset<f32> {
     Dataset {
         inputs,
         labels: samples.iter().map(|s| s.label).collect(),
-        class_names: synth::Shape::ALL.iter().map(|s| s.name().to_string()).collect(),
+        class_names: synth::Shape::ALL
+            .iter()
+            .map(|s| s.name().to_string())
+            .collect(),
         image_size: Some((size as usize, size as usize)),
     }
 }
 
 fn write_confusion(out: &Path, name: &str, title: &str, cm: &ConfusionMatrix) -> Result<()> {
-    write_json(&out.join(format!("confusion_{name}.json")), &EvalReport::from(cm))?;
+    write_json(
+        &out.join(format!("confusion_{name}.json")),
+        &EvalReport::from(cm),
+    )?;
     confusion_png(cm, title, &out.join(format!("confusion_{name}.png")))?;
     Ok(())
 }
@@ -153,39 +164,79 @@ fn write_confusion(out: &Path, name: &str, title: &str, cm: &ConfusionMatrix) ->
 pub fn run(a: PocArgs) -> Result<()> {
     a.common.apply_threads()?;
     let exp = load_experiment(&a)?;
-    let seed = if a.common.seed != 1 || a.config.is_some() { a.common.seed } else { exp.seed };
+    let seed = a.common.seed_or(exp.seed);
     let start = Instant::now();
-    std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create", a.out.display()))?;
     let resolved = toml::to_string_pretty(&exp).context("cannot serialize the resolved config")?;
     write_atomic(&a.out.join("config.resolved.toml"), resolved.as_bytes())?;
 
     // Seeds of the three random parts, drawn in a fixed order from the run's seed.
     let mut master = ChaCha8Rng::seed_from_u64(seed);
-    let (data_seed, shapes_seed, patterns_seed): (u64, u64, u64) = (master.random(), master.random(), master.random());
+    let (data_seed, shapes_seed, patterns_seed): (u64, u64, u64) =
+        (master.random(), master.random(), master.random());
     let data = synth::generate_poc(&exp.data, &mut ChaCha8Rng::seed_from_u64(data_seed))?;
     let size = exp.data.size;
-    let (shapes_train, shapes_test) = (to_dataset(&data.shapes_train, size), to_dataset(&data.shapes_test, size));
-    let (patterns_train, patterns_test) = (to_dataset(&data.patterns_train, size), to_dataset(&data.patterns_test, size));
+    let (shapes_train, shapes_test) = (
+        to_dataset(&data.shapes_train, size),
+        to_dataset(&data.shapes_test, size),
+    );
+    let (patterns_train, patterns_test) = (
+        to_dataset(&data.patterns_train, size),
+        to_dataset(&data.patterns_test, size),
+    );
     if shapes_test.labels != patterns_test.labels || shapes_train.labels != patterns_train.labels {
         bail!("internal: shape and pattern samples are not paired by class");
     }
 
     let mut bars = Bars::new(a.common.quiet, "shapes:");
-    bars.note(&format!("{}: {} ({} seed {seed})", exp.name, exp.reproduces, if a.quick { "quick," } else { "" }));
-    let shapes = train_and_evaluate(&shapes_train, Some(&shapes_test), &exp.network, shapes_seed, &mut bars)?;
+    bars.note(&format!(
+        "{}: {} ({} seed {seed})",
+        exp.name,
+        exp.reproduces,
+        if a.quick { "quick," } else { "" }
+    ));
+    let shapes = train_and_evaluate(
+        &shapes_train,
+        Some(&shapes_test),
+        &exp.network,
+        shapes_seed,
+        &mut bars,
+    )?;
     let mut bars = Bars::new(a.common.quiet, "patterns:");
-    let patterns = train_and_evaluate(&patterns_train, Some(&patterns_test), &exp.network, patterns_seed, &mut bars)?;
+    let patterns = train_and_evaluate(
+        &patterns_train,
+        Some(&patterns_test),
+        &exp.network,
+        patterns_seed,
+        &mut bars,
+    )?;
     save_trained(&shapes, &a.out.join("shapes_model"), "shapes")?;
     save_trained(&patterns, &a.out.join("patterns_model"), "patterns")?;
 
     // The bidirectional network: M from the paired training labels, fusion on paired test samples.
     let classes = shapes_train.class_names.clone();
-    let assoc = Association::from_pairs(&shapes_train.labels, &patterns_train.labels, classes.len(), classes.len())?;
+    let assoc = Association::from_pairs(
+        &shapes_train.labels,
+        &patterns_train.labels,
+        classes.len(),
+        classes.len(),
+    )?;
     write_json(&a.out.join("association.json"), &assoc)?;
-    let ps = shapes.model.network.predict_proba(shapes_test.inputs.view()).mapv(|v| v as f64);
-    let pp = patterns.model.network.predict_proba(patterns_test.inputs.view()).mapv(|v| v as f64);
+    let ps = shapes
+        .model
+        .network
+        .predict_proba(shapes_test.inputs.view())
+        .mapv(|v| v as f64);
+    let pp = patterns
+        .model
+        .network
+        .predict_proba(patterns_test.inputs.view())
+        .mapv(|v| v as f64);
     let fused_shapes = assoc.fuse_batch(ps.view(), pp.view(), exp.fusion.top_k)?;
-    let fused_patterns = assoc.transposed().fuse_batch(pp.view(), ps.view(), exp.fusion.top_k)?;
+    let fused_patterns = assoc
+        .transposed()
+        .fuse_batch(pp.view(), ps.view(), exp.fusion.top_k)?;
 
     let truth = &shapes_test.labels;
     let argmax = |p: &Array2<f64>| bidirnet::stack::argmax_rows(p.view());
@@ -195,14 +246,25 @@ pub fn run(a: PocArgs) -> Result<()> {
         ("fused_shapes", "bidirectional: shapes", fused_shapes),
         ("fused_patterns", "bidirectional: patterns", fused_patterns),
     ]
-    .map(|(name, title, pred)| (name, title, ConfusionMatrix::from_predictions(classes.clone(), truth, &pred)));
+    .map(|(name, title, pred)| {
+        (
+            name,
+            title,
+            ConfusionMatrix::from_predictions(classes.clone(), truth, &pred),
+        )
+    });
     let mut acc = Vec::new();
     for (name, title, cm) in &cms {
         let cm = cm.as_ref().map_err(|e| anyhow::anyhow!("{e}"))?;
         write_confusion(&a.out, name, title, cm)?;
         acc.push(cm.accuracy());
     }
-    let before = |t: &super::train::Trained| t.report.before_finetune.as_ref().map_or(f64::NAN, |e| e.accuracy);
+    let before = |t: &super::train::Trained| {
+        t.report
+            .before_finetune
+            .as_ref()
+            .map_or(f64::NAN, |e| e.accuracy)
+    };
     let summary = PocSummary {
         experiment: exp.name.clone(),
         reproduces: exp.reproduces.clone(),

@@ -1,13 +1,15 @@
-//! Progress on stderr: one bar per training stage with iteration, loss and ETA; silent with
-//! `--quiet`.
+//! Progress on stderr: one bar per training stage with iteration, loss and ETA when stderr is
+//! a terminal, one line per stage otherwise (logs, CI); nothing with `--quiet`.
 
 use bidirnet::optim::Progress;
 use bidirnet::train::{StageReport, TrainObserver};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
 
-/// Draws a bar per stage (or nothing when quiet); prefixes stage names with `context`.
+/// Draws a bar per stage (or plain lines, or nothing); prefixes stage names with `context`.
 pub struct Bars {
     quiet: bool,
+    terminal: bool,
     context: String,
     bar: Option<ProgressBar>,
 }
@@ -16,6 +18,7 @@ impl Bars {
     pub fn new(quiet: bool, context: &str) -> Self {
         Self {
             quiet,
+            terminal: std::io::stderr().is_terminal(),
             context: context.to_string(),
             bar: None,
         }
@@ -26,21 +29,30 @@ impl Bars {
             eprintln!("{text}");
         }
     }
+    fn label(&self, stage: &str) -> String {
+        if self.context.is_empty() {
+            stage.to_string()
+        } else {
+            format!("{} {stage}", self.context)
+        }
+    }
 }
 
 impl TrainObserver for Bars {
     fn stage_start(&mut self, stage: &str, max_iterations: usize) {
-        if self.quiet {
+        if self.quiet || !self.terminal {
             return;
         }
-        let bar = ProgressBar::with_draw_target(Some(max_iterations as u64), ProgressDrawTarget::stderr());
+        let bar = ProgressBar::with_draw_target(
+            Some(max_iterations as u64),
+            ProgressDrawTarget::stderr(),
+        );
         bar.set_style(
             ProgressStyle::with_template("{prefix:>28} [{bar:30}] {pos}/{len} {msg} ETA {eta}")
                 .expect("valid template")
                 .progress_chars("=> "),
         );
-        let prefix = if self.context.is_empty() { stage.to_string() } else { format!("{} {stage}", self.context) };
-        bar.set_prefix(prefix);
+        bar.set_prefix(self.label(stage));
         self.bar = Some(bar);
     }
     fn iteration(&mut self, _stage: &str, p: &Progress) {
@@ -49,12 +61,16 @@ impl TrainObserver for Bars {
             bar.set_message(format!("loss {:.6}", p.cost));
         }
     }
-    fn stage_end(&mut self, _stage: &str, r: &StageReport) {
-        if let Some(bar) = self.bar.take() {
-            bar.finish_with_message(format!(
-                "loss {:.6} ({:?}, {:.1} s)",
-                r.optimization.final_cost, r.optimization.stop, r.seconds
-            ));
+    fn stage_end(&mut self, stage: &str, r: &StageReport) {
+        let o = &r.optimization;
+        let summary = format!(
+            "loss {:.6} after {} iterations ({:?}, {:.1} s)",
+            o.final_cost, o.iterations, o.stop, r.seconds
+        );
+        match self.bar.take() {
+            Some(bar) => bar.finish_with_message(summary),
+            None if !self.quiet => eprintln!("{}: {summary}", self.label(stage)),
+            None => {}
         }
     }
 }

@@ -122,7 +122,14 @@ pub fn train_and_evaluate(
 ) -> Result<Trained> {
     cfg.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (mut network, mut stages) = pretrain(train.inputs.view(), &train.labels, train.n_classes(), cfg, &mut rng, bars)?;
+    let (mut network, mut stages) = pretrain(
+        train.inputs.view(),
+        &train.labels,
+        train.n_classes(),
+        cfg,
+        &mut rng,
+        bars,
+    )?;
     let eval = |net: &_| -> Result<Option<EvalReport>> {
         Ok(match test {
             Some(t) => Some(EvalReport::from(&evaluate(net, t)?)),
@@ -131,9 +138,20 @@ pub fn train_and_evaluate(
     };
     let before_finetune = eval(&network)?;
     if cfg.finetune.max_iterations > 0 {
-        stages.push(finetune(&mut network, train.inputs.view(), &train.labels, cfg, &mut rng, bars)?);
+        stages.push(finetune(
+            &mut network,
+            train.inputs.view(),
+            &train.labels,
+            cfg,
+            &mut rng,
+            bars,
+        )?);
     }
-    let after_finetune = if cfg.finetune.max_iterations > 0 { eval(&network)? } else { None };
+    let after_finetune = if cfg.finetune.max_iterations > 0 {
+        eval(&network)?
+    } else {
+        None
+    };
     let preprocessing = match train.image_size {
         Some((h, w)) => Preprocessing::image(h, w, bidirnet::data::RESIZE_FILTER_NAME),
         None => Preprocessing::vector(),
@@ -163,10 +181,20 @@ pub fn train_and_evaluate(
 pub fn save_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
     t.model.save(out)?;
     write_json(&out.join("report.json"), &t.report)?;
-    for (name, eval) in [("before_finetune", &t.report.before_finetune), ("after_finetune", &t.report.after_finetune)] {
+    for (name, eval) in [
+        ("before_finetune", &t.report.before_finetune),
+        ("after_finetune", &t.report.after_finetune),
+    ] {
         if let Some(e) = eval {
-            let cm = bidirnet::metrics::ConfusionMatrix::from_counts(e.classes.clone(), e.confusion.clone())?;
-            confusion_png(&cm, &format!("{title} ({})", name.replace('_', " ")), &out.join(format!("confusion_{name}.png")))?;
+            let cm = bidirnet::metrics::ConfusionMatrix::from_counts(
+                e.classes.clone(),
+                e.confusion.clone(),
+            )?;
+            confusion_png(
+                &cm,
+                &format!("{title} ({})", name.replace('_', " ")),
+                &out.join(format!("confusion_{name}.png")),
+            )?;
         }
     }
     Ok(())
@@ -189,13 +217,21 @@ pub fn run(a: TrainArgs) -> Result<()> {
     bars.note(&format!(
         "training {}-{}-{} on {} examples",
         train.n_features(),
-        cfg.hidden_sizes.iter().map(|h| h.to_string()).collect::<Vec<_>>().join("-"),
+        cfg.hidden_sizes
+            .iter()
+            .map(|h| h.to_string())
+            .collect::<Vec<_>>()
+            .join("-"),
         train.n_classes(),
         train.len()
     ));
-    let trained = train_and_evaluate(&train, test.as_ref(), &cfg, a.common.seed, &mut bars)?;
-    save_trained(&trained, &a.out, "test").with_context(|| format!("saving {}", a.out.display()))?;
-    for (name, e) in [("before fine-tuning", &trained.report.before_finetune), ("after fine-tuning", &trained.report.after_finetune)] {
+    let trained = train_and_evaluate(&train, test.as_ref(), &cfg, a.common.seed_or(1), &mut bars)?;
+    save_trained(&trained, &a.out, "test")
+        .with_context(|| format!("saving {}", a.out.display()))?;
+    for (name, e) in [
+        ("before fine-tuning", &trained.report.before_finetune),
+        ("after fine-tuning", &trained.report.after_finetune),
+    ] {
         if let Some(e) = e {
             println!("test accuracy {name}: {:.2}%", 100.0 * e.accuracy);
         }
