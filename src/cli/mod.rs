@@ -1,6 +1,7 @@
 //! Sub-commands of the `bidirnet` binary. Names of options follow MATLAB's
 //! `trainAutoencoder` / `trainSoftmaxLayer` where one exists.
 
+mod bench;
 mod eval;
 mod poc;
 mod progress;
@@ -33,6 +34,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Run the thesis' proof of concept (section 4.1), data included.
     Poc(poc::PocArgs),
+    /// Time the thesis' workloads (loss + gradient, inference, L-BFGS, GEMM roofline).
+    Bench(bench::BenchArgs),
 }
 
 /// Runs one command.
@@ -42,6 +45,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Poc(a) => poc::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }
 

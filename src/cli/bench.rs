@@ -1,0 +1,240 @@
+//! `bidirnet bench`: the thesis' workloads timed from the release binary, for comparison with
+//! the PyTorch / numpy peers (`../shared/peers/`). Shapes and FLOP counts follow the peers'
+//! `common.py`: v = 2500, h = 300, N = 2018, k = 8, X uniform in [0, 1].
+
+use super::Common;
+use anyhow::{bail, Result};
+use bidirnet::activation::Transfer;
+use bidirnet::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
+use bidirnet::io::write_json;
+use bidirnet::linalg::gemm;
+use bidirnet::objective::Objective;
+use bidirnet::optim::{lbfgs, OptimizerConfig, OptimizerKind};
+use bidirnet::softmax::{Softmax, SoftmaxObjective};
+use bidirnet::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
+use clap::Args;
+use ndarray::Array2;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+const V: usize = 2500;
+const H: usize = 300;
+const N: usize = 2018;
+const K: usize = 8;
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Comma-separated workload names (default: all).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
+    /// Timed repetitions per workload (after one warm-up).
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+    /// Write the results as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// One workload's timing.
+#[derive(Serialize, Debug)]
+pub struct Timing {
+    pub median_ms: f64,
+    pub min_ms: f64,
+    pub runs: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gflops: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_loss: Option<f64>,
+}
+
+fn time<T>(runs: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
+    let mut out = f(); // warm-up
+    let mut ms = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let t = Instant::now();
+        out = f();
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(|a, b| a.total_cmp(b));
+    (ms[ms.len() / 2], ms[0], out)
+}
+
+fn uniform(rows: usize, cols: usize, rng: &mut ChaCha8Rng) -> Array2<f32> {
+    Array2::from_shape_simple_fn((rows, cols), || rng.random_range(0.0..1.0))
+}
+
+fn thesis_ae() -> SparseAeParams {
+    SparseAeParams {
+        hidden_size: H,
+        ..SparseAeParams::default()
+    }
+}
+
+fn timing(
+    median_ms: f64,
+    min_ms: f64,
+    runs: usize,
+    flops: Option<f64>,
+    final_loss: Option<f64>,
+) -> Timing {
+    Timing {
+        median_ms,
+        min_ms,
+        runs,
+        gflops: flops.map(|f| f / median_ms / 1e6),
+        final_loss,
+    }
+}
+
+fn ae_loss_grad(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let x = uniform(N, V, rng);
+    let theta = SparseAutoencoder::<f32>::init(V, H, Transfer::Logsig, rng).to_theta();
+    let mut grad = vec![0.0; theta.len()];
+    let mut obj = SparseAeObjective::new(x.view(), &thesis_ae())?;
+    let (med, min, j) = time(runs, || obj.cost_grad(&theta, &mut grad));
+    // The peers' FLOP model: five GEMMs of 2·N·v·h each.
+    Ok(timing(
+        med,
+        min,
+        runs,
+        Some(10.0 * (N * V * H) as f64),
+        Some(j as f64),
+    ))
+}
+
+fn softmax_loss_grad(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let f = uniform(N, H, rng);
+    let labels: Vec<usize> = (0..N).map(|_| rng.random_range(0..K)).collect();
+    let theta = Softmax::<f32>::init(H, K, rng).to_theta();
+    let mut grad = vec![0.0; theta.len()];
+    let mut obj = SoftmaxObjective::new(f.view(), &labels, K, 1e-4)?;
+    let (med, min, j) = time(runs, || obj.cost_grad(&theta, &mut grad));
+    Ok(timing(
+        med,
+        min,
+        runs,
+        Some(4.0 * (N * H * K) as f64),
+        Some(j as f64),
+    ))
+}
+
+fn thesis_stack(rng: &mut ChaCha8Rng) -> Result<StackedNetwork<f32>> {
+    let aes = vec![
+        SparseAutoencoder::init(V, H, Transfer::Logsig, rng),
+        SparseAutoencoder::init(H, H, Transfer::Logsig, rng),
+    ];
+    Ok(StackedNetwork::new(aes, Softmax::init(H, K, rng))?)
+}
+
+fn finetune_loss_grad(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let x = uniform(N, V, rng);
+    let labels: Vec<usize> = (0..N).map(|_| rng.random_range(0..K)).collect();
+    let net = thesis_stack(rng)?;
+    let theta = net.to_finetune_theta();
+    let mut grad = vec![0.0; theta.len()];
+    let decay = FinetuneDecay {
+        softmax: 1e-4,
+        encoders: 0.0,
+    };
+    let mut obj = FinetuneObjective::new(x.view(), &labels, &net.layer_sizes(), decay)?;
+    let (med, min, j) = time(runs, || obj.cost_grad(&theta, &mut grad));
+    // Forward 2N(vh + hh + hk); backward: weight gradients of every layer, input deltas of
+    // all but the first.
+    let n = N as f64;
+    let (vh, hh, hk) = ((V * H) as f64, (H * H) as f64, (H * K) as f64);
+    let flops = 2.0 * n * (vh + hh + hk) * 3.0 - 2.0 * n * vh;
+    Ok(timing(med, min, runs, Some(flops), Some(j as f64)))
+}
+
+fn infer_1000_blocks(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let x = uniform(1000, V, rng);
+    let net = thesis_stack(rng)?;
+    let (med, min, _) = time(runs, || net.predict_proba(x.view()));
+    Ok(timing(
+        med,
+        min,
+        runs,
+        Some(2.0 * 1000.0 * (V * H + H * H + H * K) as f64),
+        None,
+    ))
+}
+
+fn gemm_2048(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let (a, b) = (uniform(2048, 2048, rng), uniform(2048, 2048, rng));
+    let mut c = Array2::<f32>::zeros((2048, 2048));
+    let (med, min, _) = time(runs, || {
+        gemm(1.0, a.view(), b.view(), 0.0, &mut c.view_mut())
+    });
+    Ok(timing(med, min, runs, Some(2.0 * 2048f64.powi(3)), None))
+}
+
+fn lbfgs_200(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let x = uniform(N, V, rng);
+    let init = SparseAutoencoder::<f32>::init(V, H, Transfer::Logsig, rng).to_theta();
+    let cfg = OptimizerConfig {
+        kind: OptimizerKind::Lbfgs,
+        max_iterations: 200,
+        grad_tol: 0.0,
+        rel_tol: 0.0,
+        lbfgs_history: 10,
+        ..OptimizerConfig::default()
+    };
+    let mut obj = SparseAeObjective::new(x.view(), &thesis_ae())?;
+    let (med, min, loss) = time(runs, || {
+        let mut theta = init.clone();
+        lbfgs(&cfg, &mut obj, &mut theta, &mut |_| {}).map(|r| r.final_cost)
+    });
+    Ok(timing(med, min, runs, None, Some(loss?)))
+}
+
+type Workload = fn(usize, &mut ChaCha8Rng) -> Result<Timing>;
+
+const WORKLOADS: [(&str, Workload, usize); 6] = [
+    ("gemm_2048", gemm_2048, 0),
+    ("ae_loss_grad", ae_loss_grad, 0),
+    ("softmax_loss_grad", softmax_loss_grad, 0),
+    ("finetune_loss_grad", finetune_loss_grad, 0),
+    ("infer_1000_blocks", infer_1000_blocks, 0),
+    ("lbfgs_200", lbfgs_200, 1), // one timed run after the warm-up: it takes seconds
+];
+
+pub fn run(a: BenchArgs) -> Result<()> {
+    a.common.apply_threads()?;
+    for name in &a.only {
+        if !WORKLOADS.iter().any(|(n, _, _)| n == name) {
+            bail!(
+                "unknown workload '{name}'; known: {}",
+                WORKLOADS.map(|w| w.0).join(", ")
+            );
+        }
+    }
+    let mut results = BTreeMap::new();
+    for (name, f, runs) in WORKLOADS {
+        if !a.only.is_empty() && !a.only.iter().any(|n| n == name) {
+            continue;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(0));
+        let t = f(if runs > 0 { runs } else { a.runs }, &mut rng)?;
+        let gf = t
+            .gflops
+            .map_or(String::new(), |g| format!(", {g:.1} GFLOP/s"));
+        let fl = t
+            .final_loss
+            .map_or(String::new(), |l| format!(", loss {l:.5}"));
+        println!(
+            "{name:>20}: median {:9.2} ms (min {:.2}, {} runs){gf}{fl}",
+            t.median_ms, t.min_ms, t.runs
+        );
+        results.insert(name.to_string(), t);
+    }
+    if let Some(p) = &a.json {
+        write_json(p, &results)?;
+    }
+    Ok(())
+}
