@@ -25,7 +25,7 @@
 //!
 //! Reference: A. Ng, *Sparse autoencoder*, CS294A lecture notes (2011), sections 2.2–3.
 
-use crate::activation::{sigmoid, Transfer};
+use crate::activation::Transfer;
 use crate::error::{Error, Result};
 use crate::linalg::{bias_transfer, column_sums, ensure_shape, gather_rows, gemm};
 use crate::objective::{BatchObjective, Objective};
@@ -395,17 +395,18 @@ fn hidden_delta<F: Real>(delta2: &mut Array2<F>, a2: ArrayView2<F>, s: ArrayView
         });
 }
 
-/// The hidden activation of one unit for one input, σ(w·x + b) (used by reference tests).
-pub fn unit_activation<F: Real>(w: ArrayView1<F>, x: ArrayView1<F>, b: F) -> F {
-    sigmoid(w.dot(&x) + b)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::activation::sigmoid;
     use crate::gradcheck::check_gradient;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    /// The activation of one unit for one input, σ(w·x + b), written out for reference.
+    fn unit_activation(w: ndarray::ArrayView1<f64>, x: ndarray::ArrayView1<f64>, b: f64) -> f64 {
+        sigmoid(w.dot(&x) + b)
+    }
 
     fn tiny_data(n: usize, v: usize, rng: &mut ChaCha8Rng) -> Array2<f64> {
         Array2::from_shape_simple_fn((n, v), || rng.random_range(0.0..1.0))
@@ -480,12 +481,12 @@ mod tests {
         let ae = SparseAutoencoder::<f64>::init(3, 2, Transfer::Logsig, &mut rng);
         let mut acts = vec![vec![0.0; 2]; 4];
         let mut recon = 0.0;
-        for i in 0..4 {
-            for j in 0..2 {
-                acts[i][j] = unit_activation(ae.w1.row(j), x.row(i), ae.b1[j]);
+        for (i, a) in acts.iter_mut().enumerate() {
+            for (j, aj) in a.iter_mut().enumerate() {
+                *aj = unit_activation(ae.w1.row(j), x.row(i), ae.b1[j]);
             }
             for k in 0..3 {
-                let z: f64 = (0..2).map(|j| ae.w2[[k, j]] * acts[i][j]).sum::<f64>() + ae.b2[k];
+                let z: f64 = (0..2).map(|j| ae.w2[[k, j]] * a[j]).sum::<f64>() + ae.b2[k];
                 recon += 0.5 * (sigmoid(z) - x[[i, k]]).powi(2);
             }
         }

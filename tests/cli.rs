@@ -6,7 +6,6 @@ use std::process::Command;
 fn bidirnet(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_bidirnet"))
         .args(args)
-        .env("MATMUL_NUM_THREADS", "1")
         .output()
         .expect("the binary runs")
 }
@@ -76,7 +75,7 @@ fn poc_quick_writes_every_output_and_repeats_exactly() {
     }
     assert!(a.join("shapes_model/model.safetensors").exists());
     assert!(a.join("config.resolved.toml").exists());
-    // Same seed ⇒ same models and numbers (timings aside).
+    // Same seed ⇒ same models and numbers (timings aside), whatever the thread count.
     for f in [
         "shapes_model/model.safetensors",
         "patterns_model/model.safetensors",

@@ -80,6 +80,14 @@ impl PocExperiment {
     pub fn parse(text: &str, origin: &str) -> Result<Self> {
         toml::from_str(text).with_context(|| format!("{origin}: invalid experiment config"))
     }
+    /// The built-in config of test 1 or 2 (the files in `experiments/`).
+    pub fn builtin(test: u32) -> Result<Self> {
+        match test {
+            1 => Self::parse(TEST1, "experiments/poc_test1.toml"),
+            2 => Self::parse(TEST2, "experiments/poc_test2.toml"),
+            t => bail!("--test must be 1 or 2, got {t}"),
+        }
+    }
     /// Applies the `[quick]` overrides.
     pub fn quick(mut self) -> Self {
         self.data.train_per_class = self.quick.train_per_class;
@@ -127,9 +135,7 @@ fn load_experiment(a: &PocArgs) -> Result<PocExperiment> {
                 .with_context(|| format!("{}: cannot read", p.display()))?;
             PocExperiment::parse(&text, &p.display().to_string())?
         }
-        (None, 1) => PocExperiment::parse(TEST1, "experiments/poc_test1.toml")?,
-        (None, 2) => PocExperiment::parse(TEST2, "experiments/poc_test2.toml")?,
-        (None, t) => bail!("--test must be 1 or 2, got {t}"),
+        (None, t) => PocExperiment::builtin(t)?,
     };
     Ok(if a.quick { exp.quick() } else { exp })
 }

@@ -1,6 +1,8 @@
-//! `bidirnet synth`: the proof-of-concept data written as image folders.
+//! `bidirnet synth`: the proof-of-concept data written as image folders, with the noise and
+//! sizes of the proof-of-concept experiment config.
 
-use anyhow::Result;
+use super::poc::PocExperiment;
+use anyhow::{Context, Result};
 use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -20,10 +22,20 @@ pub struct SynthArgs {
     /// Test images per class.
     #[arg(long)]
     test_per_class: Option<usize>,
+    /// Take the [data] table of this experiment config (default: experiments/poc_test1.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
 
 pub fn run(a: SynthArgs) -> Result<()> {
-    let mut cfg = synth::PocConfig::default();
+    let mut cfg = match &a.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("{}: cannot read", p.display()))?;
+            PocExperiment::parse(&text, &p.display().to_string())?.data
+        }
+        None => PocExperiment::builtin(1)?.data,
+    };
     if let Some(n) = a.train_per_class {
         cfg.train_per_class = n;
     }
