@@ -28,6 +28,7 @@ pub mod activation;
 pub mod autoencoder;
 pub mod gradcheck;
 pub mod linalg;
+pub mod localize;
 pub mod model_io;
 pub mod params;
 pub mod softmax;

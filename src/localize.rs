@@ -1,0 +1,961 @@
+//! The randomized block localizer of the thesis (Section 4.2, "Randomized Object Detector",
+//! Figure 14): "random sized blocks of image containing a certain object are used and passed
+//! through the classifier to detect the object". The thesis reports 1 to 13 seconds per
+//! object; the goal here is a median under 20 ms on a 640×480 scene.
+//!
+//! # Algorithm
+//!
+//! Let `m = min(W, H)` for a `W×H` scene. Each block is a **square** whose side is drawn
+//! uniformly (integer pixels) in `[⌈min_block·m⌉, ⌊max_block·m⌋]`, then its top-left corner
+//! uniformly among the positions that keep the block inside the scene: `x ∈ [0, W − s]`,
+//! `y ∈ [0, H − s]`. Blocks are square because the classifier was trained on images resized
+//! to `S×S` ([`crate::data::image_to_input`]); a non-square block would be stretched and look
+//! unlike any training image. The three numbers of a block (side, x, y, in that order) are
+//! the only draws from the caller's `rng`, block after block, so the sequence of blocks is a
+//! function of the seed alone — whatever the batch size — and [`random_blocks`] reproduces it.
+//!
+//! Each block is cut out, resized to `S×S` and classified by the stacked network.
+//!
+//! # Stopping rule
+//!
+//! The answer is the **first block in draw order** whose probability for `target` (or,
+//! without a target, for its most probable class) reaches `threshold`. With `batch = 1` the
+//! blocks are classified one at a time as in the thesis; with `batch = B` they are drawn `B`
+//! at a time, classified with one `predict_proba` call on a `(B, S²)` matrix, and the batch is
+//! scanned in order, stopping at the first hit. `blocks_tried` counts the blocks up to and
+//! including the hit, so both modes report the same block, class and count for the same seed
+//! (batched mode merely draws — and classifies — up to `B − 1` blocks past the hit, so the
+//! `rng` is left further advanced). A probability can differ in its last bits between a 1-row
+//! and a `B`-row matrix product; only a block lying within that rounding of `threshold` could
+//! be decided differently. Without a hit the search stops after `max_blocks` blocks with
+//! `found = false`; [`Detection::best`] is always the most probable block seen (first on ties).
+//!
+//! # Resampling
+//!
+//! - [`Resample::Exact`]: `crop_imm` then [`crate::data::image_to_input`] — bit-for-bit the
+//!   training preprocessing (antialiased Catmull-Rom), but the resize costs `O(s²)` per block.
+//! - [`Resample::Area`]: a box filter read from an integral image (summed-area table, `u64`)
+//!   built once per scene, so each output pixel is 4 table reads: `O(S²)` per block whatever
+//!   its size. Output pixel `j` of a block of side `s` averages source columns
+//!   `[x + e(j), x + e(j+1))` with **integer-rounded edges** `e(j) = round(j·s/S)` (likewise
+//!   rows): the cells tile the block exactly, each edge within ½ pixel of its exact position,
+//!   and the sums are exact integers, so a constant image gives the constant exactly. When
+//!   the block is smaller than `S` (`s < S`) an empty cell takes the single pixel at its
+//!   edge (nearest neighbour). Box and antialiased Catmull-Rom both average over one output
+//!   pixel's footprint; they differ by the cubic's wider, sharpening kernel, which changes a
+//!   smooth image little (see the tests).
+//!
+//! Rows of the block matrix are filled in parallel with rayon; every row depends only on its
+//! block, so the result is deterministic.
+
+use crate::error::{Error, Result};
+use crate::plot::{draw_text, text_width};
+use crate::real::Real;
+use crate::stack::StackedNetwork;
+use image::{GrayImage, Rgb, RgbImage};
+use imageproc::drawing::{draw_filled_rect_mut, draw_hollow_rect_mut};
+use imageproc::rect::Rect;
+use ndarray::{Array2, ArrayViewMut1, Axis};
+use rand::Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// How a block is resized to the network's `S×S` input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Resample {
+    /// Crop then [`crate::data::image_to_input`]: identical to the training preprocessing.
+    Exact,
+    /// Box-filter average from an integral image: `O(1)` per output pixel (the default: the
+    /// localizer's goal is speed).
+    #[default]
+    Area,
+}
+
+impl Resample {
+    /// The lowercase name (as in JSON and on the command line).
+    pub fn name(self) -> &'static str {
+        match self {
+            Resample::Exact => "exact",
+            Resample::Area => "area",
+        }
+    }
+}
+
+impl std::fmt::Display for Resample {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Resample {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "exact" => Ok(Resample::Exact),
+            "area" => Ok(Resample::Area),
+            _ => Err(format!("unknown resampling '{s}' (expected exact or area)")),
+        }
+    }
+}
+
+/// The settings of [`localize`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LocalizerConfig {
+    /// The class looked for; `None`: any class (each block's most probable one).
+    pub target: Option<usize>,
+    /// The probability a block must reach to be the answer, in `(0, 1]`.
+    pub threshold: f64,
+    /// The most blocks tried before giving up.
+    pub max_blocks: usize,
+    /// The smallest block side, as a fraction of `min(scene width, height)`.
+    pub min_block: f64,
+    /// The largest block side, as a fraction of `min(scene width, height)`.
+    pub max_block: f64,
+    /// Blocks classified per `predict_proba` call; 1 = one at a time, as in the thesis.
+    pub batch: usize,
+    /// How blocks are resized to the network input.
+    pub resample: Resample,
+}
+
+impl Default for LocalizerConfig {
+    fn default() -> Self {
+        Self {
+            target: None,
+            threshold: 0.9,
+            max_blocks: 2000,
+            min_block: 0.2,
+            max_block: 0.9,
+            batch: 64,
+            resample: Resample::Area,
+        }
+    }
+}
+
+impl LocalizerConfig {
+    /// Checks `threshold ∈ (0, 1]`, `0 < min_block ≤ max_block ≤ 1`, `batch ≥ 1`,
+    /// `max_blocks ≥ 1`.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::InvalidParameter(m));
+        if !(self.threshold > 0.0 && self.threshold <= 1.0) {
+            return bad(format!(
+                "localizer threshold must be in (0, 1], got {}",
+                self.threshold
+            ));
+        }
+        if !(self.min_block > 0.0 && self.min_block <= self.max_block && self.max_block <= 1.0) {
+            return bad(format!(
+                "block sizes must satisfy 0 < min_block ≤ max_block ≤ 1, got min_block = {}, \
+                 max_block = {}",
+                self.min_block, self.max_block
+            ));
+        }
+        if self.batch == 0 {
+            return bad("localizer batch must be ≥ 1".into());
+        }
+        if self.max_blocks == 0 {
+            return bad("localizer max_blocks must be ≥ 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// A rectangle of the scene: top-left `(x, y)`, width `w`, height `h`, in pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct BlockBox {
+    /// Left column.
+    pub x: u32,
+    /// Top row.
+    pub y: u32,
+    /// Width.
+    pub w: u32,
+    /// Height.
+    pub h: u32,
+}
+
+impl BlockBox {
+    /// The area in pixels.
+    pub fn area(&self) -> u64 {
+        u64::from(self.w) * u64::from(self.h)
+    }
+
+    /// Intersection over union, `|A ∩ B| / |A ∪ B|`, in `[0, 1]`; 0 when both are empty.
+    pub fn iou(&self, other: &BlockBox) -> f64 {
+        let overlap = |a0: u32, al: u32, b0: u32, bl: u32| {
+            let lo = u64::from(a0.max(b0));
+            let hi = (u64::from(a0) + u64::from(al)).min(u64::from(b0) + u64::from(bl));
+            hi.saturating_sub(lo)
+        };
+        let inter =
+            overlap(self.x, self.w, other.x, other.w) * overlap(self.y, self.h, other.y, other.h);
+        let union = self.area() + other.area() - inter;
+        if union == 0 {
+            0.0
+        } else {
+            inter as f64 / union as f64
+        }
+    }
+
+    /// Whether the box lies inside a `width×height` image (and is not empty).
+    fn fits(&self, width: u32, height: u32) -> bool {
+        self.w > 0
+            && self.h > 0
+            && u64::from(self.x) + u64::from(self.w) <= u64::from(width)
+            && u64::from(self.y) + u64::from(self.h) <= u64::from(height)
+    }
+}
+
+/// The outcome of [`localize`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    /// Whether a block reached the threshold.
+    pub found: bool,
+    /// The answer block, if found.
+    pub block: Option<BlockBox>,
+    /// The answer class, if found.
+    pub class: Option<usize>,
+    /// The answer's probability (0 when not found).
+    pub probability: f64,
+    /// Blocks classified up to and including the answer (`max_blocks` when not found).
+    pub blocks_tried: usize,
+    /// Wall-clock time of the search, integral image and extraction included.
+    pub elapsed_ms: f64,
+    /// The most probable block seen, its class and probability, even if below threshold.
+    pub best: Option<(BlockBox, usize, f64)>,
+}
+
+/// The integer range of block sides for a `width×height` scene under `cfg`.
+fn side_range(width: u32, height: u32, cfg: &LocalizerConfig) -> Result<(u32, u32)> {
+    let m = width.min(height);
+    let lo = (cfg.min_block * f64::from(m)).ceil();
+    let hi = (cfg.max_block * f64::from(m)).floor().min(f64::from(m));
+    if m == 0 || lo < 1.0 || lo > f64::from(m) {
+        return Err(Error::InvalidParameter(format!(
+            "a {width}×{height} scene is smaller than the smallest block \
+             (min_block {} of {m} pixels must be at least 1 pixel)",
+            cfg.min_block
+        )));
+    }
+    let lo = lo as u32;
+    // ⌈min·m⌉ can exceed ⌊max·m⌋ when min_block and max_block are within 1/m: one size then.
+    Ok((lo, (hi as u32).max(lo)))
+}
+
+/// Draws one block: side, then x, then y.
+fn draw_block(width: u32, height: u32, (lo, hi): (u32, u32), rng: &mut impl Rng) -> BlockBox {
+    let s = rng.random_range(lo..=hi);
+    let x = rng.random_range(0..=width - s);
+    let y = rng.random_range(0..=height - s);
+    BlockBox { x, y, w: s, h: s }
+}
+
+/// The first `n` blocks [`localize`] examines on a `width×height` scene for this `rng` state
+/// (the draws are the same whatever `cfg.batch`).
+pub fn random_blocks(
+    width: u32,
+    height: u32,
+    cfg: &LocalizerConfig,
+    n: usize,
+    rng: &mut impl Rng,
+) -> Result<Vec<BlockBox>> {
+    cfg.validate()?;
+    let range = side_range(width, height, cfg)?;
+    Ok((0..n)
+        .map(|_| draw_block(width, height, range, rng))
+        .collect())
+}
+
+/// A summed-area table: `sum[(y·(W+1) + x)]` = Σ of pixels above-left of `(x, y)`.
+struct Integral {
+    stride: usize,
+    sum: Vec<u64>,
+}
+
+impl Integral {
+    fn new(img: &GrayImage) -> Self {
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let stride = w + 1;
+        let mut sum = vec![0u64; stride * (h + 1)];
+        let raw = img.as_raw();
+        for y in 0..h {
+            let mut row = 0u64;
+            for x in 0..w {
+                row += u64::from(raw[y * w + x]);
+                sum[(y + 1) * stride + x + 1] = sum[y * stride + x + 1] + row;
+            }
+        }
+        Self { stride, sum }
+    }
+
+    /// Σ of pixels in columns `[x0, x1)`, rows `[y0, y1)`.
+    #[inline]
+    fn rect(&self, x0: usize, x1: usize, y0: usize, y1: usize) -> u64 {
+        let s = &self.sum;
+        let (a, b) = (y0 * self.stride, y1 * self.stride);
+        s[b + x1] + s[a + x0] - s[a + x1] - s[b + x0]
+    }
+}
+
+/// Cell edges `[lo, hi)` of the `side` output pixels over `[0, s)`: `round(j·s/side)`, each
+/// cell at least one pixel (clamped to the block).
+fn cell_edges(s: u32, side: usize) -> Vec<(usize, usize)> {
+    let (s, n) = (s as usize, side);
+    let edge = |j: usize| (j * s + n / 2) / n;
+    (0..n)
+        .map(|j| {
+            let lo = edge(j).min(s - 1);
+            (lo, edge(j + 1).max(lo + 1))
+        })
+        .collect()
+}
+
+/// Fills one row with the `Area` resampling of `b`.
+fn area_row<F: Real>(integral: &Integral, b: &BlockBox, side: usize, mut row: ArrayViewMut1<F>) {
+    let cols = cell_edges(b.w, side);
+    let rows = cell_edges(b.h, side);
+    let (bx, by) = (b.x as usize, b.y as usize);
+    for (i, &(r0, r1)) in rows.iter().enumerate() {
+        for (j, &(c0, c1)) in cols.iter().enumerate() {
+            let total = integral.rect(bx + c0, bx + c1, by + r0, by + r1);
+            let n = ((r1 - r0) * (c1 - c0)) as f64;
+            // Exact integers divided once: a constant c gives c/255 exactly, like image_to_input.
+            row[i * side + j] = F::lit(total as f64 / (n * 255.0));
+        }
+    }
+}
+
+/// Fills `out` (one row per block) from blocks already checked to lie in the scene.
+fn fill<F: Real>(
+    scene: &GrayImage,
+    integral: Option<&Integral>,
+    blocks: &[BlockBox],
+    side: usize,
+    out: &mut Array2<F>,
+) {
+    out.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .zip(blocks.par_iter())
+        .for_each(|(mut row, b)| match integral {
+            Some(ii) => area_row(ii, b, side, row),
+            None => {
+                let crop = image::imageops::crop_imm(scene, b.x, b.y, b.w, b.h).to_image();
+                let v: Vec<F> = crate::data::image_to_input(&crop, side);
+                row.iter_mut().zip(v).for_each(|(o, x)| *o = x);
+            }
+        });
+}
+
+fn check_blocks(scene: &GrayImage, blocks: &[BlockBox], side: usize) -> Result<()> {
+    if side == 0 || side > u32::MAX as usize {
+        return Err(Error::InvalidParameter(format!(
+            "the input side must be between 1 and {}, got {side}",
+            u32::MAX
+        )));
+    }
+    let (w, h) = scene.dimensions();
+    if let Some((i, b)) = blocks.iter().enumerate().find(|(_, b)| !b.fits(w, h)) {
+        return Err(Error::Shape(format!(
+            "block {i} ({}×{} at ({}, {})) is empty or not inside the {w}×{h} scene",
+            b.w, b.h, b.x, b.y
+        )));
+    }
+    Ok(())
+}
+
+/// Cuts every block out of `scene` and resizes it to `side×side`: one row per block,
+/// row-major pixels scaled to `[0, 1]` (the layout of [`crate::data::image_to_input`]).
+///
+/// Errors if `side` is 0 or a block is empty or not inside the scene.
+pub fn extract_blocks<F: Real>(
+    scene: &GrayImage,
+    blocks: &[BlockBox],
+    side: usize,
+    resample: Resample,
+) -> Result<Array2<F>> {
+    check_blocks(scene, blocks, side)?;
+    let integral = (resample == Resample::Area).then(|| Integral::new(scene));
+    let mut out = Array2::zeros((blocks.len(), side * side));
+    fill(scene, integral.as_ref(), blocks, side, &mut out);
+    Ok(out)
+}
+
+/// Searches `scene` for an object with random square blocks (see the module documentation):
+/// the first block whose class probability reaches `cfg.threshold` is the answer.
+///
+/// `input_side` is the side `S` the network was trained on (`net.input_size() = S²`).
+/// Errors on an invalid configuration, a target class the network does not have, a network
+/// whose input is not `S²`, or a scene too small for the smallest block.
+pub fn localize<F: Real>(
+    net: &StackedNetwork<F>,
+    scene: &GrayImage,
+    input_side: usize,
+    cfg: &LocalizerConfig,
+    rng: &mut impl Rng,
+) -> Result<Detection> {
+    let start = Instant::now();
+    cfg.validate()?;
+    if input_side.checked_mul(input_side) != Some(net.input_size()) || input_side == 0 {
+        return Err(Error::Shape(format!(
+            "the network takes {} inputs, not {input_side}² (input side {input_side})",
+            net.input_size()
+        )));
+    }
+    if let Some(t) = cfg.target {
+        if t >= net.num_classes() {
+            return Err(Error::InvalidParameter(format!(
+                "target class {t} is not below the network's {} classes",
+                net.num_classes()
+            )));
+        }
+    }
+    let (w, h) = scene.dimensions();
+    let range = side_range(w, h, cfg)?;
+    let integral = (cfg.resample == Resample::Area).then(|| Integral::new(scene));
+    let mut x = Array2::<F>::zeros((cfg.batch.min(cfg.max_blocks), input_side * input_side));
+    let mut blocks = Vec::with_capacity(x.nrows());
+    let mut best: Option<(BlockBox, usize, f64)> = None;
+    let mut tried = 0;
+    while tried < cfg.max_blocks {
+        let n = cfg.batch.min(cfg.max_blocks - tried);
+        blocks.clear();
+        blocks.extend((0..n).map(|_| draw_block(w, h, range, rng)));
+        if x.nrows() != n {
+            x = Array2::zeros((n, input_side * input_side));
+        }
+        fill(scene, integral.as_ref(), &blocks, input_side, &mut x);
+        let p = net.predict_proba(x.view());
+        for (i, (row, b)) in p.axis_iter(Axis(0)).zip(&blocks).enumerate() {
+            let (class, prob) = match cfg.target {
+                Some(t) => (t, row[t].as_f64()),
+                None => row
+                    .iter()
+                    .enumerate()
+                    .fold((0, f64::NEG_INFINITY), |(bi, bv), (c, v)| {
+                        if v.as_f64() > bv {
+                            (c, v.as_f64())
+                        } else {
+                            (bi, bv)
+                        }
+                    }),
+            };
+            if best.is_none_or(|(_, _, bp)| prob > bp) {
+                best = Some((*b, class, prob));
+            }
+            if prob >= cfg.threshold {
+                return Ok(Detection {
+                    found: true,
+                    block: Some(*b),
+                    class: Some(class),
+                    probability: prob,
+                    blocks_tried: tried + i + 1,
+                    elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
+                    best,
+                });
+            }
+        }
+        tried += n;
+    }
+    Ok(Detection {
+        found: false,
+        block: None,
+        class: None,
+        probability: 0.0,
+        blocks_tried: tried,
+        elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
+        best,
+    })
+}
+
+/// The box colour of a detection (Figure 14 draws a red box).
+const FOUND: Rgb<u8> = Rgb([230, 30, 30]);
+/// The box colour of the best block of a search that found nothing.
+const NOT_FOUND: Rgb<u8> = Rgb([240, 200, 0]);
+
+/// The scene in colour with the detection drawn as in Figure 14: a red box and the label
+/// `"sofa 0.97, 0.012 s, 143 blocks"`. Without a hit the best block is drawn in yellow,
+/// labelled `"not found: best sofa 0.42, …"`; with no block at all only the time and count
+/// are written. A class without a name is shown as `class N`.
+pub fn annotate(scene: &GrayImage, det: &Detection, class_names: &[String]) -> RgbImage {
+    let mut img = RgbImage::from_fn(scene.width(), scene.height(), |x, y| {
+        let v = scene.get_pixel(x, y).0[0];
+        Rgb([v, v, v])
+    });
+    let name = |c: usize| {
+        class_names
+            .get(c)
+            .cloned()
+            .unwrap_or_else(|| format!("class {c}"))
+    };
+    let stats = format!("{:.3} s, {} blocks", det.elapsed_ms / 1e3, det.blocks_tried);
+    let shown = match (det.found, det.block, det.class, det.best) {
+        (true, Some(b), Some(c), _) => Some((
+            b,
+            FOUND,
+            format!("{} {:.2}, {stats}", name(c), det.probability),
+        )),
+        (_, _, _, Some((b, c, p))) => Some((
+            b,
+            NOT_FOUND,
+            format!("not found: best {} {p:.2}, {stats}", name(c)),
+        )),
+        _ => None,
+    };
+    let scale = if scene.width() >= 480 { 2 } else { 1 };
+    let text_h = 8 * scale as i32 + 4;
+    match shown {
+        Some((b, color, label)) => {
+            // A 3-pixel frame, clipped by imageproc at the borders.
+            for t in 0..3u32 {
+                if b.w > 2 * t && b.h > 2 * t {
+                    let r = Rect::at((b.x + t) as i32, (b.y + t) as i32)
+                        .of_size(b.w - 2 * t, b.h - 2 * t);
+                    draw_hollow_rect_mut(&mut img, r, color);
+                }
+            }
+            // The label above the box, or inside its top edge when there is no room.
+            let ly = if b.y as i32 >= text_h {
+                b.y as i32 - text_h
+            } else {
+                b.y as i32 + 3
+            };
+            label_at(&mut img, b.x as i32, ly, &label, scale, color);
+        }
+        None => label_at(
+            &mut img,
+            0,
+            0,
+            &format!("nothing tried, {stats}"),
+            scale,
+            NOT_FOUND,
+        ),
+    }
+    img
+}
+
+/// Text on a black strip (readable on any scene).
+fn label_at(img: &mut RgbImage, x: i32, y: i32, text: &str, scale: u32, color: Rgb<u8>) {
+    let (w, h) = (text_width(text, scale) + 4, 8 * scale + 4);
+    draw_filled_rect_mut(img, Rect::at(x, y).of_size(w, h), Rgb([0, 0, 0]));
+    draw_text(img, x + 2, y + 2, text, scale, color);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::activation::Transfer;
+    use crate::autoencoder::SparseAutoencoder;
+    use crate::softmax::Softmax;
+    use image::Luma;
+    use ndarray::{Array1, Array2};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// The network input side of the tests: 8×8 = 64 inputs (small and fast).
+    const SIDE: usize = 8;
+
+    /// A hand-built 64 → 2 → 2 network that answers "bright" (class 1) on bright blocks.
+    ///
+    /// With m the mean input, hidden unit 1 is h₁ = σ(20(m − 0.85)) (weights 20/64, bias −17)
+    /// and h₂ = σ(−20(m − 0.85)) = 1 − h₁. The head has W = [[−3, 3], [3, −3]], b = 0, so
+    /// z₁ − z₀ = 6(h₁ − h₂) = 6(2h₁ − 1) and p₁ = σ(6(2h₁ − 1)) ∈ (σ(−6), σ(6)) =
+    /// (0.0025, 0.9975): it never saturates, so a threshold of 1.0 is never reached.
+    /// p₁ ≥ 0.9 ⇔ 6(2h₁ − 1) ≥ ln 9 = 2.197 ⇔ h₁ ≥ 0.683 ⇔ 20(m − 0.85) ≥ 0.768 ⇔ m ≥ 0.888:
+    /// a block is "bright" when at least ~89 % of it is white (on a black scene).
+    fn bright_net() -> StackedNetwork<f32> {
+        let v = SIDE * SIDE;
+        let g = 20.0 / v as f32;
+        let mut w1 = Array2::zeros((2, v));
+        w1.row_mut(0).fill(g);
+        w1.row_mut(1).fill(-g);
+        let ae = SparseAutoencoder {
+            w1,
+            b1: Array1::from(vec![-17.0, 17.0]),
+            w2: Array2::zeros((v, 2)),
+            b2: Array1::zeros(v),
+            decoder: Transfer::Logsig,
+        };
+        let head = Softmax {
+            w: ndarray::array![[-3.0, 3.0], [3.0, -3.0]],
+            b: Array1::zeros(2),
+        };
+        StackedNetwork::new(vec![ae], head).unwrap()
+    }
+
+    /// A black 160×120 scene with a white `side×side` square at (x, y).
+    fn scene_with_square(x: u32, y: u32, side: u32) -> (GrayImage, BlockBox) {
+        let b = BlockBox {
+            x,
+            y,
+            w: side,
+            h: side,
+        };
+        let img = GrayImage::from_fn(160, 120, |px, py| {
+            let inside = px >= x && px < x + side && py >= y && py < y + side;
+            Luma([if inside { 255 } else { 0 }])
+        });
+        (img, b)
+    }
+
+    /// Blocks of 0.35..0.45 of 120 = 42..54 pixels around a 48-pixel square (0.4·120).
+    /// Worst IoU of a hit (m ≥ 0.888): a 42-pixel block inside the square has IoU
+    /// 42²/48² = 0.77; a 42-pixel block 88.8 % inside has ≥ 0.888·1764/(1764 + 2304 −
+    /// 0.888·1764) = 0.63; a 54-pixel block can hold at most 48²/54² = 0.79 < 0.888 white, so
+    /// it never hits. Every hit therefore has IoU ≥ 0.5.
+    fn bright_cfg() -> LocalizerConfig {
+        LocalizerConfig {
+            target: Some(1),
+            threshold: 0.9,
+            max_blocks: 2000,
+            min_block: 0.35,
+            max_block: 0.45,
+            batch: 64,
+            resample: Resample::Area,
+        }
+    }
+
+    #[test]
+    fn finds_the_bright_square_and_stops_at_the_first_hit() {
+        let (scene, truth) = scene_with_square(90, 40, 48);
+        let net = bright_net();
+        for resample in [Resample::Area, Resample::Exact] {
+            let cfg = LocalizerConfig {
+                resample,
+                ..bright_cfg()
+            };
+            let det =
+                localize(&net, &scene, SIDE, &cfg, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+            assert!(det.found, "{resample}: {det:?}");
+            let b = det.block.unwrap();
+            assert!(b.iou(&truth) >= 0.5, "{resample}: {b:?} vs {truth:?}");
+            assert_eq!(det.class, Some(1));
+            assert!(det.probability >= 0.9);
+            assert_eq!(det.best.unwrap().0, b);
+            // The answer is the blocks_tried-th block of the seed's sequence, and every
+            // block before it is below threshold: it stopped at the first hit.
+            let seq = random_blocks(
+                160,
+                120,
+                &cfg,
+                det.blocks_tried,
+                &mut ChaCha8Rng::seed_from_u64(1),
+            )
+            .unwrap();
+            assert_eq!(seq[det.blocks_tried - 1], b);
+            let x: Array2<f32> = extract_blocks(&scene, &seq, SIDE, resample).unwrap();
+            let p = net.predict_proba(x.view());
+            let hits: Vec<usize> = (0..seq.len()).filter(|&i| p[[i, 1]] >= 0.9).collect();
+            assert_eq!(hits, vec![det.blocks_tried - 1]);
+        }
+    }
+
+    #[test]
+    fn impossible_threshold_tries_every_block_and_reports_the_best() {
+        let (scene, _) = scene_with_square(90, 40, 48);
+        // p₁ ≤ σ(6) = 0.9975 < 1 (see bright_net), so threshold 1.0 is never reached. 100
+        // blocks: not a multiple of the batch 64, so the last batch is partial.
+        let cfg = LocalizerConfig {
+            threshold: 1.0,
+            max_blocks: 100,
+            ..bright_cfg()
+        };
+        let det = localize(
+            &bright_net(),
+            &scene,
+            SIDE,
+            &cfg,
+            &mut ChaCha8Rng::seed_from_u64(2),
+        )
+        .unwrap();
+        assert!(!det.found);
+        assert_eq!((det.blocks_tried, det.block, det.class), (100, None, None));
+        let (b, c, p) = det.best.unwrap();
+        assert_eq!(c, 1);
+        assert!(p > 0.0 && p < 1.0);
+        let seq = random_blocks(160, 120, &cfg, 100, &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+        assert!(seq.contains(&b));
+        // Without a target, each block's most probable class counts: the first dark block
+        // has p₀ up to 0.9975 ≥ 0.9 and ends the search at once (the rule, not a bug).
+        let any = LocalizerConfig {
+            target: None,
+            ..bright_cfg()
+        };
+        let det = localize(
+            &bright_net(),
+            &scene,
+            SIDE,
+            &any,
+            &mut ChaCha8Rng::seed_from_u64(2),
+        )
+        .unwrap();
+        assert!(
+            det.found && det.class == Some(0) && det.blocks_tried <= 3,
+            "{det:?}"
+        );
+    }
+
+    #[test]
+    fn batched_and_one_at_a_time_agree_and_seeds_matter() {
+        let net = bright_net();
+        let mut firsts = Vec::new();
+        // Three scenes (square positions chosen by hand, all inside 160×120) × four seeds.
+        for &(sx, sy) in &[(90, 40), (10, 60), (56, 10)] {
+            let (scene, _) = scene_with_square(sx, sy, 48);
+            for seed in 0..4u64 {
+                let run = |batch, max_blocks| {
+                    let cfg = LocalizerConfig {
+                        batch,
+                        max_blocks,
+                        ..bright_cfg()
+                    };
+                    localize(
+                        &net,
+                        &scene,
+                        SIDE,
+                        &cfg,
+                        &mut ChaCha8Rng::seed_from_u64(seed),
+                    )
+                    .unwrap()
+                };
+                for max_blocks in [2000, 37] {
+                    // 37: often not found, a partial last batch (37 < 64), compares `best`.
+                    let (a, b) = (run(1, max_blocks), run(64, max_blocks));
+                    assert_eq!(
+                        (a.found, a.block, a.class, a.blocks_tried),
+                        (b.found, b.block, b.class, b.blocks_tried)
+                    );
+                    assert_eq!(a.best.map(|t| (t.0, t.1)), b.best.map(|t| (t.0, t.1)));
+                    // 1-row and 64-row products agree far more closely than any knife edge.
+                    assert!((a.probability - b.probability).abs() < 1e-5);
+                }
+                let again = run(64, 2000);
+                assert_eq!(
+                    again,
+                    Detection {
+                        elapsed_ms: again.elapsed_ms,
+                        ..run(64, 2000)
+                    }
+                );
+                let cfg = bright_cfg();
+                firsts.push(
+                    random_blocks(160, 120, &cfg, 5, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap(),
+                );
+            }
+        }
+        // Different seeds: different sequences (4 seeds, same scene size, 5 blocks each).
+        for i in 0..4 {
+            for j in 0..i {
+                assert_ne!(firsts[i], firsts[j]);
+            }
+        }
+    }
+
+    #[test]
+    fn area_matches_exact_on_a_smooth_image_and_constants_exactly() {
+        // A smooth scene: a slow sinusoidal pattern (periods ~ 60–80 px ≫ a block cell).
+        let scene = GrayImage::from_fn(160, 120, |x, y| {
+            let v = 127.5 + 100.0 * ((x as f64 / 12.0).sin() * (y as f64 / 10.0).cos());
+            Luma([v.round() as u8])
+        });
+        let cfg = LocalizerConfig {
+            min_block: 0.2,
+            max_block: 0.9,
+            ..bright_cfg()
+        };
+        let blocks = random_blocks(160, 120, &cfg, 50, &mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+        let a: Array2<f64> = extract_blocks(&scene, &blocks, SIDE, Resample::Area).unwrap();
+        let e: Array2<f64> = extract_blocks(&scene, &blocks, SIDE, Resample::Exact).unwrap();
+        let mad = (&a - &e).mapv(f64::abs).mean().unwrap();
+        // Bound: both filters average one cell (3–13 px here); on a pattern of amplitude
+        // 100/255 = 0.39 and wavelength 2π·10 ≈ 63 px, the kernels' difference (Catmull-Rom's
+        // wider, negative-lobed footprint vs. a box, plus ≤ ½ px edge rounding) changes a
+        // value by a few percent of the amplitude, i.e. well under 0.05.
+        assert!(mad < 0.05, "mean |area − exact| = {mad}");
+        println!("mean |area − exact| on the smooth scene: {mad:.4}");
+        // Each row is the matching single-block extraction (rows are independent).
+        let one: Array2<f64> = extract_blocks(&scene, &blocks[7..8], SIDE, Resample::Area).unwrap();
+        assert_eq!(one.row(0), a.row(7));
+        // A constant image: integer sums c·n / (n·255) is exactly c/255, as image_to_input.
+        let flat = GrayImage::from_pixel(160, 120, Luma([77]));
+        let c: Array2<f32> = extract_blocks(&flat, &blocks, SIDE, Resample::Area).unwrap();
+        assert!(c.iter().all(|&v| v == (77.0f64 / 255.0) as f32));
+        // Blocks smaller than the side (upsampling: 3 px → 8) take nearest pixels.
+        let tiny = [BlockBox {
+            x: 5,
+            y: 5,
+            w: 3,
+            h: 3,
+        }];
+        let c: Array2<f32> = extract_blocks(&flat, &tiny, SIDE, Resample::Area).unwrap();
+        assert!(c.iter().all(|&v| v == (77.0f64 / 255.0) as f32));
+    }
+
+    #[test]
+    fn iou_of_hand_worked_boxes() {
+        let a = BlockBox {
+            x: 0,
+            y: 0,
+            w: 10,
+            h: 10,
+        };
+        // Shifted by 5 in x: overlap 5×10 = 50; union 100 + 100 − 50 = 150; IoU = 1/3.
+        let b = BlockBox {
+            x: 5,
+            y: 0,
+            w: 10,
+            h: 10,
+        };
+        assert!((a.iou(&b) - 1.0 / 3.0).abs() < 1e-12);
+        // Shifted by (5, 5): overlap 5×5 = 25; union 200 − 25 = 175; IoU = 1/7.
+        let c = BlockBox {
+            x: 5,
+            y: 5,
+            w: 10,
+            h: 10,
+        };
+        assert!((a.iou(&c) - 1.0 / 7.0).abs() < 1e-12);
+        // Nested 4×4 at (2, 2): overlap 16; union 100; IoU = 0.16.
+        let d = BlockBox {
+            x: 2,
+            y: 2,
+            w: 4,
+            h: 4,
+        };
+        assert!((a.iou(&d) - 0.16).abs() < 1e-12);
+        // Touching edges (x = 10): overlap 0.
+        let e = BlockBox {
+            x: 10,
+            y: 0,
+            w: 10,
+            h: 10,
+        };
+        assert_eq!(a.iou(&e), 0.0);
+        assert_eq!(a.iou(&a), 1.0);
+        assert_eq!(b.iou(&a), a.iou(&b));
+    }
+
+    #[test]
+    fn errors_are_reported_not_panics() {
+        let net = bright_net();
+        let (scene, _) = scene_with_square(90, 40, 48);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let bad_cfgs = [
+            LocalizerConfig {
+                threshold: 0.0,
+                ..bright_cfg()
+            },
+            LocalizerConfig {
+                threshold: f64::NAN,
+                ..bright_cfg()
+            },
+            LocalizerConfig {
+                min_block: 0.5,
+                max_block: 0.4,
+                ..bright_cfg()
+            },
+            LocalizerConfig {
+                max_block: 1.5,
+                ..bright_cfg()
+            },
+            LocalizerConfig {
+                batch: 0,
+                ..bright_cfg()
+            },
+            LocalizerConfig {
+                max_blocks: 0,
+                ..bright_cfg()
+            },
+            LocalizerConfig {
+                target: Some(2),
+                ..bright_cfg()
+            },
+        ];
+        for cfg in &bad_cfgs {
+            let r = localize(&net, &scene, SIDE, cfg, &mut rng);
+            assert!(matches!(r, Err(Error::InvalidParameter(_))), "{cfg:?}");
+        }
+        // 7² = 49 ≠ 64 inputs.
+        assert!(matches!(
+            localize(&net, &scene, 7, &bright_cfg(), &mut rng),
+            Err(Error::Shape(_))
+        ));
+        // A 2×2 scene: 0.35·2 rounds up to a 1-pixel block, fine; an empty scene is not.
+        let small = GrayImage::new(2, 2);
+        assert!(localize(&net, &small, SIDE, &bright_cfg(), &mut rng).is_ok());
+        let empty = GrayImage::new(0, 5);
+        assert!(matches!(
+            localize(&net, &empty, SIDE, &bright_cfg(), &mut rng),
+            Err(Error::InvalidParameter(_))
+        ));
+        let outside = [BlockBox {
+            x: 150,
+            y: 0,
+            w: 20,
+            h: 20,
+        }];
+        assert!(extract_blocks::<f32>(&scene, &outside, SIDE, Resample::Area).is_err());
+        assert!(extract_blocks::<f32>(&scene, &[], 0, Resample::Exact).is_err());
+        assert_eq!("area".parse::<Resample>(), Ok(Resample::Area));
+        assert_eq!("exact".parse::<Resample>(), Ok(Resample::Exact));
+        assert!("bicubic".parse::<Resample>().is_err());
+        assert_eq!(
+            serde_json::to_string(&Resample::Exact).unwrap(),
+            "\"exact\""
+        );
+    }
+
+    #[test]
+    fn annotate_draws_a_coloured_box_and_label() {
+        let (scene, _) = scene_with_square(90, 40, 48);
+        let det = localize(
+            &bright_net(),
+            &scene,
+            SIDE,
+            &bright_cfg(),
+            &mut ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
+        let names = vec!["dark".to_string(), "bright".to_string()];
+        let img = annotate(&scene, &det, &names);
+        assert_eq!(img.dimensions(), scene.dimensions());
+        let b = det.block.unwrap();
+        // The box's left edge is red, and red appears nowhere in the gray scene itself.
+        assert_eq!(*img.get_pixel(b.x, b.y + b.h / 2), FOUND);
+        let red = img.pixels().filter(|p| **p == FOUND).count();
+        assert!(red > 4 * b.w as usize, "{red} red pixels");
+        // Not found: the best block in yellow.
+        let miss = Detection {
+            found: false,
+            block: None,
+            class: None,
+            probability: 0.0,
+            ..det
+        };
+        let img = annotate(&scene, &miss, &names);
+        assert!(img.pixels().any(|p| *p == NOT_FOUND));
+        assert!(!img.pixels().any(|p| *p == FOUND));
+    }
+
+    /// Rough timings (printed with `--nocapture`; nothing asserted): extracting and resizing
+    /// 1000 random blocks (default 0.2–0.9 sizes) of a 640×480 scene to 50×50 (the thesis'
+    /// 2500 inputs), in both modes.
+    #[test]
+    fn timing_extract_1000_blocks_of_a_640x480_scene() {
+        let scene = GrayImage::from_fn(640, 480, |x, y| Luma([((x * 7 + y * 13) % 256) as u8]));
+        let cfg = LocalizerConfig::default();
+        let blocks =
+            random_blocks(640, 480, &cfg, 1000, &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+        for resample in [Resample::Area, Resample::Exact] {
+            let t = Instant::now();
+            let x: Array2<f32> = extract_blocks(&scene, &blocks, 50, resample).unwrap();
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            assert_eq!(x.dim(), (1000, 2500));
+            println!(
+                "extract 1000 blocks 640x480 -> 50x50, {resample}: {ms:.1} ms ({:.3} ms/block, {} rayon threads)",
+                ms / 1000.0,
+                rayon::current_num_threads()
+            );
+        }
+    }
+}
