@@ -55,7 +55,7 @@ use crate::stack::StackedNetwork;
 use image::{GrayImage, Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_rect_mut, draw_hollow_rect_mut};
 use imageproc::rect::Rect;
-use ndarray::{Array2, ArrayViewMut1, Axis};
+use ndarray::{Array2, ArrayView2, Axis};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -312,39 +312,70 @@ fn cell_edges(s: u32, side: usize) -> Vec<(usize, usize)> {
 }
 
 /// Fills one row with the `Area` resampling of `b`.
-fn area_row<F: Real>(integral: &Integral, b: &BlockBox, side: usize, mut row: ArrayViewMut1<F>) {
-    let cols = cell_edges(b.w, side);
-    let rows = cell_edges(b.h, side);
+fn area_row<F: Real>(integral: &Integral, b: &BlockBox, side: usize, row: &mut [F]) {
     let (bx, by) = (b.x as usize, b.y as usize);
-    for (i, &(r0, r1)) in rows.iter().enumerate() {
-        for (j, &(c0, c1)) in cols.iter().enumerate() {
-            let total = integral.rect(bx + c0, bx + c1, by + r0, by + r1);
-            let n = ((r1 - r0) * (c1 - c0)) as f64;
-            // Exact integers divided once: a constant c gives c/255 exactly, like image_to_input.
-            row[i * side + j] = F::lit(total as f64 / (n * 255.0));
+    let out = |total: u64, n: usize| F::lit(total as f64 / (n as f64 * 255.0));
+    if (b.w as usize) < side || (b.h as usize) < side {
+        // Upsampling: cells may be empty and are widened to one pixel, so they overlap.
+        let cols = cell_edges(b.w, side);
+        for (i, &(r0, r1)) in cell_edges(b.h, side).iter().enumerate() {
+            for (j, &(c0, c1)) in cols.iter().enumerate() {
+                let total = integral.rect(bx + c0, bx + c1, by + r0, by + r1);
+                row[i * side + j] = out(total, (r1 - r0) * (c1 - c0));
+            }
         }
+        return;
+    }
+    // The cells tile the block: read the (S+1)² cell corners once, one row of corners at a
+    // time, and difference neighbours (exact integer sums; c·n / (n·255) = c/255 exactly).
+    let edges = |s: u32| -> Vec<usize> {
+        let (s, n) = (s as usize, side);
+        (0..=n).map(|j| (j * s + n / 2) / n).collect()
+    };
+    let (xe, ye) = (edges(b.w), edges(b.h));
+    let stride = integral.stride;
+    let corners = |y: usize, dst: &mut Vec<u64>| {
+        let line = &integral.sum[(by + y) * stride + bx..(by + y) * stride + bx + b.w as usize + 1];
+        dst.clear();
+        dst.extend(xe.iter().map(|&x| line[x]));
+    };
+    let (mut top, mut bottom) = (Vec::with_capacity(side + 1), Vec::with_capacity(side + 1));
+    corners(ye[0], &mut top);
+    for i in 0..side {
+        corners(ye[i + 1], &mut bottom);
+        let nh = ye[i + 1] - ye[i];
+        for j in 0..side {
+            let total = bottom[j + 1] + top[j] - bottom[j] - top[j + 1];
+            row[i * side + j] = out(total, nh * (xe[j + 1] - xe[j]));
+        }
+        std::mem::swap(&mut top, &mut bottom);
     }
 }
 
-/// Fills `out` (one row per block) from blocks already checked to lie in the scene.
+/// Fills `out`, a row-major `(blocks.len(), side²)` buffer, from blocks already checked to
+/// lie in the scene.
 fn fill<F: Real>(
     scene: &GrayImage,
     integral: Option<&Integral>,
     blocks: &[BlockBox],
     side: usize,
-    out: &mut Array2<F>,
+    out: &mut [F],
 ) {
-    out.axis_iter_mut(Axis(0))
-        .into_par_iter()
+    out.par_chunks_mut(side * side)
         .zip(blocks.par_iter())
-        .for_each(|(mut row, b)| match integral {
+        .for_each(|(row, b)| match integral {
             Some(ii) => area_row(ii, b, side, row),
             None => {
                 let crop = image::imageops::crop_imm(scene, b.x, b.y, b.w, b.h).to_image();
                 let v: Vec<F> = crate::data::image_to_input(&crop, side);
-                row.iter_mut().zip(v).for_each(|(o, x)| *o = x);
+                row.copy_from_slice(&v);
             }
         });
+}
+
+fn to_matrix<F: Real>(buf: Vec<F>, rows: usize, side: usize) -> Result<Array2<F>> {
+    Array2::from_shape_vec((rows, side * side), buf)
+        .map_err(|e| Error::Shape(format!("block matrix of {rows} rows of {side}²: {e}")))
 }
 
 fn check_blocks(scene: &GrayImage, blocks: &[BlockBox], side: usize) -> Result<()> {
@@ -376,9 +407,9 @@ pub fn extract_blocks<F: Real>(
 ) -> Result<Array2<F>> {
     check_blocks(scene, blocks, side)?;
     let integral = (resample == Resample::Area).then(|| Integral::new(scene));
-    let mut out = Array2::zeros((blocks.len(), side * side));
+    let mut out = vec![F::zero(); blocks.len() * side * side];
     fill(scene, integral.as_ref(), blocks, side, &mut out);
-    Ok(out)
+    to_matrix(out, blocks.len(), side)
 }
 
 /// Searches `scene` for an object with random square blocks (see the module documentation):
@@ -413,19 +444,20 @@ pub fn localize<F: Real>(
     let (w, h) = scene.dimensions();
     let range = side_range(w, h, cfg)?;
     let integral = (cfg.resample == Resample::Area).then(|| Integral::new(scene));
-    let mut x = Array2::<F>::zeros((cfg.batch.min(cfg.max_blocks), input_side * input_side));
-    let mut blocks = Vec::with_capacity(x.nrows());
+    let inputs = input_side * input_side;
+    let mut buf = vec![F::zero(); cfg.batch.min(cfg.max_blocks) * inputs];
+    let mut blocks = Vec::with_capacity(cfg.batch.min(cfg.max_blocks));
     let mut best: Option<(BlockBox, usize, f64)> = None;
     let mut tried = 0;
     while tried < cfg.max_blocks {
         let n = cfg.batch.min(cfg.max_blocks - tried);
         blocks.clear();
         blocks.extend((0..n).map(|_| draw_block(w, h, range, rng)));
-        if x.nrows() != n {
-            x = Array2::zeros((n, input_side * input_side));
-        }
-        fill(scene, integral.as_ref(), &blocks, input_side, &mut x);
-        let p = net.predict_proba(x.view());
+        let x = &mut buf[..n * inputs];
+        fill(scene, integral.as_ref(), &blocks, input_side, x);
+        let x = ArrayView2::from_shape((n, inputs), &*x)
+            .map_err(|e| Error::Shape(format!("block matrix of {n} rows of {inputs}: {e}")))?;
+        let p = net.predict_proba(x);
         for (i, (row, b)) in p.axis_iter(Axis(0)).zip(&blocks).enumerate() {
             let (class, prob) = match cfg.target {
                 Some(t) => (t, row[t].as_f64()),
@@ -946,6 +978,19 @@ mod tests {
         let cfg = LocalizerConfig::default();
         let blocks =
             random_blocks(640, 480, &cfg, 1000, &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+        let t = Instant::now();
+        let ii = Integral::new(&scene);
+        println!(
+            "integral image of 640x480: {:.2} ms",
+            t.elapsed().as_secs_f64() * 1e3
+        );
+        let mut x = vec![0f32; 1000 * 2500];
+        let t = Instant::now();
+        fill(&scene, Some(&ii), &blocks, 50, &mut x);
+        println!(
+            "area fill only (integral prebuilt, as in localize): {:.1} ms",
+            t.elapsed().as_secs_f64() * 1e3
+        );
         for resample in [Resample::Area, Resample::Exact] {
             let t = Instant::now();
             let x: Array2<f32> = extract_blocks(&scene, &blocks, 50, resample).unwrap();
