@@ -1003,4 +1003,99 @@ mod tests {
             );
         }
     }
+
+    /// A network of the thesis' size (2500 → 300 → 300 → 2, Section 4.2 / Figure 13) that
+    /// answers "bright" when at least ~`c` of the block is white: encoder 1 units 0/1 are
+    /// σ(±20(m − c)), encoder 2 units 0/1 are σ(±6(h₀ − h₁)), the head reads those two like
+    /// `bright_net`; every other weight is 0 but still costs its multiply-adds.
+    fn thesis_sized_bright_net(c: f32) -> StackedNetwork<f32> {
+        let (v, h) = (2500, 300);
+        let mut w1 = Array2::zeros((h, v));
+        w1.row_mut(0).fill(20.0 / v as f32);
+        w1.row_mut(1).fill(-20.0 / v as f32);
+        let mut b1 = Array1::zeros(h);
+        b1[0] = -20.0 * c;
+        b1[1] = 20.0 * c;
+        let mut w2 = Array2::zeros((h, h));
+        w2[[0, 0]] = 6.0;
+        w2[[0, 1]] = -6.0;
+        w2[[1, 0]] = -6.0;
+        w2[[1, 1]] = 6.0;
+        let ae = |w1: Array2<f32>, b1| SparseAutoencoder {
+            w2: w1.t().to_owned(),
+            b2: Array1::zeros(w1.ncols()),
+            w1,
+            b1,
+            decoder: Transfer::Logsig,
+        };
+        let mut head = Array2::zeros((2, h));
+        head[[0, 0]] = -3.0;
+        head[[0, 1]] = 3.0;
+        head[[1, 0]] = 3.0;
+        head[[1, 1]] = -3.0;
+        let head = Softmax {
+            w: head,
+            b: Array1::zeros(2),
+        };
+        StackedNetwork::new(vec![ae(w1, b1), ae(w2, Array1::zeros(h))], head).unwrap()
+    }
+
+    /// Rough end-to-end timings (printed; nothing asserted) on a 640×480 black scene with a
+    /// 200×200 white square, default configuration (blocks 0.2–0.9 of 480, threshold 0.9,
+    /// target "bright"), thesis-sized network, 11 seeds (an odd count, for a median).
+    #[test]
+    fn timing_localize_640x480_thesis_sized_network() {
+        let net = thesis_sized_bright_net(0.6);
+        let scene = GrayImage::from_fn(640, 480, |x, y| {
+            let inside = (300..500).contains(&x) && (150..350).contains(&y);
+            Luma([if inside { 255 } else { 0 }])
+        });
+        let truth = BlockBox {
+            x: 300,
+            y: 150,
+            w: 200,
+            h: 200,
+        };
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        for batch in [64, 1] {
+            let cfg = LocalizerConfig {
+                target: Some(1),
+                batch,
+                ..LocalizerConfig::default()
+            };
+            let dets: Vec<Detection> = (0..11u64)
+                .map(|seed| {
+                    localize(&net, &scene, 50, &cfg, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap()
+                })
+                .collect();
+            let found = dets.iter().filter(|d| d.found).count();
+            let ious: Vec<f64> = dets
+                .iter()
+                .filter_map(|d| d.block.map(|b| b.iou(&truth)))
+                .collect();
+            println!(
+                "localize 640x480, batch {batch}: found {found}/11, median {:.1} ms, median {} \
+                 blocks, max {:.1} ms, median IoU {:.2}",
+                median(dets.iter().map(|d| d.elapsed_ms).collect()),
+                median(dets.iter().map(|d| d.blocks_tried as f64).collect()),
+                dets.iter().map(|d| d.elapsed_ms).fold(0.0, f64::max),
+                if ious.is_empty() { 0.0 } else { median(ious) },
+            );
+            // Per-block cost: an impossible threshold forces exactly 256 blocks.
+            let cfg = LocalizerConfig {
+                threshold: 1.0,
+                max_blocks: 256,
+                ..cfg
+            };
+            let d = localize(&net, &scene, 50, &cfg, &mut ChaCha8Rng::seed_from_u64(99)).unwrap();
+            println!(
+                "  256 blocks, batch {batch}: {:.1} ms ({:.3} ms/block)",
+                d.elapsed_ms,
+                d.elapsed_ms / 256.0
+            );
+        }
+    }
 }
