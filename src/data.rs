@@ -121,6 +121,36 @@ impl<F: Real> Dataset<F> {
     }
 }
 
+/// Splits a data set into (train, test) with `test_per_class` examples of every class in the
+/// test part, drawn at random (seeded) within each class; the rest is training data. Row order
+/// inside each part follows the original order, so the split is the same for the same seed.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] if a class has `test_per_class` examples or fewer (it would
+/// leave nothing to train on).
+pub fn split_per_class<F: Real>(
+    data: &Dataset<F>,
+    test_per_class: usize,
+    rng: &mut impl rand::Rng,
+) -> Result<(Dataset<F>, Dataset<F>)> {
+    use rand::seq::SliceRandom;
+    let mut is_test = vec![false; data.len()];
+    for class in 0..data.n_classes() {
+        let mut rows: Vec<usize> = (0..data.len()).filter(|&i| data.labels[i] == class).collect();
+        if rows.len() <= test_per_class {
+            return Err(Error::InvalidParameter(format!(
+                "class '{}' has {} examples, not enough for {test_per_class} test examples and a training set",
+                data.class_names[class],
+                rows.len()
+            )));
+        }
+        rows.shuffle(rng);
+        rows[..test_per_class].iter().for_each(|&i| is_test[i] = true);
+    }
+    let (test, train): (Vec<usize>, Vec<usize>) = (0..data.len()).partition(|&i| is_test[i]);
+    Ok((data.subset(&train), data.subset(&test)))
+}
+
 /// The resampling filter of [`image_to_input`], as recorded in `model.json`.
 pub const RESIZE_FILTER_NAME: &str = "catmull-rom";
 
@@ -151,6 +181,44 @@ pub fn image_to_input<F: Real>(img: &image::GrayImage, size: usize) -> Vec<F> {
 /// handles RGB, RGBA — alpha is dropped — and 16-bit images).
 pub fn preprocess_dynamic<F: Real>(img: &image::DynamicImage, size: usize) -> Vec<F> {
     image_to_input(&img.to_luma8(), size)
+}
+
+#[cfg(test)]
+mod split_tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn toy() -> Dataset<f64> {
+        // Class 0 has 5 rows, class 1 has 4; the value of a row is its index.
+        let labels = vec![0, 1, 0, 1, 0, 1, 0, 1, 0];
+        Dataset {
+            inputs: Array2::from_shape_fn((9, 1), |(i, _)| i as f64),
+            labels,
+            class_names: vec!["a".into(), "b".into()],
+            image_size: None,
+        }
+    }
+
+    #[test]
+    fn split_takes_n_per_class_and_is_seeded() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (train, test) = split_per_class(&toy(), 2, &mut rng).unwrap();
+        assert_eq!(test.class_counts(), vec![2, 2]);
+        assert_eq!(train.class_counts(), vec![3, 2]);
+        // Every row lands in exactly one part.
+        let mut all: Vec<f64> = train.inputs.iter().chain(test.inputs.iter()).copied().collect();
+        all.sort_by(f64::total_cmp);
+        assert_eq!(all, (0..9).map(|i| i as f64).collect::<Vec<_>>());
+        let again = split_per_class(&toy(), 2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap();
+        assert_eq!(again.1.inputs, test.inputs);
+    }
+
+    #[test]
+    fn split_refuses_a_class_too_small() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let e = split_per_class(&toy(), 4, &mut rng).unwrap_err().to_string();
+        assert!(e.contains("'b'") && e.contains("4 examples"), "{e}");
+    }
 }
 
 #[cfg(test)]

@@ -1,0 +1,303 @@
+//! `bidirnet office`: the thesis' 8-class office-object classifier (section 4.2) and its
+//! Table 1, on built-in procedural objects or on a folder of real photos.
+
+use super::progress::Bars;
+use super::train::{save_trained, train_and_evaluate};
+use super::{check_compatible, load_dataset, Common};
+use anyhow::{Context, Result};
+use bidirnet::data::{split_per_class, Dataset};
+use bidirnet::io::{write_atomic, write_json};
+use bidirnet::metrics::EvalReport;
+use bidirnet::plot::image_grid_png;
+use bidirnet::train::TrainConfig;
+use clap::Args;
+use ndarray::Array2;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+const OFFICE: &str = include_str!("../../experiments/office.toml");
+
+/// The thesis' overall test accuracies (section 4.2).
+pub const THESIS_BEFORE: f64 = 0.715;
+pub const THESIS_AFTER: f64 = 0.77;
+
+#[derive(Args, Debug)]
+pub struct OfficeArgs {
+    /// Your own photos: one sub-folder per class (default: built-in procedural objects).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// A separate test folder (default: split --test-per-class images off each class).
+    #[arg(long)]
+    test: Option<PathBuf>,
+    /// Test images per class when splitting (the thesis: 25).
+    #[arg(long)]
+    test_per_class: Option<usize>,
+    /// Use this experiment config instead of the built-in experiments/office.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Small data and few iterations (same code path), for smoke tests.
+    #[arg(long)]
+    quick: bool,
+    /// Images are resized to size × size.
+    #[arg(long, default_value_t = 50)]
+    size: usize,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// `experiments/office.toml`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OfficeExperiment {
+    pub name: String,
+    pub reproduces: String,
+    pub expects: String,
+    pub seed: u64,
+    pub test_per_class: usize,
+    pub data: synth::OfficeConfig,
+    pub network: TrainConfig,
+    pub quick: OfficeQuick,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OfficeQuick {
+    pub per_class: usize,
+    pub test_per_class: usize,
+    pub hidden_sizes: Vec<usize>,
+    pub max_iterations: usize,
+}
+
+impl OfficeExperiment {
+    pub fn parse(text: &str, origin: &str) -> Result<Self> {
+        toml::from_str(text).with_context(|| format!("{origin}: invalid experiment config"))
+    }
+    pub fn builtin() -> Result<Self> {
+        Self::parse(OFFICE, "experiments/office.toml")
+    }
+    pub fn quick(mut self) -> Self {
+        self.data.per_class = self.quick.per_class;
+        self.test_per_class = self.quick.test_per_class;
+        self.network.hidden_sizes = self.quick.hidden_sizes.clone();
+        for o in [&mut self.network.pretrain, &mut self.network.softmax, &mut self.network.finetune] {
+            o.max_iterations = self.quick.max_iterations;
+        }
+        self
+    }
+}
+
+/// One row of the thesis' Table 1.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Table1Row {
+    pub class: String,
+    /// 1-based, as in the thesis.
+    pub label: usize,
+    /// Training + test images of the class.
+    pub images: usize,
+    /// Per-class accuracy (= sensitivity) before fine-tuning.
+    pub accuracy_before_finetune: f64,
+    pub accuracy_after_finetune: f64,
+    /// After fine-tuning, as in the thesis.
+    pub specificity: f64,
+    pub sensitivity: f64,
+    pub tp: u64,
+    pub tn: u64,
+    pub fp: u64,
+    #[serde(rename = "fn")]
+    pub fn_: u64,
+    pub training_images: usize,
+    pub testing_images: usize,
+}
+
+/// `table1.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Table1 {
+    pub experiment: String,
+    pub data: String,
+    pub seed: u64,
+    pub quick: bool,
+    pub rows: Vec<Table1Row>,
+    pub accuracy_before_finetune: f64,
+    pub accuracy_after_finetune: f64,
+    pub thesis_accuracy_before_finetune: f64,
+    pub thesis_accuracy_after_finetune: f64,
+    pub training_images: usize,
+    pub testing_images: usize,
+    /// The full evaluations, same objects as `bidirnet eval --json`.
+    pub before_finetune: EvalReport,
+    pub after_finetune: EvalReport,
+    pub seconds: f64,
+}
+
+fn table1(train: &Dataset<f32>, test: &Dataset<f32>, before: &EvalReport, after: &EvalReport) -> Vec<Table1Row> {
+    let (ntr, nte) = (train.class_counts(), test.class_counts());
+    after
+        .per_class
+        .iter()
+        .enumerate()
+        .map(|(k, m)| Table1Row {
+            class: m.class.clone(),
+            label: k + 1,
+            images: ntr[k] + nte[k],
+            accuracy_before_finetune: before.per_class[k].sensitivity,
+            accuracy_after_finetune: m.sensitivity,
+            specificity: m.specificity,
+            sensitivity: m.sensitivity,
+            tp: m.tp,
+            tn: m.tn,
+            fp: m.fp,
+            fn_: m.fn_,
+            training_images: ntr[k],
+            testing_images: nte[k],
+        })
+        .collect()
+}
+
+/// Table 1 as Markdown, with the thesis' overall figures beside ours.
+pub fn table1_markdown(t: &Table1) -> String {
+    let pct = |x: f64| format!("{:.1}%", 100.0 * x);
+    let mut s = String::from(
+        "| Class | Label | Images | Accuracy before fine-tuning | Accuracy after fine-tuning | Specificity | Sensitivity | TP | TN | FP | FN | Training images | Testing images |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &t.rows {
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.class,
+            r.label,
+            r.images,
+            pct(r.accuracy_before_finetune),
+            pct(r.accuracy_after_finetune),
+            pct(r.specificity),
+            pct(r.sensitivity),
+            r.tp,
+            r.tn,
+            r.fp,
+            r.fn_,
+            r.training_images,
+            r.testing_images
+        );
+    }
+    s += &format!(
+        "\nOverall test accuracy: {} before fine-tuning, {} after ({} training and {} test images; the thesis: {} and {} on 2018 and 200).\n",
+        pct(t.accuracy_before_finetune),
+        pct(t.accuracy_after_finetune),
+        t.training_images,
+        t.testing_images,
+        pct(t.thesis_accuracy_before_finetune),
+        pct(t.thesis_accuracy_after_finetune)
+    );
+    s
+}
+
+/// The built-in procedural objects as a data set.
+fn builtin_data(cfg: &synth::OfficeConfig, seed: u64) -> Result<Dataset<f32>> {
+    let samples = synth::generate_office(cfg, &mut ChaCha8Rng::seed_from_u64(seed))?;
+    let side = cfg.size as usize;
+    let mut inputs = Array2::zeros((samples.len(), side * side));
+    for (mut row, s) in inputs.rows_mut().into_iter().zip(&samples) {
+        row.assign(&ndarray::ArrayView1::from(&s.pixels_f32()[..]));
+    }
+    Ok(Dataset {
+        inputs,
+        labels: samples.iter().map(|s| s.label).collect(),
+        class_names: synth::OfficeClass::ALL.iter().map(|c| c.name().to_string()).collect(),
+        image_size: Some((side, side)),
+    })
+}
+
+/// Figure 12: a few training images of every class.
+pub fn sample_grid(data: &Dataset<f32>, per_class: usize, path: &Path) -> Result<()> {
+    let (h, w) = data.image_size.unwrap_or((1, data.n_features()));
+    let mut tiles = Vec::new();
+    let mut labels = Vec::new();
+    for class in 0..data.n_classes() {
+        for i in (0..data.len()).filter(|&i| data.labels[i] == class).take(per_class) {
+            tiles.push(data.inputs.row(i).to_vec());
+            labels.push(data.class_names[class].clone());
+        }
+    }
+    image_grid_png(&tiles, h, w, per_class, false, Some(&labels), path)?;
+    Ok(())
+}
+
+fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
+    let mut exp = match &a.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            OfficeExperiment::parse(&text, &p.display().to_string())?
+        }
+        None => OfficeExperiment::builtin()?,
+    };
+    if a.quick {
+        exp = exp.quick();
+    }
+    if let Some(n) = a.test_per_class {
+        exp.test_per_class = n;
+    }
+    Ok(exp)
+}
+
+pub fn run(a: OfficeArgs) -> Result<()> {
+    a.common.apply_threads()?;
+    let exp = load_experiment(&a)?;
+    let seed = a.common.seed_or(exp.seed);
+    let start = Instant::now();
+    std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
+    write_atomic(&a.out.join("config.resolved.toml"), toml::to_string_pretty(&exp)?.as_bytes())?;
+    let mut master = ChaCha8Rng::seed_from_u64(seed);
+    let (data_seed, split_seed, train_seed): (u64, u64, u64) = (master.random(), master.random(), master.random());
+    let (all, origin) = match &a.data {
+        Some(p) => (load_dataset(p, None, a.size)?, p.display().to_string()),
+        None => (builtin_data(&exp.data, data_seed)?, "built-in procedural office objects (synth::office)".to_string()),
+    };
+    let (train, test) = match &a.test {
+        Some(p) => {
+            let t = load_dataset(p, None, a.size)?;
+            check_compatible(&all, &t, p)?;
+            (all, t)
+        }
+        None => split_per_class(&all, exp.test_per_class, &mut ChaCha8Rng::seed_from_u64(split_seed))
+            .with_context(|| format!("{origin}: cannot split"))?,
+    };
+    sample_grid(&train, 6, &a.out.join("figure12_samples.png"))?;
+    let mut bars = Bars::new(a.common.quiet, "office:");
+    bars.note(&format!("{}: {} classes, {} training and {} test images from {origin}", exp.name, train.n_classes(), train.len(), test.len()));
+    let trained = train_and_evaluate(&train, Some(&test), &exp.network, train_seed, &mut bars)?;
+    save_trained(&trained, &a.out.join("model"), "office")?;
+    let before = trained.report.before_finetune.clone().expect("test data given");
+    let after = trained.report.after_finetune.clone().unwrap_or_else(|| before.clone());
+    let table = Table1 {
+        experiment: exp.name.clone(),
+        data: origin,
+        seed,
+        quick: a.quick,
+        rows: table1(&train, &test, &before, &after),
+        accuracy_before_finetune: before.accuracy,
+        accuracy_after_finetune: after.accuracy,
+        thesis_accuracy_before_finetune: THESIS_BEFORE,
+        thesis_accuracy_after_finetune: THESIS_AFTER,
+        training_images: train.len(),
+        testing_images: test.len(),
+        before_finetune: before,
+        after_finetune: after,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    write_json(&a.out.join("table1.json"), &table)?;
+    let md = table1_markdown(&table);
+    write_atomic(&a.out.join("table1.md"), md.as_bytes())?;
+    for name in ["confusion_before_finetune.png", "confusion_after_finetune.png"] {
+        let src = a.out.join("model").join(name);
+        if src.exists() {
+            write_atomic(&a.out.join(name), &std::fs::read(&src).with_context(|| format!("{}", src.display()))?)?;
+        }
+    }
+    println!("{md}");
+    println!("results in {} ({:.0} s)", a.out.display(), table.seconds);
+    Ok(())
+}
