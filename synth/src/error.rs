@@ -30,6 +30,16 @@ pub enum SynthError {
         #[source]
         source: serde_json::Error,
     },
+    /// A JSON file could not be read back (malformed, or not the expected layout).
+    #[error("{}: cannot parse: {source}", path.display())]
+    Parse {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A JSON file parsed but its content is inconsistent (the message says how).
+    #[error("{}: {message}", path.display())]
+    BadIndex { path: PathBuf, message: String },
 }
 
 /// `Result` with [`SynthError`].

@@ -12,6 +12,15 @@
 //! - [`poc`]: the configuration and deterministic generation of the four sets;
 //! - [`write`](mod@crate::write): the image-folder output with `synth.json`.
 //!
+//! The randomized object detector of section 4.2 (Figures 12 and 14, Table 1):
+//!
+//! - [`office`]: the eight office classes, drawn procedurally with real variation, and their
+//!   image-folder output with `office.json`;
+//! - [`objects`]: the per-class parametric drawings (what varies, and by how much);
+//! - [`scenes`]: cluttered rooms with one or two objects and their boxes (ground truth for
+//!   the randomized block localizer), written with `scenes.json`;
+//! - [`sketch`] and [`clutter`]: the vector painter and the background textures they share.
+//!
 //! All randomness comes from an RNG the caller passes in (or a seed, via
 //! [`generate_poc_seeded`]); the same seed gives the same bytes.
 //!
@@ -23,19 +32,32 @@
 //! ```
 
 pub mod canvas;
+pub mod clutter;
 pub mod error;
 pub mod jitter;
 pub mod noise;
+pub mod objects;
+pub mod office;
 pub mod patterns;
 pub mod poc;
+pub mod scenes;
 pub mod shapes;
+pub mod sketch;
 pub mod write;
 
 pub use canvas::{Canvas, Rect};
 pub use error::{Result, SynthError};
 pub use jitter::{JitterConfig, Transform};
 pub use noise::NoiseConfig;
+pub use office::{
+    draw_object, generate_office, generate_office_seeded, render_object, write_office, OfficeClass,
+    OfficeConfig, OFFICE_META_FILE,
+};
 pub use patterns::{clean_pattern, grid_box, render_pattern};
 pub use poc::{generate_poc, generate_poc_seeded, Kind, PocConfig, PocData, Sample};
+pub use scenes::{
+    generate_scene, generate_scenes, generate_scenes_seeded, read_scenes_json, write_scenes, Scene,
+    SceneConfig, SceneEntry, SceneObject, ScenesIndex, SCENES_FILE,
+};
 pub use shapes::Shape;
 pub use write::{write_poc, META_FILE};

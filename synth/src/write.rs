@@ -38,11 +38,7 @@ struct Meta<'a> {
 /// Writes `data` under `out` (see the module header). Returns the number of PNGs written.
 pub fn write_poc(out: &Path, data: &PocData) -> Result<usize> {
     let meta_path = out.join(META_FILE);
-    match std::fs::remove_file(&meta_path) {
-        Ok(()) => {}
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        Err(e) => return Err(SynthError::io(meta_path, e)),
-    }
+    remove_if_present(&meta_path)?;
     let mut written = 0;
     for (kind, split, samples) in data.sets() {
         written += write_set(&out.join(kind.name()).join(split), samples)?;
@@ -55,13 +51,28 @@ pub fn write_poc(out: &Path, data: &PocData) -> Result<usize> {
         classes: Shape::ALL.iter().map(|s| s.name()).collect(),
         config: &data.config,
     };
-    let mut text = serde_json::to_string_pretty(&meta).map_err(|source| SynthError::Json {
-        path: meta_path.clone(),
+    write_json(&meta_path, &meta)?;
+    Ok(written)
+}
+
+/// Removes `path` if it exists (the completion marker of an earlier run).
+pub(crate) fn remove_if_present(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(SynthError::io(path, e)),
+    }
+}
+
+/// Writes `value` as pretty JSON (with a final newline) atomically and fsynced: the JSON file
+/// of a tree is its completion marker.
+pub(crate) fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let mut text = serde_json::to_string_pretty(value).map_err(|source| SynthError::Json {
+        path: path.to_path_buf(),
         source,
     })?;
     text.push('\n');
-    write_atomic(&meta_path, text.as_bytes(), true)?;
-    Ok(written)
+    write_atomic(path, text.as_bytes(), true)
 }
 
 /// Writes one set as `<dir>/<class>/<index:04>.png`, numbering within each class.
@@ -82,7 +93,7 @@ fn write_set(dir: &Path, samples: &[Sample]) -> Result<usize> {
 
 /// Encodes `img` as PNG and writes it atomically (no fsync: thousands of small files, and
 /// `synth.json`, fsynced last, is the completion marker).
-fn write_png(path: &Path, img: &image::GrayImage) -> Result<()> {
+pub(crate) fn write_png(path: &Path, img: &image::GrayImage) -> Result<()> {
     let mut buf = std::io::Cursor::new(Vec::new());
     img.write_to(&mut buf, image::ImageFormat::Png)
         .map_err(|source| SynthError::Encode {
