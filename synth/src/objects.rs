@@ -20,7 +20,7 @@
 //!   position, handle length and width, feet.
 //! - **sofa**: legs 0–0.08, seat 0.15–0.28, back 0.15–0.40 above the seat, arms 0.03–0.20
 //!   high and 0.06–0.15 wide, rounded arms (50 %), 1–3 cushions (seams).
-//! - **chair**: front view, side view (50 %) or office chair (30 %); seat height 0.40–0.55
+//! - **chair**: front view (35 %), side view (35 %) or office chair (30 %); seat height 0.40–0.55
 //!   and width/depth, back 0.35–0.65 high, recline, leg width and splay, slatted back (30 %).
 //! - **table**: height 0.35–0.80 (width 1), top thickness 0.03–0.08, leg width and inset;
 //!   two legs, four legs with a perspective top (40 %), or a pedestal (15 %); apron (40 %).
@@ -256,8 +256,8 @@ fn fridge<R: Rng>(r: &mut Vary<R>) -> Vec<Stroke> {
     let u: f64 = r.rng.random();
     let (split_top, split_bottom) = (r.range(0.25, 0.45), r.range(0.55, 0.7));
     let (handle_len, handle_w, handle_x) =
-        (r.range(0.1, 0.3), r.range(0.03, 0.06), r.range(0.3, 0.4));
-    let (foot, seam_t) = (r.range(0.0, 0.05), r.range(0.015, 0.03));
+        (r.range(0.1, 0.3), r.range(0.04, 0.07), r.range(0.3, 0.4));
+    let (foot, seam_t) = (r.range(0.0, 0.05), r.range(0.02, 0.04));
     let mut s = vec![Stroke::body(rect(-0.5, -h, 0.5, -foot))];
     if foot > 0.02 {
         for x in [-0.4, 0.4] {

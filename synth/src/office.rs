@@ -7,7 +7,7 @@
 //!
 //! Each sample draws, from its own ChaCha8 stream (see below), in this order:
 //!
-//! 1. **Background** (training images only): a uniform grey level 0.5 ± 0.35·v, then clutter
+//! 1. **Background** (training images only): a uniform grey level 0.75 ± 0.15·v, then clutter
 //!    of strength `clutter` ([`paint_clutter`]: a gradient of up to 0.3·clutter
 //!    peak-to-peak and up to 8 faint rectangles / lines).
 //! 2. **Shape proportions**: the class' parameters (see [`crate::objects`] for the ranges:
@@ -16,16 +16,19 @@
 //!    (side / front / office chair, pedestal / cabinet / wall sink, …).
 //! 3. **Pose** ([`Pose`]): mirrored left-right with probability 0.5·v, horizontal shear
 //!    ±0.25·v, rotation ±4°·v, horizontal squeeze 1 ± 0.2·v, size (the larger side of the
-//!    posed object fills 0.775 ± 0.175·v of the box) and position (anywhere in the slack at
-//!    v = 1, centred at v = 0).
-//! 4. **Look** ([`Style`]): body tone = local background mean ± 0.25–0.6 (darker with
-//!    probability 0.5·v, flipped if it would leave [0, 1]), detail tone = body ± 0.15–0.45
+//!    posed object fills 0.825 ± 0.125·v of the box) and position (at 0.5 ± 0.2·v of the
+//!    slack left by the size along each axis: mostly centred, as in product photos).
+//! 4. **Look** ([`Style`]): body tone = local background mean ∓ 0.25–0.6 (darker, except
+//!    lighter with probability 0.2·v; flipped if it would leave [0, 1]), detail tone = body ± 0.15–0.45
 //!    (either way), outlined instead of filled with probability 0.3·v, outline 1–3 px on a
 //!    50-px box (scaled with the box).
 //! 5. **Noise** ([`NoiseConfig`], training images only), after everything else.
 //!
 //! `v` is [`OfficeConfig::variation`]: 0 gives every class' canonical drawing (centred,
-//! upright, filled, lighter than the background), 1 the full ranges.
+//! upright, filled, darker than the background), 1 the full ranges.
+//!
+//! At the defaults a Euclidean nearest-class-mean classifier scores about 0.45 (chance is
+//! 0.125) and a linear softmax on the raw pixels about 0.72: separable, not trivially.
 //!
 //! # Determinism
 //!
@@ -192,7 +195,7 @@ pub fn render_object(class: OfficeClass, cfg: &OfficeConfig, rng: &mut impl Rng)
         rng: &mut *rng,
         v: cfg.variation,
     }
-    .range(0.15, 0.85) as f32;
+    .range(BG_LO, BG_HI) as f32;
     fill(&mut c, all, bg);
     paint_clutter(&mut c, all, cfg.clutter, rng);
     draw_object(&mut c, all, class, cfg.variation, rng);
@@ -200,21 +203,37 @@ pub fn render_object(class: OfficeClass, cfg: &OfficeConfig, rng: &mut impl Rng)
     c
 }
 
+// The calibration below was measured with a Euclidean nearest-class-mean classifier (40
+// training / 20 test samples per class, training seeds 1..3 with test seeds 101..103): with a
+// background anywhere in 0.15..0.85, polarity 50/50 and the object anywhere in its slack, it
+// scored 0.14-0.28, near chance; position was the largest factor. With these values it
+// scores 0.38-0.53 (0.42 with the seeds of `tests/office.rs`) and a
+// linear softmax on the raw pixels (250 / 25 per class) about 0.72, close to the thesis'
+// 71.5-77 % (Table 1).
+
+/// Training backgrounds are light, like the product photos of Figure 12.
+const BG_LO: f64 = 0.6;
+const BG_HI: f64 = 0.9;
+/// Objects are darker than their background except with this probability (times v).
+const LIGHTER_P: f64 = 0.2;
+/// The object's place in its slack is 0.5 ± (0.5 - AT_LO)·v: mostly centred, as in photos.
+const AT_LO: f64 = 0.3;
+
 fn sample_pose<R: Rng>(r: &mut Vary<R>) -> Pose {
     Pose {
         mirror: r.chance(0.5),
         shear: r.range(-0.25, 0.25),
         rotation: r.range(-4.0, 4.0).to_radians(),
         squeeze: r.range(0.8, 1.2),
-        fill: r.range(0.6, 0.95),
-        at: (r.range(0.0, 1.0), r.range(0.0, 1.0)),
+        fill: r.range(0.7, 0.95),
+        at: (r.range(AT_LO, 1.0 - AT_LO), r.range(AT_LO, 1.0 - AT_LO)),
     }
 }
 
 fn sample_style<R: Rng>(bg: f32, rect: Rect, r: &mut Vary<R>) -> Style {
     let contrast = r.range(0.25, 0.6) as f32;
-    let darker = r.chance(0.5);
-    let body = offset_tone(bg, contrast, darker);
+    let lighter = r.chance(LIGHTER_P);
+    let body = offset_tone(bg, contrast, !lighter);
     let (dc, dsign) = (r.range(0.15, 0.45) as f32, r.rng.random::<bool>());
     // At v = 0 the detail is darker than the body (screens, slots, seams).
     let detail = offset_tone(body, dc, r.v == 0.0 || dsign);

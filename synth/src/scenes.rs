@@ -350,34 +350,37 @@ mod tests {
     use super::*;
 
     /// Every object box differs visibly from the empty room under it: noise off, so any
-    /// difference is the object. 0.03 mean absolute difference is about 8 grey levels,
-    /// far above the 0 that an undrawn box gives.
+    /// difference is the object. "Visibly": more than 0.1 (25 grey levels; the object's
+    /// contrast is at least 0.25 against the box mean). At least 2 % of the box must change
+    /// so: over seeds 0..60 the least changed box (a table: legs and top) had 3.9 %, an
+    /// undrawn box has 0.
     #[test]
     fn boxes_differ_from_the_background() {
         let cfg = SceneConfig {
             noise: NoiseConfig::NONE,
             ..SceneConfig::default()
         };
-        for seed in 0..6 {
+        for seed in 0..8 {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let mut probe = rng.clone();
             let scene = generate_scene(&cfg, &OfficeClass::ALL, &mut rng).unwrap();
             let room = background(&cfg, probe.random()).to_gray();
             for o in &scene.objects {
-                let diff = mean_abs_diff(&scene.image, &room, o.rect());
-                assert!(diff > 0.03, "seed {seed} {o:?}: mean |diff| {diff}");
+                let changed = changed_fraction(&scene.image, &room, o.rect());
+                assert!(changed > 0.02, "seed {seed} {o:?}: {changed} changed");
             }
         }
     }
 
-    fn mean_abs_diff(a: &GrayImage, b: &GrayImage, r: Rect) -> f64 {
-        let mut sum = 0.0;
+    /// The fraction of `r`'s pixels that differ by more than 0.1 between `a` and `b`.
+    fn changed_fraction(a: &GrayImage, b: &GrayImage, r: Rect) -> f64 {
+        let mut n = 0;
         for y in r.y..r.y + r.h {
             for x in r.x..r.x + r.w {
                 let d = f64::from(a.get_pixel(x, y)[0]) - f64::from(b.get_pixel(x, y)[0]);
-                sum += d.abs() / 255.0;
+                n += usize::from(d.abs() > 25.5);
             }
         }
-        sum / f64::from(r.w * r.h)
+        n as f64 / f64::from(r.w * r.h)
     }
 }

@@ -216,7 +216,7 @@ impl Placement {
     }
 
     /// The pixel position of frame point `p`.
-    pub fn to_pixel(&self, p: (f64, f64)) -> (f64, f64) {
+    pub fn pixel_at(&self, p: (f64, f64)) -> (f64, f64) {
         let (x, y) = apply(&self.lin, p);
         (
             self.scale * x + self.offset.0,
@@ -225,7 +225,7 @@ impl Placement {
     }
 
     /// The frame point at pixel position `(px, py)`.
-    fn to_frame(&self, px: f64, py: f64) -> (f64, f64) {
+    fn frame_at(&self, px: f64, py: f64) -> (f64, f64) {
         let x = (px - self.offset.0) / self.scale;
         let y = (py - self.offset.1) / self.scale;
         apply(&self.inv, (x, y))
@@ -252,7 +252,7 @@ pub fn paint(canvas: &mut Canvas, clip: Rect, strokes: &[Stroke], place: &Placem
         let ring = st.outline_px.filter(|_| !s.thin).map(|w| w * pix);
         for py in bounds.y..bounds.y + bounds.h {
             for px in bounds.x..bounds.x + bounds.w {
-                let (x, y) = place.to_frame(f64::from(px) + 0.5, f64::from(py) + 0.5);
+                let (x, y) = place.frame_at(f64::from(px) + 0.5, f64::from(py) + 0.5);
                 let mut d = s.part.sdf(x, y);
                 if let Some(w) = ring {
                     // The band of width `w` just inside the edge.
@@ -271,7 +271,7 @@ pub fn paint(canvas: &mut Canvas, clip: Rect, strokes: &[Stroke], place: &Placem
 /// The pixels of `clip` that `part` (placed) can touch, with a one-pixel fringe.
 fn pixel_bounds(part: &Part, place: &Placement, clip: Rect) -> Rect {
     let (x0, y0, x1, y1) = part.bbox();
-    let corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)].map(|p| place.to_pixel(p));
+    let corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)].map(|p| place.pixel_at(p));
     let (a, b, c, d) = bbox_of(corners.into_iter());
     let lo = |v: f64, min: u32| (v - 1.0).floor().max(f64::from(min)) as u32;
     let hi = |v: f64, max: u32| ((v + 2.0).ceil().max(0.0) as u32).min(max);
@@ -379,7 +379,8 @@ mod tests {
             outline_px: None,
             alpha: 1.0,
         };
-        paint(&mut c, c.bounds(), &strokes, &place, &style);
+        let all = c.bounds();
+        paint(&mut c, all, &strokes, &place, &style);
         for y in 0..c.height {
             for x in 0..c.width {
                 if c.get(x, y) > 0.0 {
