@@ -21,6 +21,15 @@
 //!   the randomized block localizer), written with `scenes.json`;
 //! - [`sketch`] and [`clutter`]: the vector painter and the background textures they share.
 //!
+//! ```
+//! let cfg = synth::OfficeConfig { per_class: 2, ..Default::default() };
+//! let objects = synth::generate_office_seeded(&cfg, 7).unwrap();
+//! assert_eq!((objects.len(), objects[2].label), (16, 1)); // 8 classes, class by class
+//! let scenes = synth::generate_scenes_seeded(&synth::SceneConfig::default(), 1, 7).unwrap();
+//! let o = scenes[0].objects[0];
+//! assert!(o.w == o.h && o.x + o.w <= 320 && o.y + o.h <= 240);
+//! ```
+//!
 //! All randomness comes from an RNG the caller passes in (or a seed, via
 //! [`generate_poc_seeded`]); the same seed gives the same bytes.
 //!
