@@ -136,7 +136,9 @@ pub fn split_per_class<F: Real>(
     use rand::seq::SliceRandom;
     let mut is_test = vec![false; data.len()];
     for class in 0..data.n_classes() {
-        let mut rows: Vec<usize> = (0..data.len()).filter(|&i| data.labels[i] == class).collect();
+        let mut rows: Vec<usize> = (0..data.len())
+            .filter(|&i| data.labels[i] == class)
+            .collect();
         if rows.len() <= test_per_class {
             return Err(Error::InvalidParameter(format!(
                 "class '{}' has {} examples, not enough for {test_per_class} test examples and a training set",
@@ -145,7 +147,9 @@ pub fn split_per_class<F: Real>(
             )));
         }
         rows.shuffle(rng);
-        rows[..test_per_class].iter().for_each(|&i| is_test[i] = true);
+        rows[..test_per_class]
+            .iter()
+            .for_each(|&i| is_test[i] = true);
     }
     let (test, train): (Vec<usize>, Vec<usize>) = (0..data.len()).partition(|&i| is_test[i]);
     Ok((data.subset(&train), data.subset(&test)))
@@ -206,17 +210,25 @@ mod split_tests {
         assert_eq!(test.class_counts(), vec![2, 2]);
         assert_eq!(train.class_counts(), vec![3, 2]);
         // Every row lands in exactly one part.
-        let mut all: Vec<f64> = train.inputs.iter().chain(test.inputs.iter()).copied().collect();
+        let mut all: Vec<f64> = train
+            .inputs
+            .iter()
+            .chain(test.inputs.iter())
+            .copied()
+            .collect();
         all.sort_by(f64::total_cmp);
         assert_eq!(all, (0..9).map(|i| i as f64).collect::<Vec<_>>());
-        let again = split_per_class(&toy(), 2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap();
+        let again =
+            split_per_class(&toy(), 2, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap();
         assert_eq!(again.1.inputs, test.inputs);
     }
 
     #[test]
     fn split_refuses_a_class_too_small() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let e = split_per_class(&toy(), 4, &mut rng).unwrap_err().to_string();
+        let e = split_per_class(&toy(), 4, &mut rng)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("'b'") && e.contains("4 examples"), "{e}");
     }
 }

@@ -118,6 +118,9 @@ pub struct LocalizerConfig {
     pub batch: usize,
     /// How blocks are resized to the network input.
     pub resample: Resample,
+    /// A class that is never an answer (a detector's "background"): without a target, a block
+    /// whose most probable class is this one is passed over.
+    pub background: Option<usize>,
 }
 
 impl Default for LocalizerConfig {
@@ -130,6 +133,7 @@ impl Default for LocalizerConfig {
             max_block: 0.9,
             batch: 64,
             resample: Resample::Area,
+            background: None,
         }
     }
 }
@@ -472,6 +476,9 @@ pub fn localize<F: Real>(
                         }
                     }),
             };
+            if cfg.background == Some(class) {
+                continue;
+            }
             if best.is_none_or(|(_, _, bp)| prob > bp) {
                 best = Some((*b, class, prob));
             }
@@ -644,6 +651,7 @@ mod tests {
             max_block: 0.45,
             batch: 64,
             resample: Resample::Area,
+            background: None,
         }
     }
 

@@ -177,3 +177,134 @@ fn errors_are_one_line_and_nonzero() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("sparsity proportion"));
 }
+
+#[test]
+fn office_quick_writes_table1_and_times_the_localizer() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("office");
+    let stdout = ok(&[
+        "office",
+        "--quick",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(stdout.contains("| sink | 1 |"), "{stdout}");
+    let t = json(&out.join("table1.json"));
+    let rows = t["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 8);
+    let total_test = t["testing_images"].as_u64().unwrap();
+    for r in rows {
+        // Each row's counts partition the test set, and TP + FN is the class's test images
+        // (8 per class in the [quick] table of experiments/office.toml).
+        let (tp, tn, fp, fn_) = (
+            r["tp"].as_u64().unwrap(),
+            r["tn"].as_u64().unwrap(),
+            r["fp"].as_u64().unwrap(),
+            r["fn"].as_u64().unwrap(),
+        );
+        assert_eq!(tp + tn + fp + fn_, total_test);
+        assert_eq!(tp + fn_, 8);
+        assert_eq!(r["sensitivity"].as_f64().unwrap(), tp as f64 / 8.0);
+        assert_eq!(r["accuracy_after_finetune"], r["sensitivity"]);
+    }
+    assert_eq!(t["thesis_accuracy_after_finetune"], 0.77);
+    assert!(t["after_finetune"]["confusion"].is_array());
+    for f in [
+        "figure12_samples.png",
+        "confusion_before_finetune.png",
+        "confusion_after_finetune.png",
+        "localizer_histogram.png",
+    ] {
+        assert_png(&out.join(f));
+    }
+    let loc = json(&out.join("localizer.json"));
+    let rate = loc["detection_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate));
+    assert_eq!(
+        loc["runs"].as_array().unwrap().len() as u64,
+        loc["searches"].as_u64().unwrap()
+    );
+    // The detector knows the 8 classes and "background", which is never an answer.
+    assert_eq!(
+        json(&out.join("detector_model/model.json"))["class_names"][8],
+        "background"
+    );
+    // The saved scenes can be benchmarked again with the saved model, in both modes.
+    let (one, batched) = (dir.path().join("one.json"), dir.path().join("batched.json"));
+    for (batch, path) in [("1", &one), ("64", &batched)] {
+        ok(&[
+            "localize-bench",
+            "--model",
+            out.join("detector_model").to_str().unwrap(),
+            "--scenes",
+            out.join("scenes").to_str().unwrap(),
+            "--batch",
+            batch,
+            "--json",
+            path.to_str().unwrap(),
+        ]);
+    }
+    let strip =
+        |v: serde_json::Value| -> Vec<(serde_json::Value, serde_json::Value, serde_json::Value)> {
+            v["runs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| {
+                    (
+                        r["found"].clone(),
+                        r["iou"].clone(),
+                        r["blocks_tried"].clone(),
+                    )
+                })
+                .collect()
+        };
+    assert_eq!(strip(json(&one)), strip(json(&batched)));
+}
+
+#[test]
+fn localize_one_scene_writes_figure14() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("office");
+    ok(&[
+        "office",
+        "--quick",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let scene = out.join("scenes/scene_0000.png");
+    let (png, js) = (d.join("fig14.png"), d.join("det.json"));
+    ok(&[
+        "localize",
+        "--model",
+        out.join("detector_model").to_str().unwrap(),
+        "--image",
+        scene.to_str().unwrap(),
+        "--target",
+        "sofa",
+        "--max-blocks",
+        "300",
+        "--out",
+        png.to_str().unwrap(),
+        "--json",
+        js.to_str().unwrap(),
+    ]);
+    assert_png(&png);
+    let det = json(&js);
+    assert_eq!(det["target"], "sofa");
+    assert!(det["blocks_tried"].as_u64().unwrap() <= 300);
+    let bad = bidirnet(&[
+        "localize",
+        "--model",
+        out.join("detector_model").to_str().unwrap(),
+        "--image",
+        scene.to_str().unwrap(),
+        "--target",
+        "unicorn",
+    ]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unicorn"));
+}

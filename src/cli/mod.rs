@@ -3,6 +3,8 @@
 
 mod bench;
 mod eval;
+mod localize;
+mod office;
 mod poc;
 mod progress;
 mod synth_cmd;
@@ -26,7 +28,7 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Write the proof-of-concept data (noisy shapes and patterns) as image folders.
+    /// Write built-in data as image folders: PoC shapes/patterns, office objects, or scenes.
     Synth(synth_cmd::SynthArgs),
     /// Train a stacked sparse auto-encoder classifier (greedy layer-wise + fine-tuning).
     Train(train::TrainArgs),
@@ -34,6 +36,12 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Run the thesis' proof of concept (section 4.1), data included.
     Poc(poc::PocArgs),
+    /// The thesis' office-object classifier and its Table 1 (section 4.2).
+    Office(office::OfficeArgs),
+    /// Find an object in a scene by classifying random blocks (section 4.2, Figure 14).
+    Localize(localize::LocalizeArgs),
+    /// Time the localizer over a folder of scenes with ground truth.
+    LocalizeBench(localize::LocalizeBenchArgs),
     /// Time the thesis' workloads (loss + gradient, inference, L-BFGS, GEMM roofline).
     Bench(bench::BenchArgs),
 }
@@ -46,6 +54,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Poc(a) => poc::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Office(a) => office::run(a),
+        Command::Localize(a) => localize::run_localize(a),
+        Command::LocalizeBench(a) => localize::run_bench(a),
     }
 }
 

@@ -7,6 +7,7 @@ use super::{check_compatible, load_dataset, Common};
 use anyhow::{Context, Result};
 use bidirnet::data::{split_per_class, Dataset};
 use bidirnet::io::{write_atomic, write_json};
+use bidirnet::localize::{extract_blocks, random_blocks, BlockBox, Resample};
 use bidirnet::metrics::EvalReport;
 use bidirnet::plot::image_grid_png;
 use bidirnet::train::TrainConfig;
@@ -62,7 +63,39 @@ pub struct OfficeExperiment {
     pub test_per_class: usize,
     pub data: synth::OfficeConfig,
     pub network: TrainConfig,
+    pub detector: DetectorConfig,
     pub quick: OfficeQuick,
+}
+
+/// The localizer's classifier: the office network with a 9th class, "background", trained on
+/// the object images plus blocks cut from training scenes the way the localizer cuts them.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorConfig {
+    /// Scenes the training blocks are cut from (none of them is a test scene).
+    pub train_scenes: usize,
+    /// Background blocks per training scene: random localizer blocks whose IoU with every
+    /// object stays below `max_background_iou` (loose or partial views of objects included).
+    pub background_per_scene: usize,
+    pub max_background_iou: f64,
+    /// Near misses per object: blocks around it (shifted by up to `near_miss_offset` of its
+    /// side, sized `near_miss_scale` times it) whose IoU with it stays below
+    /// `max_background_iou`, labelled background, so that only tight blocks score high.
+    pub near_misses_per_object: usize,
+    pub near_miss_offset: f64,
+    pub near_miss_scale: (f64, f64),
+    /// Tight crops of every object in the training scenes, jittered by ± `crop_jitter` of
+    /// the side in position and size.
+    pub crops_per_object: usize,
+    pub crop_jitter: f64,
+    /// Scenes of the timing experiment.
+    pub test_scenes: usize,
+    /// The scenes (size, objects per scene, clutter).
+    pub scenes: synth::SceneConfig,
+    /// The localizer's settings.
+    pub localizer: bidirnet::localize::LocalizerConfig,
+    /// Iterations of each training stage of the detector (its network is `[network]`'s).
+    pub max_iterations: usize,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -70,6 +103,8 @@ pub struct OfficeExperiment {
 pub struct OfficeQuick {
     pub per_class: usize,
     pub test_per_class: usize,
+    pub train_scenes: usize,
+    pub test_scenes: usize,
     pub hidden_sizes: Vec<usize>,
     pub max_iterations: usize,
 }
@@ -84,8 +119,14 @@ impl OfficeExperiment {
     pub fn quick(mut self) -> Self {
         self.data.per_class = self.quick.per_class;
         self.test_per_class = self.quick.test_per_class;
+        self.detector.train_scenes = self.quick.train_scenes;
+        self.detector.test_scenes = self.quick.test_scenes;
         self.network.hidden_sizes = self.quick.hidden_sizes.clone();
-        for o in [&mut self.network.pretrain, &mut self.network.softmax, &mut self.network.finetune] {
+        for o in [
+            &mut self.network.pretrain,
+            &mut self.network.softmax,
+            &mut self.network.finetune,
+        ] {
             o.max_iterations = self.quick.max_iterations;
         }
         self
@@ -135,7 +176,12 @@ pub struct Table1 {
     pub seconds: f64,
 }
 
-fn table1(train: &Dataset<f32>, test: &Dataset<f32>, before: &EvalReport, after: &EvalReport) -> Vec<Table1Row> {
+fn table1(
+    train: &Dataset<f32>,
+    test: &Dataset<f32>,
+    before: &EvalReport,
+    after: &EvalReport,
+) -> Vec<Table1Row> {
     let (ntr, nte) = (train.class_counts(), test.class_counts());
     after
         .per_class
@@ -206,7 +252,10 @@ fn builtin_data(cfg: &synth::OfficeConfig, seed: u64) -> Result<Dataset<f32>> {
     Ok(Dataset {
         inputs,
         labels: samples.iter().map(|s| s.label).collect(),
-        class_names: synth::OfficeClass::ALL.iter().map(|c| c.name().to_string()).collect(),
+        class_names: synth::OfficeClass::ALL
+            .iter()
+            .map(|c| c.name().to_string())
+            .collect(),
         image_size: Some((side, side)),
     })
 }
@@ -217,7 +266,10 @@ pub fn sample_grid(data: &Dataset<f32>, per_class: usize, path: &Path) -> Result
     let mut tiles = Vec::new();
     let mut labels = Vec::new();
     for class in 0..data.n_classes() {
-        for i in (0..data.len()).filter(|&i| data.labels[i] == class).take(per_class) {
+        for i in (0..data.len())
+            .filter(|&i| data.labels[i] == class)
+            .take(per_class)
+        {
             tiles.push(data.inputs.row(i).to_vec());
             labels.push(data.class_names[class].clone());
         }
@@ -229,7 +281,8 @@ pub fn sample_grid(data: &Dataset<f32>, per_class: usize, path: &Path) -> Result
 fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
     let mut exp = match &a.config {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("{}: cannot read", p.display()))?;
             OfficeExperiment::parse(&text, &p.display().to_string())?
         }
         None => OfficeExperiment::builtin()?,
@@ -248,13 +301,21 @@ pub fn run(a: OfficeArgs) -> Result<()> {
     let exp = load_experiment(&a)?;
     let seed = a.common.seed_or(exp.seed);
     let start = Instant::now();
-    std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
-    write_atomic(&a.out.join("config.resolved.toml"), toml::to_string_pretty(&exp)?.as_bytes())?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create", a.out.display()))?;
+    write_atomic(
+        &a.out.join("config.resolved.toml"),
+        toml::to_string_pretty(&exp)?.as_bytes(),
+    )?;
     let mut master = ChaCha8Rng::seed_from_u64(seed);
-    let (data_seed, split_seed, train_seed): (u64, u64, u64) = (master.random(), master.random(), master.random());
+    let (data_seed, split_seed, train_seed): (u64, u64, u64) =
+        (master.random(), master.random(), master.random());
     let (all, origin) = match &a.data {
         Some(p) => (load_dataset(p, None, a.size)?, p.display().to_string()),
-        None => (builtin_data(&exp.data, data_seed)?, "built-in procedural office objects (synth::office)".to_string()),
+        None => (
+            builtin_data(&exp.data, data_seed)?,
+            "built-in procedural office objects (synth::office)".to_string(),
+        ),
     };
     let (train, test) = match &a.test {
         Some(p) => {
@@ -262,16 +323,34 @@ pub fn run(a: OfficeArgs) -> Result<()> {
             check_compatible(&all, &t, p)?;
             (all, t)
         }
-        None => split_per_class(&all, exp.test_per_class, &mut ChaCha8Rng::seed_from_u64(split_seed))
-            .with_context(|| format!("{origin}: cannot split"))?,
+        None => split_per_class(
+            &all,
+            exp.test_per_class,
+            &mut ChaCha8Rng::seed_from_u64(split_seed),
+        )
+        .with_context(|| format!("{origin}: cannot split"))?,
     };
     sample_grid(&train, 6, &a.out.join("figure12_samples.png"))?;
     let mut bars = Bars::new(a.common.quiet, "office:");
-    bars.note(&format!("{}: {} classes, {} training and {} test images from {origin}", exp.name, train.n_classes(), train.len(), test.len()));
+    bars.note(&format!(
+        "{}: {} classes, {} training and {} test images from {origin}",
+        exp.name,
+        train.n_classes(),
+        train.len(),
+        test.len()
+    ));
     let trained = train_and_evaluate(&train, Some(&test), &exp.network, train_seed, &mut bars)?;
     save_trained(&trained, &a.out.join("model"), "office")?;
-    let before = trained.report.before_finetune.clone().expect("test data given");
-    let after = trained.report.after_finetune.clone().unwrap_or_else(|| before.clone());
+    let before = trained
+        .report
+        .before_finetune
+        .clone()
+        .expect("test data given");
+    let after = trained
+        .report
+        .after_finetune
+        .clone()
+        .unwrap_or_else(|| before.clone());
     let table = Table1 {
         experiment: exp.name.clone(),
         data: origin,
@@ -291,13 +370,213 @@ pub fn run(a: OfficeArgs) -> Result<()> {
     write_json(&a.out.join("table1.json"), &table)?;
     let md = table1_markdown(&table);
     write_atomic(&a.out.join("table1.md"), md.as_bytes())?;
-    for name in ["confusion_before_finetune.png", "confusion_after_finetune.png"] {
+    for name in [
+        "confusion_before_finetune.png",
+        "confusion_after_finetune.png",
+    ] {
         let src = a.out.join("model").join(name);
         if src.exists() {
-            write_atomic(&a.out.join(name), &std::fs::read(&src).with_context(|| format!("{}", src.display()))?)?;
+            write_atomic(
+                &a.out.join(name),
+                &std::fs::read(&src).with_context(|| format!("{}", src.display()))?,
+            )?;
         }
     }
     println!("{md}");
-    println!("results in {} ({:.0} s)", a.out.display(), table.seconds);
+    if a.data.is_none() {
+        let detector_seed: u64 = master.random();
+        run_detector(&exp, &train, detector_seed, &a.out, &mut bars)?;
+    } else {
+        bars.note("the localizer stage needs the built-in office classes; skipped for --data");
+    }
+    println!(
+        "results in {} ({:.0} s)",
+        a.out.display(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// A square box jittered around `obj` by ± `jitter` of its side, kept inside the scene.
+fn jittered_crop(
+    obj: &synth::SceneObject,
+    w: u32,
+    h: u32,
+    jitter: f64,
+    rng: &mut impl Rng,
+) -> BlockBox {
+    let side0 = obj.w as f64;
+    let side = (side0 * (1.0 + rng.random_range(-jitter..=jitter)))
+        .round()
+        .clamp(8.0, w.min(h) as f64);
+    let cx = obj.x as f64 + side0 / 2.0 + side0 * rng.random_range(-jitter..=jitter);
+    let cy = obj.y as f64 + side0 / 2.0 + side0 * rng.random_range(-jitter..=jitter);
+    let x = (cx - side / 2.0).round().clamp(0.0, w as f64 - side);
+    let y = (cy - side / 2.0).round().clamp(0.0, h as f64 - side);
+    BlockBox {
+        x: x as u32,
+        y: y as u32,
+        w: side as u32,
+        h: side as u32,
+    }
+}
+
+/// A block around `t`: its side scaled within `near_miss_scale`, its centre shifted by up to
+/// `near_miss_offset` of the side, kept inside the scene.
+fn near_miss(t: &BlockBox, w: u32, h: u32, cfg: &DetectorConfig, rng: &mut impl Rng) -> BlockBox {
+    let s0 = t.w as f64;
+    let (lo, hi) = cfg.near_miss_scale;
+    let side = (s0 * rng.random_range(lo..=hi))
+        .round()
+        .clamp(8.0, w.min(h) as f64);
+    let d = cfg.near_miss_offset;
+    let cx = t.x as f64 + s0 / 2.0 + s0 * rng.random_range(-d..=d);
+    let cy = t.y as f64 + s0 / 2.0 + s0 * rng.random_range(-d..=d);
+    let x = (cx - side / 2.0).round().clamp(0.0, w as f64 - side);
+    let y = (cy - side / 2.0).round().clamp(0.0, h as f64 - side);
+    BlockBox {
+        x: x as u32,
+        y: y as u32,
+        w: side as u32,
+        h: side as u32,
+    }
+}
+
+/// Object images + tight object crops + background blocks from `scenes`, with a 9th class.
+fn detector_dataset(
+    objects: &Dataset<f32>,
+    scenes: &[synth::Scene],
+    cfg: &DetectorConfig,
+    rng: &mut impl Rng,
+) -> Result<Dataset<f32>> {
+    let (side, _) = objects.image_size.context("the office data are images")?;
+    let background = objects.n_classes();
+    let mut rows: Vec<f32> = objects.inputs.iter().copied().collect();
+    let mut labels = objects.labels.clone();
+    for scene in scenes {
+        let (w, h) = scene.image.dimensions();
+        let mut blocks = Vec::new();
+        for obj in &scene.objects {
+            for _ in 0..cfg.crops_per_object {
+                blocks.push(jittered_crop(obj, w, h, cfg.crop_jitter, rng));
+                labels.push(obj.label);
+            }
+        }
+        let truths: Vec<BlockBox> = scene
+            .objects
+            .iter()
+            .map(|o| BlockBox {
+                x: o.x,
+                y: o.y,
+                w: o.w,
+                h: o.h,
+            })
+            .collect();
+        for t in &truths {
+            let mut misses = 0;
+            for _ in 0..100 * cfg.near_misses_per_object {
+                if misses == cfg.near_misses_per_object {
+                    break;
+                }
+                let b = near_miss(t, w, h, cfg, rng);
+                if truths.iter().all(|o| b.iou(o) < cfg.max_background_iou) {
+                    blocks.push(b);
+                    labels.push(background);
+                    misses += 1;
+                }
+            }
+        }
+        let (mut found, mut tries) = (0, 0);
+        while found < cfg.background_per_scene && tries < 100 * cfg.background_per_scene.max(1) {
+            tries += 1;
+            let b = random_blocks(w, h, &cfg.localizer, 1, rng)?[0];
+            if truths.iter().all(|t| b.iou(t) < cfg.max_background_iou) {
+                blocks.push(b);
+                labels.push(background);
+                found += 1;
+            }
+        }
+        rows.extend(
+            extract_blocks::<f32>(&scene.image, &blocks, side, Resample::Area)?
+                .iter()
+                .copied(),
+        );
+    }
+    let mut class_names = objects.class_names.clone();
+    class_names.push(super::localize::BACKGROUND.to_string());
+    let n = labels.len();
+    Ok(Dataset {
+        inputs: Array2::from_shape_vec((n, side * side), rows).context("detector rows")?,
+        labels,
+        class_names,
+        image_size: objects.image_size,
+    })
+}
+
+/// Trains the localizer's classifier, writes the test scenes and times the localizer on them.
+fn run_detector(
+    exp: &OfficeExperiment,
+    objects: &Dataset<f32>,
+    seed: u64,
+    out: &Path,
+    bars: &mut Bars,
+) -> Result<()> {
+    let cfg = &exp.detector;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (scene_seed, test_seed, crop_seed, train_seed, bench_seed): (u64, u64, u64, u64, u64) = (
+        rng.random(),
+        rng.random(),
+        rng.random(),
+        rng.random(),
+        rng.random(),
+    );
+    let train_scenes = synth::generate_scenes(
+        &cfg.scenes,
+        cfg.train_scenes,
+        &mut ChaCha8Rng::seed_from_u64(scene_seed),
+    )?;
+    let data = detector_dataset(
+        objects,
+        &train_scenes,
+        cfg,
+        &mut ChaCha8Rng::seed_from_u64(crop_seed),
+    )?;
+    bars.note(&format!(
+        "detector: {} training images (objects, scene crops, background)",
+        data.len()
+    ));
+    let mut bars = Bars::new(bars.is_quiet(), "detector:");
+    let mut network = exp.network.clone();
+    for o in [
+        &mut network.pretrain,
+        &mut network.softmax,
+        &mut network.finetune,
+    ] {
+        o.max_iterations = o.max_iterations.min(cfg.max_iterations);
+    }
+    let trained = train_and_evaluate(&data, None, &network, train_seed, &mut bars)?;
+    let model_dir = out.join("detector_model");
+    save_trained(&trained, &model_dir, "detector")?;
+    let scenes_dir = out.join("scenes");
+    let test_scenes = synth::generate_scenes(
+        &cfg.scenes,
+        cfg.test_scenes,
+        &mut ChaCha8Rng::seed_from_u64(test_seed),
+    )?;
+    synth::write_scenes(&scenes_dir, &test_scenes)?;
+    let annotated = out.join("localized");
+    let report = super::localize::bench_scenes(
+        &trained.model,
+        &scenes_dir,
+        &cfg.localizer,
+        bench_seed,
+        Some(&annotated),
+    )?;
+    super::localize::write_bench(
+        &report,
+        Some(&out.join("localizer.json")),
+        Some(&out.join("localizer_histogram.png")),
+    )?;
+    println!("{}", super::localize::bench_summary(&report));
     Ok(())
 }

@@ -23,6 +23,10 @@ impl Bars {
             bar: None,
         }
     }
+    /// Whether output is silenced.
+    pub fn is_quiet(&self) -> bool {
+        self.quiet
+    }
     /// A one-line message (suppressed when quiet).
     pub fn note(&self, text: &str) {
         if !self.quiet {

@@ -1,49 +1,112 @@
-//! `bidirnet synth`: the proof-of-concept data written as image folders, with the noise and
-//! sizes of the proof-of-concept experiment config.
+//! `bidirnet synth`: the built-in data written as image folders — the proof-of-concept shapes
+//! and patterns (with the noise and sizes of the proof-of-concept experiment config), the
+//! office objects, or office scenes with ground-truth boxes.
 
+use super::office::OfficeExperiment;
 use super::poc::PocExperiment;
 use anyhow::{Context, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum What {
+    /// <out>/shapes/{train,test}/<class>/, <out>/patterns/{train,test}/<class>/ (Figures 5–8).
+    Poc,
+    /// <out>/<class>/ with the 8 office classes (Figure 12).
+    Office,
+    /// <out>/scene_NNNN.png and <out>/scenes.json (boxes of the office objects in each).
+    Scenes,
+}
+
 #[derive(Args, Debug)]
 pub struct SynthArgs {
-    /// Output folder: <out>/shapes/{train,test}/<class>/, <out>/patterns/{train,test}/<class>/.
+    /// Which data to write.
+    #[arg(long, value_enum, default_value = "poc")]
+    what: What,
+    /// Output folder.
     #[arg(long)]
     out: PathBuf,
     /// Seed of every random draw.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Training images per class.
+    /// Training images per class (poc), images per class (office).
     #[arg(long)]
     train_per_class: Option<usize>,
-    /// Test images per class.
+    /// Test images per class (poc).
     #[arg(long)]
     test_per_class: Option<usize>,
-    /// Take the [data] table of this experiment config (default: experiments/poc_test1.toml).
+    /// Number of scenes (scenes).
+    #[arg(long, default_value_t = 50)]
+    scenes: usize,
+    /// Scene size, WIDTHxHEIGHT (scenes).
+    #[arg(long, default_value = "320x240")]
+    scene_size: String,
+    /// Take the data tables of this experiment config instead of the built-in one
+    /// (poc: experiments/poc_test1.toml [data]; office and scenes: experiments/office.toml
+    /// [data] and [detector.scenes]).
     #[arg(long)]
     config: Option<PathBuf>,
 }
 
-pub fn run(a: SynthArgs) -> Result<()> {
-    let mut cfg = match &a.config {
+fn office_experiment(a: &SynthArgs) -> Result<OfficeExperiment> {
+    match &a.config {
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("{}: cannot read", p.display()))?;
-            PocExperiment::parse(&text, &p.display().to_string())?.data
+            OfficeExperiment::parse(&text, &p.display().to_string())
         }
-        None => PocExperiment::builtin(1)?.data,
+        None => OfficeExperiment::builtin(),
+    }
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let (w, h) = s
+        .split_once('x')
+        .with_context(|| format!("--scene-size '{s}' is not WIDTHxHEIGHT"))?;
+    Ok((
+        w.parse().with_context(|| format!("bad width in '{s}'"))?,
+        h.parse().with_context(|| format!("bad height in '{s}'"))?,
+    ))
+}
+
+pub fn run(a: SynthArgs) -> Result<()> {
+    let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
+    let n = match a.what {
+        What::Poc => {
+            let mut cfg = match &a.config {
+                Some(p) => {
+                    let text = std::fs::read_to_string(p)
+                        .with_context(|| format!("{}: cannot read", p.display()))?;
+                    PocExperiment::parse(&text, &p.display().to_string())?.data
+                }
+                None => PocExperiment::builtin(1)?.data,
+            };
+            cfg.train_per_class = a.train_per_class.unwrap_or(cfg.train_per_class);
+            cfg.test_per_class = a.test_per_class.unwrap_or(cfg.test_per_class);
+            synth::write_poc(&a.out, &synth::generate_poc(&cfg, &mut rng)?)?
+        }
+        What::Office => {
+            let mut cfg = office_experiment(&a)?.data;
+            cfg.per_class = a.train_per_class.unwrap_or(cfg.per_class);
+            synth::write_office(
+                &a.out,
+                &cfg,
+                Some(a.seed),
+                &synth::generate_office(&cfg, &mut rng)?,
+            )?
+        }
+        What::Scenes => {
+            let (width, height) = parse_size(&a.scene_size)?;
+            let cfg = synth::SceneConfig {
+                width,
+                height,
+                ..office_experiment(&a)?.detector.scenes
+            };
+            synth::write_scenes(&a.out, &synth::generate_scenes(&cfg, a.scenes, &mut rng)?)?
+        }
     };
-    if let Some(n) = a.train_per_class {
-        cfg.train_per_class = n;
-    }
-    if let Some(n) = a.test_per_class {
-        cfg.test_per_class = n;
-    }
-    let data = synth::generate_poc(&cfg, &mut ChaCha8Rng::seed_from_u64(a.seed))?;
-    let n = synth::write_poc(&a.out, &data)?;
     println!("wrote {n} images to {}", a.out.display());
     Ok(())
 }

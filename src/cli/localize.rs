@@ -1,0 +1,361 @@
+//! `bidirnet localize` and `bidirnet localize-bench`: the thesis' randomized block localizer
+//! (section 4.2, Figure 14) on one scene, and its timing over a folder of scenes with ground
+//! truth (the thesis: 1 to 13 s per object).
+
+use super::Common;
+use anyhow::{bail, Context, Result};
+use bidirnet::io::{write_json, write_png};
+use bidirnet::localize::{annotate, localize, BlockBox, Detection, LocalizerConfig, Resample};
+use bidirnet::model_io::Model;
+use bidirnet::plot::histogram_png;
+use clap::Args;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Localizer options shared by both commands.
+#[derive(Args, Debug, Clone)]
+pub struct LocalizerArgs {
+    /// Probability a block must reach to be the answer.
+    #[arg(long, default_value_t = 0.9)]
+    threshold: f64,
+    /// Most blocks tried before giving up.
+    #[arg(long, default_value_t = 2000)]
+    max_blocks: usize,
+    /// Smallest block side, as a fraction of min(scene width, height).
+    #[arg(long, default_value_t = 0.2)]
+    min_block: f64,
+    /// Largest block side, as a fraction of min(scene width, height).
+    #[arg(long, default_value_t = 0.9)]
+    max_block: f64,
+    /// Blocks classified per matrix product; 1 = one at a time, as in the thesis.
+    #[arg(long, default_value_t = 64)]
+    batch: usize,
+    /// Block resizing: area (fast box filter) or exact (the training preprocessing).
+    #[arg(long, default_value = "area")]
+    resample: Resample,
+}
+
+impl LocalizerArgs {
+    fn config(&self, target: Option<usize>, background: Option<usize>) -> Result<LocalizerConfig> {
+        let cfg = LocalizerConfig {
+            target,
+            threshold: self.threshold,
+            max_blocks: self.max_blocks,
+            min_block: self.min_block,
+            max_block: self.max_block,
+            batch: self.batch,
+            resample: self.resample,
+            background,
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct LocalizeArgs {
+    /// Model directory (its input must be a square image).
+    #[arg(long)]
+    model: PathBuf,
+    /// The scene image (any format; converted to grayscale).
+    #[arg(long)]
+    image: PathBuf,
+    /// The class to look for (default: any class).
+    #[arg(long)]
+    target: Option<String>,
+    #[command(flatten)]
+    localizer: LocalizerArgs,
+    /// Draw the box and the time on the scene into this PNG (Figure 14).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write the detection as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// The model's square input side, checked.
+fn input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
+    let n = model.network.input_size();
+    let side = (n as f64).sqrt().round() as usize;
+    if side * side != n {
+        bail!(
+            "{}: the model's input ({n} values) is not a square image",
+            path.display()
+        );
+    }
+    Ok(side)
+}
+
+/// A detector model's "background" class, which is never an answer.
+pub fn background_class(model: &Model<f32>) -> Option<usize> {
+    model.class_names.iter().position(|c| c == BACKGROUND)
+}
+
+/// The name of a detector's background class.
+pub const BACKGROUND: &str = "background";
+
+fn class_index(model: &Model<f32>, name: &str) -> Result<usize> {
+    model
+        .class_names
+        .iter()
+        .position(|c| c == name)
+        .with_context(|| {
+            format!(
+                "unknown class '{name}'; the model knows {:?}",
+                model.class_names
+            )
+        })
+}
+
+fn load_scene(path: &Path) -> Result<image::GrayImage> {
+    let img = image::ImageReader::open(path)
+        .with_context(|| format!("{}: cannot open", path.display()))?
+        .with_guessed_format()
+        .with_context(|| format!("{}: cannot read", path.display()))?
+        .decode()
+        .with_context(|| format!("{}: not a readable image", path.display()))?;
+    Ok(img.to_luma8())
+}
+
+/// What `localize --json` writes.
+#[derive(Serialize)]
+struct LocalizeReport<'a> {
+    image: String,
+    target: Option<&'a str>,
+    class_name: Option<&'a str>,
+    #[serde(flatten)]
+    detection: &'a Detection,
+}
+
+pub fn run_localize(a: LocalizeArgs) -> Result<()> {
+    a.common.apply_threads()?;
+    let model = Model::<f32>::load(&a.model)?;
+    let side = input_side(&model, &a.model)?;
+    let target = a
+        .target
+        .as_deref()
+        .map(|t| class_index(&model, t))
+        .transpose()?;
+    let cfg = a.localizer.config(target, background_class(&model))?;
+    let scene = load_scene(&a.image)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
+    let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
+    let class_name = det.class.map(|c| model.class_names[c].as_str());
+    match (&det.block, class_name) {
+        (Some(b), Some(c)) => println!(
+            "found {c} (p = {:.3}) at x={} y={} w={} h={} after {} blocks in {:.1} ms",
+            det.probability, b.x, b.y, b.w, b.h, det.blocks_tried, det.elapsed_ms
+        ),
+        _ => println!(
+            "not found after {} blocks in {:.1} ms",
+            det.blocks_tried, det.elapsed_ms
+        ),
+    }
+    if let Some(p) = &a.out {
+        write_png(p, &annotate(&scene, &det, &model.class_names))?;
+    }
+    if let Some(p) = &a.json {
+        let report = LocalizeReport {
+            image: a.image.display().to_string(),
+            target: a.target.as_deref(),
+            class_name,
+            detection: &det,
+        };
+        write_json(p, &report)?;
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct LocalizeBenchArgs {
+    /// Model directory.
+    #[arg(long)]
+    model: PathBuf,
+    /// Folder with scenes.json and its scene images (`bidirnet synth --what scenes`).
+    #[arg(long)]
+    scenes: PathBuf,
+    #[command(flatten)]
+    localizer: LocalizerArgs,
+    /// Write the results as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Draw the histogram of search times into this PNG.
+    #[arg(long)]
+    histogram: Option<PathBuf>,
+    /// Keep the annotated scenes in this folder.
+    #[arg(long)]
+    annotated: Option<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// One search: a scene, the object looked for, and what was found.
+#[derive(Serialize, Clone)]
+pub struct BenchRun {
+    pub scene: String,
+    pub target: String,
+    pub truth: BlockBox,
+    pub found: bool,
+    pub correct: bool,
+    pub iou: f64,
+    pub blocks_tried: usize,
+    pub elapsed_ms: f64,
+}
+
+/// min / median / 90th percentile / max.
+#[derive(Serialize, Clone, Default)]
+pub struct Spread {
+    pub min: f64,
+    pub median: f64,
+    pub p90: f64,
+    pub max: f64,
+}
+
+fn spread(mut v: Vec<f64>) -> Spread {
+    if v.is_empty() {
+        return Spread::default();
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    Spread {
+        min: v[0],
+        median: at(0.5),
+        p90: at(0.9),
+        max: v[v.len() - 1],
+    }
+}
+
+/// What `localize-bench --json` writes.
+#[derive(Serialize, Clone)]
+pub struct BenchReport {
+    pub scenes: usize,
+    pub searches: usize,
+    /// Searches whose answer has the right class and IoU ≥ 0.5 with the true box.
+    pub detection_rate: f64,
+    /// Time to find the object, over the correct detections.
+    pub time_ms: Spread,
+    /// Time of every search, found or not.
+    pub time_ms_all: Spread,
+    pub blocks_tried: Spread,
+    pub thesis_seconds_per_object: (f64, f64),
+    pub config: LocalizerConfig,
+    pub runs: Vec<BenchRun>,
+}
+
+/// Runs the localizer for every object of every scene of `dir` (target = the object's class),
+/// with `base` for everything but the target and the background class.
+pub fn bench_scenes(
+    model: &Model<f32>,
+    dir: &Path,
+    base: &LocalizerConfig,
+    seed: u64,
+    annotated: Option<&Path>,
+) -> Result<BenchReport> {
+    let index = synth::read_scenes_json(&dir.join(synth::SCENES_FILE))?;
+    let side = input_side(model, dir)?;
+    let background = background_class(model);
+    let mut runs = Vec::new();
+    for (s, entry) in index.scenes.iter().enumerate() {
+        let scene = load_scene(&dir.join(&entry.file))?;
+        for (o, obj) in entry.objects.iter().enumerate() {
+            let target = class_index(model, obj.class.name())?;
+            let cfg = LocalizerConfig {
+                target: Some(target),
+                background,
+                ..base.clone()
+            };
+            cfg.validate()?;
+            // One seed per search, fixed by the run's seed and the search's position.
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                seed ^ ((s as u64) << 8 | o as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
+            let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
+            let truth = BlockBox {
+                x: obj.x,
+                y: obj.y,
+                w: obj.w,
+                h: obj.h,
+            };
+            let iou = det.block.as_ref().map_or(0.0, |b| b.iou(&truth));
+            if let Some(dir) = annotated {
+                let name = format!(
+                    "{}_{}.png",
+                    entry.file.trim_end_matches(".png"),
+                    obj.class.name()
+                );
+                write_png(&dir.join(name), &annotate(&scene, &det, &model.class_names))?;
+            }
+            runs.push(BenchRun {
+                scene: entry.file.clone(),
+                target: obj.class.name().to_string(),
+                truth,
+                found: det.found,
+                correct: det.found && det.class == Some(target) && iou >= 0.5,
+                iou,
+                blocks_tried: det.blocks_tried,
+                elapsed_ms: det.elapsed_ms,
+            });
+        }
+    }
+    let correct: Vec<&BenchRun> = runs.iter().filter(|r| r.correct).collect();
+    Ok(BenchReport {
+        scenes: index.scenes.len(),
+        searches: runs.len(),
+        detection_rate: correct.len() as f64 / runs.len().max(1) as f64,
+        time_ms: spread(correct.iter().map(|r| r.elapsed_ms).collect()),
+        time_ms_all: spread(runs.iter().map(|r| r.elapsed_ms).collect()),
+        blocks_tried: spread(runs.iter().map(|r| r.blocks_tried as f64).collect()),
+        thesis_seconds_per_object: (1.0, 13.0),
+        config: LocalizerConfig {
+            background,
+            ..base.clone()
+        },
+        runs,
+    })
+}
+
+/// One line: detection rate and the spread of the time to find an object.
+pub fn bench_summary(r: &BenchReport) -> String {
+    let t = &r.time_ms;
+    format!(
+        "{} searches in {} scenes: detection rate {:.1}% (right class, IoU >= 0.5); time to find: min {:.1} ms, median {:.1} ms, p90 {:.1} ms, max {:.1} ms (the thesis: 1 to 13 s)",
+        r.searches,
+        r.scenes,
+        100.0 * r.detection_rate,
+        t.min,
+        t.median,
+        t.p90,
+        t.max
+    )
+}
+
+/// Writes the report JSON and the histogram of search times.
+pub fn write_bench(r: &BenchReport, json: Option<&Path>, histogram: Option<&Path>) -> Result<()> {
+    if let Some(p) = json {
+        write_json(p, r)?;
+    }
+    if let Some(p) = histogram {
+        let times: Vec<f64> = r.runs.iter().map(|r| r.elapsed_ms).collect();
+        histogram_png(&times, 20, "localizer: time per search", "milliseconds", p)?;
+    }
+    Ok(())
+}
+
+pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
+    a.common.apply_threads()?;
+    let model = Model::<f32>::load(&a.model)?;
+    let base = a.localizer.config(None, None)?;
+    let report = bench_scenes(
+        &model,
+        &a.scenes,
+        &base,
+        a.common.seed_or(1),
+        a.annotated.as_deref(),
+    )?;
+    println!("{}", bench_summary(&report));
+    write_bench(&report, a.json.as_deref(), a.histogram.as_deref())
+}
