@@ -30,6 +30,9 @@ pub struct OfficeArgs {
     /// Your own photos: one sub-folder per class (default: built-in procedural objects).
     #[arg(long)]
     data: Option<PathBuf>,
+    /// Only these sub-folders of --data (and --test) are classes, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    classes: Vec<String>,
     /// A separate test folder (default: split --test-per-class images off each class).
     #[arg(long)]
     test: Option<PathBuf>,
@@ -310,8 +313,15 @@ pub fn run(a: OfficeArgs) -> Result<()> {
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let (data_seed, split_seed, train_seed): (u64, u64, u64) =
         (master.random(), master.random(), master.random());
+    let load = |p: &Path| -> Result<Dataset<f32>> {
+        if a.classes.is_empty() {
+            load_dataset(p, None, a.size)
+        } else {
+            Ok(bidirnet::data::load_image_folder_classes(p, &a.classes, a.size)?)
+        }
+    };
     let (all, origin) = match &a.data {
-        Some(p) => (load_dataset(p, None, a.size)?, p.display().to_string()),
+        Some(p) => (load(p)?, p.display().to_string()),
         None => (
             builtin_data(&exp.data, data_seed)?,
             "built-in procedural office objects (synth::office)".to_string(),
@@ -319,7 +329,7 @@ pub fn run(a: OfficeArgs) -> Result<()> {
     };
     let (train, test) = match &a.test {
         Some(p) => {
-            let t = load_dataset(p, None, a.size)?;
+            let t = load(p)?;
             check_compatible(&all, &t, p)?;
             (all, t)
         }
