@@ -26,6 +26,7 @@ pub use objective::{BatchObjective, Objective};
 pub use real::Real;
 pub mod activation;
 pub mod autoencoder;
+pub mod gemm;
 pub mod gradcheck;
 pub mod linalg;
 pub mod model_io;

@@ -25,6 +25,18 @@ pub fn gemm<F: Real>(
     beta: F,
     c: &mut ArrayViewMut2<F>,
 ) {
+    // f32 goes to the packed AVX-512 GEMM (which itself falls back to matrixmultiply without
+    // AVX-512); f64 to ndarray's `general_mat_mul`.
+    if std::any::TypeId::of::<F>() == std::any::TypeId::of::<f32>() {
+        // SAFETY: F *is* f32 here, so these casts are between identical types.
+        unsafe {
+            let a32 = std::mem::transmute_copy::<ArrayView2<F>, ArrayView2<f32>>(&a);
+            let b32 = std::mem::transmute_copy::<ArrayView2<F>, ArrayView2<f32>>(&b);
+            let c32 = &mut *(c as *mut ArrayViewMut2<F> as *mut ArrayViewMut2<f32>);
+            crate::gemm::sgemm(alpha.as_f64() as f32, a32, b32, beta.as_f64() as f32, c32);
+        }
+        return;
+    }
     general_mat_mul(alpha, &a, &b, beta, c);
 }
 

@@ -1,0 +1,645 @@
+//! A packed, cache-blocked f32 GEMM with an AVX-512 micro-kernel: C ← α·A·B + β·C.
+//!
+//! # Algorithm
+//!
+//! The structure is Goto & van de Geijn's (K. Goto, R. A. van de Geijn, *Anatomy of
+//! high-performance matrix multiplication*, ACM TOMS 34(3), 2008) as refactored by BLIS
+//! (F. G. Van Zee, R. A. van de Geijn, *BLIS: A framework for rapidly instantiating BLAS
+//! functionality*, ACM TOMS 41(3), 2015): operands are copied ("packed") into contiguous,
+//! 64-byte aligned buffers laid out in the exact order the micro-kernel reads them, and a
+//! register-blocked micro-kernel computes an `MR × NR` tile of C as a sum of `kc` rank-1
+//! updates held entirely in registers.
+//!
+//! ```text
+//! for ic in 0..m step MB                       (only for very tall A: bounds the A buffer)
+//!   for pc in 0..k step KC                     (k blocks, always in increasing order)
+//!     pack A[ic.., pc..]  -> MR-row micro-panels, each kc × MR   (parallel over panels)
+//!     for jc in 0..n step NC
+//!       pack B[pc.., jc..] -> NR-col micro-panels, each kc × NR  (parallel over panels)
+//!       parallel for (A micro-panel ir, chunk of B micro-panels):
+//!         for jr in chunk:  micro-kernel  C[ir, jr] ← α·Ã(ir)·B̃(jr) + β'·C[ir, jr]
+//! ```
+//!
+//! with β' = β for the first k block and 1 afterwards.
+//!
+//! The micro-kernel vectorizes along n (C is row-major in every caller): `NR = 32` columns
+//! are two zmm registers, `MR = 12` rows are broadcast one scalar at a time, so the tile is
+//! 24 zmm accumulators + 2 B vectors + 1 broadcast = 27 of the 32 zmm registers; each k step
+//! is 24 FMAs (12 cycles on the two 512-bit FMA ports) against 2 vector loads and 12
+//! broadcasts, and 24 independent accumulator chains cover the 4-cycle FMA latency.
+//!
+//! Blocking, for this CPU (`lscpu`: Sapphire Rapids, L1d 48 KiB and L2 2 MiB per core,
+//! L3 shared): the A micro-panel (`KC × MR` = 384·12·4 B = 18 KiB) stays in L1 while the
+//! kernel sweeps the B block; the packed B block (`KC × NC` = 384·512·4 B = 768 KiB) stays in
+//! each core's L2 and is streamed from there (≈ 11 B/cycle, far below L2 bandwidth); the
+//! packed A block (`MB × KC`, ≤ 4.5 MiB) and C live in L3. A is packed once per k block (not
+//! once per `jc`, as in the textbook loop order, because the workload's n = 2500 would
+//! otherwise repack A five times), and B once in total for m ≤ `MB`.
+//!
+//! Packing reads the operands through their strides, so transposed views (`.t()`) cost
+//! nothing beyond a different packing loop order. Edge tiles are zero-padded in the packed
+//! buffers; the kernel then writes only the valid part of its tile.
+//!
+//! # Determinism
+//!
+//! Every element of C is the sum over the k blocks, in increasing order, of an FMA chain over
+//! the block's k indices in increasing order, followed by `t = α·acc; c = fma(β', c, t)`.
+//! Nothing of this depends on how the (ir, jr) tiles are distributed over threads, nor on
+//! whether a tile is a full one (vector store) or an edge one (scalar store, same two
+//! operations with `f32::mul_add`), so the result is bit-identical for any thread count.
+//! The k sum is never split across threads.
+//!
+//! # Dispatch
+//!
+//! [`sgemm`] uses the AVX-512 path when `is_x86_feature_detected!("avx512f")` and falls back
+//! to ndarray's `general_mat_mul` (matrixmultiply) otherwise. Degenerate cases (m or n = 0;
+//! k = 0 or α = 0, where C ← β·C) are handled directly. `crate::linalg::gemm` routes `f32`
+//! here and `f64` to `general_mat_mul`.
+
+use ndarray::{linalg::general_mat_mul, ArrayView2, ArrayViewMut2};
+use rayon::prelude::*;
+use std::cell::RefCell;
+
+/// Rows of a micro-tile (broadcast dimension).
+pub const MR: usize = 12;
+/// Columns of a micro-tile (vector dimension: two 16-lane zmm registers).
+pub const NR: usize = 32;
+/// Depth of a k block: the A micro-panel (KC × MR f32 = 18 KiB) fits L1d (48 KiB).
+pub const KC: usize = 384;
+/// Width of a packed B block: KC × NC f32 = 768 KiB, resident in L2 (2 MiB).
+pub const NC: usize = 512;
+/// Rows of a packed A block: bounds its buffer to MB × KC f32 = 4.5 MiB.
+pub const MB: usize = 3072;
+
+/// A strided matrix seen through a raw pointer: element (i, j) is at `ptr + i·rs + j·cs`.
+#[derive(Clone, Copy)]
+struct Mat {
+    ptr: *mut f32,
+    rows: usize,
+    cols: usize,
+    rs: isize,
+    cs: isize,
+}
+
+// SAFETY: `Mat` is only shared between the threads of one `sgemm` call; operands are only
+// read, and each thread writes a disjoint set of C tiles.
+unsafe impl Send for Mat {}
+unsafe impl Sync for Mat {}
+
+impl Mat {
+    fn t(self) -> Mat {
+        Mat {
+            ptr: self.ptr,
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+        }
+    }
+    /// The pointer, through a method so closures capture the whole (`Sync`) `Mat`.
+    #[inline(always)]
+    fn base(&self) -> *mut f32 {
+        self.ptr
+    }
+    #[inline(always)]
+    unsafe fn at(&self, i: usize, j: usize) -> *mut f32 {
+        self.ptr.offset(i as isize * self.rs + j as isize * self.cs)
+    }
+}
+
+/// 64-byte aligned storage unit for the packing buffers.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Align64([f32; 16]);
+
+thread_local! {
+    // Reused packing buffers of the calling thread. They are taken out (and put back) rather
+    // than borrowed, so a nested call on the same thread (a rayon worker running another
+    // task while it waits) just allocates its own.
+    static PACK_A: RefCell<Vec<Align64>> = const { RefCell::new(Vec::new()) };
+    static PACK_B: RefCell<Vec<Align64>> = const { RefCell::new(Vec::new()) };
+}
+
+fn take_buf(
+    key: &'static std::thread::LocalKey<RefCell<Vec<Align64>>>,
+    len: usize,
+) -> Vec<Align64> {
+    let mut v = key.with(|b| std::mem::take(&mut *b.borrow_mut()));
+    let units = len.div_ceil(16);
+    if v.len() < units {
+        v = vec![Align64([0.0; 16]); units];
+    }
+    v
+}
+
+fn put_buf(key: &'static std::thread::LocalKey<RefCell<Vec<Align64>>>, v: Vec<Align64>) {
+    key.with(|b| *b.borrow_mut() = v);
+}
+
+/// C ← α·A·B + β·C for f32 views of any strides. A: (m, k), B: (k, n), C: (m, n).
+///
+/// β = 0 does not read C (it may hold NaN). Panics on mismatched shapes.
+pub fn sgemm(
+    alpha: f32,
+    a: ArrayView2<f32>,
+    b: ArrayView2<f32>,
+    beta: f32,
+    c: &mut ArrayViewMut2<f32>,
+) {
+    let (m, k) = a.dim();
+    let (k2, n) = b.dim();
+    assert_eq!(k, k2, "gemm: inner dimensions differ");
+    assert_eq!(c.dim(), (m, n), "gemm: output shape mismatch");
+    if !avx512_available() {
+        general_mat_mul(alpha, &a, &b, beta, c);
+        return;
+    }
+    let mk = |ptr: *const f32, (rows, cols): (usize, usize), s: &[isize]| Mat {
+        ptr: ptr as *mut f32,
+        rows,
+        cols,
+        rs: s[0],
+        cs: s[1],
+    };
+    let am = mk(a.as_ptr(), a.dim(), a.strides());
+    let bm = mk(b.as_ptr(), b.dim(), b.strides());
+    let cm = mk(c.as_mut_ptr(), c.dim(), c.strides());
+    // SAFETY: the three `Mat`s describe live views with their own shapes and strides; `c` is
+    // borrowed mutably for the whole call.
+    unsafe { sgemm_raw(alpha, am, bm, beta, cm) }
+}
+
+/// Whether the AVX-512 path is used on this machine.
+pub fn avx512_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// C ← β·C, with β = 0 writing zeros without reading C.
+unsafe fn scale(c: Mat, beta: f32) {
+    for i in 0..c.rows {
+        for j in 0..c.cols {
+            let p = c.at(i, j);
+            *p = if beta == 0.0 { 0.0 } else { beta * *p };
+        }
+    }
+}
+
+unsafe fn sgemm_raw(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 || alpha == 0.0 {
+        scale(c, beta);
+        return;
+    }
+    // The kernel's fast store wants C's rows contiguous; a column-major C is handled as
+    // Cᵀ ← α·Bᵀ·Aᵀ + β·Cᵀ.
+    if c.cs != 1 && c.rs == 1 {
+        return blocked(alpha, b.t(), a.t(), beta, c.t());
+    }
+    blocked(alpha, a, b, beta, c)
+}
+
+unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let threads = rayon::current_num_threads().max(1);
+    let mb = m.min(MB);
+    let kc_max = k.min(KC);
+    let nc_max = n.min(NC);
+    // Packed A block: ⌈mb/MR⌉ micro-panels, each kc × MR (row p of panel holds A[i0..i0+MR, p]).
+    let mut abuf = take_buf(&PACK_A, mb.div_ceil(MR) * MR * kc_max);
+    // Packed B block: ⌈nc/NR⌉ micro-panels, each kc × NR (row p holds B[p, j0..j0+NR]).
+    let mut bbuf = take_buf(&PACK_B, nc_max.div_ceil(NR) * NR * kc_max);
+    let abase = Mat {
+        ptr: abuf.as_mut_ptr() as *mut f32,
+        rows: 0,
+        cols: 0,
+        rs: 0,
+        cs: 0,
+    };
+    let bbase = Mat {
+        ptr: bbuf.as_mut_ptr() as *mut f32,
+        rows: 0,
+        cols: 0,
+        rs: 0,
+        cs: 0,
+    };
+
+    for ic in (0..m).step_by(MB) {
+        let mcur = (m - ic).min(MB);
+        let a_panels = mcur.div_ceil(MR);
+        for pc in (0..k).step_by(KC) {
+            let kc = (k - pc).min(KC);
+            let beta_eff = if pc == 0 { beta } else { 1.0 };
+            (0..a_panels).into_par_iter().for_each(|ir| {
+                let rows = (mcur - ir * MR).min(MR);
+                let dst = abase.base().add(ir * MR * kc);
+                pack(dst, MR, a.at(ic + ir * MR, pc), rows, a.rs, a.cs, kc);
+            });
+            for jc in (0..n).step_by(NC) {
+                let ncur = (n - jc).min(NC);
+                let b_panels = ncur.div_ceil(NR);
+                (0..b_panels).into_par_iter().for_each(|jr| {
+                    let cols = (ncur - jr * NR).min(NR);
+                    let dst = bbase.base().add(jr * NR * kc);
+                    // B micro-panel: t indexes columns (stride cs), p rows (stride rs).
+                    pack(dst, NR, b.at(pc, jc + jr * NR), cols, b.cs, b.rs, kc);
+                });
+                // Work items: (A micro-panel, chunk of B micro-panels). Split the n range
+                // only when there are too few A panels to keep every thread busy.
+                let want = 8 * threads;
+                let nsplit = want.div_ceil(a_panels).clamp(1, b_panels);
+                let chunk = b_panels.div_ceil(nsplit);
+                let nchunks = b_panels.div_ceil(chunk);
+                (0..a_panels * nchunks).into_par_iter().for_each(|item| {
+                    let (ir, ch) = (item / nchunks, item % nchunks);
+                    let rows = (mcur - ir * MR).min(MR);
+                    let ap = abase.base().add(ir * MR * kc);
+                    for jr in ch * chunk..((ch + 1) * chunk).min(b_panels) {
+                        let cols = (ncur - jr * NR).min(NR);
+                        let bp = bbase.base().add(jr * NR * kc);
+                        let cp = c.at(ic + ir * MR, jc + jr * NR);
+                        kernel_avx512(kc, ap, bp, cp, c.rs, c.cs, rows, cols, alpha, beta_eff);
+                    }
+                });
+            }
+        }
+    }
+    put_buf(&PACK_A, abuf);
+    put_buf(&PACK_B, bbuf);
+}
+
+/// Packs a `kc`-deep micro-panel of width `W` (MR or NR): `dst[p·W + t] = src[t·st + p·sp]`
+/// for `t < w`, zero for `w ≤ t < W` (the edge padding the kernel relies on).
+#[inline(always)]
+unsafe fn pack(
+    dst: *mut f32,
+    width: usize,
+    src: *const f32,
+    w: usize,
+    st: isize,
+    sp: isize,
+    kc: usize,
+) {
+    if w < width {
+        std::ptr::write_bytes(dst, 0, width * kc);
+    }
+    if st == 1 {
+        // Contiguous along the panel width: one run of w per p.
+        for p in 0..kc {
+            std::ptr::copy_nonoverlapping(src.offset(p as isize * sp), dst.add(p * width), w);
+        }
+    } else if sp == 1 {
+        // Contiguous along k (a transposed operand): read runs along p, in blocks of 8 p so
+        // the strided writes stay within a few cache lines.
+        const PB: usize = 8;
+        let mut p0 = 0;
+        while p0 < kc {
+            let pe = (p0 + PB).min(kc);
+            for t in 0..w {
+                let s = src.offset(t as isize * st);
+                for p in p0..pe {
+                    *dst.add(p * width + t) = *s.add(p);
+                }
+            }
+            p0 = pe;
+        }
+    } else {
+        for p in 0..kc {
+            for t in 0..w {
+                *dst.add(p * width + t) = *src.offset(t as isize * st + p as isize * sp);
+            }
+        }
+    }
+}
+
+/// The MR × NR micro-kernel: C[0..m_eff, 0..n_eff] ← α·Ã·B̃ + β·C, with Ã the packed
+/// kc × MR A micro-panel and B̃ the packed kc × NR B micro-panel (both 64-byte aligned).
+/// β = 0 does not read C.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn kernel_avx512(
+    kc: usize,
+    a: *const f32,
+    b: *const f32,
+    c: *mut f32,
+    rs_c: isize,
+    cs_c: isize,
+    m_eff: usize,
+    n_eff: usize,
+    alpha: f32,
+    beta: f32,
+) {
+    use std::arch::x86_64::*;
+    let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+    let mut ap = a;
+    let mut bp = b;
+    for _ in 0..kc {
+        let b0 = _mm512_load_ps(bp);
+        let b1 = _mm512_load_ps(bp.add(16));
+        for (i, row) in acc.iter_mut().enumerate() {
+            let av = _mm512_set1_ps(*ap.add(i));
+            row[0] = _mm512_fmadd_ps(av, b0, row[0]);
+            row[1] = _mm512_fmadd_ps(av, b1, row[1]);
+        }
+        ap = ap.add(MR);
+        bp = bp.add(NR);
+    }
+    let va = _mm512_set1_ps(alpha);
+    if m_eff == MR && n_eff == NR && cs_c == 1 {
+        let vb = _mm512_set1_ps(beta);
+        for (i, row) in acc.iter().enumerate() {
+            let cp = c.offset(i as isize * rs_c);
+            for (h, &v) in row.iter().enumerate() {
+                let t = _mm512_mul_ps(va, v);
+                let r = if beta == 0.0 {
+                    t
+                } else {
+                    _mm512_fmadd_ps(vb, _mm512_loadu_ps(cp.add(16 * h)), t)
+                };
+                _mm512_storeu_ps(cp.add(16 * h), r);
+            }
+        }
+    } else {
+        // Edge tile or strided C: the same two roundings (α·acc, then fma with β·c), scalar.
+        let mut tile = [Align64([0.0; 16]); 2 * MR];
+        for (i, row) in acc.iter().enumerate() {
+            for (h, &v) in row.iter().enumerate() {
+                _mm512_store_ps(tile[2 * i + h].0.as_mut_ptr(), _mm512_mul_ps(va, v));
+            }
+        }
+        for i in 0..m_eff {
+            for j in 0..n_eff {
+                let t = tile[2 * i + j / 16].0[j % 16];
+                let p = c.offset(i as isize * rs_c + j as isize * cs_c);
+                *p = if beta == 0.0 { t } else { beta.mul_add(*p, t) };
+            }
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+#[allow(clippy::too_many_arguments)]
+unsafe fn kernel_avx512(
+    _: usize,
+    _: *const f32,
+    _: *const f32,
+    _: *mut f32,
+    _: isize,
+    _: isize,
+    _: usize,
+    _: usize,
+    _: f32,
+    _: f32,
+) {
+    unreachable!("the AVX-512 kernel is only dispatched on x86_64")
+}
+
+/// The plain reference: C ← α·A·B + β·C by a triple loop accumulated in f64 (β = 0 does not
+/// read C). For tests.
+pub fn gemm_reference(
+    alpha: f32,
+    a: ArrayView2<f32>,
+    b: ArrayView2<f32>,
+    beta: f32,
+    c: &mut ArrayViewMut2<f32>,
+) {
+    let (m, k) = a.dim();
+    let n = b.ncols();
+    assert_eq!(b.nrows(), k);
+    assert_eq!(c.dim(), (m, n));
+    for i in 0..m {
+        for j in 0..n {
+            let mut s = 0.0f64;
+            for p in 0..k {
+                s += a[[i, p]] as f64 * b[[p, j]] as f64;
+            }
+            let t = alpha as f64 * s;
+            c[[i, j]] = if beta == 0.0 {
+                t as f32
+            } else {
+                (t + beta as f64 * c[[i, j]] as f64) as f32
+            };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random(rows: usize, cols: usize, rng: &mut ChaCha8Rng) -> Array2<f32> {
+        Array2::from_shape_fn((rows, cols), |_| rng.random_range(-1.0f32..1.0))
+    }
+
+    /// Checks `got` against the f64 reference element by element. The tolerance is the
+    /// classical forward error bound of a length-k dot product in floating point,
+    /// |fl(Σ aᵢbᵢ) − Σ aᵢbᵢ| ≤ γₖ Σ |aᵢ||bᵢ| with γₖ = k·u/(1 − k·u), u = ε/2, plus the
+    /// two roundings of α·acc and of the β update: we allow (k + 2)·ε·(|α|·Σ|a||b| + |β||c₀|)
+    /// (ε = 2u gives a 2× margin) plus a tiny absolute term for exact zeros.
+    fn check(
+        alpha: f32,
+        a: ArrayView2<f32>,
+        b: ArrayView2<f32>,
+        beta: f32,
+        c0: &Array2<f32>,
+        got: &Array2<f32>,
+    ) {
+        let (m, k) = a.dim();
+        let n = b.ncols();
+        let mut want = c0.clone();
+        gemm_reference(alpha, a, b, beta, &mut want.view_mut());
+        let eps = f32::EPSILON as f64;
+        for i in 0..m {
+            for j in 0..n {
+                let mag: f64 = (0..k)
+                    .map(|p| (a[[i, p]] as f64 * b[[p, j]] as f64).abs())
+                    .sum();
+                let c0v = if beta == 0.0 {
+                    0.0
+                } else {
+                    (beta as f64 * c0[[i, j]] as f64).abs()
+                };
+                let tol = (k as f64 + 2.0) * eps * (alpha.abs() as f64 * mag + c0v) + 1e-30;
+                let (g, w) = (got[[i, j]] as f64, want[[i, j]] as f64);
+                assert!(
+                    (g - w).abs() <= tol,
+                    "({m},{k},{n}) α={alpha} β={beta} at ({i},{j}): got {g}, want {w}, tol {tol}"
+                );
+            }
+        }
+    }
+
+    /// Runs one case with every combination of transposed storage for A and B.
+    fn case(m: usize, k: usize, n: usize, alpha: f32, beta: f32, rng: &mut ChaCha8Rng) {
+        let a = random(m, k, rng);
+        let at = random(k, m, rng); // stored transposed: at.t() is (m, k)
+        let b = random(k, n, rng);
+        let bt = random(n, k, rng);
+        for (av, bv) in [
+            (a.view(), b.view()),
+            (at.t(), b.view()),
+            (a.view(), bt.t()),
+            (at.t(), bt.t()),
+        ] {
+            let c0 = random(m, n, rng);
+            let mut c = if beta == 0.0 {
+                Array2::from_elem((m, n), f32::NAN)
+            } else {
+                c0.clone()
+            };
+            sgemm(alpha, av, bv, beta, &mut c.view_mut());
+            check(alpha, av, bv, beta, &c0, &c);
+        }
+    }
+
+    #[test]
+    fn gemm_matches_reference_on_edge_shapes() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let dims = [1, 2, 11, 12, 13, 31, 32, 33, 47];
+        for &m in &dims {
+            for &n in &dims {
+                for &k in &[1, 3, 17] {
+                    case(m, k, n, 1.0, 0.0, &mut rng);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn gemm_matches_reference_across_blocks_alpha_beta() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        // k > KC (several k blocks, β' = 1 after the first), n > NC (several jc blocks).
+        for &(alpha, beta) in &[
+            (1.0, 0.0),
+            (1.0, 1.0),
+            (-0.5, 0.25),
+            (2.0, -1.0),
+            (0.0, 0.5),
+            (0.0, 0.0),
+        ] {
+            case(29, KC + 7, NC + 45, alpha, beta, &mut rng);
+        }
+        case(1, 1, 1, 3.0, 2.0, &mut rng);
+        case(1, 800, 1, 1.0, 0.0, &mut rng);
+        // Tall / skinny.
+        case(700, 5, 3, 1.0, 0.0, &mut rng);
+        case(3, 5, 700, 1.0, 0.5, &mut rng);
+        case(2, 1000, 2, 1.0, 0.0, &mut rng);
+    }
+
+    #[test]
+    fn gemm_matches_reference_on_scaled_workload_shapes() {
+        // The five GEMMs of the 2500→300 auto-encoder on N = 2018, scaled down by ~8.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (nn, v, h) = (253, 313, 38);
+        let x = random(nn, v, &mut rng);
+        let w1 = random(h, v, &mut rng);
+        let w2 = random(v, h, &mut rng);
+        let a2 = random(nn, h, &mut rng);
+        let d3 = random(nn, v, &mut rng);
+        let d2 = random(nn, h, &mut rng);
+        let cases: [(ArrayView2<f32>, ArrayView2<f32>, f32); 5] = [
+            (x.view(), w1.t(), 0.0),     // X·W1ᵀ
+            (a2.view(), w2.t(), 0.0),    // a2·W2ᵀ
+            (d3.t(), a2.view(), 0.1),    // δ3ᵀ·a2 + λ·C
+            (d3.view(), w2.view(), 0.0), // δ3·W2
+            (d2.t(), x.view(), 0.1),     // δ2ᵀ·X + λ·C
+        ];
+        for (a, b, beta) in cases {
+            let c0 = random(a.nrows(), b.ncols(), &mut rng);
+            let mut c = if beta == 0.0 {
+                Array2::from_elem(c0.dim(), f32::NAN)
+            } else {
+                c0.clone()
+            };
+            sgemm(1.0, a, b, beta, &mut c.view_mut());
+            check(1.0, a, b, beta, &c0, &c);
+        }
+    }
+
+    #[test]
+    fn gemm_writes_strided_and_column_major_outputs() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let (m, k, n) = (37, 50, 45);
+        let a = random(m, k, &mut rng);
+        let b = random(k, n, &mut rng);
+        // Column-major C (a transposed view) and a C with a column stride of 2.
+        let c0 = random(m, n, &mut rng);
+        let mut ct = c0.t().to_owned(); // (n, m); ct.t() is C in column-major order
+        sgemm(
+            0.5,
+            a.view(),
+            b.view(),
+            2.0,
+            &mut ct.view_mut().reversed_axes(),
+        );
+        check(0.5, a.view(), b.view(), 2.0, &c0, &ct.t().to_owned());
+        let mut wide = Array2::<f32>::from_elem((m, 2 * n), f32::NAN);
+        let mut cs = wide.slice_mut(ndarray::s![.., ..;2]);
+        sgemm(1.0, a.view(), b.view(), 0.0, &mut cs);
+        check(1.0, a.view(), b.view(), 0.0, &c0, &cs.to_owned());
+        assert!(wide
+            .slice(ndarray::s![.., 1..;2])
+            .iter()
+            .all(|x| x.is_nan()));
+    }
+
+    #[test]
+    fn gemm_is_bit_identical_across_thread_counts() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for &(m, k, n) in &[(301, KC * 2 + 5, 77), (25, 403, 2 * NC + 3), (130, 97, 650)] {
+            let a = random(m, k, &mut rng);
+            let b = random(n, k, &mut rng);
+            let c0 = random(m, n, &mut rng);
+            let run = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                pool.install(|| {
+                    let mut c = c0.clone();
+                    sgemm(1.0, a.view(), b.t(), 0.5, &mut c.view_mut());
+                    c
+                })
+            };
+            let one = run(1);
+            for threads in [2, 3, 4] {
+                let other = run(threads);
+                assert!(
+                    one.iter()
+                        .zip(other.iter())
+                        .all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "({m},{k},{n}): {threads} threads differ from 1"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn linalg_gemm_routes_f32_and_f64() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let a = random(20, 30, &mut rng);
+        let b = random(30, 10, &mut rng);
+        let mut c = Array2::<f32>::from_elem((20, 10), f32::NAN);
+        crate::linalg::gemm(1.0f32, a.view(), b.view(), 0.0, &mut c.view_mut());
+        check(1.0, a.view(), b.view(), 0.0, &Array2::zeros((20, 10)), &c);
+        let (a64, b64) = (a.mapv(f64::from), b.mapv(f64::from));
+        let mut c64 = Array2::<f64>::zeros((20, 10));
+        crate::linalg::gemm(1.0f64, a64.view(), b64.view(), 0.0, &mut c64.view_mut());
+        let d = &c64 - &a64.dot(&b64);
+        assert!(d.iter().all(|x| x.abs() < 1e-12));
+    }
+}
