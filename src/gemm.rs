@@ -68,6 +68,8 @@ pub const NR: usize = 32;
 pub const KC: usize = 384;
 /// Width of a packed B block: KC × NC f32 = 768 KiB, resident in L2 (2 MiB).
 pub const NC: usize = 512;
+/// How many k steps ahead the kernel prefetches its B micro-panel.
+const PF_B: usize = 16;
 /// Rows of a packed A block: bounds its buffer to MB × KC f32 = 4.5 MiB.
 pub const MB: usize = 3072;
 
@@ -267,7 +269,17 @@ unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
                         let cols = (ncur - jr * NR).min(NR);
                         let bp = bbase.base().add(jr * NR * kc);
                         let cp = c.at(ic + ir * MR, jc + jr * NR);
-                        kernel_avx512(kc, ap, bp, cp, c.rs, c.cs, rows, cols, alpha, beta_eff);
+                        // A last panel at most 16 wide (n = 300 = 9·32 + 12) runs the
+                        // half-width kernel instead of wasting half of its FMAs on padding.
+                        if cols <= NR / 2 {
+                            kernel_avx512::<1>(
+                                kc, ap, bp, cp, c.rs, c.cs, rows, cols, alpha, beta_eff,
+                            );
+                        } else {
+                            kernel_avx512::<2>(
+                                kc, ap, bp, cp, c.rs, c.cs, rows, cols, alpha, beta_eff,
+                            );
+                        }
                     }
                 });
             }
@@ -321,13 +333,13 @@ unsafe fn pack(
     }
 }
 
-/// The MR × NR micro-kernel: C[0..m_eff, 0..n_eff] ← α·Ã·B̃ + β·C, with Ã the packed
-/// kc × MR A micro-panel and B̃ the packed kc × NR B micro-panel (both 64-byte aligned).
-/// β = 0 does not read C.
+/// The MR × (16·NV) micro-kernel: C[0..m_eff, 0..n_eff] ← α·Ã·B̃ + β·C, with Ã the packed
+/// kc × MR A micro-panel and B̃ the packed kc × NR B micro-panel (both 64-byte aligned; with
+/// NV = 1 only the first 16 columns of B̃ are read). β = 0 does not read C.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn kernel_avx512(
+unsafe fn kernel_avx512<const NV: usize>(
     kc: usize,
     a: *const f32,
     b: *const f32,
@@ -340,22 +352,52 @@ unsafe fn kernel_avx512(
     beta: f32,
 ) {
     use std::arch::x86_64::*;
-    let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+    let mut acc = [[_mm512_setzero_ps(); NV]; MR];
+    // Bring the C tile towards L1 while the k loop runs (it is written once at the end).
+    if cs_c == 1 {
+        for i in 0..m_eff {
+            let cp = c.offset(i as isize * rs_c) as *const i8;
+            for h in 0..NV {
+                _mm_prefetch::<_MM_HINT_T0>(cp.add(64 * h));
+            }
+        }
+    }
     let mut ap = a;
     let mut bp = b;
-    for _ in 0..kc {
-        let b0 = _mm512_load_ps(bp);
-        let b1 = _mm512_load_ps(bp.add(16));
-        for (i, row) in acc.iter_mut().enumerate() {
-            let av = _mm512_set1_ps(*ap.add(i));
-            row[0] = _mm512_fmadd_ps(av, b0, row[0]);
-            row[1] = _mm512_fmadd_ps(av, b1, row[1]);
-        }
+    // One k step: 2 vector loads of B̃, 12 broadcasts of Ã, 24 FMAs. B̃ streams from L2, so
+    // it is prefetched `PF_B` steps ahead (the hardware streamer alone lags at this rate).
+    macro_rules! step {
+        ($p:expr) => {{
+            let bq = bp.add($p * NR);
+            let mut bv = [_mm512_setzero_ps(); NV];
+            for (h, v) in bv.iter_mut().enumerate() {
+                _mm_prefetch::<_MM_HINT_T0>(bq.add(PF_B * NR + 16 * h) as *const i8);
+                *v = _mm512_load_ps(bq.add(16 * h));
+            }
+            let aq = ap.add($p * MR);
+            for (i, row) in acc.iter_mut().enumerate() {
+                let av = _mm512_set1_ps(*aq.add(i));
+                for (r, &v) in row.iter_mut().zip(&bv) {
+                    *r = _mm512_fmadd_ps(av, v, *r);
+                }
+            }
+        }};
+    }
+    for _ in 0..kc / 4 {
+        step!(0);
+        step!(1);
+        step!(2);
+        step!(3);
+        ap = ap.add(4 * MR);
+        bp = bp.add(4 * NR);
+    }
+    for _ in 0..kc % 4 {
+        step!(0);
         ap = ap.add(MR);
         bp = bp.add(NR);
     }
     let va = _mm512_set1_ps(alpha);
-    if m_eff == MR && n_eff == NR && cs_c == 1 {
+    if m_eff == MR && n_eff == 16 * NV && cs_c == 1 {
         let vb = _mm512_set1_ps(beta);
         for (i, row) in acc.iter().enumerate() {
             let cp = c.offset(i as isize * rs_c);
@@ -371,7 +413,7 @@ unsafe fn kernel_avx512(
         }
     } else {
         // Edge tile or strided C: the same two roundings (α·acc, then fma with β·c), scalar.
-        let mut tile = [Align64([0.0; 16]); 2 * MR];
+        let mut tile = [Align64([0.0; 16]); 2 * MR]; // MR × NR, row-major
         for (i, row) in acc.iter().enumerate() {
             for (h, &v) in row.iter().enumerate() {
                 _mm512_store_ps(tile[2 * i + h].0.as_mut_ptr(), _mm512_mul_ps(va, v));
@@ -389,7 +431,7 @@ unsafe fn kernel_avx512(
 
 #[cfg(not(target_arch = "x86_64"))]
 #[allow(clippy::too_many_arguments)]
-unsafe fn kernel_avx512(
+unsafe fn kernel_avx512<const NV: usize>(
     _: usize,
     _: *const f32,
     _: *const f32,
@@ -641,5 +683,50 @@ mod tests {
         crate::linalg::gemm(1.0f64, a64.view(), b64.view(), 0.0, &mut c64.view_mut());
         let d = &c64 - &a64.dot(&b64);
         assert!(d.iter().all(|x| x.abs() < 1e-12));
+    }
+}
+#[cfg(test)]
+mod kbench {
+    use super::*;
+    #[test]
+    #[ignore]
+    fn kernel_peak() {
+        for &(kc, npanels) in &[
+            (64usize, 1usize),
+            (128, 1),
+            (384, 1),
+            (384, 4),
+            (384, 16),
+            (384, 32),
+        ] {
+            let a = vec![Align64([0.5; 16]); kc * MR / 16 + 1];
+            let b = vec![Align64([0.25; 16]); kc * NR * npanels / 16 + 1];
+            let mut c = vec![0f32; MR * NR * npanels];
+            let reps = 200_000_000 / (kc * npanels);
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                for j in 0..npanels {
+                    unsafe {
+                        kernel_avx512::<2>(
+                            kc,
+                            a.as_ptr() as *const f32,
+                            (b.as_ptr() as *const f32).add(j * kc * NR),
+                            c.as_mut_ptr().add(j * NR),
+                            (NR * npanels) as isize,
+                            1,
+                            MR,
+                            NR,
+                            1.0,
+                            1.0,
+                        );
+                    }
+                }
+            }
+            let dt = t.elapsed().as_secs_f64();
+            println!(
+                "kc {kc} panels {npanels}: {:.1} GFLOP/s",
+                (2 * MR * NR * kc * npanels * reps) as f64 / dt * 1e-9
+            );
+        }
     }
 }
