@@ -7,6 +7,7 @@
 //!
 //! One thread count per process: matrixmultiply sizes its own thread pool once, from
 //! `MATMUL_NUM_THREADS`, which this program sets from `threads` before its first GEMM.
+//! `GEMM_BENCH_ONLY=<substring>` keeps only the shapes whose name contains it.
 
 use bidirnet::gemm::sgemm;
 use ndarray::{linalg::general_mat_mul, Array2, ArrayView2};
@@ -62,7 +63,8 @@ fn main() {
             .unwrap();
         pool.install(|| {
             let (mut tot_ours, mut tot_mm) = (0.0, 0.0);
-            for (name, a, b) in &cases {
+            let only = std::env::var("GEMM_BENCH_ONLY").unwrap_or_default();
+            for (name, a, b) in cases.iter().filter(|c| c.0.contains(only.as_str())) {
                 let mut c = Array2::<f32>::zeros((a.nrows(), b.ncols()));
                 let flops = 2.0 * (a.nrows() * a.ncols() * b.ncols()) as f64;
                 let (mut t_ours, mut t_mm) = (f64::INFINITY, f64::INFINITY);

@@ -217,7 +217,14 @@ unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
     let kc_max = k.min(KC);
     let nc_max = n.min(NC);
     // Packed A block: ⌈mb/MR⌉ micro-panels, each kc × MR (row p of panel holds A[i0..i0+MR, p]).
-    let mut abuf = take_buf(&PACK_A, mb.div_ceil(MR) * MR * kc_max);
+    let mut abuf = take_buf(
+        &PACK_A,
+        if n <= NC {
+            0
+        } else {
+            mb.div_ceil(MR) * MR * kc_max
+        },
+    );
     // Packed B block: ⌈nc/NR⌉ micro-panels, each kc × NR (row p holds B[p, j0..j0+NR]).
     let mut bbuf = take_buf(&PACK_B, nc_max.div_ceil(NR) * NR * kc_max);
     let abase = Mat {
@@ -241,11 +248,17 @@ unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
         for pc in (0..k).step_by(KC) {
             let kc = (k - pc).min(KC);
             let beta_eff = if pc == 0 { beta } else { 1.0 };
-            (0..a_panels).into_par_iter().for_each(|ir| {
-                let rows = (mcur - ir * MR).min(MR);
-                let dst = abase.base().add(ir * MR * kc);
-                pack(dst, MR, a.at(ic + ir * MR, pc), rows, a.rs, a.cs, kc);
-            });
+            // With a single jc block (n ≤ NC, e.g. the workload's n = 300, where A is the
+            // large operand), each A micro-panel is used once: pack it inside its work item,
+            // into L1, instead of in a separate pass through a buffer that spills to L3.
+            let fused = n <= NC;
+            if !fused {
+                (0..a_panels).into_par_iter().for_each(|ir| {
+                    let rows = (mcur - ir * MR).min(MR);
+                    let dst = abase.base().add(ir * MR * kc);
+                    pack(dst, MR, a.at(ic + ir * MR, pc), rows, a.rs, a.cs, kc);
+                });
+            }
             for jc in (0..n).step_by(NC) {
                 let ncur = (n - jc).min(NC);
                 let b_panels = ncur.div_ceil(NR);
@@ -264,7 +277,15 @@ unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
                 (0..a_panels * nchunks).into_par_iter().for_each(|item| {
                     let (ir, ch) = (item / nchunks, item % nchunks);
                     let rows = (mcur - ir * MR).min(MR);
-                    let ap = abase.base().add(ir * MR * kc);
+                    // Local A micro-panel for the fused case: kc × MR, 18 KiB.
+                    let mut local = [Align64([0.0; 16]); KC * MR / 16];
+                    let ap = if fused {
+                        let dst = local.as_mut_ptr() as *mut f32;
+                        pack(dst, MR, a.at(ic + ir * MR, pc), rows, a.rs, a.cs, kc);
+                        dst as *const f32
+                    } else {
+                        abase.base().add(ir * MR * kc) as *const f32
+                    };
                     for jr in ch * chunk..((ch + 1) * chunk).min(b_panels) {
                         let cols = (ncur - jr * NR).min(NR);
                         let bp = bbase.base().add(jr * NR * kc);
@@ -309,6 +330,10 @@ unsafe fn pack(
         for p in 0..kc {
             std::ptr::copy_nonoverlapping(src.offset(p as isize * sp), dst.add(p * width), w);
         }
+    } else if sp == 1 && st > 0 && st.checked_mul(15).is_some_and(|x| x <= i32::MAX as isize) {
+        // Contiguous along k (a row-major A, a transposed B): one masked 16-lane gather per
+        // p and group of 16 panel columns; the scalar loop below costs ~2 cycles/element.
+        pack_gather(dst, width, src, w, st, kc);
     } else if sp == 1 {
         // Contiguous along k (a transposed operand): read runs along p, in blocks of 8 p so
         // the strided writes stay within a few cache lines.
@@ -331,6 +356,37 @@ unsafe fn pack(
             }
         }
     }
+}
+
+/// [`pack`]'s `sp = 1` case with AVX-512 gathers: `dst[p·W + t] = src[t·st + p]`, t < w.
+/// The caller has zero-filled the padding when w < W.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn pack_gather(
+    dst: *mut f32,
+    width: usize,
+    src: *const f32,
+    w: usize,
+    st: isize,
+    kc: usize,
+) {
+    use std::arch::x86_64::*;
+    let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    for g in (0..w).step_by(16) {
+        let cnt = (w - g).min(16);
+        let mask: __mmask16 = if cnt == 16 { 0xffff } else { (1u16 << cnt) - 1 };
+        let idx = _mm512_mullo_epi32(lanes, _mm512_set1_epi32(st as i32));
+        let base = src.offset(g as isize * st);
+        for p in 0..kc {
+            let v = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), mask, idx, base.add(p));
+            _mm512_mask_storeu_ps(dst.add(p * width + g), mask, v);
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn pack_gather(_: *mut f32, _: usize, _: *const f32, _: usize, _: isize, _: usize) {
+    unreachable!("packing is only dispatched on x86_64")
 }
 
 /// The MR × (16·NV) micro-kernel: C[0..m_eff, 0..n_eff] ← α·Ã·B̃ + β·C, with Ã the packed
