@@ -326,10 +326,9 @@ unsafe fn pack(
         std::ptr::write_bytes(dst, 0, width * kc);
     }
     if st == 1 {
-        // Contiguous along the panel width: one run of w per p.
-        for p in 0..kc {
-            std::ptr::copy_nonoverlapping(src.offset(p as isize * sp), dst.add(p * width), w);
-        }
+        // Contiguous along the panel width: one run of w per p, as masked vector copies (a
+        // `memcpy` call per 48-byte run costs more than the copy).
+        pack_contig(dst, width, src, w, sp, kc);
     } else if sp == 1 && st > 0 && st.checked_mul(15).is_some_and(|x| x <= i32::MAX as isize) {
         // Contiguous along k (a row-major A, a transposed B): one masked 16-lane gather per
         // p and group of 16 panel columns; the scalar loop below costs ~2 cycles/element.
@@ -382,6 +381,33 @@ unsafe fn pack_gather(
             _mm512_mask_storeu_ps(dst.add(p * width + g), mask, v);
         }
     }
+}
+
+/// [`pack`]'s `st = 1` case: `dst[p·W + t] = src[t + p·sp]`, t < w, by masked vector copies.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn pack_contig(
+    dst: *mut f32,
+    width: usize,
+    src: *const f32,
+    w: usize,
+    sp: isize,
+    kc: usize,
+) {
+    use std::arch::x86_64::*;
+    for g in (0..w).step_by(16) {
+        let cnt = (w - g).min(16);
+        let mask: __mmask16 = if cnt == 16 { 0xffff } else { (1u16 << cnt) - 1 };
+        for p in 0..kc {
+            let v = _mm512_maskz_loadu_ps(mask, src.offset(p as isize * sp).add(g));
+            _mm512_mask_storeu_ps(dst.add(p * width + g), mask, v);
+        }
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn pack_contig(_: *mut f32, _: usize, _: *const f32, _: usize, _: isize, _: usize) {
+    unreachable!("packing is only dispatched on x86_64")
 }
 
 #[cfg(not(target_arch = "x86_64"))]
