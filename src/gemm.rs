@@ -13,10 +13,11 @@
 //! ```text
 //! for ic in 0..m step MB                       (only for very tall A: bounds the A buffer)
 //!   for pc in 0..k step KC                     (k blocks, always in increasing order)
-//!     pack A[ic.., pc..]  -> MR-row micro-panels, each kc × MR   (parallel over panels)
+//!     if n > NC: pack A[ic.., pc..] -> MR-row micro-panels, each kc × MR  (parallel)
 //!     for jc in 0..n step NC
 //!       pack B[pc.., jc..] -> NR-col micro-panels, each kc × NR  (parallel over panels)
 //!       parallel for (A micro-panel ir, chunk of B micro-panels):
+//!         if n ≤ NC: pack A micro-panel ir into a local kc × MR buffer (L1)
 //!         for jr in chunk:  micro-kernel  C[ir, jr] ← α·Ã(ir)·B̃(jr) + β'·C[ir, jr]
 //! ```
 //!
@@ -34,11 +35,23 @@
 //! each core's L2 and is streamed from there (≈ 11 B/cycle, far below L2 bandwidth); the
 //! packed A block (`MB × KC`, ≤ 4.5 MiB) and C live in L3. A is packed once per k block (not
 //! once per `jc`, as in the textbook loop order, because the workload's n = 2500 would
-//! otherwise repack A five times), and B once in total for m ≤ `MB`.
+//! otherwise repack A five times), and B once in total for m ≤ `MB`. When n ≤ `NC` (the
+//! workload's n = 300, where A is the 20 MB operand and each A element meets only 600 flops)
+//! every A micro-panel is used by one work item only, so it is packed there, into an L1
+//! buffer, instead of in a separate pass through a 3 MiB buffer that spills out of L2.
 //!
 //! Packing reads the operands through their strides, so transposed views (`.t()`) cost
-//! nothing beyond a different packing loop order. Edge tiles are zero-padded in the packed
-//! buffers; the kernel then writes only the valid part of its tile.
+//! nothing beyond a different packing loop: runs contiguous along the panel width (a
+//! transposed A, a row-major B) are masked vector copies; runs contiguous along k (a
+//! row-major A, a transposed B) are masked 16-lane gathers, one per k index (a scalar
+//! transposing loop cost ~2 cycles per element and ~25% of the n = 300 GEMMs). Edge tiles are
+//! zero-padded in the packed buffers; the kernel then writes only the valid part of its tile,
+//! and an edge panel ≤ 16 columns wide (n = 300 = 9·32 + 12) runs a half-width MR × 16
+//! kernel.
+//!
+//! Measured on this machine (1 core, `examples/gemm_bench.rs`): the micro-kernel alone, on
+//! L1-resident panels, runs at ≈ 170–180 GFLOP/s against ≈ 205 for a bare FMA loop (≈ 85%);
+//! the whole GEMM at ≈ 130–140 GFLOP/s, ≈ 1.1–1.5× matrixmultiply in the same run.
 //!
 //! # Determinism
 //!
@@ -48,6 +61,12 @@
 //! whether a tile is a full one (vector store) or an edge one (scalar store, same two
 //! operations with `f32::mul_add`), so the result is bit-identical for any thread count.
 //! The k sum is never split across threads.
+//!
+//! # Rust version
+//!
+//! The AVX-512 intrinsics used here are stable since Rust 1.89, above the workspace's declared
+//! `rust-version` (1.85); `lib.rs` tells clippy so (`#[clippy::msrv = "1.89"]`), and the
+//! workspace MSRV should be raised to 1.89 to match.
 //!
 //! # Dispatch
 //!

@@ -26,6 +26,7 @@ pub use objective::{BatchObjective, Objective};
 pub use real::Real;
 pub mod activation;
 pub mod autoencoder;
+#[clippy::msrv = "1.89"] // AVX-512 intrinsics: stable since 1.89
 pub mod gemm;
 pub mod gradcheck;
 pub mod linalg;

@@ -3,9 +3,10 @@
 //!
 //! Every reduction over examples (column sums, sums of squares) is split into fixed chunks of
 //! rows whose partial sums are combined in order, so the result is bit-identical whatever the
-//! number of threads (the chunking does not depend on it). GEMM goes through ndarray's
-//! `general_mat_mul`, whose threaded path splits the output, not the inner dimension, and is
-//! therefore deterministic too.
+//! number of threads (the chunking does not depend on it). f32 GEMM goes through
+//! [`crate::gemm`] (packed AVX-512, parallel over blocks of C, never over k), f64 through
+//! ndarray's `general_mat_mul`, whose threaded path also splits the output, not the inner
+//! dimension; both are therefore deterministic too.
 
 use crate::activation::Transfer;
 use crate::real::Real;
