@@ -84,6 +84,9 @@ fn main() {
                 );
             }
             let f5 = 2.0 * (nn * v * h) as f64 * 5.0;
+            if tot_ours == 0.0 {
+                return; // the filter kept none of the five workload shapes
+            }
             println!(
                 "threads {threads}  {:28} ours {:6.1}  matrixmultiply {:6.1}  ratio {:.2}",
                 "five workload GEMMs (sum)",
