@@ -308,3 +308,40 @@ fn localize_one_scene_writes_figure14() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unicorn"));
 }
+
+#[test]
+fn office_on_real_photos_when_present() {
+    let ikea = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ikea");
+    if !ikea.join("chair").is_dir() {
+        eprintln!(
+            "skipped: {} is absent (development data only)",
+            ikea.display()
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ikea");
+    ok(&[
+        "office",
+        "--data",
+        ikea.to_str().unwrap(),
+        "--classes",
+        "chair,couch,dining_table",
+        "--quick",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let t = json(&out.join("table1.json"));
+    let names: Vec<&str> = t["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["class"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["chair", "couch", "dining_table"]);
+    // [quick] holds out 8 images per class; the README's counts: 106 chairs, 40 couches, 117 tables.
+    assert_eq!(t["testing_images"], 24);
+    assert_eq!(t["training_images"], 106 + 40 + 117 - 24);
+    assert!(!out.join("localizer.json").exists());
+}
