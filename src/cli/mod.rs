@@ -3,6 +3,7 @@
 
 mod bench;
 mod eval;
+mod figures;
 mod localize;
 mod office;
 mod poc;

@@ -3,7 +3,7 @@
 
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
-use super::{check_compatible, load_dataset, Common};
+use super::{check_compatible, figures, load_dataset, Common};
 use anyhow::{Context, Result};
 use bidirnet::data::{split_per_class, Dataset};
 use bidirnet::io::{write_atomic, write_json};
@@ -303,12 +303,52 @@ pub fn run(a: OfficeArgs) -> Result<()> {
     a.common.apply_threads()?;
     let exp = load_experiment(&a)?;
     let seed = a.common.seed_or(exp.seed);
+    let inputs = OfficeInputs {
+        data: a.data,
+        test: a.test,
+        classes: a.classes,
+        size: a.size,
+    };
+    let summary = run_office(&exp, &inputs, seed, a.quick, &a.out, a.common.quiet)?;
+    println!("{}", table1_markdown(&summary.table));
+    if let Some(r) = &summary.localizer {
+        println!("{}", super::localize::bench_summary(r));
+    }
+    println!("results in {} ({:.0} s)", a.out.display(), summary.seconds);
+    Ok(())
+}
+
+/// Where `office` takes its images from.
+pub struct OfficeInputs {
+    pub data: Option<PathBuf>,
+    pub test: Option<PathBuf>,
+    pub classes: Vec<String>,
+    pub size: usize,
+}
+
+/// What one office run produced.
+pub struct OfficeSummary {
+    pub table: Table1,
+    /// The localizer timing (built-in data only).
+    pub localizer: Option<super::localize::BenchReport>,
+    pub seconds: f64,
+}
+
+/// Runs the office experiment into `out`: Table 1, figures, and (on built-in data) the
+/// localizer and its timing.
+pub fn run_office(
+    exp: &OfficeExperiment,
+    a: &OfficeInputs,
+    seed: u64,
+    quick: bool,
+    out: &Path,
+    quiet: bool,
+) -> Result<OfficeSummary> {
     let start = Instant::now();
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("{}: cannot create", a.out.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     write_atomic(
-        &a.out.join("config.resolved.toml"),
-        toml::to_string_pretty(&exp)?.as_bytes(),
+        &out.join("config.resolved.toml"),
+        toml::to_string_pretty(exp)?.as_bytes(),
     )?;
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let (data_seed, split_seed, train_seed): (u64, u64, u64) =
@@ -342,8 +382,8 @@ pub fn run(a: OfficeArgs) -> Result<()> {
         )
         .with_context(|| format!("{origin}: cannot split"))?,
     };
-    sample_grid(&train, 6, &a.out.join("figure12_samples.png"))?;
-    let mut bars = Bars::new(a.common.quiet, "office:");
+    sample_grid(&train, 6, &out.join("figure12_samples.png"))?;
+    let mut bars = Bars::new(quiet, "office:");
     bars.note(&format!(
         "{}: {} classes, {} training and {} test images from {origin}",
         exp.name,
@@ -352,7 +392,7 @@ pub fn run(a: OfficeArgs) -> Result<()> {
         test.len()
     ));
     let trained = train_and_evaluate(&train, Some(&test), &exp.network, train_seed, &mut bars)?;
-    save_trained(&trained, &a.out.join("model"), "office")?;
+    save_trained(&trained, &out.join("model"), "office")?;
     let before = trained
         .report
         .before_finetune
@@ -367,7 +407,7 @@ pub fn run(a: OfficeArgs) -> Result<()> {
         experiment: exp.name.clone(),
         data: origin,
         seed,
-        quick: a.quick,
+        quick,
         rows: table1(&train, &test, &before, &after),
         accuracy_before_finetune: before.accuracy,
         accuracy_after_finetune: after.accuracy,
@@ -379,34 +419,49 @@ pub fn run(a: OfficeArgs) -> Result<()> {
         after_finetune: after,
         seconds: start.elapsed().as_secs_f64(),
     };
-    write_json(&a.out.join("table1.json"), &table)?;
-    let md = table1_markdown(&table);
-    write_atomic(&a.out.join("table1.md"), md.as_bytes())?;
+    write_json(&out.join("table1.json"), &table)?;
+    write_atomic(&out.join("table1.md"), table1_markdown(&table).as_bytes())?;
     for name in [
         "confusion_before_finetune.png",
         "confusion_after_finetune.png",
     ] {
-        let src = a.out.join("model").join(name);
+        let src = out.join("model").join(name);
         if src.exists() {
             write_atomic(
-                &a.out.join(name),
+                &out.join(name),
                 &std::fs::read(&src).with_context(|| format!("{}", src.display()))?,
             )?;
         }
     }
-    println!("{md}");
-    if a.data.is_none() {
+    let fig = &out.join("figures");
+    figures::training_curves(
+        &trained.report.stages,
+        "office: loss per iteration",
+        &fig.join("training_curves_office.png"),
+    )?;
+    figures::weights(
+        &trained.model,
+        1,
+        100,
+        &fig.join("weights_office_layer1.png"),
+    )?;
+    figures::reconstructions(
+        &trained.model,
+        &test,
+        &fig.join("reconstructions_office.png"),
+    )?;
+    let localizer = if a.data.is_none() {
         let detector_seed: u64 = master.random();
-        run_detector(&exp, &train, detector_seed, &a.out, &mut bars)?;
+        Some(run_detector(exp, &train, detector_seed, out, &mut bars)?)
     } else {
         bars.note("the localizer stage needs the built-in office classes; skipped for --data");
-    }
-    println!(
-        "results in {} ({:.0} s)",
-        a.out.display(),
-        start.elapsed().as_secs_f64()
-    );
-    Ok(())
+        None
+    };
+    Ok(OfficeSummary {
+        table,
+        localizer,
+        seconds: start.elapsed().as_secs_f64(),
+    })
 }
 
 /// A square box jittered around `obj` by ± `jitter` of its side, kept inside the scene.
@@ -532,7 +587,7 @@ fn run_detector(
     seed: u64,
     out: &Path,
     bars: &mut Bars,
-) -> Result<()> {
+) -> Result<super::localize::BenchReport> {
     let cfg = &exp.detector;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (scene_seed, test_seed, crop_seed, train_seed, bench_seed): (u64, u64, u64, u64, u64) = (
@@ -589,6 +644,5 @@ fn run_detector(
         Some(&out.join("localizer.json")),
         Some(&out.join("localizer_histogram.png")),
     )?;
-    println!("{}", super::localize::bench_summary(&report));
-    Ok(())
+    Ok(report)
 }

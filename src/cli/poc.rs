@@ -4,7 +4,7 @@
 
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
-use super::Common;
+use super::{figures, Common};
 use anyhow::{bail, Context, Result};
 use bidirnet::bam::Association;
 use bidirnet::data::Dataset;
@@ -171,11 +171,33 @@ pub fn run(a: PocArgs) -> Result<()> {
     a.common.apply_threads()?;
     let exp = load_experiment(&a)?;
     let seed = a.common.seed_or(exp.seed);
+    let s = run_poc(&exp, seed, a.quick, &a.out, a.common.quiet)?;
+    println!(
+        "{}: shapes {:.1}%, patterns {:.1}%, fused shapes {:.1}%, fused patterns {:.1}% ({} test pairs, seed {seed}, {:.0} s)",
+        s.experiment,
+        100.0 * s.shapes_accuracy,
+        100.0 * s.patterns_accuracy,
+        100.0 * s.fused_shapes_accuracy,
+        100.0 * s.fused_patterns_accuracy,
+        s.test_pairs,
+        s.seconds
+    );
+    println!("results in {}", a.out.display());
+    Ok(())
+}
+
+/// Runs one proof-of-concept experiment into `out` and returns its summary.
+pub fn run_poc(
+    exp: &PocExperiment,
+    seed: u64,
+    quick: bool,
+    out: &Path,
+    quiet: bool,
+) -> Result<PocSummary> {
     let start = Instant::now();
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("{}: cannot create", a.out.display()))?;
-    let resolved = toml::to_string_pretty(&exp).context("cannot serialize the resolved config")?;
-    write_atomic(&a.out.join("config.resolved.toml"), resolved.as_bytes())?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let resolved = toml::to_string_pretty(exp).context("cannot serialize the resolved config")?;
+    write_atomic(&out.join("config.resolved.toml"), resolved.as_bytes())?;
 
     // Seeds of the three random parts, drawn in a fixed order from the run's seed.
     let mut master = ChaCha8Rng::seed_from_u64(seed);
@@ -195,12 +217,12 @@ pub fn run(a: PocArgs) -> Result<()> {
         bail!("internal: shape and pattern samples are not paired by class");
     }
 
-    let mut bars = Bars::new(a.common.quiet, "shapes:");
+    let mut bars = Bars::new(quiet, "shapes:");
     bars.note(&format!(
-        "{}: {} ({} seed {seed})",
+        "{}: {} ({}seed {seed})",
         exp.name,
         exp.reproduces,
-        if a.quick { "quick," } else { "" }
+        if quick { "quick, " } else { "" }
     ));
     let shapes = train_and_evaluate(
         &shapes_train,
@@ -209,7 +231,7 @@ pub fn run(a: PocArgs) -> Result<()> {
         shapes_seed,
         &mut bars,
     )?;
-    let mut bars = Bars::new(a.common.quiet, "patterns:");
+    let mut bars = Bars::new(quiet, "patterns:");
     let patterns = train_and_evaluate(
         &patterns_train,
         Some(&patterns_test),
@@ -217,8 +239,33 @@ pub fn run(a: PocArgs) -> Result<()> {
         patterns_seed,
         &mut bars,
     )?;
-    save_trained(&shapes, &a.out.join("shapes_model"), "shapes")?;
-    save_trained(&patterns, &a.out.join("patterns_model"), "patterns")?;
+    save_trained(&shapes, &out.join("shapes_model"), "shapes")?;
+    save_trained(&patterns, &out.join("patterns_model"), "patterns")?;
+    let fig = out.join("figures");
+    for (name, t, train, test) in [
+        ("shapes", &shapes, &shapes_train, &shapes_test),
+        ("patterns", &patterns, &patterns_train, &patterns_test),
+    ] {
+        figures::samples(train, 4, &fig.join(format!("samples_{name}_train.png")))?;
+        figures::samples(test, 4, &fig.join(format!("samples_{name}_test.png")))?;
+        figures::reconstructions(
+            &t.model,
+            test,
+            &fig.join(format!("reconstructions_{name}.png")),
+        )?;
+        let title = format!("{name}: loss per iteration");
+        figures::training_curves(
+            &t.report.stages,
+            &title,
+            &fig.join(format!("training_curves_{name}.png")),
+        )?;
+        figures::weights(
+            &t.model,
+            1,
+            100,
+            &fig.join(format!("weights_{name}_layer1.png")),
+        )?;
+    }
 
     // The bidirectional network: M from the paired training labels, fusion on paired test samples.
     let classes = shapes_train.class_names.clone();
@@ -228,7 +275,7 @@ pub fn run(a: PocArgs) -> Result<()> {
         classes.len(),
         classes.len(),
     )?;
-    write_json(&a.out.join("association.json"), &assoc)?;
+    write_json(&out.join("association.json"), &assoc)?;
     let ps = shapes
         .model
         .network
@@ -246,23 +293,16 @@ pub fn run(a: PocArgs) -> Result<()> {
 
     let truth = &shapes_test.labels;
     let argmax = |p: &Array2<f64>| bidirnet::stack::argmax_rows(p.view());
-    let cms = [
+    let predictions = [
         ("shapes", "shape network", argmax(&ps)),
         ("patterns", "pattern network", argmax(&pp)),
         ("fused_shapes", "bidirectional: shapes", fused_shapes),
         ("fused_patterns", "bidirectional: patterns", fused_patterns),
-    ]
-    .map(|(name, title, pred)| {
-        (
-            name,
-            title,
-            ConfusionMatrix::from_predictions(classes.clone(), truth, &pred),
-        )
-    });
+    ];
     let mut acc = Vec::new();
-    for (name, title, cm) in &cms {
-        let cm = cm.as_ref().map_err(|e| anyhow::anyhow!("{e}"))?;
-        write_confusion(&a.out, name, title, cm)?;
+    for (name, title, pred) in &predictions {
+        let cm = ConfusionMatrix::from_predictions(classes.clone(), truth, pred)?;
+        write_confusion(out, name, title, &cm)?;
         acc.push(cm.accuracy());
     }
     let before = |t: &super::train::Trained| {
@@ -275,7 +315,7 @@ pub fn run(a: PocArgs) -> Result<()> {
         experiment: exp.name.clone(),
         reproduces: exp.reproduces.clone(),
         seed,
-        quick: a.quick,
+        quick,
         hidden_sizes: exp.network.hidden_sizes.clone(),
         test_pairs: truth.len(),
         shapes_accuracy: acc[0],
@@ -287,17 +327,6 @@ pub fn run(a: PocArgs) -> Result<()> {
         fused_beats_both: acc[2] > acc[0].max(acc[1]) && acc[3] > acc[0].max(acc[1]),
         seconds: start.elapsed().as_secs_f64(),
     };
-    write_json(&a.out.join("summary.json"), &summary)?;
-    println!(
-        "{}: shapes {:.1}%, patterns {:.1}%, fused shapes {:.1}%, fused patterns {:.1}% ({} test pairs, seed {seed}, {:.0} s)",
-        exp.name,
-        100.0 * acc[0],
-        100.0 * acc[1],
-        100.0 * acc[2],
-        100.0 * acc[3],
-        truth.len(),
-        summary.seconds
-    );
-    println!("results in {}", a.out.display());
-    Ok(())
+    write_json(&out.join("summary.json"), &summary)?;
+    Ok(summary)
 }

@@ -1,0 +1,121 @@
+//! The figures every experiment writes (PNG): training curves, learned features,
+//! reconstructions and sample images. The heavy lifting is in `bidirnet::plot`.
+
+use anyhow::Result;
+use bidirnet::data::Dataset;
+use bidirnet::model_io::Model;
+use bidirnet::plot::{image_grid_png, line_chart_png};
+use bidirnet::train::StageReport;
+use std::path::Path;
+
+/// Loss per iteration of every stage (pre-training of each auto-encoder, softmax,
+/// fine-tuning), one line each, log scale.
+pub fn training_curves(stages: &[StageReport], title: &str, path: &Path) -> Result<()> {
+    let series: Vec<(String, Vec<f64>)> = stages
+        .iter()
+        .map(|s| {
+            let mut h = vec![s.optimization.initial_cost];
+            h.extend(&s.optimization.history);
+            (s.stage.clone(), h)
+        })
+        .collect();
+    line_chart_png(&series, title, "iteration", "loss", true, path)?;
+    Ok(())
+}
+
+/// The tile shape for a vector of `n` values: the image shape for the input layer, else the
+/// most nearly square factorization (300 → 15 × 20).
+fn tile_shape(n: usize, image: Option<(usize, usize)>) -> (usize, usize) {
+    if let Some((h, w)) = image.filter(|(h, w)| h * w == n) {
+        return (h, w);
+    }
+    let h = (1..=(n as f64).sqrt() as usize)
+        .rev()
+        .find(|h| n % h == 0)
+        .unwrap_or(1);
+    (h, n / h)
+}
+
+/// The weights of the first `max_units` hidden units of auto-encoder `layer` (1-based) as a
+/// grid of tiles, each min–max normalized (MATLAB's `plotWeights`, UFLDL's `display_network`).
+pub fn weights(model: &Model<f32>, layer: usize, max_units: usize, path: &Path) -> Result<()> {
+    let aes = &model.network.autoencoders;
+    if layer == 0 || layer > aes.len() {
+        anyhow::bail!("--layer must be between 1 and {} for this model", aes.len());
+    }
+    let w = &aes[layer - 1].w1; // (hidden, inputs)
+    let image = match (
+        layer,
+        model.preprocessing.image_height,
+        model.preprocessing.image_width,
+    ) {
+        (1, Some(h), Some(wd)) => Some((h, wd)),
+        _ => None,
+    };
+    let (th, tw) = tile_shape(w.ncols(), image);
+    let tiles: Vec<Vec<f32>> = w
+        .rows()
+        .into_iter()
+        .take(max_units)
+        .map(|r| r.to_vec())
+        .collect();
+    let cols = (tiles.len() as f64).sqrt().ceil() as usize;
+    image_grid_png(&tiles, th, tw, cols, true, None, path)?;
+    Ok(())
+}
+
+/// One example per class (the first) next to its reconstruction by auto-encoder 1.
+pub fn reconstructions(model: &Model<f32>, data: &Dataset<f32>, path: &Path) -> Result<()> {
+    let rows: Vec<usize> = (0..data.n_classes())
+        .filter_map(|c| data.labels.iter().position(|&y| y == c))
+        .collect();
+    let x = data.subset(&rows).inputs;
+    let recon = model.network.autoencoders[0].reconstruct(x.view());
+    let (h, w) = data
+        .image_size
+        .unwrap_or_else(|| tile_shape(data.n_features(), None));
+    let mut tiles = Vec::new();
+    let mut labels = Vec::new();
+    for (i, &r) in rows.iter().enumerate() {
+        tiles.push(x.row(i).to_vec());
+        labels.push(data.class_names[data.labels[r]].clone());
+    }
+    for (i, &r) in rows.iter().enumerate() {
+        tiles.push(recon.row(i).to_vec());
+        labels.push(format!("recon. {}", data.class_names[data.labels[r]]));
+    }
+    image_grid_png(&tiles, h, w, rows.len(), false, Some(&labels), path)?;
+    Ok(())
+}
+
+/// The first `per_class` images of every class, one row per class.
+pub fn samples(data: &Dataset<f32>, per_class: usize, path: &Path) -> Result<()> {
+    let (h, w) = data
+        .image_size
+        .unwrap_or_else(|| tile_shape(data.n_features(), None));
+    let mut tiles = Vec::new();
+    let mut labels = Vec::new();
+    for class in 0..data.n_classes() {
+        for i in (0..data.len())
+            .filter(|&i| data.labels[i] == class)
+            .take(per_class)
+        {
+            tiles.push(data.inputs.row(i).to_vec());
+            labels.push(data.class_names[class].clone());
+        }
+    }
+    image_grid_png(&tiles, h, w, per_class, false, Some(&labels), path)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiles_are_as_square_as_the_size_allows() {
+        assert_eq!(tile_shape(2500, Some((50, 50))), (50, 50));
+        assert_eq!(tile_shape(300, None), (15, 20)); // 15·20 = 300, the closest pair to √300 ≈ 17.3
+        assert_eq!(tile_shape(7, None), (1, 7)); // a prime has only 1 × 7
+    }
+}
