@@ -14,6 +14,7 @@
 pub mod bam;
 pub mod data;
 pub mod error;
+pub mod fusion_csv;
 pub mod io;
 pub mod metrics;
 pub mod objective;

@@ -3,6 +3,7 @@
 
 mod bench;
 mod eval;
+mod fuse;
 mod localize;
 mod office;
 mod poc;
@@ -44,6 +45,8 @@ enum Command {
     LocalizeBench(localize::LocalizeBenchArgs),
     /// Time the thesis' workloads (loss + gradient, inference, L-BFGS, GEMM roofline).
     Bench(bench::BenchArgs),
+    /// Fuse scene and object classifier scores through the association (Table 2, chapter 5).
+    Fuse(fuse::FuseArgs),
 }
 
 /// Runs one command.
@@ -57,6 +60,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Office(a) => office::run(a),
         Command::Localize(a) => localize::run_localize(a),
         Command::LocalizeBench(a) => localize::run_bench(a),
+        Command::Fuse(a) => fuse::run(a),
     }
 }
 
