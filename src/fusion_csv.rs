@@ -816,8 +816,22 @@ mod tests {
     }
 
     #[test]
-    fn f1_of_macro_pr_reproduces_the_thesis_table2_f1() {
-        // Table 2, Places205 row: recall 0.5286, precision 0.9433, F1 0.6775.
+    fn method_row_averages_one_vs_rest() {
+        // 3 classes, truth [0, 1, 2], prediction [0, 0, 2]. One-vs-rest (N = 3):
+        // class 0: TP 1, FP 1, FN 0, TN 1 -> R 1, P 1/2, F1 2/3, acc 2/3;
+        // class 1: TP 0, FP 0, FN 1, TN 2 -> R 0, P 0 (0/0), F1 0, acc 2/3;
+        // class 2: TP 1, FP 0, FN 0, TN 2 -> R 1, P 1, F1 1, acc 1.
+        let classes: Vec<String> = ["a", "b", "c"].map(String::from).to_vec();
+        let m = MethodRow::new("x", "x", &classes, &[0, 1, 2], &[0, 0, 2]).unwrap();
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(close(m.recall, 2.0 / 3.0));
+        assert!(close(m.precision, 0.5));
+        assert!(close(m.f1, 5.0 / 9.0)); // (2/3 + 0 + 1) / 3
+        assert!(close(m.f1_of_macro_pr, 4.0 / 7.0)); // 2·(2/3)·(1/2) / (2/3 + 1/2)
+        assert!(close(m.accuracy, 7.0 / 9.0)); // (2/3 + 2/3 + 1) / 3
+        assert!(close(m.multiclass_accuracy, 2.0 / 3.0));
+        // The thesis' Table 2 F1 is the same harmonic mean of its mean P and R: Places205
+        // row, recall 0.5286 and precision 0.9433 give 0.6775.
         let (r, p) = (0.5286_f64, 0.9433_f64);
         assert!((2.0 * r * p / (r + p) - 0.6775).abs() < 5e-5);
     }
