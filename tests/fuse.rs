@@ -252,6 +252,9 @@ fn bad_inputs_are_one_line_errors_naming_file_and_line() {
     let missing = c.p("nope.json");
     let e = c.fails(&["--association", &missing]);
     assert!(e.contains("nope.json"), "{e}");
+    write(c.dir.path(), "train.csv", TRAIN);
+    let e = c.fails(&["--train-labels", &train, "--top-k", "0"]);
+    assert!(e.contains("--top-k must be at least 1"), "{e}");
     // Neither --train-labels nor --association.
     let out = c.fuse(&[]);
     assert!(!out.status.success());
