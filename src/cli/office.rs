@@ -317,9 +317,7 @@ pub fn run(a: OfficeArgs) -> Result<()> {
         if a.classes.is_empty() {
             load_dataset(p, None, a.size)
         } else {
-            Ok(bidirnet::data::load_image_folder_classes(
-                p, &a.classes, a.size,
-            )?)
+            Ok(bidirnet::data::load_image_folder_classes(p, &a.classes, a.size)?)
         }
     };
     let (all, origin) = match &a.data {
