@@ -4,6 +4,7 @@
 mod bench;
 mod eval;
 mod figures;
+mod fuse;
 mod localize;
 mod office;
 mod poc;
@@ -45,6 +46,8 @@ enum Command {
     LocalizeBench(localize::LocalizeBenchArgs),
     /// Time the thesis' workloads (loss + gradient, inference, L-BFGS, GEMM roofline).
     Bench(bench::BenchArgs),
+    /// Fuse scene and object classifier scores through the association (Table 2, chapter 5).
+    Fuse(fuse::FuseArgs),
 }
 
 /// Runs one command.
@@ -58,6 +61,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Office(a) => office::run(a),
         Command::Localize(a) => localize::run_localize(a),
         Command::LocalizeBench(a) => localize::run_bench(a),
+        Command::Fuse(a) => fuse::run(a),
     }
 }
 
