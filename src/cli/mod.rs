@@ -9,8 +9,10 @@ mod localize;
 mod office;
 mod poc;
 mod progress;
+mod reproduce;
 mod synth_cmd;
 mod train;
+mod viz;
 
 use anyhow::{bail, Context, Result};
 use bidirnet::data::{load_idx, load_image_folder, Dataset};
@@ -44,6 +46,10 @@ enum Command {
     Localize(localize::LocalizeArgs),
     /// Time the localizer over a folder of scenes with ground truth.
     LocalizeBench(localize::LocalizeBenchArgs),
+    /// Run every experiment of experiments/ on the built-in data and write REPORT.md.
+    Reproduce(reproduce::ReproduceArgs),
+    /// Figures of a saved model (learned features).
+    Viz(viz::VizArgs),
     /// Time the thesis' workloads (loss + gradient, inference, L-BFGS, GEMM roofline).
     Bench(bench::BenchArgs),
     /// Fuse scene and object classifier scores through the association (Table 2, chapter 5).
@@ -58,6 +64,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Poc(a) => poc::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Reproduce(a) => reproduce::run(a),
+        Command::Viz(a) => viz::run(a),
         Command::Office(a) => office::run(a),
         Command::Localize(a) => localize::run_localize(a),
         Command::LocalizeBench(a) => localize::run_bench(a),
