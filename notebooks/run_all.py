@@ -82,8 +82,15 @@ def main() -> int:
             error = None
             try:
                 client.execute()
-            except (CellExecutionError, CellTimeoutError) as e:
-                error = ANSI.sub("", str(e))
+            except CellExecutionError as e:
+                # The full message repeats the cell's source; keep the traceback's tail and
+                # the error itself.
+                tb = ANSI.sub("", str(e)).rstrip().splitlines()
+                error = "\n".join(tb[-12:])
+                if e.ename and e.ename not in tb[-1]:
+                    error += f"\n{e.ename}: {e.evalue}"
+            except CellTimeoutError as e:
+                error = f"cell timed out after {args.timeout} s: {ANSI.sub('', str(e))[:2000]}"
             except Exception as e:  # kernel died, bad notebook, ...
                 error = f"{type(e).__name__}: {e}"
             dt = time.perf_counter() - t0
