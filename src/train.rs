@@ -290,3 +290,99 @@ pub fn evaluate<F: Real>(
         &predicted,
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optim::OptimizerKind;
+    use ndarray::Array2;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Two classes of 8-pixel "images": class 0 bright on the left half, class 1 on the right.
+    fn halves(n: usize, rng: &mut ChaCha8Rng) -> (Array2<f64>, Vec<usize>) {
+        let labels: Vec<usize> = (0..n).map(|i| i % 2).collect();
+        let x = Array2::from_shape_fn((n, 8), |(i, j)| {
+            let on = (j < 4) == (labels[i] == 0);
+            let base = if on { 0.8 } else { 0.2 };
+            base + rng.random_range(-0.15..0.15)
+        });
+        (x, labels)
+    }
+
+    fn tiny_config() -> TrainConfig {
+        let opt = |iters| OptimizerConfig {
+            kind: OptimizerKind::Lbfgs,
+            max_iterations: iters,
+            ..OptimizerConfig::default()
+        };
+        TrainConfig {
+            hidden_sizes: vec![6, 4],
+            pretrain: opt(50),
+            softmax: opt(50),
+            finetune: opt(50),
+            ..TrainConfig::default()
+        }
+    }
+
+    #[test]
+    fn greedy_then_finetune_learns_a_separable_task() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let (x, y) = halves(40, &mut rng);
+        let cfg = tiny_config();
+        let (mut net, stages) = pretrain(x.view(), &y, 2, &cfg, &mut rng, &mut Silent).unwrap();
+        let names: Vec<&str> = stages.iter().map(|s| s.stage.as_str()).collect();
+        assert_eq!(names, ["autoencoder 1", "autoencoder 2", "softmax"]);
+        let ft = finetune(&mut net, x.view(), &y, &cfg, &mut rng, &mut Silent).unwrap();
+        assert!(ft.optimization.final_cost < ft.optimization.initial_cost);
+        let correct = net
+            .predict(x.view())
+            .iter()
+            .zip(&y)
+            .filter(|(p, t)| p == t)
+            .count();
+        assert_eq!(correct, 40, "a linearly separable task is learned exactly");
+    }
+
+    #[test]
+    fn same_seed_same_network() {
+        let (x, y) = halves(20, &mut ChaCha8Rng::seed_from_u64(2));
+        let cfg = tiny_config();
+        let run = |seed| {
+            pretrain(
+                x.view(),
+                &y,
+                2,
+                &cfg,
+                &mut ChaCha8Rng::seed_from_u64(seed),
+                &mut Silent,
+            )
+            .unwrap()
+            .0
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5), run(6));
+    }
+
+    #[test]
+    fn a_nan_loss_names_the_stage_and_iteration() {
+        let (mut x, y) = halves(10, &mut ChaCha8Rng::seed_from_u64(3));
+        x[[3, 2]] = f64::NAN;
+        let e = pretrain(
+            x.view(),
+            &y,
+            2,
+            &tiny_config(),
+            &mut ChaCha8Rng::seed_from_u64(0),
+            &mut Silent,
+        )
+        .unwrap_err();
+        match e {
+            Error::NonFinite { stage, iteration } => {
+                assert_eq!(stage, "autoencoder 1");
+                assert_eq!(iteration, 0);
+            }
+            other => panic!("expected NonFinite, got {other}"),
+        }
+    }
+}

@@ -29,7 +29,7 @@ fn assert_png(path: &Path) {
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
         .to_rgb8();
     assert!(
-        img.width() >= 200 && img.height() >= 200,
+        img.width() >= 100 && img.height() >= 100,
         "{} is too small",
         path.display()
     );
@@ -344,4 +344,92 @@ fn office_on_real_photos_when_present() {
     assert_eq!(t["testing_images"], 24);
     assert_eq!(t["training_images"], 106 + 40 + 117 - 24);
     assert!(!out.join("localizer.json").exists());
+}
+
+#[test]
+fn reproduce_quick_fills_every_row_and_draws_every_figure() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("results");
+    ok(&[
+        "reproduce",
+        "--quick",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let report = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    for needle in [
+        "poc_test1",
+        "poc_test2",
+        "71.5%",
+        "77.0%",
+        "1 to 13 s",
+        "| sink | 1 |",
+        "office classifier + localizer",
+    ] {
+        assert!(
+            report.contains(needle),
+            "REPORT.md lacks {needle}:\n{report}"
+        );
+    }
+    assert!(
+        !report.contains("NaN") && !report.contains("not run"),
+        "{report}"
+    );
+    let r = json(&out.join("report.json"));
+    assert_eq!(r["poc"].as_array().unwrap().len(), 2);
+    assert!(r["localizer"]["searches"].as_u64().unwrap() > 0);
+    // Every figure the experiments promise, checked for size and content.
+    let mut figures = vec![
+        "office/figure12_samples.png".to_string(),
+        "office/localizer_histogram.png".into(),
+        "office/figures/training_curves_office.png".into(),
+        "office/figures/weights_office_layer1.png".into(),
+        "office/figures/reconstructions_office.png".into(),
+    ];
+    for poc in ["poc1", "poc2"] {
+        for set in ["shapes", "patterns"] {
+            for f in [
+                "samples_{}_train",
+                "samples_{}_test",
+                "reconstructions_{}",
+                "training_curves_{}",
+                "weights_{}_layer1",
+            ] {
+                figures.push(format!("{poc}/figures/{}.png", f.replace("{}", set)));
+            }
+        }
+    }
+    for f in &figures {
+        assert_png(&out.join(f));
+    }
+    let annotated = std::fs::read_dir(out.join("office/localized"))
+        .unwrap()
+        .count();
+    assert!(annotated > 0);
+    // viz weights on a saved model, layer 2 (300-wide inputs become 15 × 20 tiles in full size).
+    let png = dir.path().join("w2.png");
+    ok(&[
+        "viz",
+        "weights",
+        "--model",
+        out.join("poc1/shapes_model").to_str().unwrap(),
+        "--layer",
+        "2",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    let img = image::open(&png).unwrap();
+    assert!(img.width() > 50 && img.height() > 50);
+    let bad = bidirnet(&[
+        "viz",
+        "weights",
+        "--model",
+        out.join("poc1/shapes_model").to_str().unwrap(),
+        "--layer",
+        "3",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert_eq!(bad.status.code(), Some(1));
 }

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The README's test command: every Rust test, then the notebooks executed headless on the
+# results of `bidirnet reproduce --quick` (a cell error fails the run).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo test --workspace --release
+
+# Notebooks: a private virtual environment with the pinned requirements.
+venv="${BIDIRNET_VENV:-target/nbvenv}"
+if [ ! -x "$venv/bin/python" ]; then
+  python3 -m venv "$venv"
+fi
+"$venv/bin/pip" install --quiet --disable-pip-version-check -r notebooks/requirements.txt
+results="target/ci-results"
+rm -rf "$results"
+./target/release/bidirnet reproduce --quick --quiet --out "$results" > /dev/null
+BIDIRNET_RESULTS="$PWD/$results" BIDIRNET_BIN="$PWD/target/release/bidirnet" \
+  "$venv/bin/python" notebooks/run_all.py
