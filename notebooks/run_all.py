@@ -102,7 +102,8 @@ def main() -> int:
                 failed += 1
                 print(f"FAIL  {path.name}  {dt:6.1f} s")
                 print("      " + error.strip().replace("\n", "\n      "))
-    print(f"{len(paths) - failed}/{len(paths)} notebooks passed in {time.perf_counter() - t_all:.1f} s")
+    print(f"all notebooks ran in {time.perf_counter() - t_all:.1f} s")
+    print(f"notebooks: {len(paths) - failed} passed, {failed} failed")
     return 1 if failed else 0
 
 

@@ -378,6 +378,31 @@ fn reproduce_quick_fills_every_row_and_draws_every_figure() {
     );
     let r = json(&out.join("report.json"));
     assert_eq!(r["poc"].as_array().unwrap().len(), 2);
+    // A rerun with the same seed gives the same numbers (timings aside).
+    let again = dir.path().join("again");
+    ok(&[
+        "reproduce",
+        "--quick",
+        "--quiet",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    let r2 = json(&again.join("report.json"));
+    for p in 0..2 {
+        for key in [
+            "shapes_accuracy",
+            "patterns_accuracy",
+            "fused_shapes_accuracy",
+            "fused_patterns_accuracy",
+        ] {
+            assert_eq!(r["poc"][p][key], r2["poc"][p][key], "{key}");
+        }
+    }
+    assert_eq!(r["office"]["rows"], r2["office"]["rows"]);
+    assert_eq!(
+        r["localizer"]["detection_rate"],
+        r2["localizer"]["detection_rate"]
+    );
     assert!(r["localizer"]["searches"].as_u64().unwrap() > 0);
     // Every figure the experiments promise, checked for size and content.
     let mut figures = vec![

@@ -14,5 +14,7 @@ fi
 results="target/ci-results"
 rm -rf "$results"
 ./target/release/bidirnet reproduce --quick --quiet --out "$results" > /dev/null
+# The kernels' own start-up and shut-down chatter ("[IPKernelApp] WARNING ...") is dropped.
 BIDIRNET_RESULTS="$PWD/$results" BIDIRNET_BIN="$PWD/target/release/bidirnet" \
-  "$venv/bin/python" notebooks/run_all.py
+  "$venv/bin/python" notebooks/run_all.py 2>&1 | grep -v '^\[IPKernelApp\]'
+

@@ -112,6 +112,9 @@ pub struct PocSummary {
     pub seed: u64,
     pub quick: bool,
     pub hidden_sizes: Vec<usize>,
+    /// Noise of the training and of the test images (Figures 5–8).
+    pub train_noise: synth::NoiseConfig,
+    pub test_noise: synth::NoiseConfig,
     pub test_pairs: usize,
     /// Shape network alone (after fine-tuning).
     pub shapes_accuracy: f64,
@@ -123,8 +126,11 @@ pub struct PocSummary {
     pub fused_shapes_accuracy: f64,
     /// Pattern class from pattern scores fused with shape evidence through Mᵀ.
     pub fused_patterns_accuracy: f64,
-    /// fused > both single networks, in both directions.
+    /// Each fused direction beats both single networks (the strict reading of the thesis).
     pub fused_beats_both: bool,
+    /// Each fused direction beats the network it starts from (fused → shape > shape net,
+    /// fused → pattern > pattern net).
+    pub each_direction_improves: bool,
     pub seconds: f64,
 }
 
@@ -317,6 +323,8 @@ pub fn run_poc(
         seed,
         quick,
         hidden_sizes: exp.network.hidden_sizes.clone(),
+        train_noise: exp.data.train_noise.clone(),
+        test_noise: exp.data.test_noise.clone(),
         test_pairs: truth.len(),
         shapes_accuracy: acc[0],
         patterns_accuracy: acc[1],
@@ -325,6 +333,7 @@ pub fn run_poc(
         fused_shapes_accuracy: acc[2],
         fused_patterns_accuracy: acc[3],
         fused_beats_both: acc[2] > acc[0].max(acc[1]) && acc[3] > acc[0].max(acc[1]),
+        each_direction_improves: acc[2] > acc[0] && acc[3] > acc[1],
         seconds: start.elapsed().as_secs_f64(),
     };
     write_json(&out.join("summary.json"), &summary)?;

@@ -85,18 +85,34 @@ pub fn report_markdown(r: &Reproduction) -> String {
           Test accuracy of each network alone and of the bidirectional network fusing them \
           (Algorithm 2, top-3), in both directions. The thesis gives the confusion matrices \
           only; its claim is that the fused result beats both networks.\n\n\
-          | test | hidden | shape net | pattern net | fused → shape | fused → pattern | fused beats both | thesis |\n\
-          |---|---|---|---|---|---|---|---|\n";
+          | test | hidden | shape net | pattern net | fused → shape | fused → pattern | each direction improves | fused beats both | thesis |\n\
+          |---|---|---|---|---|---|---|---|---|\n";
     for (p, fig) in r.poc.iter().zip(["Figure 10", "Figure 11"]) {
         s += &format!(
-            "| {} | {:?} | {} | {} | {} | {} | {} | fused beats both ({fig}) |\n",
+            "| {} | {:?} | {} | {} | {} | {} | {} | {} | fused beats both ({fig}) |\n",
             p.experiment,
             p.hidden_sizes,
             pct(p.shapes_accuracy),
             pct(p.patterns_accuracy),
             pct(p.fused_shapes_accuracy),
             pct(p.fused_patterns_accuracy),
+            if p.each_direction_improves {
+                "yes"
+            } else {
+                "no"
+            },
             if p.fused_beats_both { "yes" } else { "no" }
+        );
+    }
+    for p in &r.poc {
+        s += &format!(
+            "\n{}: training images with salt-and-pepper density {} and Gaussian σ {}, test images with density {} and σ {} (samples: `{}/figures/samples_*.png`).\n",
+            p.experiment,
+            p.train_noise.salt_pepper,
+            p.train_noise.gaussian_sigma,
+            p.test_noise.salt_pepper,
+            p.test_noise.gaussian_sigma,
+            if p.experiment.ends_with('1') { "poc1" } else { "poc2" }
         );
     }
     s += "\n## Office-object classifier (section 4.2, Table 1)\n\n";
