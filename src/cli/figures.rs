@@ -31,7 +31,7 @@ fn tile_shape(n: usize, image: Option<(usize, usize)>) -> (usize, usize) {
     }
     let h = (1..=(n as f64).sqrt() as usize)
         .rev()
-        .find(|h| n % h == 0)
+        .find(|h| n.is_multiple_of(*h))
         .unwrap_or(1);
     (h, n / h)
 }

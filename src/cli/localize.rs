@@ -90,6 +90,16 @@ fn input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
     Ok(side)
 }
 
+/// The ground-truth box of a scene object.
+pub fn object_box(o: &synth::SceneObject) -> BlockBox {
+    BlockBox {
+        x: o.x,
+        y: o.y,
+        w: o.w,
+        h: o.h,
+    }
+}
+
 /// A detector model's "background" class, which is never an answer.
 pub fn background_class(model: &Model<f32>) -> Option<usize> {
     model.class_names.iter().position(|c| c == BACKGROUND)
@@ -274,12 +284,7 @@ pub fn bench_scenes(
                 seed ^ ((s as u64) << 8 | o as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );
             let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
-            let truth = BlockBox {
-                x: obj.x,
-                y: obj.y,
-                w: obj.w,
-                h: obj.h,
-            };
+            let truth = object_box(obj);
             let iou = det.block.as_ref().map_or(0.0, |b| b.iou(&truth));
             if let Some(dir) = annotated {
                 let name = format!(

@@ -1,6 +1,7 @@
 //! `bidirnet office`: the thesis' 8-class office-object classifier (section 4.2) and its
 //! Table 1, on built-in procedural objects or on a folder of real photos.
 
+use super::localize::object_box;
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
 use super::{check_compatible, figures, load_dataset, Common};
@@ -9,7 +10,6 @@ use bidirnet::data::{split_per_class, Dataset};
 use bidirnet::io::{write_atomic, write_json};
 use bidirnet::localize::{extract_blocks, random_blocks, BlockBox, Resample};
 use bidirnet::metrics::EvalReport;
-use bidirnet::plot::image_grid_png;
 use bidirnet::train::TrainConfig;
 use clap::Args;
 use ndarray::Array2;
@@ -263,24 +263,6 @@ fn builtin_data(cfg: &synth::OfficeConfig, seed: u64) -> Result<Dataset<f32>> {
     })
 }
 
-/// Figure 12: a few training images of every class.
-pub fn sample_grid(data: &Dataset<f32>, per_class: usize, path: &Path) -> Result<()> {
-    let (h, w) = data.image_size.unwrap_or((1, data.n_features()));
-    let mut tiles = Vec::new();
-    let mut labels = Vec::new();
-    for class in 0..data.n_classes() {
-        for i in (0..data.len())
-            .filter(|&i| data.labels[i] == class)
-            .take(per_class)
-        {
-            tiles.push(data.inputs.row(i).to_vec());
-            labels.push(data.class_names[class].clone());
-        }
-    }
-    image_grid_png(&tiles, h, w, per_class, false, Some(&labels), path)?;
-    Ok(())
-}
-
 fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
     let mut exp = match &a.config {
         Some(p) => {
@@ -382,7 +364,7 @@ pub fn run_office(
         )
         .with_context(|| format!("{origin}: cannot split"))?,
     };
-    sample_grid(&train, 6, &out.join("figure12_samples.png"))?;
+    figures::samples(&train, 6, &out.join("figure12_samples.png"))?; // Figure 12
     let mut bars = Bars::new(quiet, "office:");
     bars.note(&format!(
         "{}: {} classes, {} training and {} test images from {origin}",
@@ -464,41 +446,22 @@ pub fn run_office(
     })
 }
 
-/// A square box jittered around `obj` by ± `jitter` of its side, kept inside the scene.
-fn jittered_crop(
-    obj: &synth::SceneObject,
+/// A square block around `t`: its side `t.w` times a factor uniform in `scale`, its centre
+/// shifted by up to `offset` of the side in x and y, kept inside the `w`×`h` scene.
+fn block_around(
+    t: &BlockBox,
+    scale: (f64, f64),
+    offset: f64,
     w: u32,
     h: u32,
-    jitter: f64,
     rng: &mut impl Rng,
 ) -> BlockBox {
-    let side0 = obj.w as f64;
-    let side = (side0 * (1.0 + rng.random_range(-jitter..=jitter)))
-        .round()
-        .clamp(8.0, w.min(h) as f64);
-    let cx = obj.x as f64 + side0 / 2.0 + side0 * rng.random_range(-jitter..=jitter);
-    let cy = obj.y as f64 + side0 / 2.0 + side0 * rng.random_range(-jitter..=jitter);
-    let x = (cx - side / 2.0).round().clamp(0.0, w as f64 - side);
-    let y = (cy - side / 2.0).round().clamp(0.0, h as f64 - side);
-    BlockBox {
-        x: x as u32,
-        y: y as u32,
-        w: side as u32,
-        h: side as u32,
-    }
-}
-
-/// A block around `t`: its side scaled within `near_miss_scale`, its centre shifted by up to
-/// `near_miss_offset` of the side, kept inside the scene.
-fn near_miss(t: &BlockBox, w: u32, h: u32, cfg: &DetectorConfig, rng: &mut impl Rng) -> BlockBox {
     let s0 = t.w as f64;
-    let (lo, hi) = cfg.near_miss_scale;
-    let side = (s0 * rng.random_range(lo..=hi))
+    let side = (s0 * rng.random_range(scale.0..=scale.1))
         .round()
         .clamp(8.0, w.min(h) as f64);
-    let d = cfg.near_miss_offset;
-    let cx = t.x as f64 + s0 / 2.0 + s0 * rng.random_range(-d..=d);
-    let cy = t.y as f64 + s0 / 2.0 + s0 * rng.random_range(-d..=d);
+    let cx = t.x as f64 + s0 / 2.0 + s0 * rng.random_range(-offset..=offset);
+    let cy = t.y as f64 + s0 / 2.0 + s0 * rng.random_range(-offset..=offset);
     let x = (cx - side / 2.0).round().clamp(0.0, w as f64 - side);
     let y = (cy - side / 2.0).round().clamp(0.0, h as f64 - side);
     BlockBox {
@@ -525,27 +488,25 @@ fn detector_dataset(
         let mut blocks = Vec::new();
         for obj in &scene.objects {
             for _ in 0..cfg.crops_per_object {
-                blocks.push(jittered_crop(obj, w, h, cfg.crop_jitter, rng));
+                blocks.push(block_around(
+                    &object_box(obj),
+                    (1.0 - cfg.crop_jitter, 1.0 + cfg.crop_jitter),
+                    cfg.crop_jitter,
+                    w,
+                    h,
+                    rng,
+                ));
                 labels.push(obj.label);
             }
         }
-        let truths: Vec<BlockBox> = scene
-            .objects
-            .iter()
-            .map(|o| BlockBox {
-                x: o.x,
-                y: o.y,
-                w: o.w,
-                h: o.h,
-            })
-            .collect();
+        let truths: Vec<BlockBox> = scene.objects.iter().map(object_box).collect();
         for t in &truths {
             let mut misses = 0;
             for _ in 0..100 * cfg.near_misses_per_object {
                 if misses == cfg.near_misses_per_object {
                     break;
                 }
-                let b = near_miss(t, w, h, cfg, rng);
+                let b = block_around(t, cfg.near_miss_scale, cfg.near_miss_offset, w, h, rng);
                 if truths.iter().all(|o| b.iou(o) < cfg.max_background_iou) {
                     blocks.push(b);
                     labels.push(background);
