@@ -5,35 +5,38 @@
 //!
 //! - [`autoencoder`]: the sparse auto-encoder cost (UFLDL) and its gradient;
 //! - [`softmax`]: the softmax head with cross-entropy and weight decay;
-//! - [`stack`]: greedy layer-wise stacking and fine-tuning;
+//! - [`stack`]: the stacked network and its fine-tuning cost;
+//! - [`train`]: greedy layer-wise training, softmax head, fine-tuning;
 //! - [`optim`]: L-BFGS, scaled conjugate gradient and Adam behind [`objective::Objective`];
 //! - [`gradcheck`]: the numerical gradient check;
 //! - [`bam`]: Kosko's BAM and the thesis' association / fusion (Algorithms 1 and 2);
-//! - [`data`], [`metrics`], [`plot`], [`model_io`]: data sets, evaluation, figures, save/load.
+//! - [`fusion_csv`]: fusion of scene and object scores read from CSV (Table 2);
+//! - [`localize`]: the randomized block localizer (section 4.2);
+//! - [`data`], [`metrics`], [`plot`], [`model_io`]: data sets, evaluation, figures, save/load;
+//! - [`linalg`], [`gemm`], [`params`], [`activation`], [`real`]: the numerical building blocks.
 
+pub mod activation;
+pub mod autoencoder;
 pub mod bam;
 pub mod data;
 pub mod error;
 pub mod fusion_csv;
+pub mod gemm;
+pub mod gradcheck;
 pub mod io;
+pub mod linalg;
+pub mod localize;
 pub mod metrics;
+pub mod model_io;
 pub mod objective;
 pub mod optim;
+pub mod params;
 pub mod plot;
 pub mod real;
+pub mod softmax;
+pub mod stack;
+pub mod train;
 
 pub use error::{Error, Result};
 pub use objective::{BatchObjective, Objective};
 pub use real::Real;
-pub mod activation;
-pub mod autoencoder;
-#[clippy::msrv = "1.89"] // AVX-512 intrinsics: stable since 1.89
-pub mod gemm;
-pub mod gradcheck;
-pub mod linalg;
-pub mod localize;
-pub mod model_io;
-pub mod params;
-pub mod softmax;
-pub mod stack;
-pub mod train;

@@ -458,3 +458,28 @@ fn reproduce_quick_fills_every_row_and_draws_every_figure() {
     ]);
     assert_eq!(bad.status.code(), Some(1));
 }
+
+#[test]
+fn bench_reports_named_workloads_as_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bench.json");
+    ok(&[
+        "bench",
+        "--only",
+        "softmax_loss_grad,extract_1000_blocks",
+        "--runs",
+        "1",
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    let b = json(&out);
+    let s = &b["softmax_loss_grad"];
+    assert_eq!(s["runs"], 1);
+    assert!(s["median_ms"].as_f64().unwrap() > 0.0 && s["gflops"].as_f64().unwrap() > 0.0);
+    assert!(s["final_loss"].as_f64().unwrap().is_finite());
+    assert!(b["extract_1000_blocks"]["min_ms"].as_f64().unwrap() > 0.0);
+    assert!(b.get("ae_loss_grad").is_none());
+    let bad = bidirnet(&["bench", "--only", "nonsense"]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("ae_loss_grad"));
+}

@@ -8,6 +8,7 @@ use bidirnet::activation::Transfer;
 use bidirnet::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
 use bidirnet::io::write_json;
 use bidirnet::linalg::gemm;
+use bidirnet::localize::{extract_blocks, random_blocks, LocalizerConfig, Resample};
 use bidirnet::objective::Objective;
 use bidirnet::optim::{lbfgs, OptimizerConfig, OptimizerKind};
 use bidirnet::softmax::{Softmax, SoftmaxObjective};
@@ -193,14 +194,28 @@ fn lbfgs_200(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
     Ok(timing(med, min, runs, None, Some(loss?)))
 }
 
+/// Cutting 1000 random square blocks (the localizer's draw: 0.2–0.9 of the shorter side) out
+/// of a 640×480 scene and resizing each to 50×50 with the box filter.
+fn extract_1000_blocks(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let scene = image::GrayImage::from_fn(640, 480, |_, _| image::Luma([rng.random::<u8>()]));
+    let cfg = LocalizerConfig::default();
+    let blocks = random_blocks(640, 480, &cfg, 1000, rng)?;
+    let (med, min, out) = time(runs, || {
+        extract_blocks::<f32>(&scene, &blocks, 50, Resample::Area)
+    });
+    out?;
+    Ok(timing(med, min, runs, None, None))
+}
+
 type Workload = fn(usize, &mut ChaCha8Rng) -> Result<Timing>;
 
-const WORKLOADS: [(&str, Workload, usize); 6] = [
+const WORKLOADS: [(&str, Workload, usize); 7] = [
     ("gemm_2048", gemm_2048, 0),
     ("ae_loss_grad", ae_loss_grad, 0),
     ("softmax_loss_grad", softmax_loss_grad, 0),
     ("finetune_loss_grad", finetune_loss_grad, 0),
     ("infer_1000_blocks", infer_1000_blocks, 0),
+    ("extract_1000_blocks", extract_1000_blocks, 0),
     ("lbfgs_200", lbfgs_200, 1), // one timed run after the warm-up: it takes seconds
 ];
 
