@@ -19,7 +19,7 @@
 use rand::seq::SliceRandom;
 
 use super::{
-    check_setup, finite_eval, inf_norm, no_progress, non_finite, AdamConfig, OptimReport,
+    finite_eval, inf_norm, no_progress, non_finite, start, AdamConfig, OptimReport,
     OptimizerConfig, Progress, StopReason,
 };
 use crate::error::{Error, Result};
@@ -70,27 +70,14 @@ where
     O: BatchObjective<F> + ?Sized,
     R: rand::Rng + ?Sized,
 {
-    check_setup(cfg, obj, theta)?;
     let n_examples = obj.num_examples();
     if n_examples == 0 {
         return Err(Error::InvalidParameter(
             "adam needs at least one example".to_string(),
         ));
     }
+    let (mut g, mut report) = start(cfg, obj, theta)?;
     let n = theta.len();
-    let mut g = vec![F::zero(); n];
-    let initial_cost = obj.cost_grad(theta, &mut g).as_f64();
-    if !finite_eval(initial_cost, &g) {
-        return Err(non_finite(0));
-    }
-    let mut report = OptimReport {
-        iterations: 0,
-        evaluations: 1,
-        initial_cost,
-        final_cost: initial_cost,
-        stop: StopReason::MaxIterations,
-        history: Vec::with_capacity(cfg.max_iterations.min(1 << 16)),
-    };
     let mut moments = Moments {
         m: vec![F::zero(); n],
         v: vec![F::zero(); n],

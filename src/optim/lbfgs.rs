@@ -31,7 +31,7 @@
 use std::collections::VecDeque;
 
 use super::{
-    axpy_into, check_setup, finite_eval, inf_norm, l1_norm, no_progress, non_finite, OptimReport,
+    axpy_into, finite_eval, inf_norm, l1_norm, no_progress, non_finite, start, OptimReport,
     OptimizerConfig, Progress, StopReason,
 };
 use crate::error::Result;
@@ -407,21 +407,9 @@ pub fn lbfgs<F: Real, O: Objective<F> + ?Sized>(
     theta: &mut [F],
     monitor: &mut dyn FnMut(&Progress),
 ) -> Result<OptimReport> {
-    check_setup(cfg, obj, theta)?;
+    let (mut g, mut report) = start(cfg, obj, theta)?;
     let n = theta.len();
-    let mut g = vec![F::zero(); n];
-    let initial_cost = obj.cost_grad(theta, &mut g).as_f64();
-    if !finite_eval(initial_cost, &g) {
-        return Err(non_finite(0));
-    }
-    let mut report = OptimReport {
-        iterations: 0,
-        evaluations: 1,
-        initial_cost,
-        final_cost: initial_cost,
-        stop: StopReason::MaxIterations,
-        history: Vec::with_capacity(cfg.max_iterations.min(1 << 16)),
-    };
+    let initial_cost = report.initial_cost;
     if inf_norm(&g) <= cfg.grad_tol {
         report.stop = StopReason::GradientTolerance;
         return Ok(report);

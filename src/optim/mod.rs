@@ -274,6 +274,30 @@ fn check_setup<F: Real, O: Objective<F> + ?Sized>(
     Ok(())
 }
 
+/// Checks the setup, evaluates J and ∇J at the starting θ and opens the report: the common
+/// start of L-BFGS and Adam. Returns the gradient buffer (holding ∇J(θ₀)) and the report.
+fn start<F: Real, O: Objective<F> + ?Sized>(
+    cfg: &OptimizerConfig,
+    obj: &mut O,
+    theta: &[F],
+) -> Result<(Vec<F>, OptimReport)> {
+    check_setup(cfg, obj, theta)?;
+    let mut g = vec![F::zero(); theta.len()];
+    let initial_cost = obj.cost_grad(theta, &mut g).as_f64();
+    if !finite_eval(initial_cost, &g) {
+        return Err(non_finite(0));
+    }
+    let report = OptimReport {
+        iterations: 0,
+        evaluations: 1,
+        initial_cost,
+        final_cost: initial_cost,
+        stop: StopReason::MaxIterations,
+        history: Vec::with_capacity(cfg.max_iterations.min(1 << 16)),
+    };
+    Ok((g, report))
+}
+
 /// ‖v‖∞ in f64.
 fn inf_norm<F: Real>(v: &[F]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.as_f64().abs()))
