@@ -8,7 +8,15 @@ use clap::Parser;
 fn main() {
     let args = cli::Cli::parse();
     if let Err(e) = cli::run(args) {
-        let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+        // One line: messages with line breaks of their own (a TOML parse error) are folded.
+        let fold = |m: String| {
+            m.lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        let chain: Vec<String> = e.chain().map(|c| fold(c.to_string())).collect();
         eprintln!("error: {}", chain.join(": "));
         std::process::exit(1);
     }

@@ -88,6 +88,10 @@ impl TrainConfig {
             decoder: self.decoder,
         }
     }
+    /// The optimizer of every stage: pre-training, softmax, fine-tuning.
+    pub fn stages_mut(&mut self) -> [&mut OptimizerConfig; 3] {
+        [&mut self.pretrain, &mut self.softmax, &mut self.finetune]
+    }
     /// Checks every range once.
     pub fn validate(&self) -> Result<()> {
         if self.hidden_sizes.is_empty() {

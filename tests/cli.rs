@@ -483,3 +483,24 @@ fn bench_reports_named_workloads_as_json() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("ae_loss_grad"));
 }
+
+#[test]
+fn a_bad_experiment_config_is_one_line_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "name = 1\n").unwrap();
+    let out = bidirnet(&[
+        "office",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("bad.toml") && err.contains("invalid experiment config"),
+        "{err}"
+    );
+}

@@ -114,6 +114,26 @@ impl Common {
     }
 }
 
+/// Parses an experiment config (TOML, unknown keys refused); `origin` names it in errors.
+pub fn parse_experiment<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T> {
+    toml::from_str(text).with_context(|| format!("{origin}: invalid experiment config"))
+}
+
+/// Reads and parses the experiment config `path`, or takes the built-in one.
+pub fn experiment_or<T: serde::de::DeserializeOwned>(
+    path: Option<&Path>,
+    builtin: impl FnOnce() -> Result<T>,
+) -> Result<T> {
+    match path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("{}: cannot read", p.display()))?;
+            parse_experiment(&text, &p.display().to_string())
+        }
+        None => builtin(),
+    }
+}
+
 /// Loads a labelled data set: an image folder (one sub-folder per class), or IDX images with
 /// an IDX labels file.
 pub fn load_dataset(path: &Path, labels: Option<&PathBuf>, size: usize) -> Result<Dataset<f32>> {

@@ -4,7 +4,7 @@
 use super::localize::object_box;
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
-use super::{check_compatible, figures, load_dataset, Common};
+use super::{check_compatible, experiment_or, figures, load_dataset, parse_experiment, Common};
 use anyhow::{Context, Result};
 use bidirnet::data::{split_per_class, Dataset};
 use bidirnet::io::{write_atomic, write_json};
@@ -113,11 +113,8 @@ pub struct OfficeQuick {
 }
 
 impl OfficeExperiment {
-    pub fn parse(text: &str, origin: &str) -> Result<Self> {
-        toml::from_str(text).with_context(|| format!("{origin}: invalid experiment config"))
-    }
     pub fn builtin() -> Result<Self> {
-        Self::parse(OFFICE, "experiments/office.toml")
+        parse_experiment(OFFICE, "experiments/office.toml")
     }
     pub fn quick(mut self) -> Self {
         self.data.per_class = self.quick.per_class;
@@ -125,11 +122,7 @@ impl OfficeExperiment {
         self.detector.train_scenes = self.quick.train_scenes;
         self.detector.test_scenes = self.quick.test_scenes;
         self.network.hidden_sizes = self.quick.hidden_sizes.clone();
-        for o in [
-            &mut self.network.pretrain,
-            &mut self.network.softmax,
-            &mut self.network.finetune,
-        ] {
+        for o in self.network.stages_mut() {
             o.max_iterations = self.quick.max_iterations;
         }
         self
@@ -264,14 +257,7 @@ fn builtin_data(cfg: &synth::OfficeConfig, seed: u64) -> Result<Dataset<f32>> {
 }
 
 fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
-    let mut exp = match &a.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("{}: cannot read", p.display()))?;
-            OfficeExperiment::parse(&text, &p.display().to_string())?
-        }
-        None => OfficeExperiment::builtin()?,
-    };
+    let mut exp = experiment_or(a.config.as_deref(), OfficeExperiment::builtin)?;
     if a.quick {
         exp = exp.quick();
     }
@@ -575,11 +561,7 @@ fn run_detector(
     ));
     let mut bars = Bars::new(bars.is_quiet(), "detector:");
     let mut network = exp.network.clone();
-    for o in [
-        &mut network.pretrain,
-        &mut network.softmax,
-        &mut network.finetune,
-    ] {
+    for o in network.stages_mut() {
         o.max_iterations = o.max_iterations.min(cfg.max_iterations);
     }
     let trained = train_and_evaluate(&data, None, &network, train_seed, &mut bars)?;

@@ -4,7 +4,7 @@
 
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
-use super::{figures, Common};
+use super::{experiment_or, figures, parse_experiment, Common};
 use anyhow::{bail, Context, Result};
 use bidirnet::bam::Association;
 use bidirnet::data::Dataset;
@@ -77,14 +77,11 @@ pub struct QuickOverrides {
 
 impl PocExperiment {
     /// Parses a TOML experiment; `origin` names it in errors.
-    pub fn parse(text: &str, origin: &str) -> Result<Self> {
-        toml::from_str(text).with_context(|| format!("{origin}: invalid experiment config"))
-    }
     /// The built-in config of test 1 or 2 (the files in `experiments/`).
     pub fn builtin(test: u32) -> Result<Self> {
         match test {
-            1 => Self::parse(TEST1, "experiments/poc_test1.toml"),
-            2 => Self::parse(TEST2, "experiments/poc_test2.toml"),
+            1 => parse_experiment(TEST1, "experiments/poc_test1.toml"),
+            2 => parse_experiment(TEST2, "experiments/poc_test2.toml"),
             t => bail!("--test must be 1 or 2, got {t}"),
         }
     }
@@ -93,11 +90,7 @@ impl PocExperiment {
         self.data.train_per_class = self.quick.train_per_class;
         self.data.test_per_class = self.quick.test_per_class;
         self.network.hidden_sizes = self.quick.hidden_sizes.clone();
-        for o in [
-            &mut self.network.pretrain,
-            &mut self.network.softmax,
-            &mut self.network.finetune,
-        ] {
+        for o in self.network.stages_mut() {
             o.max_iterations = self.quick.max_iterations;
         }
         self
@@ -135,14 +128,7 @@ pub struct PocSummary {
 }
 
 fn load_experiment(a: &PocArgs) -> Result<PocExperiment> {
-    let exp = match (&a.config, a.test) {
-        (Some(p), _) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("{}: cannot read", p.display()))?;
-            PocExperiment::parse(&text, &p.display().to_string())?
-        }
-        (None, t) => PocExperiment::builtin(t)?,
-    };
+    let exp = experiment_or(a.config.as_deref(), || PocExperiment::builtin(a.test))?;
     Ok(if a.quick { exp.quick() } else { exp })
 }
 

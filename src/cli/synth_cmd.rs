@@ -2,6 +2,7 @@
 //! and patterns (with the noise and sizes of the proof-of-concept experiment config), the
 //! office objects, or office scenes with ground-truth boxes.
 
+use super::experiment_or;
 use super::office::OfficeExperiment;
 use super::poc::PocExperiment;
 use anyhow::{Context, Result};
@@ -51,14 +52,7 @@ pub struct SynthArgs {
 }
 
 fn office_experiment(a: &SynthArgs) -> Result<OfficeExperiment> {
-    match &a.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("{}: cannot read", p.display()))?;
-            OfficeExperiment::parse(&text, &p.display().to_string())
-        }
-        None => OfficeExperiment::builtin(),
-    }
+    experiment_or(a.config.as_deref(), OfficeExperiment::builtin)
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32)> {
@@ -75,14 +69,7 @@ pub fn run(a: SynthArgs) -> Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
     let n = match a.what {
         What::Poc => {
-            let mut cfg = match &a.config {
-                Some(p) => {
-                    let text = std::fs::read_to_string(p)
-                        .with_context(|| format!("{}: cannot read", p.display()))?;
-                    PocExperiment::parse(&text, &p.display().to_string())?.data
-                }
-                None => PocExperiment::builtin(1)?.data,
-            };
+            let mut cfg = experiment_or(a.config.as_deref(), || PocExperiment::builtin(1))?.data;
             cfg.train_per_class = a.train_per_class.unwrap_or(cfg.train_per_class);
             cfg.test_per_class = a.test_per_class.unwrap_or(cfg.test_per_class);
             synth::write_poc(&a.out, &synth::generate_poc(&cfg, &mut rng)?)?
