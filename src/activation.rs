@@ -62,7 +62,7 @@ impl std::str::FromStr for Transfer {
 /// σ(z) = 1 / (1 + e^(−z)).
 #[inline]
 pub fn sigmoid<F: Real>(z: F) -> F {
-    F::one() / (F::one() + (-z).exp())
+    z.sigmoid()
 }
 
 #[cfg(test)]

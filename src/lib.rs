@@ -13,7 +13,8 @@
 //! - [`fusion_csv`]: fusion of scene and object scores read from CSV (Table 2);
 //! - [`localize`]: the randomized block localizer (section 4.2);
 //! - [`data`], [`metrics`], [`plot`], [`model_io`]: data sets, evaluation, figures, save/load;
-//! - [`linalg`], [`gemm`], [`params`], [`activation`], [`real`]: the numerical building blocks.
+//! - [`linalg`], [`gemm`], [`vmath`], [`params`], [`activation`], [`real`]: the numerical
+//!   building blocks.
 
 pub mod activation;
 pub mod autoencoder;
@@ -36,6 +37,7 @@ pub mod real;
 pub mod softmax;
 pub mod stack;
 pub mod train;
+pub mod vmath;
 
 pub use error::{Error, Result};
 pub use objective::{BatchObjective, Objective};

@@ -14,8 +14,19 @@ pub trait Real: NdFloat + std::iter::Sum + Default + Send + Sync + 'static {
     fn lit(x: f64) -> Self;
     /// Widens (or keeps) this value as an `f64`.
     fn as_f64(self) -> f64;
+    /// The logistic sigmoid σ(z) = 1 / (1 + e^(−z)).
+    fn sigmoid(self) -> Self {
+        Self::one() / (Self::one() + (-self).exp())
+    }
+    /// `row[i] ← σ(row[i] + bias[i])`, the hidden layers' pass after each matrix product.
+    fn sigmoid_bias(row: &mut [Self], bias: &[Self]) {
+        for (x, &b) in row.iter_mut().zip(bias) {
+            *x = (*x + b).sigmoid();
+        }
+    }
 }
 
+/// `f32` computes σ with the vectorized [`crate::vmath`] exponential.
 impl Real for f32 {
     const DTYPE: &'static str = "F32";
     fn lit(x: f64) -> Self {
@@ -23,6 +34,12 @@ impl Real for f32 {
     }
     fn as_f64(self) -> f64 {
         self as f64
+    }
+    fn sigmoid(self) -> Self {
+        crate::vmath::sigmoid_f32(self)
+    }
+    fn sigmoid_bias(row: &mut [Self], bias: &[Self]) {
+        crate::vmath::sigmoid_bias(row, bias)
     }
 }
 

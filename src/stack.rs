@@ -83,8 +83,11 @@ impl<F: Real> StackedNetwork<F> {
     }
     /// The last hidden features a⁽ᴸ⁾, (N, h_L).
     pub fn features(&self, x: ArrayView2<F>) -> Array2<F> {
-        let mut a = x.to_owned();
-        for ae in &self.autoencoders {
+        let Some((first, rest)) = self.autoencoders.split_first() else {
+            return x.to_owned();
+        };
+        let mut a = first.encode(x);
+        for ae in rest {
             a = ae.encode(a.view());
         }
         a

@@ -13,6 +13,7 @@ use bidirnet::objective::Objective;
 use bidirnet::optim::{lbfgs, OptimizerConfig, OptimizerKind};
 use bidirnet::softmax::{Softmax, SoftmaxObjective};
 use bidirnet::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
+use bidirnet::train::{finetune, pretrain, Silent, TrainConfig};
 use clap::Args;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
@@ -207,9 +208,44 @@ fn extract_1000_blocks(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
     Ok(timing(med, min, runs, None, None))
 }
 
+/// L-BFGS iterations per stage of the `office` workload (the peers' `--part stack --iters`).
+pub const OFFICE_ITERATIONS: usize = 50;
+
+/// The whole thesis stack on the benchmark data: both auto-encoders, the softmax head and
+/// fine-tuning, [`OFFICE_ITERATIONS`] L-BFGS iterations (m = 10) each, λ = 0.003 for the
+/// auto-encoders and the head, no decay on the encoders while fine-tuning (as the peers'
+/// `sae_torch.py --part stack`). The loss is fine-tuning's last.
+fn office(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let x = uniform(N, V, rng);
+    let labels: Vec<usize> = (0..N).map(|_| rng.random_range(0..K)).collect();
+    let opt = OptimizerConfig {
+        kind: OptimizerKind::Lbfgs,
+        max_iterations: OFFICE_ITERATIONS,
+        grad_tol: 0.0,
+        rel_tol: 0.0,
+        lbfgs_history: 10,
+        ..OptimizerConfig::default()
+    };
+    let cfg = TrainConfig {
+        softmax_weight_decay: 0.003,
+        pretrain: opt.clone(),
+        softmax: opt.clone(),
+        finetune: opt,
+        ..TrainConfig::default()
+    };
+    let seed: u64 = rng.random();
+    let (med, min, loss) = time(runs, || -> Result<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (mut net, _) = pretrain(x.view(), &labels, K, &cfg, &mut rng, &mut Silent)?;
+        let report = finetune(&mut net, x.view(), &labels, &cfg, &mut rng, &mut Silent)?;
+        Ok(report.optimization.final_cost)
+    });
+    Ok(timing(med, min, runs, None, Some(loss?)))
+}
+
 type Workload = fn(usize, &mut ChaCha8Rng) -> Result<Timing>;
 
-const WORKLOADS: [(&str, Workload, usize); 7] = [
+const WORKLOADS: [(&str, Workload, usize); 8] = [
     ("gemm_2048", gemm_2048, 0),
     ("ae_loss_grad", ae_loss_grad, 0),
     ("softmax_loss_grad", softmax_loss_grad, 0),
@@ -217,6 +253,7 @@ const WORKLOADS: [(&str, Workload, usize); 7] = [
     ("infer_1000_blocks", infer_1000_blocks, 0),
     ("extract_1000_blocks", extract_1000_blocks, 0),
     ("lbfgs_200", lbfgs_200, 1), // one timed run after the warm-up: it takes seconds
+    ("office", office, 1),
 ];
 
 pub fn run(a: BenchArgs) -> Result<()> {
