@@ -56,6 +56,15 @@
 //!   per-class and macro metrics).
 //! - `table2.md`: the same numbers as a Markdown table (rates to 4 decimals, accuracies in %).
 //!
+//! # In memory, and across folds
+//!
+//! [`FusionInputs::new`] builds the same inputs from arrays (checked as the files are), and
+//! [`FusionInputs::to_csv`] / [`training_labels_csv`] write them back in the formats above, so
+//! a driver that computes scores itself (`bidirnet rooms`) shares [`evaluate`] with
+//! `bidirnet fuse` and leaves files `fuse` can rerun. [`summarize_folds`] averages the Table 2
+//! of several cross-validation folds: each figure's mean and sample standard deviation
+//! ([`MeanStd`]) over folds, each fold's figure being the per-class mean above.
+//!
 //! # Predictions
 //!
 //! - scene classifier: `argmax_s S(s)` (the lowest index on ties);
@@ -428,6 +437,73 @@ impl FusionInputs {
         })
     }
 
+    /// In-memory inputs (the path `bidirnet rooms` takes), checked as [`FusionInputs::read`]
+    /// checks the files: at least one sample, unique non-empty ids, unique non-empty class
+    /// names, `truth < S`, an `n × S` and an `n × O` matrix of finite non-negative scores.
+    /// Ids and names must also be writable as CSV fields (no `,`, `"`, `;` or line break;
+    /// no leading or trailing space), so that [`FusionInputs::to_csv`] reads back the same.
+    pub fn new(
+        ids: Vec<String>,
+        scene_names: Vec<String>,
+        object_names: Vec<String>,
+        truth: Vec<usize>,
+        scene_scores: Array2<f64>,
+        object_scores: Array2<f64>,
+    ) -> Result<Self> {
+        let n = ids.len();
+        if n == 0 {
+            return Err(Error::InvalidParameter("no samples to fuse".into()));
+        }
+        check_fields("id", &ids)?;
+        check_fields("scene name", &scene_names)?;
+        check_fields("object name", &object_names)?;
+        check_len(truth.len(), n, "true scenes")?;
+        if let Some(&bad) = truth.iter().find(|&&t| t >= scene_names.len()) {
+            return Err(Error::InvalidParameter(format!(
+                "true scene {bad} is not below the {} scenes",
+                scene_names.len()
+            )));
+        }
+        check_scores("scene", &scene_scores, (n, scene_names.len()))?;
+        check_scores("object", &object_scores, (n, object_names.len()))?;
+        Ok(Self {
+            ids,
+            scene_names,
+            object_names,
+            truth,
+            scene_scores,
+            object_scores,
+        })
+    }
+
+    /// The three files of the [module docs](self) as text: `S.csv`, `O.csv`, `L.csv`.
+    /// Scores are written in Rust's shortest round-trip form, so reading them back gives
+    /// the same `f64`s.
+    pub fn to_csv(&self) -> FusionCsv {
+        let labels = self
+            .truth
+            .iter()
+            .map(|&t| vec![self.scene_names[t].clone()])
+            .collect::<Vec<_>>();
+        FusionCsv {
+            scene_scores: table_csv(&["id"], &self.scene_names, &self.ids, |r| {
+                self.scene_scores
+                    .row(r)
+                    .iter()
+                    .map(f64::to_string)
+                    .collect()
+            }),
+            object_scores: table_csv(&["id"], &self.object_names, &self.ids, |r| {
+                self.object_scores
+                    .row(r)
+                    .iter()
+                    .map(f64::to_string)
+                    .collect()
+            }),
+            labels: table_csv(&["id", "scene"], &[], &self.ids, |r| labels[r].clone()),
+        }
+    }
+
     /// Algorithm 1 on the training labels of `T.csv`, named with these classes.
     pub fn build_association(&self, train_path: impl AsRef<Path>) -> Result<Association> {
         let (scenes, objects) =
@@ -464,6 +540,117 @@ impl FusionInputs {
         }
         Ok(())
     }
+}
+
+/// The text of the three input files of `bidirnet fuse` (see [`FusionInputs::to_csv`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusionCsv {
+    /// `S.csv`: `id,<scene 1>,...`.
+    pub scene_scores: String,
+    /// `O.csv`: `id,<object 1>,...`.
+    pub object_scores: String,
+    /// `L.csv`: `id,scene`.
+    pub labels: String,
+}
+
+/// `T.csv` (header `id,scene,objects`) for training samples given as indices, as
+/// [`read_training_labels`] reads it back; ids and names are checked as in
+/// [`FusionInputs::new`].
+pub fn training_labels_csv(
+    ids: &[String],
+    scenes: &[usize],
+    objects: &[Vec<usize>],
+    scene_names: &[String],
+    object_names: &[String],
+) -> Result<String> {
+    check_fields("id", ids)?;
+    check_fields("scene name", scene_names)?;
+    check_fields("object name", object_names)?;
+    check_len(scenes.len(), ids.len(), "training scenes")?;
+    check_len(objects.len(), ids.len(), "training object lists")?;
+    let name = |names: &[String], i: usize, what: &str| {
+        names.get(i).cloned().ok_or_else(|| {
+            Error::InvalidParameter(format!("{what} {i} is not below {}", names.len()))
+        })
+    };
+    let mut rows = Vec::with_capacity(ids.len());
+    for (&s, list) in scenes.iter().zip(objects) {
+        let listed: Result<Vec<String>> = list
+            .iter()
+            .map(|&o| name(object_names, o, "object"))
+            .collect();
+        rows.push(vec![name(scene_names, s, "scene")?, listed?.join(";")]);
+    }
+    Ok(table_csv(&["id", "scene", "objects"], &[], ids, |r| {
+        rows[r].clone()
+    }))
+}
+
+/// A CSV text: the header `fixed` + `classes`, then `id,<fields of row r>` per id.
+fn table_csv(
+    fixed: &[&str],
+    classes: &[String],
+    ids: &[String],
+    fields: impl Fn(usize) -> Vec<String>,
+) -> String {
+    let mut header: Vec<&str> = fixed.to_vec();
+    header.extend(classes.iter().map(String::as_str));
+    let mut s = header.join(",");
+    s.push('\n');
+    for (r, id) in ids.iter().enumerate() {
+        s.push_str(id);
+        for f in fields(r) {
+            s.push(',');
+            s.push_str(&f);
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Checks that `values` are unique, non-empty and safe as CSV fields.
+fn check_fields(what: &str, values: &[String]) -> Result<()> {
+    if values.is_empty() {
+        return Err(Error::InvalidParameter(format!("no {what}s")));
+    }
+    for (i, v) in values.iter().enumerate() {
+        if v.is_empty() || v.trim() != v || v.contains([',', '"', ';', '\n', '\r']) {
+            return Err(Error::InvalidParameter(format!(
+                "{what} '{v}' cannot be a CSV field (empty, padded, or holding , \" ; or a line break)"
+            )));
+        }
+        if values[..i].contains(v) {
+            return Err(Error::InvalidParameter(format!(
+                "{what} '{v}' appears twice"
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn check_len(actual: usize, expected: usize, what: &str) -> Result<()> {
+    if actual != expected {
+        return Err(Error::Shape(format!(
+            "{actual} {what} for {expected} samples"
+        )));
+    }
+    Ok(())
+}
+
+/// Checks an `(n, k)` score matrix of finite non-negative values.
+fn check_scores(what: &str, scores: &Array2<f64>, shape: (usize, usize)) -> Result<()> {
+    if scores.dim() != shape {
+        return Err(Error::Shape(format!(
+            "{what} scores are {:?}, expected {shape:?} (samples × classes)",
+            scores.dim()
+        )));
+    }
+    if let Some(bad) = scores.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+        return Err(Error::InvalidParameter(format!(
+            "{what} score {bad} must be finite and non-negative"
+        )));
+    }
+    Ok(())
 }
 
 /// The rows of `table` in the order of `labels`; every id must match one-to-one.
@@ -719,6 +906,120 @@ pub fn evaluate(inputs: &FusionInputs, assoc: &Association, top_k: usize) -> Res
     })
 }
 
+/// The mean and the sample standard deviation (`n − 1` in the denominator; 0 for one value)
+/// of one figure across folds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MeanStd {
+    /// `(1/n) Σ xᵢ`.
+    pub mean: f64,
+    /// `√(Σ (xᵢ − mean)² / (n − 1))`.
+    pub std: f64,
+}
+
+impl MeanStd {
+    /// Of `values` (at least one).
+    fn of(values: &[f64]) -> Self {
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let squares: f64 = values.iter().map(|v| (v - mean).powi(2)).sum();
+        let std = if values.len() > 1 {
+            (squares / (n - 1.0)).sqrt()
+        } else {
+            0.0
+        };
+        Self { mean, std }
+    }
+}
+
+/// One method's Table 2 figures across folds (the fields of [`MethodRow`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MethodSummary {
+    /// `scene_classifier`, `case1` or `case2`.
+    pub method: String,
+    /// A human-readable name.
+    pub label: String,
+    pub recall: MeanStd,
+    pub precision: MeanStd,
+    pub f1: MeanStd,
+    pub f1_of_macro_pr: MeanStd,
+    pub accuracy: MeanStd,
+    pub multiclass_accuracy: MeanStd,
+}
+
+/// Each method's figures averaged over the folds' tables: every fold's Table 2 is computed on
+/// its own test samples (means over classes as in the [module docs](self)), then each figure
+/// is averaged over folds with its standard deviation.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] if `tables` is empty or the tables do not list the same
+/// methods and classes in the same order.
+pub fn summarize_folds(tables: &[Table2]) -> Result<Vec<MethodSummary>> {
+    let Some(first) = tables.first() else {
+        return Err(Error::InvalidParameter("no folds to summarize".into()));
+    };
+    let methods: Vec<&str> = first.methods.iter().map(|m| m.method.as_str()).collect();
+    for (f, t) in tables.iter().enumerate() {
+        let these: Vec<&str> = t.methods.iter().map(|m| m.method.as_str()).collect();
+        if these != methods || t.classes != first.classes {
+            return Err(Error::InvalidParameter(format!(
+                "fold {} has methods {these:?} and classes {:?}, fold 1 {methods:?} and {:?}",
+                f + 1,
+                t.classes,
+                first.classes
+            )));
+        }
+    }
+    let summary = |i: usize, field: fn(&MethodRow) -> f64| {
+        MeanStd::of(
+            &tables
+                .iter()
+                .map(|t| field(&t.methods[i]))
+                .collect::<Vec<_>>(),
+        )
+    };
+    Ok(first
+        .methods
+        .iter()
+        .enumerate()
+        .map(|(i, m)| MethodSummary {
+            method: m.method.clone(),
+            label: m.label.clone(),
+            recall: summary(i, |r| r.recall),
+            precision: summary(i, |r| r.precision),
+            f1: summary(i, |r| r.f1),
+            f1_of_macro_pr: summary(i, |r| r.f1_of_macro_pr),
+            accuracy: summary(i, |r| r.accuracy),
+            multiclass_accuracy: summary(i, |r| r.multiclass_accuracy),
+        })
+        .collect())
+}
+
+/// Markdown rows `| label | recall | precision | F1 | F1 (of mean P, R) | accuracy |
+/// multi-class accuracy |`, each figure as `mean ± std` (rates to 3 decimals, accuracies in %
+/// to 1 decimal), under the same header as [`Table2::to_markdown`].
+pub fn summary_markdown(rows: &[MethodSummary]) -> String {
+    let rate = |m: MeanStd| format!("{:.3} ± {:.3}", m.mean, m.std);
+    let pct = |m: MeanStd| format!("{:.1}% ± {:.1}", 100.0 * m.mean, 100.0 * m.std);
+    let mut s = String::from(
+        "| Method | Recall | Precision | F1 | F1 (of mean P, R) | Accuracy (one-vs-rest, mean) | Accuracy (multi-class) |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            r.label,
+            rate(r.recall),
+            rate(r.precision),
+            rate(r.f1),
+            rate(r.f1_of_macro_pr),
+            pct(r.accuracy),
+            pct(r.multiclass_accuracy)
+        );
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -834,5 +1135,170 @@ mod tests {
         // row, recall 0.5286 and precision 0.9433 give 0.6775.
         let (r, p) = (0.5286_f64, 0.9433_f64);
         assert!((2.0 * r * p / (r + p) - 0.6775).abs() < 5e-5);
+    }
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// 4 test rooms over the scenes kitchen, office, bath and the objects sink, pc, cup.
+    fn small_inputs() -> FusionInputs {
+        FusionInputs::new(
+            names(&["r1", "r2", "r3", "r4"]),
+            names(&["kitchen", "office", "bath"]),
+            names(&["sink", "pc", "cup"]),
+            vec![0, 1, 2, 2],
+            ndarray::array![
+                [0.3, 0.5, 0.2],
+                [0.1, 0.6, 0.3],
+                [0.45, 0.1, 0.45],
+                [1.0 / 3.0, 0.1, 0.2]
+            ],
+            ndarray::array![
+                [1.0, 0.0, 0.5],
+                [0.0, 0.9, 0.1],
+                [0.8, 0.0, 0.0],
+                [0.0, 0.0, 0.0]
+            ],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn in_memory_and_csv_paths_give_the_same_table_2() {
+        let inputs = small_inputs();
+        let (train_ids, train_scenes, train_objects) = (
+            names(&["t1", "t2", "t3", "t4"]),
+            vec![0, 0, 1, 2],
+            vec![vec![0, 2], vec![0], vec![1, 2], vec![0]],
+        );
+        let assoc = Association::from_labels(&train_scenes, &train_objects, 3, 3)
+            .unwrap()
+            .with_names(inputs.scene_names.clone(), inputs.object_names.clone())
+            .unwrap();
+        let in_memory = evaluate(&inputs, &assoc, 2).unwrap();
+        let d = tempfile::tempdir().unwrap();
+        let csv = inputs.to_csv();
+        let s = write(d.path(), "s.csv", &csv.scene_scores);
+        let o = write(d.path(), "o.csv", &csv.object_scores);
+        let l = write(d.path(), "l.csv", &csv.labels);
+        let t_text = training_labels_csv(
+            &train_ids,
+            &train_scenes,
+            &train_objects,
+            &inputs.scene_names,
+            &inputs.object_names,
+        )
+        .unwrap();
+        assert_eq!(t_text.lines().nth(1), Some("t1,kitchen,sink;cup"));
+        let t = write(d.path(), "t.csv", &t_text);
+        let read = FusionInputs::read(&s, &o, &l).unwrap();
+        // 1/3 is written in its shortest round-trip form and read back to the same bits.
+        assert_eq!(read, inputs);
+        let from_csv = evaluate(&read, &read.build_association(&t).unwrap(), 2).unwrap();
+        assert_eq!(from_csv, in_memory);
+        // Not a trivial case: on r1 (a kitchen) the scene scores say office, and the objects
+        // (sink 2/3, cup 1/3 after normalization) through M give kitchen 2/3·1/2 + 1/3·1/3 =
+        // 4/9 against office 1/3·2/3 = 2/9, so Case 1 and Case 2 (0.3 + 4/9 > 0.5 + 2/9) say
+        // kitchen.
+        let m = &in_memory;
+        assert_eq!((m.scene_classifier[0], m.case1[0], m.case2[0]), (1, 0, 0));
+    }
+
+    #[test]
+    fn in_memory_inputs_are_checked() {
+        let ok = small_inputs();
+        let with = |edit: &dyn Fn(&mut FusionInputs)| {
+            let mut i = ok.clone();
+            edit(&mut i);
+            FusionInputs::new(
+                i.ids,
+                i.scene_names,
+                i.object_names,
+                i.truth,
+                i.scene_scores,
+                i.object_scores,
+            )
+        };
+        for (edit, needle) in [
+            (
+                &(|i: &mut FusionInputs| i.ids[1] = "r1".into()) as &dyn Fn(&mut FusionInputs),
+                "'r1' appears twice",
+            ),
+            (
+                &|i: &mut FusionInputs| i.ids[0] = "a,b".into(),
+                "cannot be a CSV field",
+            ),
+            (
+                &|i: &mut FusionInputs| i.object_names[0] = "x;y".into(),
+                "'x;y'",
+            ),
+            (&|i: &mut FusionInputs| i.truth[0] = 3, "true scene 3"),
+            (
+                &|i: &mut FusionInputs| i.object_scores[[0, 0]] = -1.0,
+                "score -1",
+            ),
+            (
+                &|i: &mut FusionInputs| i.scene_scores[[1, 1]] = f64::NAN,
+                "score NaN",
+            ),
+            (
+                &|i: &mut FusionInputs| i.scene_scores = Array2::zeros((4, 2)),
+                "expected (4, 3)",
+            ),
+        ] {
+            let e = err_of(with(edit));
+            assert!(e.contains(needle), "{e}");
+        }
+    }
+
+    fn table_with(accuracies: &[f64]) -> Vec<Table2> {
+        let classes = names(&["a", "b"]);
+        accuracies
+            .iter()
+            .map(|&acc| {
+                let mut row =
+                    MethodRow::new("case2", "Case 2", &classes, &[0, 1], &[0, 1]).unwrap();
+                row.multiclass_accuracy = acc;
+                Table2 {
+                    format: TABLE2_FORMAT.into(),
+                    version: TABLE2_VERSION,
+                    top_k: 3,
+                    n_samples: 2,
+                    classes: classes.clone(),
+                    averaging: AVERAGING.into(),
+                    methods: vec![row],
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn folds_are_summarized_by_mean_and_sample_std() {
+        // 0.5, 0.7, 0.9: mean 0.7, sample variance (0.04 + 0 + 0.04) / 2 = 0.04, std 0.2.
+        let s = summarize_folds(&table_with(&[0.5, 0.7, 0.9])).unwrap();
+        assert_eq!(s.len(), 1);
+        assert!((s[0].multiclass_accuracy.mean - 0.7).abs() < 1e-12);
+        assert!((s[0].multiclass_accuracy.std - 0.2).abs() < 1e-12);
+        // Every fold perfect: recall 1 ± 0.
+        assert_eq!(
+            s[0].recall,
+            MeanStd {
+                mean: 1.0,
+                std: 0.0
+            }
+        );
+        assert_eq!(
+            summarize_folds(&table_with(&[0.4])).unwrap()[0]
+                .multiclass_accuracy
+                .std,
+            0.0
+        );
+        assert!(summary_markdown(&s).contains("| Case 2 | 1.000 ± 0.000 |"));
+        assert!(summary_markdown(&s).contains("| 70.0% ± 20.0 |"));
+        assert!(summarize_folds(&[]).is_err());
+        let mut mixed = table_with(&[0.5, 0.6]);
+        mixed[1].methods[0].method = "case1".into();
+        assert!(err_of(summarize_folds(&mixed)).contains("fold 2"));
     }
 }

@@ -10,7 +10,8 @@
 //! - [`optim`]: L-BFGS, scaled conjugate gradient and Adam behind [`objective::Objective`];
 //! - [`gradcheck`]: the numerical gradient check;
 //! - [`bam`]: Kosko's BAM and the thesis' association / fusion (Algorithms 1 and 2);
-//! - [`fusion_csv`]: fusion of scene and object scores read from CSV (Table 2);
+//! - [`fusion_csv`]: fusion of scene and object scores, from CSV or in memory (Table 2);
+//! - [`folds`]: stratified K-fold cross-validation;
 //! - [`localize`]: the randomized block localizer (section 4.2);
 //! - [`data`], [`metrics`], [`plot`], [`model_io`]: data sets, evaluation, figures, save/load;
 //! - [`linalg`], [`gemm`], [`params`], [`activation`], [`real`]: the numerical building blocks.
@@ -20,6 +21,7 @@ pub mod autoencoder;
 pub mod bam;
 pub mod data;
 pub mod error;
+pub mod folds;
 pub mod fusion_csv;
 pub mod gemm;
 pub mod gradcheck;
