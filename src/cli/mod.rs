@@ -2,6 +2,7 @@
 //! `trainAutoencoder` / `trainSoftmaxLayer` where one exists.
 
 mod bench;
+mod detector;
 mod eval;
 mod figures;
 mod fuse;

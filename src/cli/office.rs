@@ -1,6 +1,7 @@
 //! `bidirnet office`: the thesis' 8-class office-object classifier (section 4.2) and its
 //! Table 1, on built-in procedural objects or on a folder of real photos.
 
+use super::detector::{detector_dataset, BlockSampling, LabelledScene};
 use super::localize::object_box;
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
@@ -8,7 +9,6 @@ use super::{check_compatible, experiment_or, figures, load_dataset, parse_experi
 use anyhow::{Context, Result};
 use bidirnet::data::{split_per_class, Dataset};
 use bidirnet::io::{write_atomic, write_json};
-use bidirnet::localize::{extract_blocks, random_blocks, BlockBox, Resample};
 use bidirnet::metrics::EvalReport;
 use bidirnet::train::TrainConfig;
 use clap::Args;
@@ -99,6 +99,21 @@ pub struct DetectorConfig {
     pub localizer: bidirnet::localize::LocalizerConfig,
     /// Iterations of each training stage of the detector (its network is `[network]`'s).
     pub max_iterations: usize,
+}
+
+impl DetectorConfig {
+    /// The blocks cut from each training scene.
+    pub fn sampling(&self) -> BlockSampling {
+        BlockSampling {
+            crops_per_object: self.crops_per_object,
+            crop_jitter: self.crop_jitter,
+            near_misses_per_object: self.near_misses_per_object,
+            near_miss_offset: self.near_miss_offset,
+            near_miss_scale: self.near_miss_scale,
+            background_per_scene: self.background_per_scene,
+            max_background_iou: self.max_background_iou,
+        }
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -432,101 +447,6 @@ pub fn run_office(
     })
 }
 
-/// A square block around `t`: its side `t.w` times a factor uniform in `scale`, its centre
-/// shifted by up to `offset` of the side in x and y, kept inside the `w`×`h` scene.
-fn block_around(
-    t: &BlockBox,
-    scale: (f64, f64),
-    offset: f64,
-    w: u32,
-    h: u32,
-    rng: &mut impl Rng,
-) -> BlockBox {
-    let s0 = t.w as f64;
-    let side = (s0 * rng.random_range(scale.0..=scale.1))
-        .round()
-        .clamp(8.0, w.min(h) as f64);
-    let cx = t.x as f64 + s0 / 2.0 + s0 * rng.random_range(-offset..=offset);
-    let cy = t.y as f64 + s0 / 2.0 + s0 * rng.random_range(-offset..=offset);
-    let x = (cx - side / 2.0).round().clamp(0.0, w as f64 - side);
-    let y = (cy - side / 2.0).round().clamp(0.0, h as f64 - side);
-    BlockBox {
-        x: x as u32,
-        y: y as u32,
-        w: side as u32,
-        h: side as u32,
-    }
-}
-
-/// Object images + tight object crops + background blocks from `scenes`, with a 9th class.
-fn detector_dataset(
-    objects: &Dataset<f32>,
-    scenes: &[synth::Scene],
-    cfg: &DetectorConfig,
-    rng: &mut impl Rng,
-) -> Result<Dataset<f32>> {
-    let (side, _) = objects.image_size.context("the office data are images")?;
-    let background = objects.n_classes();
-    let mut rows: Vec<f32> = objects.inputs.iter().copied().collect();
-    let mut labels = objects.labels.clone();
-    for scene in scenes {
-        let (w, h) = scene.image.dimensions();
-        let mut blocks = Vec::new();
-        for obj in &scene.objects {
-            for _ in 0..cfg.crops_per_object {
-                blocks.push(block_around(
-                    &object_box(obj),
-                    (1.0 - cfg.crop_jitter, 1.0 + cfg.crop_jitter),
-                    cfg.crop_jitter,
-                    w,
-                    h,
-                    rng,
-                ));
-                labels.push(obj.label);
-            }
-        }
-        let truths: Vec<BlockBox> = scene.objects.iter().map(object_box).collect();
-        for t in &truths {
-            let mut misses = 0;
-            for _ in 0..100 * cfg.near_misses_per_object {
-                if misses == cfg.near_misses_per_object {
-                    break;
-                }
-                let b = block_around(t, cfg.near_miss_scale, cfg.near_miss_offset, w, h, rng);
-                if truths.iter().all(|o| b.iou(o) < cfg.max_background_iou) {
-                    blocks.push(b);
-                    labels.push(background);
-                    misses += 1;
-                }
-            }
-        }
-        let (mut found, mut tries) = (0, 0);
-        while found < cfg.background_per_scene && tries < 100 * cfg.background_per_scene.max(1) {
-            tries += 1;
-            let b = random_blocks(w, h, &cfg.localizer, 1, rng)?[0];
-            if truths.iter().all(|t| b.iou(t) < cfg.max_background_iou) {
-                blocks.push(b);
-                labels.push(background);
-                found += 1;
-            }
-        }
-        rows.extend(
-            extract_blocks::<f32>(&scene.image, &blocks, side, Resample::Area)?
-                .iter()
-                .copied(),
-        );
-    }
-    let mut class_names = objects.class_names.clone();
-    class_names.push(super::localize::BACKGROUND.to_string());
-    let n = labels.len();
-    Ok(Dataset {
-        inputs: Array2::from_shape_vec((n, side * side), rows).context("detector rows")?,
-        labels,
-        class_names,
-        image_size: objects.image_size,
-    })
-}
-
 /// Trains the localizer's classifier, writes the test scenes and times the localizer on them.
 fn run_detector(
     exp: &OfficeExperiment,
@@ -549,10 +469,18 @@ fn run_detector(
         cfg.train_scenes,
         &mut ChaCha8Rng::seed_from_u64(scene_seed),
     )?;
+    let labelled: Vec<LabelledScene> = train_scenes
+        .iter()
+        .map(|s| LabelledScene {
+            image: &s.image,
+            objects: s.objects.iter().map(|o| (object_box(o), o.label)).collect(),
+        })
+        .collect();
     let data = detector_dataset(
         objects,
-        &train_scenes,
-        cfg,
+        &labelled,
+        &cfg.sampling(),
+        &cfg.localizer,
         &mut ChaCha8Rng::seed_from_u64(crop_seed),
     )?;
     bars.note(&format!(

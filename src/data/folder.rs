@@ -150,8 +150,9 @@ fn limits() -> image::Limits {
     l
 }
 
-/// Decodes one image by content, under the loader limits.
-pub(crate) fn decode_image(path: &Path) -> Result<image::DynamicImage> {
+/// Decodes one image by content (not extension), under the loader limits
+/// ([`MAX_IMAGE_SIDE`], [`MAX_IMAGE_ALLOC`]); errors name the file.
+pub fn decode_image(path: &Path) -> Result<image::DynamicImage> {
     let mut reader = image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())
         .map_err(|e| Error::io(path, e))?;
