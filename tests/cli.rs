@@ -504,3 +504,139 @@ fn a_bad_experiment_config_is_one_line_naming_the_file() {
         "{err}"
     );
 }
+
+/// The IKEA development data, when present (`../shared/data/ikea` from the repository root).
+fn ikea_rooms() -> Option<std::path::PathBuf> {
+    let ikea = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ikea");
+    if ikea.join("room_scenes.json").is_file() && ikea.join("chair").is_dir() {
+        Some(ikea)
+    } else {
+        eprintln!(
+            "skipped: {} is absent (development data only)",
+            ikea.display()
+        );
+        None
+    }
+}
+
+#[test]
+fn rooms_quick_writes_table2_per_fold_and_fuse_reruns_it() {
+    let Some(ikea) = ikea_rooms() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rooms");
+    let stdout = ok(&[
+        "rooms",
+        "--data",
+        ikea.to_str().unwrap(),
+        "--quick",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(stdout.contains("Oracle objects"), "{stdout}");
+    let r = json(&out.join("report.json"));
+    // room_scenes.json: 215 rooms, of which Hallway (4) and Laundry (2) are dropped by
+    // experiments/rooms.toml.
+    assert_eq!(r["rooms"], 209);
+    assert_eq!(
+        r["dropped_places"],
+        serde_json::json!({"Hallway": 4, "Laundry": 2})
+    );
+    assert_eq!(r["places"].as_array().unwrap().len(), 7);
+    let folds = r["per_fold"].as_array().unwrap();
+    assert_eq!(folds.len(), 5);
+    let tested: u64 = folds
+        .iter()
+        .map(|f| f["test_rooms"].as_u64().unwrap())
+        .sum();
+    assert_eq!(tested, 209);
+    for source in ["oracle", "localizer"] {
+        let rows = r["summary"][source].as_array().unwrap();
+        let methods: Vec<&str> = rows.iter().map(|m| m["method"].as_str().unwrap()).collect();
+        assert_eq!(methods, ["scene_classifier", "case1", "case2"]);
+        for m in rows {
+            for key in [
+                "recall",
+                "precision",
+                "f1",
+                "accuracy",
+                "multiclass_accuracy",
+            ] {
+                let v = m[key]["mean"].as_f64().unwrap();
+                assert!((0.0..=1.0).contains(&v), "{source} {key} = {v}");
+                assert!(m[key]["std"].as_f64().unwrap() >= 0.0);
+            }
+        }
+    }
+    // The place classifier is the same under both evidence sources.
+    assert_eq!(
+        r["summary"]["oracle"][0]["multiclass_accuracy"],
+        r["summary"]["localizer"][0]["multiclass_accuracy"]
+    );
+    let table = std::fs::read_to_string(out.join("TABLE2.md")).unwrap();
+    assert!(
+        table.contains("0.8561") && table.contains("Localizer objects"),
+        "{table}"
+    );
+    // Only chair, sofa and table can be detected: every other localizer column is 0.
+    let fold1 = out.join("fold_1");
+    let localized = std::fs::read_to_string(fold1.join("object_scores_localizer.csv")).unwrap();
+    let header: Vec<&str> = localized.lines().next().unwrap().split(',').collect();
+    for line in localized.lines().skip(1) {
+        for (name, v) in header.iter().zip(line.split(',')).skip(1) {
+            let v: f64 = v.parse().unwrap();
+            let detectable = ["chair", "sofa", "table"].contains(name);
+            assert!(detectable || v == 0.0, "{name} = {v}");
+            assert!((0.0..=1.0).contains(&v));
+        }
+    }
+    // `bidirnet fuse` on fold 1's files gives fold 1's Table 2, for both evidence sources.
+    for source in ["oracle", "localizer"] {
+        let fused = dir.path().join(format!("fuse_{source}"));
+        let path = |name: &str| fold1.join(name).to_str().unwrap().to_string();
+        ok(&[
+            "fuse",
+            "--scene-scores",
+            &path("scene_scores.csv"),
+            "--object-scores",
+            &path(&format!("object_scores_{source}.csv")),
+            "--labels",
+            &path("labels.csv"),
+            "--train-labels",
+            &path("train_labels.csv"),
+            "--out",
+            fused.to_str().unwrap(),
+        ]);
+        assert_eq!(
+            json(&fused.join("table2.json")),
+            folds[0]["table2"][source],
+            "{source}"
+        );
+    }
+    let m = json(&fold1.join("association.json"));
+    assert_eq!(m["scene_names"], r["places"]);
+    assert_eq!(m["object_names"], r["objects"]);
+}
+
+#[test]
+fn rooms_without_the_ikea_data_says_what_is_needed() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = bidirnet(&[
+        "rooms",
+        "--data",
+        dir.path().join("no_ikea").to_str().unwrap(),
+        "--quick",
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("no_ikea") && err.contains("IKEA data are needed"),
+        "{err}"
+    );
+    let out = bidirnet(&["rooms", "--folds", "1", "--out", "o"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("at least 2 folds"));
+}

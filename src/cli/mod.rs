@@ -11,6 +11,7 @@ mod office;
 mod poc;
 mod progress;
 mod reproduce;
+mod rooms;
 mod synth_cmd;
 mod train;
 mod viz;
@@ -55,6 +56,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Fuse scene and object classifier scores through the association (Table 2, chapter 5).
     Fuse(fuse::FuseArgs),
+    /// Place classification helped by objects on the IKEA room photos (Table 2, chapter 5).
+    Rooms(rooms::RoomsArgs),
 }
 
 /// Runs one command.
@@ -71,6 +74,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Localize(a) => localize::run_localize(a),
         Command::LocalizeBench(a) => localize::run_bench(a),
         Command::Fuse(a) => fuse::run(a),
+        Command::Rooms(a) => rooms::run(a),
     }
 }
 
