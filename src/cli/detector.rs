@@ -115,21 +115,51 @@ fn scene_blocks(
     Ok((blocks, labels))
 }
 
-/// `objects` (images of the object classes) + the blocks of every scene, with one more class,
+/// The images of `objects` resized to `side×side`: each row back to 8 bits, then the
+/// localizer's area resampling, so that object images and scene blocks meet the same filter.
+fn resized_objects(objects: &Dataset<f32>, side: usize) -> Result<Vec<f32>> {
+    let (h, w) = objects
+        .image_size
+        .context("the detector's object data must be images")?;
+    if (h, w) == (side, side) {
+        return Ok(objects.inputs.iter().copied().collect());
+    }
+    let whole = [BlockBox {
+        x: 0,
+        y: 0,
+        w: w as u32,
+        h: h as u32,
+    }];
+    let mut rows = Vec::with_capacity(objects.len() * side * side);
+    for row in objects.inputs.rows() {
+        let pixels = row
+            .iter()
+            .map(|&v| (v * 255.0).round().clamp(0.0, 255.0) as u8);
+        let img = GrayImage::from_vec(w as u32, h as u32, pixels.collect())
+            .context("an object image row")?;
+        rows.extend(extract_blocks::<f32>(&img, &whole, side, Resample::Area)?.iter());
+    }
+    Ok(rows)
+}
+
+/// The detector's training set at `side×side`: `objects` (images of the object classes, unless
+/// `with_objects` is false) + the blocks of every scene, with one more class,
 /// [`super::localize::BACKGROUND`], after the object classes.
 pub fn detector_dataset(
     objects: &Dataset<f32>,
+    with_objects: bool,
     scenes: &[LabelledScene],
     sampling: &BlockSampling,
     localizer: &LocalizerConfig,
+    side: usize,
     rng: &mut impl Rng,
 ) -> Result<Dataset<f32>> {
-    let (side, _) = objects
-        .image_size
-        .context("the detector's object data must be images")?;
     let background = objects.n_classes();
-    let mut rows: Vec<f32> = objects.inputs.iter().copied().collect();
-    let mut labels = objects.labels.clone();
+    let (mut rows, mut labels) = if with_objects {
+        (resized_objects(objects, side)?, objects.labels.clone())
+    } else {
+        (Vec::new(), Vec::new())
+    };
     for scene in scenes {
         let (blocks, block_labels) = scene_blocks(scene, sampling, localizer, background, rng)?;
         rows.extend(
@@ -146,6 +176,6 @@ pub fn detector_dataset(
         inputs: Array2::from_shape_vec((n, side * side), rows).context("detector rows")?,
         labels,
         class_names,
-        image_size: objects.image_size,
+        image_size: Some((side, side)),
     })
 }

@@ -97,8 +97,26 @@ pub struct DetectorConfig {
     pub scenes: synth::SceneConfig,
     /// The localizer's settings.
     pub localizer: bidirnet::localize::LocalizerConfig,
-    /// Iterations of each training stage of the detector (its network is `[network]`'s).
+    /// Iterations of each pre-training stage (auto-encoders, softmax) of the detector.
     pub max_iterations: usize,
+    /// Iterations of the detector's fine-tuning; absent: `max_iterations`.
+    #[serde(default)]
+    pub finetune_iterations: Option<usize>,
+    /// The side of the detector's input (blocks and object images are resized to it);
+    /// absent: the office images' side.
+    #[serde(default)]
+    pub input_side: Option<usize>,
+    /// The detector's hidden layers; absent: `[network]`'s.
+    #[serde(default)]
+    pub hidden_sizes: Option<Vec<usize>>,
+    /// Whether the office images (whole objects on their own backgrounds) join the scene
+    /// blocks in the detector's training set.
+    #[serde(default = "yes")]
+    pub object_images: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl DetectorConfig {
@@ -137,6 +155,11 @@ impl OfficeExperiment {
         self.detector.train_scenes = self.quick.train_scenes;
         self.detector.test_scenes = self.quick.test_scenes;
         self.network.hidden_sizes = self.quick.hidden_sizes.clone();
+        if self.detector.hidden_sizes.is_some() {
+            self.detector.hidden_sizes = Some(self.quick.hidden_sizes.clone());
+        }
+        self.detector.max_iterations = self.quick.max_iterations;
+        self.detector.finetune_iterations = None;
         for o in self.network.stages_mut() {
             o.max_iterations = self.quick.max_iterations;
         }
@@ -476,11 +499,14 @@ fn run_detector(
             objects: s.objects.iter().map(|o| (object_box(o), o.label)).collect(),
         })
         .collect();
+    let (object_side, _) = objects.image_size.context("the office data are images")?;
     let data = detector_dataset(
         objects,
+        cfg.object_images,
         &labelled,
         &cfg.sampling(),
         &cfg.localizer,
+        cfg.input_side.unwrap_or(object_side),
         &mut ChaCha8Rng::seed_from_u64(crop_seed),
     )?;
     bars.note(&format!(
@@ -489,9 +515,13 @@ fn run_detector(
     ));
     let mut bars = Bars::new(bars.is_quiet(), "detector:");
     let mut network = exp.network.clone();
-    for o in network.stages_mut() {
-        o.max_iterations = o.max_iterations.min(cfg.max_iterations);
+    if let Some(hidden) = &cfg.hidden_sizes {
+        network.hidden_sizes = hidden.clone();
     }
+    for o in network.stages_mut() {
+        o.max_iterations = cfg.max_iterations;
+    }
+    network.finetune.max_iterations = cfg.finetune_iterations.unwrap_or(cfg.max_iterations);
     let trained = train_and_evaluate(&data, None, &network, train_seed, &mut bars)?;
     let model_dir = out.join("detector_model");
     save_trained(&trained, &model_dir, "detector")?;

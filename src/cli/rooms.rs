@@ -560,11 +560,16 @@ fn train_detector(
         background_per_scene: exp.detector.background_per_room,
         max_background_iou: 1.0,
     };
+    let (side, _) = products
+        .image_size
+        .context("the product photos must be images")?;
     let data = detector_dataset(
         products,
+        true,
         &empty,
         &sampling,
         &exp.detector.localizer,
+        side,
         &mut ChaCha8Rng::seed_from_u64(seeds.0),
     )?;
     let trained = train_and_evaluate(&data, None, &exp.detector.network, seeds.1, bars)?;

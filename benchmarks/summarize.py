@@ -1,0 +1,106 @@
+"""Reads what benchmarks/run.sh left in OUT_DIR and prints BENCHMARKS.md's table: every
+workload of issue #5 with bidirnet's and PyTorch's figures from the same run, the ratio,
+the target and whether it is met. Standard library only.
+
+usage: python3 benchmarks/summarize.py OUT_DIR
+"""
+import json, os, re, sys
+
+out = sys.argv[1]
+
+
+def load(name):
+    p = os.path.join(out, name)
+    return json.load(open(p)) if os.path.exists(p) else {}
+
+
+def text(name):
+    p = os.path.join(out, name)
+    return open(p).read() if os.path.exists(p) else ""
+
+
+def grab(pattern, s, scale=1.0):
+    m = re.search(pattern, s)
+    return float(m.group(1)) * scale if m else None
+
+
+t2, t1 = load("bidirnet_t2.json"), load("bidirnet_t1.json")
+ms = lambda d, k: d.get(k, {}).get("median_ms")
+torch_grad = text("torch_grad.txt")
+torch = {
+    "gemm": grab(r"2048\S*\s.*?(\d+\.\d+) GFLOP/s", text("torch_roofline.txt")),
+    "grad": grab(r"t=2 grad .*?median\s+([\d.]+) ms", torch_grad),
+    "infer": grab(r"t=2 infer .*?median\s+([\d.]+) ms", torch_grad),
+    "lbfgs": grab(r"t=2 lbfgs .*?median\s+([\d.]+) s", text("torch_lbfgs.txt"), 1e3),
+    "lbfgs_loss": grab(r"final loss ([\d.]+)", text("torch_lbfgs.txt")),
+    "stack": grab(r"median total\s+([\d.]+) s", text("torch_stack.txt"), 1e3),
+}
+gemm = t2.get("gemm_2048", {}).get("gflops")
+ae = t2.get("ae_loss_grad", {})
+ae_share = ae.get("gflops") / gemm if ae and gemm else None
+rss_kb = grab(r"Maximum resident set size \(kbytes\): (\d+)", text("office_time.txt"))
+loc = load("localize640.json")
+loc_median = loc.get("time_ms", {}).get("median")
+
+
+def f(v, unit="ms", digits=1):
+    return "not measured" if v is None else f"{v:.{digits}f} {unit}".strip()
+
+
+def ratio(peer, ours):
+    return None if peer is None or ours is None else peer / ours
+
+
+def verdict(ok):
+    return "—" if ok is None else ("met" if ok else "**not met**")
+
+
+rows = []
+
+
+def row(workload, ours, peer, r, target, ok):
+    rows.append(f"| {workload} | {ours} | {peer} | {r} | {target} | {verdict(ok)} |")
+
+
+r = ratio(torch["grad"], ms(t2, "ae_loss_grad"))
+row("sparse AE loss + gradient, 2500→300, N = 2018", f(ms(t2, "ae_loss_grad")),
+    f(torch["grad"]), f(r, "×", 2), "≥ 1.5× PyTorch", None if r is None else r >= 1.5)
+row("… as a share of the measured GEMM roofline",
+    f(ae.get("gflops"), "GFLOP/s") + (f" ({100 * ae_share:.0f}%)" if ae_share else ""),
+    "", "", "≥ 75% of gemm_2048", None if ae_share is None else ae_share >= 0.75)
+r = ratio(torch["infer"], ms(t2, "infer_1000_blocks"))
+row("forward pass, 1000 blocks, 2500-300-300-8", f(ms(t2, "infer_1000_blocks"), "ms", 2),
+    f(torch["infer"], "ms", 2), f(r, "×", 2), "≥ 1.5× PyTorch", None if r is None else r >= 1.5)
+ours_lb = ms(t2, "lbfgs_200")
+r = ratio(torch["lbfgs"], ours_lb)
+lb_loss = t2.get("lbfgs_200", {}).get("final_loss")
+loss_ok = None if lb_loss is None or torch["lbfgs_loss"] is None else lb_loss <= torch["lbfgs_loss"] * (1 + 1e-4)
+row(f"200 L-BFGS iterations (m = 10), final loss {f(lb_loss, '', 4)} vs {f(torch['lbfgs_loss'], '', 4)}",
+    f(None if ours_lb is None else ours_lb / 1e3, "s", 2), f(None if torch["lbfgs"] is None else torch["lbfgs"] / 1e3, "s", 2),
+    f(r, "×", 2), "≥ 2× PyTorch, loss as low", None if r is None or loss_ok is None else (r >= 2 and loss_ok))
+r = ratio(torch["stack"], ms(t2, "office"))
+row("whole stack, 50 L-BFGS iterations per stage (`office`)",
+    f(None if ms(t2, "office") is None else ms(t2, "office") / 1e3, "s", 2),
+    f(None if torch["stack"] is None else torch["stack"] / 1e3, "s", 2), f(r, "×", 2), "(no target)", None)
+row("f32 GEMM 2048³ (the roofline)", f(gemm, "GFLOP/s"), f(torch["gemm"], "GFLOP/s"),
+    f(ratio(gemm, torch["gemm"]), "×", 2), "(reference)", None)
+row("localizer, median time to find an object in a 640×480 scene", f(loc_median, "ms"),
+    "thesis: 1–13 s", "", "< 20 ms", None if loc_median is None else loc_median < 20)
+row("peak memory of `bidirnet office`", f(None if rss_kb is None else rss_kb / 1024, "MB", 0),
+    "", "", "< 300 MB", None if rss_kb is None else rss_kb / 1024 < 300)
+s1, s2 = ms(t1, "ae_loss_grad"), ms(t2, "ae_loss_grad")
+sc = ratio(s1, s2)
+row("thread scaling of the loss + gradient (1 → 2 threads)", f"{f(s1)} → {f(s2)}", "",
+    f(sc, "×", 2), "≥ 1.7×", None if sc is None else sc >= 1.7)
+
+print("| workload | bidirnet | PyTorch (same run) | ratio | target | |")
+print("|---|---|---|---|---|---|")
+print("\n".join(rows))
+print()
+print("Other bidirnet workloads (2 threads, median): " + ", ".join(
+    f"{k} {v['median_ms']:.2f} ms" + (f" ({v['gflops']:.0f} GFLOP/s)" if v.get("gflops") else "")
+    for k, v in sorted(t2.items()) if k in ("softmax_loss_grad", "finetune_loss_grad", "extract_1000_blocks")))
+if loc:
+    print(f"Localizer on 640×480: detection rate {100 * loc['detection_rate']:.1f}% of {loc['searches']} searches; "
+          f"time to find min {loc['time_ms']['min']:.1f} / median {loc['time_ms']['median']:.1f} / "
+          f"p90 {loc['time_ms']['p90']:.1f} / max {loc['time_ms']['max']:.1f} ms.")
