@@ -17,9 +17,11 @@
 //! mini-batch ‖g‖∞ against `grad_tol`, the change of the mean cost against `rel_tol`.
 
 use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
 
+use super::state::{check_resume, to_json, Snapshot, StateRef};
 use super::{
-    finite_eval, inf_norm, no_progress, non_finite, start, AdamConfig, OptimReport,
+    check_setup, finite_eval, inf_norm, no_progress, non_finite, start, AdamConfig, OptimReport,
     OptimizerConfig, Progress, StopReason,
 };
 use crate::error::{Error, Result};
@@ -27,6 +29,7 @@ use crate::objective::BatchObjective;
 use crate::real::Real;
 
 /// Moment estimates and step counter of one run.
+#[derive(Clone, Debug, PartialEq)]
 struct Moments<F> {
     m: Vec<F>,
     v: Vec<F>,
@@ -54,6 +57,102 @@ impl<F: Real> Moments<F> {
     }
 }
 
+/// Everything Adam carries between epochs (see [`super::state`]); the shuffling RNG is the
+/// caller's and travels separately.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdamState<F> {
+    report: OptimReport,
+    moments: Moments<F>,
+    /// The last θ whose evaluation was finite (restored on a non-finite mini-batch).
+    last_good: Vec<F>,
+    /// The permutation of the examples; each epoch shuffles the previous one.
+    order: Vec<usize>,
+    /// Mean mini-batch cost of the previous epoch (NaN before the first).
+    prev_mean: f64,
+}
+
+/// The JSON scalars of an [`AdamState`]; the arrays are `m`, `v` and `last_good`.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct AdamScalars {
+    report: OptimReport,
+    /// Steps taken t.
+    t: u64,
+    order: Vec<usize>,
+    /// `None` before the first epoch (JSON has no NaN).
+    prev_mean: Option<f64>,
+}
+
+impl<F: Real> AdamState<F> {
+    /// The report so far.
+    pub fn report(&self) -> &OptimReport {
+        &self.report
+    }
+
+    pub(super) fn parts(&self) -> (serde_json::Value, Vec<(String, &[F])>) {
+        let scalars = AdamScalars {
+            report: self.report.clone(),
+            t: self.moments.t,
+            order: self.order.clone(),
+            prev_mean: (!self.prev_mean.is_nan()).then_some(self.prev_mean),
+        };
+        let arrays = vec![
+            ("m".to_string(), &self.moments.m[..]),
+            ("v".to_string(), &self.moments.v[..]),
+            ("last_good".to_string(), &self.last_good[..]),
+        ];
+        (to_json(&scalars), arrays)
+    }
+
+    pub(super) fn from_parts(
+        sc: AdamScalars,
+        array: &mut dyn FnMut(&str) -> Result<Vec<F>>,
+    ) -> Result<Self> {
+        Ok(AdamState {
+            report: sc.report,
+            moments: Moments {
+                m: array("m")?,
+                v: array("v")?,
+                t: sc.t,
+            },
+            last_good: array("last_good")?,
+            order: sc.order,
+            prev_mean: sc.prev_mean.unwrap_or(f64::NAN),
+        })
+    }
+
+    /// Checks a resumed state against the run: sizes, and `order` a permutation of 0..N.
+    fn check(&self, cfg: &OptimizerConfig, n: usize, n_examples: usize) -> Result<()> {
+        let lengths = [
+            ("m", self.moments.m.len()),
+            ("v", self.moments.v.len()),
+            ("last_good", self.last_good.len()),
+        ];
+        check_resume(
+            "Adam",
+            n,
+            &lengths,
+            self.report.iterations,
+            cfg.max_iterations,
+        )?;
+        let mut seen = vec![false; n_examples];
+        for &i in &self.order {
+            if i >= n_examples || std::mem::replace(&mut seen[i], true) {
+                return Err(Error::Shape(format!(
+                    "Adam state: the example order is not a permutation of 0..{n_examples}"
+                )));
+            }
+        }
+        if self.order.len() != n_examples {
+            return Err(Error::Shape(format!(
+                "Adam state orders {} examples but the objective has {n_examples}",
+                self.order.len()
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// Minimizes `obj` from `theta` (updated in place) by Adam; `cfg.max_iterations` epochs.
 ///
 /// A non-finite mini-batch cost or gradient restores θ to the last point whose evaluation was
@@ -70,65 +169,106 @@ where
     O: BatchObjective<F> + ?Sized,
     R: rand::Rng + ?Sized,
 {
+    adam_resumable(cfg, obj, theta, rng, None, monitor, &mut |_, _| Ok(()))
+}
+
+/// [`adam`] that starts from `resume` (exported after some epoch, with `theta` and `rng` as
+/// they were then) when given, and hands a [`Snapshot`] and the RNG to `snapshot` after every
+/// epoch that does not stop the run; an error from `snapshot` ends the run with that error.
+pub fn adam_resumable<F, O, R>(
+    cfg: &OptimizerConfig,
+    obj: &mut O,
+    theta: &mut [F],
+    rng: &mut R,
+    resume: Option<AdamState<F>>,
+    monitor: &mut dyn FnMut(&Progress),
+    snapshot: &mut dyn FnMut(Snapshot<'_, F>, &R) -> Result<()>,
+) -> Result<OptimReport>
+where
+    F: Real,
+    O: BatchObjective<F> + ?Sized,
+    R: rand::Rng + ?Sized,
+{
     let n_examples = obj.num_examples();
     if n_examples == 0 {
         return Err(Error::InvalidParameter(
             "adam needs at least one example".to_string(),
         ));
     }
-    let (mut g, mut report) = start(cfg, obj, theta)?;
     let n = theta.len();
-    let mut moments = Moments {
-        m: vec![F::zero(); n],
-        v: vec![F::zero(); n],
-        t: 0,
+    let (mut g, mut st) = match resume {
+        Some(st) => {
+            check_setup(cfg, obj, theta)?;
+            st.check(cfg, n, n_examples)?;
+            (vec![F::zero(); n], st)
+        }
+        None => {
+            let (g, report) = start(cfg, obj, theta)?;
+            let st = AdamState {
+                report,
+                moments: Moments {
+                    m: vec![F::zero(); n],
+                    v: vec![F::zero(); n],
+                    t: 0,
+                },
+                last_good: theta.to_vec(),
+                order: (0..n_examples).collect(),
+                prev_mean: f64::NAN,
+            };
+            (g, st)
+        }
     };
-    let mut last_good = theta.to_vec();
-    let mut order: Vec<usize> = (0..n_examples).collect();
-    let mut prev_mean = f64::NAN;
 
-    for epoch in 1..=cfg.max_iterations {
-        order.shuffle(rng);
+    for epoch in st.report.iterations + 1..=cfg.max_iterations {
+        st.order.shuffle(rng);
         let (mut cost_sum, mut gnorm_sum, mut batches) = (0.0, 0.0, 0usize);
-        for rows in order.chunks(cfg.adam.batch_size) {
+        for rows in st.order.chunks(cfg.adam.batch_size) {
             let c = obj.cost_grad_batch(theta, &mut g, rows).as_f64();
-            report.evaluations += 1;
+            st.report.evaluations += 1;
             if !finite_eval(c, &g) {
-                theta.copy_from_slice(&last_good);
+                theta.copy_from_slice(&st.last_good);
                 return Err(non_finite(epoch));
             }
-            last_good.copy_from_slice(theta);
-            moments.step(&cfg.adam, theta, &g);
+            st.last_good.copy_from_slice(theta);
+            st.moments.step(&cfg.adam, theta, &g);
             cost_sum += c;
             gnorm_sum += inf_norm(&g);
             batches += 1;
         }
         let mean = cost_sum / batches as f64;
         let grad_norm = gnorm_sum / batches as f64;
-        report.iterations = epoch;
-        report.history.push(mean);
+        st.report.iterations = epoch;
+        st.report.history.push(mean);
         monitor(&Progress {
             iteration: epoch,
             max_iterations: cfg.max_iterations,
-            evaluations: report.evaluations,
+            evaluations: st.report.evaluations,
             cost: mean,
             grad_norm,
         });
         if grad_norm <= cfg.grad_tol {
-            report.stop = StopReason::GradientTolerance;
+            st.report.stop = StopReason::GradientTolerance;
             break;
         }
-        if no_progress(prev_mean, mean, cfg.rel_tol) {
-            report.stop = StopReason::NoProgress;
+        if no_progress(st.prev_mean, mean, cfg.rel_tol) {
+            st.report.stop = StopReason::NoProgress;
             break;
         }
-        prev_mean = mean;
+        st.prev_mean = mean;
+        snapshot(
+            Snapshot {
+                theta,
+                state: StateRef::Adam(&st),
+            },
+            rng,
+        )?;
     }
 
+    let mut report = st.report;
     report.final_cost = obj.cost_grad(theta, &mut g).as_f64();
     report.evaluations += 1;
     if !finite_eval(report.final_cost, &g) {
-        theta.copy_from_slice(&last_good);
+        theta.copy_from_slice(&st.last_good);
         return Err(non_finite(report.iterations));
     }
     Ok(report)

@@ -30,11 +30,14 @@
 
 use std::collections::VecDeque;
 
+use serde::{Deserialize, Serialize};
+
+use super::state::{check_resume, to_json, Snapshot, StateRef};
 use super::{
-    axpy_into, finite_eval, inf_norm, l1_norm, no_progress, non_finite, start, OptimReport,
-    OptimizerConfig, Progress, StopReason,
+    axpy_into, check_setup, finite_eval, inf_norm, l1_norm, no_progress, non_finite, start,
+    OptimReport, OptimizerConfig, Progress, StopReason,
 };
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::objective::Objective;
 use crate::real::{dot_f64, Real};
 
@@ -309,6 +312,7 @@ pub fn wolfe_line_search<F: Real, O: Objective<F> + ?Sized>(
 }
 
 /// The last m curvature pairs, oldest first; buffers are recycled once m pairs exist.
+#[derive(Clone, Debug, PartialEq)]
 struct History<F> {
     pairs: VecDeque<(Vec<F>, Vec<F>, f64)>,
     m: usize,
@@ -375,6 +379,118 @@ impl<F: Real> History<F> {
     }
 }
 
+/// Everything L-BFGS carries between iterations (see [`super::state`]): J and ∇J at θ, the
+/// curvature pairs and the report so far.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LbfgsState<F> {
+    report: OptimReport,
+    f: f64,
+    g: Vec<F>,
+    hist: History<F>,
+}
+
+/// The JSON scalars of an [`LbfgsState`]; the arrays are `g`, `s.{i}`, `y.{i}` (oldest first).
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct LbfgsScalars {
+    report: OptimReport,
+    /// J(θ).
+    f: f64,
+    /// γ of the newest pair.
+    gamma: f64,
+    /// ρᵢ = 1/(sᵢᵀyᵢ) of each pair, oldest first.
+    rho: Vec<f64>,
+}
+
+impl<F: Real> LbfgsState<F> {
+    /// The report so far.
+    pub fn report(&self) -> &OptimReport {
+        &self.report
+    }
+
+    pub(super) fn parts(&self) -> (serde_json::Value, Vec<(String, &[F])>) {
+        let scalars = LbfgsScalars {
+            report: self.report.clone(),
+            f: self.f,
+            gamma: self.hist.gamma,
+            rho: self.hist.pairs.iter().map(|p| p.2).collect(),
+        };
+        let mut arrays = vec![("g".to_string(), &self.g[..])];
+        for (i, (s, y, _)) in self.hist.pairs.iter().enumerate() {
+            arrays.push((format!("s.{i}"), &s[..]));
+            arrays.push((format!("y.{i}"), &y[..]));
+        }
+        (to_json(&scalars), arrays)
+    }
+
+    pub(super) fn from_parts(
+        sc: LbfgsScalars,
+        array: &mut dyn FnMut(&str) -> Result<Vec<F>>,
+    ) -> Result<Self> {
+        let mut pairs = VecDeque::new();
+        for (i, &rho) in sc.rho.iter().enumerate() {
+            pairs.push_back((array(&format!("s.{i}"))?, array(&format!("y.{i}"))?, rho));
+        }
+        let hist = History {
+            m: pairs.len(), // set to cfg.lbfgs_history when resumed
+            alpha: Vec::new(),
+            pairs,
+            gamma: sc.gamma,
+            spare: Vec::new(),
+        };
+        Ok(LbfgsState {
+            report: sc.report,
+            f: sc.f,
+            g: array("g")?,
+            hist,
+        })
+    }
+
+    /// The state after the first evaluation, or `None` when θ₀ already meets `grad_tol`.
+    fn fresh<O: Objective<F> + ?Sized>(
+        cfg: &OptimizerConfig,
+        obj: &mut O,
+        theta: &[F],
+    ) -> Result<std::result::Result<Self, OptimReport>> {
+        let (g, mut report) = start(cfg, obj, theta)?;
+        if inf_norm(&g) <= cfg.grad_tol {
+            report.stop = StopReason::GradientTolerance;
+            return Ok(Err(report));
+        }
+        Ok(Ok(LbfgsState {
+            f: report.initial_cost,
+            report,
+            g,
+            hist: History::new(cfg.lbfgs_history),
+        }))
+    }
+
+    /// Checks a resumed state against the run and sizes its scratch buffers.
+    fn resumed(mut self, cfg: &OptimizerConfig, n: usize) -> Result<Self> {
+        let mut lengths = vec![("g", self.g.len())];
+        for (s, y, _) in &self.hist.pairs {
+            lengths.extend([("s", s.len()), ("y", y.len())]);
+        }
+        check_resume(
+            "L-BFGS",
+            n,
+            &lengths,
+            self.report.iterations,
+            cfg.max_iterations,
+        )?;
+        if self.hist.pairs.len() > cfg.lbfgs_history {
+            return Err(Error::InvalidParameter(format!(
+                "L-BFGS state holds {} pairs but lbfgs_history = {}",
+                self.hist.pairs.len(),
+                cfg.lbfgs_history
+            )));
+        }
+        self.hist.m = cfg.lbfgs_history;
+        self.hist.alpha = vec![0.0; cfg.lbfgs_history];
+        Ok(self)
+    }
+}
+
 /// v ← v + a·w.
 fn axpy_in_place<F: Real>(v: &mut [F], a: f64, w: &[F]) {
     let a = F::lit(a);
@@ -407,46 +523,62 @@ pub fn lbfgs<F: Real, O: Objective<F> + ?Sized>(
     theta: &mut [F],
     monitor: &mut dyn FnMut(&Progress),
 ) -> Result<OptimReport> {
-    let (mut g, mut report) = start(cfg, obj, theta)?;
+    lbfgs_resumable(cfg, obj, theta, None, monitor, &mut |_| Ok(()))
+}
+
+/// [`lbfgs`] that starts from `resume` (a state exported after some iteration, with `theta`
+/// as it was then) when given, and hands a [`Snapshot`] to `snapshot` after every iteration
+/// that does not stop the run; an error from `snapshot` ends the run with that error.
+pub fn lbfgs_resumable<F: Real, O: Objective<F> + ?Sized>(
+    cfg: &OptimizerConfig,
+    obj: &mut O,
+    theta: &mut [F],
+    resume: Option<LbfgsState<F>>,
+    monitor: &mut dyn FnMut(&Progress),
+    snapshot: &mut dyn FnMut(Snapshot<'_, F>) -> Result<()>,
+) -> Result<OptimReport> {
     let n = theta.len();
-    let initial_cost = report.initial_cost;
-    if inf_norm(&g) <= cfg.grad_tol {
-        report.stop = StopReason::GradientTolerance;
-        return Ok(report);
-    }
+    let mut st = match resume {
+        Some(st) => {
+            check_setup(cfg, obj, theta)?;
+            st.resumed(cfg, n)?
+        }
+        None => match LbfgsState::fresh(cfg, obj, theta)? {
+            Ok(st) => st,
+            Err(done) => return Ok(done),
+        },
+    };
     let params = WolfeParams::default();
     let mut ws = LineSearchWork::new(n);
-    let mut hist = History::new(cfg.lbfgs_history);
     let mut d = vec![F::zero(); n];
     let (mut s, mut y) = (vec![F::zero(); n], vec![F::zero(); n]);
-    let mut f = initial_cost;
 
-    for iter in 1..=cfg.max_iterations {
-        let mut t0 = if hist.pairs.is_empty() {
-            steepest_descent(&g, &mut d)
+    for iter in st.report.iterations + 1..=cfg.max_iterations {
+        let mut t0 = if st.hist.pairs.is_empty() {
+            steepest_descent(&st.g, &mut d)
         } else {
-            hist.direction(&g, &mut d);
+            st.hist.direction(&st.g, &mut d);
             1.0
         };
-        let mut gtd = dot_f64(&g, &d);
-        if !is_descent(gtd) && !hist.pairs.is_empty() {
+        let mut gtd = dot_f64(&st.g, &d);
+        if !is_descent(gtd) && !st.hist.pairs.is_empty() {
             // H lost positive definiteness to rounding: forget it and restart.
-            hist.clear();
-            t0 = steepest_descent(&g, &mut d);
-            gtd = dot_f64(&g, &d);
+            st.hist.clear();
+            t0 = steepest_descent(&st.g, &mut d);
+            gtd = dot_f64(&st.g, &d);
         }
         if !is_descent(gtd) {
-            report.stop = StopReason::NoProgress;
+            st.report.stop = StopReason::NoProgress;
             break;
         }
 
-        let ls = wolfe_line_search(obj, theta, f, gtd, &d, t0, &params, &mut ws);
-        report.evaluations += ls.evals;
+        let ls = wolfe_line_search(obj, theta, st.f, gtd, &d, t0, &params, &mut ws);
+        st.report.evaluations += ls.evals;
         if ls.t == 0.0 {
             if !ls.any_finite {
                 return Err(non_finite(iter));
             }
-            report.stop = StopReason::LineSearchFailed;
+            st.report.stop = StopReason::LineSearchFailed;
             break;
         }
 
@@ -455,37 +587,41 @@ pub fn lbfgs<F: Real, O: Objective<F> + ?Sized>(
         for i in 0..n {
             s[i] = t * d[i];
             theta[i] += t * d[i];
-            y[i] = ws.grad()[i] - g[i];
+            y[i] = ws.grad()[i] - st.g[i];
         }
-        g.copy_from_slice(ws.grad());
-        hist.push(&mut s, &mut y);
-        let f_old = f;
-        f = ls.f;
-        report.iterations = iter;
-        report.history.push(f);
-        let grad_norm = inf_norm(&g);
+        st.g.copy_from_slice(ws.grad());
+        st.hist.push(&mut s, &mut y);
+        let f_old = st.f;
+        st.f = ls.f;
+        st.report.iterations = iter;
+        st.report.history.push(st.f);
+        let grad_norm = inf_norm(&st.g);
         monitor(&Progress {
             iteration: iter,
             max_iterations: cfg.max_iterations,
-            evaluations: report.evaluations,
-            cost: f,
+            evaluations: st.report.evaluations,
+            cost: st.f,
             grad_norm,
         });
         if !ls.wolfe {
-            report.stop = StopReason::LineSearchFailed;
+            st.report.stop = StopReason::LineSearchFailed;
             break;
         }
         if grad_norm <= cfg.grad_tol {
-            report.stop = StopReason::GradientTolerance;
+            st.report.stop = StopReason::GradientTolerance;
             break;
         }
-        if no_progress(f_old, f, cfg.rel_tol) {
-            report.stop = StopReason::NoProgress;
+        if no_progress(f_old, st.f, cfg.rel_tol) {
+            st.report.stop = StopReason::NoProgress;
             break;
         }
+        snapshot(Snapshot {
+            theta,
+            state: StateRef::Lbfgs(&st),
+        })?;
     }
-    report.final_cost = f;
-    Ok(report)
+    st.report.final_cost = st.f;
+    Ok(st.report)
 }
 
 #[cfg(test)]

@@ -13,6 +13,10 @@
 //! |J_k − J_{k−1}| ≤ `rel_tol`·max(1, |J_k|) (a relative form of minFunc's `progTol`) gives
 //! [`StopReason::NoProgress`]. Adam checks the same two rules on its epoch means.
 //!
+//! [`minimize_resumable`] is the same run with its state exposed: a hook sees a [`Snapshot`]
+//! (θ and the optimizer's [`OptimState`]) after every iteration that does not stop it, and a
+//! run can start from such a state; [`state`] has the details and the exactness tests.
+//!
 //! When the cost or the gradient becomes NaN/±∞ at a point the optimizer would have to accept,
 //! θ is restored to the last finite point and [`Error::NonFinite`] is returned (with an empty
 //! `stage`, which the caller names with [`Error::in_stage`]).
@@ -20,10 +24,14 @@
 pub mod adam;
 pub mod lbfgs;
 pub mod scg;
+pub mod state;
 
-pub use adam::adam;
-pub use lbfgs::{lbfgs, wolfe_line_search, LineSearch, LineSearchWork, WolfeParams};
-pub use scg::scg;
+pub use adam::{adam, adam_resumable, AdamState};
+pub use lbfgs::{
+    lbfgs, lbfgs_resumable, wolfe_line_search, LbfgsState, LineSearch, LineSearchWork, WolfeParams,
+};
+pub use scg::{scg, scg_resumable, ScgState};
+pub use state::{OptimState, Snapshot, StateParts, StateRef};
 
 use std::fmt;
 use std::str::FromStr;
@@ -251,6 +259,57 @@ where
         OptimizerKind::Lbfgs => lbfgs(cfg, obj, theta, monitor),
         OptimizerKind::Scg => scg(cfg, obj, theta, monitor),
         OptimizerKind::Adam => adam(cfg, obj, theta, rng, monitor),
+    }
+}
+
+/// [`minimize`] that continues from `resume` (a state exported by an earlier run's
+/// `snapshot`, with `theta` and `rng` restored to what they were then) when given, and calls
+/// `snapshot` with θ, the optimizer's state and the RNG after every iteration that does not
+/// stop the run. An error returned by `snapshot` ends the run with that error.
+///
+/// With `resume = None` and a `snapshot` that returns `Ok`, the result is [`minimize`]'s, bit
+/// for bit; a run resumed from the state after iteration k ends where the uninterrupted run
+/// ends, bit for bit.
+pub fn minimize_resumable<F, O, R>(
+    cfg: &OptimizerConfig,
+    obj: &mut O,
+    theta: &mut [F],
+    rng: &mut R,
+    resume: Option<OptimState<F>>,
+    monitor: &mut dyn FnMut(&Progress),
+    snapshot: &mut dyn FnMut(Snapshot<'_, F>, &R) -> Result<()>,
+) -> Result<OptimReport>
+where
+    F: Real,
+    O: BatchObjective<F> + ?Sized,
+    R: rand::Rng + ?Sized,
+{
+    use state::wrong_kind;
+    let found = resume.as_ref().map(|s| s.as_ref().kind());
+    match (cfg.kind, resume) {
+        (OptimizerKind::Lbfgs, None) => {
+            lbfgs_resumable(cfg, obj, theta, None, monitor, &mut |s| snapshot(s, rng))
+        }
+        (OptimizerKind::Lbfgs, Some(OptimState::Lbfgs(st))) => {
+            lbfgs_resumable(cfg, obj, theta, Some(st), monitor, &mut |s| {
+                snapshot(s, rng)
+            })
+        }
+        (OptimizerKind::Scg, None) => {
+            scg_resumable(cfg, obj, theta, None, monitor, &mut |s| snapshot(s, rng))
+        }
+        (OptimizerKind::Scg, Some(OptimState::Scg(st))) => {
+            scg_resumable(cfg, obj, theta, Some(st), monitor, &mut |s| {
+                snapshot(s, rng)
+            })
+        }
+        (OptimizerKind::Adam, None) => {
+            adam_resumable(cfg, obj, theta, rng, None, monitor, snapshot)
+        }
+        (OptimizerKind::Adam, Some(OptimState::Adam(st))) => {
+            adam_resumable(cfg, obj, theta, rng, Some(st), monitor, snapshot)
+        }
+        (kind, Some(_)) => Err(wrong_kind(kind, found.unwrap_or(kind))),
     }
 }
 

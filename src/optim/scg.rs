@@ -33,6 +33,9 @@
 //! stops with [`crate::Error::NonFinite`] at the last accepted point; λ above [`MAX_LAMBDA`]
 //! means the steps have shrunk to nothing ([`StopReason::NoProgress`]).
 
+use serde::{Deserialize, Serialize};
+
+use super::state::{check_resume, to_json, Snapshot, StateRef};
 use super::{
     axpy_into, check_setup, finite_eval, inf_norm, no_progress, non_finite, OptimReport,
     OptimizerConfig, Progress, StopReason,
@@ -50,13 +53,16 @@ pub const MAX_NON_FINITE: usize = 30;
 /// λ beyond which the step αp is negligible and the run is declared stuck.
 pub const MAX_LAMBDA: f64 = 1e100;
 
-/// Buffers and scalars of one SCG run.
-struct State<F> {
+/// Everything SCG carries between iterations (see [`super::state`]), with its two scratch
+/// buffers (the trial point and its gradient, rebuilt on import).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScgState<F> {
+    report: OptimReport,
     /// ∇J(w).
     g: Vec<F>,
     /// Search direction p.
     p: Vec<F>,
-    /// Trial point and its gradient.
+    /// Trial point and its gradient (scratch).
     x: Vec<F>,
     gx: Vec<F>,
     f: f64,
@@ -64,9 +70,107 @@ struct State<F> {
     lambda_bar: f64,
     delta: f64,
     success: bool,
+    /// Non-finite trial points in a row.
+    bad_trials: usize,
 }
 
-impl<F: Real> State<F> {
+/// The JSON scalars of an [`ScgState`]; the arrays are `g` and `p`.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct ScgScalars {
+    report: OptimReport,
+    f: f64,
+    lambda: f64,
+    lambda_bar: f64,
+    delta: f64,
+    success: bool,
+    bad_trials: usize,
+}
+
+impl<F: Real> ScgState<F> {
+    /// The report so far.
+    pub fn report(&self) -> &OptimReport {
+        &self.report
+    }
+
+    pub(super) fn parts(&self) -> (serde_json::Value, Vec<(String, &[F])>) {
+        let scalars = ScgScalars {
+            report: self.report.clone(),
+            f: self.f,
+            lambda: self.lambda,
+            lambda_bar: self.lambda_bar,
+            delta: self.delta,
+            success: self.success,
+            bad_trials: self.bad_trials,
+        };
+        let arrays = vec![
+            ("g".to_string(), &self.g[..]),
+            ("p".to_string(), &self.p[..]),
+        ];
+        (to_json(&scalars), arrays)
+    }
+
+    pub(super) fn from_parts(
+        sc: ScgScalars,
+        array: &mut dyn FnMut(&str) -> Result<Vec<F>>,
+    ) -> Result<Self> {
+        let (g, p) = (array("g")?, array("p")?);
+        Ok(ScgState {
+            report: sc.report,
+            x: vec![F::zero(); g.len()],
+            gx: vec![F::zero(); g.len()],
+            g,
+            p,
+            f: sc.f,
+            lambda: sc.lambda,
+            lambda_bar: sc.lambda_bar,
+            delta: sc.delta,
+            success: sc.success,
+            bad_trials: sc.bad_trials,
+        })
+    }
+
+    /// Step 1 at θ₀: J, ∇J, p = −∇J; `Err(report)` when θ₀ already meets `grad_tol`.
+    fn fresh<O: Objective<F> + ?Sized>(
+        cfg: &OptimizerConfig,
+        obj: &mut O,
+        theta: &[F],
+    ) -> Result<std::result::Result<Self, OptimReport>> {
+        check_setup(cfg, obj, theta)?;
+        let n = theta.len();
+        let mut g = vec![F::zero(); n];
+        let f = obj.cost_grad(theta, &mut g).as_f64();
+        if !finite_eval(f, &g) {
+            return Err(non_finite(0));
+        }
+        let mut report = OptimReport {
+            iterations: 0,
+            evaluations: 1,
+            initial_cost: f,
+            final_cost: f,
+            stop: StopReason::MaxIterations,
+            history: Vec::with_capacity(cfg.max_iterations.min(1 << 16)),
+        };
+        if inf_norm(&g) <= cfg.grad_tol {
+            report.stop = StopReason::GradientTolerance;
+            return Ok(Err(report));
+        }
+        let p = g.iter().map(|&v| -v).collect();
+        Ok(Ok(ScgState {
+            report,
+            g,
+            p,
+            x: vec![F::zero(); n],
+            gx: vec![F::zero(); n],
+            f,
+            lambda: LAMBDA_INIT,
+            lambda_bar: 0.0,
+            delta: 0.0,
+            success: true,
+            bad_trials: 0,
+        }))
+    }
+
     /// Step 2: δ = pᵀ(∇J(w + σₖp) − ∇J(w))/σₖ. Returns false if that gradient is non-finite.
     fn curvature<O: Objective<F> + ?Sized>(&mut self, obj: &mut O, w: &[F], p_norm: f64) -> bool {
         let sigma_k = SIGMA / p_norm;
@@ -126,44 +230,38 @@ pub fn scg<F: Real, O: Objective<F> + ?Sized>(
     theta: &mut [F],
     monitor: &mut dyn FnMut(&Progress),
 ) -> Result<OptimReport> {
-    check_setup(cfg, obj, theta)?;
-    let n = theta.len();
-    let mut st = State {
-        g: vec![F::zero(); n],
-        p: vec![F::zero(); n],
-        x: vec![F::zero(); n],
-        gx: vec![F::zero(); n],
-        f: 0.0,
-        lambda: LAMBDA_INIT,
-        lambda_bar: 0.0,
-        delta: 0.0,
-        success: true,
-    };
-    st.f = obj.cost_grad(theta, &mut st.g).as_f64();
-    if !finite_eval(st.f, &st.g) {
-        return Err(non_finite(0));
-    }
-    let mut report = OptimReport {
-        iterations: 0,
-        evaluations: 1,
-        initial_cost: st.f,
-        final_cost: st.f,
-        stop: StopReason::MaxIterations,
-        history: Vec::with_capacity(cfg.max_iterations.min(1 << 16)),
-    };
-    if inf_norm(&st.g) <= cfg.grad_tol {
-        report.stop = StopReason::GradientTolerance;
-        return Ok(report);
-    }
-    for (p, &g) in st.p.iter_mut().zip(&st.g) {
-        *p = -g;
-    }
-    let mut bad_trials = 0;
+    scg_resumable(cfg, obj, theta, None, monitor, &mut |_| Ok(()))
+}
 
-    for k in 1..=cfg.max_iterations {
+/// [`scg`] that starts from `resume` (exported after some iteration, with `theta` as it was
+/// then) when given, and hands a [`Snapshot`] to `snapshot` after every iteration that does
+/// not stop the run; an error from `snapshot` ends the run with that error.
+pub fn scg_resumable<F: Real, O: Objective<F> + ?Sized>(
+    cfg: &OptimizerConfig,
+    obj: &mut O,
+    theta: &mut [F],
+    resume: Option<ScgState<F>>,
+    monitor: &mut dyn FnMut(&Progress),
+    snapshot: &mut dyn FnMut(Snapshot<'_, F>) -> Result<()>,
+) -> Result<OptimReport> {
+    let n = theta.len();
+    let mut st = match resume {
+        Some(st) => {
+            check_setup(cfg, obj, theta)?;
+            let lengths = [("g", st.g.len()), ("p", st.p.len())];
+            check_resume("SCG", n, &lengths, st.report.iterations, cfg.max_iterations)?;
+            st
+        }
+        None => match ScgState::fresh(cfg, obj, theta)? {
+            Ok(st) => st,
+            Err(done) => return Ok(done),
+        },
+    };
+
+    for k in st.report.iterations + 1..=cfg.max_iterations {
         let p2 = dot_f64(&st.p, &st.p);
         if st.success {
-            report.evaluations += 1;
+            st.report.evaluations += 1;
             if !st.curvature(obj, theta, p2.sqrt()) {
                 return Err(non_finite(k));
             }
@@ -173,7 +271,7 @@ pub fn scg<F: Real, O: Objective<F> + ?Sized>(
         let alpha = mu / delta;
         axpy_into(&mut st.x, theta, alpha, &st.p);
         let f_new = obj.cost_grad(&st.x, &mut st.gx).as_f64();
-        report.evaluations += 1;
+        st.report.evaluations += 1;
 
         let finite = finite_eval(f_new, &st.gx);
         let big_delta = if finite {
@@ -183,7 +281,7 @@ pub fn scg<F: Real, O: Objective<F> + ?Sized>(
         };
         let f_old = st.f;
         if big_delta >= 0.0 {
-            bad_trials = 0;
+            st.bad_trials = 0;
             st.accept(theta, f_new, mu, k % n == 0);
             if big_delta >= 0.75 {
                 st.lambda *= 0.25;
@@ -192,8 +290,8 @@ pub fn scg<F: Real, O: Objective<F> + ?Sized>(
             st.lambda_bar = st.lambda;
             st.success = false;
             if !finite {
-                bad_trials += 1;
-                if bad_trials >= MAX_NON_FINITE {
+                st.bad_trials += 1;
+                if st.bad_trials >= MAX_NON_FINITE {
                     return Err(non_finite(k));
                 }
             }
@@ -203,31 +301,35 @@ pub fn scg<F: Real, O: Objective<F> + ?Sized>(
             st.lambda += delta * (1.0 - big_delta.max(0.0)) / p2;
         }
 
-        report.iterations = k;
-        report.history.push(st.f);
+        st.report.iterations = k;
+        st.report.history.push(st.f);
         let grad_norm = inf_norm(&st.g);
         monitor(&Progress {
             iteration: k,
             max_iterations: cfg.max_iterations,
-            evaluations: report.evaluations,
+            evaluations: st.report.evaluations,
             cost: st.f,
             grad_norm,
         });
         if st.success && grad_norm <= cfg.grad_tol {
-            report.stop = StopReason::GradientTolerance;
+            st.report.stop = StopReason::GradientTolerance;
             break;
         }
         if st.success && no_progress(f_old, st.f, cfg.rel_tol) {
-            report.stop = StopReason::NoProgress;
+            st.report.stop = StopReason::NoProgress;
             break;
         }
         if st.lambda.is_nan() || st.lambda > MAX_LAMBDA {
-            report.stop = StopReason::NoProgress;
+            st.report.stop = StopReason::NoProgress;
             break;
         }
+        snapshot(Snapshot {
+            theta,
+            state: StateRef::Scg(&st),
+        })?;
     }
-    report.final_cost = st.f;
-    Ok(report)
+    st.report.final_cost = st.f;
+    Ok(st.report)
 }
 
 #[cfg(test)]
