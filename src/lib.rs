@@ -7,6 +7,7 @@
 //! - [`softmax`]: the softmax head with cross-entropy and weight decay;
 //! - [`stack`]: the stacked network and its fine-tuning cost;
 //! - [`train`]: greedy layer-wise training, softmax head, fine-tuning;
+//! - [`checkpoint`]: checkpoints of interrupted training runs and resuming them exactly;
 //! - [`optim`]: L-BFGS, scaled conjugate gradient and Adam behind [`objective::Objective`];
 //! - [`gradcheck`]: the numerical gradient check;
 //! - [`bam`]: Kosko's BAM and the thesis' association / fusion (Algorithms 1 and 2);
@@ -18,6 +19,7 @@
 pub mod activation;
 pub mod autoencoder;
 pub mod bam;
+pub mod checkpoint;
 pub mod data;
 pub mod error;
 pub mod fusion_csv;

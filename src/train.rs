@@ -7,8 +7,11 @@
 //! 3. softmax on H_L with cross-entropy + (λ_s/2)‖W‖²;
 //! 4. fine-tuning: [`crate::stack::FinetuneObjective`] over every encoder and the head.
 //!
-//! Each stage is one call of [`crate::optim::minimize`], reported through a [`TrainObserver`]
-//! (progress bars, loss curves). Every random draw comes from the RNG passed in, in a fixed
+//! Each stage is one call of [`crate::optim::minimize_resumable`], reported through a
+//! [`TrainObserver`] (progress bars, loss curves). [`pretrain_with`] and [`finetune_with`]
+//! take a [`Checkpointing`]: checkpoints every N iterations and at each stage's end, the last
+//! finite parameters when the loss becomes non-finite, and resuming from a checkpoint
+//! ([`crate::checkpoint`]); [`pretrain`] and [`finetune`] are the same runs without them. Every random draw comes from the RNG passed in, in a fixed
 //! order (weights of AE 1, AE 2, …, softmax, then any mini-batch shuffles), so a seed fixes the
 //! model.
 //!
@@ -17,8 +20,14 @@
 
 use crate::activation::Transfer;
 use crate::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
+use crate::checkpoint::{
+    CurrentStage, FinishedStage, Opaque, ResumableRng, ResumeStage, RngState, TrainResume,
+    TrainSnapshot,
+};
 use crate::error::{Error, Result};
-use crate::optim::{minimize, OptimReport, OptimizerConfig, Progress};
+use crate::optim::{
+    minimize_resumable, OptimReport, OptimState, OptimizerConfig, Progress, Snapshot,
+};
 use crate::real::Real;
 use crate::softmax::{Softmax, SoftmaxObjective};
 use crate::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
@@ -136,7 +145,7 @@ pub struct Silent;
 impl TrainObserver for Silent {}
 
 /// What one stage did.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StageReport {
     /// "autoencoder 1", …, "softmax", "fine-tuning".
     pub stage: String,
@@ -148,28 +157,251 @@ pub struct StageReport {
     pub seconds: f64,
 }
 
-fn run_stage<F: Real, O: crate::objective::BatchObjective<F>>(
-    stage: &str,
+/// Checkpoints of a run, delivered by [`Checkpointing`] (the CLI writes them to files).
+pub trait CheckpointSink<F> {
+    /// A checkpoint: every `every` iterations of a stage, and at each stage's end.
+    fn save(&mut self, snapshot: &TrainSnapshot<'_, F>) -> Result<()>;
+    /// The loss became non-finite: `snapshot.current` holds the last finite θ (no optimizer
+    /// state). Called whether or not periodic checkpoints are on.
+    fn non_finite(&mut self, snapshot: &TrainSnapshot<'_, F>) -> Result<()>;
+}
+
+/// Checkpointing and resuming of one training run, passed to [`pretrain_with`] and
+/// [`finetune_with`] (the same value to both, in that order).
+///
+/// Stages are indexed 0..L−1 (auto-encoders), L (softmax), L+1 (fine-tuning). When resuming,
+/// the finished stages are rebuilt from the checkpoint without drawing from the RNG, the RNG
+/// is restored when the first unfinished stage begins, and that stage continues from the
+/// saved θ and optimizer state: the run ends bit-identical to an uninterrupted one.
+pub struct Checkpointing<'a, F> {
+    every: Option<usize>,
+    sink: Option<&'a mut dyn CheckpointSink<F>>,
+    finished: Vec<FinishedStage<F>>,
+    /// The resume point, consumed by the first stage not in `finished`.
+    pending: Option<(Option<ResumeStage<F>>, Option<RngState>)>,
+}
+
+/// How a stage begins.
+enum Begin<F> {
+    /// Finished in the checkpoint: its θ and report.
+    Done(FinishedStage<F>),
+    /// In progress in the checkpoint: θ and the optimizer state.
+    Continue(Vec<F>, OptimState<F>),
+    /// From freshly drawn parameters.
+    Fresh,
+}
+
+impl<'a, F: Real> Checkpointing<'a, F> {
+    /// No checkpoints, no resume: the plain run.
+    pub fn off() -> Self {
+        Self {
+            every: None,
+            sink: None,
+            finished: Vec::new(),
+            pending: None,
+        }
+    }
+
+    /// Checkpoints to `sink` every `every` optimizer iterations (Adam: epochs) and at each
+    /// stage's end (`every = None`: only a non-finite loss is reported), continuing from
+    /// `resume` when given.
+    pub fn new(
+        every: Option<usize>,
+        sink: &'a mut dyn CheckpointSink<F>,
+        resume: Option<TrainResume<F>>,
+    ) -> Result<Self> {
+        if every == Some(0) {
+            return Err(Error::InvalidParameter(
+                "checkpoints every 0 iterations: give at least 1".into(),
+            ));
+        }
+        let (finished, pending) = match resume {
+            None => (Vec::new(), None),
+            Some(r) => {
+                if r.current.as_ref().is_some_and(|c| c.optimizer.is_none()) {
+                    return Err(Error::InvalidParameter(
+                        "a non-finite checkpoint holds no optimizer state and cannot be resumed"
+                            .into(),
+                    ));
+                }
+                (r.finished, Some((r.current, r.rng)))
+            }
+        };
+        Ok(Self {
+            every,
+            sink: Some(sink),
+            finished,
+            pending,
+        })
+    }
+
+    /// The stages finished so far (when checkpointing or resuming).
+    pub fn finished(&self) -> &[FinishedStage<F>] {
+        &self.finished
+    }
+
+    /// Decides how stage `index` (named `name`, with `n` parameters) begins; restores the RNG
+    /// at the resume point.
+    fn begin<R: ResumableRng>(
+        &mut self,
+        index: usize,
+        name: &str,
+        n: usize,
+        rng: &mut R,
+    ) -> Result<Begin<F>> {
+        if let Some(done) = self.finished.get(index) {
+            check_stage(index, name, n, &done.report.stage, done.theta.len())?;
+            return Ok(Begin::Done(done.clone()));
+        }
+        let Some((current, rng_state)) = self.pending.take() else {
+            return Ok(Begin::Fresh);
+        };
+        let rng_state = rng_state
+            .ok_or_else(|| Error::InvalidParameter("the checkpoint holds no RNG state".into()))?;
+        rng.restore_state(&rng_state)?;
+        Ok(match current {
+            None => Begin::Fresh,
+            Some(c) => {
+                check_stage(index, name, n, &c.name, c.theta.len())?;
+                match c.optimizer {
+                    Some(o) => Begin::Continue(c.theta, o),
+                    None => Begin::Fresh, // refused in `new`
+                }
+            }
+        })
+    }
+
+    /// Whether checkpoints are written.
+    fn saving(&self) -> bool {
+        self.every.is_some() && self.sink.is_some()
+    }
+
+    /// The mid-stage checkpoint after `snap`'s iteration, when one is due.
+    fn periodic(
+        &mut self,
+        stage: &str,
+        snap: Snapshot<'_, F>,
+        rng: Option<RngState>,
+    ) -> Result<()> {
+        let due = self.every.is_some_and(|e| snap.state.iteration() % e == 0);
+        let Some(sink) = self.sink.as_deref_mut().filter(|_| due) else {
+            return Ok(());
+        };
+        let rng = Some(rng.ok_or_else(no_rng_state)?);
+        sink.save(&TrainSnapshot {
+            finished: &self.finished,
+            current: Some(CurrentStage {
+                name: stage,
+                theta: snap.theta,
+                optimizer: Some(snap.state),
+            }),
+            rng,
+        })
+    }
+
+    /// Records a finished stage and writes the stage-end checkpoint.
+    fn end(&mut self, theta: &[F], report: &StageReport, rng: Option<RngState>) -> Result<()> {
+        if !self.saving() {
+            return Ok(());
+        }
+        let rng = Some(rng.ok_or_else(no_rng_state)?);
+        self.finished.push(FinishedStage {
+            theta: theta.to_vec(),
+            report: report.clone(),
+        });
+        match self.sink.as_deref_mut() {
+            Some(sink) => sink.save(&TrainSnapshot {
+                finished: &self.finished,
+                current: None,
+                rng,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// Hands the last finite θ of stage `stage` to the sink.
+    fn non_finite(&mut self, stage: &str, theta: &[F], rng: Option<RngState>) -> Result<()> {
+        match self.sink.as_deref_mut() {
+            Some(sink) => sink.non_finite(&TrainSnapshot {
+                finished: &self.finished,
+                current: Some(CurrentStage {
+                    name: stage,
+                    theta,
+                    optimizer: None,
+                }),
+                rng,
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
+fn no_rng_state() -> Error {
+    Error::InvalidParameter("checkpointing needs a ChaCha RNG whose state can be saved".into())
+}
+
+/// Fails unless a checkpoint's stage `index` is the one this run is at.
+fn check_stage(index: usize, name: &str, n: usize, saved: &str, saved_len: usize) -> Result<()> {
+    if saved != name || saved_len != n {
+        return Err(Error::InvalidParameter(format!(
+            "the checkpoint's stage {index} is {saved:?} with {saved_len} parameters, \
+             this run's is {name:?} with {n}"
+        )));
+    }
+    Ok(())
+}
+
+/// Runs one stage: from the checkpoint (finished, or continued) or from `init(rng)`.
+#[allow(clippy::too_many_arguments)]
+fn stage<F, O, R>(
+    index: usize,
+    name: &str,
     cfg: &OptimizerConfig,
     objective: &mut O,
-    theta: &mut [F],
-    rng: &mut impl Rng,
+    init: impl FnOnce(&mut R) -> Vec<F>,
+    rng: &mut R,
     observer: &mut dyn TrainObserver,
-) -> Result<StageReport> {
-    observer.stage_start(stage, cfg.max_iterations);
+    ck: &mut Checkpointing<'_, F>,
+) -> Result<(Vec<F>, StageReport)>
+where
+    F: Real,
+    O: crate::objective::BatchObjective<F>,
+    R: ResumableRng,
+{
+    let (mut theta, resume) = match ck.begin(index, name, objective.num_params(), rng)? {
+        Begin::Done(done) => return Ok((done.theta, done.report)),
+        Begin::Continue(theta, state) => (theta, Some(state)),
+        Begin::Fresh => (init(rng), None),
+    };
+    observer.stage_start(name, cfg.max_iterations);
     let start = Instant::now();
-    let report = minimize(cfg, objective, theta, rng, &mut |p| {
-        observer.iteration(stage, p)
-    })
-    .map_err(|e| e.in_stage(stage))?;
+    let result = minimize_resumable(
+        cfg,
+        objective,
+        &mut theta,
+        rng,
+        resume,
+        &mut |p| observer.iteration(name, p),
+        &mut |snap, r: &R| ck.periodic(name, snap, r.save_state()),
+    );
+    let report = match result {
+        Ok(r) => r,
+        Err(e @ Error::NonFinite { .. }) => {
+            // θ holds the last finite parameters (the optimizers restore them).
+            ck.non_finite(name, &theta, rng.save_state())?;
+            return Err(e.in_stage(name));
+        }
+        Err(e) => return Err(e),
+    };
     let stage_report = StageReport {
-        stage: stage.to_string(),
+        stage: name.to_string(),
         optimizer: cfg.kind.name().to_string(),
         optimization: report,
         seconds: start.elapsed().as_secs_f64(),
     };
-    observer.stage_end(stage, &stage_report);
-    Ok(stage_report)
+    ck.end(&theta, &stage_report, rng.save_state())?;
+    observer.stage_end(name, &stage_report);
+    Ok((theta, stage_report))
 }
 
 /// Trains one sparse auto-encoder on the rows of `x`.
@@ -181,12 +413,46 @@ pub fn train_autoencoder<F: Real>(
     rng: &mut impl Rng,
     observer: &mut dyn TrainObserver,
 ) -> Result<(SparseAutoencoder<F>, StageReport)> {
-    let init = SparseAutoencoder::<F>::init(x.ncols(), params.hidden_size, params.decoder, rng);
-    let mut theta = init.to_theta();
+    autoencoder_stage(
+        0,
+        x,
+        params,
+        optimizer,
+        stage,
+        &mut Opaque(rng),
+        observer,
+        &mut Checkpointing::off(),
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn autoencoder_stage<F: Real, R: ResumableRng>(
+    index: usize,
+    x: ArrayView2<F>,
+    params: &SparseAeParams,
+    optimizer: &OptimizerConfig,
+    name: &str,
+    rng: &mut R,
+    observer: &mut dyn TrainObserver,
+    ck: &mut Checkpointing<'_, F>,
+) -> Result<(SparseAutoencoder<F>, StageReport)> {
+    let (v, h) = (x.ncols(), params.hidden_size);
     let mut objective = SparseAeObjective::new(x, params)?;
-    let report = run_stage(stage, optimizer, &mut objective, &mut theta, rng, observer)?;
-    let ae = SparseAutoencoder::from_theta(&theta, x.ncols(), params.hidden_size, params.decoder);
-    Ok((ae, report))
+    let init = |r: &mut R| SparseAutoencoder::<F>::init(v, h, params.decoder, r).to_theta();
+    let (theta, report) = stage(
+        index,
+        name,
+        optimizer,
+        &mut objective,
+        init,
+        rng,
+        observer,
+        ck,
+    )?;
+    Ok((
+        SparseAutoencoder::from_theta(&theta, v, h, params.decoder),
+        report,
+    ))
 }
 
 /// Trains a softmax head on fixed `features`.
@@ -199,20 +465,53 @@ pub fn train_softmax<F: Real>(
     rng: &mut impl Rng,
     observer: &mut dyn TrainObserver,
 ) -> Result<(Softmax<F>, StageReport)> {
-    let mut theta = Softmax::<F>::init(features.ncols(), classes, rng).to_theta();
-    let mut objective = SoftmaxObjective::new(features, labels, classes, weight_decay)?;
-    let report = run_stage(
-        "softmax",
+    let head = SoftmaxStage {
+        labels,
+        classes,
+        weight_decay,
         optimizer,
-        &mut objective,
-        &mut theta,
-        rng,
+    };
+    head.run(
+        0,
+        features,
+        &mut Opaque(rng),
         observer,
-    )?;
-    Ok((
-        Softmax::from_theta(&theta, features.ncols(), classes),
-        report,
-    ))
+        &mut Checkpointing::off(),
+    )
+}
+
+/// The softmax stage's settings.
+struct SoftmaxStage<'a> {
+    labels: &'a [usize],
+    classes: usize,
+    weight_decay: f64,
+    optimizer: &'a OptimizerConfig,
+}
+
+impl SoftmaxStage<'_> {
+    fn run<F: Real, R: ResumableRng>(
+        &self,
+        index: usize,
+        features: ArrayView2<F>,
+        rng: &mut R,
+        observer: &mut dyn TrainObserver,
+        ck: &mut Checkpointing<'_, F>,
+    ) -> Result<(Softmax<F>, StageReport)> {
+        let (d, k) = (features.ncols(), self.classes);
+        let mut objective = SoftmaxObjective::new(features, self.labels, k, self.weight_decay)?;
+        let init = |r: &mut R| Softmax::<F>::init(d, k, r).to_theta();
+        let (theta, report) = stage(
+            index,
+            "softmax",
+            self.optimizer,
+            &mut objective,
+            init,
+            rng,
+            observer,
+            ck,
+        )?;
+        Ok((Softmax::from_theta(&theta, d, k), report))
+    }
 }
 
 /// Greedy layer-wise pre-training of every auto-encoder, then the softmax head (no fine-tuning).
@@ -224,33 +523,56 @@ pub fn pretrain<F: Real>(
     rng: &mut impl Rng,
     observer: &mut dyn TrainObserver,
 ) -> Result<(StackedNetwork<F>, Vec<StageReport>)> {
+    let mut off = Checkpointing::off();
+    pretrain_with(
+        x,
+        labels,
+        classes,
+        cfg,
+        &mut Opaque(rng),
+        observer,
+        &mut off,
+    )
+}
+
+/// [`pretrain`] with checkpoints and resuming (see [`Checkpointing`]).
+pub fn pretrain_with<F: Real, R: ResumableRng>(
+    x: ArrayView2<F>,
+    labels: &[usize],
+    classes: usize,
+    cfg: &TrainConfig,
+    rng: &mut R,
+    observer: &mut dyn TrainObserver,
+    ck: &mut Checkpointing<'_, F>,
+) -> Result<(StackedNetwork<F>, Vec<StageReport>)> {
     cfg.validate()?;
     let mut reports = Vec::new();
     let mut autoencoders = Vec::new();
     let mut features = x.to_owned();
     for l in 0..cfg.hidden_sizes.len() {
-        let stage = format!("autoencoder {}", l + 1);
-        let (ae, report) = train_autoencoder(
+        let name = format!("autoencoder {}", l + 1);
+        let (ae, report) = autoencoder_stage(
+            l,
             features.view(),
             &cfg.layer_params(l),
             &cfg.pretrain,
-            &stage,
+            &name,
             rng,
             observer,
+            ck,
         )?;
         features = ae.encode(features.view());
         autoencoders.push(ae);
         reports.push(report);
     }
-    let (softmax, report) = train_softmax(
-        features.view(),
+    let head = SoftmaxStage {
         labels,
         classes,
-        cfg.softmax_weight_decay,
-        &cfg.softmax,
-        rng,
-        observer,
-    )?;
+        weight_decay: cfg.softmax_weight_decay,
+        optimizer: &cfg.softmax,
+    };
+    let index = cfg.hidden_sizes.len();
+    let (softmax, report) = head.run(index, features.view(), rng, observer, ck)?;
     reports.push(report);
     Ok((StackedNetwork::new(autoencoders, softmax)?, reports))
 }
@@ -264,19 +586,43 @@ pub fn finetune<F: Real>(
     rng: &mut impl Rng,
     observer: &mut dyn TrainObserver,
 ) -> Result<StageReport> {
+    let mut off = Checkpointing::off();
+    finetune_with(
+        network,
+        x,
+        labels,
+        cfg,
+        &mut Opaque(rng),
+        observer,
+        &mut off,
+    )
+}
+
+/// [`finetune`] with checkpoints and resuming (see [`Checkpointing`]).
+pub fn finetune_with<F: Real, R: ResumableRng>(
+    network: &mut StackedNetwork<F>,
+    x: ArrayView2<F>,
+    labels: &[usize],
+    cfg: &TrainConfig,
+    rng: &mut R,
+    observer: &mut dyn TrainObserver,
+    ck: &mut Checkpointing<'_, F>,
+) -> Result<StageReport> {
     let decay = FinetuneDecay {
         softmax: cfg.softmax_weight_decay,
         encoders: cfg.finetune_encoder_weight_decay,
     };
     let mut objective = FinetuneObjective::new(x, labels, &network.layer_sizes(), decay)?;
-    let mut theta = network.to_finetune_theta();
-    let report = run_stage(
+    let start = network.to_finetune_theta();
+    let (theta, report) = stage(
+        cfg.hidden_sizes.len() + 1,
         "fine-tuning",
         &cfg.finetune,
         &mut objective,
-        &mut theta,
+        |_| start,
         rng,
         observer,
+        ck,
     )?;
     network.set_finetune_theta(&theta);
     Ok(report)
@@ -366,6 +712,153 @@ mod tests {
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5), run(6));
+    }
+
+    /// Keeps every checkpoint in memory, as owned resume points.
+    #[derive(Default)]
+    struct Memory {
+        saved: Vec<TrainResume<f64>>,
+        non_finite: Option<(String, Vec<f64>)>,
+    }
+
+    impl CheckpointSink<f64> for Memory {
+        fn save(&mut self, s: &TrainSnapshot<'_, f64>) -> Result<()> {
+            self.saved.push(TrainResume {
+                finished: s.finished.to_vec(),
+                current: s.current.map(|c| ResumeStage {
+                    name: c.name.to_string(),
+                    theta: c.theta.to_vec(),
+                    optimizer: c.optimizer.map(|o| o.to_state()),
+                }),
+                rng: s.rng.clone(),
+            });
+            Ok(())
+        }
+        fn non_finite(&mut self, s: &TrainSnapshot<'_, f64>) -> Result<()> {
+            let c = s.current.expect("a non-finite snapshot names its stage");
+            self.non_finite = Some((c.name.to_string(), c.theta.to_vec()));
+            Ok(())
+        }
+    }
+
+    /// Pre-training and fine-tuning with checkpoints every `every` iterations; the network
+    /// and the stage reports without their timings.
+    fn run_with(
+        x: &Array2<f64>,
+        y: &[usize],
+        cfg: &TrainConfig,
+        every: Option<usize>,
+        resume: Option<TrainResume<f64>>,
+        sink: &mut Memory,
+    ) -> (StackedNetwork<f64>, Vec<OptimReport>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut ck = Checkpointing::new(every, sink, resume).unwrap();
+        let (mut net, mut stages) =
+            pretrain_with(x.view(), y, 2, cfg, &mut rng, &mut Silent, &mut ck).unwrap();
+        stages.push(
+            finetune_with(&mut net, x.view(), y, cfg, &mut rng, &mut Silent, &mut ck).unwrap(),
+        );
+        (net, stages.into_iter().map(|s| s.optimization).collect())
+    }
+
+    #[test]
+    fn resuming_from_any_checkpoint_ends_bit_identical() {
+        let (x, y) = halves(24, &mut ChaCha8Rng::seed_from_u64(5));
+        for kind in [
+            OptimizerKind::Lbfgs,
+            OptimizerKind::Scg,
+            OptimizerKind::Adam,
+        ] {
+            let mut cfg = tiny_config();
+            for o in cfg.stages_mut() {
+                o.kind = kind;
+                o.max_iterations = 12;
+                o.adam.batch_size = 5;
+            }
+            let plain = {
+                let mut rng = ChaCha8Rng::seed_from_u64(4);
+                let (mut net, _) = pretrain(x.view(), &y, 2, &cfg, &mut rng, &mut Silent).unwrap();
+                finetune(&mut net, x.view(), &y, &cfg, &mut rng, &mut Silent).unwrap();
+                net
+            };
+            let mut all = Memory::default();
+            let (net, reports) = run_with(&x, &y, &cfg, Some(5), None, &mut all);
+            assert_eq!(net, plain, "{kind}: checkpointing changes nothing");
+            // 4 stages: 2 mid-stage checkpoints (iterations 5, 10) unless a stage stops early,
+            // and one at each stage's end.
+            assert!(
+                all.saved.len() >= 4 + 2,
+                "{kind}: {} checkpoints",
+                all.saved.len()
+            );
+            for (i, point) in all.saved.iter().enumerate() {
+                let mut again = Memory::default();
+                let (resumed, r) = run_with(&x, &y, &cfg, Some(5), Some(point.clone()), &mut again);
+                assert_eq!(resumed, net, "{kind}: resumed from checkpoint {i}");
+                assert_eq!(r, reports, "{kind}: reports, resumed from checkpoint {i}");
+                // The resumed run writes the checkpoints the straight one wrote after i.
+                let untimed = |v: &[TrainResume<f64>]| -> Vec<TrainResume<f64>> {
+                    let mut v = v.to_vec();
+                    for r in &mut v {
+                        r.finished.iter_mut().for_each(|f| f.report.seconds = 0.0);
+                    }
+                    v
+                };
+                assert_eq!(
+                    untimed(&again.saved),
+                    untimed(&all.saved[i + 1..]),
+                    "{kind}: checkpoints after {i}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_of_another_run_is_refused() {
+        let (x, y) = halves(12, &mut ChaCha8Rng::seed_from_u64(6));
+        let mut mem = Memory::default();
+        run_with(&x, &y, &tiny_config(), Some(20), None, &mut mem);
+        let point = mem.saved[0].clone(); // after autoencoder 1
+        let mut other = tiny_config();
+        other.hidden_sizes = vec![7, 4];
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut sink = Memory::default();
+        let mut ck = Checkpointing::new(None, &mut sink, Some(point)).unwrap();
+        let e = pretrain_with(x.view(), &y, 2, &other, &mut rng, &mut Silent, &mut ck).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("\"autoencoder 1\" with 110 parameters"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_nan_loss_hands_over_the_last_finite_parameters() {
+        let (mut x, y) = halves(10, &mut ChaCha8Rng::seed_from_u64(3));
+        x[[3, 2]] = f64::NAN;
+        let mut sink = Memory::default();
+        let mut ck = Checkpointing::new(None, &mut sink, None).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let e = pretrain_with(
+            x.view(),
+            &y,
+            2,
+            &tiny_config(),
+            &mut rng,
+            &mut Silent,
+            &mut ck,
+        );
+        assert!(matches!(e, Err(Error::NonFinite { iteration: 0, .. })));
+        let (stage, theta) = sink.non_finite.expect("the sink got the last finite θ");
+        assert_eq!(stage, "autoencoder 1");
+        // The loss was NaN at θ₀ already, so the last finite θ is the initial draw.
+        let init = SparseAutoencoder::<f64>::init(
+            8,
+            6,
+            Transfer::Logsig,
+            &mut ChaCha8Rng::seed_from_u64(0),
+        );
+        assert_eq!(theta, init.to_theta());
     }
 
     #[test]

@@ -312,7 +312,7 @@ pub fn wolfe_line_search<F: Real, O: Objective<F> + ?Sized>(
 }
 
 /// The last m curvature pairs, oldest first; buffers are recycled once m pairs exist.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 struct History<F> {
     pairs: VecDeque<(Vec<F>, Vec<F>, f64)>,
     m: usize,
@@ -322,6 +322,13 @@ struct History<F> {
     alpha: Vec<f64>,
     /// Buffers of pairs dropped by [`History::clear`], reused before allocating new ones.
     spare: Vec<(Vec<F>, Vec<F>, f64)>,
+}
+
+/// Equal pairs and γ: the scratch (α, spare buffers, m of an imported state) does not count.
+impl<F: PartialEq> PartialEq for History<F> {
+    fn eq(&self, other: &Self) -> bool {
+        self.pairs == other.pairs && self.gamma == other.gamma
+    }
 }
 
 impl<F: Real> History<F> {

@@ -55,7 +55,7 @@ pub const MAX_LAMBDA: f64 = 1e100;
 
 /// Everything SCG carries between iterations (see [`super::state`]), with its two scratch
 /// buffers (the trial point and its gradient, rebuilt on import).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct ScgState<F> {
     report: OptimReport,
     /// ∇J(w).
@@ -72,6 +72,16 @@ pub struct ScgState<F> {
     success: bool,
     /// Non-finite trial points in a row.
     bad_trials: usize,
+}
+
+/// Equal persistent state: the scratch buffers do not count.
+impl<F: PartialEq> PartialEq for ScgState<F> {
+    fn eq(&self, o: &Self) -> bool {
+        (self.report == o.report && self.g == o.g && self.p == o.p)
+            && (self.f, self.lambda, self.lambda_bar, self.delta)
+                == (o.f, o.lambda, o.lambda_bar, o.delta)
+            && (self.success, self.bad_trials) == (o.success, o.bad_trials)
+    }
 }
 
 /// The JSON scalars of an [`ScgState`]; the arrays are `g` and `p`.

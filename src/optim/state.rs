@@ -72,6 +72,14 @@ impl<F> OptimState<F> {
 }
 
 impl<'a, F: Real> StateRef<'a, F> {
+    /// An owned copy (what a resumed run starts from).
+    pub fn to_state(&self) -> OptimState<F> {
+        match self {
+            StateRef::Lbfgs(s) => OptimState::Lbfgs((*s).clone()),
+            StateRef::Scg(s) => OptimState::Scg((*s).clone()),
+            StateRef::Adam(s) => OptimState::Adam((*s).clone()),
+        }
+    }
     /// The optimizer this state belongs to.
     pub fn kind(&self) -> OptimizerKind {
         match self {
