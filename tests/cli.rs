@@ -45,13 +45,15 @@ fn assert_png(path: &Path) {
 fn poc_quick_writes_every_output_and_repeats_exactly() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    for out in [&a, &b] {
+    for (out, threads) in [(&a, "2"), (&b, "1")] {
         ok(&[
             "poc",
             "--test",
             "1",
             "--quick",
             "--quiet",
+            "--threads",
+            threads,
             "--out",
             out.to_str().unwrap(),
         ]);
@@ -76,15 +78,65 @@ fn poc_quick_writes_every_output_and_repeats_exactly() {
     assert!(a.join("shapes_model/model.safetensors").exists());
     assert!(a.join("config.resolved.toml").exists());
     // Same seed ⇒ same models and numbers (timings aside), whatever the thread count.
-    for f in [
-        "shapes_model/model.safetensors",
-        "patterns_model/model.safetensors",
-        "confusion_fused_shapes.json",
-    ] {
+    assert_same_results(
+        &a,
+        &b,
+        &[
+            "shapes_model/model.safetensors",
+            "shapes_model/model.json",
+            "patterns_model/model.safetensors",
+            "confusion_fused_shapes.json",
+            "association.json",
+            "config.resolved.toml",
+        ],
+        &[
+            "summary.json",
+            "shapes_model/report.json",
+            "patterns_model/report.json",
+        ],
+    );
+}
+
+/// The fields of reports that are timings, the only ones allowed to differ between runs.
+const TIMING_FIELDS: [&str; 4] = ["seconds", "elapsed_ms", "time_ms", "time_ms_all"];
+
+/// `v` without its timing fields, at any depth.
+fn untimed(mut v: serde_json::Value) -> serde_json::Value {
+    match &mut v {
+        serde_json::Value::Object(m) => {
+            m.retain(|k, _| !TIMING_FIELDS.contains(&k.as_str()));
+            for x in m.values_mut() {
+                *x = untimed(x.take());
+            }
+        }
+        serde_json::Value::Array(a) => {
+            for x in a.iter_mut() {
+                *x = untimed(x.take());
+            }
+        }
+        _ => {}
+    }
+    v
+}
+
+/// The `files` are byte-identical in `a` and `b`, and the `reports` equal but for timings.
+fn assert_same_results(a: &Path, b: &Path, files: &[&str], reports: &[&str]) {
+    for f in files {
+        let (x, y) = (std::fs::read(a.join(f)), std::fs::read(b.join(f)));
+        assert!(
+            x.as_ref().unwrap() == y.as_ref().unwrap(),
+            "{f} differs between {} and {}",
+            a.display(),
+            b.display()
+        );
+    }
+    for f in reports {
         assert_eq!(
-            std::fs::read(a.join(f)).unwrap(),
-            std::fs::read(b.join(f)).unwrap(),
-            "{f}"
+            untimed(json(&a.join(f))),
+            untimed(json(&b.join(f))),
+            "{f} differs (timings aside) between {} and {}",
+            a.display(),
+            b.display()
         );
     }
 }
@@ -503,4 +555,243 @@ fn a_bad_experiment_config_is_one_line_naming_the_file() {
         err.contains("bad.toml") && err.contains("invalid experiment config"),
         "{err}"
     );
+}
+
+/// Writes the small shapes data set (6 training, 3 test images per class) into `dir`.
+fn small_data(dir: &Path) -> (String, String) {
+    let data = dir.join("data");
+    ok(&[
+        "synth",
+        "--out",
+        data.to_str().unwrap(),
+        "--train-per-class",
+        "6",
+        "--test-per-class",
+        "3",
+    ]);
+    let p = |s: &str| data.join("shapes").join(s).to_str().unwrap().to_string();
+    (p("train"), p("test"))
+}
+
+/// A small `train` command line (2500-30-20-9, 15 + 15 + 15 + 10 iterations).
+fn train_args<'a>(data: &'a (String, String), optimizer: &'a str, out: &'a str) -> Vec<&'a str> {
+    vec![
+        "train",
+        "--data",
+        &data.0,
+        "--test",
+        &data.1,
+        "--hidden",
+        "30,20",
+        "--max-epochs",
+        "15",
+        "--finetune-epochs",
+        "10",
+        "--optimizer",
+        optimizer,
+        "--quiet",
+        "--out",
+        out,
+    ]
+}
+
+const TRAIN_FILES: [&str; 2] = ["model.safetensors", "model.json"];
+
+#[test]
+fn train_repeats_exactly_across_runs_and_thread_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = small_data(dir.path());
+    let outs: Vec<String> = ["a", "b", "c"]
+        .iter()
+        .map(|n| dir.path().join(n).to_str().unwrap().to_string())
+        .collect();
+    for (out, threads) in outs.iter().zip(["2", "2", "1"]) {
+        let mut args = train_args(&data, "scg", out);
+        args.extend(["--threads", threads]);
+        ok(&args);
+    }
+    for other in &outs[1..] {
+        assert_same_results(
+            Path::new(&outs[0]),
+            Path::new(other),
+            &TRAIN_FILES,
+            &["report.json"],
+        );
+    }
+}
+
+#[test]
+fn office_quick_repeats_exactly_across_thread_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    for (out, threads) in [(&a, "2"), (&b, "1")] {
+        let out = out.to_str().unwrap();
+        ok(&[
+            "office",
+            "--quick",
+            "--quiet",
+            "--threads",
+            threads,
+            "--out",
+            out,
+        ]);
+    }
+    assert_same_results(
+        &a,
+        &b,
+        &[
+            "model/model.safetensors",
+            "detector_model/model.safetensors",
+            "table1.md",
+            "scenes/scenes.json",
+        ],
+        &[
+            "table1.json",
+            "localizer.json",
+            "model/report.json",
+            "detector_model/report.json",
+        ],
+    );
+}
+
+#[test]
+fn train_resumed_after_any_checkpoint_ends_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = small_data(dir.path());
+    for optimizer in ["lbfgs", "scg", "adam"] {
+        let straight = dir.path().join(format!("{optimizer}_straight"));
+        ok(&train_args(&data, optimizer, straight.to_str().unwrap()));
+        // Checkpoints on, never interrupted: the same model, and no checkpoint left behind.
+        let on = dir.path().join(format!("{optimizer}_on"));
+        let mut args = train_args(&data, optimizer, on.to_str().unwrap());
+        args.extend(["--checkpoint-every", "4"]);
+        ok(&args);
+        assert_same_results(&straight, &on, &TRAIN_FILES, &["report.json"]);
+        assert!(!on.join("checkpoint.safetensors").exists());
+        // Every 4 iterations: 3 per 15-iteration stage + its end, 2 + 1 in fine-tuning, so
+        // 1 lands in autoencoder 1, 6 in autoencoder 2, 11 in the softmax, 14 in fine-tuning.
+        for (k, stage) in [
+            ("1", "autoencoder 1"),
+            ("6", "autoencoder 2"),
+            ("11", "softmax"),
+            ("14", "fine-tuning"),
+        ] {
+            let out = dir.path().join(format!("{optimizer}_{k}"));
+            let out_s = out.to_str().unwrap();
+            let mut args = train_args(&data, optimizer, out_s);
+            args.extend(["--checkpoint-every", "4", "--stop-after-checkpoints", k]);
+            let stopped = bidirnet(&args);
+            assert_eq!(
+                stopped.status.code(),
+                Some(3),
+                "{optimizer}, stop after {k}"
+            );
+            let c = bidirnet::checkpoint::read::<f32>(&out.join("checkpoint.safetensors")).unwrap();
+            assert_eq!(
+                c.state.current.unwrap().name,
+                stage,
+                "{optimizer}, stop after {k}"
+            );
+            assert!(!out.join("model.safetensors").exists());
+            let mut args = train_args(&data, optimizer, out_s);
+            args.extend(["--checkpoint-every", "4", "--resume"]);
+            ok(&args);
+            assert_same_results(&straight, &out, &TRAIN_FILES, &["report.json"]);
+            assert!(!out.join("checkpoint.safetensors").exists());
+        }
+    }
+}
+
+#[test]
+fn resuming_with_other_settings_is_a_one_line_error_naming_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = small_data(dir.path());
+    let out = dir.path().join("m");
+    let out_s = out.to_str().unwrap();
+    let mut args = train_args(&data, "lbfgs", out_s);
+    args.extend(["--checkpoint-every", "5", "--stop-after-checkpoints", "2"]);
+    assert_eq!(bidirnet(&args).status.code(), Some(3));
+    for (flag, value, named) in [
+        ("--hidden", "31,20", "config.hidden_sizes"),
+        ("--seed", "2", "seed"),
+        ("--sparsity-proportion", "0.2", "config.sparsity_target"),
+    ] {
+        let mut args = train_args(&data, "lbfgs", out_s);
+        args.extend([flag, value, "--resume"]);
+        let r = bidirnet(&args);
+        assert_eq!(r.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(
+            err.contains("checkpoint.safetensors") && err.contains(named),
+            "{flag}: {err}"
+        );
+    }
+    let r = bidirnet(&[&train_args(&data, "lbfgs", "elsewhere")[..], &["--resume"]].concat());
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("no checkpoint to resume"));
+}
+
+#[test]
+fn a_non_finite_loss_saves_the_last_finite_parameters() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = small_data(dir.path());
+    let out = dir.path().join("m");
+    // λ = 1e300 is inf in f32: the cost of the initial weights is already non-finite.
+    let mut args = train_args(&data, "lbfgs", out.to_str().unwrap());
+    args.extend(["--l2-weight-regularization", "1e300"]);
+    let r = bidirnet(&args);
+    assert_eq!(r.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&r.stderr);
+    let saved = out.join("nonfinite.safetensors");
+    assert!(
+        err.contains("non-finite") && err.contains(saved.to_str().unwrap()),
+        "{err}"
+    );
+    let c = bidirnet::checkpoint::read::<f32>(&saved).unwrap();
+    assert_eq!(c.kind, bidirnet::checkpoint::CheckpointKind::NonFinite);
+    let cur = c.state.current.unwrap();
+    assert_eq!(cur.name, "autoencoder 1");
+    assert!(cur.optimizer.is_none());
+    // θ of a 2500 → 30 auto-encoder: W1, W2 (30 × 2500 each), b1 (30), b2 (2500).
+    assert_eq!(cur.theta.len(), 2 * 30 * 2500 + 30 + 2500);
+    assert!(cur.theta.iter().all(|v| v.is_finite()) && cur.theta.iter().any(|&v| v != 0.0));
+}
+
+#[test]
+fn poc_quick_resumed_in_the_second_network_ends_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let poc = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["poc", "--quick", "--quiet", "--out", out.to_str().unwrap()];
+        args.extend(extra);
+        bidirnet(&args)
+    };
+    assert!(poc(&a, &[]).status.success());
+    // With 3-iteration checkpoints, the 40th is in the patterns network (measured).
+    let r = poc(
+        &b,
+        &["--checkpoint-every", "3", "--stop-after-checkpoints", "40"],
+    );
+    assert_eq!(r.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("patterns_model"));
+    assert!(b.join("shapes_model/checkpoint.safetensors").exists());
+    assert!(poc(&b, &["--checkpoint-every", "3", "--resume"])
+        .status
+        .success());
+    assert_same_results(
+        &a,
+        &b,
+        &[
+            "shapes_model/model.safetensors",
+            "patterns_model/model.safetensors",
+            "confusion_fused_patterns.json",
+        ],
+        &[
+            "summary.json",
+            "shapes_model/report.json",
+            "patterns_model/report.json",
+        ],
+    );
+    assert!(!b.join("patterns_model/checkpoint.safetensors").exists());
 }

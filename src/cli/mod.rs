@@ -2,6 +2,7 @@
 //! `trainAutoencoder` / `trainSoftmaxLayer` where one exists.
 
 mod bench;
+mod checkpoints;
 mod eval;
 mod figures;
 mod fuse;

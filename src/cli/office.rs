@@ -1,6 +1,7 @@
 //! `bidirnet office`: the thesis' 8-class office-object classifier (section 4.2) and its
 //! Table 1, on built-in procedural objects or on a folder of real photos.
 
+use super::checkpoints::{dirs, CheckpointArgs, NetworkCheckpoints};
 use super::localize::object_box;
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
@@ -53,6 +54,8 @@ pub struct OfficeArgs {
     out: PathBuf,
     #[command(flatten)]
     common: Common,
+    #[command(flatten)]
+    checkpoints: CheckpointArgs,
 }
 
 /// `experiments/office.toml`.
@@ -277,7 +280,15 @@ pub fn run(a: OfficeArgs) -> Result<()> {
         classes: a.classes,
         size: a.size,
     };
-    let summary = run_office(&exp, &inputs, seed, a.quick, &a.out, a.common.quiet)?;
+    let summary = run_office(
+        &exp,
+        &inputs,
+        seed,
+        a.quick,
+        &a.out,
+        a.common.quiet,
+        &a.checkpoints,
+    )?;
     println!("{}", table1_markdown(&summary.table));
     if let Some(r) = &summary.localizer {
         println!("{}", super::localize::bench_summary(r));
@@ -302,8 +313,11 @@ pub struct OfficeSummary {
     pub seconds: f64,
 }
 
+/// The model folders of `office`: the classifier's and the localizer's detector's.
+const NETWORKS: [&str; 2] = ["model", "detector_model"];
+
 /// Runs the office experiment into `out`: Table 1, figures, and (on built-in data) the
-/// localizer and its timing.
+/// localizer and its timing; `checkpoints` are deleted once every result is written.
 pub fn run_office(
     exp: &OfficeExperiment,
     a: &OfficeInputs,
@@ -311,8 +325,11 @@ pub fn run_office(
     quick: bool,
     out: &Path,
     quiet: bool,
+    checkpoints: &CheckpointArgs,
 ) -> Result<OfficeSummary> {
     let start = Instant::now();
+    let model_dirs = dirs(out, &NETWORKS);
+    checkpoints.check(&model_dirs)?;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     write_atomic(
         &out.join("config.resolved.toml"),
@@ -359,8 +376,20 @@ pub fn run_office(
         train.len(),
         test.len()
     ));
-    let trained = train_and_evaluate(&train, Some(&test), &exp.network, train_seed, &mut bars)?;
-    save_trained(&trained, &out.join("model"), "office")?;
+    let ck = NetworkCheckpoints {
+        args: checkpoints,
+        dir: model_dirs[0].clone(),
+        network: "office".into(),
+    };
+    let trained = train_and_evaluate(
+        &train,
+        Some(&test),
+        &exp.network,
+        train_seed,
+        &mut bars,
+        &ck,
+    )?;
+    save_trained(&trained, &model_dirs[0], "office")?;
     let before = trained
         .report
         .before_finetune
@@ -420,11 +449,24 @@ pub fn run_office(
     )?;
     let localizer = if a.data.is_none() {
         let detector_seed: u64 = master.random();
-        Some(run_detector(exp, &train, detector_seed, out, &mut bars)?)
+        let ck = NetworkCheckpoints {
+            args: checkpoints,
+            dir: model_dirs[1].clone(),
+            network: "detector".into(),
+        };
+        Some(run_detector(
+            exp,
+            &train,
+            detector_seed,
+            out,
+            &mut bars,
+            &ck,
+        )?)
     } else {
         bars.note("the localizer stage needs the built-in office classes; skipped for --data");
         None
     };
+    checkpoints.finish(&model_dirs)?;
     Ok(OfficeSummary {
         table,
         localizer,
@@ -534,6 +576,7 @@ fn run_detector(
     seed: u64,
     out: &Path,
     bars: &mut Bars,
+    ck: &NetworkCheckpoints,
 ) -> Result<super::localize::BenchReport> {
     let cfg = &exp.detector;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -564,7 +607,7 @@ fn run_detector(
     for o in network.stages_mut() {
         o.max_iterations = o.max_iterations.min(cfg.max_iterations);
     }
-    let trained = train_and_evaluate(&data, None, &network, train_seed, &mut bars)?;
+    let trained = train_and_evaluate(&data, None, &network, train_seed, &mut bars, ck)?;
     let model_dir = out.join("detector_model");
     save_trained(&trained, &model_dir, "detector")?;
     let scenes_dir = out.join("scenes");

@@ -2,6 +2,7 @@
 //! over a declarative config in `experiments/` — synthetic shapes and patterns, one stacked
 //! network for each, and the bidirectional network fusing them in both directions.
 
+use super::checkpoints::{dirs, CheckpointArgs, NetworkCheckpoints};
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
 use super::{experiment_or, figures, parse_experiment, Common};
@@ -40,6 +41,8 @@ pub struct PocArgs {
     out: PathBuf,
     #[command(flatten)]
     common: Common,
+    #[command(flatten)]
+    checkpoints: CheckpointArgs,
 }
 
 /// An experiment file of the proof of concept.
@@ -163,7 +166,7 @@ pub fn run(a: PocArgs) -> Result<()> {
     a.common.apply_threads()?;
     let exp = load_experiment(&a)?;
     let seed = a.common.seed_or(exp.seed);
-    let s = run_poc(&exp, seed, a.quick, &a.out, a.common.quiet)?;
+    let s = run_poc(&exp, seed, a.quick, &a.out, a.common.quiet, &a.checkpoints)?;
     println!(
         "{}: shapes {:.1}%, patterns {:.1}%, fused shapes {:.1}%, fused patterns {:.1}% ({} test pairs, seed {seed}, {:.0} s)",
         s.experiment,
@@ -178,15 +181,27 @@ pub fn run(a: PocArgs) -> Result<()> {
     Ok(())
 }
 
-/// Runs one proof-of-concept experiment into `out` and returns its summary.
+/// The model folders of `poc`, one per network.
+const NETWORKS: [&str; 2] = ["shapes_model", "patterns_model"];
+
+/// Runs one proof-of-concept experiment into `out` and returns its summary; `checkpoints`
+/// (each network's in its model folder) are deleted once every result is written.
 pub fn run_poc(
     exp: &PocExperiment,
     seed: u64,
     quick: bool,
     out: &Path,
     quiet: bool,
+    checkpoints: &CheckpointArgs,
 ) -> Result<PocSummary> {
     let start = Instant::now();
+    let model_dirs = dirs(out, &NETWORKS);
+    checkpoints.check(&model_dirs)?;
+    let ck = |i: usize, network: &str| NetworkCheckpoints {
+        args: checkpoints,
+        dir: model_dirs[i].clone(),
+        network: network.into(),
+    };
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     let resolved = toml::to_string_pretty(exp).context("cannot serialize the resolved config")?;
     write_atomic(&out.join("config.resolved.toml"), resolved.as_bytes())?;
@@ -222,6 +237,7 @@ pub fn run_poc(
         &exp.network,
         shapes_seed,
         &mut bars,
+        &ck(0, "shapes"),
     )?;
     let mut bars = Bars::new(quiet, "patterns:");
     let patterns = train_and_evaluate(
@@ -230,9 +246,10 @@ pub fn run_poc(
         &exp.network,
         patterns_seed,
         &mut bars,
+        &ck(1, "patterns"),
     )?;
-    save_trained(&shapes, &out.join("shapes_model"), "shapes")?;
-    save_trained(&patterns, &out.join("patterns_model"), "patterns")?;
+    save_trained(&shapes, &model_dirs[0], "shapes")?;
+    save_trained(&patterns, &model_dirs[1], "patterns")?;
     let fig = out.join("figures");
     for (name, t, train, test) in [
         ("shapes", &shapes, &shapes_train, &shapes_test),
@@ -323,5 +340,6 @@ pub fn run_poc(
         seconds: start.elapsed().as_secs_f64(),
     };
     write_json(&out.join("summary.json"), &summary)?;
+    checkpoints.finish(&model_dirs)?;
     Ok(summary)
 }

@@ -2,6 +2,7 @@
 //! concept Tests 1 and 2, the office classifier (Table 1) and the localizer timing — and a
 //! `REPORT.md` that puts each of the thesis' results beside ours.
 
+use super::checkpoints::CheckpointArgs;
 use super::localize::BenchReport;
 use super::office::{
     run_office, table1_markdown, OfficeExperiment, OfficeInputs, Table1, THESIS_AFTER,
@@ -166,6 +167,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
             a.quick,
             &a.out.join(dir),
             a.common.quiet,
+            &CheckpointArgs::off(),
         )?);
         stages.push(StageTime {
             stage: format!("proof of concept, test {test}"),
@@ -191,6 +193,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         a.quick,
         &a.out.join("office"),
         a.common.quiet,
+        &CheckpointArgs::off(),
     )?;
     stages.push(StageTime {
         stage: "office classifier + localizer".into(),

@@ -1,6 +1,7 @@
 //! `bidirnet train`: greedy layer-wise training, evaluation before and after fine-tuning,
 //! and a saved model directory with `report.json`.
 
+use super::checkpoints::{CheckpointArgs, NetworkCheckpoints, CHECKPOINT_FILE};
 use super::progress::Bars;
 use super::{check_compatible, load_dataset, Common};
 use anyhow::{Context, Result};
@@ -11,7 +12,10 @@ use bidirnet::metrics::EvalReport;
 use bidirnet::model_io::{Model, Preprocessing};
 use bidirnet::optim::OptimizerKind;
 use bidirnet::plot::confusion_png;
-use bidirnet::train::{evaluate, finetune, pretrain, StageReport, TrainConfig};
+use bidirnet::stack::StackedNetwork;
+use bidirnet::train::{
+    evaluate, finetune_with, pretrain_with, Checkpointing, StageReport, TrainConfig,
+};
 use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -64,6 +68,8 @@ pub struct TrainArgs {
     size: usize,
     #[command(flatten)]
     common: Common,
+    #[command(flatten)]
+    checkpoints: CheckpointArgs,
     /// Model directory to write.
     #[arg(long)]
     out: PathBuf,
@@ -112,46 +118,68 @@ pub struct Trained {
     pub report: TrainReport,
 }
 
-/// Trains on `train`, evaluating on `test` before and after fine-tuning.
-pub fn train_and_evaluate(
+/// The network, its stage reports and its evaluations before and after fine-tuning.
+type Stages = (
+    StackedNetwork<f32>,
+    Vec<StageReport>,
+    Option<EvalReport>,
+    Option<EvalReport>,
+);
+
+/// Pre-training, evaluation, fine-tuning and evaluation, with checkpoints.
+fn train_stages(
     train: &Dataset<f32>,
     test: Option<&Dataset<f32>>,
     cfg: &TrainConfig,
     seed: u64,
     bars: &mut Bars,
-) -> Result<Trained> {
-    cfg.validate()?;
+    ck: &mut Checkpointing<'_, f32>,
+) -> bidirnet::Result<Stages> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (mut network, mut stages) = pretrain(
-        train.inputs.view(),
-        &train.labels,
-        train.n_classes(),
-        cfg,
-        &mut rng,
-        bars,
-    )?;
-    let eval = |net: &_| -> Result<Option<EvalReport>> {
+    let (x, y, k) = (train.inputs.view(), &train.labels, train.n_classes());
+    let (mut network, mut stages) = pretrain_with(x, y, k, cfg, &mut rng, bars, ck)?;
+    let eval = |net: &StackedNetwork<f32>| -> bidirnet::Result<Option<EvalReport>> {
         Ok(match test {
             Some(t) => Some(EvalReport::from(&evaluate(net, t)?)),
             None => None,
         })
     };
     let before_finetune = eval(&network)?;
-    if cfg.finetune.max_iterations > 0 {
-        stages.push(finetune(
-            &mut network,
-            train.inputs.view(),
-            &train.labels,
-            cfg,
-            &mut rng,
-            bars,
-        )?);
+    if cfg.finetune.max_iterations == 0 {
+        return Ok((network, stages, before_finetune, None));
     }
-    let after_finetune = if cfg.finetune.max_iterations > 0 {
-        eval(&network)?
-    } else {
-        None
+    stages.push(finetune_with(&mut network, x, y, cfg, &mut rng, bars, ck)?);
+    let after_finetune = eval(&network)?;
+    Ok((network, stages, before_finetune, after_finetune))
+}
+
+/// Trains on `train`, evaluating on `test` before and after fine-tuning, with the
+/// checkpoints (and resuming) of `ck`.
+pub fn train_and_evaluate(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    seed: u64,
+    bars: &mut Bars,
+    ck: &NetworkCheckpoints,
+) -> Result<Trained> {
+    cfg.validate()?;
+    let identity = ck.identity(train, cfg, seed);
+    let resume = ck.resume_point(&identity)?;
+    if let Some(r) = &resume {
+        bars.note(&format!(
+            "resuming {} from {} ({} stages finished)",
+            ck.network,
+            ck.dir.join(CHECKPOINT_FILE).display(),
+            r.finished.len()
+        ));
+    }
+    let mut sink = ck.sink(identity);
+    let result = {
+        let mut checkpointing = Checkpointing::new(ck.args.checkpoint_every, &mut sink, resume)?;
+        train_stages(train, test, cfg, seed, bars, &mut checkpointing)
     };
+    let (network, stages, before_finetune, after_finetune) = result.map_err(|e| sink.explain(e))?;
     let preprocessing = match train.image_size {
         Some((h, w)) => Preprocessing::image(h, w, bidirnet::data::RESIZE_FILTER_NAME),
         None => Preprocessing::vector(),
@@ -225,9 +253,18 @@ pub fn run(a: TrainArgs) -> Result<()> {
         train.n_classes(),
         train.len()
     ));
-    let trained = train_and_evaluate(&train, test.as_ref(), &cfg, a.common.seed_or(1), &mut bars)?;
+    let dirs = [a.out.clone()];
+    a.checkpoints.check(&dirs)?;
+    let ck = NetworkCheckpoints {
+        args: &a.checkpoints,
+        dir: a.out.clone(),
+        network: "model".into(),
+    };
+    let seed = a.common.seed_or(1);
+    let trained = train_and_evaluate(&train, test.as_ref(), &cfg, seed, &mut bars, &ck)?;
     save_trained(&trained, &a.out, "test")
         .with_context(|| format!("saving {}", a.out.display()))?;
+    a.checkpoints.finish(&dirs)?;
     for (name, e) in [
         ("before fine-tuning", &trained.report.before_finetune),
         ("after fine-tuning", &trained.report.after_finetune),
