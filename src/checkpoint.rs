@@ -306,7 +306,7 @@ fn tensors_bytes<F: Real>(
 }
 
 fn le_bytes<F: Real>(a: &[F]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(a.len() * std::mem::size_of::<F>());
+    let mut out = Vec::with_capacity(std::mem::size_of_val(a));
     for v in a {
         if F::DTYPE == "F32" {
             out.extend_from_slice(&(v.as_f64() as f32).to_le_bytes());

@@ -283,7 +283,9 @@ impl<'a, F: Real> Checkpointing<'a, F> {
         snap: Snapshot<'_, F>,
         rng: Option<RngState>,
     ) -> Result<()> {
-        let due = self.every.is_some_and(|e| snap.state.iteration() % e == 0);
+        let due = self
+            .every
+            .is_some_and(|e| snap.state.iteration().is_multiple_of(e));
         let Some(sink) = self.sink.as_deref_mut().filter(|_| due) else {
             return Ok(());
         };
