@@ -20,6 +20,7 @@
 
 mod mapping;
 
+use super::checkpoints::{CheckpointArgs, NetworkCheckpoints};
 use super::detector::{detector_dataset, BlockSampling, LabelledScene};
 use super::progress::Bars;
 use super::train::train_and_evaluate;
@@ -572,8 +573,25 @@ fn train_detector(
         side,
         &mut ChaCha8Rng::seed_from_u64(seeds.0),
     )?;
-    let trained = train_and_evaluate(&data, None, &exp.detector.network, seeds.1, bars)?;
+    let trained = train_and_evaluate(
+        &data,
+        None,
+        &exp.detector.network,
+        seeds.1,
+        bars,
+        &no_checkpoints("detector"),
+    )?;
     Ok((trained.model.network, empty.len()))
+}
+
+/// `rooms` trains small networks in seconds: it writes no checkpoints.
+fn no_checkpoints(network: &str) -> NetworkCheckpoints<'static> {
+    static OFF: std::sync::OnceLock<CheckpointArgs> = std::sync::OnceLock::new();
+    NetworkCheckpoints {
+        args: OFF.get_or_init(CheckpointArgs::off),
+        dir: PathBuf::new(),
+        network: network.to_string(),
+    }
 }
 
 /// What one fold produced (`report.json`'s `per_fold`).
@@ -635,6 +653,7 @@ fn run_fold(ctx: &FoldContext, fold: usize, fold_of: &[usize], seed: u64) -> Res
         &exp.scene.network,
         seeds[0],
         &mut bars,
+        &no_checkpoints("places"),
     )?;
     let pred_s = probabilities(&scene.model.network, &test_set);
     let mut bars = Bars::new(ctx.quiet, &format!("{label} detector"));
