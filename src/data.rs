@@ -16,7 +16,7 @@ mod folder;
 mod idx;
 
 pub use folder::{load_image_folder, load_image_folder_classes, MAX_IMAGE_ALLOC, MAX_IMAGE_SIDE};
-pub use idx::load_idx;
+pub use idx::{load_idx, parse_idx};
 
 use crate::error::{Error, Result};
 use crate::real::Real;

@@ -12,6 +12,7 @@
 //! - [`bam`]: Kosko's BAM and the thesis' association / fusion (Algorithms 1 and 2);
 //! - [`fusion_csv`]: fusion of scene and object scores read from CSV (Table 2);
 //! - [`localize`]: the randomized block localizer (section 4.2);
+//! - [`experiment`]: the experiment files of `experiments/`, parsed and validated;
 //! - [`data`], [`metrics`], [`plot`], [`model_io`]: data sets, evaluation, figures, save/load;
 //! - [`linalg`], [`gemm`], [`params`], [`activation`], [`real`]: the numerical building blocks.
 
@@ -20,6 +21,7 @@ pub mod autoencoder;
 pub mod bam;
 pub mod data;
 pub mod error;
+pub mod experiment;
 pub mod fusion_csv;
 pub mod gemm;
 pub mod gradcheck;

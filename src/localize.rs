@@ -102,7 +102,7 @@ impl std::str::FromStr for Resample {
 
 /// The settings of [`localize`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LocalizerConfig {
     /// The class looked for; `None`: any class (each block's most probable one).
     pub target: Option<usize>,

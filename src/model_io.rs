@@ -2,31 +2,38 @@
 //!
 //! - `model.safetensors`: every weight, named `encoder{l}.weight` (hₗ, hₗ₋₁), `encoder{l}.bias`,
 //!   `decoder{l}.weight` (hₗ₋₁, hₗ), `decoder{l}.bias` for l = 1..L, `softmax.weight` (k, h_L)
-//!   and `softmax.bias`, little-endian F32 or F64;
-//! - `model.json`: [`ModelMeta`] — layer sizes, transfer functions, hyper-parameters, class
-//!   names, input size and preprocessing, bidirnet version, and a checksum of the weights file.
+//!   and `softmax.bias`, little-endian F32 or F64, and in the header's `__metadata__` under
+//!   [`META_KEY`] the [`ModelMeta`] — layer sizes, transfer functions, hyper-parameters, class
+//!   names, preprocessing, bidirnet version, and a checksum of the tensors;
+//! - `model.json`: the same [`ModelMeta`], as a readable copy.
 //!
-//! Each file is written atomically (temporary file + rename), weights first: the checksum in
-//! `model.json` ties it to the weights file it was written with, so a run killed between the
-//! two renames is detected at load time instead of pairing new weights with old metadata.
+//! **One authoritative file** (format 2). Each file is written atomically (temporary file +
+//! rename), weights first, and the loader reads only `model.safetensors`: a run killed
+//! between the two renames leaves the new weights file, complete and self-describing, next to
+//! the previous `model.json` copy, which is ignored. So a killed save always leaves a loadable
+//! model, the old one or the new one. Format 1 (no embedded description; `model.json` is
+//! authoritative and checksums the whole weights file) is still read.
 
 use crate::activation::Transfer;
 use crate::autoencoder::SparseAutoencoder;
 use crate::error::{Error, Result};
-use crate::io::{write_atomic, write_json};
+use crate::io::write_atomic;
 use crate::real::Real;
 use crate::softmax::Softmax;
 use crate::stack::StackedNetwork;
 use ndarray::{Array1, Array2};
 use safetensors::{tensor::TensorView, Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 use std::path::Path;
 
-/// The newest `model.json` format this version reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// The newest model format this version reads and writes (1 is read too).
+pub const FORMAT_VERSION: u32 = 2;
 /// File names inside a model directory.
 pub const WEIGHTS_FILE: &str = "model.safetensors";
 pub const META_FILE: &str = "model.json";
+/// The `__metadata__` key of `model.safetensors` that holds the model description (format 2).
+pub const META_KEY: &str = "bidirnet.model";
 
 /// How raw inputs become the network's input vector.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -94,7 +101,8 @@ pub struct ModelMeta {
     pub preprocessing: Preprocessing,
     /// The resolved training configuration (free-form, for the record).
     pub training: serde_json::Value,
-    /// FNV-1a 64 of `model.safetensors`, as 16 hex digits.
+    /// FNV-1a 64, as 16 hex digits, of the tensors' bytes concatenated in the order of the
+    /// module doc (format 2), or of the whole `model.safetensors` file (format 1).
     pub weights_checksum: String,
 }
 
@@ -108,40 +116,103 @@ pub struct Model<F: Real> {
 }
 
 impl<F: Real> Model<F> {
-    /// Writes `dir/model.safetensors` then `dir/model.json`, each atomically.
+    /// Writes `dir/model.safetensors` (weights and description) then the `dir/model.json`
+    /// copy, each atomically.
     pub fn save(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         let weights_path = dir.join(WEIGHTS_FILE);
-        let bytes = self.weights_bytes(&weights_path)?;
+        let (bytes, json) = self.to_bytes(&weights_path)?;
         write_atomic(&weights_path, &bytes)?;
-        write_json(&dir.join(META_FILE), &self.meta(&bytes))
+        write_atomic(&dir.join(META_FILE), json.as_bytes())
     }
 
-    /// Loads a model directory written by [`Model::save`], checking every shape.
+    /// The bytes of `model.safetensors` and the text of `model.json`; `path` names the
+    /// weights file in errors.
+    pub fn to_bytes(&self, path: &Path) -> Result<(Vec<u8>, String)> {
+        let tensors = self.tensors();
+        let meta = self.meta(&format!("{:016x}", tensors_checksum(&tensors)));
+        let mut json = serde_json::to_string_pretty(&meta)
+            .map_err(|e| Error::format(path, format!("cannot serialize: {e}")))?;
+        json.push('\n');
+        let header = HashMap::from([(META_KEY.to_string(), json.clone())]);
+        Ok((serialize_tensors::<F>(&tensors, Some(header), path)?, json))
+    }
+
+    /// Loads a model directory written by [`Model::save`] (or a format-1 one), checking
+    /// every shape.
+    ///
+    /// # Errors
+    /// [`Error::Io`] if `model.safetensors` (or, for format 1, `model.json`) cannot be read;
+    /// [`Error::Format`] naming the file if it is truncated, not safetensors, from a newer
+    /// format, or inconsistent (a missing tensor, a wrong shape or dtype, a checksum mismatch).
     pub fn load(dir: &Path) -> Result<Self> {
-        let meta_path = dir.join(META_FILE);
-        let meta = read_meta(&meta_path)?;
         let weights_path = dir.join(WEIGHTS_FILE);
         let bytes = std::fs::read(&weights_path).map_err(|e| Error::io(&weights_path, e))?;
-        if format!("{:016x}", fnv1a64(&bytes)) != meta.weights_checksum {
+        if has_embedded_meta(&bytes) {
+            return Self::from_safetensors(&bytes, &weights_path);
+        }
+        let meta_path = dir.join(META_FILE);
+        let text = std::fs::read_to_string(&meta_path).map_err(|e| Error::io(&meta_path, e))?;
+        Self::from_v1(&bytes, &text, &weights_path, &meta_path)
+    }
+
+    /// A format-2 model from the bytes of its `model.safetensors` alone; `path` names it in
+    /// errors.
+    pub fn from_safetensors(bytes: &[u8], path: &Path) -> Result<Self> {
+        let tensors = parse_safetensors(bytes, path)?;
+        let (_, header) = SafeTensors::read_metadata(bytes)
+            .map_err(|e| Error::format(path, format!("not a valid safetensors file: {e}")))?;
+        let text = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(META_KEY))
+            .ok_or_else(|| {
+                Error::format(path, format!("no model description under '{META_KEY}'"))
+            })?;
+        let meta = parse_meta(text, path)?;
+        let network = read_network(&tensors, &meta, path)?;
+        let model = Self::assemble(network, meta.clone());
+        let sum = format!("{:016x}", tensors_checksum(&model.tensors()));
+        if sum != meta.weights_checksum {
             return Err(Error::format(
-                &weights_path,
+                path,
+                "the tensors do not match the checksum of their description (corrupt file)",
+            ));
+        }
+        Ok(model)
+    }
+
+    /// A format-1 model: `model.json` is authoritative and checksums the whole weights file.
+    pub fn from_v1(
+        bytes: &[u8],
+        json: &str,
+        weights_path: &Path,
+        meta_path: &Path,
+    ) -> Result<Self> {
+        let meta = parse_meta(json, meta_path)?;
+        if format!("{:016x}", fnv1a64(bytes)) != meta.weights_checksum {
+            return Err(Error::format(
+                weights_path,
                 "does not match the checksum in model.json (the two files come from different saves)",
             ));
         }
-        let tensors = SafeTensors::deserialize(&bytes).map_err(|e| {
-            Error::format(&weights_path, format!("not a valid safetensors file: {e}"))
+        let tensors = SafeTensors::deserialize(bytes).map_err(|e| {
+            Error::format(weights_path, format!("not a valid safetensors file: {e}"))
         })?;
-        let network = read_network(&tensors, &meta, &weights_path)?;
-        Ok(Self {
+        let network = read_network(&tensors, &meta, weights_path)?;
+        Ok(Self::assemble(network, meta))
+    }
+
+    fn assemble(network: StackedNetwork<F>, meta: ModelMeta) -> Self {
+        Self {
             network,
             class_names: meta.class_names,
             preprocessing: meta.preprocessing,
             training: meta.training,
-        })
+        }
     }
 
-    fn meta(&self, weights: &[u8]) -> ModelMeta {
+    fn meta(&self, weights_checksum: &str) -> ModelMeta {
         ModelMeta {
             format: "bidirnet-model".into(),
             format_version: FORMAT_VERSION,
@@ -161,68 +232,106 @@ impl<F: Real> Model<F> {
             class_names: self.class_names.clone(),
             preprocessing: self.preprocessing.clone(),
             training: self.training.clone(),
-            weights_checksum: format!("{:016x}", fnv1a64(weights)),
+            weights_checksum: weights_checksum.to_string(),
         }
     }
 
-    fn weights_bytes(&self, path: &Path) -> Result<Vec<u8>> {
-        let mut named: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-        let mut push = |name: String, shape: Vec<usize>, data: &mut dyn Iterator<Item = F>| {
-            named.push((name, shape, to_le_bytes(data)));
+    /// Every tensor as (name, shape, little-endian bytes), in the order of the module doc.
+    fn tensors(&self) -> Vec<NamedTensor> {
+        let mut named = Vec::new();
+        let mut push = |name: String, shape: &[usize], data: &mut dyn Iterator<Item = F>| {
+            named.push((name, shape.to_vec(), to_le_bytes(data)));
         };
         for (i, ae) in self.network.autoencoders.iter().enumerate() {
             let l = i + 1;
             push(
                 format!("encoder{l}.weight"),
-                ae.w1.shape().to_vec(),
+                ae.w1.shape(),
                 &mut ae.w1.iter().copied(),
             );
             push(
                 format!("encoder{l}.bias"),
-                vec![ae.b1.len()],
+                ae.b1.shape(),
                 &mut ae.b1.iter().copied(),
             );
             push(
                 format!("decoder{l}.weight"),
-                ae.w2.shape().to_vec(),
+                ae.w2.shape(),
                 &mut ae.w2.iter().copied(),
             );
             push(
                 format!("decoder{l}.bias"),
-                vec![ae.b2.len()],
+                ae.b2.shape(),
                 &mut ae.b2.iter().copied(),
             );
         }
         let sm = &self.network.softmax;
         push(
             "softmax.weight".into(),
-            sm.w.shape().to_vec(),
+            sm.w.shape(),
             &mut sm.w.iter().copied(),
         );
         push(
             "softmax.bias".into(),
-            vec![sm.b.len()],
+            sm.b.shape(),
             &mut sm.b.iter().copied(),
         );
-        let dtype = if F::DTYPE == "F32" {
-            Dtype::F32
-        } else {
-            Dtype::F64
-        };
-        let views = named
-            .iter()
-            .map(|(n, s, d)| TensorView::new(dtype, s.clone(), d).map(|v| (n.clone(), v)))
-            .collect::<std::result::Result<Vec<_>, _>>()
-            .map_err(|e| Error::format(path, format!("cannot build tensors: {e}")))?;
-        safetensors::serialize(views, &None)
-            .map_err(|e| Error::format(path, format!("cannot serialize: {e}")))
+        named
     }
 }
 
-/// Reads and checks `model.json`.
+/// (name, shape, little-endian bytes) of one tensor.
+type NamedTensor = (String, Vec<usize>, Vec<u8>);
+
+/// FNV-1a 64 of the tensors' bytes, concatenated in order.
+fn tensors_checksum(tensors: &[NamedTensor]) -> u64 {
+    tensors
+        .iter()
+        .fold(FNV_OFFSET, |h, (_, _, bytes)| fnv1a64_update(h, bytes))
+}
+
+fn serialize_tensors<F: Real>(
+    named: &[NamedTensor],
+    header: Option<HashMap<String, String>>,
+    path: &Path,
+) -> Result<Vec<u8>> {
+    let dtype = if F::DTYPE == "F32" {
+        Dtype::F32
+    } else {
+        Dtype::F64
+    };
+    let views = named
+        .iter()
+        .map(|(n, s, d)| TensorView::new(dtype, s.clone(), d).map(|v| (n.clone(), v)))
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(|e| Error::format(path, format!("cannot build tensors: {e}")))?;
+    safetensors::serialize(views, &header)
+        .map_err(|e| Error::format(path, format!("cannot serialize: {e}")))
+}
+
+fn parse_safetensors<'a>(bytes: &'a [u8], path: &Path) -> Result<SafeTensors<'a>> {
+    SafeTensors::deserialize(bytes)
+        .map_err(|e| Error::format(path, format!("not a valid safetensors file: {e}")))
+}
+
+/// Whether `bytes` is a safetensors file whose header carries a model description.
+fn has_embedded_meta(bytes: &[u8]) -> bool {
+    SafeTensors::read_metadata(bytes).is_ok_and(|(_, m)| {
+        m.metadata()
+            .as_ref()
+            .is_some_and(|m| m.contains_key(META_KEY))
+    })
+}
+
+/// Reads and checks a `model.json` file (format 1 or 2).
 pub fn read_meta(path: &Path) -> Result<ModelMeta> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let version: serde_json::Value = serde_json::from_str(&text)
+    parse_meta(&text, path)
+}
+
+/// Parses and checks a model description; `path` names its file in errors.
+pub fn parse_meta(text: &str, path: &Path) -> Result<ModelMeta> {
+    let version: serde_json::Value = serde_json::from_str(text)
         .map_err(|e| Error::format(path, format!("invalid JSON: {e}")))?;
     if let Some(v) = version.get("format_version").and_then(|v| v.as_u64()) {
         if v > FORMAT_VERSION as u64 {
@@ -346,9 +455,16 @@ fn to_le_bytes<F: Real>(values: &mut dyn Iterator<Item = F>) -> Vec<u8> {
     out
 }
 
-/// FNV-1a, 64 bits: a cheap checksum that ties `model.json` to its weights file.
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// FNV-1a, 64 bits: a cheap checksum of the weights.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+    fnv1a64_update(FNV_OFFSET, bytes)
+}
+
+/// Continues an FNV-1a 64 hash `h` over `bytes`.
+fn fnv1a64_update(h: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(h, |h, &b| {
         (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
     })
 }
@@ -387,6 +503,36 @@ mod tests {
         );
     }
 
+    /// `model.safetensors` bytes for `m` with the tensors edited, stored as `dtype`, the
+    /// description's checksum matching the edited tensors and `version` as format version.
+    fn crafted(
+        m: &Model<f32>,
+        edit: impl FnOnce(&mut Vec<NamedTensor>),
+        dtype: Dtype,
+        version: u32,
+    ) -> Vec<u8> {
+        let mut tensors = m.tensors();
+        edit(&mut tensors);
+        let mut meta = m.meta(&format!("{:016x}", tensors_checksum(&tensors)));
+        meta.format_version = version;
+        let json = serde_json::to_string(&meta).unwrap();
+        let views: Vec<_> = tensors
+            .iter()
+            .map(|(n, s, d)| (n.clone(), TensorView::new(dtype, s.clone(), d).unwrap()))
+            .collect();
+        let header = HashMap::from([(META_KEY.to_string(), json)]);
+        safetensors::serialize(views, &Some(header)).unwrap()
+    }
+
+    fn load_err(bytes: &[u8]) -> String {
+        let e =
+            Model::<f32>::from_safetensors(bytes, Path::new("dir/model.safetensors")).unwrap_err();
+        assert!(matches!(e, Error::Format { .. }), "{e:?}");
+        let msg = e.to_string();
+        assert!(msg.contains("model.safetensors"), "{msg}");
+        msg
+    }
+
     #[test]
     fn load_errors_name_the_file() {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
@@ -398,16 +544,100 @@ mod tests {
         let e = Model::<f32>::load(dir.path()).unwrap_err().to_string();
         assert!(e.contains("model.safetensors"), "{e}");
         std::fs::remove_file(&weights).unwrap();
-        let e = Model::<f32>::load(dir.path()).unwrap_err().to_string();
-        assert!(e.contains("model.safetensors"), "{e}");
+        let e = Model::<f32>::load(dir.path()).unwrap_err();
+        assert!(matches!(e, Error::Io { .. }), "{e:?}");
+        assert!(e.to_string().contains("model.safetensors"), "{e}");
+    }
 
+    #[test]
+    fn wrong_shape_dtype_version_or_bits_are_refused() {
+        let m = model(&mut ChaCha8Rng::seed_from_u64(4));
+        let good = crafted(&m, |_| {}, Dtype::F32, FORMAT_VERSION);
+        assert_eq!(
+            Model::<f32>::from_safetensors(&good, Path::new("m")).unwrap(),
+            m
+        );
+        // softmax.bias with k + 1 = 3 entries instead of 2.
+        let longer = |t: &mut Vec<NamedTensor>| {
+            let last = t.last_mut().unwrap();
+            last.1 = vec![3];
+            last.2.extend_from_slice(&0f32.to_le_bytes());
+        };
+        let e = load_err(&crafted(&m, longer, Dtype::F32, FORMAT_VERSION));
+        assert!(e.contains("softmax.bias") && e.contains("shape [3]"), "{e}");
+        let e = load_err(&crafted(&m, |t| drop(t.remove(0)), Dtype::F32, 2));
+        assert!(e.contains("'encoder1.weight' is missing"), "{e}");
+        // The same bytes labelled I32: a dtype error, not garbage weights.
+        let e = load_err(&crafted(&m, |_| {}, Dtype::I32, FORMAT_VERSION));
+        assert!(e.contains("dtype I32"), "{e}");
+        let e = load_err(&crafted(&m, |_| {}, Dtype::F32, FORMAT_VERSION + 1));
+        assert!(e.contains("newer") && e.contains("upgrade"), "{e}");
+        // One flipped bit in the last weight: caught by the checksum.
+        let mut flipped = good.clone();
+        *flipped.last_mut().unwrap() ^= 1;
+        assert!(load_err(&flipped).contains("checksum"));
+        assert!(load_err(&good[..good.len() - 1]).contains("not a valid safetensors"));
+        assert!(load_err(b"").contains("not a valid safetensors"));
+    }
+
+    /// A format-1 directory: weights without description, `model.json` checksums the file.
+    fn save_v1(m: &Model<f32>, dir: &Path) -> String {
+        let bytes = serialize_tensors::<f32>(&m.tensors(), None, dir).unwrap();
+        let mut meta = m.meta(&format!("{:016x}", fnv1a64(&bytes)));
+        meta.format_version = 1;
+        std::fs::write(dir.join(WEIGHTS_FILE), &bytes).unwrap();
+        let json = serde_json::to_string_pretty(&meta).unwrap();
+        std::fs::write(dir.join(META_FILE), &json).unwrap();
+        json
+    }
+
+    #[test]
+    fn format_1_models_still_load_and_their_errors_name_model_json() {
+        let m = model(&mut ChaCha8Rng::seed_from_u64(5));
+        let dir = tempfile::tempdir().unwrap();
+        let json = save_v1(&m, dir.path());
+        assert_eq!(Model::<f32>::load(dir.path()).unwrap(), m);
         let meta = dir.path().join(META_FILE);
-        let text = std::fs::read_to_string(&meta)
-            .unwrap()
-            .replace("\"format_version\": 1", "\"format_version\": 7");
-        std::fs::write(&meta, text).unwrap();
+        std::fs::write(
+            &meta,
+            json.replace("\"format_version\": 1", "\"format_version\": 7"),
+        )
+        .unwrap();
         let e = Model::<f32>::load(dir.path()).unwrap_err().to_string();
         assert!(e.contains("model.json") && e.contains("newer"), "{e}");
+        std::fs::remove_file(&meta).unwrap();
+        let e = Model::<f32>::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("model.json"), "{e}");
+        // Weights of another save under a format-1 model.json: the checksum catches it.
+        save_v1(&m, dir.path());
+        let other = model(&mut ChaCha8Rng::seed_from_u64(6));
+        let bytes = serialize_tensors::<f32>(&other.tensors(), None, dir.path()).unwrap();
+        std::fs::write(dir.path().join(WEIGHTS_FILE), bytes).unwrap();
+        let e = Model::<f32>::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("different saves"), "{e}");
+    }
+
+    #[test]
+    fn a_stale_model_json_is_ignored_and_the_weights_file_stands_alone() {
+        let (a, b) = (
+            model(&mut ChaCha8Rng::seed_from_u64(1)),
+            model(&mut ChaCha8Rng::seed_from_u64(2)),
+        );
+        let dir = tempfile::tempdir().unwrap();
+        a.save(dir.path()).unwrap();
+        // A save of `b` killed between its two renames: new weights, old model.json.
+        let (bytes, _) = b.to_bytes(dir.path()).unwrap();
+        std::fs::write(dir.path().join(WEIGHTS_FILE), bytes).unwrap();
+        assert_eq!(Model::<f32>::load(dir.path()).unwrap(), b);
+        std::fs::remove_file(dir.path().join(META_FILE)).unwrap();
+        assert_eq!(Model::<f32>::load(dir.path()).unwrap(), b);
+        // The copy is the embedded description, byte for byte.
+        b.save(dir.path()).unwrap();
+        let (_, json) = b.to_bytes(dir.path()).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.path().join(META_FILE)).unwrap(),
+            json
+        );
     }
 
     #[test]

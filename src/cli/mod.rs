@@ -16,6 +16,7 @@ mod viz;
 
 use anyhow::{bail, Context, Result};
 use bidirnet::data::{load_idx, load_image_folder, Dataset};
+use bidirnet::experiment::Experiment;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
@@ -114,23 +115,14 @@ impl Common {
     }
 }
 
-/// Parses an experiment config (TOML, unknown keys refused); `origin` names it in errors.
-pub fn parse_experiment<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T> {
-    toml::from_str(text).with_context(|| format!("{origin}: invalid experiment config"))
-}
-
-/// Reads and parses the experiment config `path`, or takes the built-in one.
-pub fn experiment_or<T: serde::de::DeserializeOwned>(
+/// Reads, parses and validates the experiment config `path`, or takes the built-in one.
+pub fn experiment_or<T: Experiment>(
     path: Option<&Path>,
-    builtin: impl FnOnce() -> Result<T>,
+    builtin: impl FnOnce() -> bidirnet::Result<T>,
 ) -> Result<T> {
     match path {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("{}: cannot read", p.display()))?;
-            parse_experiment(&text, &p.display().to_string())
-        }
-        None => builtin(),
+        Some(p) => Ok(bidirnet::experiment::read(p)?),
+        None => Ok(builtin()?),
     }
 }
 

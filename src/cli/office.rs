@@ -4,13 +4,13 @@
 use super::localize::object_box;
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
-use super::{check_compatible, experiment_or, figures, load_dataset, parse_experiment, Common};
+use super::{check_compatible, experiment_or, figures, load_dataset, Common};
 use anyhow::{Context, Result};
 use bidirnet::data::{split_per_class, Dataset};
+pub use bidirnet::experiment::{DetectorConfig, OfficeExperiment};
 use bidirnet::io::{write_atomic, write_json};
 use bidirnet::localize::{extract_blocks, random_blocks, BlockBox, Resample};
 use bidirnet::metrics::EvalReport;
-use bidirnet::train::TrainConfig;
 use clap::Args;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
@@ -18,8 +18,6 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-
-const OFFICE: &str = include_str!("../../experiments/office.toml");
 
 /// The thesis' overall test accuracies (section 4.2).
 pub const THESIS_BEFORE: f64 = 0.715;
@@ -53,80 +51,6 @@ pub struct OfficeArgs {
     out: PathBuf,
     #[command(flatten)]
     common: Common,
-}
-
-/// `experiments/office.toml`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct OfficeExperiment {
-    pub name: String,
-    pub reproduces: String,
-    pub expects: String,
-    pub seed: u64,
-    pub test_per_class: usize,
-    pub data: synth::OfficeConfig,
-    pub network: TrainConfig,
-    pub detector: DetectorConfig,
-    pub quick: OfficeQuick,
-}
-
-/// The localizer's classifier: the office network with a 9th class, "background", trained on
-/// the object images plus blocks cut from training scenes the way the localizer cuts them.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DetectorConfig {
-    /// Scenes the training blocks are cut from (none of them is a test scene).
-    pub train_scenes: usize,
-    /// Background blocks per training scene: random localizer blocks whose IoU with every
-    /// object stays below `max_background_iou` (loose or partial views of objects included).
-    pub background_per_scene: usize,
-    pub max_background_iou: f64,
-    /// Near misses per object: blocks around it (shifted by up to `near_miss_offset` of its
-    /// side, sized `near_miss_scale` times it) whose IoU with it stays below
-    /// `max_background_iou`, labelled background, so that only tight blocks score high.
-    pub near_misses_per_object: usize,
-    pub near_miss_offset: f64,
-    pub near_miss_scale: (f64, f64),
-    /// Tight crops of every object in the training scenes, jittered by ± `crop_jitter` of
-    /// the side in position and size.
-    pub crops_per_object: usize,
-    pub crop_jitter: f64,
-    /// Scenes of the timing experiment.
-    pub test_scenes: usize,
-    /// The scenes (size, objects per scene, clutter).
-    pub scenes: synth::SceneConfig,
-    /// The localizer's settings.
-    pub localizer: bidirnet::localize::LocalizerConfig,
-    /// Iterations of each training stage of the detector (its network is `[network]`'s).
-    pub max_iterations: usize,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct OfficeQuick {
-    pub per_class: usize,
-    pub test_per_class: usize,
-    pub train_scenes: usize,
-    pub test_scenes: usize,
-    pub hidden_sizes: Vec<usize>,
-    pub max_iterations: usize,
-}
-
-impl OfficeExperiment {
-    pub fn builtin() -> Result<Self> {
-        parse_experiment(OFFICE, "experiments/office.toml")
-    }
-    pub fn quick(mut self) -> Self {
-        self.data.per_class = self.quick.per_class;
-        self.test_per_class = self.quick.test_per_class;
-        self.detector.train_scenes = self.quick.train_scenes;
-        self.detector.test_scenes = self.quick.test_scenes;
-        self.network.hidden_sizes = self.quick.hidden_sizes.clone();
-        for o in self.network.stages_mut() {
-            o.max_iterations = self.quick.max_iterations;
-        }
-        self
-    }
 }
 
 /// One row of the thesis' Table 1.

@@ -4,14 +4,14 @@
 
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
-use super::{experiment_or, figures, parse_experiment, Common};
+use super::{experiment_or, figures, Common};
 use anyhow::{bail, Context, Result};
 use bidirnet::bam::Association;
 use bidirnet::data::Dataset;
+pub use bidirnet::experiment::PocExperiment;
 use bidirnet::io::{write_atomic, write_json};
 use bidirnet::metrics::{ConfusionMatrix, EvalReport};
 use bidirnet::plot::confusion_png;
-use bidirnet::train::TrainConfig;
 use clap::Args;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
@@ -19,10 +19,6 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-
-/// The built-in experiment configs (the same files as in `experiments/`).
-const TEST1: &str = include_str!("../../experiments/poc_test1.toml");
-const TEST2: &str = include_str!("../../experiments/poc_test2.toml");
 
 #[derive(Args, Debug)]
 pub struct PocArgs {
@@ -40,61 +36,6 @@ pub struct PocArgs {
     out: PathBuf,
     #[command(flatten)]
     common: Common,
-}
-
-/// An experiment file of the proof of concept.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PocExperiment {
-    pub name: String,
-    /// The thesis figure this reproduces.
-    pub reproduces: String,
-    /// What the result should show.
-    pub expects: String,
-    pub seed: u64,
-    pub data: synth::PocConfig,
-    pub network: TrainConfig,
-    pub fusion: FusionConfig,
-    /// Overrides applied by `--quick`.
-    pub quick: QuickOverrides,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FusionConfig {
-    /// Candidates kept from the first classifier (Algorithm 2: 3).
-    pub top_k: usize,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct QuickOverrides {
-    pub train_per_class: usize,
-    pub test_per_class: usize,
-    pub hidden_sizes: Vec<usize>,
-    pub max_iterations: usize,
-}
-
-impl PocExperiment {
-    /// Parses a TOML experiment; `origin` names it in errors.
-    /// The built-in config of test 1 or 2 (the files in `experiments/`).
-    pub fn builtin(test: u32) -> Result<Self> {
-        match test {
-            1 => parse_experiment(TEST1, "experiments/poc_test1.toml"),
-            2 => parse_experiment(TEST2, "experiments/poc_test2.toml"),
-            t => bail!("--test must be 1 or 2, got {t}"),
-        }
-    }
-    /// Applies the `[quick]` overrides.
-    pub fn quick(mut self) -> Self {
-        self.data.train_per_class = self.quick.train_per_class;
-        self.data.test_per_class = self.quick.test_per_class;
-        self.network.hidden_sizes = self.quick.hidden_sizes.clone();
-        for o in self.network.stages_mut() {
-            o.max_iterations = self.quick.max_iterations;
-        }
-        self
-    }
 }
 
 /// The accuracies of one run, as written to `summary.json`.

@@ -6,8 +6,10 @@
 //! (magic `0x00000801`).
 //!
 //! The header is checked (magic, type, dimension count, overflow-free size) before anything is
-//! allocated, and the data are read through `take(expected + 1)` into a growing buffer, so a
-//! lying header (or a gzip bomb) cannot make the loader allocate more than the file holds.
+//! allocated; the size it announces must fit in the file (a plain file: its length less the
+//! header; gzip: at most 1100 times its length, above deflate's best ratio) before any data is
+//! read, and the data are read through `take(expected + 1)` into a growing buffer, so a lying
+//! header (or a gzip bomb) cannot make the loader allocate more than the file holds.
 
 use super::Dataset;
 use crate::error::{Error, Result};
@@ -23,10 +25,39 @@ use std::path::Path;
 ///
 /// # Errors
 /// [`Error::Io`] if a file cannot be read; [`Error::Format`] naming the file for a bad magic,
-/// an unsupported element type, a wrong number of dimensions, an overflowing or zero size,
-/// truncated or trailing data, or a label count different from the image count.
+/// an unsupported element type, a wrong number of dimensions, an overflowing or zero size, a
+/// size the file cannot hold, truncated or trailing data, or a label count different from the
+/// image count.
 pub fn load_idx<F: Real>(images: &Path, labels: Option<&Path>) -> Result<Dataset<F>> {
-    let (dims, pixels) = read_idx(images, 3)?;
+    let (dims, pixels) = read_idx_file(images, 3)?;
+    let labels = match labels {
+        Some(path) => Some((path, read_idx_file(path, 1)?)),
+        None => None,
+    };
+    assemble(images, dims, pixels, labels)
+}
+
+/// [`load_idx`] on bytes already in memory (plain or gzip), e.g. for fuzzing; errors name
+/// the images `<images>` and the labels `<labels>`.
+pub fn parse_idx<F: Real>(images: &[u8], labels: Option<&[u8]>) -> Result<Dataset<F>> {
+    let (img_name, lab_name) = (Path::new("<images>"), Path::new("<labels>"));
+    let (dims, pixels) = read_idx_bytes(images, img_name, 3)?;
+    let labels = match labels {
+        Some(bytes) => Some((lab_name, read_idx_bytes(bytes, lab_name, 1)?)),
+        None => None,
+    };
+    assemble(img_name, dims, pixels, labels)
+}
+
+type Idx = (Vec<usize>, Vec<u8>);
+
+/// Images (and labels) as a data set, checking that the counts agree.
+fn assemble<F: Real>(
+    images: &Path,
+    dims: Vec<usize>,
+    pixels: Vec<u8>,
+    labels: Option<(&Path, Idx)>,
+) -> Result<Dataset<F>> {
     let (n, rows, cols) = (dims[0], dims[1], dims[2]);
     if n == 0 || rows == 0 || cols == 0 {
         return Err(Error::format(
@@ -35,7 +66,15 @@ pub fn load_idx<F: Real>(images: &Path, labels: Option<&Path>) -> Result<Dataset
         ));
     }
     let labels = match labels {
-        Some(path) => read_labels(path, n)?,
+        Some((path, (ldims, bytes))) => {
+            if ldims[0] != n {
+                return Err(Error::format(
+                    path,
+                    format!("{} labels for {n} images", ldims[0]),
+                ));
+            }
+            bytes.into_iter().map(usize::from).collect()
+        }
         None => vec![0; n],
     };
     let n_classes = labels.iter().max().map_or(1, |m| m + 1);
@@ -55,17 +94,6 @@ pub fn load_idx<F: Real>(images: &Path, labels: Option<&Path>) -> Result<Dataset
     })
 }
 
-fn read_labels(path: &Path, n_images: usize) -> Result<Vec<usize>> {
-    let (dims, bytes) = read_idx(path, 1)?;
-    if dims[0] != n_images {
-        return Err(Error::format(
-            path,
-            format!("{} labels for {n_images} images", dims[0]),
-        ));
-    }
-    Ok(bytes.into_iter().map(usize::from).collect())
-}
-
 /// The name of an IDX element type code, for error messages.
 fn type_name(code: u8) -> &'static str {
     match code {
@@ -79,28 +107,108 @@ fn type_name(code: u8) -> &'static str {
     }
 }
 
-/// Opens `path`, transparently un-gzipping it (by `.gz` extension or the `1f 8b` magic).
-fn open(path: &Path) -> Result<Box<dyn Read>> {
+/// The most a gzip stream can expand: deflate's best ratio is about 1032 : 1.
+const MAX_GZIP_RATIO: u64 = 1100;
+
+/// Where the IDX bytes come from: their stored size and whether they are gzip.
+struct Source<R> {
+    reader: R,
+    stored_len: u64,
+    gzip: bool,
+}
+
+/// Opens `path`, gzip if it has the `.gz` extension or the `1f 8b` magic.
+fn read_idx_file(path: &Path, want_dims: usize) -> Result<Idx> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut buf = BufReader::new(file);
-    let head = buf.fill_buf().map_err(|e| Error::io(path, e))?;
-    let gz_magic = head.starts_with(&[0x1f, 0x8b]);
+    let stored_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let mut reader = BufReader::new(file);
+    let head = reader.fill_buf().map_err(|e| Error::io(path, e))?;
     let gz_ext = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("gz"));
-    Ok(if gz_magic || gz_ext {
-        Box::new(flate2::bufread::GzDecoder::new(buf))
-    } else {
-        Box::new(buf)
-    })
+    let gzip = gz_ext || head.starts_with(&[0x1f, 0x8b]);
+    read_idx(
+        Source {
+            reader,
+            stored_len,
+            gzip,
+        },
+        want_dims,
+        path,
+    )
 }
 
-/// Reads an u8 IDX file of exactly `want_dims` dimensions: its sizes and data.
-fn read_idx(path: &Path, want_dims: usize) -> Result<(Vec<usize>, Vec<u8>)> {
-    let mut r = open(path)?;
+fn read_idx_bytes(bytes: &[u8], name: &Path, want_dims: usize) -> Result<Idx> {
+    let source = Source {
+        reader: bytes,
+        stored_len: bytes.len() as u64,
+        gzip: bytes.starts_with(&[0x1f, 0x8b]),
+    };
+    read_idx(source, want_dims, name)
+}
+
+fn read_idx<R: BufRead>(src: Source<R>, want_dims: usize, path: &Path) -> Result<Idx> {
+    let mut r: Box<dyn Read + '_> = if src.gzip {
+        Box::new(flate2::bufread::GzDecoder::new(src.reader))
+    } else {
+        Box::new(src.reader)
+    };
+    let dims = read_dims(&mut r, want_dims, path)?;
+    let expected = dims
+        .iter()
+        .try_fold(1usize, |acc, &d| acc.checked_mul(d))
+        .ok_or_else(|| Error::format(path, format!("dimensions {dims:?} overflow")))?;
+    check_room(
+        expected,
+        &src_room(src.stored_len, src.gzip, want_dims),
+        path,
+    )?;
+    let data = read_exactly(r, expected, path)?;
+    Ok((dims, data))
+}
+
+/// The most data bytes a source of `stored_len` bytes can hold after the header.
+struct Room {
+    max_bytes: u64,
+    gzip: bool,
+}
+
+fn src_room(stored_len: u64, gzip: bool, dims: usize) -> Room {
+    let max_bytes = if gzip {
+        stored_len.saturating_mul(MAX_GZIP_RATIO)
+    } else {
+        stored_len.saturating_sub(4 + 4 * dims as u64)
+    };
+    Room { max_bytes, gzip }
+}
+
+/// Refuses a header that announces more data than the file can hold, before reading it.
+fn check_room(expected: usize, room: &Room, path: &Path) -> Result<()> {
+    if (expected as u64) <= room.max_bytes {
+        return Ok(());
+    }
+    Err(Error::format(
+        path,
+        if room.gzip {
+            format!(
+                "the header announces {expected} data bytes, more than this gzip file can \
+                 hold (at most {})",
+                room.max_bytes
+            )
+        } else {
+            format!(
+                "truncated: the header announces {expected} data bytes, the file holds {}",
+                room.max_bytes
+            )
+        },
+    ))
+}
+
+/// Checks the magic (`00 00 08 d`) and reads the `d = want_dims` big-endian sizes.
+fn read_dims(r: &mut dyn Read, want_dims: usize, path: &Path) -> Result<Vec<usize>> {
     let bad = |m: String| Error::format(path, m);
     let mut magic = [0u8; 4];
-    read_header(&mut r, &mut magic, path)?;
+    read_header(r, &mut magic, path)?;
     if magic[0] != 0 || magic[1] != 0 {
         return Err(bad(format!(
             "not an IDX file (magic {:02x}{:02x}{:02x}{:02x})",
@@ -123,34 +231,37 @@ fn read_idx(path: &Path, want_dims: usize) -> Result<(Vec<usize>, Vec<u8>)> {
     let mut dims = Vec::with_capacity(want_dims);
     for _ in 0..want_dims {
         let mut d = [0u8; 4];
-        read_header(&mut r, &mut d, path)?;
+        read_header(r, &mut d, path)?;
         dims.push(u32::from_be_bytes(d) as usize);
     }
-    let expected = dims
-        .iter()
-        .try_fold(1usize, |acc, &d| acc.checked_mul(d))
-        .ok_or_else(|| bad(format!("dimensions {dims:?} overflow")))?;
-    let data = read_exactly(r, expected, path)?;
-    Ok((dims, data))
+    Ok(dims)
 }
 
 fn read_header(r: &mut dyn Read, buf: &mut [u8], path: &Path) -> Result<()> {
     r.read_exact(buf).map_err(|e| match e.kind() {
         std::io::ErrorKind::UnexpectedEof => Error::format(path, "truncated IDX header"),
+        std::io::ErrorKind::InvalidInput | std::io::ErrorKind::InvalidData => {
+            Error::format(path, format!("corrupt gzip stream: {e}"))
+        }
         _ => Error::io(path, e),
     })
 }
 
 /// Reads exactly `expected` bytes, rejecting a short or a longer stream. The buffer grows with
 /// what is actually read, never pre-sized from the (untrusted) header.
-fn read_exactly(r: Box<dyn Read>, expected: usize, path: &Path) -> Result<Vec<u8>> {
+fn read_exactly(r: Box<dyn Read + '_>, expected: usize, path: &Path) -> Result<Vec<u8>> {
     let mut data = Vec::new();
     let limit = u64::try_from(expected)
         .unwrap_or(u64::MAX)
         .saturating_add(1);
     r.take(limit)
         .read_to_end(&mut data)
-        .map_err(|e| Error::io(path, e))?;
+        .map_err(|e| match e.kind() {
+            std::io::ErrorKind::InvalidInput | std::io::ErrorKind::InvalidData => {
+                Error::format(path, format!("corrupt gzip stream: {e}"))
+            }
+            _ => Error::io(path, e),
+        })?;
     match data.len().cmp(&expected) {
         std::cmp::Ordering::Less => Err(Error::format(
             path,

@@ -118,7 +118,7 @@ impl SceneConfig {
                 self.min_object_frac
             )));
         }
-        if hi as usize * self.objects_max > self.width as usize || hi > self.width {
+        if (hi as usize).saturating_mul(self.objects_max) > self.width as usize || hi > self.width {
             return Err(invalid(format!(
                 "objects_max = {} boxes of {hi} px (max_object_frac = {}) do not fit side by \
                  side in width {}",

@@ -1,0 +1,272 @@
+//! Experiment files (`experiments/*.toml`): the declarative configs of the proof of
+//! concept ([`PocExperiment`]) and of the office classifier ([`OfficeExperiment`]).
+//!
+//! [`parse`] is the one reader: TOML with unknown keys refused (every table is
+//! `deny_unknown_fields`), then every range checked by [`Experiment::validate`] — for the
+//! full run and for its `[quick]` variant — so that a bad value is a one-line error naming
+//! the file before any work starts, never a panic halfway through a run.
+
+use crate::error::{Error, Result};
+use crate::localize::LocalizerConfig;
+use crate::train::TrainConfig;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The built-in experiment configs (the same files as in `experiments/`).
+const TEST1: &str = include_str!("../experiments/poc_test1.toml");
+const TEST2: &str = include_str!("../experiments/poc_test2.toml");
+const OFFICE: &str = include_str!("../experiments/office.toml");
+
+/// A config that can check its own ranges.
+pub trait Experiment: DeserializeOwned {
+    /// [`Error::InvalidParameter`] naming the first field out of range.
+    fn validate(&self) -> Result<()>;
+}
+
+/// Parses and validates an experiment config; `origin` (a file name) is named in errors.
+///
+/// # Errors
+/// [`Error::Format`] for `origin`: invalid TOML, an unknown key, a missing or mistyped field,
+/// or a value out of range.
+pub fn parse<T: Experiment>(text: &str, origin: &str) -> Result<T> {
+    let bad = |m: String| Error::format(origin, format!("invalid experiment config: {m}"));
+    let exp: T = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
+    exp.validate().map_err(|e| bad(e.to_string()))?;
+    Ok(exp)
+}
+
+/// Reads `path` and [`parse`]s it.
+pub fn read<T: Experiment>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse(&text, &path.display().to_string())
+}
+
+fn synth_ok(r: synth::Result<()>) -> Result<()> {
+    r.map_err(|e| Error::InvalidParameter(e.to_string()))
+}
+
+fn at_least_one(name: &str, v: usize) -> Result<()> {
+    if v == 0 {
+        return Err(Error::InvalidParameter(format!(
+            "{name} must be ≥ 1, got 0"
+        )));
+    }
+    Ok(())
+}
+
+/// `lo ≤ v ≤ hi` and finite.
+fn in_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if !(v.is_finite() && lo <= v && v <= hi) {
+        return Err(Error::InvalidParameter(format!(
+            "{name} must be in [{lo}, {hi}], got {v}"
+        )));
+    }
+    Ok(())
+}
+
+/// An experiment file of the proof of concept.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PocExperiment {
+    pub name: String,
+    /// The thesis figure this reproduces.
+    pub reproduces: String,
+    /// What the result should show.
+    pub expects: String,
+    pub seed: u64,
+    pub data: synth::PocConfig,
+    pub network: TrainConfig,
+    pub fusion: FusionConfig,
+    /// Overrides applied by `--quick`.
+    pub quick: QuickOverrides,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FusionConfig {
+    /// Candidates kept from the first classifier (Algorithm 2: 3).
+    pub top_k: usize,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QuickOverrides {
+    pub train_per_class: usize,
+    pub test_per_class: usize,
+    pub hidden_sizes: Vec<usize>,
+    pub max_iterations: usize,
+}
+
+impl PocExperiment {
+    /// The built-in config of test 1 or 2 (the files in `experiments/`).
+    pub fn builtin(test: u32) -> Result<Self> {
+        match test {
+            1 => parse(TEST1, "experiments/poc_test1.toml"),
+            2 => parse(TEST2, "experiments/poc_test2.toml"),
+            t => Err(Error::InvalidParameter(format!(
+                "--test must be 1 or 2, got {t}"
+            ))),
+        }
+    }
+    /// Applies the `[quick]` overrides.
+    pub fn quick(mut self) -> Self {
+        self.data.train_per_class = self.quick.train_per_class;
+        self.data.test_per_class = self.quick.test_per_class;
+        self.network.hidden_sizes = self.quick.hidden_sizes.clone();
+        for o in self.network.stages_mut() {
+            o.max_iterations = self.quick.max_iterations;
+        }
+        self
+    }
+}
+
+impl Experiment for PocExperiment {
+    fn validate(&self) -> Result<()> {
+        for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
+            synth_ok(exp.data.validate())?;
+            at_least_one(
+                &format!("{name}data.train_per_class"),
+                exp.data.train_per_class,
+            )?;
+            at_least_one(
+                &format!("{name}data.test_per_class"),
+                exp.data.test_per_class,
+            )?;
+            exp.network
+                .validate()
+                .map_err(|e| Error::InvalidParameter(format!("{name}network: {e}")))?;
+        }
+        // Algorithm 2 keeps the top k of the 9 shape (or pattern) classes.
+        if !(1..=synth::Shape::ALL.len()).contains(&self.fusion.top_k) {
+            return Err(Error::InvalidParameter(format!(
+                "fusion.top_k must be in 1..={}, got {}",
+                synth::Shape::ALL.len(),
+                self.fusion.top_k
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// `experiments/office.toml`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OfficeExperiment {
+    pub name: String,
+    pub reproduces: String,
+    pub expects: String,
+    pub seed: u64,
+    pub test_per_class: usize,
+    pub data: synth::OfficeConfig,
+    pub network: TrainConfig,
+    pub detector: DetectorConfig,
+    pub quick: OfficeQuick,
+}
+
+/// The localizer's classifier: the office network with a 9th class, "background", trained on
+/// the object images plus blocks cut from training scenes the way the localizer cuts them.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorConfig {
+    /// Scenes the training blocks are cut from (none of them is a test scene).
+    pub train_scenes: usize,
+    /// Background blocks per training scene: random localizer blocks whose IoU with every
+    /// object stays below `max_background_iou` (loose or partial views of objects included).
+    pub background_per_scene: usize,
+    pub max_background_iou: f64,
+    /// Near misses per object: blocks around it (shifted by up to `near_miss_offset` of its
+    /// side, sized `near_miss_scale` times it) whose IoU with it stays below
+    /// `max_background_iou`, labelled background, so that only tight blocks score high.
+    pub near_misses_per_object: usize,
+    pub near_miss_offset: f64,
+    pub near_miss_scale: (f64, f64),
+    /// Tight crops of every object in the training scenes, jittered by ± `crop_jitter` of
+    /// the side in position and size.
+    pub crops_per_object: usize,
+    pub crop_jitter: f64,
+    /// Scenes of the timing experiment.
+    pub test_scenes: usize,
+    /// The scenes (size, objects per scene, clutter).
+    pub scenes: synth::SceneConfig,
+    /// The localizer's settings.
+    pub localizer: LocalizerConfig,
+    /// Iterations of each training stage of the detector (its network is `[network]`'s).
+    pub max_iterations: usize,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OfficeQuick {
+    pub per_class: usize,
+    pub test_per_class: usize,
+    pub train_scenes: usize,
+    pub test_scenes: usize,
+    pub hidden_sizes: Vec<usize>,
+    pub max_iterations: usize,
+}
+
+impl OfficeExperiment {
+    /// The built-in `experiments/office.toml`.
+    pub fn builtin() -> Result<Self> {
+        parse(OFFICE, "experiments/office.toml")
+    }
+    /// Applies the `[quick]` overrides.
+    pub fn quick(mut self) -> Self {
+        self.data.per_class = self.quick.per_class;
+        self.test_per_class = self.quick.test_per_class;
+        self.detector.train_scenes = self.quick.train_scenes;
+        self.detector.test_scenes = self.quick.test_scenes;
+        self.network.hidden_sizes = self.quick.hidden_sizes.clone();
+        for o in self.network.stages_mut() {
+            o.max_iterations = self.quick.max_iterations;
+        }
+        self
+    }
+}
+
+impl DetectorConfig {
+    /// Checks every range (the scenes and the localizer included).
+    pub fn validate(&self) -> Result<()> {
+        at_least_one("detector.train_scenes", self.train_scenes)?;
+        at_least_one("detector.test_scenes", self.test_scenes)?;
+        in_range(
+            "detector.max_background_iou",
+            self.max_background_iou,
+            0.0,
+            1.0,
+        )?;
+        in_range(
+            "detector.near_miss_offset",
+            self.near_miss_offset,
+            0.0,
+            10.0,
+        )?;
+        in_range("detector.crop_jitter", self.crop_jitter, 0.0, 0.9)?;
+        let (lo, hi) = self.near_miss_scale;
+        in_range("detector.near_miss_scale (low)", lo, 0.01, 10.0)?;
+        in_range("detector.near_miss_scale (high)", hi, lo, 10.0)?;
+        synth_ok(self.scenes.validate())?;
+        self.localizer.validate()
+    }
+}
+
+impl Experiment for OfficeExperiment {
+    fn validate(&self) -> Result<()> {
+        for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
+            synth_ok(exp.data.validate())?;
+            if exp.data.per_class <= exp.test_per_class {
+                return Err(Error::InvalidParameter(format!(
+                    "{name}data.per_class = {} leaves nothing to train on after \
+                     test_per_class = {}",
+                    exp.data.per_class, exp.test_per_class
+                )));
+            }
+            exp.network
+                .validate()
+                .map_err(|e| Error::InvalidParameter(format!("{name}network: {e}")))?;
+            exp.detector.validate()?;
+        }
+        Ok(())
+    }
+}
