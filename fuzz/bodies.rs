@@ -1,0 +1,161 @@
+//! The bodies of the fuzz targets and their seed inputs, shared by `fuzz/fuzz_targets/*.rs`
+//! (libFuzzer) and `tests/fuzz_smoke.rs` (a quick seeded mutation run in `cargo test`).
+//!
+//! Each body feeds arbitrary bytes to one reader of bidirnet and may only return: an `Err`
+//! is the expected answer to bad input, a panic (or a hang, or a huge allocation) is a bug.
+//! A body returns whether the reader accepted the input (the seeds must be accepted).
+
+// Each user (one fuzz target, the smoke test, the seed writer) takes what it needs.
+#![allow(dead_code)]
+
+use bidirnet::experiment::{parse, OfficeExperiment, PocExperiment};
+use bidirnet::model_io::Model;
+use std::path::Path;
+
+/// The readers under test, by target name.
+pub const TARGETS: [(&str, fn(&[u8]) -> bool); 3] =
+    [("idx", idx), ("model", model), ("experiment", experiment)];
+
+/// IDX images (and labels): byte 0 chooses whether labels follow, bytes 1–2 (little-endian)
+/// where the images end.
+pub fn idx(data: &[u8]) -> bool {
+    let Some((&flags, rest)) = data.split_first() else {
+        return false;
+    };
+    let (images, labels) = split(rest);
+    let labels = (flags & 1 == 1).then_some(labels);
+    bidirnet::data::parse_idx::<f32>(images, labels).is_ok()
+}
+
+/// A model: byte 0 odd, the rest is a format-2 `model.safetensors`; even, a format-1 pair
+/// (weights, `model.json`) split as in [`idx`].
+pub fn model(data: &[u8]) -> bool {
+    let Some((&flags, rest)) = data.split_first() else {
+        return false;
+    };
+    let path = Path::new("model.safetensors");
+    if flags & 1 == 1 {
+        Model::<f32>::from_safetensors(rest, path).is_ok()
+    } else {
+        let (weights, json) = split(rest);
+        let json = String::from_utf8_lossy(json);
+        Model::<f32>::from_v1(weights, &json, path, Path::new("model.json")).is_ok()
+    }
+}
+
+/// An experiment config (TOML), read as both experiment kinds.
+pub fn experiment(data: &[u8]) -> bool {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return false;
+    };
+    let poc = parse::<PocExperiment>(text, "fuzz.toml").is_ok();
+    parse::<OfficeExperiment>(text, "fuzz.toml").is_ok() || poc
+}
+
+/// Splits at the little-endian u16 of the first two bytes (clamped to the length).
+fn split(data: &[u8]) -> (&[u8], &[u8]) {
+    let (head, rest) = data.split_at(data.len().min(2));
+    let at = match head {
+        [a, b] => usize::from(u16::from_le_bytes([*a, *b])),
+        _ => 0,
+    };
+    rest.split_at(at.min(rest.len()))
+}
+
+/// `flags`, the little-endian u16 length of `a`, `a`, `b`: the input that [`split`] undoes.
+fn join(flags: u8, a: &[u8], b: &[u8]) -> Vec<u8> {
+    let len = u16::try_from(a.len()).expect("seed parts are small");
+    let mut out = vec![flags];
+    out.extend_from_slice(&len.to_le_bytes());
+    out.extend_from_slice(a);
+    out.extend_from_slice(b);
+    out
+}
+
+/// An IDX file: zero, zero, type u8, dims count, big-endian dims, data.
+fn idx_bytes(dims: &[u32], data: &[u8]) -> Vec<u8> {
+    let mut out = vec![0, 0, 0x08, dims.len() as u8];
+    for d in dims {
+        out.extend_from_slice(&d.to_be_bytes());
+    }
+    out.extend_from_slice(data);
+    out
+}
+
+/// A small model (6 inputs, hidden 4 and 3, 2 classes) with fixed weights.
+fn tiny_model() -> Model<f32> {
+    use bidirnet::activation::Transfer;
+    use bidirnet::autoencoder::SparseAutoencoder;
+    use bidirnet::softmax::Softmax;
+    use bidirnet::stack::StackedNetwork;
+    use ndarray::{Array1, Array2};
+    let m = |r, c| Array2::from_shape_fn((r, c), |(i, j)| (i as f32 - j as f32) / 8.0);
+    let v = |n| Array1::from_shape_fn(n, |i| i as f32 / 4.0);
+    let ae = |vis, hid, decoder| SparseAutoencoder {
+        w1: m(hid, vis),
+        b1: v(hid),
+        w2: m(vis, hid),
+        b2: v(vis),
+        decoder,
+    };
+    let aes = vec![ae(6, 4, Transfer::Logsig), ae(4, 3, Transfer::Purelin)];
+    let softmax = Softmax {
+        w: m(2, 3),
+        b: v(2),
+    };
+    Model {
+        network: StackedNetwork::new(aes, softmax).expect("consistent sizes"),
+        class_names: vec!["a".into(), "b".into()],
+        preprocessing: bidirnet::model_io::Preprocessing::image(3, 2, "catmull-rom"),
+        training: serde_json::json!({"seed": 1}),
+    }
+}
+
+fn gzip(bytes: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    e.write_all(bytes).expect("in memory");
+    e.finish().expect("in memory")
+}
+
+/// The format-1 pair of a format-2 weights file: the tensors without description, and a
+/// `model.json` with format 1 and the checksum of the whole weights file.
+fn format1(weights: &[u8], json: &str) -> (Vec<u8>, String) {
+    let t = safetensors::SafeTensors::deserialize(weights).expect("valid seed");
+    let bare = safetensors::serialize(t.tensors(), &None).expect("valid seed");
+    let mut meta: serde_json::Value = serde_json::from_str(json).expect("valid seed");
+    meta["format_version"] = 1.into();
+    meta["weights_checksum"] = format!("{:016x}", bidirnet::model_io::fnv1a64(&bare)).into();
+    (bare, meta.to_string())
+}
+
+/// Valid inputs of every target, by target name: (file name, bytes).
+pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
+    let images = idx_bytes(
+        &[3, 2, 2],
+        &[0, 51, 102, 153, 204, 255, 0, 51, 102, 153, 204, 255],
+    );
+    let labels = idx_bytes(&[3], &[2, 0, 1]);
+    let m = tiny_model();
+    let (weights, json) = m
+        .to_bytes(Path::new("model.safetensors"))
+        .expect("the tiny model serializes");
+    let mut v2 = vec![1];
+    v2.extend_from_slice(&weights);
+    let (v1_weights, v1_json) = format1(&weights, &json);
+    let poc = include_str!("../experiments/poc_test1.toml");
+    let office = include_str!("../experiments/office.toml");
+    vec![
+        ("idx", "images_labels", join(1, &images, &labels)),
+        ("idx", "images_only", join(0, &images, &[])),
+        ("idx", "images_gzip", join(0, &gzip(&images), &[])),
+        ("model", "format2", v2),
+        (
+            "model",
+            "format1_pair",
+            join(0, &v1_weights, v1_json.as_bytes()),
+        ),
+        ("experiment", "poc_test1.toml", poc.as_bytes().to_vec()),
+        ("experiment", "office.toml", office.as_bytes().to_vec()),
+    ]
+}
