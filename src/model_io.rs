@@ -148,7 +148,7 @@ impl<F: Real> Model<F> {
     pub fn load(dir: &Path) -> Result<Self> {
         let weights_path = dir.join(WEIGHTS_FILE);
         let bytes = std::fs::read(&weights_path).map_err(|e| Error::io(&weights_path, e))?;
-        if has_embedded_meta(&bytes) {
+        if has_embedded_meta(&bytes, &weights_path)? {
             return Self::from_safetensors(&bytes, &weights_path);
         }
         let meta_path = dir.join(META_FILE);
@@ -314,13 +314,15 @@ fn parse_safetensors<'a>(bytes: &'a [u8], path: &Path) -> Result<SafeTensors<'a>
         .map_err(|e| Error::format(path, format!("not a valid safetensors file: {e}")))
 }
 
-/// Whether `bytes` is a safetensors file whose header carries a model description.
-fn has_embedded_meta(bytes: &[u8]) -> bool {
-    SafeTensors::read_metadata(bytes).is_ok_and(|(_, m)| {
-        m.metadata()
-            .as_ref()
-            .is_some_and(|m| m.contains_key(META_KEY))
-    })
+/// Whether the safetensors file `bytes` carries a model description (format 2); a file that
+/// is not safetensors at all (truncated, say) is an error here, before any checksum talk.
+fn has_embedded_meta(bytes: &[u8], path: &Path) -> Result<bool> {
+    let (_, header) = SafeTensors::read_metadata(bytes)
+        .map_err(|e| Error::format(path, format!("not a valid safetensors file: {e}")))?;
+    Ok(header
+        .metadata()
+        .as_ref()
+        .is_some_and(|m| m.contains_key(META_KEY)))
 }
 
 /// Reads and checks a `model.json` file (format 1 or 2).

@@ -1,0 +1,630 @@
+//! Bad input, one test per case: the `bidirnet` binary must answer every one with a single
+//! line `error: <file>: <what is wrong>` and exit status 1 — never a panic, a hang or a
+//! huge allocation. (Score CSVs for `fuse` — NaN, wrong column count — are covered in
+//! `tests/fuse.rs`, `bad_inputs_are_one_line_errors_naming_file_and_line`.)
+
+use bidirnet::activation::Transfer;
+use bidirnet::autoencoder::SparseAutoencoder;
+use bidirnet::model_io::{Model, Preprocessing, META_KEY, WEIGHTS_FILE};
+use bidirnet::softmax::Softmax;
+use bidirnet::stack::StackedNetwork;
+use image::{GrayImage, Luma};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::collections::HashMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// Runs `bidirnet args`, expects failure, and returns its one-line stderr.
+fn fails(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+        .args(args)
+        .output()
+        .expect("the binary runs");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "bidirnet {args:?}: {err}");
+    assert!(
+        !err.contains("panicked"),
+        "bidirnet {args:?} panicked: {err}"
+    );
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
+    assert!(err.starts_with("error: "), "{err}");
+    err
+}
+
+/// Asserts that `err` names `file` and says `what`.
+fn says(err: &str, file: &str, what: &str) {
+    assert!(
+        err.contains(file) && err.contains(what),
+        "`{}` should name `{file}` and say `{what}`",
+        err.trim()
+    );
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("UTF-8 temp path")
+}
+
+/// A model for 50×50 images (2500 → 3 → classes a, b), saved in `dir/name`.
+fn save_model(dir: &Path, name: &str, inputs: usize) -> PathBuf {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let ae = SparseAutoencoder::<f32>::init(inputs, 3, Transfer::Logsig, &mut rng);
+    let model = Model {
+        network: StackedNetwork::new(vec![ae], Softmax::init(3, 2, &mut rng)).unwrap(),
+        class_names: vec!["a".into(), "b".into()],
+        preprocessing: Preprocessing::image(50, 50, "catmull-rom"),
+        training: serde_json::Value::Null,
+    };
+    let path = dir.join(name);
+    model.save(&path).unwrap();
+    path
+}
+
+fn png(img: &GrayImage) -> Vec<u8> {
+    let mut out = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
+        .unwrap();
+    out
+}
+
+fn jpeg(img: &GrayImage) -> Vec<u8> {
+    let mut out = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut out),
+        image::ImageFormat::Jpeg,
+    )
+    .unwrap();
+    out
+}
+
+/// An image folder with classes a and b, one good 8×8 PNG each, plus `extra` files in b.
+fn folder(dir: &Path, extra: &[(&str, &[u8])]) -> PathBuf {
+    let root = dir.join("images");
+    for c in ["a", "b"] {
+        fs::create_dir_all(root.join(c)).unwrap();
+        fs::write(root.join(c).join("ok.png"), png(&GrayImage::new(8, 8))).unwrap();
+    }
+    for (name, bytes) in extra {
+        fs::write(root.join("b").join(name), bytes).unwrap();
+    }
+    root
+}
+
+/// `eval` of a good model on the image folder `data`.
+fn eval_fails(dir: &Path, data: &Path) -> String {
+    let model = save_model(dir, "model", 2500);
+    fails(&["eval", "--model", s(&model), "--data", s(data)])
+}
+
+// ---------- IDX ----------
+
+fn idx(ty: u8, dims: &[u32], data: &[u8]) -> Vec<u8> {
+    let mut out = vec![0, 0, ty, dims.len() as u8];
+    for d in dims {
+        out.extend_from_slice(&d.to_be_bytes());
+    }
+    out.extend_from_slice(data);
+    out
+}
+
+fn gzip(bytes: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+    e.write_all(bytes).unwrap();
+    e.finish().unwrap()
+}
+
+/// `train` on IDX `images` (and `labels`): data errors come before any training.
+fn train_idx_fails(images: &[u8], labels: Option<&[u8]>, gz: bool) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let img = dir
+        .path()
+        .join(if gz { "images.idx.gz" } else { "images.idx" });
+    fs::write(&img, images).unwrap();
+    let lab = dir.path().join("labels.idx");
+    fs::write(&lab, labels.unwrap_or(&idx(8, &[2], &[0, 1]))).unwrap();
+    let out = dir.path().join("out");
+    fails(&[
+        "train",
+        "--data",
+        s(&img),
+        "--labels",
+        s(&lab),
+        "--out",
+        s(&out),
+        "--quiet",
+    ])
+}
+
+fn two_images() -> Vec<u8> {
+    idx(8, &[2, 2, 2], &[0, 1, 2, 3, 4, 5, 6, 7])
+}
+
+#[test]
+fn idx_wrong_magic() {
+    let mut b = two_images();
+    b[0] = b'P';
+    says(
+        &train_idx_fails(&b, None, false),
+        "images.idx",
+        "not an IDX file",
+    );
+}
+
+#[test]
+fn idx_wrong_type_code() {
+    let b = idx(0x0D, &[2, 2, 2], &[0; 32]);
+    says(
+        &train_idx_fails(&b, None, false),
+        "images.idx",
+        "0x0d (f32) is not supported",
+    );
+}
+
+#[test]
+fn idx_truncated_data() {
+    let b = two_images();
+    says(
+        &train_idx_fails(&b[..b.len() - 3], None, false),
+        "images.idx",
+        "truncated",
+    );
+}
+
+#[test]
+fn idx_dimensions_overflow() {
+    let b = idx(8, &[u32::MAX, u32::MAX, u32::MAX], &[]);
+    says(&train_idx_fails(&b, None, false), "images.idx", "overflow");
+}
+
+#[test]
+fn idx_dimensions_exceed_the_file() {
+    // 60000 × 28 × 28 announced (47 MB), 8 bytes present: refused before reading.
+    let b = idx(8, &[60_000, 28, 28], &[0; 8]);
+    says(
+        &train_idx_fails(&b, None, false),
+        "images.idx",
+        "the file holds 8",
+    );
+}
+
+#[test]
+fn idx_gzip_header_claims_more_than_the_stream_can_hold() {
+    // 4·10⁹ bytes announced in a gzip file of a few dozen bytes.
+    let b = gzip(&idx(8, &[4000, 1000, 1000], &[0; 16]));
+    says(
+        &train_idx_fails(&b, None, true),
+        "images.idx.gz",
+        "more than this gzip file can hold",
+    );
+}
+
+#[test]
+fn idx_gzip_truncated_stream() {
+    let b = gzip(&two_images());
+    let e = train_idx_fails(&b[..b.len() - 6], None, true);
+    assert!(e.contains("images.idx.gz"), "{e}");
+}
+
+#[test]
+fn idx_label_count_differs_from_images() {
+    let labels = idx(8, &[3], &[0, 1, 1]);
+    says(
+        &train_idx_fails(&two_images(), Some(&labels), false),
+        "labels.idx",
+        "3 labels for 2 images",
+    );
+}
+
+// ---------- image folders ----------
+
+#[test]
+fn folder_without_class_folders() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("flat");
+    fs::create_dir_all(&root).unwrap();
+    fs::write(root.join("x.png"), png(&GrayImage::new(4, 4))).unwrap();
+    says(
+        &eval_fails(dir.path(), &root),
+        "flat",
+        "no class sub-folder",
+    );
+}
+
+#[test]
+fn folder_with_an_empty_class() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = folder(dir.path(), &[]);
+    fs::create_dir_all(root.join("c")).unwrap();
+    says(&eval_fails(dir.path(), &root), "images/c", "no image file");
+}
+
+#[test]
+fn folder_with_a_single_class() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = folder(dir.path(), &[]);
+    fs::remove_dir_all(root.join("b")).unwrap();
+    says(
+        &eval_fails(dir.path(), &root),
+        "images",
+        "found 1 class folder(s)",
+    );
+}
+
+#[test]
+fn folder_with_a_corrupt_jpeg() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut bad = jpeg(&GrayImage::from_pixel(32, 32, Luma([90])));
+    let n = bad.len();
+    bad.truncate(n / 2);
+    bad.extend_from_slice(&[0xff, 0xd9]); // a JPEG end marker after half the scan data
+    let root = folder(dir.path(), &[("cut.jpg", &bad)]);
+    says(
+        &eval_fails(dir.path(), &root),
+        "cut.jpg",
+        "cannot decode image",
+    );
+}
+
+#[test]
+fn folder_with_a_truncated_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = png(&GrayImage::from_fn(40, 40, |x, y| Luma([(x * y) as u8])));
+    let root = folder(dir.path(), &[("cut.png", &good[..good.len() / 2])]);
+    says(
+        &eval_fails(dir.path(), &root),
+        "cut.png",
+        "cannot decode image",
+    );
+}
+
+#[test]
+fn folder_with_a_non_image_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = folder(dir.path(), &[("notes.txt", b"hello")]);
+    says(
+        &eval_fails(dir.path(), &root),
+        "notes.txt",
+        "not an image file",
+    );
+}
+
+/// A PNG header (signature, IHDR, IEND) claiming `w×h` 8-bit gray, with valid CRCs.
+fn png_header_only(w: u32, h: u32) -> Vec<u8> {
+    let mut out = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
+    let chunk = |out: &mut Vec<u8>, kind: &[u8], data: &[u8]| {
+        out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        let mut crc = flate2::Crc::new();
+        crc.update(kind);
+        crc.update(data);
+        out.extend_from_slice(kind);
+        out.extend_from_slice(data);
+        out.extend_from_slice(&crc.sum().to_be_bytes());
+    };
+    let mut ihdr = Vec::new();
+    ihdr.extend_from_slice(&w.to_be_bytes());
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]);
+    chunk(&mut out, b"IHDR", &ihdr);
+    chunk(&mut out, b"IEND", &[]);
+    out
+}
+
+#[test]
+fn folder_with_a_20000_pixel_image_is_refused_from_its_header() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = folder(
+        dir.path(),
+        &[("huge.png", &png_header_only(20_000, 20_000))],
+    );
+    says(
+        &eval_fails(dir.path(), &root),
+        "huge.png",
+        "cannot decode image",
+    );
+}
+
+#[test]
+fn folder_of_1x1_images_is_fine() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("tiny");
+    for c in ["a", "b"] {
+        fs::create_dir_all(root.join(c)).unwrap();
+        fs::write(root.join(c).join("dot.png"), png(&GrayImage::new(1, 1))).unwrap();
+    }
+    let model = save_model(dir.path(), "model", 2500);
+    let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+        .args(["eval", "--model", s(&model), "--data", s(&root)])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("(2 examples)"));
+}
+
+#[cfg(unix)]
+#[test]
+fn folder_with_a_symlink_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = folder(dir.path(), &[]);
+    std::os::unix::fs::symlink("loop", root.join("b/loop")).unwrap();
+    says(&eval_fails(dir.path(), &root), "loop", "symbolic links");
+}
+
+// ---------- model directories ----------
+
+fn eval_model_fails(model: &Path) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let data = folder(dir.path(), &[]);
+    fails(&["eval", "--model", s(model), "--data", s(&data)])
+}
+
+#[test]
+fn model_without_weights_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 2500);
+    fs::remove_file(m.join(WEIGHTS_FILE)).unwrap();
+    says(&eval_model_fails(&m), "model.safetensors", "No such file");
+}
+
+#[test]
+fn model_with_truncated_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 2500);
+    let w = m.join(WEIGHTS_FILE);
+    let bytes = fs::read(&w).unwrap();
+    fs::write(&w, &bytes[..bytes.len() - 100]).unwrap();
+    says(
+        &eval_model_fails(&m),
+        "model.safetensors",
+        "not a valid safetensors file",
+    );
+}
+
+/// Rewrites `model.safetensors` of `m`: every tensor through `tensor`, the description
+/// through `meta`.
+fn rewrite(
+    m: &Path,
+    tensor: impl Fn(&str, Vec<usize>) -> (safetensors::Dtype, Vec<usize>),
+    meta: impl Fn(String) -> String,
+) {
+    let w = m.join(WEIGHTS_FILE);
+    let bytes = fs::read(&w).unwrap();
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let text = header.metadata().as_ref().unwrap()[META_KEY].clone();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let views: Vec<_> = st
+        .tensors()
+        .into_iter()
+        .map(|(name, v)| {
+            let (dtype, shape) = tensor(&name, v.shape().to_vec());
+            let view = safetensors::tensor::TensorView::new(dtype, shape, v.data()).unwrap();
+            (name, view)
+        })
+        .collect();
+    let header = HashMap::from([(META_KEY.to_string(), meta(text))]);
+    fs::write(&w, safetensors::serialize(views, &Some(header)).unwrap()).unwrap();
+}
+
+#[test]
+fn model_tensor_with_wrong_shape() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 2500);
+    // softmax.weight (2, 3) stored as (3, 2): the same bytes, so only the shape check sees it.
+    rewrite(
+        &m,
+        |name, shape| {
+            let shape = if name == "softmax.weight" {
+                vec![3, 2]
+            } else {
+                shape
+            };
+            (safetensors::Dtype::F32, shape)
+        },
+        |t| t,
+    );
+    says(
+        &eval_model_fails(&m),
+        "model.safetensors",
+        "'softmax.weight' has shape [3, 2], expected [2, 3]",
+    );
+}
+
+#[test]
+fn model_tensor_with_wrong_dtype() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 2500);
+    rewrite(&m, |_, shape| (safetensors::Dtype::I32, shape), |t| t);
+    says(
+        &eval_model_fails(&m),
+        "model.safetensors",
+        "dtype I32, expected F32 or F64",
+    );
+}
+
+#[test]
+fn model_from_a_newer_format_version() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 2500);
+    rewrite(
+        &m,
+        |_, shape| (safetensors::Dtype::F32, shape),
+        |t| t.replace("\"format_version\": 2", "\"format_version\": 9"),
+    );
+    says(
+        &eval_model_fails(&m),
+        "model.safetensors",
+        "format version 9 is newer",
+    );
+}
+
+#[test]
+fn eval_model_input_differs_from_the_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 2500);
+    let img = dir.path().join("images.idx");
+    fs::write(&img, two_images()).unwrap();
+    let lab = dir.path().join("labels.idx");
+    fs::write(&lab, idx(8, &[2], &[0, 1])).unwrap();
+    let e = fails(&[
+        "eval",
+        "--model",
+        s(&m),
+        "--data",
+        s(&img),
+        "--labels",
+        s(&lab),
+    ]);
+    says(
+        &e,
+        "images.idx",
+        "inputs have 4 values but the model expects 2500",
+    );
+}
+
+#[test]
+fn localize_model_input_is_not_an_image() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 7);
+    let scene = dir.path().join("scene.png");
+    fs::write(&scene, png(&GrayImage::new(64, 48))).unwrap();
+    let e = fails(&["localize", "--model", s(&m), "--image", s(&scene)]);
+    says(
+        &e,
+        "m",
+        "the model's input (7 values) is not a square image",
+    );
+}
+
+#[test]
+fn localize_scene_is_not_an_image() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 2500);
+    let scene = dir.path().join("scene.png");
+    fs::write(&scene, b"not a picture").unwrap();
+    let e = fails(&["localize", "--model", s(&m), "--image", s(&scene)]);
+    says(&e, "scene.png", "image");
+}
+
+// ---------- configs and options ----------
+
+fn poc_config_fails(edit: impl Fn(String) -> String) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("exp.toml");
+    let text = include_str!("../experiments/poc_test1.toml").to_string();
+    fs::write(&cfg, edit(text)).unwrap();
+    fails(&[
+        "poc",
+        "--config",
+        s(&cfg),
+        "--quick",
+        "--quiet",
+        "--out",
+        s(&dir.path().join("o")),
+    ])
+}
+
+fn office_config_fails(edit: impl Fn(String) -> String) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("office.toml");
+    let text = include_str!("../experiments/office.toml").to_string();
+    fs::write(&cfg, edit(text)).unwrap();
+    fails(&[
+        "office",
+        "--config",
+        s(&cfg),
+        "--quick",
+        "--quiet",
+        "--out",
+        s(&dir.path().join("o")),
+    ])
+}
+
+#[test]
+fn config_unknown_key() {
+    let e = poc_config_fails(|t| t.replace("[fusion]", "[fusion]\ntop_kk = 2"));
+    says(&e, "exp.toml", "unknown field `top_kk`");
+}
+
+#[test]
+fn config_unknown_key_in_the_localizer_table() {
+    let e = office_config_fails(|t| {
+        t.replace(
+            "[detector.localizer]",
+            "[detector.localizer]\nthreshhold = 0.5",
+        )
+    });
+    says(&e, "office.toml", "unknown field `threshhold`");
+}
+
+#[test]
+fn config_sparsity_proportion_outside_0_1() {
+    let e = poc_config_fails(|t| t.replace("[network]", "[network]\nsparsity_target = 1.0"));
+    says(&e, "exp.toml", "sparsity");
+}
+
+#[test]
+fn config_negative_regularization() {
+    let e = poc_config_fails(|t| {
+        t.replace("softmax_weight_decay = 1e-3", "softmax_weight_decay = -0.1")
+    });
+    says(
+        &e,
+        "exp.toml",
+        "softmax weight decay must be finite and ≥ 0",
+    );
+}
+
+#[test]
+fn config_zero_hidden_units_in_quick() {
+    let e = poc_config_fails(|t| t.replace("hidden_sizes = [40, 40]", "hidden_sizes = [40, 0]"));
+    says(&e, "exp.toml", "quick: network");
+}
+
+#[test]
+fn config_negative_crop_jitter() {
+    // Before validation, this reached `random_range(1.1..=0.9)` and panicked mid-run.
+    let e = office_config_fails(|t| t.replace("crop_jitter = 0.08", "crop_jitter = -0.1"));
+    says(
+        &e,
+        "office.toml",
+        "detector.crop_jitter must be in [0, 0.9]",
+    );
+}
+
+#[test]
+fn config_top_k_out_of_range() {
+    let e = poc_config_fails(|t| t.replace("top_k = 3", "top_k = 0"));
+    says(&e, "exp.toml", "fusion.top_k must be in 1..=9");
+}
+
+#[test]
+fn cli_out_of_range_hyper_parameters() {
+    let train =
+        |option: &str| fails(&["train", "--data", "nowhere", "--out", "nowhere-out", option]);
+    says(
+        &train("--sparsity-proportion=0"),
+        "sparsity proportion",
+        "(0, 1), got 0",
+    );
+    says(
+        &train("--sparsity-proportion=1.5"),
+        "sparsity proportion",
+        "got 1.5",
+    );
+    says(
+        &train("--l2-weight-regularization=-1"),
+        "L2 weight regularization",
+        "got -1",
+    );
+    says(
+        &train("--sparsity-regularization=-2"),
+        "sparsity regularization",
+        "got -2",
+    );
+    says(&train("--hidden=0"), "hidden size", "at least 1");
+}
