@@ -12,9 +12,11 @@ use bidirnet::experiment::{parse, OfficeExperiment, PocExperiment};
 use bidirnet::model_io::Model;
 use std::path::Path;
 
+/// A target's body: feeds the bytes to a reader, returns whether it accepted them.
+pub type Body = fn(&[u8]) -> bool;
+
 /// The readers under test, by target name.
-pub const TARGETS: [(&str, fn(&[u8]) -> bool); 3] =
-    [("idx", idx), ("model", model), ("experiment", experiment)];
+pub const TARGETS: [(&str, Body); 3] = [("idx", idx), ("model", model), ("experiment", experiment)];
 
 /// IDX images (and labels): byte 0 chooses whether labels follow, bytes 1–2 (little-endian)
 /// where the images end.

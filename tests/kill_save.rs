@@ -78,5 +78,8 @@ fn a_killed_save_leaves_the_old_or_the_new_model() {
         start.elapsed().as_secs_f64()
     );
     // Both occur: the child did save B (and A again) before many of the kills.
-    assert!(seen_a > 0 && seen_b > 0, "A {seen_a} times, B {seen_b} times");
+    assert!(
+        seen_a > 0 && seen_b > 0,
+        "A {seen_a} times, B {seen_b} times"
+    );
 }
