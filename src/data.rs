@@ -15,7 +15,9 @@
 mod folder;
 mod idx;
 
-pub use folder::{load_image_folder, load_image_folder_classes, MAX_IMAGE_ALLOC, MAX_IMAGE_SIDE};
+pub use folder::{
+    decode_image, load_image_folder, load_image_folder_classes, MAX_IMAGE_ALLOC, MAX_IMAGE_SIDE,
+};
 pub use idx::{load_idx, parse_idx};
 
 use crate::error::{Error, Result};

@@ -16,8 +16,16 @@ fn main() {
                 .collect::<Vec<_>>()
                 .join(" ")
         };
-        let chain: Vec<String> = e.chain().map(|c| fold(c.to_string())).collect();
-        eprintln!("error: {}", chain.join(": "));
+        // A cause that its parent already prints (an `Io` error shows its source) once only.
+        let mut line = String::new();
+        for cause in e.chain().map(|c| fold(c.to_string())) {
+            if line.is_empty() {
+                line = cause;
+            } else if !line.ends_with(&cause) {
+                line = format!("{line}: {cause}");
+            }
+        }
+        eprintln!("error: {line}");
         std::process::exit(1);
     }
 }

@@ -501,6 +501,24 @@ fn localize_model_input_is_not_an_image() {
 }
 
 #[test]
+fn localize_scene_of_20000_pixels_is_refused_from_its_header() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 2500);
+    let scene = dir.path().join("scene.png");
+    fs::write(&scene, png_header_only(20_000, 20_000)).unwrap();
+    let e = fails(&["localize", "--model", s(&m), "--image", s(&scene)]);
+    says(&e, "scene.png", "limit");
+}
+
+#[test]
+fn an_io_error_is_printed_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = eval_model_fails(&dir.path().join("absent"));
+    says(&e, "absent/model.safetensors", "No such file");
+    assert_eq!(e.matches("No such file").count(), 1, "{e}");
+}
+
+#[test]
 fn localize_scene_is_not_an_image() {
     let dir = tempfile::tempdir().unwrap();
     let m = save_model(dir.path(), "m", 2500);

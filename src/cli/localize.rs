@@ -121,14 +121,9 @@ fn class_index(model: &Model<f32>, name: &str) -> Result<usize> {
         })
 }
 
+/// A scene as grayscale, decoded under the image-folder limits (a huge scene is refused).
 fn load_scene(path: &Path) -> Result<image::GrayImage> {
-    let img = image::ImageReader::open(path)
-        .with_context(|| format!("{}: cannot open", path.display()))?
-        .with_guessed_format()
-        .with_context(|| format!("{}: cannot read", path.display()))?
-        .decode()
-        .with_context(|| format!("{}: not a readable image", path.display()))?;
-    Ok(img.to_luma8())
+    Ok(bidirnet::data::decode_image(path)?.to_luma8())
 }
 
 /// What `localize --json` writes.

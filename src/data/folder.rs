@@ -150,8 +150,14 @@ fn limits() -> image::Limits {
     l
 }
 
-/// Decodes one image by content, under the loader limits.
-pub(crate) fn decode_image(path: &Path) -> Result<image::DynamicImage> {
+/// Decodes one image by content, under the loader limits ([`MAX_IMAGE_SIDE`],
+/// [`MAX_IMAGE_ALLOC`]): a huge image is refused from its header, before its pixels are
+/// allocated.
+///
+/// # Errors
+/// [`Error::Io`] if `path` cannot be read; [`Error::Format`] naming it if it is not an image,
+/// is corrupt, or exceeds the limits.
+pub fn decode_image(path: &Path) -> Result<image::DynamicImage> {
     let mut reader = image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())
         .map_err(|e| Error::io(path, e))?;
