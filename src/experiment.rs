@@ -270,3 +270,44 @@ impl Experiment for OfficeExperiment {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_builtin_experiments_are_valid() {
+        for test in [1, 2] {
+            let exp = PocExperiment::builtin(test).unwrap();
+            exp.validate().unwrap();
+        }
+        OfficeExperiment::builtin().unwrap().validate().unwrap();
+        assert!(PocExperiment::builtin(3).is_err());
+    }
+
+    #[test]
+    fn errors_name_the_origin_and_the_field() {
+        let bad = TEST1.replace("top_k = 3", "top_k = 10");
+        let e = parse::<PocExperiment>(&bad, "x.toml").unwrap_err();
+        assert!(matches!(e, Error::Format { .. }), "{e:?}");
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with("x.toml: ") && msg.contains("fusion.top_k"),
+            "{msg}"
+        );
+        // A near-miss scale the wrong way round would empty the sampling range.
+        let bad = OFFICE.replace(
+            "near_miss_scale = [0.6, 2.2]",
+            "near_miss_scale = [2.2, 0.6]",
+        );
+        let msg = parse::<OfficeExperiment>(&bad, "o.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("near_miss_scale (high)"), "{msg}");
+        let bad = OFFICE.replace("per_class = 30", "per_class = 8");
+        let msg = parse::<OfficeExperiment>(&bad, "o.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("quick: data.per_class = 8"), "{msg}");
+    }
+}

@@ -203,8 +203,8 @@ fn idx_gzip_header_claims_more_than_the_stream_can_hold() {
 #[test]
 fn idx_gzip_truncated_stream() {
     let b = gzip(&two_images());
-    let e = train_idx_fails(&b[..b.len() - 6], None, true);
-    assert!(e.contains("images.idx.gz"), "{e}");
+    let e = train_idx_fails(&b[..b.len() - 12], None, true);
+    says(&e, "images.idx.gz", "truncated gzip stream");
 }
 
 #[test]
@@ -321,7 +321,7 @@ fn folder_with_a_20000_pixel_image_is_refused_from_its_header() {
     says(
         &eval_fails(dir.path(), &root),
         "huge.png",
-        "cannot decode image",
+        "exceeds limit (at most 16384 pixels a side and 512 MiB)",
     );
 }
 
@@ -507,7 +507,7 @@ fn localize_scene_of_20000_pixels_is_refused_from_its_header() {
     let scene = dir.path().join("scene.png");
     fs::write(&scene, png_header_only(20_000, 20_000)).unwrap();
     let e = fails(&["localize", "--model", s(&m), "--image", s(&scene)]);
-    says(&e, "scene.png", "limit");
+    says(&e, "scene.png", "at most 16384 pixels a side");
 }
 
 #[test]

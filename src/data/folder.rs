@@ -165,9 +165,16 @@ pub fn decode_image(path: &Path) -> Result<image::DynamicImage> {
     if reader.format().is_none() {
         return Err(Error::format(path, "not an image file (unknown format)"));
     }
-    reader
-        .decode()
-        .map_err(|e| Error::format(path, format!("cannot decode image: {e}")))
+    reader.decode().map_err(|e| match e {
+        image::ImageError::Limits(_) => Error::format(
+            path,
+            format!(
+                "cannot decode image: {e} (at most {MAX_IMAGE_SIDE} pixels a side and {} MiB)",
+                MAX_IMAGE_ALLOC >> 20
+            ),
+        ),
+        e => Error::format(path, format!("cannot decode image: {e}")),
+    })
 }
 
 #[cfg(test)]

@@ -260,6 +260,8 @@ fn read_exactly(r: Box<dyn Read + '_>, expected: usize, path: &Path) -> Result<V
             std::io::ErrorKind::InvalidInput | std::io::ErrorKind::InvalidData => {
                 Error::format(path, format!("corrupt gzip stream: {e}"))
             }
+            // Only a decompressor reports a stream that ends early as an error.
+            std::io::ErrorKind::UnexpectedEof => Error::format(path, "truncated gzip stream"),
             _ => Error::io(path, e),
         })?;
     match data.len().cmp(&expected) {
@@ -375,5 +377,23 @@ mod tests {
         expect_error(&idx_bytes(0x08, &[0, 2, 2], &[]), None, "empty");
         let two_labels = idx_bytes(0x08, &[2], &[0, 1]);
         expect_error(&good, Some(&two_labels), "2 labels for 3 images");
+        // 10⁹ bytes announced by a gzip file of a few dozen: refused before decompressing.
+        let bomb = gzip(&idx_bytes(0x08, &[1000, 1000, 1000], &[0; 4]));
+        expect_error(&bomb, None, "more than this gzip file can hold");
+        let cut = gzip(&good);
+        expect_error(&cut[..cut.len() - 12], None, "truncated gzip stream");
+    }
+
+    #[test]
+    fn bytes_and_files_read_the_same() {
+        let labels = idx_bytes(0x08, &[3], &[1, 0, 1]);
+        let from_bytes: Dataset<f32> = parse_idx(&gzip(&three_images()), Some(&labels)).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let (img, lab) = (dir.path().join("i.gz"), dir.path().join("l"));
+        std::fs::write(&img, gzip(&three_images())).unwrap();
+        std::fs::write(&lab, &labels).unwrap();
+        assert_eq!(from_bytes, load_idx::<f32>(&img, Some(&lab)).unwrap());
+        let e = parse_idx::<f32>(&three_images(), Some(&labels[..5])).unwrap_err();
+        assert!(e.to_string().starts_with("<labels>: truncated"), "{e}");
     }
 }
