@@ -164,7 +164,8 @@ fn errors_are_one_line_and_nonzero() {
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(err.contains("model.json"), "{err}");
+    // Format 2: model.safetensors is the authoritative file of a model directory.
+    assert!(err.contains("model.safetensors"), "{err}");
     let out = bidirnet(&[
         "train",
         "--data",
