@@ -1,6 +1,7 @@
 //! Crash-safe file output: every file is written to a temporary file in the same directory and
 //! renamed into place, so that a run killed at any moment leaves the old file or the new one,
-//! never a torn one.
+//! never a torn one. On the input side, [`open_regular`] refuses what is not a regular file
+//! (a FIFO would block the reader forever, a directory fails obscurely).
 
 use crate::error::{Error, Result};
 use std::io::Write;
@@ -29,6 +30,29 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         return Err(Error::io(path, e));
     }
     Ok(())
+}
+
+/// Opens `path` for reading if it is a regular file (symlinks followed).
+///
+/// # Errors
+/// [`Error::Io`] if it cannot be inspected or opened; [`Error::Format`] if it is a directory,
+/// a FIFO, a device or a socket.
+pub fn open_regular(path: &Path) -> Result<std::fs::File> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(Error::format(path, "not a regular file"));
+    }
+    std::fs::File::open(path).map_err(|e| Error::io(path, e))
+}
+
+/// Reads all of the regular file `path` (see [`open_regular`]).
+pub fn read_regular(path: &Path) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let mut bytes = Vec::new();
+    open_regular(path)?
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
+    Ok(bytes)
 }
 
 /// Serializes `value` as pretty JSON and writes it atomically.

@@ -17,7 +17,7 @@
 use crate::activation::Transfer;
 use crate::autoencoder::SparseAutoencoder;
 use crate::error::{Error, Result};
-use crate::io::write_atomic;
+use crate::io::{read_regular, write_atomic};
 use crate::real::Real;
 use crate::softmax::Softmax;
 use crate::stack::StackedNetwork;
@@ -147,12 +147,13 @@ impl<F: Real> Model<F> {
     /// format, or inconsistent (a missing tensor, a wrong shape or dtype, a checksum mismatch).
     pub fn load(dir: &Path) -> Result<Self> {
         let weights_path = dir.join(WEIGHTS_FILE);
-        let bytes = std::fs::read(&weights_path).map_err(|e| Error::io(&weights_path, e))?;
+        let bytes = read_regular(&weights_path)?;
         if has_embedded_meta(&bytes, &weights_path)? {
             return Self::from_safetensors(&bytes, &weights_path);
         }
         let meta_path = dir.join(META_FILE);
-        let text = std::fs::read_to_string(&meta_path).map_err(|e| Error::io(&meta_path, e))?;
+        let text = String::from_utf8(read_regular(&meta_path)?)
+            .map_err(|_| Error::format(&meta_path, "not UTF-8 text"))?;
         Self::from_v1(&bytes, &text, &weights_path, &meta_path)
     }
 

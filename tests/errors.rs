@@ -355,6 +355,30 @@ fn folder_with_a_symlink_loop() {
     says(&eval_fails(dir.path(), &root), "loop", "symbolic links");
 }
 
+#[cfg(unix)]
+#[test]
+fn a_fifo_is_refused_not_waited_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("images.idx");
+    let made = Command::new("mkfifo").arg(&fifo).status();
+    if !made.is_ok_and(|s| s.success()) {
+        eprintln!("skipped: no mkfifo");
+        return;
+    }
+    let e = fails(&[
+        "train",
+        "--data",
+        s(&fifo),
+        "--out",
+        s(&dir.path().join("o")),
+        "--quiet",
+    ]);
+    says(&e, "images.idx", "not a regular file");
+    let m = save_model(dir.path(), "m", 2500);
+    let e = fails(&["localize", "--model", s(&m), "--image", s(&fifo)]);
+    says(&e, "images.idx", "not a regular file");
+}
+
 // ---------- model directories ----------
 
 fn eval_model_fails(model: &Path) -> String {

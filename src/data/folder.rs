@@ -158,8 +158,9 @@ fn limits() -> image::Limits {
 /// [`Error::Io`] if `path` cannot be read; [`Error::Format`] naming it if it is not an image,
 /// is corrupt, or exceeds the limits.
 pub fn decode_image(path: &Path) -> Result<image::DynamicImage> {
-    let mut reader = image::ImageReader::open(path)
-        .and_then(|r| r.with_guessed_format())
+    let file = std::io::BufReader::new(crate::io::open_regular(path)?);
+    let mut reader = image::ImageReader::new(file)
+        .with_guessed_format()
         .map_err(|e| Error::io(path, e))?;
     reader.limits(limits());
     if reader.format().is_none() {

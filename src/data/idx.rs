@@ -119,7 +119,7 @@ struct Source<R> {
 
 /// Opens `path`, gzip if it has the `.gz` extension or the `1f 8b` magic.
 fn read_idx_file(path: &Path, want_dims: usize) -> Result<Idx> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let file = crate::io::open_regular(path)?;
     let stored_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
     let mut reader = BufReader::new(file);
     let head = reader.fill_buf().map_err(|e| Error::io(path, e))?;
