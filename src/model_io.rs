@@ -172,15 +172,18 @@ impl<F: Real> Model<F> {
             })?;
         let meta = parse_meta(text, path)?;
         let network = read_network(&tensors, &meta, path)?;
-        let model = Self::assemble(network, meta.clone());
-        let sum = format!("{:016x}", tensors_checksum(&model.tensors()));
-        if sum != meta.weights_checksum {
+        // Over the bytes as stored (every tensor is there: read_network found them all).
+        let sum = tensor_names(meta.layers.len())
+            .iter()
+            .filter_map(|name| tensors.tensor(name).ok())
+            .fold(FNV_OFFSET, |h, view| fnv1a64_update(h, view.data()));
+        if format!("{sum:016x}") != meta.weights_checksum {
             return Err(Error::format(
                 path,
                 "the tensors do not match the checksum of their description (corrupt file)",
             ));
         }
-        Ok(model)
+        Ok(Self::assemble(network, meta))
     }
 
     /// A format-1 model: `model.json` is authoritative and checksums the whole weights file.
@@ -279,6 +282,20 @@ impl<F: Real> Model<F> {
         );
         named
     }
+}
+
+/// The tensor names of an `layers`-layer model, in the order of the module doc (the order
+/// of [`Model::tensors`] and of the checksum).
+fn tensor_names(layers: usize) -> Vec<String> {
+    let mut names = Vec::new();
+    for l in 1..=layers {
+        for part in ["encoder", "decoder"] {
+            names.push(format!("{part}{l}.weight"));
+            names.push(format!("{part}{l}.bias"));
+        }
+    }
+    names.extend(["softmax.weight".to_string(), "softmax.bias".to_string()]);
+    names
 }
 
 /// (name, shape, little-endian bytes) of one tensor.
@@ -641,6 +658,13 @@ mod tests {
             std::fs::read_to_string(dir.path().join(META_FILE)).unwrap(),
             json
         );
+    }
+
+    #[test]
+    fn checksum_order_is_the_tensor_order() {
+        let m = model(&mut ChaCha8Rng::seed_from_u64(3));
+        let names: Vec<String> = m.tensors().into_iter().map(|t| t.0).collect();
+        assert_eq!(names, tensor_names(2));
     }
 
     #[test]
