@@ -14,6 +14,7 @@
 //! - [`fusion_csv`]: fusion of scene and object scores, from CSV or in memory (Table 2);
 //! - [`folds`]: stratified K-fold cross-validation;
 //! - [`localize`]: the randomized block localizer (section 4.2);
+//! - [`experiment`]: the experiment files of `experiments/`, parsed and validated;
 //! - [`data`], [`metrics`], [`plot`], [`model_io`]: data sets, evaluation, figures, save/load;
 //! - [`linalg`], [`gemm`], [`vmath`], [`params`], [`activation`], [`real`]: the numerical
 //!   building blocks.
@@ -24,6 +25,7 @@ pub mod bam;
 pub mod checkpoint;
 pub mod data;
 pub mod error;
+pub mod experiment;
 pub mod folds;
 pub mod fusion_csv;
 pub mod gemm;

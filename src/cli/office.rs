@@ -6,12 +6,12 @@ use super::detector::{detector_dataset, BlockSampling, LabelledScene};
 use super::localize::object_box;
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
-use super::{check_compatible, experiment_or, figures, load_dataset, parse_experiment, Common};
+use super::{check_compatible, experiment_or, figures, load_dataset, Common};
 use anyhow::{Context, Result};
 use bidirnet::data::{split_per_class, Dataset};
+pub use bidirnet::experiment::{DetectorConfig, OfficeExperiment};
 use bidirnet::io::{write_atomic, write_json};
 use bidirnet::metrics::EvalReport;
-use bidirnet::train::TrainConfig;
 use clap::Args;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
@@ -19,8 +19,6 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-
-const OFFICE: &str = include_str!("../../experiments/office.toml");
 
 /// The thesis' overall test accuracies (section 4.2).
 pub const THESIS_BEFORE: f64 = 0.715;
@@ -56,118 +54,6 @@ pub struct OfficeArgs {
     common: Common,
     #[command(flatten)]
     checkpoints: CheckpointArgs,
-}
-
-/// `experiments/office.toml`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct OfficeExperiment {
-    pub name: String,
-    pub reproduces: String,
-    pub expects: String,
-    pub seed: u64,
-    pub test_per_class: usize,
-    pub data: synth::OfficeConfig,
-    pub network: TrainConfig,
-    pub detector: DetectorConfig,
-    pub quick: OfficeQuick,
-}
-
-/// The localizer's classifier: the office network with a 9th class, "background", trained on
-/// the object images plus blocks cut from training scenes the way the localizer cuts them.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DetectorConfig {
-    /// Scenes the training blocks are cut from (none of them is a test scene).
-    pub train_scenes: usize,
-    /// Background blocks per training scene: random localizer blocks whose IoU with every
-    /// object stays below `max_background_iou` (loose or partial views of objects included).
-    pub background_per_scene: usize,
-    pub max_background_iou: f64,
-    /// Near misses per object: blocks around it (shifted by up to `near_miss_offset` of its
-    /// side, sized `near_miss_scale` times it) whose IoU with it stays below
-    /// `max_background_iou`, labelled background, so that only tight blocks score high.
-    pub near_misses_per_object: usize,
-    pub near_miss_offset: f64,
-    pub near_miss_scale: (f64, f64),
-    /// Tight crops of every object in the training scenes, jittered by ± `crop_jitter` of
-    /// the side in position and size.
-    pub crops_per_object: usize,
-    pub crop_jitter: f64,
-    /// Scenes of the timing experiment.
-    pub test_scenes: usize,
-    /// The scenes (size, objects per scene, clutter).
-    pub scenes: synth::SceneConfig,
-    /// The localizer's settings.
-    pub localizer: bidirnet::localize::LocalizerConfig,
-    /// Iterations of each pre-training stage (auto-encoders, softmax) of the detector.
-    pub max_iterations: usize,
-    /// Iterations of the detector's fine-tuning; absent: `max_iterations`.
-    #[serde(default)]
-    pub finetune_iterations: Option<usize>,
-    /// The side of the detector's input (blocks and object images are resized to it);
-    /// absent: the office images' side.
-    #[serde(default)]
-    pub input_side: Option<usize>,
-    /// The detector's hidden layers; absent: `[network]`'s.
-    #[serde(default)]
-    pub hidden_sizes: Option<Vec<usize>>,
-    /// Whether the office images (whole objects on their own backgrounds) join the scene
-    /// blocks in the detector's training set.
-    #[serde(default = "yes")]
-    pub object_images: bool,
-}
-
-fn yes() -> bool {
-    true
-}
-
-impl DetectorConfig {
-    /// The blocks cut from each training scene.
-    pub fn sampling(&self) -> BlockSampling {
-        BlockSampling {
-            crops_per_object: self.crops_per_object,
-            crop_jitter: self.crop_jitter,
-            near_misses_per_object: self.near_misses_per_object,
-            near_miss_offset: self.near_miss_offset,
-            near_miss_scale: self.near_miss_scale,
-            background_per_scene: self.background_per_scene,
-            max_background_iou: self.max_background_iou,
-        }
-    }
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct OfficeQuick {
-    pub per_class: usize,
-    pub test_per_class: usize,
-    pub train_scenes: usize,
-    pub test_scenes: usize,
-    pub hidden_sizes: Vec<usize>,
-    pub max_iterations: usize,
-}
-
-impl OfficeExperiment {
-    pub fn builtin() -> Result<Self> {
-        parse_experiment(OFFICE, "experiments/office.toml")
-    }
-    pub fn quick(mut self) -> Self {
-        self.data.per_class = self.quick.per_class;
-        self.test_per_class = self.quick.test_per_class;
-        self.detector.train_scenes = self.quick.train_scenes;
-        self.detector.test_scenes = self.quick.test_scenes;
-        self.network.hidden_sizes = self.quick.hidden_sizes.clone();
-        if self.detector.hidden_sizes.is_some() {
-            self.detector.hidden_sizes = Some(self.quick.hidden_sizes.clone());
-        }
-        self.detector.max_iterations = self.quick.max_iterations;
-        self.detector.finetune_iterations = None;
-        for o in self.network.stages_mut() {
-            o.max_iterations = self.quick.max_iterations;
-        }
-        self
-    }
 }
 
 /// One row of the thesis' Table 1.
@@ -512,6 +398,19 @@ pub fn run_office(
     })
 }
 
+/// The blocks cut from each training scene.
+fn sampling(cfg: &DetectorConfig) -> BlockSampling {
+    BlockSampling {
+        crops_per_object: cfg.crops_per_object,
+        crop_jitter: cfg.crop_jitter,
+        near_misses_per_object: cfg.near_misses_per_object,
+        near_miss_offset: cfg.near_miss_offset,
+        near_miss_scale: cfg.near_miss_scale,
+        background_per_scene: cfg.background_per_scene,
+        max_background_iou: cfg.max_background_iou,
+    }
+}
+
 /// Trains the localizer's classifier, writes the test scenes and times the localizer on them.
 fn run_detector(
     exp: &OfficeExperiment,
@@ -547,7 +446,7 @@ fn run_detector(
         objects,
         cfg.object_images,
         &labelled,
-        &cfg.sampling(),
+        &sampling(cfg),
         &cfg.localizer,
         cfg.input_side.unwrap_or(object_side),
         &mut ChaCha8Rng::seed_from_u64(crop_seed),

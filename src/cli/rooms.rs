@@ -24,7 +24,7 @@ use super::checkpoints::{CheckpointArgs, NetworkCheckpoints};
 use super::detector::{detector_dataset, BlockSampling, LabelledScene};
 use super::progress::Bars;
 use super::train::train_and_evaluate;
-use super::{experiment_or, parse_experiment, Common};
+use super::{experiment_or, Common};
 use anyhow::{bail, Context, Result};
 use bidirnet::bam::Association;
 use bidirnet::data::{decode_image, image_to_input, load_image_folder_classes, Dataset};
@@ -168,8 +168,8 @@ pub struct RoomsQuick {
 }
 
 impl RoomsExperiment {
-    pub fn builtin() -> Result<Self> {
-        parse_experiment(ROOMS, "experiments/rooms.toml")
+    pub fn builtin() -> bidirnet::Result<Self> {
+        bidirnet::experiment::parse(ROOMS, "experiments/rooms.toml")
     }
 
     /// Both networks shrunk to `[quick]`'s sizes and iterations, shorter searches.
@@ -205,7 +205,7 @@ impl RoomsExperiment {
     }
 
     /// Checks what the networks and the localizer do not check themselves.
-    fn validate(&self) -> Result<()> {
+    fn check(&self) -> Result<()> {
         if self.folds < 2 {
             bail!("at least 2 folds are needed, got {}", self.folds);
         }
@@ -243,6 +243,15 @@ impl RoomsExperiment {
         self.detector.network.validate()?;
         self.detector.localizer.validate()?;
         Ok(())
+    }
+}
+
+/// Parsing checks the full run and its `[quick]` variant, as for the other experiments.
+impl bidirnet::experiment::Experiment for RoomsExperiment {
+    fn validate(&self) -> bidirnet::Result<()> {
+        self.check()
+            .and_then(|()| self.clone().quick().check())
+            .map_err(|e| bidirnet::Error::InvalidParameter(format!("{e:#}")))
     }
 }
 
@@ -853,7 +862,7 @@ fn load_experiment(a: &RoomsArgs) -> Result<RoomsExperiment> {
     if let Some(k) = a.folds {
         exp.folds = k;
     }
-    exp.validate()?;
+    exp.check()?;
     Ok(exp)
 }
 
@@ -965,8 +974,8 @@ mod tests {
     #[test]
     fn the_builtin_config_is_valid_and_maps_the_tricky_products() {
         let exp = RoomsExperiment::builtin().unwrap();
-        exp.validate().unwrap();
-        exp.clone().quick().validate().unwrap();
+        exp.check().unwrap();
+        exp.clone().quick().check().unwrap();
         assert_eq!(exp.detectable().unwrap().len(), 3);
         let mapping = ProductMapping::new(&exp.objects).unwrap();
         let class = |name: &str| {
@@ -995,7 +1004,7 @@ mod tests {
     fn a_config_naming_an_unknown_detector_object_is_refused() {
         let mut exp = RoomsExperiment::builtin().unwrap();
         exp.detector.products[1].object = "couch".into();
-        let e = exp.validate().unwrap_err().to_string();
+        let e = exp.check().unwrap_err().to_string();
         assert!(
             e.contains("'couch', which is not an [[objects]] class"),
             "{e}"
@@ -1003,7 +1012,7 @@ mod tests {
         let mut exp = RoomsExperiment::builtin().unwrap();
         exp.places[1] = exp.places[0].clone();
         assert!(exp
-            .validate()
+            .check()
             .unwrap_err()
             .to_string()
             .contains("listed twice"));

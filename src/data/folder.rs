@@ -150,19 +150,32 @@ fn limits() -> image::Limits {
     l
 }
 
-/// Decodes one image by content (not extension), under the loader limits
-/// ([`MAX_IMAGE_SIDE`], [`MAX_IMAGE_ALLOC`]); errors name the file.
+/// Decodes one image by content, under the loader limits ([`MAX_IMAGE_SIDE`],
+/// [`MAX_IMAGE_ALLOC`]): a huge image is refused from its header, before its pixels are
+/// allocated.
+///
+/// # Errors
+/// [`Error::Io`] if `path` cannot be read; [`Error::Format`] naming it if it is not an image,
+/// is corrupt, or exceeds the limits.
 pub fn decode_image(path: &Path) -> Result<image::DynamicImage> {
-    let mut reader = image::ImageReader::open(path)
-        .and_then(|r| r.with_guessed_format())
+    let file = std::io::BufReader::new(crate::io::open_regular(path)?);
+    let mut reader = image::ImageReader::new(file)
+        .with_guessed_format()
         .map_err(|e| Error::io(path, e))?;
     reader.limits(limits());
     if reader.format().is_none() {
         return Err(Error::format(path, "not an image file (unknown format)"));
     }
-    reader
-        .decode()
-        .map_err(|e| Error::format(path, format!("cannot decode image: {e}")))
+    reader.decode().map_err(|e| match e {
+        image::ImageError::Limits(_) => Error::format(
+            path,
+            format!(
+                "cannot decode image: {e} (at most {MAX_IMAGE_SIDE} pixels a side and {} MiB)",
+                MAX_IMAGE_ALLOC >> 20
+            ),
+        ),
+        e => Error::format(path, format!("cannot decode image: {e}")),
+    })
 }
 
 #[cfg(test)]
