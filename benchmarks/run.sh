@@ -36,5 +36,6 @@ echo "== bidirnet office: peak memory and the localizer on 640x480 scenes"
 /usr/bin/time -v "$BIN" office --out "$OUT/office" --quiet --threads 2 > "$OUT/office.txt" 2> "$OUT/office_time.txt"
 "$BIN" synth --what scenes --scenes 50 --scene-size 640x480 --seed 7 --out "$OUT/scenes640"
 "$BIN" localize-bench --model "$OUT/office/detector_model" --scenes "$OUT/scenes640" \
+    --min-block 0.2 --max-block 0.6 --threshold 0.9 --max-blocks 2000 \
     --json "$OUT/localize640.json" --threads 2 --quiet > "$OUT/localize640.txt"
 python3 benchmarks/summarize.py "$OUT" | tee "$OUT/table.md"

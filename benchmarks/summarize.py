@@ -75,7 +75,10 @@ ours_lb = ms(t2, "lbfgs_200")
 r = ratio(torch["lbfgs"], ours_lb)
 lb_loss = t2.get("lbfgs_200", {}).get("final_loss")
 loss_ok = None if lb_loss is None or torch["lbfgs_loss"] is None else lb_loss <= torch["lbfgs_loss"] * (1 + 1e-4)
-row(f"200 L-BFGS iterations (m = 10), final loss {f(lb_loss, '', 4)} vs {f(torch['lbfgs_loss'], '', 4)}",
+lb_evals = t2.get("lbfgs_200", {}).get("evaluations")
+torch_evals = grab(r"200 iters / (\d+) evals", text("torch_lbfgs.txt"))
+row(f"200 L-BFGS iterations (m = 10); final loss {f(lb_loss, '', 4)} vs {f(torch['lbfgs_loss'], '', 4)}, "
+    f"{lb_evals} vs {None if torch_evals is None else int(torch_evals)} evaluations",
     f(None if ours_lb is None else ours_lb / 1e3, "s", 2), f(None if torch["lbfgs"] is None else torch["lbfgs"] / 1e3, "s", 2),
     f(r, "×", 2), "≥ 2× PyTorch, loss as low", None if r is None or loss_ok is None else (r >= 2 and loss_ok))
 r = ratio(torch["stack"], ms(t2, "office"))

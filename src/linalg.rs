@@ -45,12 +45,14 @@ pub fn gemm<F: Real>(
 pub fn bias_transfer<F: Real>(a: &mut Array2<F>, bias: ArrayView1<F>, transfer: Transfer) {
     a.axis_iter_mut(Axis(0))
         .into_par_iter()
-        .for_each(|mut row| match (transfer, row.as_slice_mut(), bias.as_slice()) {
-            (Transfer::Logsig, Some(r), Some(b)) if r.len() == b.len() => F::sigmoid_bias(r, b),
-            _ => Zip::from(&mut row)
-                .and(&bias)
-                .for_each(|x, &b| *x = transfer.apply(*x + b)),
-        });
+        .for_each(
+            |mut row| match (transfer, row.as_slice_mut(), bias.as_slice()) {
+                (Transfer::Logsig, Some(r), Some(b)) if r.len() == b.len() => F::sigmoid_bias(r, b),
+                _ => Zip::from(&mut row)
+                    .and(&bias)
+                    .for_each(|x, &b| *x = transfer.apply(*x + b)),
+            },
+        );
 }
 
 /// Σᵢ A[i, :] (a vector of column sums), deterministic.

@@ -24,7 +24,7 @@ const P: [f32; 6] = [
     8.333_452e-3,
     4.166_579_6e-2,
     1.666_666_5e-1,
-    5.000_000_1e-1,
+    0.5, // Cephes: 5.0000001201e-1, which rounds to 0.5 in f32
 ];
 
 /// e^x for x in f32, clamped to [−87, 88] (see the module header).
@@ -123,10 +123,15 @@ mod tests {
     #[test]
     fn dispatched_path_equals_portable_path_bit_for_bit() {
         let row: Vec<f32> = grid().step_by(7).collect();
-        let bias: Vec<f32> = (0..row.len()).map(|i| (i % 13) as f32 * 0.1 - 0.6).collect();
+        let bias: Vec<f32> = (0..row.len())
+            .map(|i| (i % 13) as f32 * 0.1 - 0.6)
+            .collect();
         let (mut fast, mut plain) = (row.clone(), row);
         sigmoid_bias(&mut fast, &bias);
         sigmoid_bias_portable(&mut plain, &bias);
-        assert!(fast.iter().zip(&plain).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(fast
+            .iter()
+            .zip(&plain)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 }

@@ -53,6 +53,9 @@ pub struct Timing {
     pub gflops: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub final_loss: Option<f64>,
+    /// Objective evaluations of one run (the optimizer workloads).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub evaluations: Option<usize>,
 }
 
 fn time<T>(runs: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
@@ -91,6 +94,7 @@ fn timing(
         runs,
         gflops: flops.map(|f| f / median_ms / 1e6),
         final_loss,
+        evaluations: None,
     }
 }
 
@@ -188,11 +192,15 @@ fn lbfgs_200(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
         ..OptimizerConfig::default()
     };
     let mut obj = SparseAeObjective::new(x.view(), &thesis_ae())?;
-    let (med, min, loss) = time(runs, || {
+    let (med, min, report) = time(runs, || {
         let mut theta = init.clone();
-        lbfgs(&cfg, &mut obj, &mut theta, &mut |_| {}).map(|r| r.final_cost)
+        lbfgs(&cfg, &mut obj, &mut theta, &mut |_| {})
     });
-    Ok(timing(med, min, runs, None, Some(loss?)))
+    let report = report?;
+    Ok(Timing {
+        evaluations: Some(report.evaluations),
+        ..timing(med, min, runs, None, Some(report.final_cost))
+    })
 }
 
 /// Cutting 1000 random square blocks (the localizer's draw: 0.2–0.9 of the shorter side) out
@@ -279,6 +287,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let fl = t
             .final_loss
             .map_or(String::new(), |l| format!(", loss {l:.5}"));
+        let fl = t
+            .evaluations
+            .map_or(fl.clone(), |e| format!("{fl}, {e} evaluations"));
         println!(
             "{name:>20}: median {:9.2} ms (min {:.2}, {} runs){gf}{fl}",
             t.median_ms, t.min_ms, t.runs

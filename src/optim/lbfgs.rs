@@ -500,10 +500,7 @@ impl<F: Real> LbfgsState<F> {
 
 /// v ← v + a·w.
 fn axpy_in_place<F: Real>(v: &mut [F], a: f64, w: &[F]) {
-    let a = F::lit(a);
-    for (vi, &wi) in v.iter_mut().zip(w) {
-        *vi += a * wi;
-    }
+    crate::real::axpy(v, a, w);
 }
 
 /// ∇Jᵀd < 0 (false for NaN).
