@@ -550,12 +550,14 @@ pub fn pretrain_with<F: Real, R: ResumableRng>(
     cfg.validate()?;
     let mut reports = Vec::new();
     let mut autoencoders = Vec::new();
-    let mut features = x.to_owned();
+    // Each layer's input: x itself for the first (not a copy), then the last features.
+    let mut features: Option<ndarray::Array2<F>> = None;
     for l in 0..cfg.hidden_sizes.len() {
         let name = format!("autoencoder {}", l + 1);
+        let input = features.as_ref().map_or(x, |f| f.view());
         let (ae, report) = autoencoder_stage(
             l,
-            features.view(),
+            input,
             &cfg.layer_params(l),
             &cfg.pretrain,
             &name,
@@ -563,10 +565,11 @@ pub fn pretrain_with<F: Real, R: ResumableRng>(
             observer,
             ck,
         )?;
-        features = ae.encode(features.view());
+        features = Some(ae.encode(input));
         autoencoders.push(ae);
         reports.push(report);
     }
+    let features = features.unwrap_or_else(|| x.to_owned());
     let head = SoftmaxStage {
         labels,
         classes,
