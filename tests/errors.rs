@@ -554,13 +554,13 @@ fn localize_scene_is_not_an_image() {
 
 // ---------- configs and options ----------
 
-fn poc_config_fails(edit: impl Fn(String) -> String) -> String {
+/// Runs `command --config FILE --quick` on `text` edited by `edit`; the command must fail.
+fn config_fails(command: &str, file: &str, text: &str, edit: impl Fn(String) -> String) -> String {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("exp.toml");
-    let text = include_str!("../experiments/poc_test1.toml").to_string();
-    fs::write(&cfg, edit(text)).unwrap();
+    let cfg = dir.path().join(file);
+    fs::write(&cfg, edit(text.to_string())).unwrap();
     fails(&[
-        "poc",
+        command,
         "--config",
         s(&cfg),
         "--quick",
@@ -570,20 +570,22 @@ fn poc_config_fails(edit: impl Fn(String) -> String) -> String {
     ])
 }
 
+fn poc_config_fails(edit: impl Fn(String) -> String) -> String {
+    config_fails(
+        "poc",
+        "exp.toml",
+        include_str!("../experiments/poc_test1.toml"),
+        edit,
+    )
+}
+
 fn office_config_fails(edit: impl Fn(String) -> String) -> String {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("office.toml");
-    let text = include_str!("../experiments/office.toml").to_string();
-    fs::write(&cfg, edit(text)).unwrap();
-    fails(&[
+    config_fails(
         "office",
-        "--config",
-        s(&cfg),
-        "--quick",
-        "--quiet",
-        "--out",
-        s(&dir.path().join("o")),
-    ])
+        "office.toml",
+        include_str!("../experiments/office.toml"),
+        edit,
+    )
 }
 
 #[test]

@@ -180,17 +180,22 @@ fn gemm_2048(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
     Ok(timing(med, min, runs, Some(2.0 * 2048f64.powi(3)), None))
 }
 
-fn lbfgs_200(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
-    let x = uniform(N, V, rng);
-    let init = SparseAutoencoder::<f32>::init(V, H, Transfer::Logsig, rng).to_theta();
-    let cfg = OptimizerConfig {
+/// L-BFGS with m = 10 that runs exactly `iterations` iterations (tolerances 0), as the peers.
+fn fixed_lbfgs(iterations: usize) -> OptimizerConfig {
+    OptimizerConfig {
         kind: OptimizerKind::Lbfgs,
-        max_iterations: 200,
+        max_iterations: iterations,
         grad_tol: 0.0,
         rel_tol: 0.0,
         lbfgs_history: 10,
         ..OptimizerConfig::default()
-    };
+    }
+}
+
+fn lbfgs_200(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let x = uniform(N, V, rng);
+    let init = SparseAutoencoder::<f32>::init(V, H, Transfer::Logsig, rng).to_theta();
+    let cfg = fixed_lbfgs(200);
     let mut obj = SparseAeObjective::new(x.view(), &thesis_ae())?;
     let (med, min, report) = time(runs, || {
         let mut theta = init.clone();
@@ -226,14 +231,7 @@ pub const OFFICE_ITERATIONS: usize = 50;
 fn office(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
     let x = uniform(N, V, rng);
     let labels: Vec<usize> = (0..N).map(|_| rng.random_range(0..K)).collect();
-    let opt = OptimizerConfig {
-        kind: OptimizerKind::Lbfgs,
-        max_iterations: OFFICE_ITERATIONS,
-        grad_tol: 0.0,
-        rel_tol: 0.0,
-        lbfgs_history: 10,
-        ..OptimizerConfig::default()
-    };
+    let opt = fixed_lbfgs(OFFICE_ITERATIONS);
     let cfg = TrainConfig {
         softmax_weight_decay: 0.003,
         pretrain: opt.clone(),
