@@ -207,6 +207,35 @@ pub struct DetectorConfig {
     /// blocks in the detector's training set.
     #[serde(default = "yes")]
     pub object_images: bool,
+    /// Hard-example mining after the first training; absent: none.
+    #[serde(default)]
+    pub mining: Option<MiningConfig>,
+}
+
+/// Hard-example mining ("bootstrapping": K.-K. Sung, T. Poggio, *Example-based learning for
+/// view-based human face detection*, IEEE PAMI 20(1), 1998; N. Dalal, B. Triggs, *Histograms
+/// of oriented gradients for human detection*, CVPR 2005): the trained detector runs over
+/// the training scenes, and the blocks it gets wrong join its training set before it is
+/// fine-tuned again.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MiningConfig {
+    /// Mining rounds, each followed by `iterations` of fine-tuning.
+    pub rounds: usize,
+    /// Localizer blocks classified per training scene and round.
+    pub blocks_per_scene: usize,
+    /// A block with IoU below `max_negative_iou` with every object that the detector gives
+    /// an object class at least this probability is a false positive.
+    pub threshold: f64,
+    pub max_negative_iou: f64,
+    /// A block with IoU at least `min_positive_iou` with an object whose probability for
+    /// that object's class is below `threshold` is a missed positive.
+    pub min_positive_iou: f64,
+    /// At most this many false positives and this many missed positives per scene and
+    /// round (the most confident mistakes first).
+    pub per_scene: usize,
+    /// Fine-tuning iterations after each round.
+    pub iterations: usize,
 }
 
 fn yes() -> bool {
@@ -282,8 +311,33 @@ impl DetectorConfig {
                 at_least_one("detector.hidden_sizes", h)?;
             }
         }
+        if let Some(m) = &self.mining {
+            m.validate()?;
+        }
         synth_ok(self.scenes.validate())?;
         self.localizer.validate()
+    }
+}
+
+impl MiningConfig {
+    /// Checks every range.
+    pub fn validate(&self) -> Result<()> {
+        at_least_one("detector.mining.blocks_per_scene", self.blocks_per_scene)?;
+        at_least_one("detector.mining.per_scene", self.per_scene)?;
+        at_least_one("detector.mining.iterations", self.iterations)?;
+        in_range("detector.mining.threshold", self.threshold, 0.0, 1.0)?;
+        in_range(
+            "detector.mining.max_negative_iou",
+            self.max_negative_iou,
+            0.0,
+            1.0,
+        )?;
+        in_range(
+            "detector.mining.min_positive_iou",
+            self.min_positive_iou,
+            self.max_negative_iou,
+            1.0,
+        )
     }
 }
 

@@ -232,6 +232,41 @@ fn errors_are_one_line_and_nonzero() {
 }
 
 #[test]
+fn office_quick_with_mining_fine_tunes_the_detector_once_more_per_round() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("office.toml");
+    let mining = "[detector.mining]\nrounds = 2\nblocks_per_scene = 20\nthreshold = 0.5\n\
+                  max_negative_iou = 0.3\nmin_positive_iou = 0.6\nper_scene = 2\n\
+                  iterations = 3\n[detector.scenes]";
+    let text = include_str!("../experiments/office.toml").replace("[detector.scenes]", mining);
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.path().join("office");
+    ok(&[
+        "office",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--quick",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let report = json(&out.join("detector_model/report.json"));
+    let stages: Vec<&str> = report["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["stage"].as_str().unwrap())
+        .collect();
+    // 2 auto-encoders, the softmax, fine-tuning, then one fine-tuning per mining round.
+    assert_eq!(stages.len(), 6, "{stages:?}");
+    assert_eq!(&stages[3..], ["fine-tuning"; 3]);
+    for s in &report["stages"].as_array().unwrap()[4..] {
+        assert!(s["optimization"]["iterations"].as_u64().unwrap() <= 3);
+    }
+    assert!(json(&out.join("localizer.json"))["detection_rate"].is_number());
+}
+
+#[test]
 fn office_quick_writes_table1_and_times_the_localizer() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("office");

@@ -641,6 +641,35 @@ fn config_negative_crop_jitter() {
 }
 
 #[test]
+fn config_mining_ranges() {
+    let mining = "[detector.mining]\nrounds = 1\nblocks_per_scene = 10\nthreshold = 0.5\n\
+                  max_negative_iou = 0.3\nmin_positive_iou = 0.6\nper_scene = 2\n\
+                  iterations = 5\n[detector.scenes]";
+    let e = office_config_fails(|t| {
+        t.replace(
+            "[detector.scenes]",
+            &mining.replace("threshold = 0.5", "threshold = 1.5"),
+        )
+    });
+    says(
+        &e,
+        "office.toml",
+        "detector.mining.threshold must be in [0, 1]",
+    );
+    let e = office_config_fails(|t| {
+        t.replace(
+            "[detector.scenes]",
+            &mining.replace("min_positive_iou = 0.6", "min_positive_iou = 0.2"),
+        )
+    });
+    says(
+        &e,
+        "office.toml",
+        "detector.mining.min_positive_iou must be in [0.3, 1]",
+    );
+}
+
+#[test]
 fn config_top_k_out_of_range() {
     let e = poc_config_fails(|t| t.replace("top_k = 3", "top_k = 0"));
     says(&e, "exp.toml", "fusion.top_k must be in 1..=9");

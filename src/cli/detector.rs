@@ -16,9 +16,11 @@
 
 use anyhow::{Context, Result};
 use bidirnet::data::Dataset;
+use bidirnet::experiment::MiningConfig;
 use bidirnet::localize::{extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample};
+use bidirnet::stack::StackedNetwork;
 use image::GrayImage;
-use ndarray::Array2;
+use ndarray::{Array2, Axis};
 use rand::Rng;
 
 /// A training scene and the boxes and classes of the objects it holds.
@@ -178,4 +180,183 @@ pub fn detector_dataset(
         class_names,
         image_size: Some((side, side)),
     })
+}
+
+/// One round of hard-example mining: `cfg.blocks_per_scene` localizer blocks of every scene
+/// are classified by `network`, and of those
+/// - whose IoU with every object is below `cfg.max_negative_iou` but whose most probable
+///   object class reaches `cfg.threshold` (false positives), labelled background, and
+/// - whose IoU with an object is at least `cfg.min_positive_iou` but whose probability for
+///   that object's class is below `cfg.threshold` (missed positives), labelled with it,
+///
+/// the `cfg.per_scene` most confident mistakes of each kind are returned, as rows of
+/// `side×side` inputs with their labels. `background` is the background class; the scenes'
+/// blocks are drawn from `rng` scene after scene.
+pub fn mine_hard_blocks(
+    network: &StackedNetwork<f32>,
+    scenes: &[LabelledScene],
+    localizer: &LocalizerConfig,
+    cfg: &MiningConfig,
+    side: usize,
+    background: usize,
+    rng: &mut impl Rng,
+) -> Result<(Vec<f32>, Vec<usize>)> {
+    let (mut rows, mut labels) = (Vec::new(), Vec::new());
+    for scene in scenes {
+        let (w, h) = scene.image.dimensions();
+        let blocks = random_blocks(w, h, localizer, cfg.blocks_per_scene, rng)?;
+        let x = extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?;
+        let p = network.predict_proba(x.view());
+        let (mut negatives, mut positives) = (Vec::new(), Vec::new());
+        for (i, (b, pi)) in blocks.iter().zip(p.axis_iter(Axis(0))).enumerate() {
+            let best = scene
+                .objects
+                .iter()
+                .map(|(t, c)| (b.iou(t), *c))
+                .max_by(|a, b| a.0.total_cmp(&b.0));
+            match best {
+                Some((iou, class)) if iou >= cfg.min_positive_iou => {
+                    let pc = pi[class] as f64;
+                    if pc < cfg.threshold {
+                        positives.push((pc, i, class));
+                    }
+                }
+                Some((iou, _)) if iou >= cfg.max_negative_iou => {}
+                _ => {
+                    let (pmax, _) = (0..background)
+                        .map(|c| (pi[c] as f64, c))
+                        .fold((0.0, 0), |a, v| if v.0 > a.0 { v } else { a });
+                    if pmax >= cfg.threshold {
+                        negatives.push((-pmax, i, background));
+                    }
+                }
+            }
+        }
+        for mut found in [negatives, positives] {
+            // The most confident mistakes first (lowest p for a missed positive, highest for
+            // a false positive); ties by draw order.
+            found.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for &(_, i, label) in found.iter().take(cfg.per_scene) {
+                rows.extend(x.row(i).iter().copied());
+                labels.push(label);
+            }
+        }
+    }
+    Ok((rows, labels))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bidirnet::activation::Transfer;
+    use bidirnet::autoencoder::SparseAutoencoder;
+    use bidirnet::softmax::Softmax;
+    use ndarray::{Array1, Array2};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// A 2-class + background detector on `side²` inputs that ignores its input and gives
+    /// the probabilities `softmax(logits)` to every block.
+    fn constant_network(side: usize, logits: [f32; 3]) -> StackedNetwork<f32> {
+        let visible = side * side;
+        let ae = SparseAutoencoder {
+            w1: Array2::zeros((1, visible)),
+            b1: Array1::zeros(1),
+            w2: Array2::zeros((visible, 1)),
+            b2: Array1::zeros(visible),
+            decoder: Transfer::Logsig,
+        };
+        let head = Softmax {
+            w: Array2::zeros((3, 1)),
+            b: Array1::from(logits.to_vec()),
+        };
+        StackedNetwork::new(vec![ae], head).unwrap()
+    }
+
+    fn mine(logits: [f32; 3], per_scene: usize) -> (Vec<f32>, Vec<usize>, Vec<BlockBox>) {
+        let image = GrayImage::from_pixel(100, 100, image::Luma([128]));
+        let object = BlockBox {
+            x: 20,
+            y: 20,
+            w: 50,
+            h: 50,
+        };
+        let scene = LabelledScene {
+            image: &image,
+            objects: vec![(object, 1)],
+        };
+        let localizer = LocalizerConfig {
+            min_block: 0.2,
+            max_block: 0.9,
+            ..Default::default()
+        };
+        let cfg = MiningConfig {
+            rounds: 1,
+            blocks_per_scene: 400,
+            threshold: 0.9,
+            max_negative_iou: 0.3,
+            min_positive_iou: 0.6,
+            per_scene,
+            iterations: 1,
+        };
+        let side = 4;
+        let net = constant_network(side, logits);
+        let seed = 7;
+        let (rows, labels) = mine_hard_blocks(
+            &net,
+            &[scene],
+            &localizer,
+            &cfg,
+            side,
+            2,
+            &mut ChaCha8Rng::seed_from_u64(seed),
+        )
+        .unwrap();
+        let blocks = random_blocks(
+            100,
+            100,
+            &localizer,
+            400,
+            &mut ChaCha8Rng::seed_from_u64(seed),
+        )
+        .unwrap();
+        assert_eq!(rows.len(), labels.len() * side * side);
+        (rows, labels, blocks)
+    }
+
+    #[test]
+    fn a_detector_sure_of_the_wrong_class_yields_both_kinds_of_mistakes() {
+        // p(class 0) ≈ 1 everywhere: every block clear of the object is a false positive,
+        // every tight block a missed positive of class 1.
+        let (_, labels, blocks) = mine([10.0, 0.0, 0.0], 5);
+        let object = BlockBox {
+            x: 20,
+            y: 20,
+            w: 50,
+            h: 50,
+        };
+        let clear = blocks.iter().filter(|b| b.iou(&object) < 0.3).count();
+        let tight = blocks.iter().filter(|b| b.iou(&object) >= 0.6).count();
+        assert!(
+            clear >= 5 && tight >= 5,
+            "{clear} clear, {tight} tight blocks"
+        );
+        assert_eq!(labels.iter().filter(|&&l| l == 2).count(), 5);
+        assert_eq!(labels.iter().filter(|&&l| l == 1).count(), 5);
+        assert_eq!(labels.len(), 10);
+    }
+
+    #[test]
+    fn each_kind_of_mistake_is_mined_on_its_own() {
+        // Background everywhere: right clear of the object, a miss on the tight blocks.
+        let (_, labels, _) = mine([0.0, 0.0, 10.0], 5);
+        assert_eq!(labels, vec![1; 5], "tight blocks missed, nothing else");
+        // Class 1 everywhere: right on the tight blocks, false positives clear of it.
+        let (_, labels, _) = mine([0.0, 10.0, 0.0], 3);
+        assert_eq!(
+            labels,
+            vec![2; 3],
+            "clear blocks called class 1, nothing else"
+        );
+    }
 }

@@ -2,7 +2,7 @@
 //! Table 1, on built-in procedural objects or on a folder of real photos.
 
 use super::checkpoints::{dirs, CheckpointArgs, NetworkCheckpoints};
-use super::detector::{detector_dataset, BlockSampling, LabelledScene};
+use super::detector::{detector_dataset, mine_hard_blocks, BlockSampling, LabelledScene};
 use super::localize::object_box;
 use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
@@ -13,7 +13,7 @@ pub use bidirnet::experiment::{DetectorConfig, OfficeExperiment};
 use bidirnet::io::{write_atomic, write_json};
 use bidirnet::metrics::EvalReport;
 use clap::Args;
-use ndarray::Array2;
+use ndarray::{Array2, Axis};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -442,13 +442,14 @@ fn run_detector(
         })
         .collect();
     let (object_side, _) = objects.image_size.context("the office data are images")?;
-    let data = detector_dataset(
+    let side = cfg.input_side.unwrap_or(object_side);
+    let mut data = detector_dataset(
         objects,
         cfg.object_images,
         &labelled,
         &sampling(cfg),
         &cfg.localizer,
-        cfg.input_side.unwrap_or(object_side),
+        side,
         &mut ChaCha8Rng::seed_from_u64(crop_seed),
     )?;
     bars.note(&format!(
@@ -464,7 +465,43 @@ fn run_detector(
         o.max_iterations = cfg.max_iterations;
     }
     network.finetune.max_iterations = cfg.finetune_iterations.unwrap_or(cfg.max_iterations);
-    let trained = train_and_evaluate(&data, None, &network, train_seed, &mut bars, ck)?;
+    let mut trained = train_and_evaluate(&data, None, &network, train_seed, &mut bars, ck)?;
+    if let Some(m) = &cfg.mining {
+        let mut mine_rng = ChaCha8Rng::seed_from_u64(rng.random());
+        let mut tune = network.clone();
+        tune.finetune.max_iterations = m.iterations;
+        let background = objects.n_classes();
+        for round in 1..=m.rounds {
+            let (rows, labels) = mine_hard_blocks(
+                &trained.model.network,
+                &labelled,
+                &cfg.localizer,
+                m,
+                side,
+                background,
+                &mut mine_rng,
+            )?;
+            let negatives = labels.iter().filter(|&&l| l == background).count();
+            bars.note(&format!(
+                "detector: mining round {round}: {negatives} false positives and {} missed \
+                 positives join {} training images",
+                labels.len() - negatives,
+                data.len()
+            ));
+            let mined = Array2::from_shape_vec((labels.len(), side * side), rows)?;
+            data.inputs.append(Axis(0), mined.view())?;
+            data.labels.extend(labels);
+            let report = bidirnet::train::finetune(
+                &mut trained.model.network,
+                data.inputs.view(),
+                &data.labels,
+                &tune,
+                &mut mine_rng,
+                &mut bars,
+            )?;
+            trained.report.stages.push(report);
+        }
+    }
     let model_dir = out.join("detector_model");
     save_trained(&trained, &model_dir, "detector")?;
     let scenes_dir = out.join("scenes");
