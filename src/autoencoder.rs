@@ -27,11 +27,13 @@
 
 use crate::activation::Transfer;
 use crate::error::{Error, Result};
-use crate::linalg::{bias_transfer, column_sums, ensure_shape, gather_rows, gemm};
+use crate::linalg::{
+    add_column_sums, bias_transfer, column_sums, ensure_shape, gather_rows, gemm, CHUNK_ROWS,
+};
 use crate::objective::{BatchObjective, Objective};
 use crate::params::{sum_squares, Layout};
 use crate::real::Real;
-use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis, Zip};
+use ndarray::{s, Array1, Array2, ArrayView1, ArrayView2, ArrayViewMut2, Axis, Zip};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -187,25 +189,37 @@ pub fn affine_transfer<F: Real>(
 ) -> Array2<F> {
     let mut out = Array2::zeros((x.nrows(), w.nrows()));
     gemm(F::one(), x, w.t(), F::zero(), &mut out.view_mut());
-    bias_transfer(&mut out, b, f);
+    bias_transfer(out.view_mut(), b, f);
     out
 }
+
+/// Rows per block of the decoder and the backward pass, whose (N, v) buffers become
+/// (`BLOCK_ROWS`, v): 76 MB → 19 MB for the detector's 18.5k × 1024 inputs. A multiple of the
+/// GEMM's k block ([`crate::gemm::KC`]) and of the column sums' chunk, so that the weight
+/// gradients and bias sums accumulated block by block add the same partial sums in the same
+/// order as one pass over all N rows: the result is bit-identical to unblocked evaluation
+/// (on the AVX-512 GEMM; the matrixmultiply fallback blocks k its own way, so there the bits
+/// for N > `BLOCK_ROWS` may differ from one pass by rounding).
+pub const BLOCK_ROWS: usize = 12 * crate::gemm::KC;
+const _: () =
+    assert!(BLOCK_ROWS.is_multiple_of(crate::gemm::KC) && BLOCK_ROWS.is_multiple_of(CHUNK_ROWS));
 
 /// The sparse auto-encoder cost J(θ) on a data set, as an [`Objective`].
 pub struct SparseAeObjective<'a, F: Real> {
     x: ArrayView2<'a, F>,
     params: SparseAeParams,
     layout: Layout,
+    block_rows: usize,
     buffers: AeBuffers<F>,
 }
 
-/// Work buffers reused across evaluations.
+/// Work buffers reused across evaluations (B = min(N, block rows)).
 #[derive(Default)]
 struct AeBuffers<F: Real> {
     a2: Array2<F>,      // (N, h) hidden activations
-    delta3: Array2<F>,  // (N, v) output pre-activations, then output deltas
-    delta2: Array2<F>,  // (N, h) hidden deltas
-    batch_x: Array2<F>, // (B, v) the current mini-batch
+    delta3: Array2<F>,  // (B, v) output pre-activations, then output deltas, of one block
+    delta2: Array2<F>,  // (B, h) hidden deltas of one block
+    batch_x: Array2<F>, // (batch, v) the current mini-batch
 }
 
 impl<'a, F: Real> SparseAeObjective<'a, F> {
@@ -221,6 +235,7 @@ impl<'a, F: Real> SparseAeObjective<'a, F> {
             layout: ae_layout(x.ncols(), params.hidden_size),
             x,
             params: params.clone(),
+            block_rows: BLOCK_ROWS,
             buffers: AeBuffers {
                 a2: Array2::zeros((0, 0)),
                 delta3: Array2::zeros((0, 0)),
@@ -228,6 +243,14 @@ impl<'a, F: Real> SparseAeObjective<'a, F> {
                 batch_x: Array2::zeros((0, 0)),
             },
         })
+    }
+
+    /// The same objective with blocks of `rows` rows (tests: a multiple of
+    /// [`crate::gemm::KC`] keeps the bits, `usize::MAX` means one block).
+    #[cfg(test)]
+    fn with_block_rows(mut self, rows: usize) -> Self {
+        self.block_rows = rows;
+        self
     }
 }
 
@@ -241,6 +264,7 @@ impl<F: Real> Objective<F> for SparseAeObjective<'_, F> {
             x,
             &self.params,
             &self.layout,
+            self.block_rows,
             &mut self.buffers,
             theta,
             grad,
@@ -259,6 +283,7 @@ impl<F: Real> BatchObjective<F> for SparseAeObjective<'_, F> {
             batch.view(),
             &self.params,
             &self.layout,
+            self.block_rows,
             &mut self.buffers,
             theta,
             grad,
@@ -269,74 +294,138 @@ impl<F: Real> BatchObjective<F> for SparseAeObjective<'_, F> {
 }
 
 /// J(θ) and ∇J on the examples `x`; see the module header for the formulas.
+///
+/// a2 and ρ̂ need every row first; the decoder and the backward pass then run on blocks of
+/// `block_rows` rows, accumulating the gradients (see [`BLOCK_ROWS`]).
 fn ae_cost_grad<F: Real>(
     x: ArrayView2<F>,
     p: &SparseAeParams,
     layout: &Layout,
+    block_rows: usize,
     buf: &mut AeBuffers<F>,
     theta: &[F],
     grad: &mut [F],
 ) -> F {
     let (n, h) = (x.nrows(), p.hidden_size);
-    let inv_n = F::lit(1.0 / n as f64);
-    let lambda = F::lit(p.weight_decay);
     let th = layout.split(theta);
-    let (w1, w2, b1, b2) = (th[0], th[1], th[2].row(0), th[3].row(0));
-    let mut g = layout.split_mut(grad);
+    let (w1, w2, b1) = (th[0], th[1], th[2].row(0));
+    let rows = n.min(block_rows);
     ensure_shape(&mut buf.a2, (n, h));
-    ensure_shape(&mut buf.delta3, (n, x.ncols()));
-    ensure_shape(&mut buf.delta2, (n, h));
+    ensure_shape(&mut buf.delta3, (rows, x.ncols()));
+    ensure_shape(&mut buf.delta2, (rows, h));
 
     // Forward. a2 = σ(X W1ᵀ + b1)   (N, h)
     gemm(F::one(), x, w1.t(), F::zero(), &mut buf.a2.view_mut());
-    bias_transfer(&mut buf.a2, b1, Transfer::Logsig);
-    // x̂ = f(a2 W2ᵀ + b2)   (N, v), kept in delta3 until it becomes δ3.
-    gemm(
-        F::one(),
-        buf.a2.view(),
-        w2.t(),
-        F::zero(),
-        &mut buf.delta3.view_mut(),
-    );
-    bias_transfer(&mut buf.delta3, b2, p.decoder);
+    bias_transfer(buf.a2.view_mut(), b1, Transfer::Logsig);
     let rho_hat = column_sums(buf.a2.view()).mapv(|s| s.as_f64() / n as f64); // (h)
-
-    // Loss terms and δ3 = (x̂ − x) ⊙ f'(x̂) / N, fused in one sweep.
-    let squared_error = reconstruction_delta(&mut buf.delta3, x, p.decoder, inv_n);
-    let decay = 0.5 * p.weight_decay * sum_squares(&th, &[0, 1]);
     let (kl, sparsity_delta) = sparsity_terms(&rho_hat, p.sparsity_target, p.sparsity_weight, n);
-    let cost = 0.5 * squared_error / n as f64 + decay + kl;
+    let decay = 0.5 * p.weight_decay * sum_squares(&th, &[0, 1]);
 
-    // Backward. ∂J/∂W2 = δ3ᵀ a2 + λW2   (v, h);  ∂J/∂b2 = Σᵢ δ3
-    let (gw1, rest) = g.split_at_mut(1);
-    let (gw2, gb) = rest.split_at_mut(1);
-    gw2[0].assign(&w2);
-    gemm(F::one(), buf.delta3.t(), buf.a2.view(), lambda, &mut gw2[0]);
-    gb[1].row_mut(0).assign(&column_sums(buf.delta3.view()));
-    // δ2 = (δ3 W2 + s) ⊙ a2(1 − a2), sⱼ = β(−ρ/ρ̂ⱼ + (1 − ρ)/(1 − ρ̂ⱼ))/N   (N, h)
-    gemm(
-        F::one(),
-        buf.delta3.view(),
-        w2,
-        F::zero(),
-        &mut buf.delta2.view_mut(),
-    );
-    hidden_delta(&mut buf.delta2, buf.a2.view(), sparsity_delta.view());
-    // ∂J/∂W1 = δ2ᵀ X + λW1   (h, v);  ∂J/∂b1 = Σᵢ δ2
-    gw1[0].assign(&w1);
-    gemm(F::one(), buf.delta2.t(), x, lambda, &mut gw1[0]);
-    gb[0].row_mut(0).assign(&column_sums(buf.delta2.view()));
-    F::lit(cost)
+    // The gradients accumulate over the blocks: ∂J/∂W = λW + Σ_blocks (…), ∂J/∂b = Σ (…).
+    let mut g = layout.split_mut(grad);
+    g[0].assign(&w1);
+    g[1].assign(&w2);
+    let mut sums = BlockSums {
+        row_squared_errors: Vec::with_capacity(n),
+        delta3: Array1::zeros(x.ncols()),
+        delta2: Array1::zeros(h),
+    };
+    for start in (0..n).step_by(rows) {
+        let end = (start + rows).min(n);
+        let block = Block {
+            x: x.slice(s![start..end, ..]),
+            a2: buf.a2.slice(s![start..end, ..]),
+            first: start == 0,
+            inv_n: F::lit(1.0 / n as f64),
+        };
+        let delta3 = buf.delta3.slice_mut(s![..end - start, ..]);
+        let delta2 = buf.delta2.slice_mut(s![..end - start, ..]);
+        block_backward(
+            &block,
+            p,
+            &th,
+            sparsity_delta.view(),
+            delta3,
+            delta2,
+            &mut g,
+            &mut sums,
+        );
+    }
+    g[2].row_mut(0).assign(&sums.delta2);
+    g[3].row_mut(0).assign(&sums.delta3);
+    let squared_error: f64 = sums.row_squared_errors.iter().sum();
+    F::lit(0.5 * squared_error / n as f64 + decay + kl)
 }
 
-/// Turns x̂ (in `out`) into δ3 = (x̂ − x) ⊙ f'(x̂) · scale; returns Σ (x̂ − x)² in f64.
+/// One block of rows of the decoder and the backward pass.
+struct Block<'a, F> {
+    x: ArrayView2<'a, F>,  // (B, v)
+    a2: ArrayView2<'a, F>, // (B, h)
+    /// The first block, whose weight-gradient GEMMs add to λW (the later ones to the sum).
+    first: bool,
+    /// 1/N.
+    inv_n: F,
+}
+
+/// What the blocks add up: Σᵢ (x̂ᵢ − xᵢ)² row by row (summed in row order at the end), Σᵢ δ3ᵢ
+/// and Σᵢ δ2ᵢ.
+struct BlockSums<F> {
+    row_squared_errors: Vec<f64>,
+    delta3: Array1<F>,
+    delta2: Array1<F>,
+}
+
+/// x̂, δ3 and δ2 of one block; adds its share of ∂J/∂W2, ∂J/∂W1 (into `g`) and of the sums.
+#[allow(clippy::too_many_arguments)]
+fn block_backward<F: Real>(
+    block: &Block<F>,
+    p: &SparseAeParams,
+    th: &[ArrayView2<F>],
+    sparsity_delta: ArrayView1<F>,
+    mut delta3: ArrayViewMut2<F>,
+    mut delta2: ArrayViewMut2<F>,
+    g: &mut [ArrayViewMut2<F>],
+    sums: &mut BlockSums<F>,
+) {
+    let (w2, b2) = (th[1], th[3].row(0));
+    let beta = if block.first {
+        F::lit(p.weight_decay)
+    } else {
+        F::one()
+    };
+    // x̂ = f(a2 W2ᵀ + b2)   (B, v), kept in delta3 until it becomes δ3.
+    gemm(F::one(), block.a2, w2.t(), F::zero(), &mut delta3);
+    bias_transfer(delta3.view_mut(), b2, p.decoder);
+    // Loss term and δ3 = (x̂ − x) ⊙ f'(x̂) / N, fused in one sweep.
+    reconstruction_delta(
+        delta3.view_mut(),
+        block.x,
+        p.decoder,
+        block.inv_n,
+        &mut sums.row_squared_errors,
+    );
+    // ∂J/∂W2 = δ3ᵀ a2 + λW2   (v, h);  ∂J/∂b2 = Σᵢ δ3
+    gemm(F::one(), delta3.t(), block.a2, beta, &mut g[1]);
+    add_column_sums(&mut sums.delta3, delta3.view());
+    // δ2 = (δ3 W2 + s) ⊙ a2(1 − a2), sⱼ = β(−ρ/ρ̂ⱼ + (1 − ρ)/(1 − ρ̂ⱼ))/N   (B, h)
+    gemm(F::one(), delta3.view(), w2, F::zero(), &mut delta2);
+    hidden_delta(delta2.view_mut(), block.a2, sparsity_delta);
+    // ∂J/∂W1 = δ2ᵀ X + λW1   (h, v);  ∂J/∂b1 = Σᵢ δ2
+    gemm(F::one(), delta2.t(), block.x, beta, &mut g[0]);
+    add_column_sums(&mut sums.delta2, delta2.view());
+}
+
+/// Turns x̂ (in `out`) into δ3 = (x̂ − x) ⊙ f'(x̂) · scale; appends Σⱼ (x̂ − x)² of each row,
+/// in f64, to `row_sums`.
 fn reconstruction_delta<F: Real>(
-    out: &mut Array2<F>,
+    mut out: ArrayViewMut2<F>,
     x: ArrayView2<F>,
     decoder: Transfer,
     scale: F,
-) -> f64 {
-    out.axis_iter_mut(Axis(0))
+    row_sums: &mut Vec<f64>,
+) {
+    let sums: Vec<f64> = out
+        .axis_iter_mut(Axis(0))
         .into_par_iter()
         .zip(x.axis_iter(Axis(0)).into_par_iter())
         .map(|(mut row, xrow)| {
@@ -348,9 +437,8 @@ fn reconstruction_delta<F: Real>(
             });
             sq
         })
-        .collect::<Vec<f64>>()
-        .into_iter()
-        .sum()
+        .collect();
+    row_sums.extend(sums);
 }
 
 /// β Σⱼ KL(ρ ‖ ρ̂ⱼ) and the per-unit delta term β(−ρ/ρ̂ⱼ + (1 − ρ)/(1 − ρ̂ⱼ))/N.
@@ -382,7 +470,7 @@ fn sparsity_terms<F: Real>(
 }
 
 /// δ2 ← (δ2 + s) ⊙ a2(1 − a2), row by row.
-fn hidden_delta<F: Real>(delta2: &mut Array2<F>, a2: ArrayView2<F>, s: ArrayView1<F>) {
+fn hidden_delta<F: Real>(mut delta2: ArrayViewMut2<F>, a2: ArrayView2<F>, s: ArrayView1<F>) {
     delta2
         .axis_iter_mut(Axis(0))
         .into_par_iter()
@@ -504,6 +592,56 @@ mod tests {
             .unwrap()
             .cost_grad(&theta, &mut g);
         assert!((j - expected).abs() < 1e-12, "{j} vs {expected}");
+    }
+
+    #[test]
+    fn row_blocks_give_the_bits_of_one_pass() {
+        // 2.5 blocks of KC rows in f32: the GEMMs' k blocks and the column sums' chunks line
+        // up with the row blocks, so the cost and every gradient entry keep their bits.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let (n, v) = (5 * crate::gemm::KC / 2, 20);
+        let x = Array2::from_shape_simple_fn((n, v), || rng.random_range(0.0f32..1.0));
+        let p = SparseAeParams {
+            hidden_size: 7,
+            ..Default::default()
+        };
+        let theta = SparseAutoencoder::<f32>::init(v, 7, Transfer::Logsig, &mut rng).to_theta();
+        let run = |rows: usize| {
+            let mut obj = SparseAeObjective::new(x.view(), &p)
+                .unwrap()
+                .with_block_rows(rows);
+            let mut g = vec![0.0f32; theta.len()];
+            (obj.cost_grad(&theta, &mut g), g)
+        };
+        let (j1, g1) = run(usize::MAX);
+        let (j2, g2) = run(crate::gemm::KC);
+        if crate::gemm::avx512_available() {
+            assert_eq!(j1.to_bits(), j2.to_bits());
+            assert!(g1.iter().zip(&g2).all(|(a, b)| a.to_bits() == b.to_bits()));
+        } else {
+            // matrixmultiply's k blocking differs: the sums agree to rounding only.
+            assert!((j1 - j2).abs() <= 1e-5 * j1.abs());
+            assert!(g1.iter().zip(&g2).all(|(a, b)| (a - b).abs() <= 1e-5));
+        }
+    }
+
+    #[test]
+    fn gradient_with_uneven_row_blocks() {
+        // Blocks of 4 rows on 10 examples (4 + 4 + 2): the accumulation over blocks is exact
+        // mathematics, checked against central differences.
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let x = tiny_data(10, 8, &mut rng);
+        let p = SparseAeParams {
+            weight_decay: 3e-3,
+            sparsity_weight: 3.0,
+            ..base(Transfer::Logsig)
+        };
+        let theta = SparseAutoencoder::<f64>::init(8, 5, p.decoder, &mut rng).to_theta();
+        let mut obj = SparseAeObjective::new(x.view(), &p)
+            .unwrap()
+            .with_block_rows(4);
+        let e = check_gradient(&mut obj, &theta, 1e-5).relative_error;
+        assert!(e < 1e-6, "{e}");
     }
 
     #[test]

@@ -16,7 +16,7 @@ use ndarray::{
 use rayon::prelude::*;
 
 /// Rows per chunk of a deterministic reduction.
-const CHUNK_ROWS: usize = 64;
+pub(crate) const CHUNK_ROWS: usize = 64;
 
 /// C ← α·A·B + β·C.   A: (m, k), B: (k, n), C: (m, n).
 pub fn gemm<F: Real>(
@@ -42,7 +42,7 @@ pub fn gemm<F: Real>(
 }
 
 /// A ← f(A + 1·bᵀ): adds `bias` to every row, then applies `transfer`, in one sweep.
-pub fn bias_transfer<F: Real>(a: &mut Array2<F>, bias: ArrayView1<F>, transfer: Transfer) {
+pub fn bias_transfer<F: Real>(mut a: ArrayViewMut2<F>, bias: ArrayView1<F>, transfer: Transfer) {
     a.axis_iter_mut(Axis(0))
         .into_par_iter()
         .for_each(
@@ -57,15 +57,23 @@ pub fn bias_transfer<F: Real>(a: &mut Array2<F>, bias: ArrayView1<F>, transfer: 
 
 /// Σᵢ A[i, :] (a vector of column sums), deterministic.
 pub fn column_sums<F: Real>(a: ArrayView2<F>) -> Array1<F> {
-    let ncols = a.ncols();
+    let mut sums = Array1::zeros(a.ncols());
+    add_column_sums(&mut sums, a);
+    sums
+}
+
+/// sums ← sums + Σᵢ A[i, :], adding the partial sums of chunks of `CHUNK_ROWS` rows in order:
+/// calls on consecutive row blocks (each a multiple of `CHUNK_ROWS` rows but the last) give
+/// the bits of one [`column_sums`] over all the rows.
+pub fn add_column_sums<F: Real>(sums: &mut Array1<F>, a: ArrayView2<F>) {
     let partials: Vec<Array1<F>> = a
         .axis_chunks_iter(Axis(0), CHUNK_ROWS)
         .into_par_iter()
         .map(|chunk| chunk.sum_axis(Axis(0)))
         .collect();
-    partials
-        .into_iter()
-        .fold(Array1::zeros(ncols), |acc, p| acc + p)
+    for p in partials {
+        *sums += &p;
+    }
 }
 
 /// Σ x² over all elements, accumulated in f64, deterministic.
@@ -114,7 +122,7 @@ mod tests {
     #[test]
     fn bias_transfer_adds_then_applies() {
         let mut a = array![[0.0f64, 1.0], [2.0, 3.0]];
-        bias_transfer(&mut a, array![1.0, -1.0].view(), Transfer::Purelin);
+        bias_transfer(a.view_mut(), array![1.0, -1.0].view(), Transfer::Purelin);
         assert_eq!(a, array![[1.0, 0.0], [3.0, 2.0]]);
     }
 }

@@ -482,6 +482,14 @@ pub fn fnv1a64(bytes: &[u8]) -> u64 {
     fnv1a64_update(FNV_OFFSET, bytes)
 }
 
+/// [`fnv1a64`] of the concatenated `items` (e.g. `to_le_bytes()` of each value), without
+/// collecting them into one buffer.
+pub fn fnv1a64_iter<const N: usize>(items: impl IntoIterator<Item = [u8; N]>) -> u64 {
+    items
+        .into_iter()
+        .fold(FNV_OFFSET, |h, b| fnv1a64_update(h, &b))
+}
+
 /// Continues an FNV-1a 64 hash `h` over `bytes`.
 fn fnv1a64_update(h: u64, bytes: &[u8]) -> u64 {
     bytes.iter().fold(h, |h, &b| {
@@ -506,6 +514,17 @@ mod tests {
             preprocessing: Preprocessing::vector(),
             training: serde_json::json!({"seed": 1}),
         }
+    }
+
+    #[test]
+    fn fnv1a64_iter_equals_the_hash_of_the_collected_bytes() {
+        let values = [1.5f32, -0.0, f32::MAX, 3e-41];
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        assert_eq!(
+            fnv1a64_iter(values.iter().map(|v| v.to_le_bytes())),
+            fnv1a64(&bytes)
+        );
+        assert_eq!(fnv1a64_iter(std::iter::empty::<[u8; 8]>()), fnv1a64(&[]));
     }
 
     #[test]

@@ -238,7 +238,7 @@ impl<'a, F: Real> FinetuneObjective<'a, F> {
             } else {
                 Transfer::Logsig
             };
-            bias_transfer(&mut here[0], th[2 * l + 1].row(0), f);
+            bias_transfer(here[0].view_mut(), th[2 * l + 1].row(0), f);
         }
         let nll = cross_entropy_delta(&mut self.acts[depth - 1], labels); // logits → δ of the head
         let encoders: Vec<usize> = (0..depth - 1).map(|l| 2 * l).collect();

@@ -17,6 +17,7 @@
 use anyhow::{bail, Result};
 use bidirnet::checkpoint::{self, CheckpointKind, TrainResume, TrainSnapshot};
 use bidirnet::data::Dataset;
+use bidirnet::model_io::fnv1a64_iter;
 use bidirnet::train::{CheckpointSink, TrainConfig};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -104,8 +105,9 @@ pub struct NetworkCheckpoints<'a> {
 impl NetworkCheckpoints<'_> {
     /// What ties a checkpoint to this training run.
     pub fn identity(&self, data: &Dataset<f32>, cfg: &TrainConfig, seed: u64) -> Value {
-        let bytes: Vec<u8> = data.inputs.iter().flat_map(|v| v.to_le_bytes()).collect();
-        let labels: Vec<u8> = data.labels.iter().flat_map(|l| l.to_le_bytes()).collect();
+        // Hashed value by value: a byte copy of the inputs would add their size to the peak.
+        let inputs = fnv1a64_iter(data.inputs.iter().map(|v| v.to_le_bytes()));
+        let labels = fnv1a64_iter(data.labels.iter().map(|l| l.to_le_bytes()));
         json!({
             "network": self.network,
             "seed": seed,
@@ -114,8 +116,8 @@ impl NetworkCheckpoints<'_> {
                 "examples": data.len(),
                 "features": data.n_features(),
                 "classes": data.class_names,
-                "inputs_checksum": format!("{:016x}", bidirnet::model_io::fnv1a64(&bytes)),
-                "labels_checksum": format!("{:016x}", bidirnet::model_io::fnv1a64(&labels)),
+                "inputs_checksum": format!("{inputs:016x}"),
+                "labels_checksum": format!("{labels:016x}"),
             },
         })
     }

@@ -284,12 +284,16 @@ pub fn run_office(
             check_compatible(&all, &t, p)?;
             (all, t)
         }
-        None => split_per_class(
-            &all,
-            exp.test_per_class,
-            &mut ChaCha8Rng::seed_from_u64(split_seed),
-        )
-        .with_context(|| format!("{origin}: cannot split"))?,
+        None => {
+            let split = split_per_class(
+                &all,
+                exp.test_per_class,
+                &mut ChaCha8Rng::seed_from_u64(split_seed),
+            )
+            .with_context(|| format!("{origin}: cannot split"))?;
+            drop(all); // the split holds copies: free the unsplit images for the rest of the run
+            split
+        }
     };
     figures::samples(&train, 6, &out.join("figure12_samples.png"))?; // Figure 12
     let mut bars = Bars::new(quiet, "office:");
@@ -451,6 +455,8 @@ fn run_detector(
         cfg.input_side.unwrap_or(object_side),
         &mut ChaCha8Rng::seed_from_u64(crop_seed),
     )?;
+    drop(labelled); // the scenes' pixels (1200 × 320 × 240 bytes) are not needed for training
+    drop(train_scenes);
     bars.note(&format!(
         "detector: {} training images (objects, scene crops, background)",
         data.len()
