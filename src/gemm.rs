@@ -60,7 +60,10 @@
 //! Nothing of this depends on how the (ir, jr) tiles are distributed over threads, nor on
 //! whether a tile is a full one (vector store) or an edge one (scalar store, same two
 //! operations with `f32::mul_add`), so the result is bit-identical for any thread count.
-//! The k sum is never split across threads.
+//! The k sum is never split across threads. For the same reason a product whose k range is
+//! cut at multiples of `KC` into consecutive calls, β = 1 after the first, has the bits of one
+//! call (the sparse auto-encoder's row blocks rely on this), and [`sgemm_packed`] with a
+//! [`PackedB`] has the bits of [`sgemm`]: the kernel reads the same packed panels.
 //!
 //! # Rust version
 //!
@@ -229,8 +232,20 @@ unsafe fn sgemm_raw(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
     blocked(alpha, a, b, beta, c)
 }
 
+/// Where `blocked` finds B's packed blocks: packed from a strided B at each call, or
+/// already packed once ([`PackedB`]).
+#[derive(Clone, Copy)]
+enum BSource<'a> {
+    Strided(Mat),
+    Packed(&'a PackedB),
+}
+
 unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
+    blocked_from(alpha, a, BSource::Strided(b), b.cols, beta, c)
+}
+
+unsafe fn blocked_from(alpha: f32, a: Mat, b_src: BSource, n: usize, beta: f32, c: Mat) {
+    let (m, k) = (a.rows, a.cols);
     let threads = rayon::current_num_threads().max(1);
     let mb = m.min(MB);
     let kc_max = k.min(KC);
@@ -245,7 +260,11 @@ unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
         },
     );
     // Packed B block: ⌈nc/NR⌉ micro-panels, each kc × NR (row p holds B[p, j0..j0+NR]).
-    let mut bbuf = take_buf(&PACK_B, nc_max.div_ceil(NR) * NR * kc_max);
+    let b_len = match b_src {
+        BSource::Strided(_) => nc_max.div_ceil(NR) * NR * kc_max,
+        BSource::Packed(_) => 0,
+    };
+    let mut bbuf = take_buf(&PACK_B, b_len);
     let abase = Mat {
         ptr: abuf.as_mut_ptr() as *mut f32,
         rows: 0,
@@ -281,12 +300,16 @@ unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
             for jc in (0..n).step_by(NC) {
                 let ncur = (n - jc).min(NC);
                 let b_panels = ncur.div_ceil(NR);
-                (0..b_panels).into_par_iter().for_each(|jr| {
-                    let cols = (ncur - jr * NR).min(NR);
-                    let dst = bbase.base().add(jr * NR * kc);
-                    // B micro-panel: t indexes columns (stride cs), p rows (stride rs).
-                    pack(dst, NR, b.at(pc, jc + jr * NR), cols, b.cs, b.rs, kc);
-                });
+                let bblock = match b_src {
+                    BSource::Strided(b) => {
+                        pack_b_block(bbase.base(), b, pc, kc, jc, ncur);
+                        bbase
+                    }
+                    BSource::Packed(p) => Mat {
+                        ptr: p.block(pc, jc) as *mut f32,
+                        ..bbase
+                    },
+                };
                 // Work items: (A micro-panel, chunk of B micro-panels). Split the n range
                 // only when there are too few A panels to keep every thread busy.
                 let want = 8 * threads;
@@ -307,7 +330,7 @@ unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
                     };
                     for jr in ch * chunk..((ch + 1) * chunk).min(b_panels) {
                         let cols = (ncur - jr * NR).min(NR);
-                        let bp = bbase.base().add(jr * NR * kc);
+                        let bp = bblock.base().add(jr * NR * kc);
                         let cp = c.at(ic + ir * MR, jc + jr * NR);
                         // A last panel at most 16 wide (n = 300 = 9·32 + 12) runs the
                         // half-width kernel instead of wasting half of its FMAs on padding.
@@ -327,6 +350,140 @@ unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
     }
     put_buf(&PACK_A, abuf);
     put_buf(&PACK_B, bbuf);
+}
+
+/// Packs B[pc..pc+kc, jc..jc+ncur] into ⌈ncur/NR⌉ micro-panels at `dst`, each kc × NR
+/// (parallel over panels).
+unsafe fn pack_b_block(dst: *mut f32, b: Mat, pc: usize, kc: usize, jc: usize, ncur: usize) {
+    let base = Mat { ptr: dst, ..b };
+    (0..ncur.div_ceil(NR)).into_par_iter().for_each(|jr| {
+        let cols = (ncur - jr * NR).min(NR);
+        let dst = base.base().add(jr * NR * kc);
+        // B micro-panel: t indexes columns (stride cs), p rows (stride rs).
+        pack(dst, NR, b.at(pc, jc + jr * NR), cols, b.cs, b.rs, kc);
+    });
+}
+
+/// A (k, n) right-hand operand packed once, in the micro-panel layout of every (k block,
+/// n block) that [`sgemm`] packs at each call, for repeated products with the same B (the
+/// weights of a network at inference). [`sgemm_packed`] with it gives the bits of [`sgemm`]
+/// with the strided B: the kernel reads the same packed panels.
+pub struct PackedB {
+    k: usize,
+    n: usize,
+    /// The (pc, jc) blocks in loop order, each ⌈nc/NR⌉ micro-panels of kc × NR.
+    panels: Vec<Align64>,
+    /// B itself where the AVX-512 path is not available (the fallback reads it).
+    plain: Option<ndarray::Array2<f32>>,
+}
+
+impl PackedB {
+    /// Packs `b` (k, n), any strides.
+    pub fn new(b: ArrayView2<f32>) -> Self {
+        let (k, n) = b.dim();
+        if !avx512_available() {
+            return PackedB {
+                k,
+                n,
+                panels: Vec::new(),
+                plain: Some(b.to_owned()),
+            };
+        }
+        let mut panels = vec![Align64([0.0; 16]); k * n.div_ceil(NR) * NR / 16 + 1];
+        let bm = Mat {
+            ptr: b.as_ptr() as *mut f32,
+            rows: k,
+            cols: n,
+            rs: b.strides()[0],
+            cs: b.strides()[1],
+        };
+        let mut packed = PackedB {
+            k,
+            n,
+            panels: Vec::new(),
+            plain: None,
+        };
+        let base = panels.as_mut_ptr() as *mut f32;
+        for pc in (0..k).step_by(KC) {
+            let kc = (k - pc).min(KC);
+            for jc in (0..n).step_by(NC) {
+                // SAFETY: `bm` describes the live view `b`; the block lies inside `panels`
+                // (k · ⌈n/NR⌉ · NR floats in all).
+                unsafe {
+                    pack_b_block(
+                        base.add(packed.offset(pc, jc)),
+                        bm,
+                        pc,
+                        kc,
+                        jc,
+                        (n - jc).min(NC),
+                    )
+                };
+            }
+        }
+        packed.panels = panels;
+        packed
+    }
+
+    /// (k, n).
+    pub fn dim(&self) -> (usize, usize) {
+        (self.k, self.n)
+    }
+
+    /// Offset (in floats) of block (pc, jc): the blocks before it in loop order. Every k block
+    /// holds all ⌈n/NR⌉ panels; block jc within it starts after ⌈jc/NR⌉ of them.
+    fn offset(&self, pc: usize, jc: usize) -> usize {
+        let panel_width = self.n.div_ceil(NR) * NR;
+        pc * panel_width + jc * (self.k - pc).min(KC)
+    }
+
+    fn block(&self, pc: usize, jc: usize) -> *const f32 {
+        // SAFETY: the offset of a block inside the buffer `new` allocated.
+        unsafe { (self.panels.as_ptr() as *const f32).add(self.offset(pc, jc)) }
+    }
+}
+
+/// C ← α·A·B + β·C with B packed beforehand; the bits of [`sgemm`] on the same B.
+pub fn sgemm_packed(
+    alpha: f32,
+    a: ArrayView2<f32>,
+    b: &PackedB,
+    beta: f32,
+    c: &mut ArrayViewMut2<f32>,
+) {
+    let (m, k) = a.dim();
+    let (k2, n) = b.dim();
+    assert_eq!(k, k2, "gemm: inner dimensions differ");
+    assert_eq!(c.dim(), (m, n), "gemm: output shape mismatch");
+    if let Some(plain) = &b.plain {
+        general_mat_mul(alpha, &a, plain, beta, c);
+        return;
+    }
+    let am = Mat {
+        ptr: a.as_ptr() as *mut f32,
+        rows: m,
+        cols: k,
+        rs: a.strides()[0],
+        cs: a.strides()[1],
+    };
+    let cm = Mat {
+        ptr: c.as_mut_ptr(),
+        rows: m,
+        cols: n,
+        rs: c.strides()[0],
+        cs: c.strides()[1],
+    };
+    if m == 0 || n == 0 {
+        return;
+    }
+    // SAFETY: `am` and `cm` describe live views (c borrowed mutably for the call); `b` holds
+    // every packed block of a (k, n) operand.
+    unsafe {
+        if k == 0 || alpha == 0.0 {
+            return scale(cm, beta);
+        }
+        blocked_from(alpha, am, BSource::Packed(b), n, beta, cm)
+    }
 }
 
 /// Packs a `kc`-deep micro-panel of width `W` (MR or NR): `dst[p·W + t] = src[t·st + p·sp]`
@@ -767,6 +924,55 @@ mod tests {
                         .all(|(x, y)| x.to_bits() == y.to_bits()),
                     "({m},{k},{n}): {threads} threads differ from 1"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn prepacked_b_gives_the_bits_of_sgemm() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        // Several k blocks and n blocks with edge panels; B stored transposed (as Wᵀ at
+        // inference) and row-major; C row-major and column-major.
+        for &(m, k, n) in &[
+            (37, 2 * KC + 5, NC + 45),
+            (1, 3, 1),
+            (130, 300, 300),
+            (5, 17, 12),
+        ] {
+            let a = random(m, k, &mut rng);
+            let bt = random(n, k, &mut rng);
+            let b = random(k, n, &mut rng);
+            for bv in [bt.t(), b.view()] {
+                let c0 = random(m, n, &mut rng);
+                let packed = PackedB::new(bv);
+                let on = |threads: usize, prepacked: bool, column_major: bool| {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .build()
+                        .unwrap();
+                    let mut ct = c0.t().to_owned();
+                    let mut c = c0.clone();
+                    let mut cv = if column_major {
+                        ct.view_mut().reversed_axes()
+                    } else {
+                        c.view_mut()
+                    };
+                    pool.install(|| match prepacked {
+                        true => sgemm_packed(1.5, a.view(), &packed, 0.5, &mut cv),
+                        false => sgemm(1.5, a.view(), bv, 0.5, &mut cv),
+                    });
+                    cv.to_owned()
+                };
+                let want = on(1, false, false);
+                for (threads, column_major) in [(1, false), (2, false), (3, true)] {
+                    let got = on(threads, true, column_major);
+                    assert!(
+                        want.iter()
+                            .zip(&got)
+                            .all(|(x, y)| x.to_bits() == y.to_bits()),
+                        "({m},{k},{n}) {threads} threads, column-major C {column_major}"
+                    );
+                }
             }
         }
     }

@@ -6,6 +6,7 @@
 //! - [`autoencoder`]: the sparse auto-encoder cost (UFLDL) and its gradient;
 //! - [`softmax`]: the softmax head with cross-entropy and weight decay;
 //! - [`stack`]: the stacked network and its fine-tuning cost;
+//! - [`inference`]: repeated inference with the weights packed once for the GEMM;
 //! - [`train`]: greedy layer-wise training, softmax head, fine-tuning;
 //! - [`checkpoint`]: checkpoints of interrupted training runs and resuming them exactly;
 //! - [`optim`]: L-BFGS, scaled conjugate gradient and Adam behind [`objective::Objective`];
@@ -30,6 +31,7 @@ pub mod folds;
 pub mod fusion_csv;
 pub mod gemm;
 pub mod gradcheck;
+pub mod inference;
 pub mod io;
 pub mod linalg;
 pub mod localize;
