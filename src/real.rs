@@ -56,7 +56,7 @@ impl Real for f64 {
 
 /// Elements per chunk of the reductions below: chunks are reduced in parallel, each in the
 /// same order whatever the thread count, and their sums added in chunk order.
-const CHUNK: usize = 1 << 15;
+pub(crate) const CHUNK: usize = 1 << 15;
 
 /// Σ aᵢ·bᵢ accumulated in `f64`, deterministic for any thread count.
 ///
@@ -73,10 +73,11 @@ pub fn dot_f64<F: Real>(a: &[F], b: &[F]) -> f64 {
         .zip(b.par_chunks(CHUNK))
         .map(|(x, y)| dot_chunk(x, y))
         .collect();
-    partials.iter().sum()
+    combine_chunks(&partials)
 }
 
-fn dot_chunk<F: Real>(a: &[F], b: &[F]) -> f64 {
+/// Σ aᵢ·bᵢ of one chunk (at most [`CHUNK`] elements), in [`dot_f64`]'s lanes.
+pub(crate) fn dot_chunk<F: Real>(a: &[F], b: &[F]) -> f64 {
     #[cfg(target_arch = "x86_64")]
     if crate::gemm::avx512_available() {
         // SAFETY: the CPU has AVX-512F (checked above).
@@ -106,6 +107,89 @@ fn dot_lanes<F: Real>(a: &[F], b: &[F]) -> f64 {
             acc[l] += x[l].as_f64() * y[l].as_f64();
         }
     }
+    ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7])) + tail
+}
+
+/// Adds the per-chunk partial sums of a reduction as [`dot_f64`] does: a single chunk is
+/// returned as is, several are added in chunk order.
+pub(crate) fn combine_chunks(partials: &[f64]) -> f64 {
+    match partials {
+        [] => 0.0,
+        [one] => *one,
+        _ => partials.iter().sum(),
+    }
+}
+
+/// v ← (v + α·w)·c, then returns Σ uᵢ·vᵢ over the updated v, accumulated in `f64`.
+///
+/// One sweep over memory instead of two or three: each element is updated and multiplied in
+/// the same loop, in [`dot_f64`]'s chunks and lanes, so the result has the same bits as the
+/// update followed by `dot_f64(u, v)` (c = 1 and c = −1 are exact).
+pub fn axpy_scale_dot<F: Real>(v: &mut [F], alpha: f64, w: &[F], scale: f64, u: &[F]) -> f64 {
+    let (alpha, scale) = (F::lit(alpha), F::lit(scale));
+    update_dot(v, w, u, move |vi, wi| (vi + alpha * wi) * scale)
+}
+
+/// v ← w, then returns Σ uᵢ·vᵢ (the bits of `dot_f64(u, w)`), in one sweep.
+pub fn copy_dot<F: Real>(v: &mut [F], w: &[F], u: &[F]) -> f64 {
+    update_dot(v, w, u, |_, wi| wi)
+}
+
+/// vᵢ ← f(vᵢ, wᵢ) and Σ uᵢ·vᵢ (updated v) over [`dot_f64`]'s chunks, in parallel.
+fn update_dot<F: Real>(v: &mut [F], w: &[F], u: &[F], f: impl Fn(F, F) -> F + Sync) -> f64 {
+    debug_assert!(v.len() == w.len() && v.len() == u.len());
+    let partials: Vec<f64> = v
+        .par_chunks_mut(CHUNK)
+        .zip(w.par_chunks(CHUNK).zip(u.par_chunks(CHUNK)))
+        .map(|(v, (w, u))| update_dot_chunk(v, w, u, &f))
+        .collect();
+    combine_chunks(&partials)
+}
+
+fn update_dot_chunk<F: Real>(v: &mut [F], w: &[F], u: &[F], f: &impl Fn(F, F) -> F) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if crate::gemm::avx512_available() {
+        // SAFETY: the CPU has AVX-512F (checked above).
+        return unsafe { update_dot_lanes_avx512(v, w, u, f) };
+    }
+    update_dot_lanes(v, w, u, f)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn update_dot_lanes_avx512<F: Real>(
+    v: &mut [F],
+    w: &[F],
+    u: &[F],
+    f: &impl Fn(F, F) -> F,
+) -> f64 {
+    update_dot_lanes(v, w, u, f)
+}
+
+/// [`dot_lanes`] of u and the updated v, updating each element just before its product.
+#[inline(always)]
+fn update_dot_lanes<F: Real>(v: &mut [F], w: &[F], u: &[F], f: &impl Fn(F, F) -> F) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let body = v.len() / 8 * 8;
+    let (v_body, v_tail) = v.split_at_mut(body);
+    for ((v, w), u) in v_body
+        .chunks_exact_mut(8)
+        .zip(w.chunks_exact(8))
+        .zip(u.chunks_exact(8))
+    {
+        for l in 0..8 {
+            v[l] = f(v[l], w[l]);
+            acc[l] += u[l].as_f64() * v[l].as_f64();
+        }
+    }
+    for (vi, &wi) in v_tail.iter_mut().zip(&w[body..]) {
+        *vi = f(*vi, wi);
+    }
+    let tail: f64 = u[body..]
+        .iter()
+        .zip(v_tail.iter())
+        .map(|(x, y)| x.as_f64() * y.as_f64())
+        .sum();
     ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7])) + tail
 }
 

@@ -39,7 +39,10 @@ use super::{
 };
 use crate::error::{Error, Result};
 use crate::objective::Objective;
-use crate::real::{dot_f64, Real};
+#[cfg(test)]
+use crate::real::axpy;
+use crate::real::{axpy_scale_dot, combine_chunks, copy_dot, dot_chunk, dot_f64, Real, CHUNK};
+use rayon::prelude::*;
 
 /// minFunc's curvature threshold: pairs with sᵀy at or below it are not stored.
 const MIN_CURVATURE: f64 = 1e-10;
@@ -85,6 +88,11 @@ impl<F: Real> LineSearchWork<F> {
     /// ∇J at the returned step θ + t·d (meaningful when `t > 0`).
     pub fn grad(&self) -> &[F] {
         &self.g_best
+    }
+    /// Swaps `g` with [`LineSearchWork::grad`] (which then holds nothing meaningful: every
+    /// search that returns `t > 0` rewrites it).
+    fn swap_grad(&mut self, g: &mut Vec<F>) {
+        std::mem::swap(&mut self.g_best, g);
     }
 }
 
@@ -348,13 +356,13 @@ impl<F: Real> History<F> {
         self.gamma = 1.0;
     }
 
-    /// Stores (s, y) if sᵀy > [`MIN_CURVATURE`] by swapping them with a recycled pair.
-    fn push(&mut self, s: &mut Vec<F>, y: &mut Vec<F>) {
-        let sy = dot_f64(s, y);
+    /// Stores (s, y) if sᵀy > [`MIN_CURVATURE`] by swapping them with a recycled pair; `sy`
+    /// and `yy` are sᵀy and yᵀy.
+    fn push(&mut self, s: &mut Vec<F>, y: &mut Vec<F>, sy: f64, yy: f64) {
         if sy <= MIN_CURVATURE {
             return;
         }
-        self.gamma = sy / dot_f64(y, y);
+        self.gamma = sy / yy;
         let mut pair = if self.pairs.len() == self.m {
             self.pairs.pop_front().expect("history is full")
         } else {
@@ -368,21 +376,54 @@ impl<F: Real> History<F> {
         self.pairs.push_back(pair);
     }
 
-    /// Writes d = −H·g by the two-loop recursion.
-    fn direction(&mut self, g: &[F], d: &mut [F]) {
+    /// Writes d = −H·g by the two-loop recursion and returns gᵀd; needs at least one pair.
+    ///
+    /// Each AXPY of the recursion is fused with the dot product that follows it (the next
+    /// pair's sᵀq or yᵀr, or gᵀd at the end), and the scalings by γ and −1 with the AXPYs
+    /// before them: 2m + 1 sweeps over memory instead of 4m + 4, with the same bits as
+    /// [`History::direction_reference`].
+    fn direction(&mut self, g: &[F], d: &mut [F]) -> f64 {
+        let m = self.pairs.len();
+        // q ← g;  αᵢ = ρᵢ sᵢᵀq,  q ← q − αᵢ yᵢ  (newest first); r ← γ q after the last.
+        let mut s_q = copy_dot(d, g, &self.pairs[m - 1].0);
+        let mut y_r = 0.0;
+        for i in (0..m).rev() {
+            let (_, y, rho) = &self.pairs[i];
+            let a = rho * s_q;
+            self.alpha[i] = a;
+            if i > 0 {
+                s_q = axpy_scale_dot(d, -a, y, 1.0, &self.pairs[i - 1].0);
+            } else {
+                y_r = axpy_scale_dot(d, -a, y, self.gamma, y);
+            }
+        }
+        // β = ρᵢ yᵢᵀr,  r ← r + sᵢ(αᵢ − β)  (oldest first); d = −r after the last.
+        for i in 0..m - 1 {
+            let (s, _, rho) = &self.pairs[i];
+            let c = self.alpha[i] - rho * y_r;
+            y_r = axpy_scale_dot(d, c, s, 1.0, &self.pairs[i + 1].1);
+        }
+        let (s, _, rho) = &self.pairs[m - 1];
+        axpy_scale_dot(d, self.alpha[m - 1] - rho * y_r, s, -1.0, g)
+    }
+
+    /// The two-loop recursion written out, one BLAS-1 pass at a time (for tests).
+    #[cfg(test)]
+    fn direction_reference(&mut self, g: &[F], d: &mut [F]) -> f64 {
         d.copy_from_slice(g);
         for (i, (s, y, rho)) in self.pairs.iter().enumerate().rev() {
             let a = rho * dot_f64(s, d);
             self.alpha[i] = a;
-            axpy_in_place(d, -a, y);
+            axpy(d, -a, y);
         }
         let gamma = F::lit(self.gamma);
         d.iter_mut().for_each(|v| *v *= gamma);
         for (i, (s, y, rho)) in self.pairs.iter().enumerate() {
             let b = rho * dot_f64(y, d);
-            axpy_in_place(d, self.alpha[i] - b, s);
+            axpy(d, self.alpha[i] - b, s);
         }
         d.iter_mut().for_each(|v| *v = -*v);
+        dot_f64(g, d)
     }
 }
 
@@ -498,9 +539,35 @@ impl<F: Real> LbfgsState<F> {
     }
 }
 
-/// v ← v + a·w.
-fn axpy_in_place<F: Real>(v: &mut [F], a: f64, w: &[F]) {
-    crate::real::axpy(v, a, w);
+/// s = t·d, y = ∇J_new − ∇J, θ ← θ + s (bit-identical to the evaluated trial); returns sᵀy
+/// and yᵀy (the bits of [`dot_f64`]), all in one sweep.
+fn take_step<F: Real>(
+    theta: &mut [F],
+    t: f64,
+    d: &[F],
+    g_new: &[F],
+    g: &[F],
+    s: &mut [F],
+    y: &mut [F],
+) -> (f64, f64) {
+    let t = F::lit(t);
+    let (sy, yy): (Vec<f64>, Vec<f64>) = theta
+        .par_chunks_mut(CHUNK)
+        .zip(s.par_chunks_mut(CHUNK).zip(y.par_chunks_mut(CHUNK)))
+        .zip(
+            d.par_chunks(CHUNK)
+                .zip(g_new.par_chunks(CHUNK).zip(g.par_chunks(CHUNK))),
+        )
+        .map(|((theta, (s, y)), (d, (g_new, g)))| {
+            for i in 0..theta.len() {
+                s[i] = t * d[i];
+                theta[i] += t * d[i];
+                y[i] = g_new[i] - g[i];
+            }
+            (dot_chunk(s, y), dot_chunk(y, y))
+        })
+        .unzip();
+    (combine_chunks(&sy), combine_chunks(&yy))
 }
 
 /// ∇Jᵀd < 0 (false for NaN).
@@ -558,13 +625,12 @@ pub fn lbfgs_resumable<F: Real, O: Objective<F> + ?Sized>(
     let (mut s, mut y) = (vec![F::zero(); n], vec![F::zero(); n]);
 
     for iter in st.report.iterations + 1..=cfg.max_iterations {
-        let mut t0 = if st.hist.pairs.is_empty() {
-            steepest_descent(&st.g, &mut d)
+        let (mut t0, mut gtd) = if st.hist.pairs.is_empty() {
+            let t0 = steepest_descent(&st.g, &mut d);
+            (t0, dot_f64(&st.g, &d))
         } else {
-            st.hist.direction(&st.g, &mut d);
-            1.0
+            (1.0, st.hist.direction(&st.g, &mut d))
         };
-        let mut gtd = dot_f64(&st.g, &d);
         if !is_descent(gtd) && !st.hist.pairs.is_empty() {
             // H lost positive definiteness to rounding: forget it and restart.
             st.hist.clear();
@@ -586,15 +652,9 @@ pub fn lbfgs_resumable<F: Real, O: Objective<F> + ?Sized>(
             break;
         }
 
-        // s = t·d, y = ∇J_new − ∇J; θ ← θ + s (bit-identical to the evaluated trial).
-        let t = F::lit(ls.t);
-        for i in 0..n {
-            s[i] = t * d[i];
-            theta[i] += t * d[i];
-            y[i] = ws.grad()[i] - st.g[i];
-        }
-        st.g.copy_from_slice(ws.grad());
-        st.hist.push(&mut s, &mut y);
+        let (sy, yy) = take_step(theta, ls.t, &d, ws.grad(), &st.g, &mut s, &mut y);
+        ws.swap_grad(&mut st.g);
+        st.hist.push(&mut s, &mut y, sy, yy);
         let f_old = st.f;
         st.f = ls.f;
         st.report.iterations = iter;
@@ -726,6 +786,88 @@ mod tests {
             );
             assert!(ls.evals <= params.max_evals);
         }
+    }
+
+    #[test]
+    fn fused_two_loop_recursion_matches_the_reference_bit_for_bit() {
+        // n spans several reduction chunks plus a tail; 4 pairs, f32 as in training.
+        let n = 3 * CHUNK + 13;
+        let wave = |seed: usize| -> Vec<f32> {
+            (0..n)
+                .map(|i| (((i * 7919 + seed * 104_729) % 1009) as f32 - 504.0) * 1e-3)
+                .collect()
+        };
+        let mut hist = History::new(4);
+        for k in 0..4 {
+            let (mut s, mut y) = (wave(2 * k), wave(2 * k + 1));
+            // y = s + a perturbation keeps sᵀy > 0, so every pair is stored.
+            y.iter_mut()
+                .zip(&s)
+                .for_each(|(yi, &si)| *yi = si + 0.1 * *yi);
+            let (sy, yy) = (dot_f64(&s, &y), dot_f64(&y, &y));
+            hist.push(&mut s, &mut y, sy, yy);
+        }
+        assert_eq!(hist.pairs.len(), 4);
+        let g = wave(99);
+        let mut d_ref = vec![0.0f32; n];
+        let gtd_ref = hist.clone().direction_reference(&g, &mut d_ref);
+        let on = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut d = vec![0.0f32; n];
+            let gtd = pool.install(|| hist.clone().direction(&g, &mut d));
+            (gtd, d)
+        };
+        for threads in [1, 2, 3] {
+            let (gtd, d) = on(threads);
+            assert_eq!(gtd.to_bits(), gtd_ref.to_bits(), "{threads} threads");
+            assert!(d
+                .iter()
+                .zip(&d_ref)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
+
+    /// Times the fused recursion against the reference on the office auto-encoder's size
+    /// (n = 1.5 M, m = 10): `cargo test --release two_loop_timing -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn two_loop_timing() {
+        let n = 1_502_800;
+        let wave = |seed: usize| -> Vec<f32> {
+            (0..n)
+                .map(|i| (((i * 7919 + seed * 104_729) % 1009) as f32 - 504.0) * 1e-3)
+                .collect()
+        };
+        let mut hist = History::new(10);
+        for k in 0..10 {
+            let (mut s, mut y) = (wave(2 * k), wave(2 * k + 1));
+            y.iter_mut()
+                .zip(&s)
+                .for_each(|(yi, &si)| *yi = si + 0.1 * *yi);
+            let (sy, yy) = (dot_f64(&s, &y), dot_f64(&y, &y));
+            hist.push(&mut s, &mut y, sy, yy);
+        }
+        let (g, mut d) = (wave(99), vec![0.0f32; n]);
+        let (mut fused, mut reference) = (Vec::new(), Vec::new());
+        for _ in 0..30 {
+            let t = std::time::Instant::now();
+            std::hint::black_box(hist.direction_reference(&g, &mut d));
+            reference.push(t.elapsed().as_secs_f64() * 1e3);
+            let t = std::time::Instant::now();
+            std::hint::black_box(hist.direction(&g, &mut d));
+            fused.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        for v in [&mut fused, &mut reference] {
+            v.sort_by(f64::total_cmp);
+        }
+        println!(
+            "two-loop recursion, n = {n}, m = 10: reference min {:.1} / median {:.1} ms, \
+             fused min {:.1} / median {:.1} ms",
+            reference[0], reference[15], fused[0], fused[15]
+        );
     }
 
     #[test]
