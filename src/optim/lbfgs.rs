@@ -132,6 +132,8 @@ struct Search<'a, F, O: ?Sized> {
     ws: &'a mut LineSearchWork<F>,
     evals: usize,
     best: Trial,
+    /// Whether `ws.g_best` holds the gradient of the last trial (it was the best so far).
+    best_is_last: bool,
     any_finite: bool,
 }
 
@@ -141,6 +143,7 @@ impl<F: Real, O: Objective<F> + ?Sized> Search<'_, F, O> {
         axpy_into(&mut self.ws.x, self.x0, t, self.d);
         let f = self.obj.cost_grad(&self.ws.x, &mut self.ws.g).as_f64();
         self.evals += 1;
+        self.best_is_last = false;
         if !finite_eval(f, &self.ws.g) {
             return Trial {
                 t,
@@ -157,6 +160,7 @@ impl<F: Real, O: Objective<F> + ?Sized> Search<'_, F, O> {
         if trial.f < self.best.f {
             self.best = trial;
             self.ws.g_best.copy_from_slice(&self.ws.g);
+            self.best_is_last = true;
         }
         trial
     }
@@ -175,7 +179,9 @@ impl<F: Real, O: Objective<F> + ?Sized> Search<'_, F, O> {
 
     /// Returns `c` as the accepted step (its gradient is the last one evaluated).
     fn accept(&mut self, c: Trial) -> LineSearch {
-        self.ws.g_best.copy_from_slice(&self.ws.g);
+        if !self.best_is_last {
+            self.ws.g_best.copy_from_slice(&self.ws.g);
+        }
         LineSearch {
             t: c.t,
             f: c.f,
@@ -314,6 +320,7 @@ pub fn wolfe_line_search<F: Real, O: Objective<F> + ?Sized>(
             f: f0,
             gtd: gtd0,
         },
+        best_is_last: false,
         any_finite: false,
     };
     search.bracket(t_init)

@@ -372,12 +372,19 @@ fn finite_eval<F: Real>(cost: f64, grad: &[F]) -> bool {
     cost.is_finite() && grad.iter().all(|g| g.is_finite())
 }
 
-/// out ← x + t·d.
+/// out ← x + t·d, in parallel chunks (each element on its own: the same bits for any thread
+/// count).
 fn axpy_into<F: Real>(out: &mut [F], x: &[F], t: f64, d: &[F]) {
+    use rayon::prelude::*;
+    const CHUNK: usize = 1 << 15;
     let t = F::lit(t);
-    for ((o, &xi), &di) in out.iter_mut().zip(x).zip(d) {
-        *o = xi + t * di;
-    }
+    out.par_chunks_mut(CHUNK)
+        .zip(x.par_chunks(CHUNK).zip(d.par_chunks(CHUNK)))
+        .for_each(|(out, (x, d))| {
+            for ((o, &xi), &di) in out.iter_mut().zip(x).zip(d) {
+                *o = xi + t * di;
+            }
+        });
 }
 
 /// The `rel_tol` rule: the cost changed by at most `rel_tol`·max(1, |J|).
