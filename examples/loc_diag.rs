@@ -167,23 +167,42 @@ fn main() {
             let xo = extract_blocks::<f32>(img, &blocks, oside, Resample::Area).unwrap();
             let po = office.network.predict_proba(xo.view());
             let pot: Vec<f32> = po.axis_iter(Axis(0)).map(|r| r[t]).collect();
-            let oam: Vec<bool> = po.axis_iter(Axis(0)).map(|r| r.iter().enumerate().fold((0, -1.0f32), |a, (c, &v)| if v > a.1 { (c, v) } else { a }).0 == t).collect();
+            let oam: Vec<bool> = po
+                .axis_iter(Axis(0))
+                .map(|r| {
+                    r.iter()
+                        .enumerate()
+                        .fold((0, -1.0f32), |a, (c, &v)| if v > a.1 { (c, v) } else { a })
+                        .0
+                        == t
+                })
+                .collect();
             // F: det >= thr and office argmax == t
             let f = (0..n).find(|&i| pts[i] >= thr && oam[i]);
-            if f.is_some_and(|i| ious[i] >= 0.5) { fstats[0] += 1; }
+            if f.is_some_and(|i| ious[i] >= 0.5) {
+                fstats[0] += 1;
+            }
             // G: geometric mean >= g for a few g
             for (gi, g) in [0.7f32, 0.8, 0.9].iter().enumerate() {
                 let f = (0..n).find(|&i| (pts[i] * pot[i]).sqrt() >= *g);
-                if f.is_some_and(|i| ious[i] >= 0.5) { fstats[1 + gi] += 1; }
+                if f.is_some_and(|i| ious[i] >= 0.5) {
+                    fstats[1 + gi] += 1;
+                }
             }
             // H: det >= thr and office p >= 0.5
             let f = (0..n).find(|&i| pts[i] >= thr && pot[i] >= 0.5);
-            if f.is_some_and(|i| ious[i] >= 0.5) { fstats[4] += 1; }
+            if f.is_some_and(|i| ious[i] >= 0.5) {
+                fstats[4] += 1;
+            }
             // office alone on truth
             let xot = extract_blocks::<f32>(img, &[truth], oside, Resample::Area).unwrap();
-            if office.network.predict(xot.view())[0] == t { fstats[5] += 1; }
+            if office.network.predict(xot.view())[0] == t {
+                fstats[5] += 1;
+            }
             // any block with det>=thr, office argmax t, iou>=.5
-            if (0..n).any(|i| pts[i] >= thr && oam[i] && ious[i] >= 0.5) { fstats[6] += 1; }
+            if (0..n).any(|i| pts[i] >= thr && oam[i] && ious[i] >= 0.5) {
+                fstats[6] += 1;
+            }
         }
     }
     println!("first-hit iou hist (0..1 by .1, none) {hist:?}");

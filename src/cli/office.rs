@@ -415,6 +415,17 @@ fn sampling(cfg: &DetectorConfig) -> BlockSampling {
     }
 }
 
+/// The boxes and classes of the objects of each scene.
+fn labelled(scenes: &[synth::Scene]) -> Vec<LabelledScene<'_>> {
+    scenes
+        .iter()
+        .map(|s| LabelledScene {
+            image: &s.image,
+            objects: s.objects.iter().map(|o| (object_box(o), o.label)).collect(),
+        })
+        .collect()
+}
+
 /// Trains the localizer's classifier, writes the test scenes and times the localizer on them.
 fn run_detector(
     exp: &OfficeExperiment,
@@ -438,26 +449,19 @@ fn run_detector(
         cfg.train_scenes,
         &mut ChaCha8Rng::seed_from_u64(scene_seed),
     )?;
-    let labelled: Vec<LabelledScene> = train_scenes
-        .iter()
-        .map(|s| LabelledScene {
-            image: &s.image,
-            objects: s.objects.iter().map(|o| (object_box(o), o.label)).collect(),
-        })
-        .collect();
     let (object_side, _) = objects.image_size.context("the office data are images")?;
     let side = cfg.input_side.unwrap_or(object_side);
     let mut data = detector_dataset(
         objects,
         cfg.object_images,
-        &labelled,
+        &labelled(&train_scenes),
         &sampling(cfg),
         &cfg.localizer,
         side,
         &mut ChaCha8Rng::seed_from_u64(crop_seed),
     )?;
-    drop(labelled); // the scenes' pixels (1200 × 320 × 240 bytes) are not needed for training
-    drop(train_scenes);
+    // The scenes' pixels (1200 × 320 × 240 bytes) are needed again only to mine them.
+    let train_scenes = cfg.mining.as_ref().map(|_| train_scenes);
     bars.note(&format!(
         "detector: {} training images (objects, scene crops, background)",
         data.len()
@@ -472,7 +476,8 @@ fn run_detector(
     }
     network.finetune.max_iterations = cfg.finetune_iterations.unwrap_or(cfg.max_iterations);
     let mut trained = train_and_evaluate(&data, None, &network, train_seed, &mut bars, ck)?;
-    if let Some(m) = &cfg.mining {
+    if let (Some(m), Some(scenes)) = (&cfg.mining, &train_scenes) {
+        let labelled = labelled(scenes);
         let mut mine_rng = ChaCha8Rng::seed_from_u64(rng.random());
         let mut tune = network.clone();
         tune.finetune.max_iterations = m.iterations;
