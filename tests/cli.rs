@@ -231,15 +231,61 @@ fn errors_are_one_line_and_nonzero() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("sparsity proportion"));
 }
 
-#[test]
-fn office_quick_with_mining_fine_tunes_the_detector_once_more_per_round() {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("office.toml");
+/// experiments/office.toml with two mining rounds of 3 iterations, written into `dir`.
+fn office_config_with_mining(dir: &Path) -> std::path::PathBuf {
+    let cfg = dir.join("office.toml");
     let mining = "[detector.mining]\nrounds = 2\nblocks_per_scene = 20\nthreshold = 0.5\n\
                   max_negative_iou = 0.3\nmin_positive_iou = 0.6\nper_scene = 2\n\
                   iterations = 3\n[detector.scenes]";
     let text = include_str!("../experiments/office.toml").replace("[detector.scenes]", mining);
     std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
+#[test]
+fn office_quick_with_mining_resumed_after_the_detector_ends_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = office_config_with_mining(dir.path());
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let office = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "office",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--quick",
+            "--quiet",
+        ];
+        args.extend(["--out", out.to_str().unwrap()]);
+        args.extend(extra);
+        bidirnet(&args)
+    };
+    assert!(office(&a, &[]).status.success());
+    // With 3-iteration checkpoints, the 56th is the detector's last, at the end of its
+    // fine-tuning: the mining rounds come after it and are run again on resume (measured).
+    let r = office(
+        &b,
+        &["--checkpoint-every", "3", "--stop-after-checkpoints", "56"],
+    );
+    assert_eq!(r.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("detector_model"));
+    assert!(office(&b, &["--checkpoint-every", "3", "--resume"])
+        .status
+        .success());
+    assert_same_results(
+        &a,
+        &b,
+        &[
+            "model/model.safetensors",
+            "detector_model/model.safetensors",
+        ],
+        &["detector_model/report.json"],
+    );
+}
+
+#[test]
+fn office_quick_with_mining_fine_tunes_the_detector_once_more_per_round() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = office_config_with_mining(dir.path());
     let out = dir.path().join("office");
     ok(&[
         "office",
