@@ -162,6 +162,12 @@ fn put_buf(key: &'static std::thread::LocalKey<RefCell<Vec<Align64>>>, v: Vec<Al
 
 /// C ← α·A·B + β·C for f32 views of any strides. A: (m, k), B: (k, n), C: (m, n).
 ///
+/// Panics unless A (m, k) · B (k, n) fits C (m, n).
+fn check_shapes((m, k): (usize, usize), (k2, n): (usize, usize), c: (usize, usize)) {
+    assert_eq!(k, k2, "gemm: inner dimensions differ");
+    assert_eq!(c, (m, n), "gemm: output shape mismatch");
+}
+
 /// β = 0 does not read C (it may hold NaN). Panics on mismatched shapes.
 pub fn sgemm(
     alpha: f32,
@@ -170,10 +176,7 @@ pub fn sgemm(
     beta: f32,
     c: &mut ArrayViewMut2<f32>,
 ) {
-    let (m, k) = a.dim();
-    let (k2, n) = b.dim();
-    assert_eq!(k, k2, "gemm: inner dimensions differ");
-    assert_eq!(c.dim(), (m, n), "gemm: output shape mismatch");
+    check_shapes(a.dim(), b.dim(), c.dim());
     if !avx512_available() {
         general_mat_mul(alpha, &a, &b, beta, c);
         return;
@@ -451,10 +454,8 @@ pub fn sgemm_packed(
     beta: f32,
     c: &mut ArrayViewMut2<f32>,
 ) {
-    let (m, k) = a.dim();
-    let (k2, n) = b.dim();
-    assert_eq!(k, k2, "gemm: inner dimensions differ");
-    assert_eq!(c.dim(), (m, n), "gemm: output shape mismatch");
+    check_shapes(a.dim(), b.dim(), c.dim());
+    let ((m, k), n) = (a.dim(), b.dim().1);
     if let Some(plain) = &b.plain {
         general_mat_mul(alpha, &a, plain, beta, c);
         return;

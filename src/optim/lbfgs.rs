@@ -795,18 +795,18 @@ mod tests {
         }
     }
 
-    #[test]
-    fn fused_two_loop_recursion_matches_the_reference_bit_for_bit() {
-        // n spans several reduction chunks plus a tail; 4 pairs, f32 as in training.
-        let n = 3 * CHUNK + 13;
-        let wave = |seed: usize| -> Vec<f32> {
-            (0..n)
-                .map(|i| (((i * 7919 + seed * 104_729) % 1009) as f32 - 504.0) * 1e-3)
-                .collect()
-        };
-        let mut hist = History::new(4);
-        for k in 0..4 {
-            let (mut s, mut y) = (wave(2 * k), wave(2 * k + 1));
+    /// n deterministic values in [−0.504, 0.504], a different sequence for each `seed`.
+    fn wave(n: usize, seed: usize) -> Vec<f32> {
+        (0..n)
+            .map(|i| (((i * 7919 + seed * 104_729) % 1009) as f32 - 504.0) * 1e-3)
+            .collect()
+    }
+
+    /// A full history of `m` curvature pairs of length `n`.
+    fn history(n: usize, m: usize) -> History<f32> {
+        let mut hist = History::new(m);
+        for k in 0..m {
+            let (mut s, mut y) = (wave(n, 2 * k), wave(n, 2 * k + 1));
             // y = s + a perturbation keeps sᵀy > 0, so every pair is stored.
             y.iter_mut()
                 .zip(&s)
@@ -814,8 +814,16 @@ mod tests {
             let (sy, yy) = (dot_f64(&s, &y), dot_f64(&y, &y));
             hist.push(&mut s, &mut y, sy, yy);
         }
-        assert_eq!(hist.pairs.len(), 4);
-        let g = wave(99);
+        assert_eq!(hist.pairs.len(), m);
+        hist
+    }
+
+    #[test]
+    fn fused_two_loop_recursion_matches_the_reference_bit_for_bit() {
+        // n spans several reduction chunks plus a tail; 4 pairs, f32 as in training.
+        let n = 3 * CHUNK + 13;
+        let hist = history(n, 4);
+        let g = wave(n, 99);
         let mut d_ref = vec![0.0f32; n];
         let gtd_ref = hist.clone().direction_reference(&g, &mut d_ref);
         let on = |threads| {
@@ -843,21 +851,8 @@ mod tests {
     #[ignore]
     fn two_loop_timing() {
         let n = 1_502_800;
-        let wave = |seed: usize| -> Vec<f32> {
-            (0..n)
-                .map(|i| (((i * 7919 + seed * 104_729) % 1009) as f32 - 504.0) * 1e-3)
-                .collect()
-        };
-        let mut hist = History::new(10);
-        for k in 0..10 {
-            let (mut s, mut y) = (wave(2 * k), wave(2 * k + 1));
-            y.iter_mut()
-                .zip(&s)
-                .for_each(|(yi, &si)| *yi = si + 0.1 * *yi);
-            let (sy, yy) = (dot_f64(&s, &y), dot_f64(&y, &y));
-            hist.push(&mut s, &mut y, sy, yy);
-        }
-        let (g, mut d) = (wave(99), vec![0.0f32; n]);
+        let mut hist = history(n, 10);
+        let (g, mut d) = (wave(n, 99), vec![0.0f32; n]);
         let (mut fused, mut reference) = (Vec::new(), Vec::new());
         for _ in 0..30 {
             let t = std::time::Instant::now();
