@@ -246,31 +246,16 @@ fn office_config_with_mining(dir: &Path) -> std::path::PathBuf {
 fn office_quick_with_mining_resumed_after_the_detector_ends_byte_identical() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = office_config_with_mining(dir.path());
-    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    let office = |out: &Path, extra: &[&str]| {
-        let mut args = vec![
-            "office",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--quick",
-            "--quiet",
-        ];
-        args.extend(["--out", out.to_str().unwrap()]);
-        args.extend(extra);
-        bidirnet(&args)
-    };
-    assert!(office(&a, &[]).status.success());
+    let args = [
+        "office",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--quick",
+        "--quiet",
+    ];
     // With 3-iteration checkpoints, the 56th is the detector's last, at the end of its
     // fine-tuning: the mining rounds come after it and are run again on resume (measured).
-    let r = office(
-        &b,
-        &["--checkpoint-every", "3", "--stop-after-checkpoints", "56"],
-    );
-    assert_eq!(r.status.code(), Some(3));
-    assert!(String::from_utf8_lossy(&r.stderr).contains("detector_model"));
-    assert!(office(&b, &["--checkpoint-every", "3", "--resume"])
-        .status
-        .success());
+    let (a, b) = straight_and_resumed(dir.path(), &args, "56", "detector_model", |_| ());
     assert_same_results(
         &a,
         &b,
@@ -976,27 +961,51 @@ fn a_non_finite_loss_saves_the_last_finite_parameters() {
     assert!(cur.theta.iter().all(|v| v.is_finite()) && cur.theta.iter().any(|&v| v != 0.0));
 }
 
+/// Runs `args` into `dir/a` uninterrupted, and into `dir/b` with a checkpoint every 3
+/// iterations, stopped after the `stop`-th (written in the model folder `stopped_in`, whose
+/// checkpoint the resumed run then deletes), checked by `when_stopped`, and resumed.
+fn straight_and_resumed(
+    dir: &Path,
+    args: &[&str],
+    stop: &str,
+    stopped_in: &str,
+    when_stopped: impl Fn(&Path),
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    let run = |out: &Path, extra: &[&str]| {
+        let mut all = args.to_vec();
+        all.extend(["--out", out.to_str().unwrap()]);
+        all.extend(extra);
+        bidirnet(&all)
+    };
+    assert!(run(&a, &[]).status.success());
+    let r = run(
+        &b,
+        &["--checkpoint-every", "3", "--stop-after-checkpoints", stop],
+    );
+    assert_eq!(r.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&r.stderr).contains(stopped_in));
+    let checkpoint = b.join(stopped_in).join("checkpoint.safetensors");
+    assert!(checkpoint.exists());
+    when_stopped(&b);
+    assert!(run(&b, &["--checkpoint-every", "3", "--resume"])
+        .status
+        .success());
+    assert!(!checkpoint.exists());
+    (a, b)
+}
+
 #[test]
 fn poc_quick_resumed_in_the_second_network_ends_byte_identical() {
     let dir = tempfile::tempdir().unwrap();
-    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    let poc = |out: &Path, extra: &[&str]| {
-        let mut args = vec!["poc", "--quick", "--quiet", "--out", out.to_str().unwrap()];
-        args.extend(extra);
-        bidirnet(&args)
-    };
-    assert!(poc(&a, &[]).status.success());
     // With 3-iteration checkpoints, the 40th is in the patterns network (measured).
-    let r = poc(
-        &b,
-        &["--checkpoint-every", "3", "--stop-after-checkpoints", "40"],
+    let (a, b) = straight_and_resumed(
+        dir.path(),
+        &["poc", "--quick", "--quiet"],
+        "40",
+        "patterns_model",
+        |b| assert!(b.join("shapes_model/checkpoint.safetensors").exists()),
     );
-    assert_eq!(r.status.code(), Some(3));
-    assert!(String::from_utf8_lossy(&r.stderr).contains("patterns_model"));
-    assert!(b.join("shapes_model/checkpoint.safetensors").exists());
-    assert!(poc(&b, &["--checkpoint-every", "3", "--resume"])
-        .status
-        .success());
     assert_same_results(
         &a,
         &b,
@@ -1011,5 +1020,4 @@ fn poc_quick_resumed_in_the_second_network_ends_byte_identical() {
             "patterns_model/report.json",
         ],
     );
-    assert!(!b.join("patterns_model/checkpoint.safetensors").exists());
 }
