@@ -111,6 +111,16 @@ unsafe impl Send for Mat {}
 unsafe impl Sync for Mat {}
 
 impl Mat {
+    /// The matrix of an ndarray view: its pointer, shape `(rows, cols)` and strides.
+    fn of(ptr: *const f32, (rows, cols): (usize, usize), strides: &[isize]) -> Mat {
+        Mat {
+            ptr: ptr as *mut f32,
+            rows,
+            cols,
+            rs: strides[0],
+            cs: strides[1],
+        }
+    }
     fn t(self) -> Mat {
         Mat {
             ptr: self.ptr,
@@ -181,16 +191,9 @@ pub fn sgemm(
         general_mat_mul(alpha, &a, &b, beta, c);
         return;
     }
-    let mk = |ptr: *const f32, (rows, cols): (usize, usize), s: &[isize]| Mat {
-        ptr: ptr as *mut f32,
-        rows,
-        cols,
-        rs: s[0],
-        cs: s[1],
-    };
-    let am = mk(a.as_ptr(), a.dim(), a.strides());
-    let bm = mk(b.as_ptr(), b.dim(), b.strides());
-    let cm = mk(c.as_mut_ptr(), c.dim(), c.strides());
+    let am = Mat::of(a.as_ptr(), a.dim(), a.strides());
+    let bm = Mat::of(b.as_ptr(), b.dim(), b.strides());
+    let cm = Mat::of(c.as_mut_ptr(), c.dim(), c.strides());
     // SAFETY: the three `Mat`s describe live views with their own shapes and strides; `c` is
     // borrowed mutably for the whole call.
     unsafe { sgemm_raw(alpha, am, bm, beta, cm) }
@@ -393,13 +396,7 @@ impl PackedB {
             };
         }
         let mut panels = vec![Align64([0.0; 16]); k * n.div_ceil(NR) * NR / 16 + 1];
-        let bm = Mat {
-            ptr: b.as_ptr() as *mut f32,
-            rows: k,
-            cols: n,
-            rs: b.strides()[0],
-            cs: b.strides()[1],
-        };
+        let bm = Mat::of(b.as_ptr(), (k, n), b.strides());
         let mut packed = PackedB {
             k,
             n,
@@ -460,20 +457,8 @@ pub fn sgemm_packed(
         general_mat_mul(alpha, &a, plain, beta, c);
         return;
     }
-    let am = Mat {
-        ptr: a.as_ptr() as *mut f32,
-        rows: m,
-        cols: k,
-        rs: a.strides()[0],
-        cs: a.strides()[1],
-    };
-    let cm = Mat {
-        ptr: c.as_mut_ptr(),
-        rows: m,
-        cols: n,
-        rs: c.strides()[0],
-        cs: c.strides()[1],
-    };
+    let am = Mat::of(a.as_ptr(), (m, k), a.strides());
+    let cm = Mat::of(c.as_mut_ptr(), (m, n), c.strides());
     if m == 0 || n == 0 {
         return;
     }
