@@ -1,4 +1,4 @@
-//! GFLOP/s of `bidirnet::gemm::sgemm` vs ndarray's `general_mat_mul` (matrixmultiply), at
+//! GFLOP/s of `bidirnet::kernels::gemm::sgemm` vs ndarray's `general_mat_mul` (matrixmultiply), at
 //! 2048³ and at the five GEMMs of the 2500→300 auto-encoder on N = 2018, with 1 and 2
 //! threads. The two are timed back to back, alternating, `REPS` times; the best of each is
 //! reported (the machine is shared, so the best is the least noisy estimate).
@@ -9,7 +9,7 @@
 //! `MATMUL_NUM_THREADS`, which this program sets from `threads` before its first GEMM.
 //! `GEMM_BENCH_ONLY=<substring>` keeps only the shapes whose name contains it.
 
-use bidirnet::gemm::sgemm;
+use bidirnet::kernels::gemm::sgemm;
 use ndarray::{linalg::general_mat_mul, Array2, ArrayView2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -54,7 +54,7 @@ fn main() {
     ];
     println!(
         "avx512 path: {}; reps {reps}; best-of GFLOP/s",
-        bidirnet::gemm::avx512_available()
+        bidirnet::kernels::gemm::avx512_available()
     );
     {
         let pool = rayon::ThreadPoolBuilder::new()

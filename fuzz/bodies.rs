@@ -8,8 +8,8 @@
 // Each user (one fuzz target, the smoke test, the seed writer) takes what it needs.
 #![allow(dead_code)]
 
-use bidirnet::experiment::{parse, OfficeExperiment, PocExperiment};
-use bidirnet::model_io::Model;
+use bidirnet::data::model_io::Model;
+use bidirnet::experiments::config::{parse, OfficeExperiment, PocExperiment};
 use std::path::Path;
 
 /// A target's body: feeds the bytes to a reader, returns whether it accepted them.
@@ -86,10 +86,10 @@ fn idx_bytes(dims: &[u32], data: &[u8]) -> Vec<u8> {
 
 /// A small model (6 inputs, hidden 4 and 3, 2 classes) with fixed weights.
 fn tiny_model() -> Model<f32> {
-    use bidirnet::activation::Transfer;
-    use bidirnet::autoencoder::SparseAutoencoder;
-    use bidirnet::softmax::Softmax;
-    use bidirnet::stack::StackedNetwork;
+    use bidirnet::network::activation::Transfer;
+    use bidirnet::network::autoencoder::SparseAutoencoder;
+    use bidirnet::network::softmax::Softmax;
+    use bidirnet::network::stack::StackedNetwork;
     use ndarray::{Array1, Array2};
     let m = |r, c| Array2::from_shape_fn((r, c), |(i, j)| (i as f32 - j as f32) / 8.0);
     let v = |n| Array1::from_shape_fn(n, |i| i as f32 / 4.0);
@@ -108,7 +108,7 @@ fn tiny_model() -> Model<f32> {
     Model {
         network: StackedNetwork::new(aes, softmax).expect("consistent sizes"),
         class_names: vec!["a".into(), "b".into()],
-        preprocessing: bidirnet::model_io::Preprocessing::image(3, 2, "catmull-rom"),
+        preprocessing: bidirnet::data::model_io::Preprocessing::image(3, 2, "catmull-rom"),
         training: serde_json::json!({"seed": 1}),
     }
 }
@@ -127,7 +127,7 @@ fn format1(weights: &[u8], json: &str) -> (Vec<u8>, String) {
     let bare = safetensors::serialize(t.tensors(), &None).expect("valid seed");
     let mut meta: serde_json::Value = serde_json::from_str(json).expect("valid seed");
     meta["format_version"] = 1.into();
-    meta["weights_checksum"] = format!("{:016x}", bidirnet::model_io::fnv1a64(&bare)).into();
+    meta["weights_checksum"] = format!("{:016x}", bidirnet::data::model_io::fnv1a64(&bare)).into();
     (bare, meta.to_string())
 }
 

@@ -889,7 +889,9 @@ fn train_resumed_after_any_checkpoint_ends_byte_identical() {
                 Some(3),
                 "{optimizer}, stop after {k}"
             );
-            let c = bidirnet::checkpoint::read::<f32>(&out.join("checkpoint.safetensors")).unwrap();
+            let c =
+                bidirnet::training::checkpoint::read::<f32>(&out.join("checkpoint.safetensors"))
+                    .unwrap();
             assert_eq!(
                 c.state.current.unwrap().name,
                 stage,
@@ -951,8 +953,11 @@ fn a_non_finite_loss_saves_the_last_finite_parameters() {
         err.contains("non-finite") && err.contains(saved.to_str().unwrap()),
         "{err}"
     );
-    let c = bidirnet::checkpoint::read::<f32>(&saved).unwrap();
-    assert_eq!(c.kind, bidirnet::checkpoint::CheckpointKind::NonFinite);
+    let c = bidirnet::training::checkpoint::read::<f32>(&saved).unwrap();
+    assert_eq!(
+        c.kind,
+        bidirnet::training::checkpoint::CheckpointKind::NonFinite
+    );
     let cur = c.state.current.unwrap();
     assert_eq!(cur.name, "autoencoder 1");
     assert!(cur.optimizer.is_none());

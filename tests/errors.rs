@@ -3,11 +3,11 @@
 //! huge allocation. (Score CSVs for `fuse` — NaN, wrong column count — are covered in
 //! `tests/fuse.rs`, `bad_inputs_are_one_line_errors_naming_file_and_line`.)
 
-use bidirnet::activation::Transfer;
-use bidirnet::autoencoder::SparseAutoencoder;
-use bidirnet::model_io::{Model, Preprocessing, META_KEY, WEIGHTS_FILE};
-use bidirnet::softmax::Softmax;
-use bidirnet::stack::StackedNetwork;
+use bidirnet::data::model_io::{Model, Preprocessing, META_KEY, WEIGHTS_FILE};
+use bidirnet::network::activation::Transfer;
+use bidirnet::network::autoencoder::SparseAutoencoder;
+use bidirnet::network::softmax::Softmax;
+use bidirnet::network::stack::StackedNetwork;
 use image::{GrayImage, Luma};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -5,11 +5,11 @@
 //! The saving process is this test binary itself, re-run on the `save_loop_child` test with
 //! `BIDIRNET_SAVE_LOOP` naming the directory (without it that test returns at once).
 
-use bidirnet::activation::Transfer;
-use bidirnet::autoencoder::SparseAutoencoder;
-use bidirnet::model_io::{Model, Preprocessing};
-use bidirnet::softmax::Softmax;
-use bidirnet::stack::StackedNetwork;
+use bidirnet::data::model_io::{Model, Preprocessing};
+use bidirnet::network::activation::Transfer;
+use bidirnet::network::autoencoder::SparseAutoencoder;
+use bidirnet::network::softmax::Softmax;
+use bidirnet::network::stack::StackedNetwork;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;

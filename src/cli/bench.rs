@@ -4,17 +4,17 @@
 
 use super::Common;
 use anyhow::{bail, Result};
-use bidirnet::activation::Transfer;
-use bidirnet::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
-use bidirnet::inference::PackedNetwork;
 use bidirnet::io::write_json;
-use bidirnet::linalg::gemm;
-use bidirnet::localize::{extract_blocks, random_blocks, LocalizerConfig, Resample};
-use bidirnet::objective::Objective;
+use bidirnet::kernels::linalg::gemm;
+use bidirnet::network::activation::Transfer;
+use bidirnet::network::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
+use bidirnet::network::inference::PackedNetwork;
+use bidirnet::network::objective::Objective;
+use bidirnet::network::softmax::{Softmax, SoftmaxObjective};
+use bidirnet::network::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
 use bidirnet::optim::{lbfgs, OptimizerConfig, OptimizerKind};
-use bidirnet::softmax::{Softmax, SoftmaxObjective};
-use bidirnet::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
-use bidirnet::train::{finetune, pretrain, Silent, TrainConfig};
+use bidirnet::training::train::{finetune, pretrain, Silent, TrainConfig};
+use bidirnet::vision::localize::{extract_blocks, random_blocks, LocalizerConfig, Resample};
 use clap::Args;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};

@@ -1,7 +1,7 @@
 //! `--checkpoint-every N` and `--resume` of the training commands (`train`, `poc`, `office`).
 //!
 //! Each network a command trains has its own model folder, and its checkpoint is
-//! `checkpoint.safetensors` there (format: [`bidirnet::checkpoint`]), tied to the run by an
+//! `checkpoint.safetensors` there (format: [`bidirnet::training::checkpoint`]), tied to the run by an
 //! identity (network name, seed, resolved training config, number, size and checksum of the
 //! training examples, class names). `--resume` reruns the same command: networks whose
 //! checkpoint holds every stage are rebuilt without training, the one in progress continues
@@ -15,10 +15,10 @@
 //! error says so.
 
 use anyhow::{bail, Result};
-use bidirnet::checkpoint::{self, CheckpointKind, TrainResume, TrainSnapshot};
+use bidirnet::data::model_io::fnv1a64_iter;
 use bidirnet::data::Dataset;
-use bidirnet::model_io::fnv1a64_iter;
-use bidirnet::train::{CheckpointSink, TrainConfig};
+use bidirnet::training::checkpoint::{self, CheckpointKind, TrainResume, TrainSnapshot};
+use bidirnet::training::train::{CheckpointSink, TrainConfig};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};

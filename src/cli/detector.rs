@@ -16,9 +16,11 @@
 
 use anyhow::{Context, Result};
 use bidirnet::data::Dataset;
-use bidirnet::experiment::MiningConfig;
-use bidirnet::localize::{extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample};
-use bidirnet::stack::StackedNetwork;
+use bidirnet::experiments::config::MiningConfig;
+use bidirnet::network::stack::StackedNetwork;
+use bidirnet::vision::localize::{
+    extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample,
+};
 use image::GrayImage;
 use ndarray::{Array2, Axis};
 use rand::Rng;
@@ -248,9 +250,9 @@ pub fn mine_hard_blocks(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use bidirnet::activation::Transfer;
-    use bidirnet::autoencoder::SparseAutoencoder;
-    use bidirnet::softmax::Softmax;
+    use bidirnet::network::activation::Transfer;
+    use bidirnet::network::autoencoder::SparseAutoencoder;
+    use bidirnet::network::softmax::Softmax;
     use ndarray::{Array1, Array2};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;

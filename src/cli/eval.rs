@@ -2,10 +2,10 @@
 
 use super::{load_dataset, Common};
 use anyhow::{bail, Result};
+use bidirnet::data::model_io::Model;
 use bidirnet::data::Dataset;
+use bidirnet::eval::metrics::{ConfusionMatrix, EvalReport};
 use bidirnet::io::write_json;
-use bidirnet::metrics::{ConfusionMatrix, EvalReport};
-use bidirnet::model_io::Model;
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -83,7 +83,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         write_json(p, &EvalReport::from(&cm))?;
     }
     if let Some(p) = &a.png {
-        bidirnet::plot::confusion_png(&cm, "evaluation", p)?;
+        bidirnet::figures::confusion_png(&cm, "evaluation", p)?;
     }
     Ok(())
 }

@@ -1,10 +1,10 @@
 //! `bidirnet fuse`: a scene classifier's and an object detector's scores, read from CSV, fused
 //! through the thesis' association (Algorithms 1 and 2); writes the predictions and Table 2.
-//! The file formats and the averaging are documented in [`bidirnet::fusion_csv`].
+//! The file formats and the averaging are documented in [`bidirnet::fusion::scores`].
 
 use anyhow::{Context, Result};
-use bidirnet::bam::{Association, DEFAULT_TOP_K};
-use bidirnet::fusion_csv::{evaluate, FusionInputs};
+use bidirnet::fusion::bam::{Association, DEFAULT_TOP_K};
+use bidirnet::fusion::scores::{evaluate, FusionInputs};
 use bidirnet::io::{write_atomic, write_json};
 use clap::Args;
 use std::path::PathBuf;

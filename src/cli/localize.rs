@@ -4,10 +4,12 @@
 
 use super::Common;
 use anyhow::{bail, Context, Result};
+use bidirnet::data::model_io::Model;
+use bidirnet::figures::histogram_png;
 use bidirnet::io::{write_json, write_png};
-use bidirnet::localize::{annotate, localize, BlockBox, Detection, LocalizerConfig, Resample};
-use bidirnet::model_io::Model;
-use bidirnet::plot::histogram_png;
+use bidirnet::vision::localize::{
+    annotate, localize, BlockBox, Detection, LocalizerConfig, Resample,
+};
 use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

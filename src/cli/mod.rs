@@ -19,7 +19,7 @@ mod viz;
 
 use anyhow::{bail, Context, Result};
 use bidirnet::data::{load_idx, load_image_folder, Dataset};
-use bidirnet::experiment::Experiment;
+use bidirnet::experiments::config::Experiment;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
@@ -127,7 +127,7 @@ pub fn experiment_or<T: Experiment>(
     builtin: impl FnOnce() -> bidirnet::Result<T>,
 ) -> Result<T> {
     match path {
-        Some(p) => Ok(bidirnet::experiment::read(p)?),
+        Some(p) => Ok(bidirnet::experiments::config::read(p)?),
         None => Ok(builtin()?),
     }
 }

@@ -9,9 +9,9 @@ use super::train::{save_trained, train_and_evaluate};
 use super::{check_compatible, experiment_or, figures, load_dataset, Common};
 use anyhow::{Context, Result};
 use bidirnet::data::{split_per_class, Dataset};
-pub use bidirnet::experiment::{DetectorConfig, OfficeExperiment};
+use bidirnet::eval::metrics::EvalReport;
+pub use bidirnet::experiments::config::{DetectorConfig, OfficeExperiment};
 use bidirnet::io::{write_atomic, write_json};
-use bidirnet::metrics::EvalReport;
 use clap::Args;
 use ndarray::{Array2, Axis};
 use rand::{Rng, SeedableRng};
@@ -502,7 +502,7 @@ fn run_detector(
             let mined = Array2::from_shape_vec((labels.len(), side * side), rows)?;
             data.inputs.append(Axis(0), mined.view())?;
             data.labels.extend(labels);
-            let report = bidirnet::train::finetune(
+            let report = bidirnet::training::train::finetune(
                 &mut trained.model.network,
                 data.inputs.view(),
                 &data.labels,

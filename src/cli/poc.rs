@@ -7,12 +7,12 @@ use super::progress::Bars;
 use super::train::{save_trained, train_and_evaluate};
 use super::{experiment_or, figures, Common};
 use anyhow::{bail, Context, Result};
-use bidirnet::bam::Association;
 use bidirnet::data::Dataset;
-pub use bidirnet::experiment::PocExperiment;
+use bidirnet::eval::metrics::{ConfusionMatrix, EvalReport};
+pub use bidirnet::experiments::config::PocExperiment;
+use bidirnet::figures::confusion_png;
+use bidirnet::fusion::bam::Association;
 use bidirnet::io::{write_atomic, write_json};
-use bidirnet::metrics::{ConfusionMatrix, EvalReport};
-use bidirnet::plot::confusion_png;
 use clap::Args;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
@@ -242,7 +242,7 @@ pub fn run_poc(
         .fuse_batch(pp.view(), ps.view(), exp.fusion.top_k)?;
 
     let truth = &shapes_test.labels;
-    let argmax = |p: &Array2<f64>| bidirnet::stack::argmax_rows(p.view());
+    let argmax = |p: &Array2<f64>| bidirnet::network::stack::argmax_rows(p.view());
     let predictions = [
         ("shapes", "shape network", argmax(&ps)),
         ("patterns", "pattern network", argmax(&pp)),

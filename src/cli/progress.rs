@@ -2,7 +2,7 @@
 //! a terminal, one line per stage otherwise (logs, CI); nothing with `--quiet`.
 
 use bidirnet::optim::Progress;
-use bidirnet::train::{StageReport, TrainObserver};
+use bidirnet::training::train::{StageReport, TrainObserver};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 

@@ -12,10 +12,10 @@
 //!    highest probability `max_b P(o | b)` over the blocks `b` of its search for `o`, i.e.
 //!    the hit's probability when one reached the threshold; 0 for the classes it cannot
 //!    detect);
-//! 4. [`bidirnet::fusion_csv::evaluate`] scores the place classifier, Case 1
+//! 4. [`bidirnet::fusion::scores::evaluate`] scores the place classifier, Case 1
 //!    (`argmax M·pred_o`) and Case 2 (Algorithm 2, top 3) into a Table 2.
 //!
-//! Then [`bidirnet::fusion_csv::summarize_folds`] gives each figure's mean ± standard
+//! Then [`bidirnet::fusion::scores::summarize_folds`] gives each figure's mean ± standard
 //! deviation over the folds. Each fold's inputs are written in `bidirnet fuse`'s CSV formats.
 
 mod mapping;
@@ -26,17 +26,17 @@ use super::progress::Bars;
 use super::train::train_and_evaluate;
 use super::{experiment_or, Common};
 use anyhow::{bail, Context, Result};
-use bidirnet::bam::Association;
 use bidirnet::data::{decode_image, image_to_input, load_image_folder_classes, Dataset};
-use bidirnet::folds::{fold_split, stratified_folds};
-use bidirnet::fusion_csv::{
+use bidirnet::eval::folds::{fold_split, stratified_folds};
+use bidirnet::fusion::bam::Association;
+use bidirnet::fusion::scores::{
     evaluate, summarize_folds, summary_markdown, training_labels_csv, FusionInputs, MethodSummary,
     Table2,
 };
 use bidirnet::io::{write_atomic, write_json};
-use bidirnet::localize::{localize, LocalizerConfig};
-use bidirnet::stack::StackedNetwork;
-use bidirnet::train::TrainConfig;
+use bidirnet::network::stack::StackedNetwork;
+use bidirnet::training::train::TrainConfig;
+use bidirnet::vision::localize::{localize, LocalizerConfig};
 use clap::Args;
 use image::GrayImage;
 use mapping::{ObjectRule, ProductMapping};
@@ -169,7 +169,7 @@ pub struct RoomsQuick {
 
 impl RoomsExperiment {
     pub fn builtin() -> bidirnet::Result<Self> {
-        bidirnet::experiment::parse(ROOMS, "experiments/rooms.toml")
+        bidirnet::experiments::config::parse(ROOMS, "experiments/rooms.toml")
     }
 
     /// Both networks shrunk to `[quick]`'s sizes and iterations, shorter searches.
@@ -247,7 +247,7 @@ impl RoomsExperiment {
 }
 
 /// Parsing checks the full run and its `[quick]` variant, as for the other experiments.
-impl bidirnet::experiment::Experiment for RoomsExperiment {
+impl bidirnet::experiments::config::Experiment for RoomsExperiment {
     fn validate(&self) -> bidirnet::Result<()> {
         self.check()
             .and_then(|()| self.clone().quick().check())
@@ -722,7 +722,7 @@ fn run_fold(ctx: &FoldContext, fold: usize, fold_of: &[usize], seed: u64) -> Res
     )?;
     write_atomic(&dir.join("train_labels.csv"), t_csv.as_bytes())?;
     assoc.save_json(dir.join("association.json"))?;
-    let accuracy = |e: &Option<bidirnet::metrics::EvalReport>| e.as_ref().map(|e| e.accuracy);
+    let accuracy = |e: &Option<bidirnet::eval::metrics::EvalReport>| e.as_ref().map(|e| e.accuracy);
     Ok(FoldReport {
         fold: fold + 1,
         train_rooms: train.len(),

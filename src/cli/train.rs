@@ -5,15 +5,15 @@ use super::checkpoints::{CheckpointArgs, NetworkCheckpoints, CHECKPOINT_FILE};
 use super::progress::Bars;
 use super::{check_compatible, load_dataset, Common};
 use anyhow::{Context, Result};
-use bidirnet::activation::Transfer;
+use bidirnet::data::model_io::{Model, Preprocessing};
 use bidirnet::data::Dataset;
+use bidirnet::eval::metrics::EvalReport;
+use bidirnet::figures::confusion_png;
 use bidirnet::io::write_json;
-use bidirnet::metrics::EvalReport;
-use bidirnet::model_io::{Model, Preprocessing};
+use bidirnet::network::activation::Transfer;
+use bidirnet::network::stack::StackedNetwork;
 use bidirnet::optim::OptimizerKind;
-use bidirnet::plot::confusion_png;
-use bidirnet::stack::StackedNetwork;
-use bidirnet::train::{
+use bidirnet::training::train::{
     evaluate, finetune_with, pretrain_with, Checkpointing, StageReport, TrainConfig,
 };
 use clap::Args;
@@ -214,7 +214,7 @@ pub fn save_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
         ("after_finetune", &t.report.after_finetune),
     ] {
         if let Some(e) = eval {
-            let cm = bidirnet::metrics::ConfusionMatrix::from_counts(
+            let cm = bidirnet::eval::metrics::ConfusionMatrix::from_counts(
                 e.classes.clone(),
                 e.confusion.clone(),
             )?;

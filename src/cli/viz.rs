@@ -2,7 +2,7 @@
 
 use super::figures;
 use anyhow::Result;
-use bidirnet::model_io::Model;
+use bidirnet::data::model_io::Model;
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
 

@@ -2,11 +2,11 @@
 //!
 //! Class names are the sub-folder names, sorted; files are sorted by name, so the example
 //! order is deterministic. Images are decoded by content (not extension) in parallel, then
-//! preprocessed by [`super::preprocess_dynamic`].
+//! preprocessed by [`super::dataset::preprocess_dynamic`].
 
-use super::{preprocess_dynamic, Dataset};
+use super::dataset::{preprocess_dynamic, Dataset};
 use crate::error::{Error, Result};
-use crate::real::Real;
+use crate::kernels::real::Real;
 use ndarray::Array2;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};

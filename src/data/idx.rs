@@ -11,9 +11,9 @@
 //! read, and the data are read through `take(expected + 1)` into a growing buffer, so a lying
 //! header (or a gzip bomb) cannot make the loader allocate more than the file holds.
 
-use super::Dataset;
+use super::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::real::Real;
+use crate::kernels::real::Real;
 use ndarray::Array2;
 use std::io::{BufRead, BufReader, Read};
 use std::path::Path;

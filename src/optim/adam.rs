@@ -19,14 +19,13 @@
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
-use super::state::{check_resume, to_json, Snapshot, StateRef};
-use super::{
-    check_setup, finite_eval, inf_norm, no_progress, non_finite, start, AdamConfig, OptimReport,
-    OptimizerConfig, Progress, StopReason,
+use super::common::{
+    check_resume, check_setup, finite_eval, inf_norm, no_progress, non_finite, start, to_json,
 };
+use super::config::{AdamConfig, OptimReport, OptimizerConfig, Progress, StopReason};
 use crate::error::{Error, Result};
-use crate::objective::BatchObjective;
-use crate::real::Real;
+use crate::kernels::real::Real;
+use crate::network::objective::BatchObjective;
 
 /// Moment estimates and step counter of one run.
 #[derive(Clone, Debug, PartialEq)]
@@ -169,11 +168,11 @@ where
     O: BatchObjective<F> + ?Sized,
     R: rand::Rng + ?Sized,
 {
-    adam_resumable(cfg, obj, theta, rng, None, monitor, &mut |_, _| Ok(()))
+    adam_resumable(cfg, obj, theta, rng, None, monitor, &mut |_, _, _| Ok(()))
 }
 
 /// [`adam`] that starts from `resume` (exported after some epoch, with `theta` and `rng` as
-/// they were then) when given, and hands a [`Snapshot`] and the RNG to `snapshot` after every
+/// they were then) when given, and hands θ, its state and the RNG to `snapshot` after every
 /// epoch that does not stop the run; an error from `snapshot` ends the run with that error.
 pub fn adam_resumable<F, O, R>(
     cfg: &OptimizerConfig,
@@ -182,7 +181,7 @@ pub fn adam_resumable<F, O, R>(
     rng: &mut R,
     resume: Option<AdamState<F>>,
     monitor: &mut dyn FnMut(&Progress),
-    snapshot: &mut dyn FnMut(Snapshot<'_, F>, &R) -> Result<()>,
+    snapshot: &mut dyn FnMut(&[F], &AdamState<F>, &R) -> Result<()>,
 ) -> Result<OptimReport>
 where
     F: Real,
@@ -255,13 +254,7 @@ where
             break;
         }
         st.prev_mean = mean;
-        snapshot(
-            Snapshot {
-                theta,
-                state: StateRef::Adam(&st),
-            },
-            rng,
-        )?;
+        snapshot(theta, &st, rng)?;
     }
 
     let mut report = st.report;
@@ -278,7 +271,7 @@ where
 mod tests {
     use super::super::testfns::{max_abs_diff, Rosenbrock};
     use super::*;
-    use crate::objective::Objective;
+    use crate::network::objective::Objective;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -343,7 +336,7 @@ mod tests {
 
     fn cfg(epochs: usize, lr: f64, batch_size: usize) -> OptimizerConfig {
         OptimizerConfig {
-            kind: super::super::OptimizerKind::Adam,
+            kind: super::super::config::OptimizerKind::Adam,
             max_iterations: epochs,
             grad_tol: 0.0,
             rel_tol: 0.0,

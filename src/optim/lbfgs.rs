@@ -32,16 +32,18 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use super::state::{check_resume, to_json, Snapshot, StateRef};
-use super::{
-    axpy_into, check_setup, finite_eval, inf_norm, l1_norm, no_progress, non_finite, start,
-    OptimReport, OptimizerConfig, Progress, StopReason,
+use super::common::{
+    axpy_into, check_resume, check_setup, finite_eval, inf_norm, l1_norm, no_progress, non_finite,
+    start, to_json,
 };
+use super::config::{OptimReport, OptimizerConfig, Progress, StopReason};
 use crate::error::{Error, Result};
-use crate::objective::Objective;
 #[cfg(test)]
-use crate::real::axpy;
-use crate::real::{axpy_scale_dot, combine_chunks, copy_dot, dot_chunk, dot_f64, Real, CHUNK};
+use crate::kernels::real::axpy;
+use crate::kernels::real::{
+    axpy_scale_dot, combine_chunks, copy_dot, dot_chunk, dot_f64, Real, CHUNK,
+};
+use crate::network::objective::Objective;
 use rayon::prelude::*;
 
 /// minFunc's curvature threshold: pairs with sᵀy at or below it are not stored.
@@ -601,11 +603,11 @@ pub fn lbfgs<F: Real, O: Objective<F> + ?Sized>(
     theta: &mut [F],
     monitor: &mut dyn FnMut(&Progress),
 ) -> Result<OptimReport> {
-    lbfgs_resumable(cfg, obj, theta, None, monitor, &mut |_| Ok(()))
+    lbfgs_resumable(cfg, obj, theta, None, monitor, &mut |_, _| Ok(()))
 }
 
 /// [`lbfgs`] that starts from `resume` (a state exported after some iteration, with `theta`
-/// as it was then) when given, and hands a [`Snapshot`] to `snapshot` after every iteration
+/// as it was then) when given, and hands θ and its state to `snapshot` after every iteration
 /// that does not stop the run; an error from `snapshot` ends the run with that error.
 pub fn lbfgs_resumable<F: Real, O: Objective<F> + ?Sized>(
     cfg: &OptimizerConfig,
@@ -613,7 +615,7 @@ pub fn lbfgs_resumable<F: Real, O: Objective<F> + ?Sized>(
     theta: &mut [F],
     resume: Option<LbfgsState<F>>,
     monitor: &mut dyn FnMut(&Progress),
-    snapshot: &mut dyn FnMut(Snapshot<'_, F>) -> Result<()>,
+    snapshot: &mut dyn FnMut(&[F], &LbfgsState<F>) -> Result<()>,
 ) -> Result<OptimReport> {
     let n = theta.len();
     let mut st = match resume {
@@ -686,10 +688,7 @@ pub fn lbfgs_resumable<F: Real, O: Objective<F> + ?Sized>(
             st.report.stop = StopReason::NoProgress;
             break;
         }
-        snapshot(Snapshot {
-            theta,
-            state: StateRef::Lbfgs(&st),
-        })?;
+        snapshot(theta, &st)?;
     }
     st.report.final_cost = st.f;
     Ok(st.report)

@@ -35,14 +35,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::state::{check_resume, to_json, Snapshot, StateRef};
-use super::{
-    axpy_into, check_setup, finite_eval, inf_norm, no_progress, non_finite, OptimReport,
-    OptimizerConfig, Progress, StopReason,
+use super::common::{
+    axpy_into, check_resume, check_setup, finite_eval, inf_norm, no_progress, non_finite, to_json,
 };
+use super::config::{OptimReport, OptimizerConfig, Progress, StopReason};
 use crate::error::Result;
-use crate::objective::Objective;
-use crate::real::{dot_f64, Real};
+use crate::kernels::real::{dot_f64, Real};
+use crate::network::objective::Objective;
 
 /// σ of the finite-difference Hessian-vector estimate (`trainscg`'s default).
 pub const SIGMA: f64 = 5e-5;
@@ -240,11 +239,11 @@ pub fn scg<F: Real, O: Objective<F> + ?Sized>(
     theta: &mut [F],
     monitor: &mut dyn FnMut(&Progress),
 ) -> Result<OptimReport> {
-    scg_resumable(cfg, obj, theta, None, monitor, &mut |_| Ok(()))
+    scg_resumable(cfg, obj, theta, None, monitor, &mut |_, _| Ok(()))
 }
 
 /// [`scg`] that starts from `resume` (exported after some iteration, with `theta` as it was
-/// then) when given, and hands a [`Snapshot`] to `snapshot` after every iteration that does
+/// then) when given, and hands θ and its state to `snapshot` after every iteration that does
 /// not stop the run; an error from `snapshot` ends the run with that error.
 pub fn scg_resumable<F: Real, O: Objective<F> + ?Sized>(
     cfg: &OptimizerConfig,
@@ -252,7 +251,7 @@ pub fn scg_resumable<F: Real, O: Objective<F> + ?Sized>(
     theta: &mut [F],
     resume: Option<ScgState<F>>,
     monitor: &mut dyn FnMut(&Progress),
-    snapshot: &mut dyn FnMut(Snapshot<'_, F>) -> Result<()>,
+    snapshot: &mut dyn FnMut(&[F], &ScgState<F>) -> Result<()>,
 ) -> Result<OptimReport> {
     let n = theta.len();
     let mut st = match resume {
@@ -333,10 +332,7 @@ pub fn scg_resumable<F: Real, O: Objective<F> + ?Sized>(
             st.report.stop = StopReason::NoProgress;
             break;
         }
-        snapshot(Snapshot {
-            theta,
-            state: StateRef::Scg(&st),
-        })?;
+        snapshot(theta, &st)?;
     }
     st.report.final_cost = st.f;
     Ok(st.report)

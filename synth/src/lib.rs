@@ -41,6 +41,7 @@
 //! ```
 
 pub mod canvas;
+pub mod class;
 pub mod clutter;
 pub mod error;
 pub mod jitter;

@@ -27,7 +27,7 @@
 //! - **monitor**: aspect 1.2–1.9, bezel 0.02–0.08 (bottom up to twice that), neck 0–0.25
 //!   high and 0.05–0.15 wide, base 0.25–0.6 wide, a lighter window on the screen (30 %).
 
-use crate::office::OfficeClass;
+use crate::class::OfficeClass;
 use crate::sketch::{Part, Stroke};
 use rand::Rng;
 use std::f64::consts::PI;

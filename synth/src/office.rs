@@ -38,6 +38,7 @@
 //! depend on `per_class` or on the other classes.
 
 use crate::canvas::{Canvas, Rect};
+pub use crate::class::OfficeClass;
 use crate::clutter::{fill, paint_clutter};
 use crate::error::{Result, SynthError};
 use crate::noise::NoiseConfig;
@@ -49,58 +50,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// One of the eight office classes; the discriminant is the class index.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum OfficeClass {
-    Sink = 0,
-    Stairs = 1,
-    Printer = 2,
-    Fridge = 3,
-    Sofa = 4,
-    Chair = 5,
-    Table = 6,
-    Monitor = 7,
-}
-
-impl OfficeClass {
-    /// The eight classes in class order (section 4.2's list).
-    pub const ALL: [OfficeClass; 8] = [
-        OfficeClass::Sink,
-        OfficeClass::Stairs,
-        OfficeClass::Printer,
-        OfficeClass::Fridge,
-        OfficeClass::Sofa,
-        OfficeClass::Chair,
-        OfficeClass::Table,
-        OfficeClass::Monitor,
-    ];
-
-    /// The class index (0..8).
-    pub fn index(self) -> usize {
-        self as usize
-    }
-
-    /// The class of index `index`, if `index < 8`.
-    pub fn from_index(index: usize) -> Option<OfficeClass> {
-        OfficeClass::ALL.get(index).copied()
-    }
-
-    /// The lowercase name (folder names, JSON).
-    pub fn name(self) -> &'static str {
-        match self {
-            OfficeClass::Sink => "sink",
-            OfficeClass::Stairs => "stairs",
-            OfficeClass::Printer => "printer",
-            OfficeClass::Fridge => "fridge",
-            OfficeClass::Sofa => "sofa",
-            OfficeClass::Chair => "chair",
-            OfficeClass::Table => "table",
-            OfficeClass::Monitor => "monitor",
-        }
-    }
-}
 
 /// Everything that defines an office data set (apart from the seed).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

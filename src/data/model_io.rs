@@ -14,13 +14,13 @@
 //! model, the old one or the new one. Format 1 (no embedded description; `model.json` is
 //! authoritative and checksums the whole weights file) is still read.
 
-use crate::activation::Transfer;
-use crate::autoencoder::SparseAutoencoder;
 use crate::error::{Error, Result};
 use crate::io::{read_regular, write_atomic};
-use crate::real::Real;
-use crate::softmax::Softmax;
-use crate::stack::StackedNetwork;
+use crate::kernels::real::Real;
+use crate::network::activation::Transfer;
+use crate::network::autoencoder::SparseAutoencoder;
+use crate::network::softmax::Softmax;
+use crate::network::stack::StackedNetwork;
 use ndarray::{Array1, Array2};
 use safetensors::{tensor::TensorView, Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};

@@ -25,14 +25,15 @@
 //!
 //! Reference: A. Ng, *Sparse autoencoder*, CS294A lecture notes (2011), sections 2.2–3.
 
-use crate::activation::Transfer;
 use crate::error::{Error, Result};
-use crate::linalg::{
-    add_column_sums, bias_transfer, column_sums, ensure_shape, gather_rows, gemm, CHUNK_ROWS,
+use crate::kernels::linalg::{
+    add_column_sums, column_sums, ensure_shape, gather_rows, gemm, CHUNK_ROWS,
 };
-use crate::objective::{BatchObjective, Objective};
-use crate::params::{sum_squares, Layout};
-use crate::real::Real;
+use crate::kernels::real::Real;
+use crate::network::activation::bias_transfer;
+use crate::network::activation::Transfer;
+use crate::network::objective::{BatchObjective, Objective};
+use crate::network::params::{sum_squares, Layout};
 use ndarray::{s, Array1, Array2, ArrayView1, ArrayView2, ArrayViewMut2, Axis, Zip};
 use rand::Rng;
 use rayon::prelude::*;
@@ -195,14 +196,15 @@ pub fn affine_transfer<F: Real>(
 
 /// Rows per block of the decoder and the backward pass, whose (N, v) buffers become
 /// (`BLOCK_ROWS`, v): 76 MB → 19 MB for the detector's 18.5k × 1024 inputs. A multiple of the
-/// GEMM's k block ([`crate::gemm::KC`]) and of the column sums' chunk, so that the weight
+/// GEMM's k block ([`crate::kernels::gemm::KC`]) and of the column sums' chunk, so that the weight
 /// gradients and bias sums accumulated block by block add the same partial sums in the same
 /// order as one pass over all N rows: the result is bit-identical to unblocked evaluation
 /// (on the AVX-512 GEMM; the matrixmultiply fallback blocks k its own way, so there the bits
 /// for N > `BLOCK_ROWS` may differ from one pass by rounding).
-pub const BLOCK_ROWS: usize = 12 * crate::gemm::KC;
-const _: () =
-    assert!(BLOCK_ROWS.is_multiple_of(crate::gemm::KC) && BLOCK_ROWS.is_multiple_of(CHUNK_ROWS));
+pub const BLOCK_ROWS: usize = 12 * crate::kernels::gemm::KC;
+const _: () = assert!(
+    BLOCK_ROWS.is_multiple_of(crate::kernels::gemm::KC) && BLOCK_ROWS.is_multiple_of(CHUNK_ROWS)
+);
 
 /// The sparse auto-encoder cost J(θ) on a data set, as an [`Objective`].
 pub struct SparseAeObjective<'a, F: Real> {
@@ -246,7 +248,7 @@ impl<'a, F: Real> SparseAeObjective<'a, F> {
     }
 
     /// The same objective with blocks of `rows` rows (tests: a multiple of
-    /// [`crate::gemm::KC`] keeps the bits, `usize::MAX` means one block).
+    /// [`crate::kernels::gemm::KC`] keeps the bits, `usize::MAX` means one block).
     #[cfg(test)]
     fn with_block_rows(mut self, rows: usize) -> Self {
         self.block_rows = rows;
@@ -486,8 +488,8 @@ fn hidden_delta<F: Real>(mut delta2: ArrayViewMut2<F>, a2: ArrayView2<F>, s: Arr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::activation::sigmoid;
-    use crate::gradcheck::check_gradient;
+    use crate::network::activation::sigmoid;
+    use crate::network::gradcheck::check_gradient;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -599,7 +601,7 @@ mod tests {
         // 2.5 blocks of KC rows in f32: the GEMMs' k blocks and the column sums' chunks line
         // up with the row blocks, so the cost and every gradient entry keep their bits.
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let (n, v) = (5 * crate::gemm::KC / 2, 20);
+        let (n, v) = (5 * crate::kernels::gemm::KC / 2, 20);
         let x = Array2::from_shape_simple_fn((n, v), || rng.random_range(0.0f32..1.0));
         let p = SparseAeParams {
             hidden_size: 7,
@@ -614,8 +616,8 @@ mod tests {
             (obj.cost_grad(&theta, &mut g), g)
         };
         let (j1, g1) = run(usize::MAX);
-        let (j2, g2) = run(crate::gemm::KC);
-        if crate::gemm::avx512_available() {
+        let (j2, g2) = run(crate::kernels::gemm::KC);
+        if crate::kernels::gemm::avx512_available() {
             assert_eq!(j1.to_bits(), j2.to_bits());
             assert!(g1.iter().zip(&g2).all(|(a, b)| a.to_bits() == b.to_bits()));
         } else {

@@ -16,14 +16,15 @@
 //! θ = [W⁽¹⁾, b⁽¹⁾, …, W⁽ᴸ⁾, b⁽ᴸ⁾, W, b]. The decoders of the auto-encoders are kept in the
 //! network (for reconstruction and figures) but take no part in fine-tuning.
 
-use crate::activation::Transfer;
-use crate::autoencoder::{affine_transfer, SparseAutoencoder};
 use crate::error::{Error, Result};
-use crate::linalg::{bias_transfer, column_sums, ensure_shape, gather_rows, gemm};
-use crate::objective::{BatchObjective, Objective};
-use crate::params::{sum_squares, Layout};
-use crate::real::Real;
-use crate::softmax::{check_labels, cross_entropy_delta, Softmax};
+use crate::kernels::linalg::{column_sums, ensure_shape, gather_rows, gemm};
+use crate::kernels::real::Real;
+use crate::network::activation::bias_transfer;
+use crate::network::activation::Transfer;
+use crate::network::autoencoder::{affine_transfer, SparseAutoencoder};
+use crate::network::objective::{BatchObjective, Objective};
+use crate::network::params::{sum_squares, Layout};
+use crate::network::softmax::{check_labels, cross_entropy_delta, Softmax};
 use ndarray::{Array2, ArrayView2, Axis, Zip};
 use rayon::prelude::*;
 
@@ -343,16 +344,16 @@ pub fn predict_proba_theta<F: Real>(sizes: &[usize], theta: &[F], x: ArrayView2<
         th[2 * depth - 1].row(0),
         Transfer::Purelin,
     );
-    crate::softmax::softmax_rows(&mut z);
+    crate::network::softmax::softmax_rows(&mut z);
     z
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gradcheck::check_gradient;
-    use crate::objective::Objective;
-    use crate::softmax::SoftmaxObjective;
+    use crate::network::gradcheck::check_gradient;
+    use crate::network::objective::Objective;
+    use crate::network::softmax::SoftmaxObjective;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

@@ -49,9 +49,9 @@
 //! block, so the result is deterministic.
 
 use crate::error::{Error, Result};
-use crate::plot::{draw_text, text_width};
-use crate::real::Real;
-use crate::stack::StackedNetwork;
+use crate::figures::{draw_text, text_width};
+use crate::kernels::real::Real;
+use crate::network::stack::StackedNetwork;
 use image::{GrayImage, Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_rect_mut, draw_hollow_rect_mut};
 use imageproc::rect::Rect;
@@ -583,9 +583,9 @@ fn label_at(img: &mut RgbImage, x: i32, y: i32, text: &str, scale: u32, color: R
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::activation::Transfer;
-    use crate::autoencoder::SparseAutoencoder;
-    use crate::softmax::Softmax;
+    use crate::network::activation::Transfer;
+    use crate::network::autoencoder::SparseAutoencoder;
+    use crate::network::softmax::Softmax;
     use image::Luma;
     use ndarray::{Array1, Array2};
     use rand::SeedableRng;

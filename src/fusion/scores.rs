@@ -27,11 +27,11 @@
 //!
 //! For each method a [`ConfusionMatrix`] over the scene classes (in `S.csv`'s header order) is
 //! built from the test samples, and each class `c` is scored one-vs-rest as in Appendix A
-//! (see [`crate::metrics`]). Then, with `K` the number of scene classes:
+//! (see [`crate::eval::metrics`]). Then, with `K` the number of scene classes:
 //!
 //! - `recall` = `(1/K) Σ_c TP_c / (TP_c + FN_c)`;
 //! - `precision` = `(1/K) Σ_c TP_c / (TP_c + FP_c)`;
-//! - `f1` = `(1/K) Σ_c F1_c` (the mean of the per-class F1, as [`crate::metrics`] defines it);
+//! - `f1` = `(1/K) Σ_c F1_c` (the mean of the per-class F1, as [`crate::eval::metrics`] defines it);
 //! - `f1_of_macro_pr` = `2·recall·precision / (recall + precision)` of the two means above:
 //!   this is what the thesis' Table 2 reports (e.g. `2·0.5286·0.9433 / (0.5286 + 0.9433) =
 //!   0.6775` for Places205), so both are given;
@@ -41,7 +41,7 @@
 //! - `multiclass_accuracy` = `trace(C) / N`, the plain fraction of samples classified right
 //!   (not in the thesis; given beside the others).
 //!
-//! Every `0/0` (a class never predicted, never present) is `0.0`, as in [`crate::metrics`].
+//! Every `0/0` (a class never predicted, never present) is `0.0`, as in [`crate::eval::metrics`].
 //! A class absent from the test labels still counts in the means `K`.
 //!
 //! # Output files (written by `bidirnet fuse`)
@@ -72,9 +72,9 @@
 //!   object scores 0 every scene scores 0 and the first scene is predicted);
 //! - Case 2: [`Association::fuse`] with `top_k` candidates.
 
-use crate::bam::Association;
 use crate::error::{Error, Result};
-use crate::metrics::{ConfusionMatrix, EvalReport};
+use crate::eval::metrics::{ConfusionMatrix, EvalReport};
+use crate::fusion::bam::Association;
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;

@@ -3,7 +3,7 @@
 //! Optimizers see one contiguous θ; models see named blocks (`w1`, `b1`, …) as matrix views
 //! into it. A [`Layout`] records the blocks in order; biases are blocks with one row.
 
-use crate::real::Real;
+use crate::kernels::real::Real;
 use ndarray::{ArrayView2, ArrayViewMut2};
 
 /// One named matrix inside θ.

@@ -1,18 +1,14 @@
-//! The dense kernels the models are built from: GEMM, bias + transfer, and deterministic
-//! reductions.
+//! The dense kernels the models are built from: GEMM and deterministic reductions.
 //!
 //! Every reduction over examples (column sums, sums of squares) is split into fixed chunks of
 //! rows whose partial sums are combined in order, so the result is bit-identical whatever the
 //! number of threads (the chunking does not depend on it). f32 GEMM goes through
-//! [`crate::gemm`] (packed AVX-512, parallel over blocks of C, never over k), f64 through
+//! [`crate::kernels::gemm`] (packed AVX-512, parallel over blocks of C, never over k), f64 through
 //! ndarray's `general_mat_mul`, whose threaded path also splits the output, not the inner
 //! dimension; both are therefore deterministic too.
 
-use crate::activation::Transfer;
-use crate::real::Real;
-use ndarray::{
-    linalg::general_mat_mul, Array1, Array2, ArrayView1, ArrayView2, ArrayViewMut2, Axis, Zip,
-};
+use crate::kernels::real::Real;
+use ndarray::{linalg::general_mat_mul, Array1, Array2, ArrayView2, ArrayViewMut2, Axis};
 use rayon::prelude::*;
 
 /// Rows per chunk of a deterministic reduction.
@@ -34,25 +30,11 @@ pub fn gemm<F: Real>(
             let a32 = std::mem::transmute_copy::<ArrayView2<F>, ArrayView2<f32>>(&a);
             let b32 = std::mem::transmute_copy::<ArrayView2<F>, ArrayView2<f32>>(&b);
             let c32 = &mut *(c as *mut ArrayViewMut2<F> as *mut ArrayViewMut2<f32>);
-            crate::gemm::sgemm(alpha.as_f64() as f32, a32, b32, beta.as_f64() as f32, c32);
+            crate::kernels::gemm::sgemm(alpha.as_f64() as f32, a32, b32, beta.as_f64() as f32, c32);
         }
         return;
     }
     general_mat_mul(alpha, &a, &b, beta, c);
-}
-
-/// A ← f(A + 1·bᵀ): adds `bias` to every row, then applies `transfer`, in one sweep.
-pub fn bias_transfer<F: Real>(mut a: ArrayViewMut2<F>, bias: ArrayView1<F>, transfer: Transfer) {
-    a.axis_iter_mut(Axis(0))
-        .into_par_iter()
-        .for_each(
-            |mut row| match (transfer, row.as_slice_mut(), bias.as_slice()) {
-                (Transfer::Logsig, Some(r), Some(b)) if r.len() == b.len() => F::sigmoid_bias(r, b),
-                _ => Zip::from(&mut row)
-                    .and(&bias)
-                    .for_each(|x, &b| *x = transfer.apply(*x + b)),
-            },
-        );
 }
 
 /// Σᵢ A[i, :] (a vector of column sums), deterministic.
@@ -120,9 +102,24 @@ mod tests {
     }
 
     #[test]
-    fn bias_transfer_adds_then_applies() {
-        let mut a = array![[0.0f64, 1.0], [2.0, 3.0]];
-        bias_transfer(a.view_mut(), array![1.0, -1.0].view(), Transfer::Purelin);
-        assert_eq!(a, array![[1.0, 0.0], [3.0, 2.0]]);
+    fn gemm_routes_f32_and_f64() {
+        // f32 through the packed GEMM, f64 through ndarray: both against a plain product.
+        let a = Array2::from_shape_fn((20, 30), |(i, j)| {
+            ((i * 31 + j * 17) % 13) as f64 / 13.0 - 0.5
+        });
+        let b = Array2::from_shape_fn((30, 10), |(i, j)| {
+            ((i * 7 + j * 29) % 11) as f64 / 11.0 - 0.5
+        });
+        let want = a.dot(&b);
+        let mut c32 = Array2::<f32>::from_elem((20, 10), f32::NAN);
+        let (a32, b32) = (a.mapv(|x| x as f32), b.mapv(|x| x as f32));
+        gemm(1.0f32, a32.view(), b32.view(), 0.0, &mut c32.view_mut());
+        assert!(c32
+            .iter()
+            .zip(&want)
+            .all(|(x, y)| (f64::from(*x) - y).abs() < 1e-5));
+        let mut c64 = Array2::<f64>::zeros((20, 10));
+        gemm(1.0f64, a.view(), b.view(), 0.0, &mut c64.view_mut());
+        assert!(c64.iter().zip(&want).all(|(x, y)| (x - y).abs() < 1e-12));
     }
 }

@@ -7,16 +7,16 @@
 //! the file before any work starts, never a panic halfway through a run.
 
 use crate::error::{Error, Result};
-use crate::localize::LocalizerConfig;
-use crate::train::TrainConfig;
+use crate::training::train::TrainConfig;
+use crate::vision::localize::LocalizerConfig;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The built-in experiment configs (the same files as in `experiments/`).
-const TEST1: &str = include_str!("../experiments/poc_test1.toml");
-const TEST2: &str = include_str!("../experiments/poc_test2.toml");
-const OFFICE: &str = include_str!("../experiments/office.toml");
+const TEST1: &str = include_str!("../../experiments/poc_test1.toml");
+const TEST2: &str = include_str!("../../experiments/poc_test2.toml");
+const OFFICE: &str = include_str!("../../experiments/office.toml");
 
 /// A config that can check its own ranges.
 pub trait Experiment: DeserializeOwned {

@@ -12,13 +12,13 @@
 //! Subtracting the row maximum (log-sum-exp) keeps exp from overflowing. The bias is not
 //! decayed. θ = [W, b].
 
-use crate::activation::Transfer;
-use crate::autoencoder::affine_transfer;
 use crate::error::{Error, Result};
-use crate::linalg::{column_sums, ensure_shape, gather_rows, gemm};
-use crate::objective::{BatchObjective, Objective};
-use crate::params::{sum_squares, Layout};
-use crate::real::Real;
+use crate::kernels::linalg::{column_sums, ensure_shape, gather_rows, gemm};
+use crate::kernels::real::Real;
+use crate::network::activation::Transfer;
+use crate::network::autoencoder::affine_transfer;
+use crate::network::objective::{BatchObjective, Objective};
+use crate::network::params::{sum_squares, Layout};
 use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand::Rng;
 use rayon::prelude::*;
@@ -234,7 +234,7 @@ impl<F: Real> BatchObjective<F> for SoftmaxObjective<'_, F> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gradcheck::check_gradient;
+    use crate::network::gradcheck::check_gradient;
     use ndarray::array;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;

@@ -27,7 +27,7 @@ pub trait Real: NdFloat + std::iter::Sum + Default + Send + Sync + 'static {
     }
 }
 
-/// `f32` computes σ with the vectorized [`crate::vmath`] exponential.
+/// `f32` computes σ with the vectorized [`crate::kernels::vmath`] exponential.
 impl Real for f32 {
     const DTYPE: &'static str = "F32";
     fn lit(x: f64) -> Self {
@@ -37,10 +37,10 @@ impl Real for f32 {
         self as f64
     }
     fn sigmoid(self) -> Self {
-        crate::vmath::sigmoid_f32(self)
+        crate::kernels::vmath::sigmoid_f32(self)
     }
     fn sigmoid_bias(row: &mut [Self], bias: &[Self]) {
-        crate::vmath::sigmoid_bias(row, bias)
+        crate::kernels::vmath::sigmoid_bias(row, bias)
     }
 }
 
@@ -79,7 +79,7 @@ pub fn dot_f64<F: Real>(a: &[F], b: &[F]) -> f64 {
 /// Σ aᵢ·bᵢ of one chunk (at most [`CHUNK`] elements), in [`dot_f64`]'s lanes.
 pub(crate) fn dot_chunk<F: Real>(a: &[F], b: &[F]) -> f64 {
     #[cfg(target_arch = "x86_64")]
-    if crate::gemm::avx512_available() {
+    if crate::kernels::gemm::avx512_available() {
         // SAFETY: the CPU has AVX-512F (checked above).
         return unsafe { dot_lanes_avx512(a, b) };
     }
@@ -148,7 +148,7 @@ fn update_dot<F: Real>(v: &mut [F], w: &[F], u: &[F], f: impl Fn(F, F) -> F + Sy
 
 fn update_dot_chunk<F: Real>(v: &mut [F], w: &[F], u: &[F], f: &impl Fn(F, F) -> F) -> f64 {
     #[cfg(target_arch = "x86_64")]
-    if crate::gemm::avx512_available() {
+    if crate::kernels::gemm::avx512_available() {
         // SAFETY: the CPU has AVX-512F (checked above).
         return unsafe { update_dot_lanes_avx512(v, w, u, f) };
     }

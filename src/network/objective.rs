@@ -4,7 +4,7 @@
 //! writes ∂J/∂θ into a buffer of the same layout. The sparse auto-encoder, the softmax head and
 //! the fine-tuning stack implement it; L-BFGS, scaled conjugate gradient and Adam consume it.
 
-use crate::real::Real;
+use crate::kernels::real::Real;
 
 /// A differentiable cost J(θ).
 pub trait Objective<F: Real> {

@@ -5,14 +5,14 @@
 //! micro-panels at each call (read through a transposed view, 16-lane gathers): for the
 //! 1000-block forward pass of a 2500-300-300-8 network that is 3 MB of gathers per call, and
 //! the localizer classifies its blocks 64 at a time. [`PackedNetwork`] packs every weight
-//! matrix once ([`crate::gemm::PackedB`]); its outputs are those of `predict_proba`, bit for
+//! matrix once ([`crate::kernels::gemm::PackedB`]); its outputs are those of `predict_proba`, bit for
 //! bit, since the GEMM kernel reads the same panels.
 
-use crate::activation::Transfer;
-use crate::gemm::{sgemm_packed, PackedB};
-use crate::linalg::bias_transfer;
-use crate::softmax::softmax_rows;
-use crate::stack::{argmax_rows, StackedNetwork};
+use crate::kernels::gemm::{sgemm_packed, PackedB};
+use crate::network::activation::bias_transfer;
+use crate::network::activation::Transfer;
+use crate::network::softmax::softmax_rows;
+use crate::network::stack::{argmax_rows, StackedNetwork};
 use ndarray::{Array2, ArrayView1, ArrayView2};
 
 /// An f32 network with W⁽¹⁾ᵀ, …, W⁽ᴸ⁾ᵀ and the head's Wᵀ packed; borrowing the network keeps
@@ -74,8 +74,8 @@ fn affine_packed(x: ArrayView2<f32>, w: &PackedB, b: ArrayView1<f32>, f: Transfe
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::autoencoder::SparseAutoencoder;
-    use crate::softmax::Softmax;
+    use crate::network::autoencoder::SparseAutoencoder;
+    use crate::network::softmax::Softmax;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

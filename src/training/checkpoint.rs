@@ -28,9 +28,9 @@
 //! with other settings fails with an error that says which.
 
 use crate::error::{Error, Result};
+use crate::kernels::real::Real;
 use crate::optim::{OptimState, OptimizerKind, StateRef};
-use crate::real::Real;
-use crate::train::StageReport;
+use crate::training::report::StageReport;
 use rand_chacha::{ChaCha12Rng, ChaCha20Rng, ChaCha8Rng};
 use safetensors::{tensor::TensorView, Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};

@@ -75,7 +75,7 @@
 //!
 //! [`sgemm`] uses the AVX-512 path when `is_x86_feature_detected!("avx512f")` and falls back
 //! to ndarray's `general_mat_mul` (matrixmultiply) otherwise. Degenerate cases (m or n = 0;
-//! k = 0 or α = 0, where C ← β·C) are handled directly. `crate::linalg::gemm` routes `f32`
+//! k = 0 or α = 0, where C ← β·C) are handled directly. `crate::kernels::linalg::gemm` routes `f32`
 //! here and `f64` to `general_mat_mul`.
 
 use ndarray::{linalg::general_mat_mul, ArrayView2, ArrayViewMut2};
@@ -961,21 +961,6 @@ mod tests {
                 }
             }
         }
-    }
-
-    #[test]
-    fn linalg_gemm_routes_f32_and_f64() {
-        let mut rng = ChaCha8Rng::seed_from_u64(6);
-        let a = random(20, 30, &mut rng);
-        let b = random(30, 10, &mut rng);
-        let mut c = Array2::<f32>::from_elem((20, 10), f32::NAN);
-        crate::linalg::gemm(1.0f32, a.view(), b.view(), 0.0, &mut c.view_mut());
-        check(1.0, a.view(), b.view(), 0.0, &Array2::zeros((20, 10)), &c);
-        let (a64, b64) = (a.mapv(f64::from), b.mapv(f64::from));
-        let mut c64 = Array2::<f64>::zeros((20, 10));
-        crate::linalg::gemm(1.0f64, a64.view(), b64.view(), 0.0, &mut c64.view_mut());
-        let d = &c64 - &a64.dot(&b64);
-        assert!(d.iter().all(|x| x.abs() < 1e-12));
     }
 }
 #[cfg(test)]

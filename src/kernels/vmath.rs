@@ -73,7 +73,7 @@ unsafe fn sigmoid_bias_avx2(row: &mut [f32], bias: &[f32]) {
 pub fn sigmoid_bias(row: &mut [f32], bias: &[f32]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if crate::gemm::avx512_available() {
+        if crate::kernels::gemm::avx512_available() {
             // SAFETY: the CPU has AVX-512F and FMA (checked by avx512_available).
             return unsafe { sigmoid_bias_avx512(row, bias) };
         }

@@ -7,7 +7,7 @@
 //! [`crate::io::write_png`] (atomic).
 
 use crate::error::{Error, Result};
-use crate::metrics::ConfusionMatrix;
+use crate::eval::metrics::ConfusionMatrix;
 use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_rect_mut, draw_hollow_rect_mut, draw_line_segment_mut};
 use imageproc::rect::Rect;

@@ -1,27 +1,9 @@
-//! Data sets: a matrix of examples (one row per example) with integer class labels.
-//!
-//! Two sources are supported:
-//! - an **image folder** ([`load_image_folder`]): one sub-folder per class, as the thesis'
-//!   object and scene data sets (Section 4, Table 1) are organised;
-//! - **IDX** files ([`load_idx`]), the MNIST format used by the UFLDL exercises the thesis'
-//!   sparse auto-encoder follows.
-//!
-//! Every image goes through the single preprocessing [`image_to_input`]: grayscale, resize to
-//! `S×S`, scale to `[0, 1]`, flatten **row-major** (`pixel (y, x)` is feature `y·S + x`).
-//! MATLAB flattens column-major (`img(:)`); since every stage of bidirnet (training, figures)
-//! uses the same row-major order, only weights exchanged with MATLAB code would need a
-//! transpose.
-
-mod folder;
-mod idx;
-
-pub use folder::{
-    decode_image, load_image_folder, load_image_folder_classes, MAX_IMAGE_ALLOC, MAX_IMAGE_SIDE,
-};
-pub use idx::{load_idx, parse_idx};
+//! The labelled data set (a matrix of examples, one row per example, with integer class
+//! labels), its per-class split, and the one image preprocessing every reader uses:
+//! grayscale, resize to `S×S`, scale to `[0, 1]`, flatten row-major.
 
 use crate::error::{Error, Result};
-use crate::real::Real;
+use crate::kernels::real::Real;
 use ndarray::{Array2, Axis};
 
 /// A labelled data set: `inputs` has one row per example.

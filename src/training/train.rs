@@ -5,32 +5,31 @@
 //! 1. auto-encoder 1 learns to reconstruct X; its hidden features H₁ = σ(X W⁽¹⁾ᵀ + b⁽¹⁾);
 //! 2. auto-encoder l learns to reconstruct Hₗ₋₁; …;
 //! 3. softmax on H_L with cross-entropy + (λ_s/2)‖W‖²;
-//! 4. fine-tuning: [`crate::stack::FinetuneObjective`] over every encoder and the head.
+//! 4. fine-tuning: [`crate::network::stack::FinetuneObjective`] over every encoder and the head.
 //!
 //! Each stage is one call of [`crate::optim::minimize_resumable`], reported through a
 //! [`TrainObserver`] (progress bars, loss curves). [`pretrain_with`] and [`finetune_with`]
 //! take a [`Checkpointing`]: checkpoints every N iterations and at each stage's end, the last
 //! finite parameters when the loss becomes non-finite, and resuming from a checkpoint
-//! ([`crate::checkpoint`]); [`pretrain`] and [`finetune`] are the same runs without them. Every random draw comes from the RNG passed in, in a fixed
+//! ([`crate::training::checkpoint`]); [`pretrain`] and [`finetune`] are the same runs without them. Every random draw comes from the RNG passed in, in a fixed
 //! order (weights of AE 1, AE 2, …, softmax, then any mini-batch shuffles), so a seed fixes the
 //! model.
 //!
 //! Reference: UFLDL tutorial, "Stacked Autoencoders" and "Fine-tuning Stacked AEs";
 //! Bengio et al., *Greedy layer-wise training of deep networks*, NIPS 2006.
 
-use crate::activation::Transfer;
-use crate::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
-use crate::checkpoint::{
+use crate::error::{Error, Result};
+use crate::kernels::real::Real;
+use crate::network::activation::Transfer;
+use crate::network::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
+use crate::network::softmax::{Softmax, SoftmaxObjective};
+use crate::network::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
+use crate::optim::{minimize_resumable, OptimState, OptimizerConfig, Progress, Snapshot};
+use crate::training::checkpoint::{
     CurrentStage, FinishedStage, Opaque, ResumableRng, ResumeStage, RngState, TrainResume,
     TrainSnapshot,
 };
-use crate::error::{Error, Result};
-use crate::optim::{
-    minimize_resumable, OptimReport, OptimState, OptimizerConfig, Progress, Snapshot,
-};
-use crate::real::Real;
-use crate::softmax::{Softmax, SoftmaxObjective};
-use crate::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
+pub use crate::training::report::StageReport;
 use ndarray::ArrayView2;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -143,19 +142,6 @@ pub trait TrainObserver {
 /// An observer that ignores everything.
 pub struct Silent;
 impl TrainObserver for Silent {}
-
-/// What one stage did.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StageReport {
-    /// "autoencoder 1", …, "softmax", "fine-tuning".
-    pub stage: String,
-    /// The optimizer used.
-    pub optimizer: String,
-    /// Iterations, evaluations, costs and the loss curve.
-    pub optimization: OptimReport,
-    /// Wall-clock time of the stage.
-    pub seconds: f64,
-}
 
 /// Checkpoints of a run, delivered by [`Checkpointing`] (the CLI writes them to files).
 pub trait CheckpointSink<F> {
@@ -367,7 +353,7 @@ fn stage<F, O, R>(
 ) -> Result<(Vec<F>, StageReport)>
 where
     F: Real,
-    O: crate::objective::BatchObjective<F>,
+    O: crate::network::objective::BatchObjective<F>,
     R: ResumableRng,
 {
     let (mut theta, resume) = match ck.begin(index, name, objective.num_params(), rng)? {
@@ -637,9 +623,9 @@ pub fn finetune_with<F: Real, R: ResumableRng>(
 pub fn evaluate<F: Real>(
     network: &StackedNetwork<F>,
     data: &crate::data::Dataset<F>,
-) -> Result<crate::metrics::ConfusionMatrix> {
+) -> Result<crate::eval::metrics::ConfusionMatrix> {
     let predicted = network.predict(data.inputs.view());
-    crate::metrics::ConfusionMatrix::from_predictions(
+    crate::eval::metrics::ConfusionMatrix::from_predictions(
         data.class_names.clone(),
         &data.labels,
         &predicted,
@@ -649,6 +635,7 @@ pub fn evaluate<F: Real>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::optim::OptimReport;
     use crate::optim::OptimizerKind;
     use ndarray::Array2;
     use rand::SeedableRng;

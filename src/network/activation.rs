@@ -6,7 +6,9 @@
 //! Derivatives are written in terms of the output a = f(z), which is what back-propagation
 //! keeps in memory.
 
-use crate::real::Real;
+use crate::kernels::real::Real;
+use ndarray::{ArrayView1, ArrayViewMut2, Axis, Zip};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// A unit's transfer function.
@@ -65,6 +67,20 @@ pub fn sigmoid<F: Real>(z: F) -> F {
     z.sigmoid()
 }
 
+/// A ← f(A + 1·bᵀ): adds `bias` to every row, then applies `transfer`, in one sweep.
+pub fn bias_transfer<F: Real>(mut a: ArrayViewMut2<F>, bias: ArrayView1<F>, transfer: Transfer) {
+    a.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .for_each(
+            |mut row| match (transfer, row.as_slice_mut(), bias.as_slice()) {
+                (Transfer::Logsig, Some(r), Some(b)) if r.len() == b.len() => F::sigmoid_bias(r, b),
+                _ => Zip::from(&mut row)
+                    .and(&bias)
+                    .for_each(|x, &b| *x = transfer.apply(*x + b)),
+            },
+        );
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -78,5 +94,16 @@ mod tests {
         assert_eq!(sigmoid(-1000.0f64), 0.0);
         assert_eq!(sigmoid(1000.0f32), 1.0);
         assert_eq!(Transfer::Purelin.apply(3.0f64), 3.0);
+    }
+
+    #[test]
+    fn bias_transfer_adds_then_applies() {
+        let mut a = ndarray::array![[0.0f64, 1.0], [2.0, 3.0]];
+        bias_transfer(
+            a.view_mut(),
+            ndarray::array![1.0, -1.0].view(),
+            Transfer::Purelin,
+        );
+        assert_eq!(a, ndarray::array![[1.0, 0.0], [3.0, 2.0]]);
     }
 }

@@ -5,7 +5,7 @@
 //! ‖g_num − g‖ / ‖g_num + g‖, and as the largest element-wise difference.
 //! Run it in f64 on small models: in f32 the rounding error of J swamps the difference.
 
-use crate::objective::Objective;
+use crate::network::objective::Objective;
 
 /// The result of [`check_gradient`].
 #[derive(Clone, Debug)]

@@ -1,0 +1,8 @@
+//! Layer 5, evaluation: what a classifier's predictions are worth, and how data is split to
+//! measure it.
+//!
+//! - [`metrics`]: the confusion matrix and the one-vs-rest rates of the thesis' Appendix A;
+//! - [`folds`]: stratified K-fold cross-validation.
+
+pub mod folds;
+pub mod metrics;

@@ -1,0 +1,12 @@
+//! Layer 1, numerical kernels: the floating-point type and the dense building blocks every
+//! cost is made of. Nothing here knows about networks.
+//!
+//! - [`real`]: the `Real` trait (f32 / f64) with its vectorized sigmoid and reductions;
+//! - [`gemm`]: the packed AVX-512 f32 GEMM, C ← α·A·B + β·C;
+//! - [`vmath`]: the vectorized f32 `exp` and σ(x) = 1 / (1 + e⁻ˣ);
+//! - [`linalg`]: GEMM dispatch, shape checks, row gathers and deterministic column sums.
+
+pub mod gemm;
+pub mod linalg;
+pub mod real;
+pub mod vmath;

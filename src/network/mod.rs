@@ -1,0 +1,20 @@
+//! Layer 2, the network: the costs and gradients of the thesis' models behind one contract,
+//! `[J, ∇J] = f(θ)` (UFLDL).
+//!
+//! - [`objective`]: the contract between models and optimizers;
+//! - [`activation`]: transfer functions (`logsig`, `purelin`) and the fused bias + transfer;
+//! - [`params`]: flat parameter vectors θ and the named matrices inside them;
+//! - [`autoencoder`]: the sparse auto-encoder cost, J = reconstruction + (λ/2)‖W‖² + β Σ KL(ρ‖ρ̂);
+//! - [`softmax`]: the softmax head with cross-entropy and weight decay;
+//! - [`stack`]: the stacked network and its fine-tuning cost;
+//! - [`inference`]: repeated inference with the weights packed once;
+//! - [`gradcheck`]: the numerical gradient check (central differences).
+
+pub mod activation;
+pub mod autoencoder;
+pub mod gradcheck;
+pub mod inference;
+pub mod objective;
+pub mod params;
+pub mod softmax;
+pub mod stack;

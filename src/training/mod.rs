@@ -1,0 +1,10 @@
+//! Layer 6, training: greedy layer-wise pre-training, the softmax head and fine-tuning, and
+//! the checkpoints that let an interrupted run resume bit for bit.
+//!
+//! - [`report`]: what a training stage reports (shared by training and checkpoints);
+//! - [`checkpoint`]: checkpoints of interrupted runs and resuming them exactly;
+//! - [`train`]: `trainAutoencoder` → `stack` → `train`, with progress through an observer.
+
+pub mod checkpoint;
+pub mod report;
+pub mod train;
