@@ -25,6 +25,10 @@ pub enum Error {
     /// Training produced a NaN or infinite loss; the last finite parameters were kept.
     #[error("{stage}: the loss became non-finite at iteration {iteration}")]
     NonFinite { stage: String, iteration: usize },
+    /// The run was stopped on request (a test's `--stop-after-checkpoints`, an interrupt);
+    /// what it had saved so far can be resumed.
+    #[error("{0}")]
+    Interrupted(String),
 }
 
 /// `Result` with [`Error`].

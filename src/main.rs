@@ -8,6 +8,11 @@ use clap::Parser;
 fn main() {
     let args = cli::Cli::parse();
     if let Err(e) = cli::run(args) {
+        // A run stopped on request (`--stop-after-checkpoints`): its message, and status 3.
+        if let Some(bidirnet::Error::Interrupted(message)) = e.downcast_ref::<bidirnet::Error>() {
+            eprintln!("{message}");
+            std::process::exit(cli::STOPPED_STATUS);
+        }
         // One line: messages with line breaks of their own (a TOML parse error) are folded.
         let fold = |m: String| {
             m.lines()

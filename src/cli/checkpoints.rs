@@ -1,37 +1,10 @@
-//! `--checkpoint-every N` and `--resume` of the training commands (`train`, `poc`, `office`).
-//!
-//! Each network a command trains has its own model folder, and its checkpoint is
-//! `checkpoint.safetensors` there (format: [`bidirnet::training::checkpoint`]), tied to the run by an
-//! identity (network name, seed, resolved training config, number, size and checksum of the
-//! training examples, class names). `--resume` reruns the same command: networks whose
-//! checkpoint holds every stage are rebuilt without training, the one in progress continues
-//! where its checkpoint stopped, networks without a checkpoint train from the start; the
-//! results are byte-identical to an uninterrupted run's (timings aside). A checkpoint of
-//! another run is refused with the first differing field. Once a command has written all its
-//! results, it deletes its checkpoints.
-//!
-//! When a loss becomes non-finite, the last finite parameters are written to
-//! `nonfinite.safetensors` in the model folder (same format, `kind` "non_finite"), and the
-//! error says so.
+//! `--checkpoint-every N` and `--resume` of the training commands (`train`, `poc`, `office`);
+//! what they do is [`bidirnet::experiments::checkpoints`]'s.
 
-use anyhow::{bail, Result};
-use bidirnet::data::model_io::fnv1a64_iter;
-use bidirnet::data::Dataset;
-use bidirnet::training::checkpoint::{self, CheckpointKind, TrainResume, TrainSnapshot};
-use bidirnet::training::train::{CheckpointSink, TrainConfig};
-use serde_json::{json, Value};
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use bidirnet::experiments::checkpoints::CheckpointOptions;
 
-/// The checkpoint file in a model folder.
-pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
-/// The last finite parameters of a diverged run, in a model folder.
-pub const NON_FINITE_FILE: &str = "nonfinite.safetensors";
-/// Exit status of `--stop-after-checkpoints`.
+/// Exit status of a run stopped by `--stop-after-checkpoints`.
 pub const STOPPED_STATUS: i32 = 3;
-
-/// Checkpoints written by this process (for `--stop-after-checkpoints`).
-static WRITTEN: AtomicUsize = AtomicUsize::new(0);
 
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct CheckpointArgs {
@@ -49,168 +22,12 @@ pub struct CheckpointArgs {
 }
 
 impl CheckpointArgs {
-    /// No checkpoints (`reproduce`).
-    pub fn off() -> Self {
-        Self::default()
+    /// The library's options.
+    pub fn options(&self) -> CheckpointOptions {
+        CheckpointOptions::new(
+            self.checkpoint_every,
+            self.resume,
+            self.stop_after_checkpoints,
+        )
     }
-
-    /// Checks the options; `dirs` are the command's model folders (for `--resume`).
-    pub fn check(&self, dirs: &[PathBuf]) -> Result<()> {
-        if self.checkpoint_every == Some(0) {
-            bail!("--checkpoint-every must be at least 1");
-        }
-        if self.resume && !dirs.iter().any(|d| d.join(CHECKPOINT_FILE).exists()) {
-            let names: Vec<String> = dirs
-                .iter()
-                .map(|d| d.join(CHECKPOINT_FILE).display().to_string())
-                .collect();
-            bail!(
-                "--resume: no checkpoint to resume from ({} absent)",
-                names.join(", ")
-            );
-        }
-        Ok(())
-    }
-
-    /// Whether checkpoints are written or read at all.
-    fn active(&self) -> bool {
-        self.checkpoint_every.is_some() || self.resume
-    }
-
-    /// Deletes the checkpoints of a command that finished.
-    pub fn finish(&self, dirs: &[PathBuf]) -> Result<()> {
-        if !self.active() {
-            return Ok(());
-        }
-        for d in dirs {
-            let p = d.join(CHECKPOINT_FILE);
-            if p.exists() {
-                std::fs::remove_file(&p)
-                    .map_err(|e| anyhow::anyhow!("{}: cannot remove: {e}", p.display()))?;
-            }
-        }
-        Ok(())
-    }
-}
-
-/// The checkpoints of one network of a command.
-pub struct NetworkCheckpoints<'a> {
-    pub args: &'a CheckpointArgs,
-    /// The network's model folder.
-    pub dir: PathBuf,
-    /// Its name in the command ("model", "shapes", "patterns", "office", "detector").
-    pub network: String,
-}
-
-impl NetworkCheckpoints<'_> {
-    /// What ties a checkpoint to this training run.
-    pub fn identity(&self, data: &Dataset<f32>, cfg: &TrainConfig, seed: u64) -> Value {
-        // Hashed value by value: a byte copy of the inputs would add their size to the peak.
-        let inputs = fnv1a64_iter(data.inputs.iter().map(|v| v.to_le_bytes()));
-        let labels = fnv1a64_iter(data.labels.iter().map(|l| l.to_le_bytes()));
-        json!({
-            "network": self.network,
-            "seed": seed,
-            "config": cfg,
-            "data": {
-                "examples": data.len(),
-                "features": data.n_features(),
-                "classes": data.class_names,
-                "inputs_checksum": format!("{inputs:016x}"),
-                "labels_checksum": format!("{labels:016x}"),
-            },
-        })
-    }
-
-    /// The checkpoint to continue from, when resuming and this network has one.
-    pub fn resume_point(&self, identity: &Value) -> Result<Option<TrainResume<f32>>> {
-        let path = self.dir.join(CHECKPOINT_FILE);
-        if !self.args.resume || !path.exists() {
-            return Ok(None);
-        }
-        let c = checkpoint::read::<f32>(&path)?;
-        if c.kind != CheckpointKind::Resumable {
-            bail!("{}: not a resumable checkpoint", path.display());
-        }
-        if let Some(d) = checkpoint::first_difference(&c.identity, identity) {
-            bail!(
-                "{}: written by a different run: {d} (rerun without --resume to start afresh)",
-                path.display()
-            );
-        }
-        Ok(Some(c.state))
-    }
-
-    /// The sink that writes this network's checkpoint files.
-    pub fn sink(&self, identity: Value) -> DiskSink {
-        DiskSink {
-            dir: self.dir.clone(),
-            identity,
-            settings: json!({ "checkpoint_every": self.args.checkpoint_every }),
-            stop_after: self.args.stop_after_checkpoints,
-            non_finite_saved: None,
-        }
-    }
-}
-
-/// Writes checkpoints into a model folder.
-pub struct DiskSink {
-    dir: PathBuf,
-    identity: Value,
-    settings: Value,
-    stop_after: Option<usize>,
-    /// Where the last finite parameters went, after a non-finite loss.
-    pub non_finite_saved: Option<PathBuf>,
-}
-
-impl DiskSink {
-    fn write(
-        &self,
-        name: &str,
-        kind: CheckpointKind,
-        s: &TrainSnapshot<'_, f32>,
-    ) -> bidirnet::Result<PathBuf> {
-        let path = self.dir.join(name);
-        checkpoint::write(&path, kind, &self.identity, &self.settings, s)?;
-        Ok(path)
-    }
-
-    /// Adds where the last finite parameters were saved to a non-finite error.
-    pub fn explain(&self, e: bidirnet::Error) -> anyhow::Error {
-        match (&e, &self.non_finite_saved) {
-            (bidirnet::Error::NonFinite { .. }, Some(p)) => {
-                anyhow::anyhow!(
-                    "{e}; the last finite parameters are saved in {}",
-                    p.display()
-                )
-            }
-            _ => e.into(),
-        }
-    }
-}
-
-impl CheckpointSink<f32> for DiskSink {
-    fn save(&mut self, s: &TrainSnapshot<'_, f32>) -> bidirnet::Result<()> {
-        let path = self.write(CHECKPOINT_FILE, CheckpointKind::Resumable, s)?;
-        let written = WRITTEN.fetch_add(1, Ordering::SeqCst) + 1;
-        if self.stop_after == Some(written) {
-            eprintln!(
-                "stopped after {written} checkpoints (--stop-after-checkpoints); resume from {}",
-                path.display()
-            );
-            std::process::exit(STOPPED_STATUS);
-        }
-        Ok(())
-    }
-
-    fn non_finite(&mut self, s: &TrainSnapshot<'_, f32>) -> bidirnet::Result<()> {
-        let path = self.write(NON_FINITE_FILE, CheckpointKind::NonFinite, s)?;
-        self.non_finite_saved = Some(path);
-        Ok(())
-    }
-}
-
-/// The model folders of a command's networks, for [`CheckpointArgs::check`] and `finish`.
-pub fn dirs(out: &Path, names: &[&str]) -> Vec<PathBuf> {
-    names.iter().map(|n| out.join(n)).collect()
 }

@@ -1,10 +1,11 @@
 //! `bidirnet eval`: a saved model on labelled data — confusion matrix, per-class table, JSON.
 
-use super::{load_dataset, Common};
+use super::Common;
 use anyhow::{bail, Result};
 use bidirnet::data::model_io::Model;
 use bidirnet::data::Dataset;
 use bidirnet::eval::metrics::{ConfusionMatrix, EvalReport};
+use bidirnet::experiments::load_dataset;
 use bidirnet::io::write_json;
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -54,7 +55,7 @@ pub fn load_for_model(
     labels: Option<&PathBuf>,
 ) -> Result<Dataset<f32>> {
     let size = model.preprocessing.image_height.unwrap_or(50);
-    let mut data = load_dataset(path, labels, size)?;
+    let mut data = load_dataset(path, labels.map(|p| p.as_path()), size)?;
     let expected = model.network.input_size();
     if data.n_features() != expected {
         bail!(

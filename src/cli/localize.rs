@@ -3,18 +3,18 @@
 //! truth (the thesis: 1 to 13 s per object).
 
 use super::Common;
-use anyhow::{bail, Context, Result};
+use anyhow::Result;
 use bidirnet::data::model_io::Model;
-use bidirnet::figures::histogram_png;
-use bidirnet::io::{write_json, write_png};
-use bidirnet::vision::localize::{
-    annotate, localize, BlockBox, Detection, LocalizerConfig, Resample,
+use bidirnet::experiments::localizer::{
+    background_class, bench_scenes, bench_summary, class_index, input_side, load_scene, write_bench,
 };
+use bidirnet::io::{write_json, write_png};
+use bidirnet::vision::localize::{annotate, localize, Detection, LocalizerConfig, Resample};
 use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Localizer options shared by both commands.
 #[derive(Args, Debug, Clone)]
@@ -77,55 +77,6 @@ pub struct LocalizeArgs {
     json: Option<PathBuf>,
     #[command(flatten)]
     common: Common,
-}
-
-/// The model's square input side, checked.
-fn input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
-    let n = model.network.input_size();
-    let side = (n as f64).sqrt().round() as usize;
-    if side * side != n {
-        bail!(
-            "{}: the model's input ({n} values) is not a square image",
-            path.display()
-        );
-    }
-    Ok(side)
-}
-
-/// The ground-truth box of a scene object.
-pub fn object_box(o: &synth::SceneObject) -> BlockBox {
-    BlockBox {
-        x: o.x,
-        y: o.y,
-        w: o.w,
-        h: o.h,
-    }
-}
-
-/// A detector model's "background" class, which is never an answer.
-pub fn background_class(model: &Model<f32>) -> Option<usize> {
-    model.class_names.iter().position(|c| c == BACKGROUND)
-}
-
-/// The name of a detector's background class.
-pub const BACKGROUND: &str = "background";
-
-fn class_index(model: &Model<f32>, name: &str) -> Result<usize> {
-    model
-        .class_names
-        .iter()
-        .position(|c| c == name)
-        .with_context(|| {
-            format!(
-                "unknown class '{name}'; the model knows {:?}",
-                model.class_names
-            )
-        })
-}
-
-/// A scene as grayscale, decoded under the image-folder limits (a huge scene is refused).
-fn load_scene(path: &Path) -> Result<image::GrayImage> {
-    Ok(bidirnet::data::decode_image(path)?.to_luma8())
 }
 
 /// What `localize --json` writes.
@@ -198,153 +149,6 @@ pub struct LocalizeBenchArgs {
     annotated: Option<PathBuf>,
     #[command(flatten)]
     common: Common,
-}
-
-/// One search: a scene, the object looked for, and what was found.
-#[derive(Serialize, Clone)]
-pub struct BenchRun {
-    pub scene: String,
-    pub target: String,
-    pub truth: BlockBox,
-    pub found: bool,
-    pub correct: bool,
-    pub iou: f64,
-    pub blocks_tried: usize,
-    pub elapsed_ms: f64,
-}
-
-/// min / median / 90th percentile / max.
-#[derive(Serialize, Clone, Default)]
-pub struct Spread {
-    pub min: f64,
-    pub median: f64,
-    pub p90: f64,
-    pub max: f64,
-}
-
-fn spread(mut v: Vec<f64>) -> Spread {
-    if v.is_empty() {
-        return Spread::default();
-    }
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
-    Spread {
-        min: v[0],
-        median: at(0.5),
-        p90: at(0.9),
-        max: v[v.len() - 1],
-    }
-}
-
-/// What `localize-bench --json` writes.
-#[derive(Serialize, Clone)]
-pub struct BenchReport {
-    pub scenes: usize,
-    pub searches: usize,
-    /// Searches whose answer has the right class and IoU ≥ 0.5 with the true box.
-    pub detection_rate: f64,
-    /// Time to find the object, over the correct detections.
-    pub time_ms: Spread,
-    /// Time of every search, found or not.
-    pub time_ms_all: Spread,
-    pub blocks_tried: Spread,
-    pub thesis_seconds_per_object: (f64, f64),
-    pub config: LocalizerConfig,
-    pub runs: Vec<BenchRun>,
-}
-
-/// Runs the localizer for every object of every scene of `dir` (target = the object's class),
-/// with `base` for everything but the target and the background class.
-pub fn bench_scenes(
-    model: &Model<f32>,
-    dir: &Path,
-    base: &LocalizerConfig,
-    seed: u64,
-    annotated: Option<&Path>,
-) -> Result<BenchReport> {
-    let index = synth::read_scenes_json(&dir.join(synth::SCENES_FILE))?;
-    let side = input_side(model, dir)?;
-    let background = background_class(model);
-    let mut runs = Vec::new();
-    for (s, entry) in index.scenes.iter().enumerate() {
-        let scene = load_scene(&dir.join(&entry.file))?;
-        for (o, obj) in entry.objects.iter().enumerate() {
-            let target = class_index(model, obj.class.name())?;
-            let cfg = LocalizerConfig {
-                target: Some(target),
-                background,
-                ..base.clone()
-            };
-            cfg.validate()?;
-            // One seed per search, fixed by the run's seed and the search's position.
-            let mut rng = ChaCha8Rng::seed_from_u64(
-                seed ^ ((s as u64) << 8 | o as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            );
-            let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
-            let truth = object_box(obj);
-            let iou = det.block.as_ref().map_or(0.0, |b| b.iou(&truth));
-            if let Some(dir) = annotated {
-                let name = format!(
-                    "{}_{}.png",
-                    entry.file.trim_end_matches(".png"),
-                    obj.class.name()
-                );
-                write_png(&dir.join(name), &annotate(&scene, &det, &model.class_names))?;
-            }
-            runs.push(BenchRun {
-                scene: entry.file.clone(),
-                target: obj.class.name().to_string(),
-                truth,
-                found: det.found,
-                correct: det.found && det.class == Some(target) && iou >= 0.5,
-                iou,
-                blocks_tried: det.blocks_tried,
-                elapsed_ms: det.elapsed_ms,
-            });
-        }
-    }
-    let correct: Vec<&BenchRun> = runs.iter().filter(|r| r.correct).collect();
-    Ok(BenchReport {
-        scenes: index.scenes.len(),
-        searches: runs.len(),
-        detection_rate: correct.len() as f64 / runs.len().max(1) as f64,
-        time_ms: spread(correct.iter().map(|r| r.elapsed_ms).collect()),
-        time_ms_all: spread(runs.iter().map(|r| r.elapsed_ms).collect()),
-        blocks_tried: spread(runs.iter().map(|r| r.blocks_tried as f64).collect()),
-        thesis_seconds_per_object: (1.0, 13.0),
-        config: LocalizerConfig {
-            background,
-            ..base.clone()
-        },
-        runs,
-    })
-}
-
-/// One line: detection rate and the spread of the time to find an object.
-pub fn bench_summary(r: &BenchReport) -> String {
-    let t = &r.time_ms;
-    format!(
-        "{} searches in {} scenes: detection rate {:.1}% (right class, IoU >= 0.5); time to find: min {:.1} ms, median {:.1} ms, p90 {:.1} ms, max {:.1} ms (the thesis: 1 to 13 s)",
-        r.searches,
-        r.scenes,
-        100.0 * r.detection_rate,
-        t.min,
-        t.median,
-        t.p90,
-        t.max
-    )
-}
-
-/// Writes the report JSON and the histogram of search times.
-pub fn write_bench(r: &BenchReport, json: Option<&Path>, histogram: Option<&Path>) -> Result<()> {
-    if let Some(p) = json {
-        write_json(p, r)?;
-    }
-    if let Some(p) = histogram {
-        let times: Vec<f64> = r.runs.iter().map(|r| r.elapsed_ms).collect();
-        histogram_png(&times, 20, "localizer: time per search", "milliseconds", p)?;
-    }
-    Ok(())
 }
 
 pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {

@@ -3,9 +3,7 @@
 
 mod bench;
 mod checkpoints;
-mod detector;
 mod eval;
-mod figures;
 mod fuse;
 mod localize;
 mod office;
@@ -17,11 +15,10 @@ mod synth_cmd;
 mod train;
 mod viz;
 
+pub use checkpoints::STOPPED_STATUS;
+
 use anyhow::{bail, Context, Result};
-use bidirnet::data::{load_idx, load_image_folder, Dataset};
-use bidirnet::experiments::config::Experiment;
 use clap::{Parser, Subcommand};
-use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -119,53 +116,4 @@ impl Common {
         }
         Ok(())
     }
-}
-
-/// Reads, parses and validates the experiment config `path`, or takes the built-in one.
-pub fn experiment_or<T: Experiment>(
-    path: Option<&Path>,
-    builtin: impl FnOnce() -> bidirnet::Result<T>,
-) -> Result<T> {
-    match path {
-        Some(p) => Ok(bidirnet::experiments::config::read(p)?),
-        None => Ok(builtin()?),
-    }
-}
-
-/// Loads a labelled data set: an image folder (one sub-folder per class), or IDX images with
-/// an IDX labels file.
-pub fn load_dataset(path: &Path, labels: Option<&PathBuf>, size: usize) -> Result<Dataset<f32>> {
-    let ds = if path.is_dir() {
-        if labels.is_some() {
-            bail!(
-                "{}: --labels is for IDX files, not image folders",
-                path.display()
-            );
-        }
-        load_image_folder(path, size)?
-    } else {
-        load_idx(path, labels.map(|p| p.as_path()))?
-    };
-    Ok(ds)
-}
-
-/// Fails unless two data sets have the same classes (in the same order) and input size.
-pub fn check_compatible(train: &Dataset<f32>, test: &Dataset<f32>, test_path: &Path) -> Result<()> {
-    if train.n_features() != test.n_features() {
-        bail!(
-            "{}: inputs have {} values, the training data {}",
-            test_path.display(),
-            test.n_features(),
-            train.n_features()
-        );
-    }
-    if train.class_names != test.class_names {
-        bail!(
-            "{}: classes {:?} differ from the training classes {:?}",
-            test_path.display(),
-            test.class_names,
-            train.class_names
-        );
-    }
-    Ok(())
 }

@@ -1,6 +1,7 @@
 //! Progress on stderr: one bar per training stage with iteration, loss and ETA when stderr is
 //! a terminal, one line per stage otherwise (logs, CI); nothing with `--quiet`.
 
+use bidirnet::experiments::Observer;
 use bidirnet::optim::Progress;
 use bidirnet::training::train::{StageReport, TrainObserver};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -21,16 +22,6 @@ impl Bars {
             terminal: std::io::stderr().is_terminal(),
             context: context.to_string(),
             bar: None,
-        }
-    }
-    /// Whether output is silenced.
-    pub fn is_quiet(&self) -> bool {
-        self.quiet
-    }
-    /// A one-line message (suppressed when quiet).
-    pub fn note(&self, text: &str) {
-        if !self.quiet {
-            eprintln!("{text}");
         }
     }
     fn label(&self, stage: &str) -> String {
@@ -75,6 +66,18 @@ impl TrainObserver for Bars {
             Some(bar) => bar.finish_with_message(summary),
             None if !self.quiet => eprintln!("{}: {summary}", self.label(stage)),
             None => {}
+        }
+    }
+}
+
+impl Observer for Bars {
+    fn network(&mut self, network: &str) {
+        self.context = network.to_string();
+    }
+    /// A one-line message (suppressed when quiet).
+    fn note(&mut self, text: &str) {
+        if !self.quiet {
+            eprintln!("{text}");
         }
     }
 }

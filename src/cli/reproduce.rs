@@ -1,21 +1,12 @@
-//! `bidirnet reproduce`: every experiment of `experiments/` on the built-in data — proof of
-//! concept Tests 1 and 2, the office classifier (Table 1) and the localizer timing — and a
-//! `REPORT.md` that puts each of the thesis' results beside ours.
+//! `bidirnet reproduce`: every experiment of `experiments/` on the built-in data and a
+//! `REPORT.md`; the work is [`bidirnet::experiments::reproduce`].
 
-use super::checkpoints::CheckpointArgs;
-use super::localize::BenchReport;
-use super::office::{
-    run_office, table1_markdown, OfficeExperiment, OfficeInputs, Table1, THESIS_AFTER,
-    THESIS_BEFORE,
-};
-use super::poc::{run_poc, PocExperiment, PocSummary};
+use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
-use bidirnet::io::{write_atomic, write_json};
+use bidirnet::experiments::reproduce::{self, report_markdown};
 use clap::Args;
-use serde::Serialize;
 use std::path::PathBuf;
-use std::time::Instant;
 
 #[derive(Args, Debug)]
 pub struct ReproduceArgs {
@@ -29,191 +20,11 @@ pub struct ReproduceArgs {
     common: Common,
 }
 
-/// How long one experiment took.
-#[derive(Serialize)]
-pub struct StageTime {
-    pub stage: String,
-    pub seconds: f64,
-}
-
-/// `report.json`: the numbers of `REPORT.md`.
-#[derive(Serialize)]
-pub struct Reproduction {
-    pub bidirnet_version: String,
-    pub seed: u64,
-    pub quick: bool,
-    pub cores: usize,
-    pub cpu: String,
-    pub poc: Vec<PocSummary>,
-    pub office: Table1,
-    pub localizer: Option<BenchReport>,
-    pub stages: Vec<StageTime>,
-}
-
-fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown".into())
-}
-
-fn pct(x: f64) -> String {
-    format!("{:.1}%", 100.0 * x)
-}
-
-/// The Markdown report.
-pub fn report_markdown(r: &Reproduction) -> String {
-    let mut s = format!(
-        "# bidirnet reproduction of *Modelling of a Bidirectional Network* (2017)\n\n\
-         bidirnet {}, seed {}, {}{} cores ({}). Rerun with `bidirnet reproduce{} --seed {}`.\n\n",
-        r.bidirnet_version,
-        r.seed,
-        if r.quick {
-            "**quick mode** (tiny data, few iterations: a smoke test, not the result), "
-        } else {
-            ""
-        },
-        r.cores,
-        r.cpu,
-        if r.quick { " --quick" } else { "" },
-        r.seed
-    );
-    s += "## Proof of concept (section 4.1, Figures 10 and 11)\n\n\
-          Test accuracy of each network alone and of the bidirectional network fusing them \
-          (Algorithm 2, top-3), in both directions. The thesis gives the confusion matrices \
-          only; its claim is that the fused result beats both networks.\n\n\
-          | test | hidden | shape net | pattern net | fused → shape | fused → pattern | each direction improves | fused beats both | thesis |\n\
-          |---|---|---|---|---|---|---|---|---|\n";
-    for (p, fig) in r.poc.iter().zip(["Figure 10", "Figure 11"]) {
-        s += &format!(
-            "| {} | {:?} | {} | {} | {} | {} | {} | {} | fused beats both ({fig}) |\n",
-            p.experiment,
-            p.hidden_sizes,
-            pct(p.shapes_accuracy),
-            pct(p.patterns_accuracy),
-            pct(p.fused_shapes_accuracy),
-            pct(p.fused_patterns_accuracy),
-            if p.each_direction_improves {
-                "yes"
-            } else {
-                "no"
-            },
-            if p.fused_beats_both { "yes" } else { "no" }
-        );
-    }
-    for p in &r.poc {
-        s += &format!(
-            "\n{}: training images with salt-and-pepper density {} and Gaussian σ {}, test images with density {} and σ {} (samples: `{}/figures/samples_*.png`).\n",
-            p.experiment,
-            p.train_noise.salt_pepper,
-            p.train_noise.gaussian_sigma,
-            p.test_noise.salt_pepper,
-            p.test_noise.gaussian_sigma,
-            if p.experiment.ends_with('1') { "poc1" } else { "poc2" }
-        );
-    }
-    s += "\n## Office-object classifier (section 4.2, Table 1)\n\n";
-    s += &format!(
-        "| | thesis | bidirnet |\n|---|---|---|\n| accuracy before fine-tuning | {} | {} |\n| accuracy after fine-tuning | {} | {} |\n| training / test images | 2018 / 200 | {} / {} |\n\n",
-        pct(THESIS_BEFORE),
-        pct(r.office.accuracy_before_finetune),
-        pct(THESIS_AFTER),
-        pct(r.office.accuracy_after_finetune),
-        r.office.training_images,
-        r.office.testing_images
-    );
-    s += &table1_markdown(&r.office);
-    s += "\n## Randomized block localizer (section 4.2, Figure 14)\n\n";
-    match &r.localizer {
-        Some(l) => {
-            s += &format!(
-                "| | thesis | bidirnet |\n|---|---|---|\n| time to find an object | 1 to 13 s | median {:.1} ms (min {:.1}, p90 {:.1}, max {:.1} ms) |\n| right class, IoU ≥ 0.5 | not reported | {} of {} searches in {} scenes |\n",
-                l.time_ms.median,
-                l.time_ms.min,
-                l.time_ms.p90,
-                l.time_ms.max,
-                pct(l.detection_rate),
-                l.searches,
-                l.scenes
-            );
-        }
-        None => s += "not run\n",
-    }
-    s += "\n## Time per stage\n\n| stage | seconds |\n|---|---|\n";
-    for t in &r.stages {
-        s += &format!("| {} | {:.1} |\n", t.stage, t.seconds);
-    }
-    s
-}
-
 pub fn run(a: ReproduceArgs) -> Result<()> {
     a.common.apply_threads()?;
-    let mut stages = Vec::new();
-    let mut poc = Vec::new();
-    for (test, dir) in [(1, "poc1"), (2, "poc2")] {
-        let start = Instant::now();
-        let mut exp = PocExperiment::builtin(test)?;
-        if a.quick {
-            exp = exp.quick();
-        }
-        let seed = a.common.seed_or(exp.seed);
-        poc.push(run_poc(
-            &exp,
-            seed,
-            a.quick,
-            &a.out.join(dir),
-            a.common.quiet,
-            &CheckpointArgs::off(),
-        )?);
-        stages.push(StageTime {
-            stage: format!("proof of concept, test {test}"),
-            seconds: start.elapsed().as_secs_f64(),
-        });
-    }
-    let start = Instant::now();
-    let mut exp = OfficeExperiment::builtin()?;
-    if a.quick {
-        exp = exp.quick();
-    }
-    let seed = a.common.seed_or(exp.seed);
-    let inputs = OfficeInputs {
-        data: None,
-        test: None,
-        classes: Vec::new(),
-        size: 50,
-    };
-    let office = run_office(
-        &exp,
-        &inputs,
-        seed,
-        a.quick,
-        &a.out.join("office"),
-        a.common.quiet,
-        &CheckpointArgs::off(),
-    )?;
-    stages.push(StageTime {
-        stage: "office classifier + localizer".into(),
-        seconds: start.elapsed().as_secs_f64(),
-    });
-    let r = Reproduction {
-        bidirnet_version: env!("CARGO_PKG_VERSION").into(),
-        seed: a.common.seed_or(1),
-        quick: a.quick,
-        cores: rayon::current_num_threads(),
-        cpu: cpu_model(),
-        poc,
-        office: office.table,
-        localizer: office.localizer,
-        stages,
-    };
-    write_json(&a.out.join("report.json"), &r)?;
-    let md = report_markdown(&r);
-    write_atomic(&a.out.join("REPORT.md"), md.as_bytes())?;
-    println!("{md}");
+    let mut bars = Bars::new(a.common.quiet, "");
+    let r = reproduce::run(a.common.seed, a.quick, &a.out, &mut bars)?;
+    println!("{}", report_markdown(&r));
     println!("report in {}", a.out.join("REPORT.md").display());
     Ok(())
 }

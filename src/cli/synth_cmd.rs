@@ -2,10 +2,9 @@
 //! and patterns (with the noise and sizes of the proof-of-concept experiment config), the
 //! office objects, or office scenes with ground-truth boxes.
 
-use super::experiment_or;
-use super::office::OfficeExperiment;
-use super::poc::PocExperiment;
 use anyhow::{Context, Result};
+use bidirnet::experiments::config::{OfficeExperiment, PocExperiment};
+use bidirnet::experiments::config_or as experiment_or;
 use clap::{Args, ValueEnum};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

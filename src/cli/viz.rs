@@ -1,8 +1,8 @@
 //! `bidirnet viz`: figures of a saved model.
 
-use super::figures;
 use anyhow::Result;
 use bidirnet::data::model_io::Model;
+use bidirnet::experiments::figures;
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
 

@@ -1,5 +1,121 @@
-//! Layer 10, experiments: the thesis' experiments, each run from a validated config.
+//! Layer 10, experiments: the thesis' experiments, each run from a validated config, with
+//! progress through an [`Observer`] and a typed report that the run also writes to its output
+//! folder. The CLI and any other front end (tests, notebooks, Python) call these functions.
 //!
-//! - [`config`]: the experiment files of `experiments/`, parsed and validated.
+//! - [`config`]: the experiment files of `experiments/`, parsed and validated;
+//! - [`checkpoints`]: `--checkpoint-every` / `--resume` of every training run, on disk;
+//! - [`trained`]: train-and-evaluate one stacked network and save it as a model directory;
+//! - [`figures`]: the figures every run writes (samples, features, reconstructions, curves);
+//! - [`poc`]: the proof of concept (section 4.1, Figures 5–11, Tests 1 and 2);
+//! - [`office`]: the office-object classifier and its Table 1 (section 4.2);
+//! - [`detector`]: the localizer's detector data (blocks, background, hard examples);
+//! - [`localizer`]: the localizer over scenes with ground truth, timed (Figure 14);
+//! - [`rooms`]: places helped by objects on the IKEA room photos (Table 2, chapter 5);
+//! - [`reproduce`]: every experiment on the built-in data, and `REPORT.md`.
+//!
+//! Errors of this layer are [`anyhow::Error`]s whose chain names the file and the problem;
+//! the root cause is a [`crate::Error`] where the library raised it.
 
+pub mod checkpoints;
 pub mod config;
+pub mod detector;
+pub mod figures;
+pub mod localizer;
+pub mod office;
+pub mod poc;
+pub mod reproduce;
+pub mod rooms;
+pub mod trained;
+
+use crate::data::{load_idx, load_image_folder, Dataset};
+use crate::training::train::TrainObserver;
+use anyhow::{bail, Result};
+use std::path::{Path, PathBuf};
+
+/// What a run reports while it works: the training stages (through [`TrainObserver`]), the
+/// network they belong to, and one-line notes. Every method has a default that ignores it.
+pub trait Observer: TrainObserver {
+    /// The stages that follow belong to `network` (a label such as "shapes:"; "" for none).
+    fn network(&mut self, _network: &str) {}
+    /// A one-line message for the user.
+    fn note(&mut self, _text: &str) {}
+}
+
+/// An observer that ignores everything.
+pub struct Quiet;
+impl TrainObserver for Quiet {}
+impl Observer for Quiet {}
+
+/// What every experiment run takes besides its config.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Seed of every random draw of the run.
+    pub seed: u64,
+    /// Whether the config is a `[quick]` variant (recorded in the reports).
+    pub quick: bool,
+    /// The output folder.
+    pub out: PathBuf,
+    /// Checkpoints and resuming.
+    pub checkpoints: checkpoints::CheckpointOptions,
+}
+
+impl RunOptions {
+    /// A run with `seed` into `out`, not quick, without checkpoints.
+    pub fn new(seed: u64, out: impl Into<PathBuf>) -> Self {
+        Self {
+            seed,
+            quick: false,
+            out: out.into(),
+            checkpoints: checkpoints::CheckpointOptions::default(),
+        }
+    }
+}
+
+/// Reads, parses and validates the experiment config `path`, or takes the built-in one.
+pub fn config_or<T: config::Experiment>(
+    path: Option<&Path>,
+    builtin: impl FnOnce() -> crate::Result<T>,
+) -> Result<T> {
+    match path {
+        Some(p) => Ok(config::read(p)?),
+        None => Ok(builtin()?),
+    }
+}
+
+/// Loads a labelled data set: an image folder (one sub-folder per class), or IDX images with
+/// an IDX labels file.
+pub fn load_dataset(path: &Path, labels: Option<&Path>, size: usize) -> Result<Dataset<f32>> {
+    let ds = if path.is_dir() {
+        if labels.is_some() {
+            bail!(
+                "{}: --labels is for IDX files, not image folders",
+                path.display()
+            );
+        }
+        load_image_folder(path, size)?
+    } else {
+        load_idx(path, labels)?
+    };
+    Ok(ds)
+}
+
+/// Fails unless two data sets have the same classes (in the same order) and input size.
+pub fn check_compatible(train: &Dataset<f32>, test: &Dataset<f32>, test_path: &Path) -> Result<()> {
+    if train.n_features() != test.n_features() {
+        bail!(
+            "{}: inputs have {} values, the training data {}",
+            test_path.display(),
+            test.n_features(),
+            train.n_features()
+        );
+    }
+    if train.class_names != test.class_names {
+        bail!(
+            "{}: classes {:?} differ from the training classes {:?}",
+            test_path.display(),
+            test.class_names,
+            train.class_names
+        );
+    }
+    Ok(())
+}

@@ -14,13 +14,11 @@
 //!    object stays below `max_background_iou`, labelled background. A scene without objects
 //!    (a room known to hold none of the classes) gives background blocks only.
 
+use crate::data::Dataset;
+use crate::experiments::config::MiningConfig;
+use crate::network::stack::StackedNetwork;
+use crate::vision::localize::{extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample};
 use anyhow::{Context, Result};
-use bidirnet::data::Dataset;
-use bidirnet::experiments::config::MiningConfig;
-use bidirnet::network::stack::StackedNetwork;
-use bidirnet::vision::localize::{
-    extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample,
-};
 use image::GrayImage;
 use ndarray::{Array2, Axis};
 use rand::Rng;
@@ -148,7 +146,7 @@ fn resized_objects(objects: &Dataset<f32>, side: usize) -> Result<Vec<f32>> {
 
 /// The detector's training set at `side×side`: `objects` (images of the object classes, unless
 /// `with_objects` is false) + the blocks of every scene, with one more class,
-/// [`super::localize::BACKGROUND`], after the object classes.
+/// [`super::localizer::BACKGROUND`], after the object classes.
 pub fn detector_dataset(
     objects: &Dataset<f32>,
     with_objects: bool,
@@ -174,7 +172,7 @@ pub fn detector_dataset(
         labels.extend(block_labels);
     }
     let mut class_names = objects.class_names.clone();
-    class_names.push(super::localize::BACKGROUND.to_string());
+    class_names.push(super::localizer::BACKGROUND.to_string());
     let n = labels.len();
     Ok(Dataset {
         inputs: Array2::from_shape_vec((n, side * side), rows).context("detector rows")?,
@@ -250,9 +248,9 @@ pub fn mine_hard_blocks(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use bidirnet::network::activation::Transfer;
-    use bidirnet::network::autoencoder::SparseAutoencoder;
-    use bidirnet::network::softmax::Softmax;
+    use crate::network::activation::Transfer;
+    use crate::network::autoencoder::SparseAutoencoder;
+    use crate::network::softmax::Softmax;
     use ndarray::{Array1, Array2};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;

@@ -1,11 +1,11 @@
 //! The figures every experiment writes (PNG): training curves, learned features,
-//! reconstructions and sample images. The heavy lifting is in `bidirnet::figures`.
+//! reconstructions and sample images. The heavy lifting is in [`crate::figures`].
 
+use crate::data::model_io::Model;
+use crate::data::Dataset;
+use crate::figures::{image_grid_png, line_chart_png};
+use crate::training::train::StageReport;
 use anyhow::Result;
-use bidirnet::data::model_io::Model;
-use bidirnet::data::Dataset;
-use bidirnet::figures::{image_grid_png, line_chart_png};
-use bidirnet::training::train::StageReport;
 use std::path::Path;
 
 /// Loss per iteration of every stage (pre-training of each auto-encoder, softmax,

@@ -1,0 +1,453 @@
+//! The thesis' 8-class office-object classifier (section 4.2; `bidirnet office`) and its
+//! Table 1, on built-in procedural objects or on a folder of real photos, with (on the
+//! built-in data) the randomized block localizer's detector and its timing.
+
+use super::checkpoints::{dirs, NetworkCheckpoints};
+use super::detector::{detector_dataset, mine_hard_blocks, BlockSampling, LabelledScene};
+use super::localizer::{bench_scenes, object_box, write_bench, BenchReport};
+use super::trained::{save_trained, train_and_evaluate};
+use super::{check_compatible, figures, load_dataset, Observer, RunOptions};
+use crate::data::{split_per_class, Dataset};
+use crate::eval::metrics::EvalReport;
+pub use crate::experiments::config::{DetectorConfig, OfficeExperiment};
+use crate::io::{write_atomic, write_json};
+use anyhow::{Context, Result};
+use ndarray::{Array2, Axis};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The thesis' overall test accuracies (section 4.2).
+pub const THESIS_BEFORE: f64 = 0.715;
+pub const THESIS_AFTER: f64 = 0.77;
+
+/// One row of the thesis' Table 1.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Table1Row {
+    pub class: String,
+    /// 1-based, as in the thesis.
+    pub label: usize,
+    /// Training + test images of the class.
+    pub images: usize,
+    /// Per-class accuracy (= sensitivity) before fine-tuning.
+    pub accuracy_before_finetune: f64,
+    pub accuracy_after_finetune: f64,
+    /// After fine-tuning, as in the thesis.
+    pub specificity: f64,
+    pub sensitivity: f64,
+    pub tp: u64,
+    pub tn: u64,
+    pub fp: u64,
+    #[serde(rename = "fn")]
+    pub fn_: u64,
+    pub training_images: usize,
+    pub testing_images: usize,
+}
+
+/// `table1.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Table1 {
+    pub experiment: String,
+    pub data: String,
+    pub seed: u64,
+    pub quick: bool,
+    pub rows: Vec<Table1Row>,
+    pub accuracy_before_finetune: f64,
+    pub accuracy_after_finetune: f64,
+    pub thesis_accuracy_before_finetune: f64,
+    pub thesis_accuracy_after_finetune: f64,
+    pub training_images: usize,
+    pub testing_images: usize,
+    /// The full evaluations, same objects as `bidirnet eval --json`.
+    pub before_finetune: EvalReport,
+    pub after_finetune: EvalReport,
+    pub seconds: f64,
+}
+
+fn table1(
+    train: &Dataset<f32>,
+    test: &Dataset<f32>,
+    before: &EvalReport,
+    after: &EvalReport,
+) -> Vec<Table1Row> {
+    let (ntr, nte) = (train.class_counts(), test.class_counts());
+    after
+        .per_class
+        .iter()
+        .enumerate()
+        .map(|(k, m)| Table1Row {
+            class: m.class.clone(),
+            label: k + 1,
+            images: ntr[k] + nte[k],
+            accuracy_before_finetune: before.per_class[k].sensitivity,
+            accuracy_after_finetune: m.sensitivity,
+            specificity: m.specificity,
+            sensitivity: m.sensitivity,
+            tp: m.tp,
+            tn: m.tn,
+            fp: m.fp,
+            fn_: m.fn_,
+            training_images: ntr[k],
+            testing_images: nte[k],
+        })
+        .collect()
+}
+
+/// Table 1 as Markdown, with the thesis' overall figures beside ours.
+pub fn table1_markdown(t: &Table1) -> String {
+    let pct = |x: f64| format!("{:.1}%", 100.0 * x);
+    let mut s = String::from(
+        "| Class | Label | Images | Accuracy before fine-tuning | Accuracy after fine-tuning | Specificity | Sensitivity | TP | TN | FP | FN | Training images | Testing images |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &t.rows {
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.class,
+            r.label,
+            r.images,
+            pct(r.accuracy_before_finetune),
+            pct(r.accuracy_after_finetune),
+            pct(r.specificity),
+            pct(r.sensitivity),
+            r.tp,
+            r.tn,
+            r.fp,
+            r.fn_,
+            r.training_images,
+            r.testing_images
+        );
+    }
+    s += &format!(
+        "\nOverall test accuracy: {} before fine-tuning, {} after ({} training and {} test images; the thesis: {} and {} on 2018 and 200).\n",
+        pct(t.accuracy_before_finetune),
+        pct(t.accuracy_after_finetune),
+        t.training_images,
+        t.testing_images,
+        pct(t.thesis_accuracy_before_finetune),
+        pct(t.thesis_accuracy_after_finetune)
+    );
+    s
+}
+
+/// The built-in procedural objects as a data set.
+fn builtin_data(cfg: &synth::OfficeConfig, seed: u64) -> Result<Dataset<f32>> {
+    let samples = synth::generate_office(cfg, &mut ChaCha8Rng::seed_from_u64(seed))?;
+    let side = cfg.size as usize;
+    let mut inputs = Array2::zeros((samples.len(), side * side));
+    for (mut row, s) in inputs.rows_mut().into_iter().zip(&samples) {
+        row.assign(&ndarray::ArrayView1::from(&s.pixels_f32()[..]));
+    }
+    Ok(Dataset {
+        inputs,
+        labels: samples.iter().map(|s| s.label).collect(),
+        class_names: synth::OfficeClass::ALL
+            .iter()
+            .map(|c| c.name().to_string())
+            .collect(),
+        image_size: Some((side, side)),
+    })
+}
+
+/// Where `office` takes its images from.
+pub struct OfficeInputs {
+    pub data: Option<PathBuf>,
+    pub test: Option<PathBuf>,
+    pub classes: Vec<String>,
+    pub size: usize,
+}
+
+/// What one office run produced.
+pub struct OfficeSummary {
+    pub table: Table1,
+    /// The localizer timing (built-in data only).
+    pub localizer: Option<BenchReport>,
+    pub seconds: f64,
+}
+
+/// The model folders of `office`: the classifier's and the localizer's detector's.
+const NETWORKS: [&str; 2] = ["model", "detector_model"];
+
+/// Runs the office experiment into `opts.out`: Table 1, figures, and (on built-in data) the
+/// localizer and its timing; the checkpoints are deleted once every result is written.
+pub fn run(
+    exp: &OfficeExperiment,
+    a: &OfficeInputs,
+    opts: &RunOptions,
+    obs: &mut dyn Observer,
+) -> Result<OfficeSummary> {
+    let (seed, quick, out, checkpoints) =
+        (opts.seed, opts.quick, opts.out.as_path(), &opts.checkpoints);
+    let start = Instant::now();
+    let model_dirs = dirs(out, &NETWORKS);
+    checkpoints.check(&model_dirs)?;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    write_atomic(
+        &out.join("config.resolved.toml"),
+        toml::to_string_pretty(exp)?.as_bytes(),
+    )?;
+    let mut master = ChaCha8Rng::seed_from_u64(seed);
+    let (data_seed, split_seed, train_seed): (u64, u64, u64) =
+        (master.random(), master.random(), master.random());
+    let load = |p: &Path| -> Result<Dataset<f32>> {
+        if a.classes.is_empty() {
+            load_dataset(p, None, a.size)
+        } else {
+            Ok(crate::data::load_image_folder_classes(
+                p, &a.classes, a.size,
+            )?)
+        }
+    };
+    let (all, origin) = match &a.data {
+        Some(p) => (load(p)?, p.display().to_string()),
+        None => (
+            builtin_data(&exp.data, data_seed)?,
+            "built-in procedural office objects (synth::office)".to_string(),
+        ),
+    };
+    let (train, test) = match &a.test {
+        Some(p) => {
+            let t = load(p)?;
+            check_compatible(&all, &t, p)?;
+            (all, t)
+        }
+        None => {
+            let split = split_per_class(
+                &all,
+                exp.test_per_class,
+                &mut ChaCha8Rng::seed_from_u64(split_seed),
+            )
+            .with_context(|| format!("{origin}: cannot split"))?;
+            drop(all); // the split holds copies: free the unsplit images for the rest of the run
+            split
+        }
+    };
+    figures::samples(&train, 6, &out.join("figure12_samples.png"))?; // Figure 12
+    obs.network("office:");
+    obs.note(&format!(
+        "{}: {} classes, {} training and {} test images from {origin}",
+        exp.name,
+        train.n_classes(),
+        train.len(),
+        test.len()
+    ));
+    let ck = NetworkCheckpoints {
+        args: checkpoints,
+        dir: model_dirs[0].clone(),
+        network: "office".into(),
+    };
+    let trained = train_and_evaluate(&train, Some(&test), &exp.network, train_seed, obs, &ck)?;
+    save_trained(&trained, &model_dirs[0], "office")?;
+    let before = trained
+        .report
+        .before_finetune
+        .clone()
+        .expect("test data given");
+    let after = trained
+        .report
+        .after_finetune
+        .clone()
+        .unwrap_or_else(|| before.clone());
+    let table = Table1 {
+        experiment: exp.name.clone(),
+        data: origin,
+        seed,
+        quick,
+        rows: table1(&train, &test, &before, &after),
+        accuracy_before_finetune: before.accuracy,
+        accuracy_after_finetune: after.accuracy,
+        thesis_accuracy_before_finetune: THESIS_BEFORE,
+        thesis_accuracy_after_finetune: THESIS_AFTER,
+        training_images: train.len(),
+        testing_images: test.len(),
+        before_finetune: before,
+        after_finetune: after,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    write_json(&out.join("table1.json"), &table)?;
+    write_atomic(&out.join("table1.md"), table1_markdown(&table).as_bytes())?;
+    for name in [
+        "confusion_before_finetune.png",
+        "confusion_after_finetune.png",
+    ] {
+        let src = out.join("model").join(name);
+        if src.exists() {
+            write_atomic(
+                &out.join(name),
+                &std::fs::read(&src).with_context(|| format!("{}", src.display()))?,
+            )?;
+        }
+    }
+    let fig = &out.join("figures");
+    figures::training_curves(
+        &trained.report.stages,
+        "office: loss per iteration",
+        &fig.join("training_curves_office.png"),
+    )?;
+    figures::weights(
+        &trained.model,
+        1,
+        100,
+        &fig.join("weights_office_layer1.png"),
+    )?;
+    figures::reconstructions(
+        &trained.model,
+        &test,
+        &fig.join("reconstructions_office.png"),
+    )?;
+    let localizer = if a.data.is_none() {
+        let detector_seed: u64 = master.random();
+        let ck = NetworkCheckpoints {
+            args: checkpoints,
+            dir: model_dirs[1].clone(),
+            network: "detector".into(),
+        };
+        Some(run_detector(exp, &train, detector_seed, out, obs, &ck)?)
+    } else {
+        obs.note("the localizer stage needs the built-in office classes; skipped for --data");
+        None
+    };
+    checkpoints.finish(&model_dirs)?;
+    Ok(OfficeSummary {
+        table,
+        localizer,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The blocks cut from each training scene.
+fn sampling(cfg: &DetectorConfig) -> BlockSampling {
+    BlockSampling {
+        crops_per_object: cfg.crops_per_object,
+        crop_jitter: cfg.crop_jitter,
+        near_misses_per_object: cfg.near_misses_per_object,
+        near_miss_offset: cfg.near_miss_offset,
+        near_miss_scale: cfg.near_miss_scale,
+        background_per_scene: cfg.background_per_scene,
+        max_background_iou: cfg.max_background_iou,
+    }
+}
+
+/// The boxes and classes of the objects of each scene.
+fn labelled(scenes: &[synth::Scene]) -> Vec<LabelledScene<'_>> {
+    scenes
+        .iter()
+        .map(|s| LabelledScene {
+            image: &s.image,
+            objects: s.objects.iter().map(|o| (object_box(o), o.label)).collect(),
+        })
+        .collect()
+}
+
+/// Trains the localizer's classifier, writes the test scenes and times the localizer on them.
+fn run_detector(
+    exp: &OfficeExperiment,
+    objects: &Dataset<f32>,
+    seed: u64,
+    out: &Path,
+    obs: &mut dyn Observer,
+    ck: &NetworkCheckpoints,
+) -> Result<BenchReport> {
+    let cfg = &exp.detector;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (scene_seed, test_seed, crop_seed, train_seed, bench_seed): (u64, u64, u64, u64, u64) = (
+        rng.random(),
+        rng.random(),
+        rng.random(),
+        rng.random(),
+        rng.random(),
+    );
+    let train_scenes = synth::generate_scenes(
+        &cfg.scenes,
+        cfg.train_scenes,
+        &mut ChaCha8Rng::seed_from_u64(scene_seed),
+    )?;
+    let (object_side, _) = objects.image_size.context("the office data are images")?;
+    let side = cfg.input_side.unwrap_or(object_side);
+    let mut data = detector_dataset(
+        objects,
+        cfg.object_images,
+        &labelled(&train_scenes),
+        &sampling(cfg),
+        &cfg.localizer,
+        side,
+        &mut ChaCha8Rng::seed_from_u64(crop_seed),
+    )?;
+    // The scenes' pixels (1200 × 320 × 240 bytes) are needed again only to mine them.
+    let train_scenes = cfg.mining.as_ref().map(|_| train_scenes);
+    obs.note(&format!(
+        "detector: {} training images (objects, scene crops, background)",
+        data.len()
+    ));
+    obs.network("detector:");
+    let mut network = exp.network.clone();
+    if let Some(hidden) = &cfg.hidden_sizes {
+        network.hidden_sizes = hidden.clone();
+    }
+    for o in network.stages_mut() {
+        o.max_iterations = cfg.max_iterations;
+    }
+    network.finetune.max_iterations = cfg.finetune_iterations.unwrap_or(cfg.max_iterations);
+    let mut trained = train_and_evaluate(&data, None, &network, train_seed, obs, ck)?;
+    if let (Some(m), Some(scenes)) = (&cfg.mining, &train_scenes) {
+        let labelled = labelled(scenes);
+        let mut mine_rng = ChaCha8Rng::seed_from_u64(rng.random());
+        let mut tune = network.clone();
+        tune.finetune.max_iterations = m.iterations;
+        let background = objects.n_classes();
+        for round in 1..=m.rounds {
+            let (rows, labels) = mine_hard_blocks(
+                &trained.model.network,
+                &labelled,
+                &cfg.localizer,
+                m,
+                side,
+                background,
+                &mut mine_rng,
+            )?;
+            let negatives = labels.iter().filter(|&&l| l == background).count();
+            obs.note(&format!(
+                "detector: mining round {round}: {negatives} false positives and {} missed \
+                 positives join {} training images",
+                labels.len() - negatives,
+                data.len()
+            ));
+            let mined = Array2::from_shape_vec((labels.len(), side * side), rows)?;
+            data.inputs.append(Axis(0), mined.view())?;
+            data.labels.extend(labels);
+            let report = crate::training::train::finetune(
+                &mut trained.model.network,
+                data.inputs.view(),
+                &data.labels,
+                &tune,
+                &mut mine_rng,
+                obs,
+            )?;
+            trained.report.stages.push(report);
+        }
+    }
+    let model_dir = out.join("detector_model");
+    save_trained(&trained, &model_dir, "detector")?;
+    let scenes_dir = out.join("scenes");
+    let test_scenes = synth::generate_scenes(
+        &cfg.scenes,
+        cfg.test_scenes,
+        &mut ChaCha8Rng::seed_from_u64(test_seed),
+    )?;
+    synth::write_scenes(&scenes_dir, &test_scenes)?;
+    let annotated = out.join("localized");
+    let report = bench_scenes(
+        &trained.model,
+        &scenes_dir,
+        &cfg.localizer,
+        bench_seed,
+        Some(&annotated),
+    )?;
+    write_bench(
+        &report,
+        Some(&out.join("localizer.json")),
+        Some(&out.join("localizer_histogram.png")),
+    )?;
+    Ok(report)
+}

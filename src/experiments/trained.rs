@@ -1,0 +1,190 @@
+//! Training one stacked network and evaluating it on test data before and after fine-tuning
+//! (MATLAB's `trainAutoencoder` → `stack` → `train`), with checkpoints, and saving it as a
+//! model directory with `report.json` and its confusion matrices (`bidirnet train`, and every
+//! network of `poc`, `office` and `rooms`).
+
+use super::checkpoints::{NetworkCheckpoints, CHECKPOINT_FILE};
+use super::Observer;
+use crate::data::model_io::{Model, Preprocessing};
+use crate::data::Dataset;
+use crate::eval::metrics::EvalReport;
+use crate::figures::confusion_png;
+use crate::io::write_json;
+use crate::network::stack::StackedNetwork;
+use crate::training::train::{
+    evaluate, finetune_with, pretrain_with, Checkpointing, StageReport, TrainConfig,
+};
+use anyhow::{Context, Result};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::Path;
+
+/// What `report.json` holds.
+#[derive(Serialize)]
+pub struct TrainReport {
+    pub bidirnet_version: String,
+    pub seed: u64,
+    pub config: TrainConfig,
+    pub train_examples: usize,
+    pub test_examples: Option<usize>,
+    pub classes: Vec<String>,
+    pub stages: Vec<StageReport>,
+    pub before_finetune: Option<EvalReport>,
+    pub after_finetune: Option<EvalReport>,
+}
+
+/// A trained model with its evaluations.
+pub struct Trained {
+    pub model: Model<f32>,
+    pub report: TrainReport,
+}
+
+/// The network, its stage reports and its evaluations before and after fine-tuning.
+type Stages = (
+    StackedNetwork<f32>,
+    Vec<StageReport>,
+    Option<EvalReport>,
+    Option<EvalReport>,
+);
+
+/// Pre-training, evaluation, fine-tuning and evaluation, with checkpoints.
+fn train_stages(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    seed: u64,
+    observer: &mut dyn Observer,
+    ck: &mut Checkpointing<'_, f32>,
+) -> crate::Result<Stages> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (x, y, k) = (train.inputs.view(), &train.labels, train.n_classes());
+    let (mut network, mut stages) = pretrain_with(x, y, k, cfg, &mut rng, observer, ck)?;
+    let eval = |net: &StackedNetwork<f32>| -> crate::Result<Option<EvalReport>> {
+        Ok(match test {
+            Some(t) => Some(EvalReport::from(&evaluate(net, t)?)),
+            None => None,
+        })
+    };
+    let before_finetune = eval(&network)?;
+    if cfg.finetune.max_iterations == 0 {
+        return Ok((network, stages, before_finetune, None));
+    }
+    stages.push(finetune_with(
+        &mut network,
+        x,
+        y,
+        cfg,
+        &mut rng,
+        observer,
+        ck,
+    )?);
+    let after_finetune = eval(&network)?;
+    Ok((network, stages, before_finetune, after_finetune))
+}
+
+/// Trains on `train`, evaluating on `test` before and after fine-tuning, with the
+/// checkpoints (and resuming) of `ck`.
+pub fn train_and_evaluate(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    seed: u64,
+    observer: &mut dyn Observer,
+    ck: &NetworkCheckpoints,
+) -> Result<Trained> {
+    cfg.validate()?;
+    let identity = ck.identity(train, cfg, seed);
+    let resume = ck.resume_point(&identity)?;
+    if let Some(r) = &resume {
+        observer.note(&format!(
+            "resuming {} from {} ({} stages finished)",
+            ck.network,
+            ck.dir.join(CHECKPOINT_FILE).display(),
+            r.finished.len()
+        ));
+    }
+    let mut sink = ck.sink(identity);
+    let result = {
+        let mut checkpointing = Checkpointing::new(ck.args.checkpoint_every, &mut sink, resume)?;
+        train_stages(train, test, cfg, seed, observer, &mut checkpointing)
+    };
+    let (network, stages, before_finetune, after_finetune) = result.map_err(|e| sink.explain(e))?;
+    let preprocessing = match train.image_size {
+        Some((h, w)) => Preprocessing::image(h, w, crate::data::RESIZE_FILTER_NAME),
+        None => Preprocessing::vector(),
+    };
+    let training = serde_json::json!({ "seed": seed, "config": cfg });
+    let model = Model {
+        network,
+        class_names: train.class_names.clone(),
+        preprocessing,
+        training,
+    };
+    let report = TrainReport {
+        bidirnet_version: env!("CARGO_PKG_VERSION").into(),
+        seed,
+        config: cfg.clone(),
+        train_examples: train.len(),
+        test_examples: test.map(|t| t.len()),
+        classes: train.class_names.clone(),
+        stages,
+        before_finetune,
+        after_finetune,
+    };
+    Ok(Trained { model, report })
+}
+
+/// Saves the model, `report.json` and the confusion matrices into `out`.
+pub fn save_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
+    t.model.save(out)?;
+    write_json(&out.join("report.json"), &t.report)?;
+    for (name, eval) in [
+        ("before_finetune", &t.report.before_finetune),
+        ("after_finetune", &t.report.after_finetune),
+    ] {
+        if let Some(e) = eval {
+            let cm = crate::eval::metrics::ConfusionMatrix::from_counts(
+                e.classes.clone(),
+                e.confusion.clone(),
+            )?;
+            confusion_png(
+                &cm,
+                &format!("{title} ({})", name.replace('_', " ")),
+                &out.join(format!("confusion_{name}.png")),
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// `bidirnet train`: trains on `train` (evaluating on `test`), saves the model directory
+/// `ck.dir` and deletes the run's checkpoints once it is written.
+pub fn train_and_save(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    seed: u64,
+    observer: &mut dyn Observer,
+    ck: &NetworkCheckpoints,
+) -> Result<Trained> {
+    cfg.validate()?;
+    observer.note(&format!(
+        "training {}-{}-{} on {} examples",
+        train.n_features(),
+        cfg.hidden_sizes
+            .iter()
+            .map(|h| h.to_string())
+            .collect::<Vec<_>>()
+            .join("-"),
+        train.n_classes(),
+        train.len()
+    ));
+    let dirs = [ck.dir.clone()];
+    ck.args.check(&dirs)?;
+    let trained = train_and_evaluate(train, test, cfg, seed, observer, ck)?;
+    save_trained(&trained, &ck.dir, "test")
+        .with_context(|| format!("saving {}", ck.dir.display()))?;
+    ck.args.finish(&dirs)?;
+    Ok(trained)
+}
