@@ -11,11 +11,13 @@
 //! - [`detector`]: the localizer's detector data (blocks, background, hard examples);
 //! - [`localizer`]: the localizer over scenes with ground truth, timed (Figure 14);
 //! - [`rooms`]: places helped by objects on the IKEA room photos (Table 2, chapter 5);
-//! - [`reproduce`]: every experiment on the built-in data, and `REPORT.md`.
+//! - [`reproduce`]: every experiment on the built-in data, and `REPORT.md`;
+//! - [`bench`]: the thesis' workloads timed (`bidirnet bench`, `BENCHMARKS.md`).
 //!
 //! Errors of this layer are [`anyhow::Error`]s whose chain names the file and the problem;
 //! the root cause is a [`crate::Error`] where the library raised it.
 
+pub mod bench;
 pub mod checkpoints;
 pub mod config;
 pub mod detector;
