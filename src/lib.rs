@@ -9,29 +9,58 @@
 //! layers below it, and the modules of a layer import one another without cycles
 //! (`tests/layers.rs` checks both on every test run). From the bottom up:
 //!
-//! 0. the crate root: [`error`] (the typed error every reader returns) and [`io`] (atomic
-//!    writes, size-checked reads);
-//! 1. [`kernels`]: [`kernels::real`] (f32 / f64), [`kernels::gemm`] (the packed AVX-512
-//!    GEMM), [`kernels::vmath`] (vectorized exp and sigmoid), [`kernels::linalg`] (GEMM
-//!    dispatch, gathers, deterministic sums);
-//! 2. [`network`]: [`network::objective`] (the `[J, ∇J] = f(θ)` contract),
-//!    [`network::activation`], [`network::params`], [`network::autoencoder`] (the sparse
-//!    auto-encoder cost), [`network::softmax`], [`network::stack`] (fine-tuning cost),
-//!    [`network::inference`] (packed repeated inference), [`network::gradcheck`];
-//! 3. [`optim`]: L-BFGS, scaled conjugate gradient and Adam, resumable, behind
-//!    [`network::objective::Objective`];
-//! 4. [`data`]: data sets and file formats: [`data`] (the `Dataset` type), [`data::idx`],
-//!    [`data::folder`] (image folders), [`data::model_io`] (model directories);
-//! 5. [`eval`]: [`eval::metrics`] (confusion matrix, Appendix A rates) and [`eval::folds`]
-//!    (stratified K-fold);
-//! 6. [`training`]: [`training::train`] (greedy layer-wise training, softmax head,
-//!    fine-tuning), [`training::checkpoint`] (resuming bit for bit), [`training::report`];
-//! 7. [`fusion`]: [`fusion::bam`] (Kosko's BAM, Algorithms 1 and 2) and [`fusion::scores`]
-//!    (scene and object scores, Table 2);
+//! 0. the crate root
+//!    - [`error`]: the typed error every reader returns;
+//!    - [`io`]: atomic writes (temporary file + rename), JSON / PNG output, regular-file reads;
+//! 1. [`kernels`]: numerical kernels
+//!    - [`kernels::real`]: the `Real` trait (f32 / f64) with its vectorized reductions;
+//!    - [`kernels::gemm`]: the packed AVX-512 f32 GEMM, C ← α·A·B + β·C;
+//!    - [`kernels::vmath`]: vectorized f32 exp and σ(x) = 1 / (1 + e⁻ˣ);
+//!    - [`kernels::linalg`]: GEMM dispatch, gathers, deterministic column sums;
+//! 2. [`network`]: the models' costs and gradients
+//!    - [`network::objective`]: the `[J, ∇J] = f(θ)` contract between models and optimizers;
+//!    - [`network::activation`]: `logsig` / `purelin` and the fused bias + transfer;
+//!    - [`network::params`]: flat parameter vectors θ and the matrices inside them;
+//!    - [`network::autoencoder`]: the sparse auto-encoder cost (reconstruction, λ, β KL(ρ‖ρ̂));
+//!    - [`network::softmax`]: the softmax head, cross-entropy with weight decay;
+//!    - [`network::stack`]: the stacked network and its fine-tuning cost;
+//!    - [`network::inference`]: repeated inference with the weights packed once;
+//!    - [`network::gradcheck`]: the numerical gradient check;
+//! 3. [`optim`]: optimizers behind [`network::objective::Objective`]
+//!    - [`optim::config`]: which optimizer, when to stop, what it reports;
+//!    - `optim::common`: the set-up, norms and stopping rules the three share;
+//!    - [`optim::lbfgs`], [`optim::scg`], [`optim::adam`]: the three optimizers;
+//!    - [`optim::state`]: their states between two iterations, for resuming exactly;
+//! 4. [`data`]: data sets and file formats
+//!    - [`data::dataset`]: the `Dataset` type, per-class splits, the image preprocessing;
+//!    - [`data::idx`]: IDX (MNIST) files;
+//!    - [`data::folder`]: image folders, one sub-folder per class;
+//!    - [`data::model_io`]: model directories (safetensors + JSON description);
+//! 5. [`eval`]: evaluation
+//!    - [`eval::metrics`]: the confusion matrix and the thesis' Appendix A rates;
+//!    - [`eval::folds`]: stratified K-fold cross-validation;
+//! 6. [`training`]: training
+//!    - [`training::report`]: what a stage reports;
+//!    - [`training::checkpoint`]: checkpoint files and resuming bit for bit;
+//!    - [`training::train`]: greedy layer-wise pre-training, softmax head, fine-tuning;
+//! 7. [`fusion`]: the bidirectional association
+//!    - [`fusion::bam`]: Kosko's BAM and the thesis' Algorithms 1 and 2;
+//!    - [`fusion::scores`]: scene and object scores fused and scored (Table 2);
 //! 8. [`figures`]: PNG figures (confusion matrices, image grids, line charts, histograms);
-//! 9. [`vision`]: [`vision::localize`] (the randomized block localizer, section 4.2);
-//! 10. [`experiments`]: [`experiments::config`] (the files of `experiments/`) and one module
-//!     per experiment, each run from a validated config with progress through an observer.
+//! 9. [`vision`]: [`vision::localize`], the randomized block localizer (section 4.2);
+//! 10. [`experiments`]: the experiments, each from a validated config, with progress through
+//!     an [`experiments::Observer`] and a typed report it also writes
+//!     - [`experiments::config`]: the experiment files of `experiments/`;
+//!     - [`experiments::checkpoints`]: `--checkpoint-every` / `--resume` on disk;
+//!     - [`experiments::trained`]: train, evaluate and save one stacked network;
+//!     - [`experiments::figures`]: the figures every run writes;
+//!     - [`experiments::poc`]: the proof of concept (section 4.1);
+//!     - [`experiments::office`]: the office classifier and Table 1 (section 4.2);
+//!     - [`experiments::detector`]: the localizer's detector data;
+//!     - [`experiments::localizer`]: the localizer over scenes with ground truth, timed;
+//!     - [`experiments::rooms`]: places and objects on the IKEA rooms (Table 2);
+//!     - [`experiments::reproduce`]: every experiment on the built-in data, `REPORT.md`;
+//!     - [`experiments::bench`]: the thesis' workloads timed.
 //!
 //! The `bidirnet` binary (`src/main.rs`, `src/cli/`) sits above them all: it parses
 //! arguments, calls one library function per sub-command, and prints.

@@ -1,0 +1,225 @@
+//! Every experiment run through the library (`bidirnet::experiments`), as another front end
+//! than the CLI would: progress arrives through an observer, the typed report comes back, and
+//! the files are the CLI's, byte for byte.
+
+use bidirnet::experiments::checkpoints::CheckpointOptions;
+use bidirnet::experiments::config::{OfficeExperiment, PocExperiment};
+use bidirnet::experiments::office::OfficeInputs;
+use bidirnet::experiments::rooms::RoomsExperiment;
+use bidirnet::experiments::{bench, office, poc, reproduce, rooms, Observer, RunOptions};
+use bidirnet::optim::Progress;
+use bidirnet::training::train::{StageReport, TrainObserver};
+use bidirnet::Error;
+use std::path::Path;
+
+/// Records what a run reports.
+#[derive(Default)]
+struct Recorder {
+    network: String,
+    /// (network, stage) of every stage that ended.
+    ended: Vec<(String, String)>,
+    iterations: usize,
+    notes: Vec<String>,
+}
+
+impl TrainObserver for Recorder {
+    fn iteration(&mut self, _stage: &str, _p: &Progress) {
+        self.iterations += 1;
+    }
+    fn stage_end(&mut self, stage: &str, _r: &StageReport) {
+        self.ended.push((self.network.clone(), stage.to_string()));
+    }
+}
+
+impl Observer for Recorder {
+    fn network(&mut self, network: &str) {
+        self.network = network.to_string();
+    }
+    fn note(&mut self, text: &str) {
+        self.notes.push(text.to_string());
+    }
+}
+
+fn bidirnet(args: &[&str]) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn same_bytes(a: &Path, b: &Path, files: &[&str]) {
+    for f in files {
+        assert!(
+            std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between the library's run and the CLI's"
+        );
+    }
+}
+
+#[test]
+fn poc_through_the_library_reports_progress_and_writes_the_clis_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let (lib, cli) = (dir.path().join("lib"), dir.path().join("cli"));
+    let exp = PocExperiment::builtin(1).unwrap().quick();
+    let opts = RunOptions {
+        quick: true,
+        ..RunOptions::new(exp.seed, &lib)
+    };
+    let mut rec = Recorder::default();
+    let summary = poc::run(&exp, &opts, &mut rec).unwrap();
+    // 9 classes × 6 test images per class in the [quick] table of experiments/poc_test1.toml.
+    assert_eq!(summary.test_pairs, 54);
+    assert!((0.0..=1.0).contains(&summary.fused_shapes_accuracy));
+    // Two networks, each with 2 auto-encoders, the softmax and fine-tuning.
+    let shapes: Vec<_> = rec.ended.iter().filter(|(n, _)| n == "shapes:").collect();
+    let patterns: Vec<_> = rec.ended.iter().filter(|(n, _)| n == "patterns:").collect();
+    assert_eq!((shapes.len(), patterns.len(), rec.ended.len()), (4, 4, 8));
+    assert!(
+        rec.iterations > 0 && rec.notes[0].contains("poc_test1"),
+        "{:?}",
+        rec.notes
+    );
+    bidirnet(&["poc", "--quick", "--quiet", "--out", cli.to_str().unwrap()]);
+    same_bytes(
+        &lib,
+        &cli,
+        &[
+            "shapes_model/model.safetensors",
+            "patterns_model/model.safetensors",
+            "association.json",
+            "confusion_fused_patterns.json",
+            "config.resolved.toml",
+        ],
+    );
+}
+
+#[test]
+fn a_run_stopped_after_k_checkpoints_is_an_interrupted_error_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = PocExperiment::builtin(2).unwrap().quick();
+    let opts = |out: &Path, every, resume, stop| RunOptions {
+        quick: true,
+        checkpoints: CheckpointOptions::new(every, resume, stop),
+        ..RunOptions::new(exp.seed, out)
+    };
+    let (straight, stopped) = (dir.path().join("straight"), dir.path().join("stopped"));
+    let full = poc::run(
+        &exp,
+        &opts(&straight, None, false, None),
+        &mut Recorder::default(),
+    );
+    let err = poc::run(
+        &exp,
+        &opts(&stopped, Some(5), false, Some(3)),
+        &mut Recorder::default(),
+    )
+    .unwrap_err();
+    match err.downcast_ref::<Error>() {
+        Some(Error::Interrupted(m)) => assert!(m.contains("stopped after 3 checkpoints"), "{m}"),
+        _ => panic!("not an interruption: {err:#}"),
+    }
+    assert!(
+        !stopped.join("summary.json").exists(),
+        "a stopped run wrote its summary"
+    );
+    let resumed = poc::run(
+        &exp,
+        &opts(&stopped, Some(5), true, None),
+        &mut Recorder::default(),
+    );
+    assert_eq!(
+        full.unwrap().fused_shapes_accuracy,
+        resumed.unwrap().fused_shapes_accuracy
+    );
+    same_bytes(
+        &straight,
+        &stopped,
+        &[
+            "shapes_model/model.safetensors",
+            "patterns_model/model.safetensors",
+        ],
+    );
+    assert!(!stopped.join("shapes_model/checkpoint.safetensors").exists());
+}
+
+#[test]
+fn office_through_the_library_gives_table1_and_the_localizer() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = OfficeExperiment::builtin().unwrap().quick();
+    let inputs = OfficeInputs {
+        data: None,
+        test: None,
+        classes: Vec::new(),
+        size: 50,
+    };
+    let opts = RunOptions {
+        quick: true,
+        ..RunOptions::new(exp.seed, dir.path())
+    };
+    let mut rec = Recorder::default();
+    let s = office::run(&exp, &inputs, &opts, &mut rec).unwrap();
+    assert_eq!(s.table.rows.len(), 8);
+    let bench = s
+        .localizer
+        .expect("the built-in data has a localizer stage");
+    assert_eq!(bench.searches, bench.runs.len());
+    assert!(rec.ended.iter().any(|(n, _)| n == "office:"));
+    assert!(rec.ended.iter().any(|(n, _)| n == "detector:"));
+    for f in [
+        "table1.json",
+        "table1.md",
+        "localizer.json",
+        "model/model.safetensors",
+    ] {
+        assert!(dir.path().join(f).is_file(), "{f} missing");
+    }
+}
+
+#[test]
+fn reproduce_through_the_library_returns_what_report_json_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = reproduce::run(Some(4), true, dir.path(), &mut Recorder::default()).unwrap();
+    assert_eq!((r.poc.len(), r.seed, r.quick), (2, 4, true));
+    let written: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
+    assert_eq!(
+        written["office"]["rows"].as_array().unwrap().len(),
+        r.office.rows.len()
+    );
+    let md = std::fs::read_to_string(dir.path().join("REPORT.md")).unwrap();
+    assert_eq!(md, reproduce::report_markdown(&r));
+}
+
+#[test]
+fn rooms_through_the_library_when_the_ikea_data_is_present() {
+    let ikea = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ikea");
+    if !ikea.join("room_scenes.json").is_file() {
+        eprintln!(
+            "skipped: {} is absent (development data only)",
+            ikea.display()
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut exp = RoomsExperiment::builtin().unwrap().quick();
+    exp.folds = 2;
+    let opts = RunOptions {
+        quick: true,
+        ..RunOptions::new(exp.seed, dir.path())
+    };
+    let r = rooms::run(&exp, &ikea, &opts, &mut Recorder::default()).unwrap();
+    assert_eq!(r.per_fold.len(), 2);
+    assert!(dir.path().join("TABLE2.md").is_file());
+}
+
+#[test]
+fn bench_names_its_workloads_and_refuses_unknown_ones() {
+    assert!(bench::workload_names().contains(&"gemm_2048"));
+    let err = bench::run(&["nope".into()], 1, 0, &mut |_, _| {}).unwrap_err();
+    assert!(err.to_string().contains("unknown workload 'nope'"), "{err}");
+}
