@@ -12,12 +12,12 @@
 //! 0. the crate root
 //!    - [`error`]: the typed error every reader returns;
 //!    - [`io`]: atomic writes (temporary file + rename), JSON / PNG output, regular-file reads;
-//! 1. [`kernels`]: numerical kernels
+//! 1. [`kernels`] — numerical kernels
 //!    - [`kernels::real`]: the `Real` trait (f32 / f64) with its vectorized reductions;
 //!    - [`kernels::gemm`]: the packed AVX-512 f32 GEMM, C ← α·A·B + β·C;
 //!    - [`kernels::vmath`]: vectorized f32 exp and σ(x) = 1 / (1 + e⁻ˣ);
 //!    - [`kernels::linalg`]: GEMM dispatch, gathers, deterministic column sums;
-//! 2. [`network`]: the models' costs and gradients
+//! 2. [`network`] — the models' costs and gradients
 //!    - [`network::objective`]: the `[J, ∇J] = f(θ)` contract between models and optimizers;
 //!    - [`network::activation`]: `logsig` / `purelin` and the fused bias + transfer;
 //!    - [`network::params`]: flat parameter vectors θ and the matrices inside them;
@@ -26,29 +26,29 @@
 //!    - [`network::stack`]: the stacked network and its fine-tuning cost;
 //!    - [`network::inference`]: repeated inference with the weights packed once;
 //!    - [`network::gradcheck`]: the numerical gradient check;
-//! 3. [`optim`]: optimizers behind [`network::objective::Objective`]
+//! 3. [`optim`] — optimizers behind [`network::objective::Objective`]
 //!    - [`optim::config`]: which optimizer, when to stop, what it reports;
 //!    - `optim::common`: the set-up, norms and stopping rules the three share;
 //!    - [`optim::lbfgs`], [`optim::scg`], [`optim::adam`]: the three optimizers;
 //!    - [`optim::state`]: their states between two iterations, for resuming exactly;
-//! 4. [`data`]: data sets and file formats
+//! 4. [`data`] — data sets and file formats
 //!    - [`data::dataset`]: the `Dataset` type, per-class splits, the image preprocessing;
 //!    - [`data::idx`]: IDX (MNIST) files;
 //!    - [`data::folder`]: image folders, one sub-folder per class;
 //!    - [`data::model_io`]: model directories (safetensors + JSON description);
-//! 5. [`eval`]: evaluation
+//! 5. [`eval`] — evaluation
 //!    - [`eval::metrics`]: the confusion matrix and the thesis' Appendix A rates;
 //!    - [`eval::folds`]: stratified K-fold cross-validation;
-//! 6. [`training`]: training
+//! 6. [`training`] — training
 //!    - [`training::report`]: what a stage reports;
 //!    - [`training::checkpoint`]: checkpoint files and resuming bit for bit;
 //!    - [`training::train`]: greedy layer-wise pre-training, softmax head, fine-tuning;
-//! 7. [`fusion`]: the bidirectional association
+//! 7. [`fusion`] — the bidirectional association
 //!    - [`fusion::bam`]: Kosko's BAM and the thesis' Algorithms 1 and 2;
 //!    - [`fusion::scores`]: scene and object scores fused and scored (Table 2);
-//! 8. [`figures`]: PNG figures (confusion matrices, image grids, line charts, histograms);
-//! 9. [`vision`]: [`vision::localize`], the randomized block localizer (section 4.2);
-//! 10. [`experiments`]: the experiments, each from a validated config, with progress through
+//! 8. [`figures`] — PNG figures (confusion matrices, image grids, line charts, histograms);
+//! 9. [`vision`] — [`vision::localize`], the randomized block localizer (section 4.2);
+//! 10. [`experiments`] — the experiments, each from a validated config, with progress through
 //!     an [`experiments::Observer`] and a typed report it also writes
 //!     - [`experiments::config`]: the experiment files of `experiments/`;
 //!     - [`experiments::checkpoints`]: `--checkpoint-every` / `--resume` on disk;

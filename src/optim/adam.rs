@@ -171,6 +171,10 @@ where
     adam_resumable(cfg, obj, theta, rng, None, monitor, &mut |_, _, _| Ok(()))
 }
 
+/// Where [`adam_resumable`] hands θ and its state (and the RNG) after every iteration that does not stop
+/// the run.
+pub type AdamHook<'a, F, R> = &'a mut dyn FnMut(&[F], &AdamState<F>, &R) -> Result<()>;
+
 /// [`adam`] that starts from `resume` (exported after some epoch, with `theta` and `rng` as
 /// they were then) when given, and hands θ, its state and the RNG to `snapshot` after every
 /// epoch that does not stop the run; an error from `snapshot` ends the run with that error.
@@ -181,7 +185,7 @@ pub fn adam_resumable<F, O, R>(
     rng: &mut R,
     resume: Option<AdamState<F>>,
     monitor: &mut dyn FnMut(&Progress),
-    snapshot: &mut dyn FnMut(&[F], &AdamState<F>, &R) -> Result<()>,
+    snapshot: AdamHook<'_, F, R>,
 ) -> Result<OptimReport>
 where
     F: Real,

@@ -606,6 +606,10 @@ pub fn lbfgs<F: Real, O: Objective<F> + ?Sized>(
     lbfgs_resumable(cfg, obj, theta, None, monitor, &mut |_, _| Ok(()))
 }
 
+/// Where [`lbfgs_resumable`] hands θ and its state after every iteration that does not stop
+/// the run.
+pub type LbfgsHook<'a, F> = &'a mut dyn FnMut(&[F], &LbfgsState<F>) -> Result<()>;
+
 /// [`lbfgs`] that starts from `resume` (a state exported after some iteration, with `theta`
 /// as it was then) when given, and hands θ and its state to `snapshot` after every iteration
 /// that does not stop the run; an error from `snapshot` ends the run with that error.
@@ -615,7 +619,7 @@ pub fn lbfgs_resumable<F: Real, O: Objective<F> + ?Sized>(
     theta: &mut [F],
     resume: Option<LbfgsState<F>>,
     monitor: &mut dyn FnMut(&Progress),
-    snapshot: &mut dyn FnMut(&[F], &LbfgsState<F>) -> Result<()>,
+    snapshot: LbfgsHook<'_, F>,
 ) -> Result<OptimReport> {
     let n = theta.len();
     let mut st = match resume {

@@ -242,6 +242,10 @@ pub fn scg<F: Real, O: Objective<F> + ?Sized>(
     scg_resumable(cfg, obj, theta, None, monitor, &mut |_, _| Ok(()))
 }
 
+/// Where [`scg_resumable`] hands θ and its state after every iteration that does not stop
+/// the run.
+pub type ScgHook<'a, F> = &'a mut dyn FnMut(&[F], &ScgState<F>) -> Result<()>;
+
 /// [`scg`] that starts from `resume` (exported after some iteration, with `theta` as it was
 /// then) when given, and hands θ and its state to `snapshot` after every iteration that does
 /// not stop the run; an error from `snapshot` ends the run with that error.
@@ -251,7 +255,7 @@ pub fn scg_resumable<F: Real, O: Objective<F> + ?Sized>(
     theta: &mut [F],
     resume: Option<ScgState<F>>,
     monitor: &mut dyn FnMut(&Progress),
-    snapshot: &mut dyn FnMut(&[F], &ScgState<F>) -> Result<()>,
+    snapshot: ScgHook<'_, F>,
 ) -> Result<OptimReport> {
     let n = theta.len();
     let mut st = match resume {
