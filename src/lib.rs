@@ -16,6 +16,7 @@
 //!    - [`kernels::real`]: the `Real` trait (f32 / f64) with its vectorized reductions;
 //!    - [`kernels::gemm`]: the packed AVX-512 f32 GEMM, C ← α·A·B + β·C;
 //!    - [`kernels::vmath`]: vectorized f32 exp and σ(x) = 1 / (1 + e⁻ˣ);
+//!    - [`kernels::eigen`]: symmetric eigen-decomposition (Jacobi), for ZCA whitening;
 //!    - [`kernels::linalg`]: GEMM dispatch, gathers, deterministic column sums;
 //! 2. [`network`] — the models' costs and gradients
 //!    - [`network::objective`]: the `[J, ∇J] = f(θ)` contract between models and optimizers;
@@ -23,6 +24,7 @@
 //!    - [`network::params`]: flat parameter vectors θ and the matrices inside them;
 //!    - [`network::autoencoder`]: the sparse auto-encoder cost (reconstruction, λ, β KL(ρ‖ρ̂));
 //!    - [`network::softmax`]: the softmax head, cross-entropy with weight decay;
+//!    - [`network::conv`]: convolutional features from a patch auto-encoder, pooled;
 //!    - [`network::stack`]: the stacked network and its fine-tuning cost;
 //!    - [`network::inference`]: repeated inference with the weights packed once;
 //!    - [`network::gradcheck`]: the numerical gradient check;
@@ -42,6 +44,7 @@
 //! 6. [`training`] — training
 //!    - [`training::report`]: what a stage reports;
 //!    - [`training::checkpoint`]: checkpoint files and resuming bit for bit;
+//!    - [`training::features`]: convolutional features learned on whitened patches;
 //!    - [`training::train`]: greedy layer-wise pre-training, softmax head, fine-tuning;
 //! 7. [`fusion`] — the bidirectional association
 //!    - [`fusion::bam`]: Kosko's BAM and the thesis' Algorithms 1 and 2;

@@ -4,8 +4,10 @@
 //! - [`real`]: the `Real` trait (f32 / f64) with its vectorized sigmoid and reductions;
 //! - [`gemm`]: the packed AVX-512 f32 GEMM, C ← α·A·B + β·C;
 //! - [`vmath`]: the vectorized f32 `exp` and σ(x) = 1 / (1 + e⁻ˣ);
+//! - [`eigen`]: symmetric eigen-decomposition (cyclic Jacobi), for ZCA whitening;
 //! - [`linalg`]: GEMM dispatch, shape checks, row gathers and deterministic column sums.
 
+pub mod eigen;
 pub mod gemm;
 pub mod linalg;
 pub mod real;

@@ -6,12 +6,14 @@
 //! - [`params`]: flat parameter vectors θ and the named matrices inside them;
 //! - [`autoencoder`]: the sparse auto-encoder cost, J = reconstruction + (λ/2)‖W‖² + β Σ KL(ρ‖ρ̂);
 //! - [`softmax`]: the softmax head with cross-entropy and weight decay;
+//! - [`conv`]: convolutional features (patch encoder, whitening folded in, pooling);
 //! - [`stack`]: the stacked network and its fine-tuning cost;
 //! - [`inference`]: repeated inference with the weights packed once;
 //! - [`gradcheck`]: the numerical gradient check (central differences).
 
 pub mod activation;
 pub mod autoencoder;
+pub mod conv;
 pub mod gradcheck;
 pub mod inference;
 pub mod objective;

@@ -3,8 +3,10 @@
 //!
 //! - [`report`]: what a training stage reports (shared by training and checkpoints);
 //! - [`checkpoint`]: checkpoints of interrupted runs and resuming them exactly;
+//! - [`features`]: learning convolutional features (patches, ZCA, a linear-decoder SAE);
 //! - [`train`]: `trainAutoencoder` → `stack` → `train`, with progress through an observer.
 
 pub mod checkpoint;
+pub mod features;
 pub mod report;
 pub mod train;

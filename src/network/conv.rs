@@ -1,0 +1,447 @@
+//! Convolutional features from a sparse auto-encoder learned on image patches (UFLDL's
+//! `cnnConvolve` / `cnnPool`; Coates, Lee & Ng, "An Analysis of Single-Layer Networks in
+//! Unsupervised Feature Learning", AISTATS 2011).
+//!
+//! For every p×p×c patch x of an image (stride s; channels last, row-major):
+//! 1. contrast normalization: x̂ = (x − m·1) / √(v + ε_c), m and v the patch's mean and
+//!    variance;
+//! 2. ZCA whitening: x̃ = W_zca·(x̂ − μ), with μ the mean training patch;
+//! 3. the auto-encoder's encoder: fₖ = σ(Wₖ·x̃ + bₖ), k = 1..K.
+//!
+//! Whitening folds into the encoder: W_f = W·W_zca, b_f = b − W_f·μ, so fₖ = σ(W_f,ₖ·x̂ + b_f,ₖ);
+//! and since x̂ = (x − m·1)/σₓ, W_f·x̂ = (W_f·x − m·(W_f·1)) / σₓ. The K maps at every position
+//! are therefore one matrix product, (positions × p²c) · (p²c × K), over the raw patches,
+//! plus one rank-one correction and a scaling per position.
+//!
+//! The maps are pooled (mean or max) over a g×g grid of nearly equal cells, and the K·g²
+//! pooled values are standardized with the training set's mean and standard deviation.
+//! Pooled features are laid out cell by cell (row of cells, column of cells, feature).
+
+use crate::kernels::linalg::gemm;
+use crate::kernels::vmath::sigmoid_f32;
+use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// How a cell of the feature maps is summarized.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Pooling {
+    /// The mean over the cell (UFLDL's `cnnPool`).
+    #[default]
+    Mean,
+    /// The maximum over the cell.
+    Max,
+}
+
+/// The geometry of the transform.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ConvGeometry {
+    /// Image height and width (pixels) and channels (1 gray, 3 RGB).
+    pub image_height: usize,
+    pub image_width: usize,
+    pub channels: usize,
+    /// p: patches are p × p × c.
+    pub patch_size: usize,
+    /// s: the step between two patch positions.
+    pub stride: usize,
+    /// g: the maps are pooled over g × g cells.
+    pub grid: usize,
+    pub pooling: Pooling,
+    /// ε_c of the contrast normalization.
+    pub contrast_epsilon: f64,
+}
+
+impl ConvGeometry {
+    /// p²c, the length of a patch.
+    pub fn patch_len(&self) -> usize {
+        self.patch_size * self.patch_size * self.channels
+    }
+    /// Positions of the maps along (y, x).
+    pub fn map_size(&self) -> (usize, usize) {
+        let steps = |n: usize| (n - self.patch_size) / self.stride + 1;
+        (steps(self.image_height), steps(self.image_width))
+    }
+    /// Values of an input row: h·w·c.
+    pub fn input_len(&self) -> usize {
+        self.image_height * self.image_width * self.channels
+    }
+    /// A one-line description of what is wrong, if anything.
+    pub fn check(&self) -> Result<(), String> {
+        let (h, w, p) = (self.image_height, self.image_width, self.patch_size);
+        if self.channels == 0 || p == 0 || self.stride == 0 || self.grid == 0 {
+            return Err("channels, patch_size, stride and grid must be at least 1".into());
+        }
+        if p > h.min(w) {
+            return Err(format!("patch_size {p} exceeds the {h}×{w} image"));
+        }
+        let (mh, mw) = self.map_size();
+        if self.grid > mh.min(mw) {
+            return Err(format!(
+                "a {0}×{0} pooling grid needs maps of at least that size, got {mh}×{mw}",
+                self.grid
+            ));
+        }
+        if !(self.contrast_epsilon.is_finite() && self.contrast_epsilon >= 0.0) {
+            return Err("contrast_epsilon must be finite and >= 0".into());
+        }
+        Ok(())
+    }
+}
+
+/// The learned parts of the transform, as stored in a model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ConvParts {
+    /// μ (p²c): the mean contrast-normalized training patch.
+    pub zca_mean: Array1<f32>,
+    /// W_zca (p²c × p²c).
+    pub zca: Array2<f32>,
+    /// W (K × p²c) and b (K): the patch auto-encoder's encoder.
+    pub weights: Array2<f32>,
+    pub bias: Array1<f32>,
+    /// Mean and standard deviation of each pooled feature on the training set (K·g²).
+    pub feature_mean: Array1<f32>,
+    pub feature_std: Array1<f32>,
+}
+
+/// The convolutional feature transform, with whitening folded into the encoder.
+#[derive(Clone, Debug)]
+pub struct ConvFeatures {
+    pub geometry: ConvGeometry,
+    pub parts: ConvParts,
+    /// W_fᵀ (p²c × K), b_f (K) and r = W_f·1 (K).
+    folded_t: Array2<f32>,
+    folded_bias: Array1<f32>,
+    ones_response: Array1<f32>,
+}
+
+impl ConvFeatures {
+    /// Checks the shapes and folds the whitening into the encoder.
+    pub fn new(geometry: ConvGeometry, parts: ConvParts) -> Result<Self, String> {
+        geometry.check()?;
+        let d = geometry.patch_len();
+        let k = parts.weights.nrows();
+        let pooled = k * geometry.grid * geometry.grid;
+        let shapes_ok = parts.zca_mean.len() == d
+            && parts.zca.dim() == (d, d)
+            && parts.weights.ncols() == d
+            && parts.bias.len() == k
+            && parts.feature_mean.len() == pooled
+            && parts.feature_std.len() == pooled;
+        if !shapes_ok || k == 0 {
+            return Err(format!(
+                "the parts do not fit {k} features of {d}-value patches on a {0}×{0} grid",
+                geometry.grid
+            ));
+        }
+        let w64 = parts.weights.mapv(f64::from);
+        let folded = w64.dot(&parts.zca.mapv(f64::from)); // (K, d)
+        let folded_bias =
+            Array1::from_iter((0..k).map(|j| {
+                parts.bias[j] as f64 - folded.row(j).dot(&parts.zca_mean.mapv(f64::from))
+            }));
+        let ones_response = folded.sum_axis(Axis(1));
+        Ok(Self {
+            folded_t: folded.t().mapv(|v| v as f32),
+            folded_bias: folded_bias.mapv(|v| v as f32),
+            ones_response: ones_response.mapv(|v| v as f32),
+            geometry,
+            parts,
+        })
+    }
+
+    /// K, the number of learned features.
+    pub fn n_maps(&self) -> usize {
+        self.parts.weights.nrows()
+    }
+
+    /// K·g², the length of an output row.
+    pub fn output_len(&self) -> usize {
+        self.n_maps() * self.geometry.grid * self.geometry.grid
+    }
+
+    /// The pooled, unstandardized features of every image (one row each).  (n, K·g²)
+    pub fn pooled(&self, images: ArrayView2<f32>) -> Array2<f32> {
+        let rows: Vec<Vec<f32>> = images
+            .axis_iter(Axis(0))
+            .into_par_iter()
+            .map(|img| self.pool(&self.maps(img)))
+            .collect();
+        let mut out = Array2::zeros((rows.len(), self.output_len()));
+        for (mut o, r) in out.rows_mut().into_iter().zip(rows) {
+            o.assign(&ArrayView1::from(&r[..]));
+        }
+        out
+    }
+
+    /// The standardized features of every image: (pooled − mean) / std.  (n, K·g²)
+    pub fn transform(&self, images: ArrayView2<f32>) -> Array2<f32> {
+        let mut f = self.pooled(images);
+        standardize(&mut f, &self.parts.feature_mean, &self.parts.feature_std);
+        f
+    }
+
+    /// The K feature maps of one image, position by position.  (positions, K)
+    pub fn maps(&self, image: ArrayView1<f32>) -> Array2<f32> {
+        let g = &self.geometry;
+        let patches = im2col(image, g); // (P, d)
+        let mut z = Array2::zeros((patches.nrows(), self.n_maps()));
+        gemm(
+            1.0,
+            patches.view(),
+            self.folded_t.view(),
+            0.0,
+            &mut z.view_mut(),
+        );
+        let d = g.patch_len() as f64;
+        for (mut zrow, prow) in z.rows_mut().into_iter().zip(patches.rows()) {
+            let (m, scale) = contrast(prow, d, g.contrast_epsilon);
+            for ((zk, &rk), &bk) in zrow
+                .iter_mut()
+                .zip(&self.ones_response)
+                .zip(&self.folded_bias)
+            {
+                *zk = sigmoid_f32(((*zk as f64 - m * rk as f64) * scale) as f32 + bk);
+            }
+        }
+        z
+    }
+
+    /// Mean or max of each map over each of the g×g cells.  (K·g²)
+    fn pool(&self, maps: &Array2<f32>) -> Vec<f32> {
+        let g = &self.geometry;
+        let (mh, mw) = g.map_size();
+        let k = self.n_maps();
+        let mut out = vec![0.0f32; self.output_len()];
+        for (cy, ys) in cells(mh, g.grid).enumerate() {
+            for (cx, xs) in cells(mw, g.grid).enumerate() {
+                let cell = &mut out[(cy * g.grid + cx) * k..][..k];
+                pool_cell(maps, mw, ys.clone(), xs, g.pooling, cell);
+            }
+        }
+        out
+    }
+}
+
+/// Summarizes the positions (ys × xs) of the maps into `cell` (one value per map).
+fn pool_cell(
+    maps: &Array2<f32>,
+    map_width: usize,
+    ys: std::ops::Range<usize>,
+    xs: std::ops::Range<usize>,
+    pooling: Pooling,
+    cell: &mut [f32],
+) {
+    let mut acc = vec![
+        if pooling == Pooling::Max {
+            f64::NEG_INFINITY
+        } else {
+            0.0
+        };
+        cell.len()
+    ];
+    let count = (ys.len() * xs.len()) as f64;
+    for y in ys {
+        for x in xs.clone() {
+            for (a, &v) in acc.iter_mut().zip(maps.row(y * map_width + x)) {
+                *a = match pooling {
+                    Pooling::Mean => *a + v as f64,
+                    Pooling::Max => a.max(v as f64),
+                };
+            }
+        }
+    }
+    for (c, a) in cell.iter_mut().zip(acc) {
+        *c = if pooling == Pooling::Mean {
+            (a / count) as f32
+        } else {
+            a as f32
+        };
+    }
+}
+
+/// The g nearly equal ranges that split 0..n (the first n mod g one longer).
+pub fn cells(n: usize, g: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
+    (0..g).map(move |i| (i * n / g)..((i + 1) * n / g))
+}
+
+/// The patch's mean m and 1 / √(v + ε_c), in f64.
+fn contrast(patch: ArrayView1<f32>, d: f64, epsilon: f64) -> (f64, f64) {
+    let (s, s2) = patch.iter().fold((0.0f64, 0.0f64), |(s, s2), &v| {
+        (s + v as f64, s2 + (v as f64) * (v as f64))
+    });
+    let m = s / d;
+    let var = (s2 / d - m * m).max(0.0);
+    (m, 1.0 / (var + epsilon).sqrt())
+}
+
+/// Contrast normalization of patches in place: each row x ← (x − m) / √(v + ε_c).
+pub fn normalize_contrast(patches: &mut Array2<f32>, epsilon: f64) {
+    let d = patches.ncols() as f64;
+    for mut row in patches.rows_mut() {
+        let (m, scale) = contrast(row.view(), d, epsilon);
+        row.mapv_inplace(|v| ((v as f64 - m) * scale) as f32);
+    }
+}
+
+/// Every patch of an image (stride s) as the rows of a matrix, each in (y, x, channel) order.
+/// (positions, p²c)
+pub fn im2col(image: ArrayView1<f32>, g: &ConvGeometry) -> Array2<f32> {
+    let (mh, mw) = g.map_size();
+    let (p, c, w) = (g.patch_size, g.channels, g.image_width);
+    let mut out = Array2::zeros((mh * mw, g.patch_len()));
+    for (pos, mut row) in out.rows_mut().into_iter().enumerate() {
+        let (y0, x0) = ((pos / mw) * g.stride, (pos % mw) * g.stride);
+        for dy in 0..p {
+            let start = ((y0 + dy) * w + x0) * c;
+            let src = image.slice(ndarray::s![start..start + p * c]);
+            row.slice_mut(ndarray::s![dy * p * c..(dy + 1) * p * c])
+                .assign(&src);
+        }
+    }
+    out
+}
+
+/// x ← (x − mean) / std, column by column (a zero std leaves the column at 0).
+pub fn standardize(x: &mut Array2<f32>, mean: &Array1<f32>, std: &Array1<f32>) {
+    for mut row in x.rows_mut() {
+        for ((v, &m), &s) in row.iter_mut().zip(mean).zip(std) {
+            *v = if s > 0.0 { (*v - m) / s } else { 0.0 };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn geometry(pooling: Pooling) -> ConvGeometry {
+        ConvGeometry {
+            image_height: 9,
+            image_width: 7,
+            channels: 2,
+            patch_size: 3,
+            stride: 2,
+            grid: 2,
+            pooling,
+            contrast_epsilon: 0.01,
+        }
+    }
+
+    fn parts(g: &ConvGeometry, k: usize) -> ConvParts {
+        let d = g.patch_len();
+        let f = |i: usize, j: usize, m: usize| (((i * 31 + j * 17 + m) % 23) as f32 - 11.0) / 23.0;
+        ConvParts {
+            zca_mean: Array1::from_shape_fn(d, |i| f(i, 0, 1) * 0.1),
+            zca: Array2::from_shape_fn(
+                (d, d),
+                |(i, j)| if i == j { 1.0 } else { f(i, j, 2) * 0.2 },
+            ),
+            weights: Array2::from_shape_fn((k, d), |(i, j)| f(i, j, 3)),
+            bias: Array1::from_shape_fn(k, |i| f(i, 0, 4)),
+            feature_mean: Array1::zeros(k * g.grid * g.grid),
+            feature_std: Array1::ones(k * g.grid * g.grid),
+        }
+    }
+
+    /// The definition, step by step and unfolded, for one image.
+    fn reference(g: &ConvGeometry, p: &ConvParts, image: &[f32]) -> Vec<f32> {
+        let (mh, mw) = g.map_size();
+        let k = p.weights.nrows();
+        let mut maps = Array2::<f32>::zeros((mh * mw, k));
+        for my in 0..mh {
+            for mx in 0..mw {
+                let mut x = Vec::new();
+                for dy in 0..g.patch_size {
+                    for dx in 0..g.patch_size {
+                        for ch in 0..g.channels {
+                            let (y, xx) = (my * g.stride + dy, mx * g.stride + dx);
+                            x.push(image[(y * g.image_width + xx) * g.channels + ch] as f64);
+                        }
+                    }
+                }
+                let d = x.len() as f64;
+                let m = x.iter().sum::<f64>() / d;
+                let v = x.iter().map(|a| (a - m) * (a - m)).sum::<f64>() / d;
+                let xhat: Vec<f64> = x
+                    .iter()
+                    .map(|a| (a - m) / (v + g.contrast_epsilon).sqrt())
+                    .collect();
+                let white: Vec<f64> = (0..x.len())
+                    .map(|i| {
+                        (0..x.len())
+                            .map(|j| p.zca[[i, j]] as f64 * (xhat[j] - p.zca_mean[j] as f64))
+                            .sum()
+                    })
+                    .collect();
+                for j in 0..k {
+                    let z: f64 = (0..x.len())
+                        .map(|i| p.weights[[j, i]] as f64 * white[i])
+                        .sum::<f64>()
+                        + p.bias[j] as f64;
+                    maps[[my * mw + mx, j]] = (1.0 / (1.0 + (-z).exp())) as f32;
+                }
+            }
+        }
+        let mut out = Vec::new();
+        for ys in cells(mh, g.grid) {
+            for xs in cells(mw, g.grid) {
+                for j in 0..k {
+                    let vals: Vec<f32> = ys
+                        .clone()
+                        .flat_map(|y| xs.clone().map(move |x| (y, x)))
+                        .map(|(y, x)| maps[[y * mw + x, j]])
+                        .collect();
+                    out.push(match g.pooling {
+                        Pooling::Mean => vals.iter().sum::<f32>() / vals.len() as f32,
+                        Pooling::Max => vals.iter().cloned().fold(f32::MIN, f32::max),
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_folded_transform_matches_the_definition() {
+        for pooling in [Pooling::Mean, Pooling::Max] {
+            let g = geometry(pooling);
+            let p = parts(&g, 5);
+            let conv = ConvFeatures::new(g.clone(), p.clone()).unwrap();
+            let images = Array2::from_shape_fn((3, g.input_len()), |(i, j)| {
+                ((i * 7 + j * 13) % 29) as f32 / 29.0
+            });
+            let got = conv.pooled(images.view());
+            for (i, img) in images.rows().into_iter().enumerate() {
+                let want = reference(&g, &p, img.as_slice().unwrap());
+                for (a, b) in got.row(i).iter().zip(&want) {
+                    assert!((a - b).abs() < 2e-5, "{pooling:?}: {a} vs {b}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn cells_split_evenly_and_bad_geometry_is_refused() {
+        let c: Vec<_> = cells(7, 3).collect();
+        assert_eq!(c, vec![0..2, 2..4, 4..7]);
+        let mut g = geometry(Pooling::Mean);
+        g.patch_size = 8;
+        assert!(g.check().unwrap_err().contains("exceeds"));
+        let g = geometry(Pooling::Mean);
+        let mut p = parts(&g, 4);
+        p.bias = Array1::zeros(3);
+        assert!(ConvFeatures::new(g, p).is_err());
+    }
+
+    #[test]
+    fn contrast_normalized_patches_have_zero_mean_and_unit_variance() {
+        let mut x = Array2::from_shape_fn((4, 12), |(i, j)| (i * j) as f32 + 0.5 * j as f32);
+        normalize_contrast(&mut x, 0.0);
+        for row in x.rows() {
+            let m = row.mean().unwrap();
+            let v = row.mapv(|a| (a - m) * (a - m)).mean().unwrap();
+            assert!(m.abs() < 1e-5 && (v - 1.0).abs() < 1e-4, "{m} {v}");
+        }
+    }
+}

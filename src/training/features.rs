@@ -1,0 +1,311 @@
+//! Learning convolutional features (UFLDL's "linear decoders" and "convolution and pooling"
+//! exercises; Coates, Lee & Ng, AISTATS 2011): random p×p×c patches of the training images,
+//! contrast-normalized, ZCA-whitened, and a sparse auto-encoder with a linear (`purelin`)
+//! decoder trained on them; its K encoder units become the filters of
+//! [`crate::network::conv::ConvFeatures`], whose pooled outputs are then standardized with
+//! the training images' statistics.
+//!
+//! ZCA whitening with ε (Bell & Sejnowski 1997; UFLDL "Whitening"): with Σ = U·diag(λ)·Uᵀ the
+//! covariance of the normalized patches, W_zca = U·diag(1/√(λ + ε))·Uᵀ, so that the whitened
+//! patches W_zca·(x − μ) have covariance U·diag(λ/(λ + ε))·Uᵀ: the identity on the directions
+//! whose variance is well above ε, shrunk on those below it.
+
+use super::report::StageReport;
+use super::train::{train_autoencoder, TrainObserver};
+use crate::error::{Error, Result};
+use crate::kernels::eigen::symmetric_eigen;
+use crate::network::activation::Transfer;
+use crate::network::autoencoder::SparseAeParams;
+use crate::network::conv::{normalize_contrast, ConvFeatures, ConvGeometry, ConvParts, Pooling};
+use crate::optim::OptimizerConfig;
+use ndarray::{Array1, Array2, ArrayView2, Axis};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// How the features are learned (the `[features]` table of an experiment file).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ConvConfig {
+    /// p: patches are p × p × channels.
+    pub patch_size: usize,
+    /// s: the step between two positions of the feature maps.
+    pub stride: usize,
+    /// K: the number of features (the patch auto-encoder's hidden units).
+    pub features: usize,
+    /// g: the maps are pooled over g × g cells.
+    pub grid: usize,
+    pub pooling: Pooling,
+    /// ε of the ZCA whitening.
+    pub zca_epsilon: f64,
+    /// ε_c of the per-patch contrast normalization (inputs in [0, 1]).
+    pub contrast_epsilon: f64,
+    /// Random patches the auto-encoder learns from.
+    pub patches: usize,
+    /// The patch auto-encoder: ρ, β, λ (its decoder is always `purelin`).
+    pub sparsity_target: f64,
+    pub sparsity_weight: f64,
+    pub weight_decay: f64,
+    /// Its optimizer.
+    pub optimizer: OptimizerConfig,
+}
+
+impl Default for ConvConfig {
+    /// UFLDL's linear-decoder exercise: 8×8 patches, 400 features, ρ = 0.035, β = 5,
+    /// λ = 3e-3, ε = 0.1, 100 000 patches; here stride 1, 2×2 mean pooling and 20 000
+    /// patches (what an image-folder run can afford on two cores).
+    fn default() -> Self {
+        Self {
+            patch_size: 8,
+            stride: 1,
+            features: 400,
+            grid: 2,
+            pooling: Pooling::Mean,
+            zca_epsilon: 0.1,
+            contrast_epsilon: 0.01,
+            patches: 20_000,
+            sparsity_target: 0.035,
+            sparsity_weight: 5.0,
+            weight_decay: 3e-3,
+            optimizer: OptimizerConfig::default(),
+        }
+    }
+}
+
+impl ConvConfig {
+    /// Checks every field; the message names the one that is wrong.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::InvalidParameter(format!("features.{m}")));
+        if self.patch_size == 0 || self.stride == 0 || self.grid == 0 {
+            return bad("patch_size, stride and grid must be at least 1".into());
+        }
+        if self.features == 0 {
+            return bad("features must be at least 1".into());
+        }
+        if self.patches < 2 {
+            return bad(format!("patches must be at least 2, got {}", self.patches));
+        }
+        for (name, v) in [
+            ("zca_epsilon", self.zca_epsilon),
+            ("contrast_epsilon", self.contrast_epsilon),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{name} must be finite and >= 0, got {v}"));
+            }
+        }
+        self.patch_params().validate()?;
+        self.optimizer.validate()
+    }
+
+    /// The patch auto-encoder's hyper-parameters.
+    pub fn patch_params(&self) -> SparseAeParams {
+        SparseAeParams {
+            hidden_size: self.features,
+            sparsity_target: self.sparsity_target,
+            sparsity_weight: self.sparsity_weight,
+            weight_decay: self.weight_decay,
+            decoder: Transfer::Purelin,
+        }
+    }
+
+    /// The transform's geometry for images of `height` × `width` × `channels`.
+    pub fn geometry(&self, height: usize, width: usize, channels: usize) -> Result<ConvGeometry> {
+        let g = ConvGeometry {
+            image_height: height,
+            image_width: width,
+            channels,
+            patch_size: self.patch_size,
+            stride: self.stride,
+            grid: self.grid,
+            pooling: self.pooling,
+            contrast_epsilon: self.contrast_epsilon,
+        };
+        g.check()
+            .map_err(|m| Error::InvalidParameter(format!("features: {m}")))?;
+        Ok(g)
+    }
+}
+
+/// `count` random p×p×c patches of the images (rows, channels last), each from a random
+/// image at a random position.  (count, p²c)
+pub fn sample_patches(
+    images: ArrayView2<f32>,
+    g: &ConvGeometry,
+    count: usize,
+    rng: &mut impl Rng,
+) -> Array2<f32> {
+    let (p, c, w) = (g.patch_size, g.channels, g.image_width);
+    let mut out = Array2::zeros((count, g.patch_len()));
+    for mut row in out.rows_mut() {
+        let img = images.row(rng.random_range(0..images.nrows()));
+        let y0 = rng.random_range(0..=g.image_height - p);
+        let x0 = rng.random_range(0..=w - p);
+        for dy in 0..p {
+            let start = ((y0 + dy) * w + x0) * c;
+            row.slice_mut(ndarray::s![dy * p * c..(dy + 1) * p * c])
+                .assign(&img.slice(ndarray::s![start..start + p * c]));
+        }
+    }
+    out
+}
+
+/// ZCA whitening of the rows of `x`: their mean μ and W_zca = U·diag(1/√(λ + ε))·Uᵀ.
+pub fn zca(x: ArrayView2<f32>, epsilon: f64) -> Result<(Array1<f32>, Array2<f32>)> {
+    let n = x.nrows() as f64;
+    let x64 = x.mapv(f64::from);
+    let mean = x64
+        .mean_axis(Axis(0))
+        .ok_or_else(|| Error::Shape("no patches".into()))?;
+    let centred = &x64 - &mean;
+    let cov = centred.t().dot(&centred) / n;
+    let e = symmetric_eigen(cov.view())
+        .ok_or_else(|| Error::InvalidParameter("the patch covariance is not finite".into()))?;
+    let scale = e.values.mapv(|l| 1.0 / (l.max(0.0) + epsilon).sqrt());
+    let w = (&e.vectors * &scale).dot(&e.vectors.t());
+    if w.iter().any(|v| !v.is_finite()) {
+        return Err(Error::InvalidParameter(format!(
+            "features.zca_epsilon = {epsilon} leaves the whitening singular; use a positive ε"
+        )));
+    }
+    Ok((mean.mapv(|v| v as f32), w.mapv(|v| v as f32)))
+}
+
+/// Learns the features on `images` ((n, h·w·c), values in [0, 1]) and the statistics that
+/// standardize them. Returns the transform and the patch auto-encoder's stage report.
+pub fn learn_conv_features(
+    images: ArrayView2<f32>,
+    (height, width, channels): (usize, usize, usize),
+    cfg: &ConvConfig,
+    rng: &mut impl Rng,
+    observer: &mut dyn TrainObserver,
+) -> Result<(ConvFeatures, StageReport)> {
+    cfg.validate()?;
+    let g = cfg.geometry(height, width, channels)?;
+    if images.ncols() != g.input_len() || images.nrows() == 0 {
+        return Err(Error::Shape(format!(
+            "{} images of {} values, expected at least one of {height}×{width}×{channels}",
+            images.nrows(),
+            images.ncols()
+        )));
+    }
+    let mut patches = sample_patches(images, &g, cfg.patches, rng);
+    normalize_contrast(&mut patches, cfg.contrast_epsilon);
+    let (zca_mean, zca_matrix) = zca(patches.view(), cfg.zca_epsilon)?;
+    let white = (&patches - &zca_mean).dot(&zca_matrix.t());
+    drop(patches);
+    let (ae, report) = train_autoencoder(
+        white.view(),
+        &cfg.patch_params(),
+        &cfg.optimizer,
+        "patch features",
+        rng,
+        observer,
+    )?;
+    let pooled_len = cfg.features * cfg.grid * cfg.grid;
+    let parts = ConvParts {
+        zca_mean,
+        zca: zca_matrix,
+        weights: ae.w1,
+        bias: ae.b1,
+        feature_mean: Array1::zeros(pooled_len),
+        feature_std: Array1::ones(pooled_len),
+    };
+    let unscaled = ConvFeatures::new(g.clone(), parts).map_err(Error::InvalidParameter)?;
+    let pooled = unscaled.pooled(images);
+    let (mean, std) = column_mean_std(pooled.view());
+    let mut parts = unscaled.parts;
+    parts.feature_mean = mean;
+    parts.feature_std = std;
+    let conv = ConvFeatures::new(g, parts).map_err(Error::InvalidParameter)?;
+    Ok((conv, report))
+}
+
+/// The mean and (population) standard deviation of every column, in f64.
+fn column_mean_std(x: ArrayView2<f32>) -> (Array1<f32>, Array1<f32>) {
+    let x64 = x.mapv(f64::from);
+    let mean = x64
+        .mean_axis(Axis(0))
+        .unwrap_or_else(|| Array1::zeros(x.ncols()));
+    let var = (&x64 - &mean)
+        .mapv(|v| v * v)
+        .mean_axis(Axis(0))
+        .unwrap_or_else(|| Array1::zeros(x.ncols()));
+    (mean.mapv(|v| v as f32), var.mapv(|v| v.sqrt() as f32))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::training::train::Silent;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Correlated patches: a few latent factors mixed into 16 values, plus a little noise.
+    fn correlated(n: usize, rng: &mut ChaCha8Rng) -> Array2<f32> {
+        let mix = Array2::from_shape_fn((3, 16), |(i, j)| ((i * 5 + j * 3) % 7) as f32 / 7.0 - 0.4);
+        let z = Array2::from_shape_simple_fn((n, 3), || rng.random_range(-1.0f32..1.0));
+        let noise = Array2::from_shape_simple_fn((n, 16), || rng.random_range(-0.3f32..0.3));
+        z.dot(&mix) + noise + 0.5
+    }
+
+    #[test]
+    fn whitened_patches_have_identity_covariance_up_to_epsilon() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let x = correlated(4000, &mut rng);
+        let eps = 1e-3;
+        let (mean, w) = zca(x.view(), eps).unwrap();
+        let white = (&x - &mean).mapv(f64::from).dot(&w.t().mapv(f64::from));
+        let cov = white.t().dot(&white) / x.nrows() as f64;
+        // Each eigenvalue λ of Σ becomes λ / (λ + ε): within ε / λ_min of 1. The smallest
+        // variance here is the noise's, 0.3² / 3 = 0.03, so ε / λ_min ≈ 0.033.
+        for i in 0..16 {
+            for j in 0..16 {
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!(
+                    (cov[[i, j]] - want).abs() < 0.05,
+                    "cov[{i},{j}] = {}",
+                    cov[[i, j]]
+                );
+            }
+        }
+        // ZCA is symmetric: the whitening that stays closest to the input.
+        assert!((&w - &w.t()).iter().all(|v| v.abs() < 1e-4));
+    }
+
+    #[test]
+    fn learned_features_transform_training_images_to_standardized_rows() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let images =
+            Array2::from_shape_simple_fn((12, 10 * 12 * 3), || rng.random_range(0.0f32..1.0));
+        let cfg = ConvConfig {
+            patch_size: 4,
+            stride: 2,
+            features: 6,
+            patches: 300,
+            optimizer: OptimizerConfig {
+                max_iterations: 20,
+                ..OptimizerConfig::default()
+            },
+            ..ConvConfig::default()
+        };
+        let (conv, report) =
+            learn_conv_features(images.view(), (10, 12, 3), &cfg, &mut rng, &mut Silent).unwrap();
+        assert_eq!(report.stage, "patch features");
+        let f = conv.transform(images.view());
+        assert_eq!(f.dim(), (12, 6 * 2 * 2));
+        for col in f.columns() {
+            assert!(col.mean().unwrap().abs() < 1e-4);
+        }
+        let bad = ConvConfig {
+            patches: 1,
+            ..cfg.clone()
+        };
+        let err = learn_conv_features(images.view(), (10, 12, 3), &bad, &mut rng, &mut Silent);
+        assert!(err.unwrap_err().to_string().contains("features.patches"));
+        let wide = ConvConfig {
+            patch_size: 11,
+            ..cfg
+        };
+        let err = learn_conv_features(images.view(), (10, 12, 3), &wide, &mut rng, &mut Silent);
+        assert!(err.unwrap_err().to_string().contains("exceeds"));
+    }
+}
