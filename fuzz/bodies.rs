@@ -110,6 +110,7 @@ fn tiny_model() -> Model<f32> {
         class_names: vec!["a".into(), "b".into()],
         preprocessing: bidirnet::data::model_io::Preprocessing::image(3, 2, "catmull-rom"),
         training: serde_json::json!({"seed": 1}),
+        features: None,
     }
 }
 

@@ -55,6 +55,7 @@ fn save_model(dir: &Path, name: &str, inputs: usize) -> PathBuf {
         class_names: vec!["a".into(), "b".into()],
         preprocessing: Preprocessing::image(50, 50, "catmull-rom"),
         training: serde_json::Value::Null,
+        features: None,
     };
     let path = dir.join(name);
     model.save(&path).unwrap();

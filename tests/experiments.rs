@@ -223,3 +223,88 @@ fn bench_names_its_workloads_and_refuses_unknown_ones() {
     let err = bench::run(&["nope".into()], 1, 0, &mut |_, _| {}).unwrap_err();
     assert!(err.to_string().contains("unknown workload 'nope'"), "{err}");
 }
+
+/// Small image data of 3 office classes (24×24 gray), as an image folder.
+fn office_folder(dir: &Path, per_class: usize, seed: u64) -> bidirnet::data::Dataset<f32> {
+    let cfg = synth::OfficeConfig {
+        per_class,
+        size: 24,
+        ..Default::default()
+    };
+    let objects = synth::generate_office_seeded(&cfg, seed).unwrap();
+    synth::write_office(dir, &cfg, Some(seed), &objects).unwrap();
+    let classes: Vec<String> = ["sink", "stairs", "printer"].map(String::from).to_vec();
+    for c in synth::OfficeClass::ALL.iter().map(|c| c.name()) {
+        if !classes.iter().any(|k| k == c) {
+            std::fs::remove_dir_all(dir.join(c)).unwrap();
+        }
+    }
+    bidirnet::data::load_image_folder_classes(dir, &classes, 24).unwrap()
+}
+
+#[test]
+fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
+    use bidirnet::data::model_io::Model;
+    use bidirnet::experiments::checkpoints::NetworkCheckpoints;
+    use bidirnet::experiments::trained::{save_trained, train_and_evaluate_with};
+    use bidirnet::training::features::{FeatureKind, FeaturesConfig};
+    use bidirnet::training::train::TrainConfig;
+    let dir = tempfile::tempdir().unwrap();
+    let (train_dir, test_dir) = (dir.path().join("train"), dir.path().join("test"));
+    let (train, test) = (
+        office_folder(&train_dir, 10, 1),
+        office_folder(&test_dir, 5, 2),
+    );
+    let features = FeaturesConfig {
+        kind: FeatureKind::Conv,
+        patch_size: 5,
+        stride: 2,
+        features: 12,
+        patches: 500,
+        ..FeaturesConfig::default()
+    }
+    .quick();
+    let mut cfg = TrainConfig {
+        hidden_sizes: vec![8],
+        ..TrainConfig::default()
+    };
+    for o in cfg.stages_mut() {
+        o.max_iterations = 15;
+    }
+    let off = CheckpointOptions::off();
+    let ck = NetworkCheckpoints {
+        args: &off,
+        dir: dir.path().join("model"),
+        network: "model".into(),
+    };
+    let mut rec = Recorder::default();
+    let t =
+        train_and_evaluate_with(&train, Some(&test), &cfg, &features, 7, &mut rec, &ck).unwrap();
+    assert_eq!(t.report.stages[0].stage, "patch features");
+    assert_eq!(t.model.network.input_size(), 12 * 2 * 2);
+    assert_eq!(t.model.raw_input_len(), 24 * 24);
+    save_trained(&t, &ck.dir, "conv").unwrap();
+    let loaded = Model::<f32>::load(&ck.dir).unwrap();
+    assert_eq!(loaded, t.model);
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ck.dir.join("model.json")).unwrap()).unwrap();
+    assert_eq!(meta["format_version"], 3);
+    assert_eq!(meta["features"]["patch_size"], 5);
+    let x = test.inputs.view();
+    let p = |m: &Model<f32>| m.network.predict_proba(m.inputs(x).view());
+    assert_eq!(p(&loaded), p(&t.model));
+    // The CLI's eval reads the same model and finds the report's accuracy.
+    let json = dir.path().join("eval.json");
+    bidirnet(&[
+        "eval",
+        "--model",
+        ck.dir.to_str().unwrap(),
+        "--data",
+        test_dir.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let e: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let want = t.report.after_finetune.as_ref().unwrap().accuracy;
+    assert_eq!(e["accuracy"].as_f64().unwrap(), want);
+}

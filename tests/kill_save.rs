@@ -30,6 +30,7 @@ fn model(seed: u64) -> Model<f32> {
         class_names: (0..5).map(|c| format!("class{c}-{seed}")).collect(),
         preprocessing: Preprocessing::image(20, 20, "catmull-rom"),
         training: serde_json::json!({ "seed": seed }),
+        features: None,
     }
 }
 

@@ -56,7 +56,7 @@ pub fn load_for_model(
 ) -> Result<Dataset<f32>> {
     let size = model.preprocessing.image_height.unwrap_or(50);
     let mut data = load_dataset(path, labels.map(|p| p.as_path()), size)?;
-    let expected = model.network.input_size();
+    let expected = model.raw_input_len();
     if data.n_features() != expected {
         bail!(
             "{}: inputs have {} values but the model expects {expected}",
@@ -72,7 +72,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
     let data = load_for_model(&model, &a.data, a.labels.as_ref())?;
-    let pred = model.network.predict(data.inputs.view());
+    let pred = model
+        .network
+        .predict(model.inputs(data.inputs.view()).view());
     let cm = ConfusionMatrix::from_predictions(model.class_names.clone(), &data.labels, &pred)?;
     println!("{}", cm.to_markdown());
     println!(

@@ -9,6 +9,7 @@ use bidirnet::experiments::config::OfficeExperiment;
 use bidirnet::experiments::localizer::bench_summary;
 use bidirnet::experiments::office::{self, table1_markdown, OfficeInputs};
 use bidirnet::experiments::{config_or, RunOptions};
+use bidirnet::training::features::FeatureKind;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -35,6 +36,10 @@ pub struct OfficeArgs {
     /// Images are resized to size × size.
     #[arg(long, default_value_t = 50)]
     size: usize,
+    /// The classifier's front end: the pixels (dense, the thesis') or convolutional features
+    /// (conv, with experiments/conv.toml's settings; default: the config's [features]).
+    #[arg(long)]
+    features: Option<FeatureKind>,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -51,6 +56,12 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
     }
     if let Some(n) = a.test_per_class {
         exp.test_per_class = n;
+    }
+    if let Some(kind) = a.features {
+        exp.features = super::train::features_config(kind)?;
+        if a.quick {
+            exp.features = exp.features.quick();
+        }
     }
     Ok(exp)
 }

@@ -6,10 +6,12 @@ use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
 use bidirnet::experiments::checkpoints::NetworkCheckpoints;
+use bidirnet::experiments::config::ConvExperiment;
 use bidirnet::experiments::trained::train_and_save;
 use bidirnet::experiments::{check_compatible, load_dataset};
 use bidirnet::network::activation::Transfer;
 use bidirnet::optim::OptimizerKind;
+use bidirnet::training::features::{FeatureKind, FeaturesConfig};
 use bidirnet::training::train::TrainConfig;
 use clap::Args;
 use std::path::PathBuf;
@@ -57,6 +59,10 @@ pub struct TrainArgs {
     /// Images are resized to size × size.
     #[arg(long, default_value_t = 50)]
     size: usize,
+    /// The front end: the pixels (dense, the thesis') or convolutional features learned on
+    /// whitened patches (conv, with the settings of experiments/conv.toml).
+    #[arg(long, default_value = "dense")]
+    features: FeatureKind,
     #[command(flatten)]
     common: Common,
     #[command(flatten)]
@@ -109,14 +115,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
         network: "model".into(),
     };
     let mut bars = Bars::new(a.common.quiet, "");
-    let trained = train_and_save(
-        &train,
-        test.as_ref(),
-        &cfg,
-        a.common.seed_or(1),
-        &mut bars,
-        &ck,
-    )?;
+    let features = features_config(a.features)?;
+    let seed = a.common.seed_or(1);
+    let trained = train_and_save(&train, test.as_ref(), &cfg, &features, seed, &mut bars, &ck)?;
     for (name, e) in [
         ("before fine-tuning", &trained.report.before_finetune),
         ("after fine-tuning", &trained.report.after_finetune),
@@ -127,4 +128,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     println!("model written to {}", a.out.display());
     Ok(())
+}
+
+/// The front end `kind` names: dense, or conv with experiments/conv.toml's settings.
+pub fn features_config(kind: FeatureKind) -> Result<FeaturesConfig> {
+    Ok(match kind {
+        FeatureKind::Dense => FeaturesConfig::default(),
+        FeatureKind::Conv => ConvExperiment::builtin()?.features,
+    })
 }

@@ -13,22 +13,31 @@
 //! the previous `model.json` copy, which is ignored. So a killed save always leaves a loadable
 //! model, the old one or the new one. Format 1 (no embedded description; `model.json` is
 //! authoritative and checksums the whole weights file) is still read.
+//!
+//! **Format 3** is format 2 with convolutional features in front of the network
+//! ([`crate::network::conv`]): the description gains `features` (the geometry), and six
+//! tensors follow the softmax's, `features.zca_mean` (d), `features.zca` (d, d),
+//! `features.weight` (K, d), `features.bias` (K), `features.feature_mean` and
+//! `features.feature_std` (K·g²), d = p²c. Models without features are written as format 2.
 
 use crate::error::{Error, Result};
 use crate::io::{read_regular, write_atomic};
 use crate::kernels::real::Real;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::SparseAutoencoder;
+use crate::network::conv::{ConvFeatures, ConvGeometry, ConvParts};
 use crate::network::softmax::Softmax;
 use crate::network::stack::StackedNetwork;
-use ndarray::{Array1, Array2};
+use ndarray::{Array1, Array2, ArrayView2, CowArray, Ix2};
 use safetensors::{tensor::TensorView, Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
 
 /// The newest model format this version reads and writes (1 is read too).
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
+/// The format of a model without convolutional features (what bidirnet wrote before 3).
+pub const DENSE_FORMAT_VERSION: u32 = 2;
 /// File names inside a model directory.
 pub const WEIGHTS_FILE: &str = "model.safetensors";
 pub const META_FILE: &str = "model.json";
@@ -101,6 +110,9 @@ pub struct ModelMeta {
     pub preprocessing: Preprocessing,
     /// The resolved training configuration (free-form, for the record).
     pub training: serde_json::Value,
+    /// The convolutional features in front of the network (format 3), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub features: Option<ConvGeometry>,
     /// FNV-1a 64, as 16 hex digits, of the tensors' bytes concatenated in the order of the
     /// module doc (format 2), or of the whole `model.safetensors` file (format 1).
     pub weights_checksum: String,
@@ -113,9 +125,28 @@ pub struct Model<F: Real> {
     pub class_names: Vec<String>,
     pub preprocessing: Preprocessing,
     pub training: serde_json::Value,
+    /// Convolutional features computed from the raw input before the network, if any.
+    pub features: Option<ConvFeatures>,
 }
 
 impl<F: Real> Model<F> {
+    /// The length of a raw input row: the image's for a model with features, else the
+    /// network's input size.
+    pub fn raw_input_len(&self) -> usize {
+        match &self.features {
+            Some(f) => f.geometry.input_len(),
+            None => self.network.input_size(),
+        }
+    }
+
+    /// The network's inputs for raw input rows: the features of each, or the rows themselves.
+    pub fn inputs<'a>(&self, raw: ArrayView2<'a, f32>) -> CowArray<'a, f32, Ix2> {
+        match &self.features {
+            Some(f) => CowArray::from(f.transform(raw)),
+            None => CowArray::from(raw),
+        }
+    }
+
     /// Writes `dir/model.safetensors` (weights and description) then the `dir/model.json`
     /// copy, each atomically.
     pub fn save(&self, dir: &Path) -> Result<()> {
@@ -172,8 +203,12 @@ impl<F: Real> Model<F> {
             })?;
         let meta = parse_meta(text, path)?;
         let network = read_network(&tensors, &meta, path)?;
+        let features = match &meta.features {
+            Some(g) => Some(read_features(&tensors, g, path)?),
+            None => None,
+        };
         // Over the bytes as stored (every tensor is there: read_network found them all).
-        let sum = tensor_names(meta.layers.len())
+        let sum = tensor_names(meta.layers.len(), meta.features.is_some())
             .iter()
             .filter_map(|name| tensors.tensor(name).ok())
             .fold(FNV_OFFSET, |h, view| fnv1a64_update(h, view.data()));
@@ -183,7 +218,9 @@ impl<F: Real> Model<F> {
                 "the tensors do not match the checksum of their description (corrupt file)",
             ));
         }
-        Ok(Self::assemble(network, meta))
+        let mut model = Self::assemble(network, meta);
+        model.features = features;
+        Ok(model)
     }
 
     /// A format-1 model: `model.json` is authoritative and checksums the whole weights file.
@@ -213,13 +250,18 @@ impl<F: Real> Model<F> {
             class_names: meta.class_names,
             preprocessing: meta.preprocessing,
             training: meta.training,
+            features: None,
         }
     }
 
     fn meta(&self, weights_checksum: &str) -> ModelMeta {
         ModelMeta {
             format: "bidirnet-model".into(),
-            format_version: FORMAT_VERSION,
+            format_version: if self.features.is_some() {
+                FORMAT_VERSION
+            } else {
+                DENSE_FORMAT_VERSION
+            },
             bidirnet_version: env!("CARGO_PKG_VERSION").into(),
             dtype: F::DTYPE.into(),
             layer_sizes: self.network.layer_sizes(),
@@ -236,6 +278,7 @@ impl<F: Real> Model<F> {
             class_names: self.class_names.clone(),
             preprocessing: self.preprocessing.clone(),
             training: self.training.clone(),
+            features: self.features.as_ref().map(|f| f.geometry.clone()),
             weights_checksum: weights_checksum.to_string(),
         }
     }
@@ -280,13 +323,54 @@ impl<F: Real> Model<F> {
             sm.b.shape(),
             &mut sm.b.iter().copied(),
         );
+        if let Some(f) = &self.features {
+            let p = &f.parts;
+            let lit = |v: &f32| F::lit(*v as f64);
+            push(
+                FEATURE_TENSORS[0].into(),
+                p.zca_mean.shape(),
+                &mut p.zca_mean.iter().map(lit),
+            );
+            push(
+                FEATURE_TENSORS[1].into(),
+                p.zca.shape(),
+                &mut p.zca.iter().map(lit),
+            );
+            push(
+                FEATURE_TENSORS[2].into(),
+                p.weights.shape(),
+                &mut p.weights.iter().map(lit),
+            );
+            push(
+                FEATURE_TENSORS[3].into(),
+                p.bias.shape(),
+                &mut p.bias.iter().map(lit),
+            );
+            let (m, sd) = (&p.feature_mean, &p.feature_std);
+            push(FEATURE_TENSORS[4].into(), m.shape(), &mut m.iter().map(lit));
+            push(
+                FEATURE_TENSORS[5].into(),
+                sd.shape(),
+                &mut sd.iter().map(lit),
+            );
+        }
         named
     }
 }
 
+/// The tensors of the convolutional features (format 3), in order.
+const FEATURE_TENSORS: [&str; 6] = [
+    "features.zca_mean",
+    "features.zca",
+    "features.weight",
+    "features.bias",
+    "features.feature_mean",
+    "features.feature_std",
+];
+
 /// The tensor names of an `layers`-layer model, in the order of the module doc (the order
 /// of [`Model::tensors`] and of the checksum).
-fn tensor_names(layers: usize) -> Vec<String> {
+fn tensor_names(layers: usize, features: bool) -> Vec<String> {
     let mut names = Vec::new();
     for l in 1..=layers {
         for part in ["encoder", "decoder"] {
@@ -295,7 +379,40 @@ fn tensor_names(layers: usize) -> Vec<String> {
         }
     }
     names.extend(["softmax.weight".to_string(), "softmax.bias".to_string()]);
+    if features {
+        names.extend(FEATURE_TENSORS.map(String::from));
+    }
     names
+}
+
+/// The convolutional features of a format-3 model, every shape checked.
+fn read_features(t: &SafeTensors, g: &ConvGeometry, path: &Path) -> Result<ConvFeatures> {
+    g.check()
+        .map_err(|m| Error::format(path, format!("features: {m}")))?;
+    let d = g.patch_len();
+    let k = t
+        .tensor(FEATURE_TENSORS[3])
+        .map_err(|_| Error::format(path, format!("tensor '{}' is missing", FEATURE_TENSORS[3])))?
+        .shape()
+        .first()
+        .copied()
+        .unwrap_or(0);
+    let pooled = k * g.grid * g.grid;
+    let v32 = |name: &str, len: usize| -> Result<Array1<f32>> {
+        Ok(vector::<f64>(t, name, len, path)?.mapv(|v| v as f32))
+    };
+    let m32 = |name: &str, shape: (usize, usize)| -> Result<Array2<f32>> {
+        Ok(matrix::<f64>(t, name, shape, path)?.mapv(|v| v as f32))
+    };
+    let parts = ConvParts {
+        zca_mean: v32(FEATURE_TENSORS[0], d)?,
+        zca: m32(FEATURE_TENSORS[1], (d, d))?,
+        weights: m32(FEATURE_TENSORS[2], (k, d))?,
+        bias: v32(FEATURE_TENSORS[3], k)?,
+        feature_mean: v32(FEATURE_TENSORS[4], pooled)?,
+        feature_std: v32(FEATURE_TENSORS[5], pooled)?,
+    };
+    ConvFeatures::new(g.clone(), parts).map_err(|m| Error::format(path, format!("features: {m}")))
 }
 
 /// (name, shape, little-endian bytes) of one tensor.
@@ -513,6 +630,7 @@ mod tests {
             class_names: vec!["a".into(), "b".into()],
             preprocessing: Preprocessing::vector(),
             training: serde_json::json!({"seed": 1}),
+            features: None,
         }
     }
 
@@ -683,7 +801,7 @@ mod tests {
     fn checksum_order_is_the_tensor_order() {
         let m = model(&mut ChaCha8Rng::seed_from_u64(3));
         let names: Vec<String> = m.tensors().into_iter().map(|t| t.0).collect();
-        assert_eq!(names, tensor_names(2));
+        assert_eq!(names, tensor_names(2, false));
     }
 
     #[test]

@@ -7,6 +7,7 @@
 //! the file before any work starts, never a panic halfway through a run.
 
 use crate::error::{Error, Result};
+use crate::training::features::FeaturesConfig;
 use crate::training::train::TrainConfig;
 use crate::vision::localize::LocalizerConfig;
 use serde::de::DeserializeOwned;
@@ -17,6 +18,7 @@ use std::path::Path;
 const TEST1: &str = include_str!("../../experiments/poc_test1.toml");
 const TEST2: &str = include_str!("../../experiments/poc_test2.toml");
 const OFFICE: &str = include_str!("../../experiments/office.toml");
+const CONV: &str = include_str!("../../experiments/conv.toml");
 
 /// A config that can check its own ranges.
 pub trait Experiment: DeserializeOwned {
@@ -160,8 +162,39 @@ pub struct OfficeExperiment {
     pub test_per_class: usize,
     pub data: synth::OfficeConfig,
     pub network: TrainConfig,
+    /// The front end between the images and the network (`[features]`; dense by default,
+    /// and then not written to the resolved config).
+    #[serde(default, skip_serializing_if = "FeaturesConfig::is_dense")]
+    pub features: FeaturesConfig,
     pub detector: DetectorConfig,
     pub quick: OfficeQuick,
+}
+
+/// `experiments/conv.toml`: the convolutional front end's defaults (`--features conv`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConvExperiment {
+    pub name: String,
+    pub reproduces: String,
+    pub features: FeaturesConfig,
+}
+
+impl ConvExperiment {
+    /// The built-in `experiments/conv.toml`.
+    pub fn builtin() -> Result<Self> {
+        parse(CONV, "experiments/conv.toml")
+    }
+}
+
+impl Experiment for ConvExperiment {
+    fn validate(&self) -> Result<()> {
+        if self.features.is_dense() {
+            return Err(Error::InvalidParameter(
+                "features.kind must be \"conv\" in a conv experiment".into(),
+            ));
+        }
+        self.features.validate()
+    }
 }
 
 /// The localizer's classifier: the office network with a 9th class, "background", trained on
@@ -273,6 +306,7 @@ impl OfficeExperiment {
         for o in self.network.stages_mut() {
             o.max_iterations = self.quick.max_iterations;
         }
+        self.features = self.features.quick();
         self
     }
 }
@@ -355,6 +389,11 @@ impl Experiment for OfficeExperiment {
             exp.network
                 .validate()
                 .map_err(|e| Error::InvalidParameter(format!("{name}network: {e}")))?;
+            if !exp.features.is_dense() {
+                exp.features
+                    .validate()
+                    .map_err(|e| Error::InvalidParameter(format!("{name}{e}")))?;
+            }
             exp.detector.validate()?;
         }
         Ok(())

@@ -4,6 +4,7 @@
 use crate::data::model_io::Model;
 use crate::data::Dataset;
 use crate::figures::{image_grid_png, line_chart_png};
+use crate::network::conv::ConvFeatures;
 use crate::training::train::StageReport;
 use anyhow::Result;
 use std::path::Path;
@@ -43,6 +44,9 @@ pub fn weights(model: &Model<f32>, layer: usize, max_units: usize, path: &Path) 
     if layer == 0 || layer > aes.len() {
         anyhow::bail!("--layer must be between 1 and {} for this model", aes.len());
     }
+    if let (1, Some(f)) = (layer, &model.features) {
+        return conv_filters(f, max_units, path);
+    }
     let w = &aes[layer - 1].w1; // (hidden, inputs)
     let image = match (
         layer,
@@ -61,6 +65,23 @@ pub fn weights(model: &Model<f32>, layer: usize, max_units: usize, path: &Path) 
         .collect();
     let cols = (tiles.len() as f64).sqrt().ceil() as usize;
     image_grid_png(&tiles, th, tw, cols, true, None, path)?;
+    Ok(())
+}
+
+/// The K filters of convolutional features as p×p tiles (UFLDL's `displayNetwork` of the
+/// whitened features, W·W_zca): what each feature responds to in a raw patch. Colour
+/// filters show their first channel.
+fn conv_filters(f: &ConvFeatures, max_units: usize, path: &Path) -> Result<()> {
+    let (p, c) = (f.geometry.patch_size, f.geometry.channels);
+    let tiles: Vec<Vec<f32>> = f
+        .filters()
+        .rows()
+        .into_iter()
+        .take(max_units)
+        .map(|r| r.iter().step_by(c).copied().collect())
+        .collect();
+    let cols = (tiles.len() as f64).sqrt().ceil() as usize;
+    image_grid_png(&tiles, p, p, cols, true, None, path)?;
     Ok(())
 }
 

@@ -15,6 +15,12 @@ use std::path::Path;
 
 /// The model's square input side, checked.
 pub fn input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
+    if model.features.is_some() {
+        bail!(
+            "{}: the randomized block localizer takes dense models; this one has convolutional features",
+            path.display()
+        );
+    }
     let n = model.network.input_size();
     let side = (n as f64).sqrt().round() as usize;
     if side * side != n {

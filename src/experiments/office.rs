@@ -5,7 +5,7 @@
 use super::checkpoints::{dirs, NetworkCheckpoints};
 use super::detector::{detector_dataset, mine_hard_blocks, BlockSampling, LabelledScene};
 use super::localizer::{bench_scenes, object_box, write_bench, BenchReport};
-use super::trained::{save_trained, train_and_evaluate};
+use super::trained::{save_trained, train_and_evaluate, train_and_evaluate_with};
 use super::{check_compatible, figures, load_dataset, Observer, RunOptions};
 use crate::data::{split_per_class, Dataset};
 use crate::eval::metrics::EvalReport;
@@ -237,7 +237,16 @@ pub fn run(
         dir: model_dirs[0].clone(),
         network: "office".into(),
     };
-    let trained = train_and_evaluate(&train, Some(&test), &exp.network, train_seed, obs, &ck)?;
+    let features = &exp.features;
+    let trained = train_and_evaluate_with(
+        &train,
+        Some(&test),
+        &exp.network,
+        features,
+        train_seed,
+        obs,
+        &ck,
+    )?;
     save_trained(&trained, &model_dirs[0], "office")?;
     let before = trained
         .report
@@ -291,11 +300,13 @@ pub fn run(
         100,
         &fig.join("weights_office_layer1.png"),
     )?;
-    figures::reconstructions(
-        &trained.model,
-        &test,
-        &fig.join("reconstructions_office.png"),
-    )?;
+    if trained.model.features.is_none() {
+        figures::reconstructions(
+            &trained.model,
+            &test,
+            &fig.join("reconstructions_office.png"),
+        )?;
+    }
     let localizer = if a.data.is_none() {
         let detector_seed: u64 = master.random();
         let ck = NetworkCheckpoints {

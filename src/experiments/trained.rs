@@ -11,6 +11,7 @@ use crate::eval::metrics::EvalReport;
 use crate::figures::confusion_png;
 use crate::io::write_json;
 use crate::network::stack::StackedNetwork;
+use crate::training::features::{learn_conv_features, FeaturesConfig};
 use crate::training::train::{
     evaluate, finetune_with, pretrain_with, Checkpointing, StageReport, TrainConfig,
 };
@@ -120,6 +121,7 @@ pub fn train_and_evaluate(
         class_names: train.class_names.clone(),
         preprocessing,
         training,
+        features: None,
     };
     let report = TrainReport {
         bidirnet_version: env!("CARGO_PKG_VERSION").into(),
@@ -134,6 +136,49 @@ pub fn train_and_evaluate(
     };
     Ok(Trained { model, report })
 }
+
+/// [`train_and_evaluate`] behind the front end `features` chooses: with `kind = "conv"`,
+/// convolutional features are first learned on the training images (from their own seed, so
+/// that the network's draws are those of a dense run), both sets are transformed, and the
+/// network learns from the features; the model keeps the features and the images' size.
+/// The features are relearned, not checkpointed, when a run resumes (the same bits: they
+/// depend on the seed and the images only).
+pub fn train_and_evaluate_with(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    features: &FeaturesConfig,
+    seed: u64,
+    observer: &mut dyn Observer,
+    ck: &NetworkCheckpoints,
+) -> Result<Trained> {
+    if features.is_dense() {
+        return train_and_evaluate(train, test, cfg, seed, observer, ck);
+    }
+    let (h, w) = train
+        .image_size
+        .context("convolutional features need images (an image folder, not vectors)")?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(FEATURES_STREAM);
+    let (conv, stage) =
+        learn_conv_features(train.inputs.view(), (h, w, 1), features, &mut rng, observer)?;
+    let transformed = |d: &Dataset<f32>| Dataset {
+        inputs: conv.transform(d.inputs.view()),
+        labels: d.labels.clone(),
+        class_names: d.class_names.clone(),
+        image_size: None,
+    };
+    let (ftrain, ftest) = (transformed(train), test.map(transformed));
+    let mut trained = train_and_evaluate(&ftrain, ftest.as_ref(), cfg, seed, observer, ck)?;
+    trained.model.preprocessing = Preprocessing::image(h, w, crate::data::RESIZE_FILTER_NAME);
+    trained.model.training["features"] = serde_json::to_value(features)?;
+    trained.model.features = Some(conv);
+    trained.report.stages.insert(0, stage);
+    Ok(trained)
+}
+
+/// The ChaCha stream the features' draws come from (the network's use stream 0).
+const FEATURES_STREAM: u64 = 0xF3A7;
 
 /// Saves the model, `report.json` and the confusion matrices into `out`.
 pub fn save_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
@@ -164,6 +209,7 @@ pub fn train_and_save(
     train: &Dataset<f32>,
     test: Option<&Dataset<f32>>,
     cfg: &TrainConfig,
+    features: &FeaturesConfig,
     seed: u64,
     observer: &mut dyn Observer,
     ck: &NetworkCheckpoints,
@@ -182,7 +228,7 @@ pub fn train_and_save(
     ));
     let dirs = [ck.dir.clone()];
     ck.args.check(&dirs)?;
-    let trained = train_and_evaluate(train, test, cfg, seed, observer, ck)?;
+    let trained = train_and_evaluate_with(train, test, cfg, features, seed, observer, ck)?;
     save_trained(&trained, &ck.dir, "test")
         .with_context(|| format!("saving {}", ck.dir.display()))?;
     ck.args.finish(&dirs)?;

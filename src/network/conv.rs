@@ -104,7 +104,8 @@ pub struct ConvParts {
     pub feature_std: Array1<f32>,
 }
 
-/// The convolutional feature transform, with whitening folded into the encoder.
+/// The convolutional feature transform, with whitening folded into the encoder. Two are
+/// equal when their geometry and learned parts are (the folded copies follow from those).
 #[derive(Clone, Debug)]
 pub struct ConvFeatures {
     pub geometry: ConvGeometry,
@@ -113,6 +114,12 @@ pub struct ConvFeatures {
     folded_t: Array2<f32>,
     folded_bias: Array1<f32>,
     ones_response: Array1<f32>,
+}
+
+impl PartialEq for ConvFeatures {
+    fn eq(&self, other: &Self) -> bool {
+        self.geometry == other.geometry && self.parts == other.parts
+    }
 }
 
 impl ConvFeatures {
@@ -148,6 +155,11 @@ impl ConvFeatures {
             geometry,
             parts,
         })
+    }
+
+    /// The filters in raw-patch space, W_f = W·W_zca.  (K, p²c)
+    pub fn filters(&self) -> Array2<f32> {
+        self.folded_t.t().to_owned()
     }
 
     /// K, the number of learned features.

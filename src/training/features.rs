@@ -22,10 +22,34 @@ use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-/// How the features are learned (the `[features]` table of an experiment file).
+/// Which front end turns an image into the network's input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum FeatureKind {
+    /// The thesis': the image's pixels, as they are.
+    #[default]
+    Dense,
+    /// Convolutional features learned on whitened patches, pooled and standardized.
+    Conv,
+}
+
+impl std::str::FromStr for FeatureKind {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "dense" => Ok(Self::Dense),
+            "conv" => Ok(Self::Conv),
+            _ => Err(format!("unknown feature kind '{s}' (dense or conv)")),
+        }
+    }
+}
+
+/// How the features are learned (the `[features]` table of an experiment file; with
+/// `kind = "dense"`, the default, the other fields are ignored).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct ConvConfig {
+pub struct FeaturesConfig {
+    pub kind: FeatureKind,
     /// p: patches are p × p × channels.
     pub patch_size: usize,
     /// s: the step between two positions of the feature maps.
@@ -49,12 +73,13 @@ pub struct ConvConfig {
     pub optimizer: OptimizerConfig,
 }
 
-impl Default for ConvConfig {
+impl Default for FeaturesConfig {
     /// UFLDL's linear-decoder exercise: 8×8 patches, 400 features, ρ = 0.035, β = 5,
     /// λ = 3e-3, ε = 0.1, 100 000 patches; here stride 1, 2×2 mean pooling and 20 000
     /// patches (what an image-folder run can afford on two cores).
     fn default() -> Self {
         Self {
+            kind: FeatureKind::Dense,
             patch_size: 8,
             stride: 1,
             features: 400,
@@ -71,7 +96,20 @@ impl Default for ConvConfig {
     }
 }
 
-impl ConvConfig {
+impl FeaturesConfig {
+    /// The thesis' front end (for `skip_serializing_if`: a dense config is not written).
+    pub fn is_dense(&self) -> bool {
+        self.kind == FeatureKind::Dense
+    }
+
+    /// The `--quick` variant: at most 32 features learned from 2000 patches in 25 iterations.
+    pub fn quick(mut self) -> Self {
+        self.features = self.features.min(32);
+        self.patches = self.patches.min(2000);
+        self.optimizer.max_iterations = self.optimizer.max_iterations.min(25);
+        self
+    }
+
     /// Checks every field; the message names the one that is wrong.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidParameter(format!("features.{m}")));
@@ -174,7 +212,7 @@ pub fn zca(x: ArrayView2<f32>, epsilon: f64) -> Result<(Array1<f32>, Array2<f32>
 pub fn learn_conv_features(
     images: ArrayView2<f32>,
     (height, width, channels): (usize, usize, usize),
-    cfg: &ConvConfig,
+    cfg: &FeaturesConfig,
     rng: &mut impl Rng,
     observer: &mut dyn TrainObserver,
 ) -> Result<(ConvFeatures, StageReport)> {
@@ -276,7 +314,8 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let images =
             Array2::from_shape_simple_fn((12, 10 * 12 * 3), || rng.random_range(0.0f32..1.0));
-        let cfg = ConvConfig {
+        let cfg = FeaturesConfig {
+            kind: FeatureKind::Conv,
             patch_size: 4,
             stride: 2,
             features: 6,
@@ -285,7 +324,7 @@ mod tests {
                 max_iterations: 20,
                 ..OptimizerConfig::default()
             },
-            ..ConvConfig::default()
+            ..FeaturesConfig::default()
         };
         let (conv, report) =
             learn_conv_features(images.view(), (10, 12, 3), &cfg, &mut rng, &mut Silent).unwrap();
@@ -295,13 +334,13 @@ mod tests {
         for col in f.columns() {
             assert!(col.mean().unwrap().abs() < 1e-4);
         }
-        let bad = ConvConfig {
+        let bad = FeaturesConfig {
             patches: 1,
             ..cfg.clone()
         };
         let err = learn_conv_features(images.view(), (10, 12, 3), &bad, &mut rng, &mut Silent);
         assert!(err.unwrap_err().to_string().contains("features.patches"));
-        let wide = ConvConfig {
+        let wide = FeaturesConfig {
             patch_size: 11,
             ..cfg
         };
