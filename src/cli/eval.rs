@@ -1,6 +1,6 @@
 //! `bidirnet eval`: a saved model on labelled data — confusion matrix, per-class table, JSON.
 
-use super::{load_dataset, Common};
+use super::{apply_threads, load_dataset, Threads};
 use anyhow::{bail, Result};
 use bidirnet::data::model_io::Model;
 use bidirnet::data::Dataset;
@@ -27,7 +27,7 @@ pub struct EvalArgs {
     #[arg(long)]
     png: Option<PathBuf>,
     #[command(flatten)]
-    common: Common,
+    threads: Threads,
 }
 
 /// Re-labels `data` with the model's class indices (matching class names).
@@ -68,17 +68,13 @@ pub fn load_for_model(
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
-    a.common.apply_threads()?;
+    apply_threads(a.threads.threads)?;
     let model = Model::<f32>::load(&a.model)?;
     let data = load_for_model(&model, &a.data, a.labels.as_ref())?;
     let pred = model.network.predict(data.inputs.view());
     let cm = ConfusionMatrix::from_predictions(model.class_names.clone(), &data.labels, &pred)?;
-    println!("{}", cm.to_markdown());
-    println!(
-        "accuracy: {:.2}% ({} examples)",
-        100.0 * cm.accuracy(),
-        data.len()
-    );
+    // The table opens with the accuracy and the number of examples.
+    print!("{}", cm.to_markdown());
     if let Some(p) = &a.json {
         write_json(p, &EvalReport::from(&cm))?;
     }

@@ -128,14 +128,51 @@ fn load_scene(path: &Path) -> Result<image::GrayImage> {
     Ok(bidirnet::data::decode_image(path)?.to_luma8())
 }
 
-/// What `localize --json` writes.
+/// What `localize --json` writes: the detection, with class names beside class indices.
 #[derive(Serialize)]
 struct LocalizeReport<'a> {
     image: String,
     target: Option<&'a str>,
     class_name: Option<&'a str>,
-    #[serde(flatten)]
-    detection: &'a Detection,
+    found: bool,
+    block: Option<BlockBox>,
+    class: Option<usize>,
+    probability: f64,
+    blocks_tried: usize,
+    elapsed_ms: f64,
+    best: Option<BestBlock<'a>>,
+}
+
+/// The most probable block a search saw ([`Detection::best`]), with named fields.
+#[derive(Serialize)]
+struct BestBlock<'a> {
+    block: BlockBox,
+    class: usize,
+    class_name: &'a str,
+    probability: f64,
+}
+
+impl<'a> LocalizeReport<'a> {
+    fn new(image: &Path, target: Option<&'a str>, det: &Detection, names: &'a [String]) -> Self {
+        let name = |c: usize| names.get(c).map_or("", String::as_str);
+        LocalizeReport {
+            image: image.display().to_string(),
+            target,
+            class_name: det.class.map(name),
+            found: det.found,
+            block: det.block,
+            class: det.class,
+            probability: det.probability,
+            blocks_tried: det.blocks_tried,
+            elapsed_ms: det.elapsed_ms,
+            best: det.best.map(|(block, class, probability)| BestBlock {
+                block,
+                class,
+                class_name: name(class),
+                probability,
+            }),
+        }
+    }
 }
 
 pub fn run_localize(a: LocalizeArgs) -> Result<()> {
@@ -166,12 +203,7 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
         write_png(p, &annotate(&scene, &det, &model.class_names))?;
     }
     if let Some(p) = &a.json {
-        let report = LocalizeReport {
-            image: a.image.display().to_string(),
-            target: a.target.as_deref(),
-            class_name,
-            detection: &det,
-        };
+        let report = LocalizeReport::new(&a.image, a.target.as_deref(), &det, &model.class_names);
         write_json(p, &report)?;
     }
     Ok(())
@@ -342,9 +374,22 @@ pub fn write_bench(r: &BenchReport, json: Option<&Path>, histogram: Option<&Path
     }
     if let Some(p) = histogram {
         let times: Vec<f64> = r.runs.iter().map(|r| r.elapsed_ms).collect();
-        histogram_png(&times, 20, "localizer: time per search", "milliseconds", p)?;
+        let title = format!("localizer: time of every search ({})", r.searches);
+        let caption = histogram_caption(r);
+        histogram_png(&times, 20, &title, "milliseconds", &caption, p)?;
     }
     Ok(())
+}
+
+/// Says which searches the histogram counts, and which the report's spreads count.
+fn histogram_caption(r: &BenchReport) -> String {
+    let correct = r.runs.iter().filter(|r| r.correct).count();
+    format!(
+        "Counts all {} searches, found or not, right or wrong (the report's time_ms_all). \
+         The report's time_ms (min, median, p90, max) counts only the {correct} correct \
+         detections (right class, IoU >= 0.5).",
+        r.searches
+    )
 }
 
 pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {

@@ -99,26 +99,41 @@ impl Common {
     pub fn seed_or(&self, default: u64) -> u64 {
         self.seed.unwrap_or(default)
     }
-    /// Sizes the thread pools (rayon, and the GEMM's through MATMUL_NUM_THREADS).
+    /// Sizes the thread pools (see [`apply_threads`]).
     pub fn apply_threads(&self) -> Result<()> {
-        // matrixmultiply counts physical cores, rayon logical ones: give both the same count.
-        if self.threads.is_none() && std::env::var_os("MATMUL_NUM_THREADS").is_none() {
-            let n = std::thread::available_parallelism().map_or(1, |n| n.get());
-            std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
-        }
-        if let Some(n) = self.threads {
-            if n == 0 {
-                bail!("--threads must be at least 1");
-            }
-            // matrixmultiply reads this once, at its first threaded product.
-            std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build_global()
-                .context("cannot size the thread pool")?;
-        }
-        Ok(())
+        apply_threads(self.threads)
     }
+}
+
+/// The thread option alone, for the commands that draw nothing at random and show no
+/// progress (`eval`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct Threads {
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// Sizes the thread pools (rayon, and the GEMM's through MATMUL_NUM_THREADS) to `threads`,
+/// or to every core.
+pub fn apply_threads(threads: Option<usize>) -> Result<()> {
+    // matrixmultiply counts physical cores, rayon logical ones: give both the same count.
+    if threads.is_none() && std::env::var_os("MATMUL_NUM_THREADS").is_none() {
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
+    }
+    if let Some(n) = threads {
+        if n == 0 {
+            bail!("--threads must be at least 1");
+        }
+        // matrixmultiply reads this once, at its first threaded product.
+        std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("cannot size the thread pool")?;
+    }
+    Ok(())
 }
 
 /// Reads, parses and validates the experiment config `path`, or takes the built-in one.

@@ -59,8 +59,9 @@ fn load_classes<F: Real>(dir: &Path, classes: &[String], size: usize) -> Result<
         return Err(Error::format(
             dir,
             format!(
-                "found {} class folder(s); an image-folder data set needs at least 2",
-                classes.len()
+                "found {} class folder(s); an image-folder data set needs at least 2{}",
+                classes.len(),
+                split_hint(dir, classes)
             ),
         ));
     }
@@ -71,7 +72,10 @@ fn load_classes<F: Real>(dir: &Path, classes: &[String], size: usize) -> Result<
         if images.is_empty() {
             return Err(Error::format(
                 &class_dir,
-                "the class folder has no image file",
+                format!(
+                    "the class folder has no image file{}",
+                    split_hint(dir, classes)
+                ),
             ));
         }
         files.extend(images.into_iter().map(|p| (p, label)));
@@ -131,6 +135,38 @@ fn list_class_folders(dir: &Path) -> Result<Vec<String>> {
         return Err(Error::format(dir, "no class sub-folder found"));
     }
     Ok(classes)
+}
+
+/// The names of split folders (compared without case) that a set of classes should not hold.
+const SPLIT_NAMES: [&str; 6] = ["train", "training", "test", "testing", "val", "validation"];
+
+/// When `dir` looks like it holds train/test splits rather than classes (a "class" is named
+/// like a split and holds folders), a hint to name the splits: `"; … looks like …"`; else
+/// nothing.
+fn split_hint(dir: &Path, classes: &[String]) -> String {
+    let is_split = |c: &&String| {
+        SPLIT_NAMES.contains(&c.to_lowercase().as_str())
+            && sorted_entries(&dir.join(c.as_str()))
+                .is_ok_and(|e| e.iter().any(|(_, meta)| meta.is_dir()))
+    };
+    let splits: Vec<&String> = classes.iter().filter(is_split).collect();
+    let find = |names: &[&str]| {
+        let hit = splits.iter().find(|c| names.contains(&c.to_lowercase().as_str()));
+        hit.map(|c| dir.join(c.as_str()).display().to_string())
+    };
+    match (find(&["train", "training"]), find(&["test", "testing"])) {
+        (Some(train), Some(test)) => format!(
+            "; {} looks like it holds train/test splits, not classes: give --data {train} \
+             --test {test}",
+            dir.display()
+        ),
+        _ if !splits.is_empty() => format!(
+            "; {} looks like it holds data splits ({}), not classes: give one of them as --data",
+            dir.display(),
+            splits.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(", ")
+        ),
+        _ => String::new(),
+    }
 }
 
 fn list_image_files(class_dir: &Path) -> Result<Vec<PathBuf>> {
@@ -253,6 +289,30 @@ mod tests {
         let bad = vec!["alpha".to_string(), "gamma".to_string()];
         let e = load_image_folder_classes::<f64>(dir.path(), &bad, 3).unwrap_err();
         assert!(e.to_string().contains("gamma"), "{e}");
+    }
+
+    #[test]
+    fn train_test_splits_get_a_hint() {
+        let dir = tempfile::tempdir().unwrap();
+        for split in ["train", "test"] {
+            make_folder(&dir.path().join(split));
+            fs::remove_file(dir.path().join(split).join("README.md")).unwrap();
+        }
+        let e = load_image_folder::<f32>(dir.path(), 4).unwrap_err().to_string();
+        assert!(e.contains("no image file"), "{e}");
+        assert!(e.contains("train/test splits") && e.contains("--test"), "{e}");
+        assert!(e.contains(&dir.path().join("test").display().to_string()), "{e}");
+        assert_eq!(e.lines().count(), 1, "{e}");
+        // Only a training split: the other error, with the hint too.
+        fs::remove_dir_all(dir.path().join("test")).unwrap();
+        let e = load_image_folder::<f32>(dir.path(), 4).unwrap_err().to_string();
+        assert!(e.contains("at least 2") && e.contains("splits (train)"), "{e}");
+        // An empty class folder that is no split: no hint.
+        let plain = tempfile::tempdir().unwrap();
+        make_folder(plain.path());
+        fs::create_dir(plain.path().join("gamma")).unwrap();
+        let e = load_image_folder::<f32>(plain.path(), 4).unwrap_err().to_string();
+        assert!(e.contains("no image file") && !e.contains("split"), "{e}");
     }
 
     fn expect_error(dir: &Path, needle: &str) {

@@ -1,10 +1,15 @@
-//! PNG figures without a font file: confusion matrices (like MATLAB's `plotconfusion`), image
-//! grids of inputs or learned features (like UFLDL's `display_network`), line charts (loss
-//! curves) and histograms.
+//! PNG figures: confusion matrices (like MATLAB's `plotconfusion`), image grids of inputs or
+//! learned features (like UFLDL's `display_network`), line charts (loss curves) and
+//! histograms.
 //!
-//! Text is drawn with the public-domain 8×8 bitmap font of `font8x8` (ASCII; other characters
-//! show as `?`), scaled by an integer factor. Every figure is written through
+//! Text is drawn in DejaVu Sans, embedded in the binary ([`text`]: Unicode class names are
+//! drawn as written). Text is never cut: margins grow to hold labels, and text that cannot
+//! grow the figure is shrunk, then wrapped. Every figure is written through
 //! [`crate::io::write_png`] (atomic).
+
+pub mod text;
+
+pub use text::{draw_text, draw_text_up, text_width};
 
 use crate::error::{Error, Result};
 use crate::eval::metrics::ConfusionMatrix;
@@ -12,6 +17,7 @@ use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_rect_mut, draw_hollow_rect_mut, draw_line_segment_mut};
 use imageproc::rect::Rect;
 use std::path::Path;
+use text::{fit_size, text_height, wrap, Canvas, Fitted};
 
 const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
 const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
@@ -28,94 +34,6 @@ const PALETTE: [Rgb<u8>; 7] = [
     Rgb([77, 190, 238]),
     Rgb([162, 20, 47]),
 ];
-
-/// The glyph side of the bitmap font, in pixels before scaling.
-const GLYPH: u32 = 8;
-
-/// The 8×8 bitmap of `c` (row bytes, bit 0 = leftmost pixel); `?` outside ASCII.
-fn glyph(c: char) -> [u8; 8] {
-    let table = &font8x8::legacy::BASIC_LEGACY;
-    let i = if c.is_ascii() {
-        c as usize
-    } else {
-        '?' as usize
-    };
-    table[i]
-}
-
-/// Sets pixel `(x, y)` if it lies inside the image.
-fn put(img: &mut RgbImage, x: i64, y: i64, color: Rgb<u8>) {
-    if x >= 0
-        && y >= 0
-        && (x as u64) < u64::from(img.width())
-        && (y as u64) < u64::from(img.height())
-    {
-        img.put_pixel(x as u32, y as u32, color);
-    }
-}
-
-/// Draws `text` with its top-left corner at `(x, y)`, each font pixel a `scale×scale` square.
-/// Clipped at the image borders.
-pub fn draw_text(img: &mut RgbImage, x: i32, y: i32, text: &str, scale: u32, color: Rgb<u8>) {
-    let s = i64::from(scale.max(1));
-    for (i, c) in text.chars().enumerate() {
-        let x0 = i64::from(x) + i as i64 * 8 * s;
-        for (row, bits) in glyph(c).iter().enumerate() {
-            for col in 0..8 {
-                if bits & (1 << col) != 0 {
-                    fill_square(img, x0 + col * s, i64::from(y) + row as i64 * s, s, color);
-                }
-            }
-        }
-    }
-}
-
-/// Draws `text` rotated 90° counter-clockwise (reading bottom to top), its baseline
-/// start at the bottom-left `(x, y)`: used for vertical axis labels.
-pub fn draw_text_up(img: &mut RgbImage, x: i32, y: i32, text: &str, scale: u32, color: Rgb<u8>) {
-    let s = i64::from(scale.max(1));
-    for (i, c) in text.chars().enumerate() {
-        let along = i as i64 * 8 * s;
-        for (row, bits) in glyph(c).iter().enumerate() {
-            for col in 0..8 {
-                if bits & (1 << col) != 0 {
-                    let px = i64::from(x) + row as i64 * s;
-                    let py = i64::from(y) - along - (col + 1) * s;
-                    fill_square(img, px, py, s, color);
-                }
-            }
-        }
-    }
-}
-
-fn fill_square(img: &mut RgbImage, x: i64, y: i64, s: i64, color: Rgb<u8>) {
-    for dy in 0..s {
-        for dx in 0..s {
-            put(img, x + dx, y + dy, color);
-        }
-    }
-}
-
-/// The width in pixels of `text` drawn at `scale` (the height is `8·scale`).
-pub fn text_width(text: &str, scale: u32) -> u32 {
-    text.chars().count() as u32 * GLYPH * scale.max(1)
-}
-
-/// Draws `text` horizontally centred on `cx`.
-fn draw_text_centered(img: &mut RgbImage, cx: i32, y: i32, text: &str, scale: u32, color: Rgb<u8>) {
-    let x = cx - text_width(text, scale) as i32 / 2;
-    draw_text(img, x, y, text, scale, color);
-}
-
-/// `text` cut to at most `max_chars` characters, a trailing `~` marking the cut.
-fn abbreviate(text: &str, max_chars: usize) -> String {
-    if text.chars().count() <= max_chars {
-        return text.to_string();
-    }
-    let mut s: String = text.chars().take(max_chars.saturating_sub(1)).collect();
-    s.push('~');
-    s
-}
 
 fn fill(img: &mut RgbImage, x: i32, y: i32, w: u32, h: u32, color: Rgb<u8>) {
     if w > 0 && h > 0 {
@@ -139,12 +57,25 @@ fn pct(x: f64) -> String {
 // Confusion matrix
 // ---------------------------------------------------------------------------------------------
 
+/// Text sizes (line heights, px): titles, labels, and small print (ticks, percentages).
+const TITLE: f32 = 20.0;
+const LABEL: f32 = 18.0;
+const SMALL: f32 = 13.0;
+/// The widest the class labels of a confusion matrix may grow before they are shrunk.
+const MAX_LABEL_W: u32 = 360;
+
 /// Writes a labelled heat map of `cm` (rows = true class, columns = predicted), like MATLAB's
 /// `plotconfusion`: each cell shows its count and its share of the row, coloured white → blue
 /// by that share; an extra column gives each class' sensitivity (recall), an extra row each
 /// class' precision, and the corner the overall accuracy (also in the title). Rows are
-/// labelled `i name`, columns by the index `i`.
+/// labelled `i name` with the whole name (the margin grows to hold it), columns by the index
+/// `i`.
 pub fn confusion_png(cm: &ConfusionMatrix, title: &str, path: &Path) -> Result<()> {
+    write_figure(path, &confusion_canvas(cm, title)?.img)
+}
+
+/// The figure of [`confusion_png`], with the boxes of its texts.
+pub fn confusion_canvas(cm: &ConfusionMatrix, title: &str) -> Result<Canvas> {
     let k = cm.classes().len();
     if k == 0 {
         return Err(Error::InvalidParameter(
@@ -153,63 +84,49 @@ pub fn confusion_png(cm: &ConfusionMatrix, title: &str, path: &Path) -> Result<(
     }
     // 80 px cells for up to 8 classes, shrinking to 48 px; text needs ~48 px ("100.0%").
     let cell = (720 / (k as u32 + 1)).clamp(48, 80);
-    let labels: Vec<String> = cm
-        .classes()
-        .iter()
-        .enumerate()
-        .map(|(i, c)| format!("{} {}", i + 1, abbreviate(c, 16)))
+    let labels: Vec<String> = (cm.classes().iter().enumerate())
+        .map(|(i, c)| format!("{} {c}", i + 1))
         .collect();
-    let label_w = labels.iter().map(|l| text_width(l, 2)).max().unwrap_or(0);
+    // One size for every row label: the largest at which each fits MAX_LABEL_W, never cut.
+    let label_size = (labels.iter())
+        .map(|l| fit_size(l, LABEL, MAX_LABEL_W))
+        .fold(LABEL, f32::min);
+    let label_w = (labels.iter())
+        .map(|l| text_width(l, label_size))
+        .chain([text_width("precision", SMALL)])
+        .max()
+        .unwrap_or(0);
     let (left, top) = (40 + label_w + 12, 96);
     let grid = cell * (k as u32 + 1);
     let title = format!("{title} (accuracy {:.2}%)", 100.0 * cm.accuracy());
-    let width = (left + grid + 20).max(text_width(&title, 2) + 40).max(400);
-    let mut img = RgbImage::from_pixel(width, top + grid + 30, WHITE);
+    let width = (left + grid + 20).max(text_width(&title, TITLE) + 40).max(400);
+    let mut fig = Canvas::new(width, top + grid + 30, WHITE);
 
-    draw_text_centered(&mut img, width as i32 / 2, 14, &title, 2, BLACK);
+    fig.text_centered(width as i32 / 2, 10, &title, TITLE, BLACK);
     let grid_cx = (left + grid / 2) as i32;
-    draw_text_centered(&mut img, grid_cx, 48, "Predicted class", 2, BLACK);
-    draw_text_up(
-        &mut img,
-        12,
-        (top + grid / 2 + 60) as i32,
-        "True class",
-        2,
-        BLACK,
-    );
+    fig.text_centered(grid_cx, 44, "Predicted class", LABEL, BLACK);
+    let up_w = text_width("True class", LABEL);
+    fig.text_up(12, (top + grid / 2 + up_w / 2) as i32, "True class", LABEL, BLACK);
     for c in 0..=k {
-        let head = if c < k {
-            (c + 1).to_string()
+        let (head, size) = if c < k {
+            ((c + 1).to_string(), LABEL)
         } else {
-            "recall".into()
+            ("recall".to_string(), SMALL)
         };
         let cx = (left + c as u32 * cell + cell / 2) as i32;
-        draw_text_centered(
-            &mut img,
-            cx,
-            (top - 24) as i32,
-            &head,
-            if c < k { 2 } else { 1 },
-            BLACK,
-        );
+        let size = fit_size(&head, size, cell - 4);
+        fig.text_centered(cx, (top - 6 - text_height(size)) as i32, &head, size, BLACK);
     }
+    let middle = |r: u32, size: f32| (top + r * cell + cell / 2 - text_height(size) / 2) as i32;
     for (r, label) in labels.iter().enumerate() {
-        let y = (top + r as u32 * cell + cell / 2 - 8) as i32;
-        draw_text(&mut img, 40, y, label, 2, BLACK);
+        fig.text(40, middle(r as u32, label_size), label, label_size, BLACK);
     }
-    draw_text(
-        &mut img,
-        40,
-        (top + k as u32 * cell + cell / 2 - 4) as i32,
-        "precision",
-        1,
-        BLACK,
-    );
-    draw_confusion_cells(&mut img, cm, left, top, cell);
-    write_figure(path, &img)
+    fig.text(40, middle(k as u32, SMALL), "precision", SMALL, BLACK);
+    draw_confusion_cells(&mut fig, cm, left, top, cell);
+    Ok(fig)
 }
 
-fn draw_confusion_cells(img: &mut RgbImage, cm: &ConfusionMatrix, left: u32, top: u32, cell: u32) {
+fn draw_confusion_cells(fig: &mut Canvas, cm: &ConfusionMatrix, left: u32, top: u32, cell: u32) {
     let k = cm.classes().len();
     let per_class = cm.per_class();
     let at = |r: usize, c: usize| {
@@ -218,6 +135,8 @@ fn draw_confusion_cells(img: &mut RgbImage, cm: &ConfusionMatrix, left: u32, top
             (top + r as u32 * cell) as i32,
         )
     };
+    let (big, small) = (fit_size("0000", LABEL, cell - 6), fit_size("100.0%", SMALL, cell - 6));
+    let mid = cell as i32 / 2;
     for (r, row) in cm.counts().iter().enumerate() {
         let row_sum: u64 = row.iter().sum();
         for (c, &n) in row.iter().enumerate() {
@@ -229,19 +148,20 @@ fn draw_confusion_cells(img: &mut RgbImage, cm: &ConfusionMatrix, left: u32, top
             let bg = lerp(WHITE, BLUE, share);
             let fg = if share > 0.5 { WHITE } else { BLACK };
             let (x, y) = at(r, c);
-            fill(img, x, y, cell, cell, bg);
-            let cx = x + cell as i32 / 2;
-            draw_text_centered(img, cx, y + cell as i32 / 2 - 14, &n.to_string(), 2, fg);
-            draw_text_centered(img, cx, y + cell as i32 / 2 + 8, &pct(share), 1, fg);
+            fill(&mut fig.img, x, y, cell, cell, bg);
+            let count = n.to_string();
+            let size = fit_size(&count, big, cell - 6);
+            fig.text_centered(x + mid, y + mid - text_height(size) as i32, &count, size, fg);
+            fig.text_centered(x + mid, y + mid + 2, &pct(share), small, fg);
         }
     }
     // Summary cells on a light grey: sensitivity per row, precision per column, accuracy.
     let summary = Rgb([235, 235, 235]);
     let mut summary_cell = |r: usize, c: usize, value: f64| {
         let (x, y) = at(r, c);
-        fill(img, x, y, cell, cell, summary);
-        let cx = x + cell as i32 / 2;
-        draw_text_centered(img, cx, y + cell as i32 / 2 - 4, &pct(value), 1, BLACK);
+        fill(&mut fig.img, x, y, cell, cell, summary);
+        let ty = y + mid - text_height(small) as i32 / 2;
+        fig.text_centered(x + mid, ty, &pct(value), small, BLACK);
     };
     for (i, m) in per_class.iter().enumerate() {
         summary_cell(i, k, m.sensitivity);
@@ -251,8 +171,9 @@ fn draw_confusion_cells(img: &mut RgbImage, cm: &ConfusionMatrix, left: u32, top
     for i in 0..=k as u32 + 1 {
         let p = (i * cell) as f32;
         let (l, t, g) = (left as f32, top as f32, (cell * (k as u32 + 1)) as f32);
-        draw_line_segment_mut(img, (l + p, t), (l + p, t + g), Rgb([160, 160, 160]));
-        draw_line_segment_mut(img, (l, t + p), (l + g, t + p), Rgb([160, 160, 160]));
+        let line = Rgb([160, 160, 160]);
+        draw_line_segment_mut(&mut fig.img, (l + p, t), (l + p, t + g), line);
+        draw_line_segment_mut(&mut fig.img, (l, t + p), (l + g, t + p), line);
     }
 }
 
@@ -295,7 +216,7 @@ fn tile_levels(tile: &[f32], normalize_each: bool) -> Vec<f32> {
 /// Writes `tiles` (each `tile_h×tile_w`, row-major) as a grid of `cols` columns with 2 px black
 /// borders, as UFLDL's `display_network` shows learned features. Small tiles are magnified by
 /// an integer factor (longer side ≥ ~64 px); non-finite values are drawn red so they cannot hide.
-/// With `labels`, each tile gets a caption (cut to the tile width).
+/// With `labels`, each tile gets its caption below it, whole (see [`grid_labels`]).
 ///
 /// # Errors
 /// [`Error::InvalidParameter`] for no tile, a zero size or `cols == 0`; [`Error::Shape`] if a
@@ -328,31 +249,43 @@ pub fn image_grid_png(
     }
     let zoom = tile_zoom(tile_h, tile_w);
     let (th, tw) = (tile_h as u32 * zoom, tile_w as u32 * zoom);
-    let label_h = if labels.is_some() { GLYPH + 4 } else { 0 };
+    let fitted = labels.map(|l| grid_labels(l, tw));
+    let label_h = fitted.as_ref().map_or(0, |f| {
+        f.iter().map(Fitted::height).max().unwrap_or(0) + 4
+    });
     let cols = cols.min(tiles.len()) as u32;
     let rows = (tiles.len() as u32).div_ceil(cols);
     let border = 2;
     let (cell_w, cell_h) = (tw + border, th + label_h + border);
-    let mut img = RgbImage::from_pixel(border + cols * cell_w, border + rows * cell_h, BLACK);
+    let mut fig = Canvas::new(border + cols * cell_w, border + rows * cell_h, BLACK);
     for (i, tile) in tiles.iter().enumerate() {
         let (x0, y0) = (
             border + (i as u32 % cols) * cell_w,
             border + (i as u32 / cols) * cell_h,
         );
-        draw_tile(
-            &mut img,
-            &tile_levels(tile, normalize_each),
-            tile_w,
-            x0,
-            y0,
-            zoom,
-        );
-        if let Some(l) = labels {
-            let text = abbreviate(&l[i], (tw / GLYPH) as usize);
-            draw_text(&mut img, x0 as i32, (y0 + th + 2) as i32, &text, 1, WHITE);
+        let levels = tile_levels(tile, normalize_each);
+        draw_tile(&mut fig.img, &levels, tile_w, x0, y0, zoom);
+        if let Some(f) = &fitted {
+            let cx = Some((x0 + tw / 2) as i32);
+            fig.fitted(&f[i], x0 as i32, cx, (y0 + th + 2) as i32, WHITE);
         }
     }
-    write_figure(path, &img)
+    write_figure(path, &fig.img)
+}
+
+/// The tile captions, whole: one size for all, the largest (at most [`SMALL`]) at which every
+/// word fits the tile width, then wrapped at spaces (a word wider than the tile even at the
+/// smallest size is broken inside).
+fn grid_labels(labels: &[String], width: u32) -> Vec<Fitted> {
+    let size = (labels.iter().flat_map(|l| l.split(' ')))
+        .map(|word| fit_size(word, SMALL, width))
+        .fold(SMALL, f32::min);
+    (labels.iter())
+        .map(|l| Fitted {
+            size,
+            lines: wrap(l, size, width),
+        })
+        .collect()
 }
 
 fn draw_tile(img: &mut RgbImage, levels: &[f32], tile_w: usize, x0: u32, y0: u32, zoom: u32) {
@@ -410,36 +343,34 @@ impl Axes {
         (f64::from(MARGIN_TOP) + (self.y1 - y) / (self.y1 - self.y0) * Self::plot_h()) as f32
     }
 
-    /// Draws the frame, grid lines, ticks with labels, the title and the axis labels.
-    fn draw(&self, img: &mut RgbImage, title: &str, x_label: &str, y_label: &str) {
+    /// Draws the frame, grid lines, ticks with labels, the title (shrunk, then wrapped, to
+    /// fit the width) and the axis labels.
+    fn draw(&self, fig: &mut Canvas, title: &str, x_label: &str, y_label: &str) {
         let (l, t) = (MARGIN_LEFT as f32, MARGIN_TOP as f32);
         let (r, b) = (l + Self::plot_w() as f32, t + Self::plot_h() as f32);
         for x in nice_ticks(self.x0, self.x1) {
             let p = self.px(x);
-            draw_line_segment_mut(img, (p, t), (p, b), GRID);
-            draw_line_segment_mut(img, (p, b), (p, b + 5.0), BLACK);
-            draw_text_centered(img, p as i32, b as i32 + 9, &format_tick(x), 1, BLACK);
+            draw_line_segment_mut(&mut fig.img, (p, t), (p, b), GRID);
+            draw_line_segment_mut(&mut fig.img, (p, b), (p, b + 5.0), BLACK);
+            fig.text_centered(p as i32, b as i32 + 8, &format_tick(x), SMALL, BLACK);
         }
         for (y, label) in self.y_ticks() {
             let p = self.py(y);
-            draw_line_segment_mut(img, (l, p), (r, p), GRID);
-            draw_line_segment_mut(img, (l - 5.0, p), (l, p), BLACK);
-            let x = l as i32 - 8 - text_width(&label, 1) as i32;
-            draw_text(img, x, p as i32 - 4, &label, 1, BLACK);
+            draw_line_segment_mut(&mut fig.img, (l, p), (r, p), GRID);
+            draw_line_segment_mut(&mut fig.img, (l - 5.0, p), (l, p), BLACK);
+            let x = l as i32 - 8 - text_width(&label, SMALL) as i32;
+            let y = p as i32 - text_height(SMALL) as i32 / 2;
+            fig.text(x, y, &label, SMALL, BLACK);
         }
         let frame = Rect::at(l as i32, t as i32).of_size((r - l) as u32 + 1, (b - t) as u32 + 1);
-        draw_hollow_rect_mut(img, frame, BLACK);
-        draw_text_centered(img, CHART_W as i32 / 2, 14, title, 2, BLACK);
-        draw_text_centered(
-            img,
-            ((l + r) / 2.0) as i32,
-            CHART_H as i32 - 24,
-            x_label,
-            1,
-            BLACK,
-        );
-        let y_mid = ((t + b) / 2.0) as i32 + text_width(y_label, 1) as i32 / 2;
-        draw_text_up(img, 14, y_mid, y_label, 1, BLACK);
+        draw_hollow_rect_mut(&mut fig.img, frame, BLACK);
+        let heading = Fitted::new(title, TITLE, CHART_W - 20);
+        let top = (MARGIN_TOP.saturating_sub(heading.height()) / 2) as i32;
+        fig.fitted(&heading, 0, Some(CHART_W as i32 / 2), top, BLACK);
+        let cx = ((l + r) / 2.0) as i32;
+        fig.text_centered(cx, CHART_H as i32 - 26, x_label, SMALL, BLACK);
+        let y_mid = ((t + b) / 2.0) as i32 + text_width(y_label, SMALL) as i32 / 2;
+        fig.text_up(12, y_mid, y_label, SMALL, BLACK);
     }
 
     /// Tick positions (in axis units) and labels: decades on a log axis when there are at
@@ -554,8 +485,8 @@ pub fn line_chart_png(
         y1: y1 + pad,
         log_y,
     };
-    let mut img = RgbImage::from_pixel(CHART_W, CHART_H, WHITE);
-    axes.draw(&mut img, title, x_label, y_label);
+    let mut fig = Canvas::new(CHART_W, CHART_H, WHITE);
+    axes.draw(&mut fig, title, x_label, y_label);
     for (k, (_, values)) in series.iter().enumerate() {
         let color = PALETTE[k % PALETTE.len()];
         let points: Vec<Option<(f32, f32)>> = values
@@ -567,10 +498,10 @@ pub fn line_chart_png(
                     .map(|y| (axes.px(i as f64), axes.py(y)))
             })
             .collect();
-        draw_polyline(&mut img, &points, color);
+        draw_polyline(&mut fig.img, &points, color);
     }
-    draw_legend(&mut img, series);
-    write_figure(path, &img)
+    draw_legend(&mut fig, series);
+    write_figure(path, &fig.img)
 }
 
 /// Joins consecutive present points with 2 px lines; an isolated point gets a small square.
@@ -588,26 +519,35 @@ fn draw_polyline(img: &mut RgbImage, points: &[Option<(f32, f32)>], color: Rgb<u
     }
 }
 
-fn draw_legend(img: &mut RgbImage, series: &[(String, Vec<f64>)]) {
+/// The series names, whole, in a box at the top right of the plot (shrunk to fit it).
+fn draw_legend(fig: &mut Canvas, series: &[(String, Vec<f64>)]) {
     if series.is_empty() {
         return;
     }
-    let names: Vec<String> = series.iter().map(|(n, _)| abbreviate(n, 40)).collect();
-    let w = names.iter().map(|n| text_width(n, 1)).max().unwrap_or(0) + 40;
-    let h = names.len() as u32 * 14 + 8;
+    let max_w = CHART_W - MARGIN_LEFT - MARGIN_RIGHT - 60;
+    let size = (series.iter())
+        .map(|(n, _)| fit_size(n, SMALL, max_w))
+        .fold(SMALL, f32::min);
+    let row = text_height(size) + 2;
+    let widest = series.iter().map(|(n, _)| text_width(n, size)).max();
+    let w = widest.unwrap_or(0) + 40;
+    let h = series.len() as u32 * row + 8;
     let x = (CHART_W - MARGIN_RIGHT - w - 8) as i32;
     let y = (MARGIN_TOP + 8) as i32;
-    fill(img, x, y, w, h, WHITE);
-    draw_hollow_rect_mut(img, Rect::at(x, y).of_size(w, h), Rgb([120, 120, 120]));
-    for (k, name) in names.iter().enumerate() {
-        let row_y = y + 6 + k as i32 * 14;
-        fill(img, x + 6, row_y + 3, 22, 3, PALETTE[k % PALETTE.len()]);
-        draw_text(img, x + 34, row_y, name, 1, BLACK);
+    fill(&mut fig.img, x, y, w, h, WHITE);
+    let edge = Rgb([120, 120, 120]);
+    draw_hollow_rect_mut(&mut fig.img, Rect::at(x, y).of_size(w, h), edge);
+    for (k, (name, _)) in series.iter().enumerate() {
+        let row_y = y + 4 + (k as u32 * row) as i32;
+        let colour = PALETTE[k % PALETTE.len()];
+        fill(&mut fig.img, x + 6, row_y + row as i32 / 2 - 1, 22, 3, colour);
+        fig.text(x + 34, row_y, name, size, BLACK);
     }
 }
 
 /// Writes a histogram of the finite `values` in `bins` equal-width bins over their range
-/// (non-finite values are left out; the title notes how many).
+/// (non-finite values are left out; the title notes how many), with `caption` (say what was
+/// counted) wrapped under the chart when it is not empty.
 ///
 /// # Errors
 /// [`Error::InvalidParameter`] if `bins == 0`.
@@ -616,8 +556,20 @@ pub fn histogram_png(
     bins: usize,
     title: &str,
     x_label: &str,
+    caption: &str,
     path: &Path,
 ) -> Result<()> {
+    write_figure(path, &histogram_canvas(values, bins, title, x_label, caption)?.img)
+}
+
+/// The figure of [`histogram_png`], with the boxes of its texts.
+pub fn histogram_canvas(
+    values: &[f64],
+    bins: usize,
+    title: &str,
+    x_label: &str,
+    caption: &str,
+) -> Result<Canvas> {
     if bins == 0 {
         return Err(Error::InvalidParameter(
             "a histogram needs at least one bin".into(),
@@ -639,8 +591,13 @@ pub fn histogram_png(
         y1: top * 1.05,
         log_y: false,
     };
-    let mut img = RgbImage::from_pixel(CHART_W, CHART_H, WHITE);
-    axes.draw(&mut img, &title, x_label, "count");
+    let caption = (!caption.is_empty()).then(|| Fitted::new(caption, SMALL, CHART_W - 40));
+    let caption_h = caption.as_ref().map_or(0, |c| c.height() + 10);
+    let mut fig = Canvas::new(CHART_W, CHART_H + caption_h, WHITE);
+    axes.draw(&mut fig, &title, x_label, "count");
+    if let Some(c) = &caption {
+        fig.fitted(c, 20, None, CHART_H as i32, BLACK);
+    }
     let width = (hi - lo) / bins as f64;
     for (i, &c) in counts.iter().enumerate().filter(|(_, &c)| c > 0) {
         let (xa, xb) = (
@@ -653,10 +610,11 @@ pub fn histogram_png(
             ((xb - xa).round() as u32).max(1),
             ((yb - ya).round() as u32).max(1),
         );
-        fill(&mut img, x, y, w, h, PALETTE[0]);
-        draw_hollow_rect_mut(&mut img, Rect::at(x, y).of_size(w, h), Rgb([0, 60, 110]));
+        fill(&mut fig.img, x, y, w, h, PALETTE[0]);
+        let edge = Rgb([0, 60, 110]);
+        draw_hollow_rect_mut(&mut fig.img, Rect::at(x, y).of_size(w, h), edge);
     }
-    write_figure(path, &img)
+    Ok(fig)
 }
 
 /// Counts of the finite values per bin of `[lo, hi]`; the maximum goes in the last bin.
@@ -692,18 +650,6 @@ mod tests {
     }
 
     #[test]
-    fn text_is_drawn_and_measured() {
-        let mut img = RgbImage::from_pixel(40, 20, WHITE);
-        draw_text(&mut img, 1, 1, "Ab", 2, BLACK);
-        assert_eq!(text_width("Ab", 2), 32); // 2 glyphs × 8 px × 2
-        assert!(img.pixels().any(|p| *p == BLACK));
-        // Clipping: drawing off the image must not panic.
-        draw_text(&mut img, -30, 15, "éxyz", 3, BLACK);
-        draw_text_up(&mut img, 30, 5, "vertical", 1, BLACK);
-        assert_eq!(abbreviate("dining_table", 6), "dinin~");
-    }
-
-    #[test]
     fn confusion_figure_for_nine_classes() {
         let classes: Vec<String> = [
             "chair",
@@ -730,6 +676,10 @@ mod tests {
         confusion_png(&cm, "Test set", &path).unwrap();
         // Readability target of the brief: at least 600 px wide for 9 classes.
         assert!(reload(&path, 600, 600) > 5);
+        // Every label whole ("3 dining_table", not "3 dining_ta~") and inside the figure.
+        let fig = confusion_canvas(&cm, "Test set").unwrap();
+        assert!(fig.texts.iter().any(|t| t.text == "3 dining_table"));
+        assert!(fig.outside().is_empty(), "{:?}", fig.outside());
     }
 
     #[test]
@@ -744,10 +694,12 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("grid.png");
         image_grid_png(&with_nan, 8, 8, 3, true, Some(&labels), &path).unwrap();
-        // 3 columns: 2 + 3·(64 + 2) = 200 wide; 2 rows: 2 + 2·(64 + 12 + 2) = 158 high.
+        // 3 columns: 2 + 3·(64 + 2) = 200 wide; 2 rows of a tile and one caption line
+        // ("feature 0" fits 64 px at the small size): 2 + 2·(64 + line + 4 + 2) high.
         let img = image::open(&path).unwrap().to_rgb8();
-        assert_eq!(img.dimensions(), (200, 158));
-        assert!(reload(&path, 200, 158) > 10);
+        let high = 2 + 2 * (64 + text_height(SMALL) + 4 + 2);
+        assert_eq!(img.dimensions(), (200, high));
+        assert!(reload(&path, 200, high) > 10);
         assert!(
             img.pixels().any(|p| p.0 == [255, 0, 0]),
             "NaN should be red"
@@ -799,9 +751,29 @@ mod tests {
         values.push(f64::NAN);
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("hist.png");
-        histogram_png(&values, 20, "Weights", "w", &path).unwrap();
+        histogram_png(&values, 20, "Weights", "w", "", &path).unwrap();
         assert!(reload(&path, CHART_W, CHART_H) >= 4);
-        assert!(histogram_png(&values, 0, "t", "x", &path).is_err());
+        assert!(histogram_png(&values, 0, "t", "x", "", &path).is_err());
+        // A caption is wrapped under the chart, which grows to hold it.
+        let caption = "Counts every search, found or not. ".repeat(6);
+        let fig = histogram_canvas(&values, 20, "Weights", "w", &caption).unwrap();
+        assert!(fig.img.height() > CHART_H + 2 * text_height(SMALL));
+        assert!(fig.outside().is_empty(), "{:?}", fig.outside());
+    }
+
+    #[test]
+    fn grid_captions_are_whole_and_fit_their_tile() {
+        let labels: Vec<String> = ["hourglass", "recon. monitor", "a_very_long_class_name"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let fitted = grid_labels(&labels, 50);
+        for (f, l) in fitted.iter().zip(&labels) {
+            assert!(f.width() <= 50, "{l}: {:?}", f.lines);
+            assert_eq!(f.lines.concat().replace(' ', ""), l.replace(' ', ""));
+        }
+        assert_eq!(fitted[0].lines, vec!["hourglass"]);
+        assert_eq!(fitted[1].lines, vec!["recon.", "monitor"]);
     }
 
     #[test]

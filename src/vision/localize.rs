@@ -49,7 +49,7 @@
 //! block, so the result is deterministic.
 
 use crate::error::{Error, Result};
-use crate::figures::{draw_text, text_width};
+use crate::figures::text::{Canvas, Fitted};
 use crate::kernels::real::Real;
 use crate::network::stack::StackedNetwork;
 use image::{GrayImage, Rgb, RgbImage};
@@ -517,7 +517,12 @@ const NOT_FOUND: Rgb<u8> = Rgb([240, 200, 0]);
 /// labelled `"not found: best sofa 0.42, …"`; with no block at all only the time and count
 /// are written. A class without a name is shown as `class N`.
 pub fn annotate(scene: &GrayImage, det: &Detection, class_names: &[String]) -> RgbImage {
-    let mut img = RgbImage::from_fn(scene.width(), scene.height(), |x, y| {
+    annotate_canvas(scene, det, class_names).img
+}
+
+/// The figure of [`annotate`], with the box of its label.
+fn annotate_canvas(scene: &GrayImage, det: &Detection, class_names: &[String]) -> Canvas {
+    let img = RgbImage::from_fn(scene.width(), scene.height(), |x, y| {
         let v = scene.get_pixel(x, y).0[0];
         Rgb([v, v, v])
     });
@@ -541,8 +546,11 @@ pub fn annotate(scene: &GrayImage, det: &Detection, class_names: &[String]) -> R
         )),
         _ => None,
     };
-    let scale = if scene.width() >= 480 { 2 } else { 1 };
-    let text_h = 8 * scale as i32 + 4;
+    let size = if scene.width() >= 480 { 20.0 } else { 13.0 };
+    let mut fig = Canvas {
+        img,
+        texts: Vec::new(),
+    };
     match shown {
         Some((b, color, label)) => {
             // A 3-pixel frame, clipped by imageproc at the borders.
@@ -550,34 +558,32 @@ pub fn annotate(scene: &GrayImage, det: &Detection, class_names: &[String]) -> R
                 if b.w > 2 * t && b.h > 2 * t {
                     let r = Rect::at((b.x + t) as i32, (b.y + t) as i32)
                         .of_size(b.w - 2 * t, b.h - 2 * t);
-                    draw_hollow_rect_mut(&mut img, r, color);
+                    draw_hollow_rect_mut(&mut fig.img, r, color);
                 }
             }
-            // The label above the box, or inside its top edge when there is no room.
-            let ly = if b.y as i32 >= text_h {
-                b.y as i32 - text_h
-            } else {
-                b.y as i32 + 3
-            };
-            label_at(&mut img, b.x as i32, ly, &label, scale, color);
+            label_at(&mut fig, (b.x, b.y), &label, size, color);
         }
-        None => label_at(
-            &mut img,
-            0,
-            0,
-            &format!("nothing tried, {stats}"),
-            scale,
-            NOT_FOUND,
-        ),
+        None => label_at(&mut fig, (0, 0), &format!("nothing tried, {stats}"), size, NOT_FOUND),
     }
-    img
+    fig
 }
 
-/// Text on a black strip (readable on any scene).
-fn label_at(img: &mut RgbImage, x: i32, y: i32, text: &str, scale: u32, color: Rgb<u8>) {
-    let (w, h) = (text_width(text, scale) + 4, 8 * scale + 4);
-    draw_filled_rect_mut(img, Rect::at(x, y).of_size(w, h), Rgb([0, 0, 0]));
-    draw_text(img, x + 2, y + 2, text, scale, color);
+/// Text on a black strip (readable on any scene), kept inside the image: above the point
+/// `(x, y)` (a box's top-left corner) when there is room, else just below it; moved left so
+/// that it does not run off the right edge; shrunk, then wrapped, when wider than the image.
+fn label_at(fig: &mut Canvas, (x, y): (u32, u32), text: &str, size: f32, color: Rgb<u8>) {
+    let (width, height) = fig.img.dimensions();
+    let fitted = Fitted::new(text, size, width.saturating_sub(4).max(1));
+    let (w, h) = (fitted.width() + 4, fitted.height() + 4);
+    let left = x.min(width.saturating_sub(w));
+    let top = if y >= h {
+        y - h
+    } else {
+        (y + 3).min(height.saturating_sub(h))
+    };
+    let strip = Rect::at(left as i32, top as i32).of_size(w, h);
+    draw_filled_rect_mut(&mut fig.img, strip, Rgb([0, 0, 0]));
+    fig.fitted(&fitted, left as i32 + 2, None, top as i32 + 2, color);
 }
 
 #[cfg(test)]
@@ -975,6 +981,34 @@ mod tests {
         let img = annotate(&scene, &miss, &names);
         assert!(img.pixels().any(|p| *p == NOT_FOUND));
         assert!(!img.pixels().any(|p| *p == FOUND));
+    }
+
+    #[test]
+    fn annotate_keeps_the_label_whole_and_inside_the_scene() {
+        // A box at the right edge and at the top, with a long non-ASCII class name: the
+        // label is moved left (and wrapped if need be), never cut by the border.
+        let (scene, _) = scene_with_square(0, 0, 1);
+        let names = vec!["стул".to_string(), "größe_of_a_long_name".to_string()];
+        let det = Detection {
+            found: true,
+            block: Some(BlockBox {
+                x: 130,
+                y: 0,
+                w: 30,
+                h: 30,
+            }),
+            class: Some(1),
+            probability: 0.97,
+            blocks_tried: 143,
+            elapsed_ms: 12.0,
+            best: None,
+        };
+        let fig = annotate_canvas(&scene, &det, &names);
+        assert!(!fig.texts.is_empty());
+        assert!(fig.outside().is_empty(), "{:?}", fig.outside());
+        let written: String = fig.texts.iter().map(|t| t.text.as_str()).collect();
+        assert!(written.contains("größe_of_a_long_name"), "{written}");
+        assert!(written.contains("143 blocks"), "{written}");
     }
 
     /// Rough timings (printed with `--nocapture`; nothing asserted): extracting and resizing
