@@ -151,7 +151,9 @@ fn split_hint(dir: &Path, classes: &[String]) -> String {
     };
     let splits: Vec<&String> = classes.iter().filter(is_split).collect();
     let find = |names: &[&str]| {
-        let hit = splits.iter().find(|c| names.contains(&c.to_lowercase().as_str()));
+        let hit = splits
+            .iter()
+            .find(|c| names.contains(&c.to_lowercase().as_str()));
         hit.map(|c| dir.join(c.as_str()).display().to_string())
     };
     match (find(&["train", "training"]), find(&["test", "testing"])) {
@@ -160,11 +162,13 @@ fn split_hint(dir: &Path, classes: &[String]) -> String {
              --test {test}",
             dir.display()
         ),
-        _ if !splits.is_empty() => format!(
+        _ if !splits.is_empty() => {
+            format!(
             "; {} looks like it holds data splits ({}), not classes: give one of them as --data",
             dir.display(),
             splits.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(", ")
-        ),
+        )
+        }
         _ => String::new(),
     }
 }
@@ -298,20 +302,35 @@ mod tests {
             make_folder(&dir.path().join(split));
             fs::remove_file(dir.path().join(split).join("README.md")).unwrap();
         }
-        let e = load_image_folder::<f32>(dir.path(), 4).unwrap_err().to_string();
+        let e = load_image_folder::<f32>(dir.path(), 4)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no image file"), "{e}");
-        assert!(e.contains("train/test splits") && e.contains("--test"), "{e}");
-        assert!(e.contains(&dir.path().join("test").display().to_string()), "{e}");
+        assert!(
+            e.contains("train/test splits") && e.contains("--test"),
+            "{e}"
+        );
+        assert!(
+            e.contains(&dir.path().join("test").display().to_string()),
+            "{e}"
+        );
         assert_eq!(e.lines().count(), 1, "{e}");
         // Only a training split: the other error, with the hint too.
         fs::remove_dir_all(dir.path().join("test")).unwrap();
-        let e = load_image_folder::<f32>(dir.path(), 4).unwrap_err().to_string();
-        assert!(e.contains("at least 2") && e.contains("splits (train)"), "{e}");
+        let e = load_image_folder::<f32>(dir.path(), 4)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("at least 2") && e.contains("splits (train)"),
+            "{e}"
+        );
         // An empty class folder that is no split: no hint.
         let plain = tempfile::tempdir().unwrap();
         make_folder(plain.path());
         fs::create_dir(plain.path().join("gamma")).unwrap();
-        let e = load_image_folder::<f32>(plain.path(), 4).unwrap_err().to_string();
+        let e = load_image_folder::<f32>(plain.path(), 4)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no image file") && !e.contains("split"), "{e}");
     }
 

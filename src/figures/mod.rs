@@ -99,14 +99,22 @@ pub fn confusion_canvas(cm: &ConfusionMatrix, title: &str) -> Result<Canvas> {
     let (left, top) = (40 + label_w + 12, 96);
     let grid = cell * (k as u32 + 1);
     let title = format!("{title} (accuracy {:.2}%)", 100.0 * cm.accuracy());
-    let width = (left + grid + 20).max(text_width(&title, TITLE) + 40).max(400);
+    let width = (left + grid + 20)
+        .max(text_width(&title, TITLE) + 40)
+        .max(400);
     let mut fig = Canvas::new(width, top + grid + 30, WHITE);
 
     fig.text_centered(width as i32 / 2, 10, &title, TITLE, BLACK);
     let grid_cx = (left + grid / 2) as i32;
     fig.text_centered(grid_cx, 44, "Predicted class", LABEL, BLACK);
     let up_w = text_width("True class", LABEL);
-    fig.text_up(12, (top + grid / 2 + up_w / 2) as i32, "True class", LABEL, BLACK);
+    fig.text_up(
+        12,
+        (top + grid / 2 + up_w / 2) as i32,
+        "True class",
+        LABEL,
+        BLACK,
+    );
     for c in 0..=k {
         let (head, size) = if c < k {
             ((c + 1).to_string(), LABEL)
@@ -135,7 +143,10 @@ fn draw_confusion_cells(fig: &mut Canvas, cm: &ConfusionMatrix, left: u32, top: 
             (top + r as u32 * cell) as i32,
         )
     };
-    let (big, small) = (fit_size("0000", LABEL, cell - 6), fit_size("100.0%", SMALL, cell - 6));
+    let (big, small) = (
+        fit_size("0000", LABEL, cell - 6),
+        fit_size("100.0%", SMALL, cell - 6),
+    );
     let mid = cell as i32 / 2;
     for (r, row) in cm.counts().iter().enumerate() {
         let row_sum: u64 = row.iter().sum();
@@ -151,7 +162,13 @@ fn draw_confusion_cells(fig: &mut Canvas, cm: &ConfusionMatrix, left: u32, top: 
             fill(&mut fig.img, x, y, cell, cell, bg);
             let count = n.to_string();
             let size = fit_size(&count, big, cell - 6);
-            fig.text_centered(x + mid, y + mid - text_height(size) as i32, &count, size, fg);
+            fig.text_centered(
+                x + mid,
+                y + mid - text_height(size) as i32,
+                &count,
+                size,
+                fg,
+            );
             fig.text_centered(x + mid, y + mid + 2, &pct(share), small, fg);
         }
     }
@@ -250,9 +267,9 @@ pub fn image_grid_png(
     let zoom = tile_zoom(tile_h, tile_w);
     let (th, tw) = (tile_h as u32 * zoom, tile_w as u32 * zoom);
     let fitted = labels.map(|l| grid_labels(l, tw));
-    let label_h = fitted.as_ref().map_or(0, |f| {
-        f.iter().map(Fitted::height).max().unwrap_or(0) + 4
-    });
+    let label_h = fitted
+        .as_ref()
+        .map_or(0, |f| f.iter().map(Fitted::height).max().unwrap_or(0) + 4);
     let cols = cols.min(tiles.len()) as u32;
     let rows = (tiles.len() as u32).div_ceil(cols);
     let border = 2;
@@ -274,11 +291,10 @@ pub fn image_grid_png(
 }
 
 /// The tile captions, whole: one size for all, the largest (at most [`SMALL`]) at which every
-/// word fits the tile width, then wrapped at spaces (a word wider than the tile even at the
-/// smallest size is broken inside).
+/// word fits the tile width, then wrapped at spaces or after `_` (see [`text::wrap`]).
 fn grid_labels(labels: &[String], width: u32) -> Vec<Fitted> {
-    let size = (labels.iter().flat_map(|l| l.split(' ')))
-        .map(|word| fit_size(word, SMALL, width))
+    let size = (labels.iter())
+        .map(|l| Fitted::wrapped(l, SMALL, width).size)
         .fold(SMALL, f32::min);
     (labels.iter())
         .map(|l| Fitted {
@@ -327,6 +343,8 @@ struct Axes {
     y0: f64,
     y1: f64,
     log_y: bool,
+    /// Counts: only whole-number ticks on the y axis.
+    integer_y: bool,
 }
 
 impl Axes {
@@ -392,6 +410,7 @@ impl Axes {
         }
         nice_ticks(self.y0, self.y1)
             .into_iter()
+            .filter(|y| !self.integer_y || y.fract() == 0.0)
             .map(|y| (y, format_tick(y)))
             .collect()
     }
@@ -484,6 +503,7 @@ pub fn line_chart_png(
         y0: y0 - pad,
         y1: y1 + pad,
         log_y,
+        integer_y: false,
     };
     let mut fig = Canvas::new(CHART_W, CHART_H, WHITE);
     axes.draw(&mut fig, title, x_label, y_label);
@@ -540,7 +560,14 @@ fn draw_legend(fig: &mut Canvas, series: &[(String, Vec<f64>)]) {
     for (k, (name, _)) in series.iter().enumerate() {
         let row_y = y + 4 + (k as u32 * row) as i32;
         let colour = PALETTE[k % PALETTE.len()];
-        fill(&mut fig.img, x + 6, row_y + row as i32 / 2 - 1, 22, 3, colour);
+        fill(
+            &mut fig.img,
+            x + 6,
+            row_y + row as i32 / 2 - 1,
+            22,
+            3,
+            colour,
+        );
         fig.text(x + 34, row_y, name, size, BLACK);
     }
 }
@@ -559,7 +586,10 @@ pub fn histogram_png(
     caption: &str,
     path: &Path,
 ) -> Result<()> {
-    write_figure(path, &histogram_canvas(values, bins, title, x_label, caption)?.img)
+    write_figure(
+        path,
+        &histogram_canvas(values, bins, title, x_label, caption)?.img,
+    )
 }
 
 /// The figure of [`histogram_png`], with the boxes of its texts.
@@ -590,8 +620,9 @@ pub fn histogram_canvas(
         y0: 0.0,
         y1: top * 1.05,
         log_y: false,
+        integer_y: true,
     };
-    let caption = (!caption.is_empty()).then(|| Fitted::new(caption, SMALL, CHART_W - 40));
+    let caption = (!caption.is_empty()).then(|| Fitted::wrapped(caption, SMALL, CHART_W - 40));
     let caption_h = caption.as_ref().map_or(0, |c| c.height() + 10);
     let mut fig = Canvas::new(CHART_W, CHART_H + caption_h, WHITE);
     axes.draw(&mut fig, &title, x_label, "count");
@@ -774,6 +805,7 @@ mod tests {
         }
         assert_eq!(fitted[0].lines, vec!["hourglass"]);
         assert_eq!(fitted[1].lines, vec!["recon.", "monitor"]);
+        assert_eq!(fitted[2].lines, vec!["a_very_", "long_", "class_", "name"]);
     }
 
     #[test]

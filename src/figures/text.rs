@@ -137,17 +137,32 @@ pub fn fit_size(text: &str, size: f32, max_w: u32) -> f32 {
     s
 }
 
-/// `text` broken into lines at most `max_w` pixels wide at `size`: at spaces where it can,
-/// inside a word only when the word alone is too wide. Every character is kept, in order.
+/// The pieces a line may break between: words, split again after `_` and `-`
+/// (`"vertical_slabs"` → `"vertical_"`, `"slabs"`), each with whether a space came before it.
+fn pieces(text: &str) -> Vec<(&str, bool)> {
+    let mut out = Vec::new();
+    for word in text.split(' ').filter(|w| !w.is_empty()) {
+        let mut rest = word;
+        let mut spaced = true;
+        while let Some(i) = rest.find(['_', '-']).filter(|&i| i + 1 < rest.len()) {
+            out.push((&rest[..=i], spaced));
+            rest = &rest[i + 1..];
+            spaced = false;
+        }
+        out.push((rest, spaced));
+    }
+    out
+}
+
+/// `text` broken into lines at most `max_w` pixels wide at `size`: at spaces, or after `_`
+/// and `-`, where it can; inside a piece only when the piece alone is too wide. Every
+/// character but repeated spaces is kept, in order.
 pub fn wrap(text: &str, size: f32, max_w: u32) -> Vec<String> {
     let mut lines: Vec<String> = Vec::new();
     let mut line = String::new();
-    for word in text.split(' ').filter(|w| !w.is_empty()) {
-        let joined = if line.is_empty() {
-            word.to_string()
-        } else {
-            format!("{line} {word}")
-        };
+    for (piece, spaced) in pieces(text) {
+        let glue = if spaced && !line.is_empty() { " " } else { "" };
+        let joined = format!("{line}{glue}{piece}");
         if text_width(&joined, size) <= max_w {
             line = joined;
             continue;
@@ -155,7 +170,7 @@ pub fn wrap(text: &str, size: f32, max_w: u32) -> Vec<String> {
         if !line.is_empty() {
             lines.push(std::mem::take(&mut line));
         }
-        line = break_word(word, size, max_w, &mut lines);
+        line = break_word(piece, size, max_w, &mut lines);
     }
     if !line.is_empty() || lines.is_empty() {
         lines.push(line);
@@ -189,6 +204,19 @@ impl Fitted {
     /// most `max_w` pixels wide.
     pub fn new(text: &str, size: f32, max_w: u32) -> Fitted {
         let size = fit_size(text, size, max_w);
+        Fitted {
+            size,
+            lines: wrap(text, size, max_w),
+        }
+    }
+
+    /// `text` wrapped at `size` into lines at most `max_w` pixels wide, shrunk (towards
+    /// [`MIN_SIZE`]) only as far as its widest piece (see [`wrap`]) needs: for captions, which may take
+    /// several lines but should stay as legible as the rest.
+    pub fn wrapped(text: &str, size: f32, max_w: u32) -> Fitted {
+        let size = (pieces(text).into_iter())
+            .map(|(piece, _)| fit_size(piece, size, max_w))
+            .fold(size, f32::min);
         Fitted {
             size,
             lines: wrap(text, size, max_w),
@@ -326,7 +354,10 @@ mod tests {
             let (x0, y0, x1, y1) = ink_box(&img).expect("something is drawn");
             assert!(x0 >= 4 && y0 >= 4, "{text}: ink starts at ({x0}, {y0})");
             let (w, h) = (text_width(text, size), text_height(size));
-            assert!(x1 <= 4 + w && y1 <= 4 + h, "{text}: ink ends at ({x1}, {y1})");
+            assert!(
+                x1 <= 4 + w && y1 <= 4 + h,
+                "{text}: ink ends at ({x1}, {y1})"
+            );
         }
     }
 
@@ -344,7 +375,10 @@ mod tests {
         let w = text_width("vertical", 14.0);
         draw_text_up(&mut img, 10, 110, "vertical", 14.0, BLACK);
         let (x0, y0, x1, y1) = ink_box(&img).unwrap();
-        assert!(x0 >= 10 && x1 <= 10 + text_height(14.0), "columns {x0}..{x1}");
+        assert!(
+            x0 >= 10 && x1 <= 10 + text_height(14.0),
+            "columns {x0}..{x1}"
+        );
         assert!(y1 <= 110 && y0 >= 110 - w, "rows {y0}..{y1}");
         // Drawing partly off the image is clipped, not a panic.
         draw_text(&mut img, -30, 110, "éxyz стул", 30.0, BLACK);
@@ -360,9 +394,16 @@ mod tests {
         assert!(fitted.lines.len() > 1);
         assert!(fitted.width() <= 100);
         assert_eq!(fitted.lines.join(" "), long);
-        // A word wider than the line is broken inside, nothing lost.
-        let pieces = wrap("monitor_stand_extra", 12.0, 30);
-        assert!(pieces.iter().all(|p| text_width(p, 12.0) <= 30), "{pieces:?}");
-        assert_eq!(pieces.concat(), "monitor_stand_extra");
+        let caption = Fitted::wrapped(long, 12.0, 100);
+        assert_eq!(caption.size, 12.0);
+        assert!(caption.lines.len() > fitted.lines.len() && caption.width() <= 100);
+        // Long names break after '_' first, inside a piece only when they must.
+        assert_eq!(wrap("vertical_slabs", 12.0, 60), vec!["vertical_", "slabs"]);
+        let broken = wrap("monitor_stand_extra", 12.0, 30);
+        assert!(
+            broken.iter().all(|p| text_width(p, 12.0) <= 30),
+            "{broken:?}"
+        );
+        assert_eq!(broken.concat(), "monitor_stand_extra");
     }
 }

@@ -563,17 +563,23 @@ fn annotate_canvas(scene: &GrayImage, det: &Detection, class_names: &[String]) -
             }
             label_at(&mut fig, (b.x, b.y), &label, size, color);
         }
-        None => label_at(&mut fig, (0, 0), &format!("nothing tried, {stats}"), size, NOT_FOUND),
+        None => label_at(
+            &mut fig,
+            (0, 0),
+            &format!("nothing tried, {stats}"),
+            size,
+            NOT_FOUND,
+        ),
     }
     fig
 }
 
 /// Text on a black strip (readable on any scene), kept inside the image: above the point
 /// `(x, y)` (a box's top-left corner) when there is room, else just below it; moved left so
-/// that it does not run off the right edge; shrunk, then wrapped, when wider than the image.
+/// that it does not run off the right edge; wrapped when wider than the image.
 fn label_at(fig: &mut Canvas, (x, y): (u32, u32), text: &str, size: f32, color: Rgb<u8>) {
     let (width, height) = fig.img.dimensions();
-    let fitted = Fitted::new(text, size, width.saturating_sub(4).max(1));
+    let fitted = Fitted::wrapped(text, size, width.saturating_sub(4).max(1));
     let (w, h) = (fitted.width() + 4, fitted.height() + 4);
     let left = x.min(width.saturating_sub(w));
     let top = if y >= h {
