@@ -20,7 +20,8 @@ pub const MIN_SIZE: f32 = 9.0;
 fn font() -> &'static FontRef<'static> {
     static FONT: OnceLock<FontRef<'static>> = OnceLock::new();
     FONT.get_or_init(|| {
-        // The bytes are a constant of the `dejavu` crate; `font_parses` tests them.
+        // The bytes are a constant of the `dejavu` crate, tested by
+        // `font_parses_and_covers_unicode_names`.
         FontRef::try_from_slice(dejavu::sans::regular()).expect("embedded DejaVu Sans parses")
     })
 }
@@ -349,7 +350,7 @@ mod tests {
 
     #[test]
     fn drawn_text_lies_inside_its_measured_box() {
-        for (text, size) in [("Ag|jy", 16.0), ("größe стул", 11.0), ("100.0%", 9.0)] {
+        for (text, size) in [("Ag|jy", 16.0), ("ÉÅÇ größe стул", 11.0), ("100.0%", 9.0)] {
             let img = render(text, size);
             let (x0, y0, x1, y1) = ink_box(&img).expect("something is drawn");
             assert!(x0 >= 4 && y0 >= 4, "{text}: ink starts at ({x0}, {y0})");
