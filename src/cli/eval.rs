@@ -1,6 +1,6 @@
 //! `bidirnet eval`: a saved model on labelled data — confusion matrix, per-class table, JSON.
 
-use super::Common;
+use super::{apply_threads, Threads};
 use anyhow::{bail, Result};
 use bidirnet::data::model_io::Model;
 use bidirnet::data::Dataset;
@@ -28,7 +28,7 @@ pub struct EvalArgs {
     #[arg(long)]
     png: Option<PathBuf>,
     #[command(flatten)]
-    common: Common,
+    threads: Threads,
 }
 
 /// Re-labels `data` with the model's class indices (matching class names).
@@ -69,19 +69,15 @@ pub fn load_for_model(
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
-    a.common.apply_threads()?;
+    apply_threads(a.threads.threads)?;
     let model = Model::<f32>::load(&a.model)?;
     let data = load_for_model(&model, &a.data, a.labels.as_ref())?;
     let pred = model
         .network
         .predict(model.inputs(data.inputs.view()).view());
     let cm = ConfusionMatrix::from_predictions(model.class_names.clone(), &data.labels, &pred)?;
-    println!("{}", cm.to_markdown());
-    println!(
-        "accuracy: {:.2}% ({} examples)",
-        100.0 * cm.accuracy(),
-        data.len()
-    );
+    // The table opens with the accuracy and the number of examples.
+    print!("{}", cm.to_markdown());
     if let Some(p) = &a.json {
         write_json(p, &EvalReport::from(&cm))?;
     }

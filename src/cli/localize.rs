@@ -9,12 +9,12 @@ use bidirnet::experiments::localizer::{
     background_class, bench_scenes, bench_summary, class_index, input_side, load_scene, write_bench,
 };
 use bidirnet::io::{write_json, write_png};
-use bidirnet::vision::localize::{annotate, localize, Detection, LocalizerConfig, Resample};
+use bidirnet::vision::localize::{annotate, localize, BlockBox, Detection, LocalizerConfig, Resample};
 use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Localizer options shared by both commands.
 #[derive(Args, Debug, Clone)]
@@ -79,14 +79,51 @@ pub struct LocalizeArgs {
     common: Common,
 }
 
-/// What `localize --json` writes.
+/// What `localize --json` writes: the detection, with class names beside class indices.
 #[derive(Serialize)]
 struct LocalizeReport<'a> {
     image: String,
     target: Option<&'a str>,
     class_name: Option<&'a str>,
-    #[serde(flatten)]
-    detection: &'a Detection,
+    found: bool,
+    block: Option<BlockBox>,
+    class: Option<usize>,
+    probability: f64,
+    blocks_tried: usize,
+    elapsed_ms: f64,
+    best: Option<BestBlock<'a>>,
+}
+
+/// The most probable block a search saw ([`Detection::best`]), with named fields.
+#[derive(Serialize)]
+struct BestBlock<'a> {
+    block: BlockBox,
+    class: usize,
+    class_name: &'a str,
+    probability: f64,
+}
+
+impl<'a> LocalizeReport<'a> {
+    fn new(image: &Path, target: Option<&'a str>, det: &Detection, names: &'a [String]) -> Self {
+        let name = |c: usize| names.get(c).map_or("", String::as_str);
+        LocalizeReport {
+            image: image.display().to_string(),
+            target,
+            class_name: det.class.map(name),
+            found: det.found,
+            block: det.block,
+            class: det.class,
+            probability: det.probability,
+            blocks_tried: det.blocks_tried,
+            elapsed_ms: det.elapsed_ms,
+            best: det.best.map(|(block, class, probability)| BestBlock {
+                block,
+                class,
+                class_name: name(class),
+                probability,
+            }),
+        }
+    }
 }
 
 pub fn run_localize(a: LocalizeArgs) -> Result<()> {
@@ -117,12 +154,7 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
         write_png(p, &annotate(&scene, &det, &model.class_names))?;
     }
     if let Some(p) = &a.json {
-        let report = LocalizeReport {
-            image: a.image.display().to_string(),
-            target: a.target.as_deref(),
-            class_name,
-            detection: &det,
-        };
+        let report = LocalizeReport::new(&a.image, a.target.as_deref(), &det, &model.class_names);
         write_json(p, &report)?;
     }
     Ok(())

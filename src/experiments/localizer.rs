@@ -210,7 +210,20 @@ pub fn write_bench(r: &BenchReport, json: Option<&Path>, histogram: Option<&Path
     }
     if let Some(p) = histogram {
         let times: Vec<f64> = r.runs.iter().map(|r| r.elapsed_ms).collect();
-        histogram_png(&times, 20, "localizer: time per search", "milliseconds", p)?;
+        let title = format!("localizer: time of every search ({})", r.searches);
+        let caption = histogram_caption(r);
+        histogram_png(&times, 20, &title, "milliseconds", &caption, p)?;
     }
     Ok(())
+}
+
+/// Says which searches the histogram counts, and which the report's spreads count.
+fn histogram_caption(r: &BenchReport) -> String {
+    let correct = r.runs.iter().filter(|r| r.correct).count();
+    format!(
+        "Counts all {} searches, found or not, right or wrong (the report's time_ms_all). \
+         The report's time_ms (min, median, p90, max) counts only the {correct} correct \
+         detections (right class, IoU >= 0.5).",
+        r.searches
+    )
 }
