@@ -1,16 +1,26 @@
-//! GFLOP/s of `bidirnet::kernels::gemm::sgemm` at 2048³ and at the five GEMMs of the 2500→300
-//! auto-encoder on N = 2018, each as a share of a register-only FMA peak measured in the same
-//! run (the machine is shared and drifts, so only ratios of one run are honest).
+//! GEMM speed against the machine's own peaks, measured in one run: a register-only f32 FMA
+//! loop and a register-only AMX `tdpbf16ps` loop, then `sgemm` at 2048³ and at the five GEMMs
+//! of the 2500→300 auto-encoder on N = 2018, then the bf16 and bf16x3 GEMMs
+//! (`bidirnet::kernels::amx`) at 2048³ and on the workload shapes.
 //!
 //! `cargo run --release --example gemm_bench [threads] [reps]`
 //!
-//! Each case runs `reps` times; the best (min time) and the median are reported.
-//! `GEMM_BENCH_ONLY=<substring>` keeps only the shapes whose name contains it;
-//! `GEMM_BENCH_MM=1` also times ndarray's `general_mat_mul` (matrixmultiply), alternating
-//! with ours. matrixmultiply sizes its own thread pool once, from `MATMUL_NUM_THREADS`, which
-//! this program sets from `threads` before its first GEMM.
+//! The machine is shared and its speed drifts within seconds, so every rep is timed between
+//! two short runs of the relevant peak loop and its ratio taken to the higher of the two.
+//! Rates are also taken in CPU time (`CLOCK_PROCESS_CPUTIME_ID`: flops per CPU-second ×
+//! threads), for peaks and GEMMs alike, because other processes preempt a 50 ms GEMM far
+//! more than a 10 ms peak loop; the % of peak is on that basis. A line shows wall-clock and
+//! on-CPU GFLOP/s (best / median over `reps`) and the per-rep % of peak (max / median /
+//! min). Rayon workers that spin while waiting count as CPU time: that cost is the GEMM's. bf16x3 does three bf16 products per f32 product: its GFLOP/s count the f32
+//! product's 2·m·n·k flops, its % is against a third of the AMX peak.
+//!
+//! `GEMM_BENCH_ONLY=<substring>` keeps only the lines whose name contains it;
+//! `GEMM_BENCH_MM=1` also times ndarray's `general_mat_mul` (matrixmultiply), which sizes its
+//! own thread pool once from `MATMUL_NUM_THREADS` (set here from `threads`).
 
-use bidirnet::kernels::gemm::sgemm;
+use bidirnet::kernels::amx::{amx_available, gemm_bf16, gemm_bf16_packed, AmxPackedB};
+use bidirnet::kernels::gemm::{avx512_available, sgemm};
+use bidirnet::kernels::precision::Precision;
 use ndarray::{linalg::general_mat_mul, Array2, ArrayView2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -20,20 +30,14 @@ fn random(rows: usize, cols: usize, rng: &mut ChaCha8Rng) -> Array2<f32> {
     Array2::from_shape_fn((rows, cols), |_| rng.random_range(-1.0f32..1.0))
 }
 
-fn time<F: FnMut()>(mut f: F) -> f64 {
-    let t = Instant::now();
-    f();
-    t.elapsed().as_secs_f64()
-}
-
-/// (min, median) of a set of times.
-fn min_median(mut t: Vec<f64>) -> (f64, f64) {
+/// (min, median, max) of a set of values.
+fn spread(mut t: Vec<f64>) -> (f64, f64, f64) {
     t.sort_by(f64::total_cmp);
-    (t[0], t[t.len() / 2])
+    (t[0], t[t.len() / 2], t[t.len() - 1])
 }
 
 /// A register-only FMA loop: 24 independent zmm accumulator chains (covering the 4-cycle
-/// latency on the two 512-bit FMA ports), no memory traffic. Returns flops done.
+/// latency on the two 512-bit FMA ports), no memory traffic. Returns the flops done.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn fma_loop(iters: usize) -> f64 {
@@ -50,23 +54,158 @@ unsafe fn fma_loop(iters: usize) -> f64 {
     (iters * 24 * 32) as f64
 }
 
-/// f32 FMA peak in GFLOP/s of the current rayon pool: every worker runs the loop at once.
-fn fma_peak() -> f64 {
-    if !bidirnet::kernels::gemm::avx512_available() {
-        return f64::NAN;
+/// The `ldtilecfg` operand: palette 1, eight tiles of 16 rows × 64 bytes.
+#[repr(C, align(64))]
+struct TileConfig([u8; 64]);
+
+/// A register-only `tdpbf16ps` loop: six independent 16×16 accumulator tiles fed by two
+/// tiles that never change, loaded once with ordinary bf16 values (not left all zero, so
+/// the peak is not a special case). Returns the flops done (16·16·32·2 per instruction).
+///
+/// # Safety
+/// AMX must be available ([`amx_available`] requested the tile state).
+#[cfg(target_arch = "x86_64")]
+unsafe fn tdp_loop(iters: usize) -> f64 {
+    let mut cfg = TileConfig([0; 64]);
+    cfg.0[0] = 1;
+    for t in 0..8 {
+        cfg.0[16 + 2 * t] = 64;
+        cfg.0[48 + t] = 16;
     }
-    let iters = 20_000_000;
-    let t = Instant::now();
-    // SAFETY: AVX-512F is available (checked above).
-    let flops: f64 = rayon::broadcast(|_| unsafe { fma_loop(iters) })
-        .iter()
-        .sum();
-    flops / t.elapsed().as_secs_f64() * 1e-9
+    // bf16 pairs of values in [-0.6, 0.6) (0x3f80 is 1.0; the mantissa bits vary).
+    let data: Vec<u32> = (0..256u32)
+        .map(|i| {
+            let h = 0x3e00 + (i * 37 % 256) | (i & 1) << 15;
+            h | h << 16
+        })
+        .collect();
+    // SAFETY: a valid palette-1 configuration; the two loads read 16 rows of 64 bytes from
+    // `data` (1 KiB); the loop touches only tile registers.
+    std::arch::asm!(
+        "ldtilecfg [{cfg}]",
+        "tileloadd tmm6, [{d} + {s}*1]",
+        "tileloadd tmm7, [{d} + {s}*1]",
+        "2:",
+        "tdpbf16ps tmm0, tmm6, tmm7",
+        "tdpbf16ps tmm1, tmm6, tmm7",
+        "tdpbf16ps tmm2, tmm6, tmm7",
+        "tdpbf16ps tmm3, tmm6, tmm7",
+        "tdpbf16ps tmm4, tmm6, tmm7",
+        "tdpbf16ps tmm5, tmm6, tmm7",
+        "dec {n}",
+        "jnz 2b",
+        "tilerelease",
+        cfg = in(reg) &cfg,
+        d = in(reg) data.as_ptr(),
+        s = in(reg) 64usize,
+        n = inout(reg) iters => _,
+        options(nostack)
+    );
+    (iters * 6 * 16 * 16 * 32 * 2) as f64
 }
 
-/// The best of a few FMA peak runs (the peak is a ceiling: its best is its truest value).
-fn best_fma_peak() -> f64 {
-    (0..3).map(|_| fma_peak()).fold(0.0, f64::max)
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn fma_loop(_: usize) -> f64 {
+    f64::NAN
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn tdp_loop(_: usize) -> f64 {
+    f64::NAN
+}
+
+/// CPU seconds used so far by the whole process (all threads): `clock_gettime(
+/// CLOCK_PROCESS_CPUTIME_ID)`. On a machine shared with other work a long GEMM is preempted
+/// more often than a short peak loop; its CPU time counts only the time it ran.
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+fn cpu_seconds() -> f64 {
+    const SYS_CLOCK_GETTIME: isize = 228;
+    const CLOCK_PROCESS_CPUTIME_ID: usize = 2;
+    let mut ts = [0i64; 2]; // struct timespec { tv_sec, tv_nsec }
+    let ret: isize;
+    // SAFETY: the syscall writes one `timespec` (two i64) into `ts`; it clobbers rcx, r11.
+    unsafe {
+        std::arch::asm!(
+            "syscall",
+            inlateout("rax") SYS_CLOCK_GETTIME => ret,
+            in("rdi") CLOCK_PROCESS_CPUTIME_ID,
+            in("rsi") ts.as_mut_ptr(),
+            lateout("rcx") _,
+            lateout("r11") _,
+            options(nostack)
+        );
+    }
+    assert_eq!(ret, 0, "clock_gettime failed");
+    ts[0] as f64 + ts[1] as f64 * 1e-9
+}
+
+#[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
+fn cpu_seconds() -> f64 {
+    f64::NAN
+}
+
+/// Wall and CPU seconds of one call of `f`.
+fn timed<F: FnMut()>(mut f: F) -> (f64, f64) {
+    let (t, c) = (Instant::now(), cpu_seconds());
+    f();
+    (t.elapsed().as_secs_f64(), cpu_seconds() - c)
+}
+
+/// A peak loop's rate on the current rayon pool (every worker runs it at once), in GFLOP per
+/// CPU-second times the thread count: the pool's rate while it runs.
+fn peak_of(kernel: fn() -> f64) -> f64 {
+    let mut flops = 0.0;
+    let (_, cpu) = timed(|| flops = rayon::broadcast(|_| kernel()).iter().sum());
+    flops / cpu * rayon::current_num_threads() as f64 * 1e-9
+}
+
+fn fma_peak() -> f64 {
+    // SAFETY: only called when AVX-512F is available (checked in `main`).
+    peak_of(|| unsafe { fma_loop(4_000_000) })
+}
+
+fn amx_peak() -> f64 {
+    // SAFETY: only called when AMX is available (checked in `main`).
+    peak_of(|| unsafe { tdp_loop(100_000) })
+}
+
+/// The best of ten peak runs (a peak is a ceiling: its best is its truest value).
+fn best_of(peak: fn() -> f64) -> f64 {
+    (0..10).map(|_| peak()).fold(0.0, f64::max)
+}
+
+/// Times `run` `reps` times, each between two runs of `peak` (scaled by `share`: the part of
+/// the peak the product can use), and prints one line: wall-clock GFLOP/s (best / median),
+/// the on-CPU rate (flops per CPU-second × threads, best / median) and its per-rep ratio to
+/// the higher of the two neighbouring peaks (max / median / min).
+fn report<F: FnMut()>(
+    name: &str,
+    gflop: f64,
+    peak: fn() -> f64,
+    share: f64,
+    reps: usize,
+    mut run: F,
+) {
+    let threads = rayon::current_num_threads() as f64;
+    let (mut wall, mut oncpu, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..reps {
+        let before = peak();
+        let (w, c) = timed(&mut run);
+        let after = peak();
+        let rate = gflop / c * threads;
+        ratios.push(rate / (share * before.max(after)));
+        wall.push(gflop / w);
+        oncpu.push(rate);
+    }
+    let ((_, w_med, w_best), (_, c_med, c_best)) = (spread(wall), spread(oncpu));
+    let (lo, mid, hi) = spread(ratios);
+    println!(
+        "{name:36} wall {w_best:6.0} / {w_med:6.0}  on-CPU {c_best:6.0} / {c_med:6.0} GFLOP/s  \
+         % of peak {:3.0} / {:3.0} / {:3.0}",
+        100.0 * hi,
+        100.0 * mid,
+        100.0 * lo
+    );
 }
 
 fn main() {
@@ -79,6 +218,8 @@ fn main() {
     let (threads, reps) = (arg(1, 2), arg(2, 5));
     std::env::set_var("MATMUL_NUM_THREADS", threads.to_string());
     let with_mm = std::env::var("GEMM_BENCH_MM").is_ok_and(|v| v == "1");
+    let only = std::env::var("GEMM_BENCH_ONLY").unwrap_or_default();
+    let keep = |name: &str| name.contains(only.as_str());
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (nn, v, h) = (2018, 2500, 300);
     let s = random(2048, 2048, &mut rng);
@@ -91,74 +232,58 @@ fn main() {
     let d2 = random(nn, h, &mut rng);
     let cases: Vec<(&str, ArrayView2<f32>, ArrayView2<f32>)> = vec![
         ("2048^3", s.view(), s2.view()),
-        ("X.W1t   2018x2500.2500x300", x.view(), w1.t()),
-        ("a2.W2t  2018x300.300x2500", a2.view(), w2.t()),
-        ("d3t.a2  2500x2018.2018x300", d3.t(), a2.view()),
-        ("d3.W2   2018x2500.2500x300", d3.view(), w2.view()),
-        ("d2t.X   300x2018.2018x2500", d2.t(), x.view()),
+        ("X.W1t  2018x2500.2500x300", x.view(), w1.t()),
+        ("a2.W2t 2018x300.300x2500", a2.view(), w2.t()),
+        ("d3t.a2 2500x2018.2018x300", d3.t(), a2.view()),
+        ("d3.W2  2018x2500.2500x300", d3.view(), w2.view()),
+        ("d2t.X  300x2018.2018x2500", d2.t(), x.view()),
     ];
+    let gflop = |a: &ArrayView2<f32>, b: &ArrayView2<f32>| {
+        2.0 * (a.nrows() * a.ncols() * b.ncols()) as f64 * 1e-9
+    };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
     pool.install(|| {
-        let peak = best_fma_peak();
         println!(
-            "threads {threads}; reps {reps}; avx512 path: {}; GFLOP/s best / median",
-            bidirnet::kernels::gemm::avx512_available()
+            "threads {threads}; reps {reps}; GFLOP/s best / median; % of peak per rep max / median / min"
         );
-        println!("threads {threads}  {:28} {peak:6.1}  (100%)", "f32 FMA peak (registers)");
-        let (mut tot_ours, mut tot_mm) = (0.0, 0.0);
-        let only = std::env::var("GEMM_BENCH_ONLY").unwrap_or_default();
-        for (name, a, b) in cases.iter().filter(|c| c.0.contains(only.as_str())) {
+        if !avx512_available() {
+            println!("no AVX-512: the f32 GEMM falls back to matrixmultiply; nothing to compare");
+            return;
+        }
+        println!("{:36} {:7.1} GFLOP/s", "f32 FMA peak (registers)", best_of(fma_peak));
+        for (name, a, b) in cases.iter().filter(|c| keep(&format!("f32 {}", c.0))) {
             let mut c = Array2::<f32>::zeros((a.nrows(), b.ncols()));
-            let flops = 2.0 * (a.nrows() * a.ncols() * b.ncols()) as f64 * 1e-9;
-            let (mut t_ours, mut t_mm) = (Vec::new(), Vec::new());
-            for _ in 0..reps {
-                t_ours.push(time(|| sgemm(1.0, *a, *b, 0.0, &mut c.view_mut())));
-                if with_mm {
-                    t_mm.push(time(|| {
-                        general_mat_mul(1.0, a, b, 0.0, &mut c.view_mut())
-                    }));
-                }
-            }
-            let (best, med) = min_median(t_ours);
-            if *name != "2048^3" {
-                tot_ours += best;
-            }
-            print!(
-                "threads {threads}  {name:28} {:6.1} / {:6.1}  ({:.0}% / {:.0}% of peak)",
-                flops / best,
-                flops / med,
-                100.0 * flops / best / peak,
-                100.0 * flops / med / peak
-            );
+            report(&format!("f32 {name}"), gflop(a, b), fma_peak, 1.0, reps, || {
+                sgemm(1.0, *a, *b, 0.0, &mut c.view_mut())
+            });
             if with_mm {
-                let (best_mm, _) = min_median(t_mm);
-                if *name != "2048^3" {
-                    tot_mm += best_mm;
-                }
-                print!("  matrixmultiply {:6.1}", flops / best_mm);
+                report(&format!("  matrixmultiply {name}"), gflop(a, b), fma_peak, 1.0, reps, || {
+                    general_mat_mul(1.0, a, b, 0.0, &mut c.view_mut())
+                });
             }
-            println!();
         }
-        if tot_ours > 0.0 && only.is_empty() {
-            let f5 = 2.0 * (nn * v * h) as f64 * 5.0 * 1e-9;
-            print!(
-                "threads {threads}  {:28} {:6.1}           ({:.0}% of peak)",
-                "five workload GEMMs (sum)",
-                f5 / tot_ours,
-                100.0 * f5 / tot_ours / peak
-            );
-            if with_mm {
-                print!("  matrixmultiply {:6.1}", f5 / tot_mm);
+        if !amx_available() {
+            println!("no AMX here (CPU or kernel): the bf16 GEMMs are not timed");
+            return;
+        }
+        println!("{:36} {:7.1} GFLOP/s", "AMX bf16 peak (registers)", best_of(amx_peak));
+        for p in [Precision::Bf16, Precision::Bf16x3] {
+            let share = if p == Precision::Bf16 { 1.0 } else { 1.0 / 3.0 };
+            for (name, a, b) in cases.iter().filter(|c| keep(&format!("{p} {}", c.0))) {
+                let mut c = Array2::<f32>::zeros((a.nrows(), b.ncols()));
+                report(&format!("{p} {name}"), gflop(a, b), amx_peak, share, reps, || {
+                    gemm_bf16(p, 1.0, *a, *b, 0.0, &mut c.view_mut())
+                });
+                let packed = AmxPackedB::new(*b, p);
+                report(&format!("{p} {name} (B packed)"), gflop(a, b), amx_peak, share, reps, || {
+                    gemm_bf16_packed(1.0, *a, &packed, 0.0, &mut c.view_mut())
+                });
             }
-            println!();
         }
-        println!(
-            "threads {threads}  {:28} {:6.1}  (again, after the GEMMs)",
-            "f32 FMA peak (registers)",
-            best_fma_peak()
-        );
+        println!("{:36} {:7.1} GFLOP/s", "AMX bf16 peak (again)", best_of(amx_peak));
+        println!("{:36} {:7.1} GFLOP/s", "f32 FMA peak (again)", best_of(fma_peak));
     });
 }

@@ -248,10 +248,18 @@ struct Packed {
 /// row x of the tile is P[x] for A (`vnni = false`); for B (`vnni = true`) row y is the
 /// column P[·][y], which is B[2y.., j] paired over k, the layout `tdpbf16ps` wants.
 fn pack(m: View, parts: &[Part], vnni: bool) -> Packed {
+    pack_into(m, parts, vnni, Vec::new())
+}
+
+/// [`pack`] into `tiles`' storage (grown if short; every tile is overwritten, so a reused
+/// buffer needs no clearing and a packed A per call costs no page faults after the first).
+fn pack_into(m: View, parts: &[Part], vnni: bool, mut tiles: Vec<Tile>) -> Packed {
     let blocks = m.rows.div_ceil(BLOCK) * 2;
     let chunks = m.cols.div_ceil(CHUNK) * parts.len();
-    let mut tiles = vec![ZERO_TILE; blocks * chunks];
-    tiles
+    if tiles.len() < blocks * chunks {
+        tiles = vec![ZERO_TILE; blocks * chunks];
+    }
+    tiles[..blocks * chunks]
         .par_chunks_mut(chunks.max(1))
         .enumerate()
         .for_each(|(blk, row)| {
@@ -285,8 +293,11 @@ fn pack_tile(t: &mut Tile, m: View, x0: usize, p0: usize, part: Part, vnni: bool
 /// bits as [`bf16_bits`] / [`bf16_split`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
+#[inline]
 unsafe fn part_bits(v: std::arch::x86_64::__m512, part: Part) -> std::arch::x86_64::__m512i {
     use std::arch::x86_64::*;
+    #[target_feature(enable = "avx512f")]
+    #[inline]
     unsafe fn rne(v: __m512) -> __m512i {
         let b = _mm512_castps_si512(v);
         let odd = _mm512_and_si512(_mm512_srli_epi32::<16>(b), _mm512_set1_epi32(1));
@@ -454,7 +465,8 @@ pub fn gemm_bf16_packed(
     if b.k == 0 || alpha == 0.0 {
         return c.map_inplace(|x| *x = if beta == 0.0 { 0.0 } else { beta * *x });
     }
-    let pa = pack(View::of(&a), a_parts, false);
+    let reuse = PACKED_A.with(|p| std::mem::take(&mut *p.borrow_mut()));
+    let pa = pack_into(View::of(&a), a_parts, false, reuse);
     let pb = b.packed.as_ref().expect("AMX-packed B");
     let cv = Out {
         ptr: c.as_mut_ptr(),
@@ -469,8 +481,9 @@ pub fn gemm_bf16_packed(
         let (i0, j0) = (u / units_n * mu, u % units_n * nu);
         let (rows, cols) = ((m - i0).min(mu), (n - j0).min(nu));
         // SAFETY: AMX is available (B was packed for it); units write disjoint parts of C.
-        unsafe { unit(&pa, pb, cv, i0, j0, rows, cols, alpha, beta) };
+        unsafe { unit(KB, &pa, pb, cv, i0, j0, rows, cols, alpha, beta) };
     });
+    PACKED_A.with(|p| *p.borrow_mut() = pa.tiles);
 }
 
 fn check_shapes((m, k): (usize, usize), (k2, n): (usize, usize), c: (usize, usize)) {
@@ -508,6 +521,8 @@ unsafe impl Send for Out {}
 unsafe impl Sync for Out {}
 
 thread_local! {
+    /// The calling thread's packed A of its last bf16 GEMM, reused by the next one.
+    static PACKED_A: RefCell<Vec<Tile>> = const { RefCell::new(Vec::new()) };
     /// The calling thread's f32 scratch for a unit's C blocks (taken out while in use).
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
@@ -547,6 +562,7 @@ const TILE_CONFIG: TileConfig = {
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn unit(
+    kb: usize,
     pa: &Packed,
     pb: &Packed,
     c: Out,
@@ -564,8 +580,8 @@ unsafe fn unit(
     let chunks = pa.chunks;
     // SAFETY: the configuration is a valid palette-1 layout (8 tiles of 16 × 64 B).
     std::arch::asm!("ldtilecfg [{}]", in(reg) &TILE_CONFIG, options(nostack, readonly));
-    for k0 in (0..chunks).step_by(KB) {
-        let nk = (chunks - k0).min(KB);
+    for k0 in (0..chunks).step_by(kb) {
+        let nk = (chunks - k0).min(kb);
         for i in 0..bi {
             let ta = (i0 / TILE + 2 * i) * chunks + k0;
             let (a0, a1) = (&pa.tiles[ta], &pa.tiles[ta + chunks]);
