@@ -75,7 +75,7 @@ unsafe fn tdp_loop(iters: usize) -> f64 {
     // bf16 pairs of values in [-0.6, 0.6) (0x3f80 is 1.0; the mantissa bits vary).
     let data: Vec<u32> = (0..256u32)
         .map(|i| {
-            let h = 0x3e00 + (i * 37 % 256) | (i & 1) << 15;
+            let h = (0x3e00 + (i * 37 % 256)) | ((i & 1) << 15);
             h | h << 16
         })
         .collect();
