@@ -4,6 +4,7 @@
 
 use crate::kernels::linalg::gemm;
 use crate::network::activation::Transfer;
+use crate::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
 use crate::network::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
 use crate::network::inference::PackedNetwork;
 use crate::network::objective::Objective;
@@ -164,6 +165,38 @@ fn gemm_2048(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
     Ok(timing(med, min, runs, Some(2.0 * 2048f64.powi(3)), None))
 }
 
+/// Images of the `conv_features` workload (64×64 RGB) and its features (K = 400 of 8×8×3
+/// patches at stride 1, 2×2 mean pooling): issue #13's benchmark shape.
+const CONV_IMAGES: usize = 32;
+
+fn conv_features(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+    let g = ConvGeometry {
+        image_height: 64,
+        image_width: 64,
+        channels: 3,
+        patch_size: 8,
+        stride: 1,
+        grid: 2,
+        pooling: Pooling::Mean,
+        contrast_epsilon: 0.01,
+    };
+    let (d, k) = (g.patch_len(), 400);
+    let parts = ConvParts {
+        zca_mean: uniform(1, d, rng).row(0).to_owned(),
+        zca: uniform(d, d, rng),
+        weights: uniform(k, d, rng).mapv(|v| v - 0.5),
+        bias: uniform(1, k, rng).row(0).to_owned(),
+        feature_mean: ndarray::Array1::zeros(k * 4),
+        feature_std: ndarray::Array1::ones(k * 4),
+    };
+    let conv = ConvFeatures::new(g.clone(), parts).map_err(anyhow::Error::msg)?;
+    let images = uniform(CONV_IMAGES, g.input_len(), rng);
+    let (med, min, _) = time(runs, || conv.transform(images.view()));
+    let (mh, mw) = g.map_size();
+    let flops = 2.0 * (CONV_IMAGES * mh * mw * d * k) as f64;
+    Ok(timing(med, min, runs, Some(flops), None))
+}
+
 /// L-BFGS with m = 10 that runs exactly `iterations` iterations (tolerances 0), as the peers.
 fn fixed_lbfgs(iterations: usize) -> OptimizerConfig {
     OptimizerConfig {
@@ -235,7 +268,7 @@ fn office(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
 
 type Workload = fn(usize, &mut ChaCha8Rng) -> Result<Timing>;
 
-const WORKLOADS: [(&str, Workload, usize); 8] = [
+const WORKLOADS: [(&str, Workload, usize); 9] = [
     ("gemm_2048", gemm_2048, 0),
     ("ae_loss_grad", ae_loss_grad, 0),
     ("softmax_loss_grad", softmax_loss_grad, 0),
@@ -244,6 +277,7 @@ const WORKLOADS: [(&str, Workload, usize); 8] = [
     ("extract_1000_blocks", extract_1000_blocks, 0),
     ("lbfgs_200", lbfgs_200, 1), // one timed run after the warm-up: it takes seconds
     ("office", office, 1),
+    ("conv_features", conv_features, 0),
 ];
 
 /// The names of the workloads, in the order [`run`] times them.

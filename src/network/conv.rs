@@ -18,7 +18,7 @@
 //! Pooled features are laid out cell by cell (row of cells, column of cells, feature).
 
 use crate::kernels::linalg::gemm;
-use crate::kernels::vmath::sigmoid_f32;
+use crate::kernels::vmath::sigmoid_bias;
 use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -206,15 +206,17 @@ impl ConvFeatures {
             &mut z.view_mut(),
         );
         let d = g.patch_len() as f64;
+        let r = self.ones_response.as_slice().expect("contiguous");
+        let b = self.folded_bias.as_slice().expect("contiguous");
         for (mut zrow, prow) in z.rows_mut().into_iter().zip(patches.rows()) {
             let (m, scale) = contrast(prow, d, g.contrast_epsilon);
-            for ((zk, &rk), &bk) in zrow
-                .iter_mut()
-                .zip(&self.ones_response)
-                .zip(&self.folded_bias)
-            {
-                *zk = sigmoid_f32(((*zk as f64 - m * rk as f64) * scale) as f32 + bk);
+            let (m, scale) = (m as f32, scale as f32);
+            let zrow = zrow.as_slice_mut().expect("rows of a standard matrix are contiguous");
+            // z ← (z − m·r)·scale, then σ(z + b_f) by the vectorized sigmoid.
+            for (zk, &rk) in zrow.iter_mut().zip(r) {
+                *zk = (*zk - m * rk) * scale;
             }
+            sigmoid_bias(zrow, b);
         }
         z
     }
