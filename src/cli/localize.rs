@@ -9,7 +9,9 @@ use bidirnet::experiments::localizer::{
     background_class, bench_scenes, bench_summary, class_index, input_side, load_scene, write_bench,
 };
 use bidirnet::io::{write_json, write_png};
-use bidirnet::vision::localize::{annotate, localize, BlockBox, Detection, LocalizerConfig, Resample};
+use bidirnet::vision::localize::{
+    annotate, localize, BlockBox, Detection, LocalizerConfig, Resample,
+};
 use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

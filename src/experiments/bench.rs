@@ -4,8 +4,8 @@
 
 use crate::kernels::linalg::gemm;
 use crate::network::activation::Transfer;
-use crate::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
 use crate::network::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
+use crate::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
 use crate::network::inference::PackedNetwork;
 use crate::network::objective::Objective;
 use crate::network::softmax::{Softmax, SoftmaxObjective};

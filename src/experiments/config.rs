@@ -412,6 +412,42 @@ mod tests {
         }
         OfficeExperiment::builtin().unwrap().validate().unwrap();
         assert!(PocExperiment::builtin(3).is_err());
+        let conv = ConvExperiment::builtin().unwrap();
+        assert_eq!((conv.features.patch_size, conv.features.features), (8, 400));
+    }
+
+    #[test]
+    fn a_features_table_is_read_and_bad_values_name_their_field() {
+        let with = |table: &str| format!("{OFFICE}\n[features]\n{table}\n");
+        let exp: OfficeExperiment =
+            parse(&with("kind = \"conv\"\npatch_size = 6"), "office.toml").unwrap();
+        assert_eq!(
+            (exp.features.kind, exp.features.patch_size),
+            (crate::training::features::FeatureKind::Conv, 6)
+        );
+        // A dense config writes no [features] table: the resolved config of the thesis' runs
+        // stays as it was.
+        let dense = OfficeExperiment::builtin().unwrap();
+        assert!(!toml::to_string_pretty(&dense)
+            .unwrap()
+            .contains("[features]"));
+        for (table, field) in [
+            ("kind = \"conv\"\npatches = 1", "features.patches"),
+            (
+                "kind = \"conv\"\nzca_epsilon = -1.0",
+                "features.zca_epsilon",
+            ),
+            (
+                "kind = \"conv\"\nstride = 0",
+                "features.patch_size, stride and grid",
+            ),
+            ("kind = \"sparse\"", "unknown variant"),
+            ("kind = \"conv\"\npatch = 8", "unknown field"),
+        ] {
+            let err = parse::<OfficeExperiment>(&with(table), "office.toml").unwrap_err();
+            let msg = err.to_string();
+            assert!(msg.contains(field), "{table}: {msg}");
+        }
     }
 
     #[test]

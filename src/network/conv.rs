@@ -211,7 +211,9 @@ impl ConvFeatures {
         for (mut zrow, prow) in z.rows_mut().into_iter().zip(patches.rows()) {
             let (m, scale) = contrast(prow, d, g.contrast_epsilon);
             let (m, scale) = (m as f32, scale as f32);
-            let zrow = zrow.as_slice_mut().expect("rows of a standard matrix are contiguous");
+            let zrow = zrow
+                .as_slice_mut()
+                .expect("rows of a standard matrix are contiguous");
             // z ← (z − m·r)·scale, then σ(z + b_f) by the vectorized sigmoid.
             for (zk, &rk) in zrow.iter_mut().zip(r) {
                 *zk = (*zk - m * rk) * scale;
