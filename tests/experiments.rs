@@ -193,6 +193,33 @@ fn reproduce_through_the_library_returns_what_report_json_holds() {
     );
     let md = std::fs::read_to_string(dir.path().join("REPORT.md")).unwrap();
     assert_eq!(md, reproduce::report_markdown(&r));
+    // Every figure the report points to exists, and the HTML page carries them inline.
+    let figures: Vec<&str> = md
+        .lines()
+        .filter_map(|l| {
+            l.trim()
+                .strip_prefix("![")
+                .and_then(|l| l.split("](").nth(1))
+        })
+        .map(|l| l.trim_end_matches(')'))
+        .collect();
+    assert!(figures.len() >= 8, "{figures:?}");
+    for f in &figures {
+        assert!(
+            dir.path().join(f).is_file(),
+            "REPORT.md points to missing {f}"
+        );
+    }
+    assert!(
+        md.contains("bidirnet rooms"),
+        "REPORT.md does not say that rooms is not run"
+    );
+    let html = std::fs::read_to_string(dir.path().join("REPORT.html")).unwrap();
+    assert_eq!(
+        html.matches("src=\"data:image/png;base64,").count(),
+        figures.len()
+    );
+    assert!(html.contains("<table>") && !html.contains("src=\"poc1/"));
 }
 
 #[test]

@@ -80,4 +80,8 @@ impl Observer for Bars {
             eprintln!("{text}");
         }
     }
+    /// A warning, shown even when quiet.
+    fn warning(&mut self, text: &str) {
+        eprintln!("{text}");
+    }
 }

@@ -41,6 +41,10 @@ pub trait Observer: TrainObserver {
     fn network(&mut self, _network: &str) {}
     /// A one-line message for the user.
     fn note(&mut self, _text: &str) {}
+    /// A one-line warning about the run's inputs (a front end shows it even when quiet).
+    fn warning(&mut self, text: &str) {
+        self.note(text);
+    }
 }
 
 /// An observer that ignores everything.

@@ -223,6 +223,7 @@ pub fn run(
             split
         }
     };
+    warn_if_few_training_images(&train, &test, obs);
     figures::samples(&train, 6, &out.join("figure12_samples.png"))?; // Figure 12
     obs.network("office:");
     obs.note(&format!(
@@ -325,6 +326,25 @@ pub fn run(
         localizer,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Warns once when a class keeps fewer training images than it gives to the test set (a
+/// small photo folder under the default `--test-per-class 25`).
+fn warn_if_few_training_images(train: &Dataset<f32>, test: &Dataset<f32>, obs: &mut dyn Observer) {
+    let (tr, te) = (train.class_counts(), test.class_counts());
+    let few: Vec<String> = train
+        .class_names
+        .iter()
+        .zip(tr.iter().zip(&te))
+        .filter(|(_, (n, t))| n < t)
+        .map(|(c, (n, t))| format!("{c} ({n} training, {t} test)"))
+        .collect();
+    if !few.is_empty() {
+        obs.warning(&format!(
+            "warning: fewer training than test images for {}; lower --test-per-class or add images",
+            few.join(", ")
+        ));
+    }
 }
 
 /// The blocks cut from each training scene.

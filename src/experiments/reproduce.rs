@@ -1,6 +1,7 @@
 //! Every experiment of `experiments/` on the built-in data — proof of
 //! concept Tests 1 and 2, the office classifier (Table 1) and the localizer timing — and a
-//! `REPORT.md` that puts each of the thesis' results beside ours.
+//! `REPORT.md` that puts each of the thesis' results beside ours, with the figures to look at
+//! first, and the same as one self-contained page, `REPORT.html`.
 
 use super::localizer::BenchReport;
 use super::office::{
@@ -128,11 +129,88 @@ pub fn report_markdown(r: &Reproduction) -> String {
         }
         None => s += "not run\n",
     }
+    s += &figures_markdown(r);
+    s += "\n## Not run here\n\nThe thesis' Table 2 (places helped by objects, chapter 5) needs \
+          real room photos: `bidirnet rooms --data ../shared/data/ikea --out results/rooms` runs \
+          it on the IKEA rooms (see the README's \"IKEA rooms\"); `reproduce` uses built-in \
+          data only.\n";
     s += "\n## Time per stage\n\n| stage | seconds |\n|---|---|\n";
     for t in &r.stages {
         s += &format!("| {} | {:.1} |\n", t.stage, t.seconds);
     }
     s
+}
+
+/// The figures a reader looks for first, each with a line on what it shows (paths relative
+/// to the results folder, shown inline).
+fn figures_markdown(r: &Reproduction) -> String {
+    let mut figs: Vec<(String, &str)> = vec![
+        ("poc1/confusion_fused_shapes.png".into(), "Test 1: confusion of the bidirectional network, fused → shape (Figure 10); compare `confusion_shapes.png`, the shape network alone"),
+        ("poc2/confusion_fused_patterns.png".into(), "Test 2: fused → pattern (Figure 11); `confusion_patterns.png` beside it is the pattern network alone"),
+        ("poc1/figures/samples_shapes_test.png".into(), "the noisy test shapes (Figures 5–8): excessive salt-and-pepper and Gaussian noise"),
+        ("office/confusion_after_finetune.png".into(), "office classifier after fine-tuning: the confusion behind Table 1"),
+        ("office/figure12_samples.png".into(), "office training images per class (Figure 12)"),
+        ("office/figures/weights_office_layer1.png".into(), "features learned by the first auto-encoder (UFLDL's `display_network`)"),
+        ("office/figures/training_curves_office.png".into(), "loss per iteration of every training stage"),
+        ("office/localizer_histogram.png".into(), "time per localizer search, every search counted (the caption says which the report's times count)"),
+    ];
+    let hit = r
+        .localizer
+        .as_ref()
+        .and_then(|l| l.runs.iter().find(|run| run.correct));
+    if let Some(run) = hit {
+        let name = format!(
+            "office/localized/{}_{}.png",
+            run.scene.trim_end_matches(".png"),
+            run.target
+        );
+        figs.insert(
+            7,
+            (
+                name,
+                "a search that found its object: the box, class, probability and time (Figure 14)",
+            ),
+        );
+    }
+    let mut s = String::from("\n## Figures\n\nEvery figure is a PNG in this folder; these are the ones to look at first.\n\n");
+    for (path, what) in figs {
+        s += &format!("- [`{path}`]({path}): {what}.\n\n  ![{path}]({path})\n\n");
+    }
+    s
+}
+
+/// `REPORT.html`: the Markdown report as one self-contained page, every image under `out`
+/// inlined as a `data:` URI, so that it opens in a browser anywhere.
+pub fn report_html(markdown: &str, out: &Path) -> String {
+    use base64::Engine as _;
+    let mut body = String::new();
+    let parser = pulldown_cmark::Parser::new_ext(markdown, pulldown_cmark::Options::ENABLE_TABLES);
+    pulldown_cmark::html::push_html(&mut body, parser);
+    let mut html = String::with_capacity(body.len());
+    let mut rest = body.as_str();
+    while let Some(i) = rest.find("<img src=\"") {
+        let start = i + "<img src=\"".len();
+        let end = rest[start..].find('"').map_or(rest.len(), |e| start + e);
+        let src = &rest[start..end];
+        html += &rest[..start];
+        match std::fs::read(out.join(src)) {
+            Ok(bytes) if src.ends_with(".png") && !src.contains("..") => {
+                html += "data:image/png;base64,";
+                html += &base64::engine::general_purpose::STANDARD.encode(bytes);
+            }
+            _ => html += src,
+        }
+        rest = &rest[end..];
+    }
+    html += rest;
+    format!(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
+         <title>bidirnet reproduction</title><style>\
+         body{{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}}\
+         table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:.2em .5em}}\
+         img{{max-width:100%;border:1px solid #ddd}}code{{background:#f4f4f4}}\
+         </style></head><body>\n{html}</body></html>\n"
+    )
 }
 
 /// Runs every experiment on the built-in data into `out` (`poc1/`, `poc2/`, `office/`) and
@@ -194,6 +272,8 @@ pub fn run(
         stages,
     };
     write_json(&out.join("report.json"), &r)?;
-    write_atomic(&out.join("REPORT.md"), report_markdown(&r).as_bytes())?;
+    let md = report_markdown(&r);
+    write_atomic(&out.join("REPORT.md"), md.as_bytes())?;
+    write_atomic(&out.join("REPORT.html"), report_html(&md, out).as_bytes())?;
     Ok(r)
 }

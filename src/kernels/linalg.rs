@@ -7,6 +7,7 @@
 //! ndarray's `general_mat_mul`, whose threaded path also splits the output, not the inner
 //! dimension; both are therefore deterministic too.
 
+use crate::kernels::precision::Precision;
 use crate::kernels::real::Real;
 use ndarray::{linalg::general_mat_mul, Array1, Array2, ArrayView2, ArrayViewMut2, Axis};
 use rayon::prelude::*;
@@ -35,6 +36,25 @@ pub fn gemm<F: Real>(
         return;
     }
     general_mat_mul(alpha, &a, &b, beta, c);
+}
+
+/// C ← α·A·B + β·C in the given precision, for f32 views of any strides. A: (m, k),
+/// B: (k, n), C: (m, n); β = 0 does not read C. `F32` is exactly
+/// [`crate::kernels::gemm::sgemm`]; `Bf16` and `Bf16x3` run on AMX where available (see
+/// [`crate::kernels::amx::amx_available`]) and otherwise compute the same rounded products
+/// with the f32 GEMM. Every precision gives the same bits for any thread count.
+pub fn gemm_in(
+    precision: Precision,
+    alpha: f32,
+    a: ArrayView2<f32>,
+    b: ArrayView2<f32>,
+    beta: f32,
+    c: &mut ArrayViewMut2<f32>,
+) {
+    match precision {
+        Precision::F32 => crate::kernels::gemm::sgemm(alpha, a, b, beta, c),
+        p => crate::kernels::amx::gemm_bf16(p, alpha, a, b, beta, c),
+    }
 }
 
 /// Σᵢ A[i, :] (a vector of column sums), deterministic.

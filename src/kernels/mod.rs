@@ -4,7 +4,7 @@
 //! - [`real`]: the `Real` trait (f32 / f64) with its vectorized sigmoid and reductions;
 //! - [`gemm`]: the packed AVX-512 f32 GEMM, C ← α·A·B + β·C;
 //! - [`amx`]: bf16 and bf16x3 GEMMs on AMX tiles (opt-in), with their scalar references;
-//! - [`precision`]: [`precision::Precision`] (f32, bf16, bf16x3) and the GEMM that takes it;
+//! - [`precision`]: [`precision::Precision`] (f32, bf16, bf16x3); [`linalg::gemm_in`] takes it;
 //! - [`vmath`]: the vectorized f32 `exp` and σ(x) = 1 / (1 + e⁻ˣ);
 //! - [`eigen`]: symmetric eigen-decomposition (cyclic Jacobi), for ZCA whitening;
 //! - [`linalg`]: GEMM dispatch, shape checks, row gathers and deterministic column sums.

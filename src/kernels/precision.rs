@@ -10,7 +10,6 @@
 //! See [`crate::kernels::amx`] for the kernels and their error bounds.
 
 use crate::error::Error;
-use ndarray::{ArrayView2, ArrayViewMut2};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -57,25 +56,6 @@ impl FromStr for Precision {
                 "unknown precision {other:?} (expected f32, bf16 or bf16x3)"
             ))),
         }
-    }
-}
-
-/// C ← α·A·B + β·C in the given precision, for f32 views of any strides. A: (m, k),
-/// B: (k, n), C: (m, n); β = 0 does not read C. `F32` is exactly
-/// [`crate::kernels::gemm::sgemm`]; `Bf16` and `Bf16x3` run on AMX where available (see
-/// [`crate::kernels::amx::amx_available`]) and otherwise compute the same rounded products
-/// with the f32 GEMM. Every precision gives the same bits for any thread count.
-pub fn gemm(
-    precision: Precision,
-    alpha: f32,
-    a: ArrayView2<f32>,
-    b: ArrayView2<f32>,
-    beta: f32,
-    c: &mut ArrayViewMut2<f32>,
-) {
-    match precision {
-        Precision::F32 => crate::kernels::gemm::sgemm(alpha, a, b, beta, c),
-        p => crate::kernels::amx::gemm_bf16(p, alpha, a, b, beta, c),
     }
 }
 
