@@ -1,11 +1,17 @@
 //! Crash-safe file output: every file is written to a temporary file in the same directory and
 //! renamed into place, so that a run killed at any moment leaves the old file or the new one,
 //! never a torn one. On the input side, [`open_regular`] refuses what is not a regular file
-//! (a FIFO would block the reader forever, a directory fails obscurely).
+//! (a FIFO would block the reader forever, a directory fails obscurely), [`read_text`] is
+//! the one reader of every text input (experiment files, CSV, JSON) with a size limit
+//! ([`MAX_TEXT_FILE`]), and [`inside`] resolves a file name read from data inside the
+//! folder it belongs to.
 
 use crate::error::{Error, Result};
 use std::io::Write;
-use std::path::Path;
+use std::path::{Component, Path, PathBuf};
+
+/// The largest text input (experiment file, score CSV, JSON description) read: 256 MiB.
+pub const MAX_TEXT_FILE: u64 = 256 << 20;
 
 /// Writes `bytes` to `path` atomically (temporary file + fsync + rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -55,6 +61,48 @@ pub fn read_regular(path: &Path) -> Result<Vec<u8>> {
     Ok(bytes)
 }
 
+/// Reads the regular file `path`, refusing one longer than `max` bytes (counted while
+/// reading, so that a file that grows, or a special file, cannot exhaust memory).
+pub fn read_limited(path: &Path, max: u64) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let file = open_regular(path)?;
+    let mut bytes = Vec::new();
+    file.take(max.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > max {
+        return Err(Error::format(
+            path,
+            format!("larger than the limit of {} MiB", max >> 20),
+        ));
+    }
+    Ok(bytes)
+}
+
+/// Reads the regular UTF-8 text file `path` of at most [`MAX_TEXT_FILE`] bytes.
+pub fn read_text(path: &Path) -> Result<String> {
+    String::from_utf8(read_limited(path, MAX_TEXT_FILE)?)
+        .map_err(|e| Error::format(path, format!("not UTF-8 text: {e}")))
+}
+
+/// `dir/name` for a file name `name` read from `origin` (a data file): a relative path of
+/// normal components only, so that it stays inside `dir` — an absolute path, `..`, or an
+/// empty name is refused, naming `origin` and the entry.
+pub fn inside(dir: &Path, name: &str, origin: &Path) -> Result<PathBuf> {
+    let rel = Path::new(name);
+    let plain = !name.is_empty() && rel.components().all(|c| matches!(c, Component::Normal(_)));
+    if !plain {
+        return Err(Error::format(
+            origin,
+            format!(
+                "entry {name:?}: a file name must stay inside {} (no absolute path, no `..`)",
+                dir.display()
+            ),
+        ));
+    }
+    Ok(dir.join(rel))
+}
+
 /// Serializes `value` as pretty JSON and writes it atomically.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let mut text = serde_json::to_string_pretty(value)
@@ -89,5 +137,29 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    fn names_from_data_stay_inside_their_folder() {
+        let d = Path::new("/data");
+        let o = Path::new("scenes.json");
+        assert_eq!(inside(d, "a/b.png", o).unwrap(), Path::new("/data/a/b.png"));
+        for bad in ["../x.png", "/etc/x.png", "a/../../x", "", "."] {
+            let e = inside(d, bad, o).unwrap_err().to_string();
+            assert!(e.starts_with("scenes.json: entry"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn limited_reads_refuse_long_files_and_fifos() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.txt");
+        std::fs::write(&p, b"12345").unwrap();
+        assert_eq!(read_limited(&p, 5).unwrap(), b"12345");
+        assert!(read_limited(&p, 4)
+            .unwrap_err()
+            .to_string()
+            .contains("limit"));
+        assert!(read_text(Path::new("/dev/zero")).is_err());
     }
 }

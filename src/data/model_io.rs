@@ -345,7 +345,7 @@ fn has_embedded_meta(bytes: &[u8], path: &Path) -> Result<bool> {
 
 /// Reads and checks a `model.json` file (format 1 or 2).
 pub fn read_meta(path: &Path) -> Result<ModelMeta> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     parse_meta(&text, path)
 }
 

@@ -38,7 +38,7 @@ pub fn parse<T: Experiment>(text: &str, origin: &str) -> Result<T> {
 
 /// Reads `path` and [`parse`]s it.
 pub fn read<T: Experiment>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     parse(&text, &path.display().to_string())
 }
 

@@ -76,7 +76,7 @@ pub struct BenchRun {
 }
 
 /// min / median / 90th percentile / max.
-#[derive(Serialize, Clone, Default)]
+#[derive(Serialize, Clone)]
 pub struct Spread {
     pub min: f64,
     pub median: f64,
@@ -84,18 +84,26 @@ pub struct Spread {
     pub max: f64,
 }
 
-fn spread(mut v: Vec<f64>) -> Spread {
+/// The spread of `v`; `None` (JSON `null`) over no values at all.
+fn spread(mut v: Vec<f64>) -> Option<Spread> {
     if v.is_empty() {
-        return Spread::default();
+        return None;
     }
     v.sort_by(f64::total_cmp);
     let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
-    Spread {
+    Some(Spread {
         min: v[0],
         median: at(0.5),
         p90: at(0.9),
         max: v[v.len() - 1],
-    }
+    })
+}
+
+/// The thesis' range of seconds per object (section 4.2).
+#[derive(Serialize, Clone)]
+pub struct SecondsRange {
+    pub min: f64,
+    pub max: f64,
 }
 
 /// What `localize-bench --json` writes.
@@ -103,14 +111,16 @@ fn spread(mut v: Vec<f64>) -> Spread {
 pub struct BenchReport {
     pub scenes: usize,
     pub searches: usize,
-    /// Searches whose answer has the right class and IoU ≥ 0.5 with the true box.
-    pub detection_rate: f64,
-    /// Time to find the object, over the correct detections.
-    pub time_ms: Spread,
-    /// Time of every search, found or not.
-    pub time_ms_all: Spread,
-    pub blocks_tried: Spread,
-    pub thesis_seconds_per_object: (f64, f64),
+    /// Searches whose answer has the right class and IoU ≥ 0.5 with the true box, over all
+    /// searches (`None`: no search).
+    pub detection_rate: Option<f64>,
+    /// Time to find the object, over the correct detections (`None`: no correct detection).
+    pub time_ms: Option<Spread>,
+    /// Time of every search, found or not (`None`: no search).
+    pub time_ms_all: Option<Spread>,
+    /// Blocks tried by every search (`None`: no search).
+    pub blocks_tried: Option<Spread>,
+    pub thesis_seconds_per_object: SecondsRange,
     pub config: LocalizerConfig,
     pub runs: Vec<BenchRun>,
 }
@@ -169,11 +179,14 @@ pub fn bench_scenes(
     Ok(BenchReport {
         scenes: index.scenes.len(),
         searches: runs.len(),
-        detection_rate: correct.len() as f64 / runs.len().max(1) as f64,
+        detection_rate: (!runs.is_empty()).then(|| correct.len() as f64 / runs.len() as f64),
         time_ms: spread(correct.iter().map(|r| r.elapsed_ms).collect()),
         time_ms_all: spread(runs.iter().map(|r| r.elapsed_ms).collect()),
         blocks_tried: spread(runs.iter().map(|r| r.blocks_tried as f64).collect()),
-        thesis_seconds_per_object: (1.0, 13.0),
+        thesis_seconds_per_object: SecondsRange {
+            min: 1.0,
+            max: 13.0,
+        },
         config: LocalizerConfig {
             background,
             ..base.clone()
@@ -182,18 +195,22 @@ pub fn bench_scenes(
     })
 }
 
-/// One line: detection rate and the spread of the time to find an object.
+/// One line: detection rate and the spread of the time to find an object (over the
+/// correct detections; every search is counted in the rate).
 pub fn bench_summary(r: &BenchReport) -> String {
-    let t = &r.time_ms;
+    let rate = r
+        .detection_rate
+        .map_or("n/a".to_string(), |d| format!("{:.1}%", 100.0 * d));
+    let time = match &r.time_ms {
+        Some(t) => format!(
+            "min {:.1} ms, median {:.1} ms, p90 {:.1} ms, max {:.1} ms",
+            t.min, t.median, t.p90, t.max
+        ),
+        None => "n/a (no correct detection)".to_string(),
+    };
     format!(
-        "{} searches in {} scenes: detection rate {:.1}% (right class, IoU >= 0.5); time to find: min {:.1} ms, median {:.1} ms, p90 {:.1} ms, max {:.1} ms (the thesis: 1 to 13 s)",
-        r.searches,
-        r.scenes,
-        100.0 * r.detection_rate,
-        t.min,
-        t.median,
-        t.p90,
-        t.max
+        "{} searches in {} scenes: detection rate {rate} (right class, IoU >= 0.5); time to find: {time} (the thesis: 1 to 13 s)",
+        r.searches, r.scenes
     )
 }
 

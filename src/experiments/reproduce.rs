@@ -115,13 +115,18 @@ pub fn report_markdown(r: &Reproduction) -> String {
     s += "\n## Randomized block localizer (section 4.2, Figure 14)\n\n";
     match &r.localizer {
         Some(l) => {
+            let time = l
+                .time_ms
+                .as_ref()
+                .map_or("no correct detection".to_string(), |t| {
+                    format!(
+                        "median {:.1} ms (min {:.1}, p90 {:.1}, max {:.1} ms)",
+                        t.median, t.min, t.p90, t.max
+                    )
+                });
+            let rate = l.detection_rate.map_or("n/a".to_string(), pct);
             s += &format!(
-                "| | thesis | bidirnet |\n|---|---|---|\n| time to find an object | 1 to 13 s | median {:.1} ms (min {:.1}, p90 {:.1}, max {:.1} ms) |\n| right class, IoU ≥ 0.5 | not reported | {} of {} searches in {} scenes |\n",
-                l.time_ms.median,
-                l.time_ms.min,
-                l.time_ms.p90,
-                l.time_ms.max,
-                pct(l.detection_rate),
+                "| | thesis | bidirnet |\n|---|---|---|\n| time to find an object (correct detections) | 1 to 13 s | {time} |\n| right class, IoU ≥ 0.5 (every search) | not reported | {rate} of {} searches in {} scenes |\n",
                 l.searches,
                 l.scenes
             );

@@ -289,8 +289,7 @@ fn check_data(data: &Path, exp: &RoomsExperiment) -> Result<()> {
 }
 
 fn read_labels(path: &Path) -> Result<BTreeMap<String, RoomLabel>> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read", path.display()))?;
+    let text = crate::io::read_text(path)?;
     serde_json::from_str(&text).with_context(|| {
         format!(
             "{}: expected {{\"<photo file>\": {{\"place\": ..., \"items\": [...]}}, ...}}",
@@ -348,15 +347,14 @@ fn load_rooms(data: &Path, exp: &RoomsExperiment, mapping: &ProductMapping) -> R
         kept.push((file, place, objects));
     }
     let folder = data.join(&exp.rooms_folder);
-    let photos: Vec<(Vec<f32>, GrayImage)> = kept
+    let labels_file = data.join(&exp.rooms_file);
+    let paths: Vec<PathBuf> = kept
+        .iter()
+        .map(|(file, _, _)| crate::io::inside(&folder, file, &labels_file))
+        .collect::<crate::Result<_>>()?;
+    let photos: Vec<(Vec<f32>, GrayImage)> = paths
         .par_iter()
-        .map(|(file, _, _)| {
-            load_photo(
-                &folder.join(file),
-                exp.scene.image_size,
-                exp.detector.room_width,
-            )
-        })
+        .map(|path| load_photo(path, exp.scene.image_size, exp.detector.room_width))
         .collect::<Result<_>>()?;
     for ((file, place, objects), (input, search_image)) in kept.into_iter().zip(photos) {
         set.rooms.push(Room {

@@ -100,7 +100,7 @@ struct Line {
 
 /// Reads a CSV file into its header and data lines (blank lines skipped).
 fn read_csv(path: &Path) -> Result<(Line, Vec<Line>)> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let mut lines = Vec::new();
     for (i, raw) in text.lines().enumerate() {

@@ -319,7 +319,7 @@ fn le_bytes<F: Real>(a: &[F]) -> Vec<u8> {
 
 /// Reads a checkpoint written by [`write`] with the same `F`; every error names `path`.
 pub fn read<F: Real>(path: &Path) -> Result<Checkpoint<F>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_regular(path)?;
     let tensors = SafeTensors::deserialize(&bytes)
         .map_err(|e| Error::format(path, format!("not a valid safetensors file: {e}")))?;
     let header = read_header::<F>(path, &bytes)?;

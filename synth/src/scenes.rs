@@ -310,10 +310,48 @@ pub fn write_scenes(out: &Path, scenes: &[Scene]) -> Result<usize> {
     Ok(scenes.len())
 }
 
+/// The largest `scenes.json` read: 64 MiB (a million scenes' entries).
+pub const MAX_SCENES_FILE: u64 = 64 << 20;
+
+/// Reads the regular file `path` as UTF-8, at most [`MAX_SCENES_FILE`] bytes (a FIFO would
+/// block, `/dev/zero` would never end).
+fn read_index_text(path: &Path) -> Result<String> {
+    use std::io::Read;
+    let bad = |message: String| SynthError::BadIndex {
+        path: path.to_path_buf(),
+        message,
+    };
+    let meta = std::fs::metadata(path).map_err(|e| SynthError::io(path, e))?;
+    if !meta.is_file() {
+        return Err(bad("not a regular file".into()));
+    }
+    let file = std::fs::File::open(path).map_err(|e| SynthError::io(path, e))?;
+    let mut bytes = Vec::new();
+    file.take(MAX_SCENES_FILE + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| SynthError::io(path, e))?;
+    if bytes.len() as u64 > MAX_SCENES_FILE {
+        return Err(bad(format!(
+            "larger than the limit of {} MiB",
+            MAX_SCENES_FILE >> 20
+        )));
+    }
+    String::from_utf8(bytes).map_err(|e| bad(format!("not UTF-8 text: {e}")))
+}
+
+/// Whether `name` is a plain relative path (normal components only): a scene's file name
+/// must stay inside the folder of its `scenes.json`.
+fn plain_name(name: &str) -> bool {
+    !name.is_empty()
+        && Path::new(name)
+            .components()
+            .all(|c| matches!(c, std::path::Component::Normal(_)))
+}
+
 /// Reads a `scenes.json` back, checking that every label matches its class and every box is
 /// square and inside the image. Every error names the file.
 pub fn read_scenes_json(path: &Path) -> Result<ScenesIndex> {
-    let text = std::fs::read_to_string(path).map_err(|e| SynthError::io(path, e))?;
+    let text = read_index_text(path)?;
     let index: ScenesIndex = serde_json::from_str(&text).map_err(|source| SynthError::Parse {
         path: path.to_path_buf(),
         source,
@@ -323,6 +361,13 @@ pub fn read_scenes_json(path: &Path) -> Result<ScenesIndex> {
         message,
     };
     for entry in &index.scenes {
+        if !plain_name(&entry.file) {
+            return Err(bad(format!(
+                "entry {:?}: a scene file must stay inside the folder of scenes.json \
+                 (no absolute path, no `..`)",
+                entry.file
+            )));
+        }
         for o in &entry.objects {
             if o.label != o.class.index() {
                 return Err(bad(format!(

@@ -231,7 +231,7 @@ impl Association {
     /// every shape; a bad file is an [`Error::Format`] naming it.
     pub fn load_json(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_text(path)?;
         serde_json::from_str(&text).map_err(|e| Error::format(path, e.to_string()))
     }
 }
