@@ -103,6 +103,33 @@ pub fn inside(dir: &Path, name: &str, origin: &Path) -> Result<PathBuf> {
     Ok(dir.join(rel))
 }
 
+/// Checks an output folder before any work: `dir` is created if absent, must be a folder one
+/// can write into, and must not lie inside (or be) one of the input folders `inputs` (a run
+/// would otherwise mix its results into the next run's data). Input files are skipped.
+pub fn prepare_out(dir: &Path, inputs: &[&Path]) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::format(dir, "the output folder is a file"));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let out = dir.canonicalize().map_err(|e| Error::io(dir, e))?;
+    for input in inputs.iter().filter(|p| p.is_dir()) {
+        let data = input.canonicalize().map_err(|e| Error::io(*input, e))?;
+        if out.starts_with(&data) {
+            return Err(Error::format(
+                dir,
+                format!(
+                    "the output folder lies inside the input data folder {}",
+                    input.display()
+                ),
+            ));
+        }
+    }
+    let probe = dir.join(format!(".bidirnet-write-test{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .and_then(|()| std::fs::remove_file(&probe))
+        .map_err(|e| Error::format(dir, format!("cannot write into the output folder: {e}")))
+}
+
 /// Serializes `value` as pretty JSON and writes it atomically.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let mut text = serde_json::to_string_pretty(value)

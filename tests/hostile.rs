@@ -234,3 +234,233 @@ fn bench_statistics_over_no_correct_detection_are_null() {
     assert_eq!(r["thesis_seconds_per_object"]["min"], 1.0);
     assert_eq!(r["thesis_seconds_per_object"]["max"], 13.0);
 }
+
+/// An image folder `dir/images` with classes a and b, three 8×8 PNGs each.
+fn image_folder(dir: &Path) -> PathBuf {
+    let root = dir.join("images");
+    for (c, v) in [("a", 40u8), ("b", 200)] {
+        fs::create_dir_all(root.join(c)).unwrap();
+        for i in 0..3u8 {
+            let img =
+                GrayImage::from_fn(8, 8, |x, _| image::Luma([v.wrapping_add(i * 7 + x as u8)]));
+            img.save(root.join(c).join(format!("{i}.png"))).unwrap();
+        }
+    }
+    root
+}
+
+/// `train` on `data` into `out`: tiny and quick.
+fn train_args<'a>(data: &'a str, out: &'a str) -> Vec<&'a str> {
+    vec![
+        "train",
+        "--data",
+        data,
+        "--out",
+        out,
+        "--size",
+        "8",
+        "--hidden",
+        "4",
+        "--max-epochs",
+        "2",
+        "--finetune-epochs",
+        "2",
+        "--quiet",
+    ]
+}
+
+/// An experiment file edited by `edit`, run by `command --config FILE --quick`.
+fn config_fails(command: &str, text: &str, edit: impl Fn(&str) -> String) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("exp.toml");
+    let edited = edit(text);
+    assert_ne!(edited, text, "the edit changed nothing");
+    fs::write(&cfg, edited).unwrap();
+    let out = dir.path().join("o");
+    fails(&[
+        command,
+        "--config",
+        s(&cfg),
+        "--quick",
+        "--quiet",
+        "--out",
+        s(&out),
+    ])
+}
+
+const POC: &str = include_str!("../experiments/poc_test1.toml");
+const OFFICE: &str = include_str!("../experiments/office.toml");
+
+// ---------- 4. late failures ----------
+
+#[test]
+fn train_checks_its_output_folder_before_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = image_folder(dir.path());
+    let file = dir.path().join("a_file");
+    fs::write(&file, "x").unwrap();
+    let e = fails(&train_args(s(&data), s(&file)));
+    says(&e, &["a_file", "the output folder is a file"]);
+    let inside = data.join("model");
+    let e = fails(&train_args(s(&data), s(&inside)));
+    says(&e, &["inside the input data folder"]);
+}
+
+#[cfg(unix)]
+#[test]
+fn a_read_only_output_folder_is_refused_before_any_work() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let data = image_folder(dir.path());
+    let ro = dir.path().join("ro");
+    fs::create_dir(&ro).unwrap();
+    fs::set_permissions(&ro, fs::Permissions::from_mode(0o555)).unwrap();
+    if fs::write(ro.join("probe"), "").is_ok() {
+        eprintln!("skipped: running as a user who writes anywhere");
+        return;
+    }
+    let e = fails(&train_args(s(&data), s(&ro)));
+    says(&e, &["ro", "cannot write into the output folder"]);
+}
+
+#[test]
+fn an_annotated_folder_that_is_a_file_is_refused_before_searching() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenes = scenes_dir(dir.path(), "scene.png");
+    scene_png(&scenes.join("scene.png"));
+    let file = dir.path().join("annotated");
+    fs::write(&file, "x").unwrap();
+    let o = bench(dir.path(), &scenes, &["--annotated", s(&file)]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    says(&err, &["annotated", "the output folder is a file"]);
+    assert!(
+        String::from_utf8_lossy(&o.stdout).is_empty(),
+        "it searched first"
+    );
+}
+
+#[test]
+fn a_scene_wider_than_the_image_limits_is_refused_at_validation() {
+    let e = config_fails("office", OFFICE, |t| {
+        t.replace(
+            "[detector.scenes]        # synth::SceneConfig\nwidth = 320",
+            "[detector.scenes]\nwidth = 20000",
+        )
+    });
+    says(
+        &e,
+        &["exp.toml", "detector.scenes", "20000", "image limits"],
+    );
+}
+
+// ---------- 5. nonsense accepted ----------
+
+#[test]
+fn bench_with_zero_runs_is_refused() {
+    let e = fails(&["bench", "--runs", "0", "--only", "gemm_roofline"]);
+    says(&e, &["--runs"]);
+}
+
+#[test]
+fn poc_test_with_config_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("exp.toml");
+    fs::write(&cfg, POC).unwrap();
+    let out = dir.path().join("o");
+    let e = fails(&[
+        "poc",
+        "--test",
+        "2",
+        "--config",
+        s(&cfg),
+        "--quick",
+        "--out",
+        s(&out),
+    ]);
+    says(&e, &["--test 2", "--config"]);
+}
+
+#[test]
+fn a_missing_optimizer_table_is_refused() {
+    let e = config_fails("poc", POC, |t| {
+        t.replace("[network.softmax]\nkind = \"lbfgs\"\n", "")
+            .replace(
+                "max_iterations = 200\n[network.finetune]",
+                "[network.finetune]",
+            )
+    });
+    says(&e, &["exp.toml", "[network.softmax]"]);
+    let e = config_fails("poc", POC, |t| {
+        t.replacen(
+            "[network.pretrain]\nkind = \"lbfgs\"\n",
+            "[network.pretrain]\n",
+            1,
+        )
+    });
+    says(&e, &["exp.toml", "[network.pretrain] must name its `kind`"]);
+}
+
+#[test]
+fn zero_iterations_are_refused() {
+    let e = config_fails("poc", POC, |t| {
+        t.replacen(
+            "[network.pretrain]\nkind = \"lbfgs\"\nmax_iterations = 100",
+            "[network.pretrain]\nkind = \"lbfgs\"\nmax_iterations = 0",
+            1,
+        )
+    });
+    says(&e, &["exp.toml", "pretrain.max_iterations"]);
+    let e = config_fails("office", OFFICE, |t| {
+        t.replace("max_iterations = 20", "max_iterations = 0")
+    });
+    says(&e, &["exp.toml", "max_iterations"]);
+}
+
+#[test]
+fn duplicate_class_names_in_a_model_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 16, &["sofa", "sofa"]);
+    let img = dir.path().join("s.png");
+    scene_png(&img);
+    let e = fails(&["localize", "--model", s(&m), "--image", s(&img), "--quiet"]);
+    says(&e, &["\"sofa\"", "given twice"]);
+}
+
+#[test]
+fn a_scene_list_without_objects_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenes = dir.path().join("scenes");
+    fs::create_dir_all(&scenes).unwrap();
+    fs::write(
+        scenes.join("scenes.json"),
+        r#"{"width": 64, "height": 64, "scenes": []}"#,
+    )
+    .unwrap();
+    let o = bench(dir.path(), &scenes, &[]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    says(&err, &["scenes.json", "no object to search for"]);
+}
+
+#[test]
+fn a_localizer_model_without_background_is_warned_about_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = save_model(dir.path(), "m", 16, &["sofa", "chair"]);
+    let img = dir.path().join("s.png");
+    scene_png(&img);
+    let o = run(&[
+        "localize",
+        "--model",
+        s(&m),
+        "--image",
+        s(&img),
+        "--max-blocks",
+        "4",
+        "--quiet",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{err}");
+    assert_eq!(err.matches("warning:").count(), 1, "{err}");
+    says(&err, &["no \"background\" class"]);
+}

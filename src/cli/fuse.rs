@@ -46,6 +46,7 @@ pub fn run(a: FuseArgs) -> Result<()> {
     if a.top_k == 0 {
         anyhow::bail!("--top-k must be at least 1");
     }
+    bidirnet::io::prepare_out(&a.out, &[])?;
     let inputs = FusionInputs::read(&a.scene_scores, &a.object_scores, &a.labels)?;
     let assoc = match (&a.train_labels, &a.association) {
         (Some(t), _) => inputs.build_association(t)?,

@@ -6,7 +6,8 @@ use super::Common;
 use anyhow::Result;
 use bidirnet::data::model_io::Model;
 use bidirnet::experiments::localizer::{
-    background_class, bench_scenes, bench_summary, class_index, input_side, load_scene, write_bench,
+    background_class, background_warning, bench_scenes, bench_summary, class_index, input_side,
+    load_scene, write_bench,
 };
 use bidirnet::io::{write_json, write_png};
 use bidirnet::vision::localize::{annotate, localize, Detection, LocalizerConfig, Resample};
@@ -93,6 +94,9 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
     let side = input_side(&model, &a.model)?;
+    if let Some(w) = background_warning(&model, &a.model) {
+        eprintln!("{w}");
+    }
     let target = a
         .target
         .as_deref()
@@ -154,7 +158,13 @@ pub struct LocalizeBenchArgs {
 pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
+    if let Some(w) = background_warning(&model, &a.model) {
+        eprintln!("{w}");
+    }
     let base = a.localizer.config(None, None)?;
+    if let Some(dir) = &a.annotated {
+        bidirnet::io::prepare_out(dir, &[&a.scenes])?;
+    }
     let report = bench_scenes(
         &model,
         &a.scenes,

@@ -58,6 +58,11 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
 pub fn run(a: OfficeArgs) -> Result<()> {
     a.common.apply_threads()?;
     let exp = load_experiment(&a)?;
+    let inputs: Vec<&std::path::Path> = [a.data.as_deref(), a.test.as_deref()]
+        .into_iter()
+        .flatten()
+        .collect();
+    bidirnet::io::prepare_out(&a.out, &inputs)?;
     let opts = RunOptions {
         seed: a.common.seed_or(exp.seed),
         quick: a.quick,

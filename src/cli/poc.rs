@@ -12,9 +12,10 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct PocArgs {
-    /// Which test of section 4.1: 1 (H = 300, Figure 10) or 2 (H = 400, Figure 11).
-    #[arg(long, default_value_t = 1)]
-    test: u32,
+    /// Which test of section 4.1: 1 (H = 300, Figure 10) or 2 (H = 400, Figure 11);
+    /// default 1. Not with --config (the file says what to run).
+    #[arg(long)]
+    test: Option<u32>,
     /// Use this experiment config instead of the built-in one.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -32,7 +33,15 @@ pub struct PocArgs {
 
 pub fn run(a: PocArgs) -> Result<()> {
     a.common.apply_threads()?;
-    let exp = config_or(a.config.as_deref(), || PocExperiment::builtin(a.test))?;
+    if let (Some(t), Some(c)) = (a.test, &a.config) {
+        anyhow::bail!(
+            "--test {t} and --config {}: the config replaces the built-in test; give one",
+            c.display()
+        );
+    }
+    let exp = config_or(a.config.as_deref(), || {
+        PocExperiment::builtin(a.test.unwrap_or(1))
+    })?;
     let exp = if a.quick { exp.quick() } else { exp };
     let seed = a.common.seed_or(exp.seed);
     let opts = RunOptions {

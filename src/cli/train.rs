@@ -93,6 +93,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
     a.common.apply_threads()?;
     let cfg = a.config();
     cfg.validate()?;
+    let inputs: Vec<&std::path::Path> = [Some(&a.data), a.test.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
+    bidirnet::io::prepare_out(&a.out, &inputs)?;
     let train = load_dataset(&a.data, a.labels.as_deref(), a.size)?;
     let test = match &a.test {
         Some(p) => {

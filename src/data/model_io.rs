@@ -370,6 +370,14 @@ pub fn parse_meta(text: &str, path: &Path) -> Result<ModelMeta> {
             format!("inconsistent layer sizes {sizes:?}"),
         ));
     }
+    for (i, name) in meta.class_names.iter().enumerate() {
+        if name.is_empty() || meta.class_names[..i].contains(name) {
+            return Err(Error::format(
+                path,
+                format!("class name {name:?} is empty or given twice"),
+            ));
+        }
+    }
     if meta.class_names.len() != *sizes.last().unwrap() {
         return Err(Error::format(
             path,

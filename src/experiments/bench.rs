@@ -260,6 +260,9 @@ pub fn run(
     seed: u64,
     on_result: &mut dyn FnMut(&str, &Timing),
 ) -> Result<BTreeMap<String, Timing>> {
+    if runs == 0 {
+        bail!("--runs must be at least 1 (a median of no run is undefined)");
+    }
     for name in only {
         if !WORKLOADS.iter().any(|(n, _, _)| n == name) {
             bail!(

@@ -32,8 +32,43 @@ pub trait Experiment: DeserializeOwned {
 pub fn parse<T: Experiment>(text: &str, origin: &str) -> Result<T> {
     let bad = |m: String| Error::format(origin, format!("invalid experiment config: {m}"));
     let exp: T = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
+    require_optimizers(text).map_err(bad)?;
     exp.validate().map_err(|e| bad(e.to_string()))?;
     Ok(exp)
+}
+
+/// Every stage's optimizer table of every `network` table (`[network]`,
+/// `[scene.network]`, ...), with its `kind`, must be written out: a missing table would
+/// silently be another optimizer (the defaults of `TrainConfig` and `OptimizerConfig` differ).
+fn require_optimizers(text: &str) -> std::result::Result<(), String> {
+    match text.parse::<toml::Table>() {
+        Ok(table) => require_in(&table, ""),
+        Err(_) => Ok(()), // already parsed once: cannot fail here
+    }
+}
+
+/// [`require_optimizers`] under the table `t` named `prefix`.
+fn require_in(t: &toml::Table, prefix: &str) -> std::result::Result<(), String> {
+    for (key, value) in t {
+        let Some(sub) = value.as_table() else {
+            continue;
+        };
+        let name = format!("{prefix}{key}");
+        if key == "network" {
+            for stage in ["pretrain", "softmax", "finetune"] {
+                match sub.get(stage).and_then(|v| v.as_table()) {
+                    Some(o) if o.contains_key("kind") => {}
+                    Some(_) => return Err(format!("[{name}.{stage}] must name its `kind`")),
+                    None => return Err(format!(
+                        "missing table [{name}.{stage}] (its optimizer would be a silent default)"
+                    )),
+                }
+            }
+        } else {
+            require_in(sub, &format!("{name}."))?;
+        }
+    }
+    Ok(())
 }
 
 /// Reads `path` and [`parse`]s it.
@@ -281,6 +316,7 @@ impl DetectorConfig {
     /// Checks every range (the scenes and the localizer included).
     pub fn validate(&self) -> Result<()> {
         at_least_one("detector.train_scenes", self.train_scenes)?;
+        at_least_one("detector.max_iterations", self.max_iterations)?;
         at_least_one("detector.test_scenes", self.test_scenes)?;
         in_range(
             "detector.max_background_iou",
@@ -315,8 +351,26 @@ impl DetectorConfig {
             m.validate()?;
         }
         synth_ok(self.scenes.validate())?;
+        scenes_readable(&self.scenes)?;
         self.localizer.validate()
     }
+}
+
+/// The scenes are written as PNG and read back by the localizer under the image-reader
+/// limits: a size those limits would refuse is refused here, before any training.
+fn scenes_readable(s: &synth::SceneConfig) -> Result<()> {
+    use crate::data::{MAX_IMAGE_ALLOC, MAX_IMAGE_SIDE};
+    let pixels = u64::from(s.width) * u64::from(s.height);
+    if s.width > MAX_IMAGE_SIDE || s.height > MAX_IMAGE_SIDE || pixels > MAX_IMAGE_ALLOC {
+        return Err(Error::InvalidParameter(format!(
+            "detector.scenes: {} × {} exceeds the image limits ({MAX_IMAGE_SIDE} pixels a \
+             side, {} MiB)",
+            s.width,
+            s.height,
+            MAX_IMAGE_ALLOC >> 20
+        )));
+    }
+    Ok(())
 }
 
 impl MiningConfig {

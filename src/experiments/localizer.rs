@@ -41,6 +41,17 @@ pub fn background_class(model: &Model<f32>) -> Option<usize> {
     model.class_names.iter().position(|c| c == BACKGROUND)
 }
 
+/// The warning for a model without a [`BACKGROUND`] class: every block is then one of the
+/// objects, and the localizer's answer is the most confident of them.
+pub fn background_warning(model: &Model<f32>, path: &Path) -> Option<String> {
+    background_class(model).is_none().then(|| {
+        format!(
+            "warning: {}: the model has no \"{BACKGROUND}\" class; every block counts as an object",
+            path.display()
+        )
+    })
+}
+
 /// The name of a detector's background class.
 pub const BACKGROUND: &str = "background";
 
@@ -134,7 +145,15 @@ pub fn bench_scenes(
     seed: u64,
     annotated: Option<&Path>,
 ) -> Result<BenchReport> {
-    let index = synth::read_scenes_json(&dir.join(synth::SCENES_FILE))?;
+    let index_path = dir.join(synth::SCENES_FILE);
+    let index = synth::read_scenes_json(&index_path)?;
+    if index.scenes.iter().all(|s| s.objects.is_empty()) {
+        bail!(
+            "{}: no object to search for ({} scenes, none with an object)",
+            index_path.display(),
+            index.scenes.len()
+        );
+    }
     let side = input_side(model, dir)?;
     let background = background_class(model);
     let mut runs = Vec::new();

@@ -110,6 +110,14 @@ impl TrainConfig {
         for l in 0..self.hidden_sizes.len() {
             self.layer_params(l).validate()?;
         }
+        // Fine-tuning may be skipped (0); a stage that must run cannot run 0 iterations.
+        for (name, o) in [("pretrain", &self.pretrain), ("softmax", &self.softmax)] {
+            if o.max_iterations == 0 {
+                return Err(Error::InvalidParameter(format!(
+                    "{name}.max_iterations must be ≥ 1 (an untrained stage), got 0"
+                )));
+            }
+        }
         for (name, v) in [
             ("softmax weight decay", self.softmax_weight_decay),
             (
