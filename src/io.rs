@@ -10,6 +10,78 @@ use crate::error::{Error, Result};
 use std::io::Write;
 use std::path::{Component, Path, PathBuf};
 
+/// The memory limit in bytes; 0: not set yet (the default, [`default_memory_limit`]).
+static MEMORY_LIMIT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// The default memory limit: 3/4 of the smaller of the machine's physical memory
+/// (`/proc/meminfo`'s `MemTotal`) and the process' address-space limit (`ulimit -v`);
+/// 4 GiB where neither can be read.
+pub fn default_memory_limit() -> u64 {
+    let field = |text: &str, key: &str, unit: u64| -> Option<u64> {
+        let line = text.lines().find(|l| l.starts_with(key))?;
+        let n: u64 = line[key.len()..].split_whitespace().next()?.parse().ok()?;
+        Some(n.saturating_mul(unit))
+    };
+    let total = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| field(&t, "MemTotal:", 1024));
+    // "Max address space  <soft> <hard> bytes"; "unlimited" does not parse.
+    let ulimit = std::fs::read_to_string("/proc/self/limits")
+        .ok()
+        .and_then(|t| field(&t, "Max address space", 1));
+    match (total, ulimit) {
+        (None, None) => 4 << 30,
+        (a, b) => a.unwrap_or(u64::MAX).min(b.unwrap_or(u64::MAX)) / 4 * 3,
+    }
+}
+
+/// The memory limit every size read from input is checked against (`--max-memory`).
+pub fn memory_limit() -> u64 {
+    match MEMORY_LIMIT.load(std::sync::atomic::Ordering::Relaxed) {
+        0 => {
+            let d = default_memory_limit();
+            MEMORY_LIMIT.store(d, std::sync::atomic::Ordering::Relaxed);
+            d
+        }
+        n => n,
+    }
+}
+
+/// Sets the memory limit (`--max-memory`); 0 restores the default.
+pub fn set_memory_limit(bytes: u64) {
+    MEMORY_LIMIT.store(bytes, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Refuses `bytes` (what `what` would need) above the [`memory_limit`], before allocating.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming `what`, the need and the limit.
+pub fn check_memory(what: &str, bytes: u64) -> Result<()> {
+    let limit = memory_limit();
+    if bytes <= limit {
+        return Ok(());
+    }
+    Err(Error::InvalidParameter(format!(
+        "{what} needs about {} MiB, more than the memory limit of {} MiB \
+         (--max-memory raises it)",
+        bytes.div_ceil(1 << 20),
+        limit >> 20
+    )))
+}
+
+/// A zeroed vector of `n` elements for a size read from input: [`check_memory`]ed, then
+/// allocated fallibly (an allocation failure is an error, not an abort).
+pub fn try_zeroed<T: Clone + Default>(what: &str, n: usize) -> Result<Vec<T>> {
+    let bytes = (n as u64).saturating_mul(std::mem::size_of::<T>() as u64);
+    check_memory(what, bytes)?;
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| {
+        Error::InvalidParameter(format!("{what}: cannot allocate {} MiB", bytes >> 20))
+    })?;
+    v.resize(n, T::default());
+    Ok(v)
+}
+
 /// The largest text input (experiment file, score CSV, JSON description) read: 256 MiB.
 pub const MAX_TEXT_FILE: u64 = 256 << 20;
 
@@ -164,6 +236,19 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    fn sizes_above_the_memory_limit_are_refused_before_allocating() {
+        assert!(default_memory_limit() >= 1 << 20);
+        assert!(check_memory("x", 1024).is_ok());
+        let e = check_memory("the data", u64::MAX).unwrap_err().to_string();
+        assert!(
+            e.contains("the data needs about") && e.contains("--max-memory"),
+            "{e}"
+        );
+        assert!(try_zeroed::<f32>("v", usize::MAX / 8).is_err());
+        assert_eq!(try_zeroed::<f32>("v", 3).unwrap(), vec![0.0; 3]);
     }
 
     #[test]

@@ -464,3 +464,67 @@ fn a_localizer_model_without_background_is_warned_about_once() {
     assert_eq!(err.matches("warning:").count(), 1, "{err}");
     says(&err, &["no \"background\" class"]);
 }
+
+// ---------- 2. memory the input decides ----------
+
+/// An IDX file: zero, zero, type u8, dims count, big-endian dims, data.
+fn idx(dims: &[u32], data: &[u8]) -> Vec<u8> {
+    let mut out = vec![0, 0, 0x08, dims.len() as u8];
+    for d in dims {
+        out.extend_from_slice(&d.to_be_bytes());
+    }
+    out.extend_from_slice(data);
+    out
+}
+
+#[test]
+fn sizes_above_the_memory_limit_are_refused_before_allocation() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    // An experiment asking for a network of 10⁶ × 10⁶ weights.
+    let e = config_fails("poc", POC, |t| {
+        t.replace(
+            "hidden_sizes = [300, 300]",
+            "hidden_sizes = [1000000, 1000000]",
+        )
+    });
+    says(
+        &e,
+        &[
+            "exp.toml",
+            "the run needs about",
+            "memory limit",
+            "--max-memory",
+        ],
+    );
+    // The CLI's hidden sizes, with the limit given on the command line.
+    let data = image_folder(dir.path());
+    let mut args = train_args(s(&data), s(&out));
+    args.extend_from_slice(&["--max-memory", "64M"]);
+    let h = args.iter().position(|a| *a == "--hidden").unwrap();
+    args[h + 1] = "100000";
+    let e = fails(&args);
+    says(&e, &["training needs about", "64 MiB"]);
+    // Images resized to a size the data set cannot hold.
+    let mut args = train_args(s(&data), s(&out));
+    let z = args.iter().position(|a| *a == "--size").unwrap();
+    args[z + 1] = "100000";
+    let e = fails(&args);
+    says(&e, &["images", "100000 × 100000", "memory limit"]);
+    // An IDX header announcing 400 kB of images (3.6 MB as values), in a gzip file that
+    // could hold it, under a limit of 1 MiB.
+    let header = idx(&[40, 100, 100], &[]);
+    let gz = dir.path().join("images.idx.gz");
+    let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+    std::io::Write::write_all(&mut enc, &header).unwrap();
+    std::io::Write::write_all(&mut enc, &vec![0u8; 4 << 20]).unwrap();
+    fs::write(&gz, enc.finish().unwrap()).unwrap();
+    let mut args = train_args(s(&gz), s(&out));
+    args.extend_from_slice(&["--max-memory", "1M"]);
+    let e = fails(&args);
+    says(&e, &["images.idx.gz", "announces", "memory limit of 1 MiB"]);
+    // A scene list of a huge scene size is checked by the image limits (see category 4);
+    // a bad --max-memory is a usage error.
+    let o = run(&["bench", "--max-memory", "12X"]);
+    assert_eq!(o.status.code(), Some(2));
+}

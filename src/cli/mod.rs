@@ -89,6 +89,40 @@ pub struct Common {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Memory limit for what the input decides (data, network, optimizer history), e.g.
+    /// 8G, 512M; a run that would need more is refused before it starts (default: 3/4 of
+    /// the smaller of the physical memory and `ulimit -v`).
+    #[arg(long, value_parser = parse_bytes)]
+    pub max_memory: Option<u64>,
+}
+
+/// `N`, `NK`, `NM`, `NG` or `NT` (powers of 1024) as bytes, at least 1 MiB.
+fn parse_bytes(s: &str) -> std::result::Result<u64, String> {
+    let t = s.trim();
+    let (digits, shift) = match t.char_indices().last() {
+        Some((i, c)) if c.is_ascii_alphabetic() => {
+            let shift = match c.to_ascii_uppercase() {
+                'K' => 10,
+                'M' => 20,
+                'G' => 30,
+                'T' => 40,
+                _ => return Err(format!("unknown unit in {s:?} (K, M, G or T)")),
+            };
+            (&t[..i], shift)
+        }
+        _ => (t, 0),
+    };
+    let n: u64 = digits
+        .parse()
+        .map_err(|_| format!("{s:?} is not a size such as 8G or 512M"))?;
+    let bytes = n
+        .checked_shl(shift)
+        .filter(|b| b >> shift == n)
+        .ok_or_else(|| format!("{s:?} is too large"))?;
+    if bytes < 1 << 20 {
+        return Err(format!("{s:?} is less than 1M"));
+    }
+    Ok(bytes)
 }
 
 impl Common {
@@ -96,8 +130,12 @@ impl Common {
     pub fn seed_or(&self, default: u64) -> u64 {
         self.seed.unwrap_or(default)
     }
-    /// Sizes the thread pools (rayon, and the GEMM's through MATMUL_NUM_THREADS).
+    /// Sizes the thread pools (rayon, and the GEMM's through MATMUL_NUM_THREADS) and sets
+    /// the memory limit (`--max-memory`); every command calls it first.
     pub fn apply_threads(&self) -> Result<()> {
+        if let Some(bytes) = self.max_memory {
+            bidirnet::io::set_memory_limit(bytes);
+        }
         // matrixmultiply counts physical cores, rayon logical ones: give both the same count.
         if self.threads.is_none() && std::env::var_os("MATMUL_NUM_THREADS").is_none() {
             let n = std::thread::available_parallelism().map_or(1, |n| n.get());

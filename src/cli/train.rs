@@ -108,6 +108,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
         None => None,
     };
+    bidirnet::io::check_memory(
+        "training",
+        cfg.memory_bytes(train.n_features(), train.len(), train.n_classes()),
+    )?;
     let checkpoints = a.checkpoints.options();
     let ck = NetworkCheckpoints {
         args: &checkpoints,

@@ -76,6 +76,16 @@ fn load_classes<F: Real>(dir: &Path, classes: &[String], size: usize) -> Result<
         }
         files.extend(images.into_iter().map(|p| (p, label)));
     }
+    // The rows, decoded and then copied into the matrix: twice the data set.
+    let values = (files.len() as u64).saturating_mul((size as u64).saturating_pow(2));
+    crate::io::check_memory(
+        &format!(
+            "{}: {} images of {size} × {size}",
+            dir.display(),
+            files.len()
+        ),
+        values.saturating_mul(2 * std::mem::size_of::<F>() as u64),
+    )?;
     // `collect` on an indexed parallel iterator keeps the input order: deterministic.
     let rows: Vec<Result<Vec<F>>> = files
         .par_iter()

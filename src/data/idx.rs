@@ -163,6 +163,11 @@ fn read_idx<R: BufRead>(src: Source<R>, want_dims: usize, path: &Path) -> Result
         &src_room(src.stored_len, src.gzip, want_dims),
         path,
     )?;
+    // The bytes, and the values they become (at most 8 bytes each).
+    crate::io::check_memory(
+        &format!("{}: the data its header announces", path.display()),
+        (expected as u64).saturating_mul(9),
+    )?;
     let data = read_exactly(r, expected, path)?;
     Ok((dims, data))
 }

@@ -59,9 +59,11 @@ fn require_in(t: &toml::Table, prefix: &str) -> std::result::Result<(), String> 
                 match sub.get(stage).and_then(|v| v.as_table()) {
                     Some(o) if o.contains_key("kind") => {}
                     Some(_) => return Err(format!("[{name}.{stage}] must name its `kind`")),
-                    None => return Err(format!(
+                    None => {
+                        return Err(format!(
                         "missing table [{name}.{stage}] (its optimizer would be a silent default)"
-                    )),
+                    ))
+                    }
                 }
             }
         } else {
@@ -156,6 +158,22 @@ impl PocExperiment {
     }
 }
 
+impl PocExperiment {
+    /// An upper estimate of the bytes a run needs: both data sets (train and test, f32) and
+    /// both networks' training (see [`TrainConfig::memory_bytes`]).
+    pub fn memory_bytes(&self) -> u64 {
+        let classes = synth::Shape::ALL.len();
+        let inputs = (self.data.size as usize).saturating_pow(2);
+        let train = self.data.train_per_class.saturating_mul(classes);
+        let all = (self.data.train_per_class + self.data.test_per_class).saturating_mul(classes);
+        let data = (all as u64)
+            .saturating_mul(inputs as u64)
+            .saturating_mul(2 * 4);
+        let net = self.network.memory_bytes(inputs, train, classes);
+        data.saturating_add(net.saturating_mul(2))
+    }
+}
+
 impl Experiment for PocExperiment {
     fn validate(&self) -> Result<()> {
         for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
@@ -171,6 +189,7 @@ impl Experiment for PocExperiment {
             exp.network
                 .validate()
                 .map_err(|e| Error::InvalidParameter(format!("{name}network: {e}")))?;
+            crate::io::check_memory(&format!("{name}the run"), exp.memory_bytes())?;
         }
         // Algorithm 2 keeps the top k of the 9 shape (or pattern) classes.
         if !(1..=synth::Shape::ALL.len()).contains(&self.fusion.top_k) {
@@ -395,6 +414,47 @@ impl MiningConfig {
     }
 }
 
+impl OfficeExperiment {
+    /// An upper estimate of the bytes a run needs: the office images (f32, loaded and split)
+    /// and the classifier's training, or the detector's blocks and training with the scenes,
+    /// whichever is larger (they run one after the other).
+    pub fn memory_bytes(&self) -> u64 {
+        let classes = synth::OfficeClass::ALL.len();
+        let side = self.data.size as usize;
+        let images = self.data.per_class.saturating_mul(classes);
+        let train = self.data.per_class.saturating_sub(self.test_per_class) * classes;
+        let data = (images as u64)
+            .saturating_mul(side.saturating_pow(2) as u64)
+            .saturating_mul(2 * 4);
+        let net = self.network.memory_bytes(side * side, train, classes);
+        let d = &self.detector;
+        let per_scene = d.background_per_scene.saturating_add(
+            d.scenes
+                .objects_max
+                .saturating_mul(d.near_misses_per_object.saturating_add(d.crops_per_object)),
+        );
+        let blocks = d
+            .train_scenes
+            .saturating_mul(per_scene)
+            .saturating_add(images);
+        let input = d.input_side.unwrap_or(side).saturating_pow(2);
+        let det_cfg = TrainConfig {
+            hidden_sizes: d
+                .hidden_sizes
+                .clone()
+                .unwrap_or_else(|| self.network.hidden_sizes.clone()),
+            ..self.network.clone()
+        };
+        let det_data = (blocks as u64)
+            .saturating_mul(input as u64)
+            .saturating_mul(2 * 4);
+        let det_net = det_cfg.memory_bytes(input, blocks, classes + 1);
+        let scenes = (d.train_scenes.saturating_add(d.test_scenes) as u64)
+            .saturating_mul(u64::from(d.scenes.width) * u64::from(d.scenes.height));
+        data.saturating_add(net.max(det_data.saturating_add(det_net).saturating_add(scenes)))
+    }
+}
+
 impl Experiment for OfficeExperiment {
     fn validate(&self) -> Result<()> {
         for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
@@ -410,6 +470,7 @@ impl Experiment for OfficeExperiment {
                 .validate()
                 .map_err(|e| Error::InvalidParameter(format!("{name}network: {e}")))?;
             exp.detector.validate()?;
+            crate::io::check_memory(&format!("{name}the run"), exp.memory_bytes())?;
         }
         Ok(())
     }
@@ -427,6 +488,11 @@ mod tests {
         }
         OfficeExperiment::builtin().unwrap().validate().unwrap();
         assert!(PocExperiment::builtin(3).is_err());
+        // The full runs fit in 1 GiB (the office run is tested under `ulimit -v` 1.5 GB).
+        let office = OfficeExperiment::builtin().unwrap().memory_bytes();
+        let poc = PocExperiment::builtin(2).unwrap().memory_bytes();
+        eprintln!("memory estimates: office {office} B, poc test 2 {poc} B");
+        assert!(office < 1 << 30 && poc < 1 << 30, "{office} {poc}");
     }
 
     #[test]

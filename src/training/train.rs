@@ -100,6 +100,32 @@ impl TrainConfig {
     pub fn stages_mut(&mut self) -> [&mut OptimizerConfig; 3] {
         [&mut self.pretrain, &mut self.softmax, &mut self.finetune]
     }
+    /// An upper estimate of the bytes a run on `examples` examples of `inputs` values and
+    /// `classes` classes needs beyond its data (in f32): the largest stage's parameters θ,
+    /// gradient and optimizer history (L-BFGS: 2m vectors, SCG and Adam fewer), plus its
+    /// activations and deltas for every example.
+    pub fn memory_bytes(&self, inputs: usize, examples: usize, classes: usize) -> u64 {
+        let m = |o: &OptimizerConfig| 2 * o.lbfgs_history as u64 + 6;
+        let (mut sizes, mut worst, mut all_params) = (vec![inputs as u64], 0u64, 0u64);
+        sizes.extend(self.hidden_sizes.iter().map(|&h| h as u64));
+        sizes.push(classes as u64);
+        let n = examples as u64;
+        for w in sizes.windows(2) {
+            let (v, h) = (w[0], w[1]);
+            let params = v.saturating_mul(h).saturating_mul(2).saturating_add(v + h);
+            all_params = all_params.saturating_add(params / 2);
+            let stage = params
+                .saturating_mul(m(&self.pretrain))
+                .saturating_add(n.saturating_mul(v.saturating_add(h)).saturating_mul(3));
+            worst = worst.max(stage);
+        }
+        let total: u64 = sizes.iter().fold(0u64, |a, &s| a.saturating_add(s));
+        let finetune = all_params
+            .saturating_mul(m(&self.finetune))
+            .saturating_add(n.saturating_mul(total).saturating_mul(3));
+        worst.max(finetune).saturating_mul(4)
+    }
+
     /// Checks every range once.
     pub fn validate(&self) -> Result<()> {
         if self.hidden_sizes.is_empty() {
