@@ -10,13 +10,19 @@
 
 use bidirnet::data::model_io::Model;
 use bidirnet::experiments::config::{parse, OfficeExperiment, PocExperiment};
+use bidirnet::fusion::scores::{parse_training_labels, FusionInputs, LabelTable, ScoreTable};
 use std::path::Path;
 
 /// A target's body: feeds the bytes to a reader, returns whether it accepted them.
 pub type Body = fn(&[u8]) -> bool;
 
 /// The readers under test, by target name.
-pub const TARGETS: [(&str, Body); 3] = [("idx", idx), ("model", model), ("experiment", experiment)];
+pub const TARGETS: [(&str, Body); 4] = [
+    ("idx", idx),
+    ("model", model),
+    ("experiment", experiment),
+    ("csv", csv),
+];
 
 /// IDX images (and labels): byte 0 chooses whether labels follow, bytes 1–2 (little-endian)
 /// where the images end.
@@ -52,6 +58,24 @@ pub fn experiment(data: &[u8]) -> bool {
     };
     let poc = parse::<PocExperiment>(text, "fuzz.toml").is_ok();
     parse::<OfficeExperiment>(text, "fuzz.toml").is_ok() || poc
+}
+
+/// The CSV readers of `bidirnet fuse`: scene scores, object scores and labels, split as in
+/// [`idx`] twice; the labels are also read as training labels, and the three aligned.
+pub fn csv(data: &[u8]) -> bool {
+    let (scenes, rest) = split(data);
+    let (objects, labels) = split(rest);
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    let (s, o, l) = (text(scenes), text(objects), text(labels));
+    let p = Path::new("fuzz.csv");
+    let (Ok(s), Ok(o)) = (ScoreTable::parse(&s, p), ScoreTable::parse(&o, p)) else {
+        return false;
+    };
+    let _ = parse_training_labels(&l, p, &s.classes, &o.classes);
+    let Ok(labels) = LabelTable::parse(&l, p) else {
+        return false;
+    };
+    FusionInputs::align(&s, &o, &labels, p).is_ok()
 }
 
 /// Splits at the little-endian u16 of the first two bytes (clamped to the length).
@@ -159,5 +183,18 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
         ),
         ("experiment", "poc_test1.toml", poc.as_bytes().to_vec()),
         ("experiment", "office.toml", office.as_bytes().to_vec()),
+        ("csv", "fuse_trio", csv_trio()),
     ]
+}
+
+/// A valid (scene scores, object scores, labels) trio for [`csv`].
+fn csv_trio() -> Vec<u8> {
+    let scenes = b"id,kitchen,office\na,0.9,0.1\nb,0.2,0.8\n".to_vec();
+    let objects = b"id,sink,monitor\na,1,0\nb,0,1\n";
+    let labels = b"id,scene\na,kitchen\nb,office\n";
+    let mut tail = join(0, objects, labels);
+    tail.remove(0);
+    let mut out = join(0, &scenes, &tail);
+    out.remove(0);
+    out
 }

@@ -98,10 +98,9 @@ struct Line {
     fields: Vec<String>,
 }
 
-/// Reads a CSV file into its header and data lines (blank lines skipped).
-fn read_csv(path: &Path) -> Result<(Line, Vec<Line>)> {
-    let text = crate::io::read_text(path)?;
-    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+/// Splits the CSV text of `path` into its header and data lines (blank lines skipped).
+fn parse_csv(text: &str, path: &Path) -> Result<(Line, Vec<Line>)> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = Vec::new();
     for (i, raw) in text.lines().enumerate() {
         let number = i + 1;
@@ -228,10 +227,26 @@ impl ScoreTable {
     /// Reads and validates a score file (see the [module docs](self)).
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let (header, rows) = read_csv(path)?;
+        Self::parse(&crate::io::read_text(path)?, path)
+    }
+
+    /// [`ScoreTable::read`] of the text of `path`.
+    pub fn parse(text: &str, path: &Path) -> Result<Self> {
+        let (header, rows) = parse_csv(text, path)?;
         check_header(path, &header, &["id"], true)?;
         let classes: Vec<String> = header.fields[1..].to_vec();
         let width = header.fields.len();
+        // Rows × header columns, allocated before any row is checked: bounded first.
+        let cells = (rows.len() as u64).saturating_mul(classes.len() as u64);
+        crate::io::check_memory(
+            &format!(
+                "{}: {} rows of {} scores",
+                path.display(),
+                rows.len(),
+                classes.len()
+            ),
+            cells.saturating_mul(8),
+        )?;
         let mut scores = Array2::zeros((rows.len(), classes.len()));
         let mut seen = HashMap::new();
         let mut ids = Vec::with_capacity(rows.len());
@@ -287,7 +302,12 @@ impl LabelTable {
     /// Reads `L.csv` (header `id,scene`), checking ids are unique.
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let (header, rows) = read_csv(path)?;
+        Self::parse(&crate::io::read_text(path)?, path)
+    }
+
+    /// [`LabelTable::read`] of the text of `path`.
+    pub fn parse(text: &str, path: &Path) -> Result<Self> {
+        let (header, rows) = parse_csv(text, path)?;
         check_header(path, &header, &["id", "scene"], false)?;
         let mut seen = HashMap::new();
         let mut out = Self {
@@ -331,7 +351,22 @@ pub fn read_training_labels(
     object_names: &[String],
 ) -> Result<(Vec<usize>, Vec<Vec<usize>>)> {
     let path = path.as_ref();
-    let (header, rows) = read_csv(path)?;
+    parse_training_labels(
+        &crate::io::read_text(path)?,
+        path,
+        scene_names,
+        object_names,
+    )
+}
+
+/// [`read_training_labels`] of the text of `path`.
+pub fn parse_training_labels(
+    text: &str,
+    path: &Path,
+    scene_names: &[String],
+    object_names: &[String],
+) -> Result<(Vec<usize>, Vec<Vec<usize>>)> {
+    let (header, rows) = parse_csv(text, path)?;
     check_header(path, &header, &["id", "scene", "objects"], false)?;
     if rows.is_empty() {
         return Err(Error::format(path, "no training samples after the header"));
