@@ -94,9 +94,6 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
     let side = input_side(&model, &a.model)?;
-    if let Some(w) = background_warning(&model, &a.model) {
-        eprintln!("{w}");
-    }
     let target = a
         .target
         .as_deref()
@@ -106,6 +103,10 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     let scene = load_scene(&a.image)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
     let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
+    // Once the search has run: an error before it stays the one line on stderr.
+    if let Some(w) = background_warning(&model, &a.model) {
+        eprintln!("{w}");
+    }
     let class_name = det.class.map(|c| model.class_names[c].as_str());
     match (&det.block, class_name) {
         (Some(b), Some(c)) => println!(
@@ -158,9 +159,6 @@ pub struct LocalizeBenchArgs {
 pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
-    if let Some(w) = background_warning(&model, &a.model) {
-        eprintln!("{w}");
-    }
     let base = a.localizer.config(None, None)?;
     if let Some(dir) = &a.annotated {
         bidirnet::io::prepare_out(dir, &[&a.scenes])?;
@@ -172,6 +170,9 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
         a.common.seed_or(1),
         a.annotated.as_deref(),
     )?;
+    if let Some(w) = background_warning(&model, &a.model) {
+        eprintln!("{w}");
+    }
     println!("{}", bench_summary(&report));
     write_bench(&report, a.json.as_deref(), a.histogram.as_deref())
 }
