@@ -1,11 +1,89 @@
 //! Crash-safe file output: every file is written to a temporary file in the same directory and
 //! renamed into place, so that a run killed at any moment leaves the old file or the new one,
 //! never a torn one. On the input side, [`open_regular`] refuses what is not a regular file
-//! (a FIFO would block the reader forever, a directory fails obscurely).
+//! (a FIFO would block the reader forever, a directory fails obscurely), [`read_text`] is
+//! the one reader of every text input (experiment files, CSV, JSON) with a size limit
+//! ([`MAX_TEXT_FILE`]), and [`inside`] resolves a file name read from data inside the
+//! folder it belongs to.
 
 use crate::error::{Error, Result};
 use std::io::Write;
-use std::path::Path;
+use std::path::{Component, Path, PathBuf};
+
+/// The memory limit in bytes; 0: not set yet (the default, [`default_memory_limit`]).
+static MEMORY_LIMIT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// The default memory limit: 3/4 of the smaller of the machine's physical memory
+/// (`/proc/meminfo`'s `MemTotal`) and the process' address-space limit (`ulimit -v`);
+/// 4 GiB where neither can be read.
+pub fn default_memory_limit() -> u64 {
+    let field = |text: &str, key: &str, unit: u64| -> Option<u64> {
+        let line = text.lines().find(|l| l.starts_with(key))?;
+        let n: u64 = line[key.len()..].split_whitespace().next()?.parse().ok()?;
+        Some(n.saturating_mul(unit))
+    };
+    let total = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| field(&t, "MemTotal:", 1024));
+    // "Max address space  <soft> <hard> bytes"; "unlimited" does not parse.
+    let ulimit = std::fs::read_to_string("/proc/self/limits")
+        .ok()
+        .and_then(|t| field(&t, "Max address space", 1));
+    match (total, ulimit) {
+        (None, None) => 4 << 30,
+        (a, b) => a.unwrap_or(u64::MAX).min(b.unwrap_or(u64::MAX)) / 4 * 3,
+    }
+}
+
+/// The memory limit every size read from input is checked against (`--max-memory`).
+pub fn memory_limit() -> u64 {
+    match MEMORY_LIMIT.load(std::sync::atomic::Ordering::Relaxed) {
+        0 => {
+            let d = default_memory_limit();
+            MEMORY_LIMIT.store(d, std::sync::atomic::Ordering::Relaxed);
+            d
+        }
+        n => n,
+    }
+}
+
+/// Sets the memory limit (`--max-memory`); 0 restores the default.
+pub fn set_memory_limit(bytes: u64) {
+    MEMORY_LIMIT.store(bytes, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Refuses `bytes` (what `what` would need) above the [`memory_limit`], before allocating.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming `what`, the need and the limit.
+pub fn check_memory(what: &str, bytes: u64) -> Result<()> {
+    let limit = memory_limit();
+    if bytes <= limit {
+        return Ok(());
+    }
+    Err(Error::InvalidParameter(format!(
+        "{what} needs about {} MiB, more than the memory limit of {} MiB \
+         (--max-memory raises it)",
+        bytes.div_ceil(1 << 20),
+        limit >> 20
+    )))
+}
+
+/// A zeroed vector of `n` elements for a size read from input: [`check_memory`]ed, then
+/// allocated fallibly (an allocation failure is an error, not an abort).
+pub fn try_zeroed<T: Clone + Default>(what: &str, n: usize) -> Result<Vec<T>> {
+    let bytes = (n as u64).saturating_mul(std::mem::size_of::<T>() as u64);
+    check_memory(what, bytes)?;
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| {
+        Error::InvalidParameter(format!("{what}: cannot allocate {} MiB", bytes >> 20))
+    })?;
+    v.resize(n, T::default());
+    Ok(v)
+}
+
+/// The largest text input (experiment file, score CSV, JSON description) read: 256 MiB.
+pub const MAX_TEXT_FILE: u64 = 256 << 20;
 
 /// Writes `bytes` to `path` atomically (temporary file + fsync + rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -55,6 +133,75 @@ pub fn read_regular(path: &Path) -> Result<Vec<u8>> {
     Ok(bytes)
 }
 
+/// Reads the regular file `path`, refusing one longer than `max` bytes (counted while
+/// reading, so that a file that grows, or a special file, cannot exhaust memory).
+pub fn read_limited(path: &Path, max: u64) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let file = open_regular(path)?;
+    let mut bytes = Vec::new();
+    file.take(max.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > max {
+        return Err(Error::format(
+            path,
+            format!("larger than the limit of {} MiB", max >> 20),
+        ));
+    }
+    Ok(bytes)
+}
+
+/// Reads the regular UTF-8 text file `path` of at most [`MAX_TEXT_FILE`] bytes.
+pub fn read_text(path: &Path) -> Result<String> {
+    String::from_utf8(read_limited(path, MAX_TEXT_FILE)?)
+        .map_err(|e| Error::format(path, format!("not UTF-8 text: {e}")))
+}
+
+/// `dir/name` for a file name `name` read from `origin` (a data file): a relative path of
+/// normal components only, so that it stays inside `dir` — an absolute path, `..`, or an
+/// empty name is refused, naming `origin` and the entry.
+pub fn inside(dir: &Path, name: &str, origin: &Path) -> Result<PathBuf> {
+    let rel = Path::new(name);
+    let plain = !name.is_empty() && rel.components().all(|c| matches!(c, Component::Normal(_)));
+    if !plain {
+        return Err(Error::format(
+            origin,
+            format!(
+                "entry {name:?}: a file name must stay inside {} (no absolute path, no `..`)",
+                dir.display()
+            ),
+        ));
+    }
+    Ok(dir.join(rel))
+}
+
+/// Checks an output folder before any work: `dir` is created if absent, must be a folder one
+/// can write into, and must not lie inside (or be) one of the input folders `inputs` (a run
+/// would otherwise mix its results into the next run's data). Input files are skipped.
+pub fn prepare_out(dir: &Path, inputs: &[&Path]) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::format(dir, "the output folder is a file"));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let out = dir.canonicalize().map_err(|e| Error::io(dir, e))?;
+    for input in inputs.iter().filter(|p| p.is_dir()) {
+        let data = input.canonicalize().map_err(|e| Error::io(*input, e))?;
+        if out.starts_with(&data) {
+            return Err(Error::format(
+                dir,
+                format!(
+                    "the output folder lies inside the input data folder {}",
+                    input.display()
+                ),
+            ));
+        }
+    }
+    let probe = dir.join(format!(".bidirnet-write-test{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .and_then(|()| std::fs::remove_file(&probe))
+        .map_err(|e| Error::format(dir, format!("cannot write into the output folder: {e}")))
+}
+
 /// Serializes `value` as pretty JSON and writes it atomically.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let mut text = serde_json::to_string_pretty(value)
@@ -89,5 +236,42 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    fn sizes_above_the_memory_limit_are_refused_before_allocating() {
+        assert!(default_memory_limit() >= 1 << 20);
+        assert!(check_memory("x", 1024).is_ok());
+        let e = check_memory("the data", u64::MAX).unwrap_err().to_string();
+        assert!(
+            e.contains("the data needs about") && e.contains("--max-memory"),
+            "{e}"
+        );
+        assert!(try_zeroed::<f32>("v", usize::MAX / 8).is_err());
+        assert_eq!(try_zeroed::<f32>("v", 3).unwrap(), vec![0.0; 3]);
+    }
+
+    #[test]
+    fn names_from_data_stay_inside_their_folder() {
+        let d = Path::new("/data");
+        let o = Path::new("scenes.json");
+        assert_eq!(inside(d, "a/b.png", o).unwrap(), Path::new("/data/a/b.png"));
+        for bad in ["../x.png", "/etc/x.png", "a/../../x", "", "."] {
+            let e = inside(d, bad, o).unwrap_err().to_string();
+            assert!(e.starts_with("scenes.json: entry"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn limited_reads_refuse_long_files_and_fifos() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.txt");
+        std::fs::write(&p, b"12345").unwrap();
+        assert_eq!(read_limited(&p, 5).unwrap(), b"12345");
+        assert!(read_limited(&p, 4)
+            .unwrap_err()
+            .to_string()
+            .contains("limit"));
+        assert!(read_text(Path::new("/dev/zero")).is_err());
     }
 }

@@ -6,7 +6,8 @@ use super::Common;
 use anyhow::Result;
 use bidirnet::data::model_io::Model;
 use bidirnet::experiments::localizer::{
-    background_class, bench_scenes, bench_summary, class_index, input_side, load_scene, write_bench,
+    background_class, background_warning, bench_scenes, bench_summary, class_index, input_side,
+    load_scene, write_bench,
 };
 use bidirnet::io::{write_json, write_png};
 use bidirnet::vision::localize::{
@@ -141,6 +142,10 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     let scene = load_scene(&a.image)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
     let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
+    // Once the search has run: an error before it stays the one line on stderr.
+    if let Some(w) = background_warning(&model, &a.model) {
+        eprintln!("{w}");
+    }
     let class_name = det.class.map(|c| model.class_names[c].as_str());
     match (&det.block, class_name) {
         (Some(b), Some(c)) => println!(
@@ -189,6 +194,9 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
     let base = a.localizer.config(None, None)?;
+    if let Some(dir) = &a.annotated {
+        bidirnet::io::prepare_out(dir, &[&a.scenes])?;
+    }
     let report = bench_scenes(
         &model,
         &a.scenes,
@@ -196,6 +204,9 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
         a.common.seed_or(1),
         a.annotated.as_deref(),
     )?;
+    if let Some(w) = background_warning(&model, &a.model) {
+        eprintln!("{w}");
+    }
     println!("{}", bench_summary(&report));
     write_bench(&report, a.json.as_deref(), a.histogram.as_deref())
 }

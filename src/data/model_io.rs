@@ -462,7 +462,7 @@ fn has_embedded_meta(bytes: &[u8], path: &Path) -> Result<bool> {
 
 /// Reads and checks a `model.json` file (format 1 or 2).
 pub fn read_meta(path: &Path) -> Result<ModelMeta> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     parse_meta(&text, path)
 }
 
@@ -486,6 +486,14 @@ pub fn parse_meta(text: &str, path: &Path) -> Result<ModelMeta> {
             path,
             format!("inconsistent layer sizes {sizes:?}"),
         ));
+    }
+    for (i, name) in meta.class_names.iter().enumerate() {
+        if name.is_empty() || meta.class_names[..i].contains(name) {
+            return Err(Error::format(
+                path,
+                format!("class name {name:?} is empty or given twice"),
+            ));
+        }
     }
     if meta.class_names.len() != *sizes.last().unwrap() {
         return Err(Error::format(

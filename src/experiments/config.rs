@@ -34,13 +34,50 @@ pub trait Experiment: DeserializeOwned {
 pub fn parse<T: Experiment>(text: &str, origin: &str) -> Result<T> {
     let bad = |m: String| Error::format(origin, format!("invalid experiment config: {m}"));
     let exp: T = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
+    require_optimizers(text).map_err(bad)?;
     exp.validate().map_err(|e| bad(e.to_string()))?;
     Ok(exp)
 }
 
+/// Every stage's optimizer table of every `network` table (`[network]`,
+/// `[scene.network]`, ...), with its `kind`, must be written out: a missing table would
+/// silently be another optimizer (the defaults of `TrainConfig` and `OptimizerConfig` differ).
+fn require_optimizers(text: &str) -> std::result::Result<(), String> {
+    match text.parse::<toml::Table>() {
+        Ok(table) => require_in(&table, ""),
+        Err(_) => Ok(()), // already parsed once: cannot fail here
+    }
+}
+
+/// [`require_optimizers`] under the table `t` named `prefix`.
+fn require_in(t: &toml::Table, prefix: &str) -> std::result::Result<(), String> {
+    for (key, value) in t {
+        let Some(sub) = value.as_table() else {
+            continue;
+        };
+        let name = format!("{prefix}{key}");
+        if key == "network" {
+            for stage in ["pretrain", "softmax", "finetune"] {
+                match sub.get(stage).and_then(|v| v.as_table()) {
+                    Some(o) if o.contains_key("kind") => {}
+                    Some(_) => return Err(format!("[{name}.{stage}] must name its `kind`")),
+                    None => {
+                        return Err(format!(
+                        "missing table [{name}.{stage}] (its optimizer would be a silent default)"
+                    ))
+                    }
+                }
+            }
+        } else {
+            require_in(sub, &format!("{name}."))?;
+        }
+    }
+    Ok(())
+}
+
 /// Reads `path` and [`parse`]s it.
 pub fn read<T: Experiment>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     parse(&text, &path.display().to_string())
 }
 
@@ -123,6 +160,22 @@ impl PocExperiment {
     }
 }
 
+impl PocExperiment {
+    /// An upper estimate of the bytes a run needs: both data sets (train and test, f32) and
+    /// both networks' training (see [`TrainConfig::memory_bytes`]).
+    pub fn memory_bytes(&self) -> u64 {
+        let classes = synth::Shape::ALL.len();
+        let inputs = (self.data.size as usize).saturating_pow(2);
+        let train = self.data.train_per_class.saturating_mul(classes);
+        let all = (self.data.train_per_class + self.data.test_per_class).saturating_mul(classes);
+        let data = (all as u64)
+            .saturating_mul(inputs as u64)
+            .saturating_mul(2 * 4);
+        let net = self.network.memory_bytes(inputs, train, classes);
+        data.saturating_add(net.saturating_mul(2))
+    }
+}
+
 impl Experiment for PocExperiment {
     fn validate(&self) -> Result<()> {
         for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
@@ -138,6 +191,7 @@ impl Experiment for PocExperiment {
             exp.network
                 .validate()
                 .map_err(|e| Error::InvalidParameter(format!("{name}network: {e}")))?;
+            crate::io::check_memory(&format!("{name}the run"), exp.memory_bytes())?;
         }
         // Algorithm 2 keeps the top k of the 9 shape (or pattern) classes.
         if !(1..=synth::Shape::ALL.len()).contains(&self.fusion.top_k) {
@@ -315,6 +369,7 @@ impl DetectorConfig {
     /// Checks every range (the scenes and the localizer included).
     pub fn validate(&self) -> Result<()> {
         at_least_one("detector.train_scenes", self.train_scenes)?;
+        at_least_one("detector.max_iterations", self.max_iterations)?;
         at_least_one("detector.test_scenes", self.test_scenes)?;
         in_range(
             "detector.max_background_iou",
@@ -349,8 +404,26 @@ impl DetectorConfig {
             m.validate()?;
         }
         synth_ok(self.scenes.validate())?;
+        scenes_readable(&self.scenes)?;
         self.localizer.validate()
     }
+}
+
+/// The scenes are written as PNG and read back by the localizer under the image-reader
+/// limits: a size those limits would refuse is refused here, before any training.
+fn scenes_readable(s: &synth::SceneConfig) -> Result<()> {
+    use crate::data::{MAX_IMAGE_ALLOC, MAX_IMAGE_SIDE};
+    let pixels = u64::from(s.width) * u64::from(s.height);
+    if s.width > MAX_IMAGE_SIDE || s.height > MAX_IMAGE_SIDE || pixels > MAX_IMAGE_ALLOC {
+        return Err(Error::InvalidParameter(format!(
+            "detector.scenes: {} × {} exceeds the image limits ({MAX_IMAGE_SIDE} pixels a \
+             side, {} MiB)",
+            s.width,
+            s.height,
+            MAX_IMAGE_ALLOC >> 20
+        )));
+    }
+    Ok(())
 }
 
 impl MiningConfig {
@@ -375,6 +448,47 @@ impl MiningConfig {
     }
 }
 
+impl OfficeExperiment {
+    /// An upper estimate of the bytes a run needs: the office images (f32, loaded and split)
+    /// and the classifier's training, or the detector's blocks and training with the scenes,
+    /// whichever is larger (they run one after the other).
+    pub fn memory_bytes(&self) -> u64 {
+        let classes = synth::OfficeClass::ALL.len();
+        let side = self.data.size as usize;
+        let images = self.data.per_class.saturating_mul(classes);
+        let train = self.data.per_class.saturating_sub(self.test_per_class) * classes;
+        let data = (images as u64)
+            .saturating_mul(side.saturating_pow(2) as u64)
+            .saturating_mul(2 * 4);
+        let net = self.network.memory_bytes(side * side, train, classes);
+        let d = &self.detector;
+        let per_scene = d.background_per_scene.saturating_add(
+            d.scenes
+                .objects_max
+                .saturating_mul(d.near_misses_per_object.saturating_add(d.crops_per_object)),
+        );
+        let blocks = d
+            .train_scenes
+            .saturating_mul(per_scene)
+            .saturating_add(images);
+        let input = d.input_side.unwrap_or(side).saturating_pow(2);
+        let det_cfg = TrainConfig {
+            hidden_sizes: d
+                .hidden_sizes
+                .clone()
+                .unwrap_or_else(|| self.network.hidden_sizes.clone()),
+            ..self.network.clone()
+        };
+        let det_data = (blocks as u64)
+            .saturating_mul(input as u64)
+            .saturating_mul(2 * 4);
+        let det_net = det_cfg.memory_bytes(input, blocks, classes + 1);
+        let scenes = (d.train_scenes.saturating_add(d.test_scenes) as u64)
+            .saturating_mul(u64::from(d.scenes.width) * u64::from(d.scenes.height));
+        data.saturating_add(net.max(det_data.saturating_add(det_net).saturating_add(scenes)))
+    }
+}
+
 impl Experiment for OfficeExperiment {
     fn validate(&self) -> Result<()> {
         for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
@@ -395,6 +509,7 @@ impl Experiment for OfficeExperiment {
                     .map_err(|e| Error::InvalidParameter(format!("{name}{e}")))?;
             }
             exp.detector.validate()?;
+            crate::io::check_memory(&format!("{name}the run"), exp.memory_bytes())?;
         }
         Ok(())
     }
@@ -412,6 +527,11 @@ mod tests {
         }
         OfficeExperiment::builtin().unwrap().validate().unwrap();
         assert!(PocExperiment::builtin(3).is_err());
+        // The full runs fit in 1 GiB (the office run is tested under `ulimit -v` 1.5 GB).
+        let office = OfficeExperiment::builtin().unwrap().memory_bytes();
+        let poc = PocExperiment::builtin(2).unwrap().memory_bytes();
+        eprintln!("memory estimates: office {office} B, poc test 2 {poc} B");
+        assert!(office < 1 << 30 && poc < 1 << 30, "{office} {poc}");
         let conv = ConvExperiment::builtin().unwrap();
         assert_eq!((conv.features.patch_size, conv.features.features), (8, 400));
     }
