@@ -137,6 +137,12 @@ pub trait TrainObserver {
     fn iteration(&mut self, _stage: &str, _progress: &Progress) {}
     /// The stage finished.
     fn stage_end(&mut self, _stage: &str, _report: &StageReport) {}
+    /// Asked once per optimizer iteration, right after [`TrainObserver::iteration`]: `true`
+    /// stops training with [`Error::Interrupted`] (Ctrl-C in Python). The parameters are not
+    /// touched; nothing is saved beyond the checkpoints already written.
+    fn interrupted(&mut self) -> bool {
+        false
+    }
 }
 
 /// An observer that ignores everything.
@@ -363,14 +369,30 @@ where
     };
     observer.stage_start(name, cfg.max_iterations);
     let start = Instant::now();
+    // The monitor and the snapshot hook are two closures; the interrupt passes between them
+    // through a cell. The snapshot hook runs after every iteration (before any checkpoint).
+    let stop = std::cell::Cell::new(false);
     let result = minimize_resumable(
         cfg,
         objective,
         &mut theta,
         rng,
         resume,
-        &mut |p| observer.iteration(name, p),
-        &mut |snap, r: &R| ck.periodic(name, snap, r.save_state()),
+        &mut |p| {
+            observer.iteration(name, p);
+            if observer.interrupted() {
+                stop.set(true);
+            }
+        },
+        &mut |snap, r: &R| {
+            if stop.get() {
+                return Err(Error::Interrupted(format!(
+                    "{name}: interrupted at iteration {}",
+                    snap.state.iteration()
+                )));
+            }
+            ck.periodic(name, snap, r.save_state())
+        },
     );
     let report = match result {
         Ok(r) => r,
@@ -684,6 +706,43 @@ mod tests {
             .filter(|(p, t)| p == t)
             .count();
         assert_eq!(correct, 40, "a linearly separable task is learned exactly");
+    }
+
+    /// Asks to stop once it has seen `after` iterations; counts the stages started.
+    struct StopAfter {
+        after: usize,
+        seen: usize,
+        stages: usize,
+    }
+    impl TrainObserver for StopAfter {
+        fn stage_start(&mut self, _stage: &str, _max_iterations: usize) {
+            self.stages += 1;
+        }
+        fn iteration(&mut self, _stage: &str, _progress: &Progress) {
+            self.seen += 1;
+        }
+        fn interrupted(&mut self) -> bool {
+            self.seen >= self.after
+        }
+    }
+
+    #[test]
+    fn an_observer_stops_training_with_interrupted() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let (x, y) = halves(40, &mut rng);
+        let cfg = tiny_config();
+        // 60 iterations: the first auto-encoder (50) is done, the second is stopped at 10.
+        let mut obs = StopAfter {
+            after: 60,
+            seen: 0,
+            stages: 0,
+        };
+        let err = pretrain(x.view(), &y, 2, &cfg, &mut rng, &mut obs).unwrap_err();
+        match err {
+            Error::Interrupted(m) => assert!(m.starts_with("autoencoder 2: interrupted"), "{m}"),
+            e => panic!("expected Interrupted, got {e}"),
+        }
+        assert_eq!((obs.seen, obs.stages), (60, 2), "stopped after the first iteration asked");
     }
 
     #[test]
