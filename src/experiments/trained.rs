@@ -109,7 +109,32 @@ pub fn train_and_evaluate(
         let mut checkpointing = Checkpointing::new(ck.args.checkpoint_every, &mut sink, resume)?;
         train_stages(train, test, cfg, seed, observer, &mut checkpointing)
     };
-    let (network, stages, before_finetune, after_finetune) = result.map_err(|e| sink.explain(e))?;
+    let stages = result.map_err(|e| sink.explain(e))?;
+    Ok(assemble(train, test, cfg, seed, stages))
+}
+
+/// [`train_and_evaluate`] without checkpoints, touching no file (the Python package's
+/// `fit`): the same random draws, so the same model bytes.
+pub fn train_and_evaluate_in_memory(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    seed: u64,
+    observer: &mut dyn Observer,
+) -> crate::Result<Trained> {
+    cfg.validate()?;
+    let stages = train_stages(train, test, cfg, seed, observer, &mut Checkpointing::off())?;
+    Ok(assemble(train, test, cfg, seed, stages))
+}
+
+/// The model and its report from the trained stages.
+fn assemble(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    seed: u64,
+    (network, stages, before_finetune, after_finetune): Stages,
+) -> Trained {
     let preprocessing = match train.image_size {
         Some((h, w)) => Preprocessing::image(h, w, crate::data::RESIZE_FILTER_NAME),
         None => Preprocessing::vector(),
@@ -132,7 +157,7 @@ pub fn train_and_evaluate(
         before_finetune,
         after_finetune,
     };
-    Ok(Trained { model, report })
+    Trained { model, report }
 }
 
 /// Saves the model, `report.json` and the confusion matrices into `out`.

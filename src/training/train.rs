@@ -742,7 +742,11 @@ mod tests {
             Error::Interrupted(m) => assert!(m.starts_with("autoencoder 2: interrupted"), "{m}"),
             e => panic!("expected Interrupted, got {e}"),
         }
-        assert_eq!((obs.seen, obs.stages), (60, 2), "stopped after the first iteration asked");
+        assert_eq!(
+            (obs.seen, obs.stages),
+            (60, 2),
+            "stopped after the first iteration asked"
+        );
     }
 
     #[test]

@@ -1,0 +1,32 @@
+"""bidirnet: sparse stacked auto-encoders and bidirectional fusion of classifiers.
+
+A thin Python front end over the bidirnet Rust library: every computation runs in the
+library (the same code as the ``bidirnet`` CLI), this package converts numpy arrays, follows
+scikit-learn's estimator conventions and maps errors onto Python exceptions
+(``ValueError`` for bad arguments, ``OSError`` for file problems, ``KeyboardInterrupt`` when
+Ctrl-C stops training).
+
+- :class:`SparseAutoencoder`: one sparse auto-encoder (MATLAB ``trainAutoencoder``);
+- :class:`StackedAutoencoderClassifier`: greedy layer-wise stacked auto-encoders under a
+  softmax head, fine-tuned (MATLAB ``trainAutoencoder`` -> ``stack`` -> ``train``);
+- :func:`load`: a model directory written by ``bidirnet train`` or by ``save``;
+- :func:`load_dataset`: data read as the CLI's ``--data`` / ``--labels`` read it.
+"""
+
+from . import _native, experiments, fusion, synth, vision
+from ._estimators import SparseAutoencoder, StackedAutoencoderClassifier, load, load_dataset
+from .vision import localize
+
+__version__ = _native.__version__
+
+__all__ = [
+    "SparseAutoencoder",
+    "StackedAutoencoderClassifier",
+    "load",
+    "load_dataset",
+    "localize",
+    "experiments",
+    "fusion",
+    "synth",
+    "__version__",
+]

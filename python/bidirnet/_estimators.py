@@ -1,0 +1,394 @@
+"""scikit-learn estimators over the bidirnet library.
+
+``__init__`` stores its keyword arguments and nothing else; ``fit`` validates them (in the
+library: the CLI's checks and messages), trains, sets the attributes ending in ``_`` and
+returns ``self``. The names of the hyper-parameters are MATLAB's (``trainAutoencoder``), as on
+the CLI (``--sparsity-proportion`` is ``sparsity_proportion``).
+
+Numerics are float32, as on the CLI: a C-ordered float32 ``X`` is read in place, any other
+dtype or layout is converted once; outputs are float32.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Optional, Sequence, Tuple
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin, TransformerMixin
+from sklearn.utils import check_random_state
+from sklearn.utils.multiclass import check_classification_targets
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from . import _native
+
+_FLOATS = [np.float32, np.float64]
+
+
+def _seed(random_state: Any) -> int:
+    """The library's u64 seed: an int as given (``random_state=1`` is the CLI's ``--seed 1``),
+    else one draw from ``check_random_state(random_state)``."""
+    if isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool):
+        if random_state < 0:
+            raise ValueError(f"random_state must be >= 0, got {random_state}")
+        return int(random_state)
+    return int(check_random_state(random_state).randint(0, np.iinfo(np.int32).max))
+
+
+class SparseAutoencoder(TransformerMixin, BaseEstimator):
+    r"""One sparse auto-encoder (MATLAB ``trainAutoencoder``), trained by the library's
+    ``training::train::train_autoencoder``.
+
+    Encoder :math:`H = \sigma(X W_1^\top + b_1)` with :math:`\sigma(z) = 1/(1+e^{-z})`;
+    decoder :math:`\hat X = f(H W_2^\top + b_2)`, :math:`f` = ``decoder_transfer_function``
+    (``"logsig"`` = σ or ``"purelin"`` = identity). The cost over the n rows of X is
+
+    .. math::
+
+        J = \frac{1}{2n}\sum_i \lVert \hat x_i - x_i\rVert^2
+            + \frac{\lambda}{2}\left(\lVert W_1\rVert_F^2 + \lVert W_2\rVert_F^2\right)
+            + \beta \sum_j \mathrm{KL}(\rho \,\Vert\, \hat\rho_j),\qquad
+        \hat\rho_j = \frac{1}{n}\sum_i H_{ij},
+
+    :math:`\mathrm{KL}(\rho\Vert\hat\rho) = \rho\log\frac{\rho}{\hat\rho}
+    + (1-\rho)\log\frac{1-\rho}{1-\hat\rho}`.
+
+    Parameters
+    ----------
+    hidden_size : int, default 10
+        Number of hidden units h (MATLAB ``hiddenSize``).
+    sparsity_proportion : float, default 0.05
+        ρ, the target mean activation, in (0, 1) (MATLAB ``SparsityProportion``).
+    sparsity_regularization : float, default 1.0
+        β, weight of the sparsity penalty (MATLAB ``SparsityRegularization``).
+    l2_weight_regularization : float, default 0.001
+        λ, L2 weight decay (MATLAB ``L2WeightRegularization``).
+    decoder_transfer_function : {"logsig", "purelin"}, default "logsig"
+        MATLAB ``DecoderTransferFunction``.
+    max_epochs : int, default 1000
+        Optimizer iterations (MATLAB ``MaxEpochs``).
+    optimizer : {"scg", "lbfgs", "adam"}, default "scg"
+        MATLAB ``TrainingAlgorithm`` (``scg`` is ``trainscg``).
+    random_state : int, RandomState or None
+        Seed of the initial weights (and Adam's mini-batches); an int is the library's seed.
+    verbose : bool, default False
+        Print progress (at most once a second) while training.
+
+    Attributes
+    ----------
+    encoder_weights_ : ndarray (h, n_features_in_), float32 — W₁
+    encoder_biases_ : ndarray (h,) — b₁
+    decoder_weights_ : ndarray (n_features_in_, h) — W₂
+    decoder_biases_ : ndarray (n_features_in_,) — b₂
+    loss_curve_ : list of float — J after every iteration
+    n_iter_ : int
+    report_ : dict — the library's stage report (optimizer, stop reason, seconds)
+    """
+
+    def __init__(
+        self,
+        hidden_size: int = 10,
+        sparsity_proportion: float = 0.05,
+        sparsity_regularization: float = 1.0,
+        l2_weight_regularization: float = 0.001,
+        decoder_transfer_function: str = "logsig",
+        max_epochs: int = 1000,
+        optimizer: str = "scg",
+        random_state: Any = None,
+        verbose: bool = False,
+    ):
+        self.hidden_size = hidden_size
+        self.sparsity_proportion = sparsity_proportion
+        self.sparsity_regularization = sparsity_regularization
+        self.l2_weight_regularization = l2_weight_regularization
+        self.decoder_transfer_function = decoder_transfer_function
+        self.max_epochs = max_epochs
+        self.optimizer = optimizer
+        self.random_state = random_state
+        self.verbose = verbose
+
+    def fit(self, X, y=None):
+        """Trains on the rows of X (y is ignored). Returns self."""
+        X = validate_data(self, X, dtype=_FLOATS)
+        ae, report = _native.train_autoencoder(
+            X,
+            int(self.hidden_size),
+            float(self.sparsity_proportion),
+            float(self.sparsity_regularization),
+            float(self.l2_weight_regularization),
+            str(self.decoder_transfer_function),
+            str(self.optimizer),
+            int(self.max_epochs),
+            _seed(self.random_state),
+            bool(self.verbose),
+        )
+        self.encoder_weights_ = ae.w1
+        self.encoder_biases_ = ae.b1
+        self.decoder_weights_ = ae.w2
+        self.decoder_biases_ = ae.b2
+        self.report_ = json.loads(report)
+        self.loss_curve_ = list(self.report_["optimization"]["history"])
+        self.n_iter_ = int(self.report_["optimization"]["iterations"])
+        return self
+
+    def _autoencoder(self) -> "_native.Autoencoder":
+        check_is_fitted(self)
+        return _native.Autoencoder(
+            self.encoder_weights_,
+            self.encoder_biases_,
+            self.decoder_weights_,
+            self.decoder_biases_,
+            self.decoder_transfer_function,
+        )
+
+    def transform(self, X):
+        r"""Encodes: :math:`H = \sigma(X W_1^\top + b_1)`, float32 (n, h)."""
+        ae = self._autoencoder()
+        X = validate_data(self, X, dtype=_FLOATS, reset=False)
+        return ae.encode(X)
+
+    def inverse_transform(self, H):
+        r"""Decodes: :math:`\hat X = f(H W_2^\top + b_2)`, float32 (n, n_features_in_)."""
+        ae = self._autoencoder()
+        from sklearn.utils import check_array
+
+        H = check_array(H, dtype=_FLOATS)
+        return ae.decode(H)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        # The library computes in float32: float32 in, float32 out.
+        tags.transformer_tags.preserves_dtype = ["float32"]
+        return tags
+
+
+class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
+    r"""Stacked sparse auto-encoders under a softmax head, fine-tuned: the thesis' classifier
+    and ``bidirnet train`` (library: ``experiments::trained``; the same seed gives the same
+    ``model.safetensors`` bytes as the CLI).
+
+    1. auto-encoder l learns to reconstruct :math:`H_{l-1}` (:math:`H_0 = X`) with the cost of
+       :class:`SparseAutoencoder`; :math:`H_l = \sigma(H_{l-1} W_1^{(l)\top} + b_1^{(l)})`;
+    2. a softmax head on :math:`H_L`: :math:`p(k\mid x) = e^{z_k}/\sum_j e^{z_j}`,
+       :math:`z = W h_L + b`, trained on the cross-entropy
+       :math:`-\frac1n\sum_i \log p(y_i\mid x_i) + \frac{\lambda_s}{2}\lVert W\rVert_F^2`;
+    3. fine-tuning: every encoder and the head together by back-propagation on that
+       cross-entropy (``finetune_epochs`` iterations; 0 skips it).
+
+    Parameters
+    ----------
+    hidden_sizes : tuple of int, default (300, 300)
+        Hidden sizes h₁, …, h_L (CLI ``--hidden``).
+    sparsity_proportion : float, default 0.25
+        ρ (MATLAB ``SparsityProportion``).
+    sparsity_regularization : float, default 1.0
+        β (MATLAB ``SparsityRegularization``).
+    l2_weight_regularization : float, default 0.003
+        λ of the auto-encoders (MATLAB ``L2WeightRegularization``).
+    softmax_l2 : float, default 1e-4
+        λ_s of the softmax head (CLI ``--softmax-l2``).
+    decoder_transfer_function : {"logsig", "purelin"}, default "logsig"
+    optimizer : {"scg", "lbfgs", "adam"}, default "scg"
+    max_epochs : int, default 400
+        Iterations of each auto-encoder and of the softmax head (MATLAB ``MaxEpochs``).
+    finetune_epochs : int, default 400
+        Iterations of fine-tuning (0: none).
+    features : {"dense"}, default "dense"
+        The feature extractor. Only ``"dense"`` (fully connected auto-encoders) exists;
+        ``"conv"`` is not in the library yet and raises ``ValueError``.
+    image_shape : (int, int) or None
+        When the rows are images of this (height, width), recorded in the saved model so that
+        the CLI resizes its images alike (``bidirnet eval --data FOLDER``); None: vectors.
+    random_state : int, RandomState or None
+        An int is the CLI's ``--seed`` (the CLI's default is 1).
+    verbose : bool, default False
+
+    Attributes
+    ----------
+    classes_ : ndarray — the class labels (sorted); after :func:`load`, the model's class names
+    n_features_in_ : int
+    model_ : bidirnet._native.StackedModel — the trained network
+    stages_ : list of dict — the library's report of every stage
+    history_ : dict — stage name → loss after every iteration
+    accuracy_before_finetune_, accuracy_after_finetune_ : float or None — accuracy on
+        ``validation_data`` (given to ``fit``), else on the training data
+    """
+
+    def __init__(
+        self,
+        hidden_sizes: Tuple[int, ...] = (300, 300),
+        sparsity_proportion: float = 0.25,
+        sparsity_regularization: float = 1.0,
+        l2_weight_regularization: float = 0.003,
+        softmax_l2: float = 1e-4,
+        decoder_transfer_function: str = "logsig",
+        optimizer: str = "scg",
+        max_epochs: int = 400,
+        finetune_epochs: int = 400,
+        features: str = "dense",
+        image_shape: Optional[Tuple[int, int]] = None,
+        random_state: Any = None,
+        verbose: bool = False,
+    ):
+        self.hidden_sizes = hidden_sizes
+        self.sparsity_proportion = sparsity_proportion
+        self.sparsity_regularization = sparsity_regularization
+        self.l2_weight_regularization = l2_weight_regularization
+        self.softmax_l2 = softmax_l2
+        self.decoder_transfer_function = decoder_transfer_function
+        self.optimizer = optimizer
+        self.max_epochs = max_epochs
+        self.finetune_epochs = finetune_epochs
+        self.features = features
+        self.image_shape = image_shape
+        self.random_state = random_state
+        self.verbose = verbose
+
+    def _config_json(self) -> str:
+        if self.features != "dense":
+            raise ValueError(
+                f"features={self.features!r}: only 'dense' exists "
+                "('conv', convolutional features, is not in the library yet)"
+            )
+        hidden = self.hidden_sizes
+        if isinstance(hidden, (int, np.integer)):
+            hidden = (hidden,)
+        return _native.train_config_json(
+            [int(h) for h in hidden],
+            float(self.sparsity_proportion),
+            float(self.sparsity_regularization),
+            float(self.l2_weight_regularization),
+            float(self.softmax_l2),
+            str(self.decoder_transfer_function),
+            str(self.optimizer),
+            int(self.max_epochs),
+            int(self.finetune_epochs),
+        )
+
+    def fit(self, X, y, validation_data=None):
+        """Trains on (X, y); ``validation_data=(X_val, y_val)`` is evaluated before and after
+        fine-tuning (else the training data is). Returns self."""
+        X, y = validate_data(self, X, y, dtype=_FLOATS)
+        check_classification_targets(y)
+        config = self._config_json()
+        classes, labels = np.unique(y, return_inverse=True)
+        names = [str(c) for c in classes]
+        if validation_data is None:
+            x_test, y_test = X, labels
+        else:
+            x_val, y_val = validation_data
+            x_test = validate_data(self, x_val, dtype=_FLOATS, reset=False)
+            index = {c: i for i, c in enumerate(classes.tolist())}
+            try:
+                y_test = np.array([index[c] for c in np.asarray(y_val).tolist()])
+            except KeyError as e:
+                raise ValueError(f"validation_data: class {e} is not in y") from None
+        shape = None if self.image_shape is None else tuple(int(s) for s in self.image_shape)
+        model, report = _native.train_classifier(
+            X,
+            [int(c) for c in labels],
+            names,
+            config,
+            _seed(self.random_state),
+            image_shape=shape,
+            x_test=x_test,
+            y_test=[int(c) for c in y_test],
+            verbose=bool(self.verbose),
+        )
+        self.classes_ = classes
+        self._set_report(model, json.loads(report))
+        return self
+
+    def _set_report(self, model, report: Optional[dict]) -> None:
+        self.model_ = model
+        self.report_ = report
+        stages = report["stages"] if report else []
+        self.stages_ = stages
+        self.history_ = {s["stage"]: list(s["optimization"]["history"]) for s in stages}
+
+        def acc(key):
+            e = report.get(key) if report else None
+            return None if e is None else float(e["accuracy"])
+
+        self.accuracy_before_finetune_ = acc("before_finetune")
+        self.accuracy_after_finetune_ = acc("after_finetune")
+
+    def predict_proba(self, X):
+        """Class probabilities, float32 (n, len(classes_)), columns in the order of classes_."""
+        check_is_fitted(self)
+        X = validate_data(self, X, dtype=_FLOATS, reset=False)
+        return self.model_.predict_proba(X)
+
+    def predict(self, X):
+        """The most probable class of every row."""
+        check_is_fitted(self)
+        X = validate_data(self, X, dtype=_FLOATS, reset=False)
+        return self.classes_[self.model_.predict(X)]
+
+    def hidden_features(self, X):
+        """The last hidden features h_L(x), float32 (n, h_L). (Not named ``transform``: a
+        classifier with ``transform`` would be taken for a transformer by scikit-learn.)"""
+        check_is_fitted(self)
+        X = validate_data(self, X, dtype=_FLOATS, reset=False)
+        return self.model_.features(X)
+
+    def save(self, path: "os.PathLike[str] | str") -> None:
+        """Writes a model directory (``model.safetensors``, ``model.json``) that
+        ``bidirnet eval --model DIR`` reads."""
+        check_is_fitted(self)
+        self.model_.save(os.fspath(path))
+
+    def __getstate__(self):
+        state = super().__getstate__()
+        if "model_" in state:
+            state = dict(state)
+            state["model_"] = self.model_.to_bytes()
+        return state
+
+    def __setstate__(self, state):
+        if isinstance(state.get("model_"), (bytes, bytearray)):
+            state = dict(state)
+            state["model_"] = _native.StackedModel.from_bytes(state["model_"])
+        super().__setstate__(state)
+
+
+def load(path: "os.PathLike[str] | str") -> StackedAutoencoderClassifier:
+    """A model directory (written by ``bidirnet train``, any experiment, or
+    :meth:`StackedAutoencoderClassifier.save`) as a fitted classifier. Its hyper-parameters
+    come from the model's training record; ``classes_`` are the model's class names (str)."""
+    model = _native.StackedModel.load(os.fspath(path))
+    est = StackedAutoencoderClassifier()
+    training = json.loads(model.training_json) if model.training_json else None
+    if isinstance(training, dict) and isinstance(training.get("config"), dict):
+        c = training["config"]
+        params = dict(
+            hidden_sizes=tuple(c["hidden_sizes"]),
+            sparsity_proportion=c["sparsity_target"],
+            sparsity_regularization=c["sparsity_weight"],
+            l2_weight_regularization=c["weight_decay"],
+            softmax_l2=c["softmax_weight_decay"],
+            decoder_transfer_function=c["decoder"],
+            optimizer=c["pretrain"]["kind"],
+            max_epochs=c["pretrain"]["max_iterations"],
+            finetune_epochs=c["finetune"]["max_iterations"],
+        )
+        if "seed" in training:
+            params["random_state"] = int(training["seed"])
+        est.set_params(**params)
+    kind, h, w = model.preprocessing
+    if kind == "image" and h and w:
+        est.set_params(image_shape=(h, w))
+    est.classes_ = np.array(model.class_names)
+    est.n_features_in_ = model.input_size
+    est._set_report(model, None)
+    return est
+
+
+def load_dataset(path, labels=None, size: int = 50):
+    """Data read as the CLI reads ``--data PATH --labels LABELS`` (an image folder, one
+    sub-folder per class, resized to size × size; or IDX files): ``(X, y, class_names,
+    image_shape)`` with X float32 (n, d) in [0, 1] and y int64 indices into class_names."""
+    return _native.load_dataset(
+        os.fspath(path), None if labels is None else os.fspath(labels), int(size)
+    )

@@ -1,0 +1,652 @@
+//! `bidirnet._native`: the PyO3 layer under the `bidirnet` Python package. It converts
+//! arguments (numpy arrays in and out), releases the GIL around training, maps the library's
+//! errors onto Python exceptions with the CLI's messages, and computes nothing itself: every
+//! function calls one function of the `bidirnet` library (or of the `synth` crate).
+//!
+//! Numerics are float32, as on the CLI: a C-ordered float32 array is read in place (no copy);
+//! any other dtype or layout is converted once.
+
+use bidirnet::data::model_io::Model;
+use bidirnet::data::Dataset;
+use bidirnet::experiments::Observer;
+use bidirnet::network::activation::Transfer;
+use bidirnet::network::autoencoder::{SparseAeParams, SparseAutoencoder};
+use bidirnet::optim::{OptimizerConfig, OptimizerKind, Progress};
+use bidirnet::training::train::{
+    train_autoencoder as lib_train_autoencoder, StageReport, TrainConfig, TrainObserver,
+};
+use ndarray::{Array1, Array2, ArrayView2};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+mod rest;
+
+// ---------------------------------------------------------------------------------------------
+// Errors
+
+/// The CLI's one-line message of an error chain (`src/main.rs`): causes joined by ": ", a
+/// cause its parent already prints shown once.
+pub(crate) fn one_line(e: &anyhow::Error) -> String {
+    let fold = |m: String| {
+        m.lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut line = String::new();
+    for cause in e.chain().map(|c| fold(c.to_string())) {
+        if line.is_empty() {
+            line = cause;
+        } else if !line.ends_with(&cause) {
+            line = format!("{line}: {cause}");
+        }
+    }
+    line
+}
+
+/// A library error as a Python exception: file problems `OSError`, a stop `KeyboardInterrupt`
+/// (the one Python raised, when there is one), anything else `ValueError`.
+pub(crate) fn py_err(e: anyhow::Error, pending: Option<PyErr>) -> PyErr {
+    let msg = one_line(&e);
+    let kind = e.chain().find_map(|c| c.downcast_ref::<bidirnet::Error>());
+    match kind {
+        Some(bidirnet::Error::Interrupted(_)) => {
+            pending.unwrap_or_else(|| PyKeyboardInterrupt::new_err(msg))
+        }
+        Some(bidirnet::Error::Io { .. }) | Some(bidirnet::Error::Format { .. }) => {
+            PyOSError::new_err(msg)
+        }
+        _ if e
+            .chain()
+            .any(|c| c.downcast_ref::<std::io::Error>().is_some()) =>
+        {
+            PyOSError::new_err(msg)
+        }
+        _ => PyValueError::new_err(msg),
+    }
+}
+
+pub(crate) fn lib_err(e: bidirnet::Error) -> PyErr {
+    py_err(e.into(), None)
+}
+
+pub(crate) fn value_err(msg: impl Into<String>) -> PyErr {
+    PyValueError::new_err(msg.into())
+}
+
+// ---------------------------------------------------------------------------------------------
+// numpy in
+
+/// A 2-D float32 matrix from numpy: borrowed when it is C-ordered float32, else converted.
+pub(crate) enum Matrix<'py> {
+    Borrowed(PyReadonlyArray2<'py, f32>),
+    Owned(Array2<f32>),
+}
+
+impl Matrix<'_> {
+    pub(crate) fn view(&self) -> ArrayView2<'_, f32> {
+        match self {
+            Matrix::Borrowed(a) => a.as_array(),
+            Matrix::Owned(a) => a.view(),
+        }
+    }
+}
+
+pub(crate) fn matrix<'py>(x: &Bound<'py, PyAny>) -> PyResult<Matrix<'py>> {
+    if let Ok(a) = x.cast::<PyArray2<f32>>() {
+        if a.is_c_contiguous() {
+            return Ok(Matrix::Borrowed(a.readonly()));
+        }
+        return Ok(Matrix::Owned(
+            a.readonly().as_array().as_standard_layout().into_owned(),
+        ));
+    }
+    if let Ok(a) = x.cast::<PyArray2<f64>>() {
+        return Ok(Matrix::Owned(a.readonly().as_array().mapv(|v| v as f32)));
+    }
+    Err(value_err(
+        "expected a 2-D numpy array of float32 or float64",
+    ))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Progress, Ctrl-C
+
+/// Progress for Python (printed through Python's `print`, so notebooks show it) and Ctrl-C:
+/// Python's signal handlers run at most every 100 ms, between two optimizer iterations.
+pub(crate) struct PyObserver {
+    verbose: bool,
+    network: String,
+    last_check: Instant,
+    last_print: Instant,
+    pub(crate) pending: Option<PyErr>,
+}
+
+impl PyObserver {
+    pub(crate) fn new(verbose: bool) -> Self {
+        let now = Instant::now();
+        Self {
+            verbose,
+            network: String::new(),
+            last_check: now,
+            last_print: now,
+            pending: None,
+        }
+    }
+    fn say(&mut self, text: &str) {
+        if !self.verbose {
+            return;
+        }
+        let text = if self.network.is_empty() {
+            text.to_string()
+        } else {
+            format!("{} {text}", self.network)
+        };
+        Python::attach(|py| {
+            let print = py.import("builtins").and_then(|b| b.getattr("print"));
+            if let Ok(print) = print {
+                let kw = PyDict::new(py);
+                let _ = kw.set_item("flush", true);
+                let _ = print.call((text,), Some(&kw));
+            }
+        });
+    }
+}
+
+impl TrainObserver for PyObserver {
+    fn stage_start(&mut self, stage: &str, max_iterations: usize) {
+        self.say(&format!("{stage}: up to {max_iterations} iterations"));
+        self.last_print = Instant::now();
+    }
+    fn iteration(&mut self, stage: &str, p: &Progress) {
+        if self.verbose && self.last_print.elapsed() >= Duration::from_secs(1) {
+            self.last_print = Instant::now();
+            self.say(&format!(
+                "{stage}: iteration {}/{}, loss {:.6}",
+                p.iteration, p.max_iterations, p.cost
+            ));
+        }
+    }
+    fn stage_end(&mut self, stage: &str, r: &StageReport) {
+        self.say(&format!(
+            "{stage}: {} iterations, loss {:.6} ({:.2} s)",
+            r.optimization.iterations, r.optimization.final_cost, r.seconds
+        ));
+    }
+    fn interrupted(&mut self) -> bool {
+        if self.pending.is_some() {
+            return true;
+        }
+        if self.last_check.elapsed() < Duration::from_millis(100) {
+            return false;
+        }
+        self.last_check = Instant::now();
+        if let Err(e) = Python::attach(|py| py.check_signals()) {
+            self.pending = Some(e);
+            return true;
+        }
+        false
+    }
+}
+
+impl Observer for PyObserver {
+    fn network(&mut self, network: &str) {
+        self.network = network.to_string();
+    }
+    fn note(&mut self, text: &str) {
+        self.say(text);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Configs from MATLAB's option names (as the CLI's `bidirnet train`)
+
+fn transfer(name: &str) -> PyResult<Transfer> {
+    name.parse::<Transfer>().map_err(value_err)
+}
+
+fn optimizer(name: &str) -> PyResult<OptimizerKind> {
+    name.parse::<OptimizerKind>().map_err(lib_err)
+}
+
+/// `bidirnet train`'s config from its options.
+#[allow(clippy::too_many_arguments)]
+#[pyfunction]
+#[pyo3(signature = (hidden_sizes, sparsity_proportion, sparsity_regularization, l2_weight_regularization, softmax_l2, decoder_transfer_function, optimizer_name, max_epochs, finetune_epochs))]
+fn train_config_json(
+    hidden_sizes: Vec<usize>,
+    sparsity_proportion: f64,
+    sparsity_regularization: f64,
+    l2_weight_regularization: f64,
+    softmax_l2: f64,
+    decoder_transfer_function: &str,
+    optimizer_name: &str,
+    max_epochs: usize,
+    finetune_epochs: usize,
+) -> PyResult<String> {
+    let cfg = train_config(
+        hidden_sizes,
+        sparsity_proportion,
+        sparsity_regularization,
+        l2_weight_regularization,
+        softmax_l2,
+        decoder_transfer_function,
+        optimizer_name,
+        max_epochs,
+        finetune_epochs,
+    )?;
+    serde_json::to_string(&cfg).map_err(|e| value_err(e.to_string()))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_config(
+    hidden_sizes: Vec<usize>,
+    sparsity_proportion: f64,
+    sparsity_regularization: f64,
+    l2_weight_regularization: f64,
+    softmax_l2: f64,
+    decoder: &str,
+    optimizer_name: &str,
+    max_epochs: usize,
+    finetune_epochs: usize,
+) -> PyResult<TrainConfig> {
+    let kind = optimizer(optimizer_name)?;
+    let mut cfg = TrainConfig {
+        hidden_sizes,
+        sparsity_target: sparsity_proportion,
+        sparsity_weight: sparsity_regularization,
+        weight_decay: l2_weight_regularization,
+        decoder: transfer(decoder)?,
+        softmax_weight_decay: softmax_l2,
+        ..TrainConfig::default()
+    };
+    for (opt, iters) in [
+        (&mut cfg.pretrain, max_epochs),
+        (&mut cfg.softmax, max_epochs),
+        (&mut cfg.finetune, finetune_epochs),
+    ] {
+        opt.kind = kind;
+        opt.max_iterations = iters;
+    }
+    cfg.validate().map_err(lib_err)?;
+    Ok(cfg)
+}
+
+// ---------------------------------------------------------------------------------------------
+// One sparse auto-encoder
+
+/// A trained sparse auto-encoder (float32): H = σ(X W₁ᵀ + b₁), X̂ = f(H W₂ᵀ + b₂).
+#[pyclass(module = "bidirnet._native", frozen)]
+struct Autoencoder {
+    inner: SparseAutoencoder<f32>,
+}
+
+#[pymethods]
+impl Autoencoder {
+    /// An auto-encoder from its weights: w1 (h, v), b1 (h,), w2 (v, h), b2 (v,).
+    #[new]
+    fn new(
+        w1: PyReadonlyArray2<'_, f32>,
+        b1: PyReadonlyArray1<'_, f32>,
+        w2: PyReadonlyArray2<'_, f32>,
+        b2: PyReadonlyArray1<'_, f32>,
+        decoder: &str,
+    ) -> PyResult<Self> {
+        let (w1, b1, w2, b2) = (
+            w1.as_array().to_owned(),
+            b1.as_array().to_owned(),
+            w2.as_array().to_owned(),
+            b2.as_array().to_owned(),
+        );
+        let (h, v) = w1.dim();
+        if b1.len() != h || w2.dim() != (v, h) || b2.len() != v {
+            return Err(value_err(format!(
+                "shape mismatch: w1 {:?}, b1 {}, w2 {:?}, b2 {}",
+                (h, v),
+                b1.len(),
+                w2.dim(),
+                b2.len()
+            )));
+        }
+        Ok(Self {
+            inner: SparseAutoencoder {
+                w1,
+                b1,
+                w2,
+                b2,
+                decoder: transfer(decoder)?,
+            },
+        })
+    }
+    #[getter]
+    fn w1<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        self.inner.w1.clone().into_pyarray(py)
+    }
+    #[getter]
+    fn b1<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        self.inner.b1.clone().into_pyarray(py)
+    }
+    #[getter]
+    fn w2<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        self.inner.w2.clone().into_pyarray(py)
+    }
+    #[getter]
+    fn b2<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        self.inner.b2.clone().into_pyarray(py)
+    }
+    #[getter]
+    fn decoder(&self) -> &'static str {
+        self.inner.decoder.name()
+    }
+    /// H = σ(X W₁ᵀ + b₁).
+    fn encode<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let x = matrix(x)?;
+        check_cols(x.view().ncols(), self.inner.visible_size())?;
+        let v = x.view();
+        let h = py.detach(|| self.inner.encode(v));
+        Ok(h.into_pyarray(py))
+    }
+    /// X̂ = f(H W₂ᵀ + b₂).
+    fn decode<'py>(
+        &self,
+        py: Python<'py>,
+        h: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let h = matrix(h)?;
+        check_cols(h.view().ncols(), self.inner.hidden_size())?;
+        let v = h.view();
+        let x = py.detach(|| self.inner.decode(v));
+        Ok(x.into_pyarray(py))
+    }
+}
+
+fn check_cols(got: usize, expected: usize) -> PyResult<()> {
+    if got != expected {
+        return Err(value_err(format!(
+            "shape mismatch: inputs have {got} values but the model expects {expected}"
+        )));
+    }
+    Ok(())
+}
+
+/// Trains one sparse auto-encoder on the rows of x (`bidirnet::training::train::train_autoencoder`);
+/// returns it with its stage report as JSON.
+#[allow(clippy::too_many_arguments)]
+#[pyfunction]
+#[pyo3(signature = (x, hidden_size, sparsity_proportion, sparsity_regularization, l2_weight_regularization, decoder_transfer_function, optimizer_name, max_epochs, seed, verbose))]
+fn train_autoencoder(
+    py: Python<'_>,
+    x: &Bound<'_, PyAny>,
+    hidden_size: usize,
+    sparsity_proportion: f64,
+    sparsity_regularization: f64,
+    l2_weight_regularization: f64,
+    decoder_transfer_function: &str,
+    optimizer_name: &str,
+    max_epochs: usize,
+    seed: u64,
+    verbose: bool,
+) -> PyResult<(Autoencoder, String)> {
+    let params = SparseAeParams {
+        hidden_size,
+        sparsity_target: sparsity_proportion,
+        sparsity_weight: sparsity_regularization,
+        weight_decay: l2_weight_regularization,
+        decoder: transfer(decoder_transfer_function)?,
+    };
+    params.validate().map_err(lib_err)?;
+    let opt = OptimizerConfig {
+        kind: optimizer(optimizer_name)?,
+        max_iterations: max_epochs,
+        ..OptimizerConfig::default()
+    };
+    opt.validate().map_err(lib_err)?;
+    let x = matrix(x)?;
+    let v = x.view();
+    let mut obs = PyObserver::new(verbose);
+    let result = py.detach(|| {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        lib_train_autoencoder(v, &params, &opt, "autoencoder", &mut rng, &mut obs)
+    });
+    let (ae, report) = result.map_err(|e| py_err(e.into(), obs.pending.take()))?;
+    let json = serde_json::to_string(&report).map_err(|e| value_err(e.to_string()))?;
+    Ok((Autoencoder { inner: ae }, json))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Stacked networks and model directories
+
+/// A trained stacked network with its description: the CLI's model directory in memory.
+#[pyclass(module = "bidirnet._native", frozen)]
+struct StackedModel {
+    inner: Model<f32>,
+}
+
+#[pymethods]
+impl StackedModel {
+    /// Loads a model directory (`model.safetensors`), as `bidirnet eval --model DIR`.
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        Ok(Self {
+            inner: Model::load(&path).map_err(lib_err)?,
+        })
+    }
+    /// Writes the model directory (`model.safetensors` and `model.json`), atomically.
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        self.inner.save(&path).map_err(lib_err)
+    }
+    /// The bytes of `model.safetensors` (for pickling).
+    fn to_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        let (bytes, _) = self
+            .inner
+            .to_bytes(Path::new("<pickle>"))
+            .map_err(lib_err)?;
+        Ok(PyBytes::new(py, &bytes))
+    }
+    /// A model from the bytes of a `model.safetensors`.
+    #[staticmethod]
+    fn from_bytes(bytes: &[u8]) -> PyResult<Self> {
+        Ok(Self {
+            inner: Model::from_safetensors(bytes, Path::new("<pickle>")).map_err(lib_err)?,
+        })
+    }
+    #[getter]
+    fn class_names(&self) -> Vec<String> {
+        self.inner.class_names.clone()
+    }
+    #[getter]
+    fn input_size(&self) -> usize {
+        self.inner.network.input_size()
+    }
+    /// The `training` record of the description (seed and config) as JSON.
+    #[getter]
+    fn training_json(&self) -> String {
+        self.inner.training.to_string()
+    }
+    /// The preprocessing: (kind, image height, image width).
+    #[getter]
+    fn preprocessing(&self) -> (String, Option<usize>, Option<usize>) {
+        let p = &self.inner.preprocessing;
+        (p.kind.clone(), p.image_height, p.image_width)
+    }
+    /// The auto-encoders, in order.
+    #[getter]
+    fn autoencoders(&self) -> Vec<Autoencoder> {
+        self.inner
+            .network
+            .autoencoders
+            .iter()
+            .map(|a| Autoencoder { inner: a.clone() })
+            .collect()
+    }
+    /// The softmax head (W (k, h_L), b (k,)).
+    #[getter]
+    fn softmax<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>) {
+        let s = &self.inner.network.softmax;
+        (s.w.clone().into_pyarray(py), s.b.clone().into_pyarray(py))
+    }
+    /// The class probabilities, one row per input: softmax(W h_L(x) + b).
+    fn predict_proba<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let x = matrix(x)?;
+        check_cols(x.view().ncols(), self.inner.network.input_size())?;
+        let v = x.view();
+        let p = py.detach(|| self.inner.network.predict_proba(v));
+        Ok(p.into_pyarray(py))
+    }
+    /// The class indices (into `class_names`) of the most probable classes.
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let x = matrix(x)?;
+        check_cols(x.view().ncols(), self.inner.network.input_size())?;
+        let v = x.view();
+        let p = py.detach(|| self.inner.network.predict(v));
+        Ok(Array1::from_iter(p.into_iter().map(|c| c as i64)).into_pyarray(py))
+    }
+    /// The last hidden features h_L(x).
+    fn features<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let x = matrix(x)?;
+        check_cols(x.view().ncols(), self.inner.network.input_size())?;
+        let v = x.view();
+        let f = py.detach(|| self.inner.network.features(v));
+        Ok(f.into_pyarray(py))
+    }
+}
+
+/// Trains a stacked network as `bidirnet train` does
+/// (`bidirnet::experiments::trained::train_and_evaluate`): greedy pre-training, softmax head,
+/// fine-tuning, evaluated on (x_test, y_test) before and after fine-tuning when given.
+/// Returns the model and `report.json`'s text.
+#[allow(clippy::too_many_arguments)]
+#[pyfunction]
+#[pyo3(signature = (x, labels, class_names, config_json, seed, image_shape=None, x_test=None, y_test=None, verbose=false))]
+fn train_classifier(
+    py: Python<'_>,
+    x: &Bound<'_, PyAny>,
+    labels: Vec<usize>,
+    class_names: Vec<String>,
+    config_json: &str,
+    seed: u64,
+    image_shape: Option<(usize, usize)>,
+    x_test: Option<&Bound<'_, PyAny>>,
+    y_test: Option<Vec<usize>>,
+    verbose: bool,
+) -> PyResult<(StackedModel, String)> {
+    let cfg: TrainConfig =
+        serde_json::from_str(config_json).map_err(|e| value_err(format!("invalid config: {e}")))?;
+    let dataset = |x: &Bound<'_, PyAny>, labels: Vec<usize>| -> PyResult<Dataset<f32>> {
+        let m = matrix(x)?;
+        let inputs = match m {
+            Matrix::Owned(a) => a,
+            Matrix::Borrowed(a) => a.as_array().to_owned(),
+        };
+        let ds = Dataset {
+            inputs,
+            labels,
+            class_names: class_names.clone(),
+            image_size: image_shape,
+        };
+        ds.validate().map_err(lib_err)?;
+        Ok(ds)
+    };
+    let train = dataset(x, labels)?;
+    let test = match (x_test, y_test) {
+        (Some(x), Some(y)) => Some(dataset(x, y)?),
+        (None, None) => None,
+        _ => return Err(value_err("x_test and y_test go together")),
+    };
+    if let Some((h, w)) = image_shape {
+        if h * w != train.n_features() {
+            return Err(value_err(format!(
+                "image_shape {h}x{w} does not match the {} input values",
+                train.n_features()
+            )));
+        }
+    }
+    let mut obs = PyObserver::new(verbose);
+    let result = py.detach(|| {
+        bidirnet::experiments::trained::train_and_evaluate_in_memory(
+            &train,
+            test.as_ref(),
+            &cfg,
+            seed,
+            &mut obs,
+        )
+    });
+    let trained = result.map_err(|e| py_err(e.into(), obs.pending.take()))?;
+    let report = serde_json::to_string(&trained.report).map_err(|e| value_err(e.to_string()))?;
+    Ok((
+        StackedModel {
+            inner: trained.model,
+        },
+        report,
+    ))
+}
+
+/// A labelled data set read as the CLI reads `--data` (an image folder or an IDX file, with
+/// `--labels`): (X float32 (n, d), y int64, class names, image shape or None).
+#[allow(clippy::type_complexity)]
+#[pyfunction]
+#[pyo3(signature = (path, labels=None, size=50))]
+fn load_dataset<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    labels: Option<PathBuf>,
+    size: usize,
+) -> PyResult<(
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<i64>>,
+    Vec<String>,
+    Option<(usize, usize)>,
+)> {
+    let ds = py
+        .detach(|| bidirnet::experiments::load_dataset(&path, labels.as_deref(), size))
+        .map_err(|e| py_err(e, None))?;
+    let y = Array1::from_iter(ds.labels.iter().map(|&c| c as i64));
+    Ok((
+        ds.inputs.into_pyarray(py),
+        y.into_pyarray(py),
+        ds.class_names,
+        ds.image_size,
+    ))
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<Autoencoder>()?;
+    m.add_class::<StackedModel>()?;
+    m.add_function(wrap_pyfunction!(train_autoencoder, m)?)?;
+    m.add_function(wrap_pyfunction!(train_classifier, m)?)?;
+    m.add_function(wrap_pyfunction!(train_config_json, m)?)?;
+    m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
+    rest::register(m)?;
+    Ok(())
+}

@@ -1,0 +1,71 @@
+"""Python and the CLI are one library: the same seed and settings give the same bytes of
+`model.safetensors`, and a model trained by either predicts the same in the other."""
+
+import json
+import subprocess
+
+import numpy as np
+
+import bidirnet
+from conftest import write_idx
+
+SETTINGS = dict(hidden=(16, 12), max_epochs=25, finetune_epochs=20, seed=7)
+
+
+def _digits_idx(tmp_path, digits, n):
+    X, y = digits
+    images = np.rint(X[:n].reshape(-1, 8, 8) * 15 * 16).astype(np.uint8)
+    labels = write_idx(tmp_path / "digits.idx", images, y[:n])
+    return str(tmp_path / "digits.idx"), labels
+
+
+def _cli_train(cli, data, labels, out):
+    s = SETTINGS
+    subprocess.run(
+        [cli, "train", "--data", data, "--labels", labels,
+         "--hidden", ",".join(map(str, s["hidden"])),
+         "--max-epochs", str(s["max_epochs"]), "--finetune-epochs", str(s["finetune_epochs"]),
+         "--seed", str(s["seed"]), "--quiet", "--out", str(out)],
+        check=True, capture_output=True,
+    )
+
+
+def _cli_eval(cli, model, data, labels, json_path):
+    subprocess.run(
+        [cli, "eval", "--model", str(model), "--data", data, "--labels", labels,
+         "--json", str(json_path), "--quiet"],
+        check=True, capture_output=True,
+    )
+    return json.loads(json_path.read_text())
+
+
+def test_same_seed_same_model_bytes_both_ways(tmp_path, digits, cli):
+    data, labels = _digits_idx(tmp_path, digits, 400)
+    _cli_train(cli, data, labels, tmp_path / "cli_model")
+
+    X, y, names, shape = bidirnet.load_dataset(data, labels)
+    assert names == [str(i) for i in range(10)] and shape == (8, 8)
+    s = SETTINGS
+    clf = bidirnet.StackedAutoencoderClassifier(
+        hidden_sizes=s["hidden"], max_epochs=s["max_epochs"], finetune_epochs=s["finetune_epochs"],
+        image_shape=shape, random_state=s["seed"],
+    ).fit(X, y)
+    clf.save(tmp_path / "py_model")
+    cli_bytes = (tmp_path / "cli_model" / "model.safetensors").read_bytes()
+    py_bytes = (tmp_path / "py_model" / "model.safetensors").read_bytes()
+    assert py_bytes == cli_bytes
+
+    # The Python model in the CLI: the same accuracy and confusion matrix as Python computes.
+    report = _cli_eval(cli, tmp_path / "py_model", data, labels, tmp_path / "eval.json")
+    assert abs(report["accuracy"] - clf.score(X, y)) < 1e-12
+    # The CLI model in Python: the same predictions as the CLI's evaluation.
+    loaded = bidirnet.load(tmp_path / "cli_model")
+    assert loaded.get_params()["hidden_sizes"] == s["hidden"]
+    assert loaded.get_params()["random_state"] == s["seed"]
+    pred = loaded.predict(X)
+    assert list(loaded.classes_) == names
+    np.testing.assert_array_equal(pred, np.array(names)[clf.predict(X)])
+    confusion = np.zeros((10, 10), dtype=int)
+    for t, p in zip(y, pred.astype(int)):
+        confusion[t, p] += 1
+    np.testing.assert_array_equal(confusion, np.array(report["confusion"]))

@@ -1,0 +1,107 @@
+"""The two estimators: shapes, dtypes and layouts, training history, pickling, bad input."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+import bidirnet
+
+SMALL = dict(hidden_sizes=(16,), max_epochs=40, finetune_epochs=40, random_state=1)
+
+
+def test_autoencoder_encodes_and_decodes(digits):
+    X, _ = digits
+    ae = bidirnet.SparseAutoencoder(hidden_size=12, max_epochs=50, random_state=0).fit(X[:300])
+    assert ae.encoder_weights_.shape == (12, 64) and ae.encoder_biases_.shape == (12,)
+    assert ae.decoder_weights_.shape == (64, 12) and ae.decoder_biases_.shape == (64,)
+    assert ae.encoder_weights_.dtype == np.float32
+    H = ae.transform(X[:10])
+    assert H.shape == (10, 12) and H.dtype == np.float32 and np.all((H > 0) & (H < 1))
+    Xh = ae.inverse_transform(H)
+    assert Xh.shape == (10, 64)
+    assert len(ae.loss_curve_) == ae.n_iter_ + 1 or len(ae.loss_curve_) >= ae.n_iter_
+    assert ae.loss_curve_[-1] < ae.loss_curve_[0]
+    # The encoder is σ(X W₁ᵀ + b₁) (checked here in float64).
+    z = X[:10].astype(np.float64) @ ae.encoder_weights_.T + ae.encoder_biases_
+    np.testing.assert_allclose(H, 1 / (1 + np.exp(-z)), rtol=1e-5, atol=1e-6)
+
+
+def test_float64_and_fortran_order_give_the_same_result(digits):
+    X, _ = digits
+    X = X[:200]
+    fits = [
+        bidirnet.SparseAutoencoder(hidden_size=8, max_epochs=20, random_state=3).fit(x)
+        for x in (X, X.astype(np.float64), np.asfortranarray(X))
+    ]
+    for f in fits[1:]:
+        np.testing.assert_array_equal(f.encoder_weights_, fits[0].encoder_weights_)
+        np.testing.assert_array_equal(f.transform(np.asfortranarray(X)), fits[0].transform(X))
+
+
+def test_classifier_fits_predicts_and_reports(digits):
+    X, y = digits
+    clf = bidirnet.StackedAutoencoderClassifier(**SMALL).fit(X[:600], y[:600])
+    assert list(clf.classes_) == list(range(10))
+    p = clf.predict_proba(X[600:700])
+    assert p.shape == (100, 10)
+    np.testing.assert_allclose(p.sum(axis=1), 1, rtol=1e-5)
+    np.testing.assert_array_equal(clf.predict(X[600:700]), clf.classes_[p.argmax(axis=1)])
+    assert [s["stage"] for s in clf.stages_] == ["autoencoder 1", "softmax", "fine-tuning"]
+    assert set(clf.history_) == {"autoencoder 1", "softmax", "fine-tuning"}
+    assert 0 < clf.accuracy_before_finetune_ <= 1 and 0 < clf.accuracy_after_finetune_ <= 1
+    assert clf.score(X[600:], y[600:]) > 0.8
+
+
+def test_string_labels_and_validation_data(digits):
+    X, y = digits
+    names = np.array(["zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine"])
+    clf = bidirnet.StackedAutoencoderClassifier(**SMALL)
+    clf.fit(X[:500], names[y[:500]], validation_data=(X[500:700], names[y[500:700]]))
+    assert set(clf.predict(X[:5])) <= set(names)
+    assert clf.accuracy_after_finetune_ == pytest.approx(clf.score(X[500:700], names[y[500:700]]), abs=1e-9)
+
+
+def test_pickle_keeps_the_model(digits):
+    X, y = digits
+    clf = bidirnet.StackedAutoencoderClassifier(**SMALL).fit(X[:300], y[:300])
+    again = pickle.loads(pickle.dumps(clf))
+    np.testing.assert_array_equal(again.predict_proba(X[:50]), clf.predict_proba(X[:50]))
+    ae = bidirnet.SparseAutoencoder(hidden_size=5, max_epochs=5, random_state=0).fit(X[:50])
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(ae)).transform(X[:5]), ae.transform(X[:5]))
+
+
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        (dict(sparsity_proportion=1.5), "invalid parameter"),
+        (dict(hidden_sizes=()), "at least one hidden layer"),
+        (dict(optimizer="sgd"), "unknown optimizer"),
+        (dict(decoder_transfer_function="tanh"), "unknown transfer function"),
+        (dict(features="conv"), "features='conv'"),
+    ],
+)
+def test_bad_arguments_raise_value_error_with_the_cli_message(digits, params, message):
+    X, y = digits
+    with pytest.raises(ValueError, match=message):
+        bidirnet.StackedAutoencoderClassifier(**{**SMALL, **params}).fit(X[:50], y[:50])
+
+
+def test_bad_autoencoder_arguments(digits):
+    X, _ = digits
+    with pytest.raises(ValueError, match="invalid parameter"):
+        bidirnet.SparseAutoencoder(hidden_size=0).fit(X[:20])
+    with pytest.raises(ValueError, match="NaN"):
+        bidirnet.SparseAutoencoder().fit(np.full((5, 3), np.nan))
+    ae = bidirnet.SparseAutoencoder(hidden_size=3, max_epochs=3).fit(X[:20])
+    with pytest.raises(ValueError, match="features"):
+        ae.transform(X[:5, :10])
+
+
+def test_file_problems_raise_os_error(tmp_path):
+    with pytest.raises(OSError, match="model.safetensors"):
+        bidirnet.load(tmp_path / "missing")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "model.safetensors").write_bytes(b"not a model")
+    with pytest.raises(OSError, match="model.safetensors"):
+        bidirnet.load(tmp_path / "bad")
