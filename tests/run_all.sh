@@ -16,7 +16,7 @@ fi
 
 # The Python package (python/, PyO3 + maturin), built in release mode into target/ beside the
 # CLI (the library's compiled dependencies are shared), then its tests.
-CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet --disable-pip-version-check \
+PATH="$PWD/$venv/bin:$PATH" CARGO_TARGET_DIR="$PWD/target" "$venv/bin/pip" install --quiet --disable-pip-version-check \
   --no-build-isolation ./python
 BIDIRNET_BIN="$PWD/target/release/bidirnet" "$venv/bin/python" -m pytest -q python/tests
 results="target/ci-results"

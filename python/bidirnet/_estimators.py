@@ -26,6 +26,25 @@ from . import _native
 _FLOATS = [np.float32, np.float64]
 
 
+class _Atomic:
+    """Restores an estimator's attributes if ``fit`` fails or is interrupted (``fit``'s
+    validation sets ``n_features_in_`` before training): a stopped ``fit`` leaves the
+    estimator as it was, unfitted or with its previous model."""
+
+    def __init__(self, est):
+        self.est = est
+        self.saved = dict(vars(est))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, value, tb):
+        if kind is not None:
+            vars(self.est).clear()
+            vars(self.est).update(self.saved)
+        return False
+
+
 def _seed(random_state: Any) -> int:
     """The library's u64 seed: an int as given (``random_state=1`` is the CLI's ``--seed 1``),
     else one draw from ``check_random_state(random_state)``."""
@@ -110,6 +129,10 @@ class SparseAutoencoder(TransformerMixin, BaseEstimator):
 
     def fit(self, X, y=None):
         """Trains on the rows of X (y is ignored). Returns self."""
+        with _Atomic(self):
+            return self._fit(X)
+
+    def _fit(self, X):
         X = validate_data(self, X, dtype=_FLOATS)
         ae, report = _native.train_autoencoder(
             X,
@@ -269,6 +292,10 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
     def fit(self, X, y, validation_data=None):
         """Trains on (X, y); ``validation_data=(X_val, y_val)`` is evaluated before and after
         fine-tuning (else the training data is). Returns self."""
+        with _Atomic(self):
+            return self._fit(X, y, validation_data)
+
+    def _fit(self, X, y, validation_data):
         X, y = validate_data(self, X, y, dtype=_FLOATS)
         check_classification_targets(y)
         config = self._config_json()

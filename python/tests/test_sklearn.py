@@ -17,6 +17,15 @@ FAST_AE = dict(hidden_size=5, max_epochs=50, random_state=0)
 
 # Checks that are expected to fail, with why (none at present; check_estimator runs them all).
 EXPECTED_FAILED = {}
+# Checks that scikit-learn itself may skip, with why:
+MAY_SKIP = {
+    # runs only with SCIPY_ARRAY_API=1 and an array-API library; the estimators take numpy
+    # (the library computes on its own buffers), so array-API input is not supported.
+    "check_array_api_input",
+    # its pandas half is skipped where pandas is not installed (tests/run_all.sh installs it
+    # for the notebooks, so there it runs).
+    "check_classifier_data_not_an_array",
+}
 
 
 @pytest.mark.parametrize(
@@ -31,6 +40,9 @@ def test_check_estimator(estimator):
     results = check_estimator(estimator, expected_failed_checks=EXPECTED_FAILED, on_fail=None)
     failed = [r for r in results if r["status"] == "failed"]
     assert not failed, [(r["check_name"], str(r["exception"])[:300]) for r in failed]
+    skipped = {r["check_name"] for r in results if r["status"] == "skipped"}
+    assert skipped <= MAY_SKIP, skipped - MAY_SKIP
+    assert sum(r["status"] == "passed" for r in results) > 40
 
 
 def test_params_clone_and_pipeline(digits):
