@@ -105,3 +105,44 @@ def test_file_problems_raise_os_error(tmp_path):
     (tmp_path / "bad" / "model.safetensors").write_bytes(b"not a model")
     with pytest.raises(OSError, match="model.safetensors"):
         bidirnet.load(tmp_path / "bad")
+
+
+def test_verbose_prints_progress_through_python(digits, capsys):
+    X, y = digits
+    bidirnet.StackedAutoencoderClassifier(**{**SMALL, "verbose": True}).fit(X[:100], y[:100])
+    out = capsys.readouterr().out
+    assert "autoencoder 1: up to 40 iterations" in out and "fine-tuning:" in out
+    bidirnet.StackedAutoencoderClassifier(**SMALL).fit(X[:100], y[:100])
+    assert capsys.readouterr().out == ""
+
+
+def test_training_releases_the_gil():
+    import threading
+
+    rng = np.random.default_rng(0)
+    X = rng.random((1500, 200), dtype=np.float32)
+    ticks = []
+    stop = threading.Event()
+
+    def count():
+        while not stop.is_set():
+            ticks.append(1)
+            stop.wait(0.001)
+
+    t = threading.Thread(target=count)
+    t.start()
+    try:
+        bidirnet.SparseAutoencoder(hidden_size=100, max_epochs=60, random_state=0).fit(X)
+    finally:
+        stop.set()
+        t.join()
+    # With the GIL held for the whole fit the thread could not tick in between.
+    assert len(ticks) > 20, len(ticks)
+
+
+def test_load_dataset_errors(tmp_path):
+    with pytest.raises(OSError, match="nope.idx"):
+        bidirnet.load_dataset(tmp_path / "nope.idx")
+    (tmp_path / "bad.idx").write_bytes(b"\x00\x00\x08\x03")
+    with pytest.raises(OSError, match="bad.idx"):
+        bidirnet.load_dataset(tmp_path / "bad.idx")
