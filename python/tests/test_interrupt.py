@@ -2,6 +2,7 @@
 behind (the estimator stays unfitted; a later fit works)."""
 
 import _thread
+import signal
 import threading
 import time
 
@@ -18,8 +19,17 @@ def _interrupt_after(seconds):
     return t
 
 
+@pytest.fixture
+def sigint_raises():
+    """Python's own Ctrl-C handler, as in a terminal or a notebook (a shell's background job
+    starts with SIGINT ignored, and then `interrupt_main` does nothing)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 @pytest.mark.parametrize("which", ["autoencoder", "classifier"])
-def test_ctrl_c_stops_training(which):
+def test_ctrl_c_stops_training(which, sigint_raises):
     rng = np.random.default_rng(0)
     X = rng.random((2000, 256), dtype=np.float32)
     y = rng.integers(0, 4, 2000)
