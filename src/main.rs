@@ -13,23 +13,7 @@ fn main() {
             eprintln!("{message}");
             std::process::exit(cli::STOPPED_STATUS);
         }
-        // One line: messages with line breaks of their own (a TOML parse error) are folded.
-        let fold = |m: String| {
-            m.lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty())
-                .collect::<Vec<_>>()
-                .join(" ")
-        };
-        // A cause that its parent already prints (an `Io` error shows its source) once only.
-        let mut line = String::new();
-        for cause in e.chain().map(|c| fold(c.to_string())) {
-            if line.is_empty() {
-                line = cause;
-            } else if !line.ends_with(&cause) {
-                line = format!("{line}: {cause}");
-            }
-        }
+        let line = bidirnet::experiments::one_line(&e);
         eprintln!("error: {line}");
         std::process::exit(1);
     }

@@ -130,16 +130,17 @@ fn eval_prints_the_accuracy_once_and_has_no_seed() {
 
 #[test]
 fn a_folder_of_train_test_splits_gets_a_hint() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, outside) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     for split in ["train", "test"] {
         image_folder(&dir.path().join(split), &["a", "b"]);
     }
+    // The model folder outside the data (an output inside it is refused first).
     let out = bidirnet(&[
         "train",
         "--data",
         s(dir.path()),
         "--out",
-        s(&dir.path().join("m")),
+        s(&outside.path().join("m")),
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");

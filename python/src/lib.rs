@@ -33,31 +33,10 @@ mod rest;
 // ---------------------------------------------------------------------------------------------
 // Errors
 
-/// The CLI's one-line message of an error chain (`src/main.rs`): causes joined by ": ", a
-/// cause its parent already prints shown once.
-pub(crate) fn one_line(e: &anyhow::Error) -> String {
-    let fold = |m: String| {
-        m.lines()
-            .map(str::trim)
-            .filter(|l| !l.is_empty())
-            .collect::<Vec<_>>()
-            .join(" ")
-    };
-    let mut line = String::new();
-    for cause in e.chain().map(|c| fold(c.to_string())) {
-        if line.is_empty() {
-            line = cause;
-        } else if !line.ends_with(&cause) {
-            line = format!("{line}: {cause}");
-        }
-    }
-    line
-}
-
 /// A library error as a Python exception: file problems `OSError`, a stop `KeyboardInterrupt`
 /// (the one Python raised, when there is one), anything else `ValueError`.
 pub(crate) fn py_err(e: anyhow::Error, pending: Option<PyErr>) -> PyErr {
-    let msg = one_line(&e);
+    let msg = bidirnet::experiments::one_line(&e);
     let kind = e.chain().find_map(|c| c.downcast_ref::<bidirnet::Error>());
     match kind {
         Some(bidirnet::Error::Interrupted(_)) => {

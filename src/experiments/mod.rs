@@ -125,3 +125,25 @@ pub fn check_compatible(train: &Dataset<f32>, test: &Dataset<f32>, test_path: &P
     }
     Ok(())
 }
+
+/// An error chain on one line, as the CLI prints it and the Python package raises it:
+/// causes joined by ": " (a cause its parent already prints shown once), and messages with
+/// line breaks of their own (a TOML parse error) folded.
+pub fn one_line(e: &anyhow::Error) -> String {
+    let fold = |m: String| {
+        m.lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut line = String::new();
+    for cause in e.chain().map(|c| fold(c.to_string())) {
+        if line.is_empty() {
+            line = cause;
+        } else if !line.ends_with(&cause) {
+            line = format!("{line}: {cause}");
+        }
+    }
+    line
+}
