@@ -33,7 +33,7 @@ def _cli_train(cli, data, labels, out):
 def _cli_eval(cli, model, data, labels, json_path):
     subprocess.run(
         [cli, "eval", "--model", str(model), "--data", data, "--labels", labels,
-         "--json", str(json_path), "--quiet"],
+         "--json", str(json_path)],
         check=True, capture_output=True,
     )
     return json.loads(json_path.read_text())
