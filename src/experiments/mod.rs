@@ -30,8 +30,9 @@ pub mod rooms;
 pub mod trained;
 
 use crate::data::{load_idx, load_image_folder, Dataset};
+use crate::io::write_atomic;
 use crate::training::train::TrainObserver;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 
 /// What a run reports while it works: the training stages (through [`TrainObserver`]), the
@@ -86,6 +87,15 @@ pub fn config_or<T: config::Experiment>(
         Some(p) => Ok(config::read(p)?),
         None => Ok(builtin()?),
     }
+}
+
+/// Creates a run's output folder and writes its resolved config there
+/// (`config.resolved.toml`), the first thing every experiment writes.
+pub fn write_resolved_config(out: &Path, exp: &impl serde::Serialize) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let resolved = toml::to_string_pretty(exp).context("cannot serialize the resolved config")?;
+    write_atomic(&out.join("config.resolved.toml"), resolved.as_bytes())?;
+    Ok(())
 }
 
 /// Loads a labelled data set: an image folder (one sub-folder per class), or IDX images with

@@ -182,11 +182,7 @@ pub fn run(
     let start = Instant::now();
     let model_dirs = dirs(out, &NETWORKS);
     checkpoints.check(&model_dirs)?;
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    write_atomic(
-        &out.join("config.resolved.toml"),
-        toml::to_string_pretty(exp)?.as_bytes(),
-    )?;
+    super::write_resolved_config(out, exp)?;
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let (data_seed, split_seed, train_seed): (u64, u64, u64) =
         (master.random(), master.random(), master.random());

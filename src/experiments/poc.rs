@@ -10,8 +10,8 @@ use crate::eval::metrics::{ConfusionMatrix, EvalReport};
 pub use crate::experiments::config::PocExperiment;
 use crate::figures::confusion_png;
 use crate::fusion::bam::Association;
-use crate::io::{write_atomic, write_json};
-use anyhow::{bail, Context, Result};
+use crate::io::write_json;
+use anyhow::{bail, Result};
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -93,9 +93,7 @@ pub fn run(exp: &PocExperiment, opts: &RunOptions, obs: &mut dyn Observer) -> Re
         dir: model_dirs[i].clone(),
         network: network.into(),
     };
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    let resolved = toml::to_string_pretty(exp).context("cannot serialize the resolved config")?;
-    write_atomic(&out.join("config.resolved.toml"), resolved.as_bytes())?;
+    super::write_resolved_config(out, exp)?;
 
     // Seeds of the three random parts, drawn in a fixed order from the run's seed.
     let mut master = ChaCha8Rng::seed_from_u64(seed);

@@ -860,11 +860,7 @@ pub fn run(
         products.len(),
         exp.folds
     ));
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    write_atomic(
-        &out.join("config.resolved.toml"),
-        toml::to_string_pretty(exp)?.as_bytes(),
-    )?;
+    super::write_resolved_config(out, exp)?;
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let places: Vec<usize> = set.rooms.iter().map(|r| r.place).collect();
     let fold_of = stratified_folds(&places, exp.places.len(), exp.folds, &mut master)?;

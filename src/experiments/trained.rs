@@ -185,20 +185,23 @@ pub fn train_and_evaluate_with(
         .context("convolutional features need images (an image folder, not vectors)")?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(FEATURES_STREAM);
-    let (conv, stage) =
+    let learned =
         learn_conv_features(train.inputs.view(), (h, w, 1), features, &mut rng, observer)?;
-    let transformed = |d: &Dataset<f32>| Dataset {
-        inputs: conv.transform(d.inputs.view()),
+    let conv = learned.features;
+    let with_inputs = |d: &Dataset<f32>, inputs| Dataset {
+        inputs,
         labels: d.labels.clone(),
         class_names: d.class_names.clone(),
         image_size: None,
     };
-    let (ftrain, ftest) = (transformed(train), test.map(transformed));
+    // The training images were transformed while fitting the statistics; the test set once.
+    let ftrain = with_inputs(train, learned.train_features);
+    let ftest = test.map(|t| with_inputs(t, conv.transform(t.inputs.view())));
     let mut trained = train_and_evaluate(&ftrain, ftest.as_ref(), cfg, seed, observer, ck)?;
     trained.model.preprocessing = Preprocessing::image(h, w, crate::data::RESIZE_FILTER_NAME);
     trained.model.training["features"] = serde_json::to_value(features)?;
     trained.model.features = Some(conv);
-    trained.report.stages.insert(0, stage);
+    trained.report.stages.insert(0, learned.report);
     Ok(trained)
 }
 

@@ -44,7 +44,7 @@
 //! XFEATURE_XTILEDATA)` (Documentation/arch/x86/xstate.rst). [`amx_available`] does both once;
 //! if the kernel refuses it says so once on stderr and everything falls back.
 
-use super::gemm::sgemm;
+use super::gemm::{sgemm, Mat};
 use super::precision::Precision;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2};
 use rayon::prelude::*;
@@ -200,39 +200,19 @@ fn request_tile_permission() -> Result<(), isize> {
 // Packing
 // ---------------------------------------------------------------------------------------
 
-/// A strided f32 matrix: element (x, p) at `ptr + x·rs + p·cs`, p along k.
-#[derive(Clone, Copy)]
-struct View {
-    ptr: *const f32,
-    rows: usize,
-    cols: usize,
-    rs: isize,
-    cs: isize,
+/// The strided matrix of an ndarray view (the GEMM's [`Mat`]): element (x, p) at
+/// `ptr + x·rs + p·cs`, p along k.
+fn strided(v: &ArrayView2<f32>) -> Mat {
+    Mat::of(v.as_ptr(), v.dim(), v.strides())
 }
 
-// SAFETY: a `View` is only read, by the threads of one packing call, while the ndarray view
-// it was made from is borrowed.
-unsafe impl Send for View {}
-unsafe impl Sync for View {}
-
-impl View {
-    fn of(v: &ArrayView2<f32>) -> View {
-        View {
-            ptr: v.as_ptr(),
-            rows: v.nrows(),
-            cols: v.ncols(),
-            rs: v.strides()[0],
-            cs: v.strides()[1],
-        }
-    }
-    /// The element (x, p), or 0 outside the matrix (the tiles' zero padding).
-    fn get(&self, x: usize, p: usize) -> f32 {
-        if x < self.rows && p < self.cols {
-            // SAFETY: (x, p) lies inside the view.
-            unsafe { *self.ptr.offset(x as isize * self.rs + p as isize * self.cs) }
-        } else {
-            0.0
-        }
+/// The element (x, p) of `m`, or 0 outside it (the tiles' zero padding).
+fn padded(m: &Mat, x: usize, p: usize) -> f32 {
+    if x < m.rows && p < m.cols {
+        // SAFETY: (x, p) lies inside the matrix.
+        unsafe { *m.at(x, p) }
+    } else {
+        0.0
     }
 }
 
@@ -247,13 +227,13 @@ struct Packed {
 /// of the 16 × 32 block M[16·blk.., 32·c..] as pairs P[x][y] = (M[x, 2y], M[x, 2y + 1]):
 /// row x of the tile is P[x] for A (`vnni = false`); for B (`vnni = true`) row y is the
 /// column P[·][y], which is B[2y.., j] paired over k, the layout `tdpbf16ps` wants.
-fn pack(m: View, parts: &[Part], vnni: bool) -> Packed {
+fn pack(m: Mat, parts: &[Part], vnni: bool) -> Packed {
     pack_into(m, parts, vnni, Vec::new())
 }
 
 /// [`pack`] into `tiles`' storage (grown if short; every tile is overwritten, so a reused
 /// buffer needs no clearing and a packed A per call costs no page faults after the first).
-fn pack_into(m: View, parts: &[Part], vnni: bool, mut tiles: Vec<Tile>) -> Packed {
+fn pack_into(m: Mat, parts: &[Part], vnni: bool, mut tiles: Vec<Tile>) -> Packed {
     let blocks = m.rows.div_ceil(BLOCK) * 2;
     let chunks = m.cols.div_ceil(CHUNK) * parts.len();
     if tiles.len() < blocks * chunks {
@@ -273,7 +253,7 @@ fn pack_into(m: View, parts: &[Part], vnni: bool, mut tiles: Vec<Tile>) -> Packe
 
 /// One tile of [`pack`]: the vector path where M is contiguous along k or along x, the
 /// scalar one otherwise (and off x86_64).
-fn pack_tile(t: &mut Tile, m: View, x0: usize, p0: usize, part: Part, vnni: bool) {
+fn pack_tile(t: &mut Tile, m: Mat, x0: usize, p0: usize, part: Part, vnni: bool) {
     #[cfg(target_arch = "x86_64")]
     if (m.cs == 1 || m.rs == 1) && amx_available() {
         // SAFETY: AVX-512F/BW are present with AMX (checked in `cpu_has_amx`); the loads are
@@ -282,7 +262,7 @@ fn pack_tile(t: &mut Tile, m: View, x0: usize, p0: usize, part: Part, vnni: bool
     }
     for x in 0..TILE {
         for y in 0..CHUNK / 2 {
-            let pair = |d: usize| bf16_bits(part_value(m.get(x0 + x, p0 + 2 * y + d), part));
+            let pair = |d: usize| bf16_bits(part_value(padded(&m, x0 + x, p0 + 2 * y + d), part));
             let v = pair(0) as u32 | (pair(1) as u32) << 16;
             t.0[if vnni { y * TILE + x } else { x * TILE + y }] = v;
         }
@@ -325,7 +305,7 @@ unsafe fn part_bits(v: std::arch::x86_64::__m512, part: Part) -> std::arch::x86_
 /// matches the tile's row layout is stored; otherwise it is scattered down a column.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw")]
-unsafe fn pack_tile_avx512(t: &mut Tile, m: View, x0: usize, p0: usize, part: Part, vnni: bool) {
+unsafe fn pack_tile_avx512(t: &mut Tile, m: Mat, x0: usize, p0: usize, part: Part, vnni: bool) {
     use std::arch::x86_64::*;
     let lanes = |from: usize, end: usize| -> __mmask16 {
         let n = end.saturating_sub(from).min(16);
@@ -396,7 +376,7 @@ impl AmxPackedB {
         let (k, n) = b.dim();
         let (_, b_parts) = parts(precision);
         if amx_available() {
-            let packed = Some(pack(View::of(&b.t()), b_parts, true));
+            let packed = Some(pack(strided(&b.t()), b_parts, true));
             AmxPackedB {
                 k,
                 n,
@@ -466,15 +446,9 @@ pub fn gemm_bf16_packed(
         return c.map_inplace(|x| *x = if beta == 0.0 { 0.0 } else { beta * *x });
     }
     let reuse = PACKED_A.with(|p| std::mem::take(&mut *p.borrow_mut()));
-    let pa = pack_into(View::of(&a), a_parts, false, reuse);
+    let pa = pack_into(strided(&a), a_parts, false, reuse);
     let pb = b.packed.as_ref().expect("AMX-packed B");
-    let cv = Out {
-        ptr: c.as_mut_ptr(),
-        rows: m,
-        cols: n,
-        rs: c.strides()[0],
-        cs: c.strides()[1],
-    };
+    let cv = Mat::of(c.as_mut_ptr(), (m, n), c.strides());
     let (mu, nu) = unit_shape(m, n);
     let units_n = n.div_ceil(nu);
     (0..m.div_ceil(mu) * units_n).into_par_iter().for_each(|u| {
@@ -505,20 +479,6 @@ fn unit_shape(m: usize, n: usize) -> (usize, usize) {
     }
     (mu, nu)
 }
-
-/// The output C, written by disjoint units.
-#[derive(Clone, Copy)]
-struct Out {
-    ptr: *mut f32,
-    rows: usize,
-    cols: usize,
-    rs: isize,
-    cs: isize,
-}
-
-// SAFETY: each unit writes only its own rectangle of C.
-unsafe impl Send for Out {}
-unsafe impl Sync for Out {}
 
 thread_local! {
     /// The calling thread's packed A of its last bf16 GEMM, reused by the next one.
@@ -565,7 +525,7 @@ unsafe fn unit(
     kb: usize,
     pa: &Packed,
     pb: &Packed,
-    c: Out,
+    c: Mat,
     i0: usize,
     j0: usize,
     rows: usize,
@@ -603,7 +563,7 @@ unsafe fn unit(
 unsafe fn unit(
     _: &Packed,
     _: &Packed,
-    _: Out,
+    _: Mat,
     _: usize,
     _: usize,
     _: usize,
@@ -690,7 +650,7 @@ unsafe fn block_2x2(
 /// C) for the unit's valid rows × cols.
 #[allow(clippy::too_many_arguments)]
 unsafe fn store(
-    c: Out,
+    c: Mat,
     acc: &[f32],
     ld: usize,
     i0: usize,
@@ -844,13 +804,14 @@ mod tests {
         for view in [m.view(), mt.t()] {
             for part in [Part::Hi, Part::Lo] {
                 for vnni in [false, true] {
-                    let v = View::of(&view);
+                    let v = strided(&view);
                     let (mut fast, mut slow) = (ZERO_TILE, ZERO_TILE);
                     // SAFETY: AMX (hence AVX-512BW) is available.
                     unsafe { pack_tile_avx512(&mut fast, v, 16, 32, part, vnni) };
                     for x in 0..TILE {
                         for y in 0..CHUNK / 2 {
-                            let h = |d| bf16_bits(part_value(v.get(16 + x, 32 + 2 * y + d), part));
+                            let h =
+                                |d| bf16_bits(part_value(padded(&v, 16 + x, 32 + 2 * y + d), part));
                             let val = h(0) as u32 | (h(1) as u32) << 16;
                             slow.0[if vnni { y * TILE + x } else { x * TILE + y }] = val;
                         }

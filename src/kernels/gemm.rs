@@ -95,24 +95,25 @@ const PF_B: usize = 16;
 /// Rows of a packed A block: bounds its buffer to MB × KC f32 = 4.5 MiB.
 pub const MB: usize = 3072;
 
-/// A strided matrix seen through a raw pointer: element (i, j) is at `ptr + i·rs + j·cs`.
+/// A strided matrix seen through a raw pointer: element (i, j) is at `ptr + i·rs + j·cs`
+/// (shared with the AMX kernels).
 #[derive(Clone, Copy)]
-struct Mat {
-    ptr: *mut f32,
-    rows: usize,
-    cols: usize,
-    rs: isize,
-    cs: isize,
+pub(super) struct Mat {
+    pub(super) ptr: *mut f32,
+    pub(super) rows: usize,
+    pub(super) cols: usize,
+    pub(super) rs: isize,
+    pub(super) cs: isize,
 }
 
-// SAFETY: `Mat` is only shared between the threads of one `sgemm` call; operands are only
-// read, and each thread writes a disjoint set of C tiles.
+// SAFETY: `Mat` is only shared between the threads of one GEMM call (`sgemm` or an AMX one);
+// operands are only read, and each thread writes a disjoint set of C tiles.
 unsafe impl Send for Mat {}
 unsafe impl Sync for Mat {}
 
 impl Mat {
     /// The matrix of an ndarray view: its pointer, shape `(rows, cols)` and strides.
-    fn of(ptr: *const f32, (rows, cols): (usize, usize), strides: &[isize]) -> Mat {
+    pub(super) fn of(ptr: *const f32, (rows, cols): (usize, usize), strides: &[isize]) -> Mat {
         Mat {
             ptr: ptr as *mut f32,
             rows,
@@ -136,7 +137,7 @@ impl Mat {
         self.ptr
     }
     #[inline(always)]
-    unsafe fn at(&self, i: usize, j: usize) -> *mut f32 {
+    pub(super) unsafe fn at(&self, i: usize, j: usize) -> *mut f32 {
         self.ptr.offset(i as isize * self.rs + j as isize * self.cs)
     }
 }

@@ -16,7 +16,9 @@ use crate::error::{Error, Result};
 use crate::kernels::eigen::symmetric_eigen;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::SparseAeParams;
-use crate::network::conv::{normalize_contrast, ConvFeatures, ConvGeometry, ConvParts, Pooling};
+use crate::network::conv::{
+    normalize_contrast, standardize, ConvFeatures, ConvGeometry, ConvParts, Pooling,
+};
 use crate::optim::OptimizerConfig;
 use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand::Rng;
@@ -207,15 +209,25 @@ pub fn zca(x: ArrayView2<f32>, epsilon: f64) -> Result<(Array1<f32>, Array2<f32>
     Ok((mean.mapv(|v| v as f32), w.mapv(|v| v as f32)))
 }
 
+/// What [`learn_conv_features`] learned, with the training images already transformed.
+#[derive(Debug)]
+pub struct LearnedFeatures {
+    pub features: ConvFeatures,
+    /// The patch auto-encoder's stage report.
+    pub report: StageReport,
+    /// `features.transform(images)`, computed once while fitting the statistics.  (n, K·g²)
+    pub train_features: Array2<f32>,
+}
+
 /// Learns the features on `images` ((n, h·w·c), values in [0, 1]) and the statistics that
-/// standardize them. Returns the transform and the patch auto-encoder's stage report.
+/// standardize them.
 pub fn learn_conv_features(
     images: ArrayView2<f32>,
     (height, width, channels): (usize, usize, usize),
     cfg: &FeaturesConfig,
     rng: &mut impl Rng,
     observer: &mut dyn TrainObserver,
-) -> Result<(ConvFeatures, StageReport)> {
+) -> Result<LearnedFeatures> {
     cfg.validate()?;
     let g = cfg.geometry(height, width, channels)?;
     if images.ncols() != g.input_len() || images.nrows() == 0 {
@@ -248,13 +260,18 @@ pub fn learn_conv_features(
         feature_std: Array1::ones(pooled_len),
     };
     let unscaled = ConvFeatures::new(g.clone(), parts).map_err(Error::InvalidParameter)?;
-    let pooled = unscaled.pooled(images);
+    let mut pooled = unscaled.pooled(images);
     let (mean, std) = column_mean_std(pooled.view());
+    standardize(&mut pooled, &mean, &std);
     let mut parts = unscaled.parts;
     parts.feature_mean = mean;
     parts.feature_std = std;
     let conv = ConvFeatures::new(g, parts).map_err(Error::InvalidParameter)?;
-    Ok((conv, report))
+    Ok(LearnedFeatures {
+        features: conv,
+        report,
+        train_features: pooled,
+    })
 }
 
 /// The mean and (population) standard deviation of every column, in f64.
@@ -326,10 +343,11 @@ mod tests {
             },
             ..FeaturesConfig::default()
         };
-        let (conv, report) =
+        let learned =
             learn_conv_features(images.view(), (10, 12, 3), &cfg, &mut rng, &mut Silent).unwrap();
-        assert_eq!(report.stage, "patch features");
-        let f = conv.transform(images.view());
+        assert_eq!(learned.report.stage, "patch features");
+        let f = learned.features.transform(images.view());
+        assert_eq!(f, learned.train_features);
         assert_eq!(f.dim(), (12, 6 * 2 * 2));
         for col in f.columns() {
             assert!(col.mean().unwrap().abs() < 1e-4);
