@@ -156,6 +156,7 @@ fn office_through_the_library_gives_table1_and_the_localizer() {
         test: None,
         classes: Vec::new(),
         size: 50,
+        localizer: true,
     };
     let opts = RunOptions {
         quick: true,
@@ -334,4 +335,155 @@ fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
     let e: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let want = t.report.after_finetune.as_ref().unwrap().accuracy;
     assert_eq!(e["accuracy"].as_f64().unwrap(), want);
+}
+
+/// The office folder of [`office_folder`] recoloured: each class's gray images tinted with
+/// its own colour (so that colour carries the class as well as shape), written as RGB PNGs.
+fn colour_folder(dir: &Path, per_class: usize, seed: u64) {
+    office_folder(dir, per_class, seed);
+    let tints = [[1.0, 0.3, 0.2], [0.2, 0.9, 0.3], [0.3, 0.4, 1.0]];
+    for (class, tint) in ["sink", "stairs", "printer"].iter().zip(tints) {
+        for entry in std::fs::read_dir(dir.join(class)).unwrap() {
+            let path = entry.unwrap().path();
+            let gray = image::open(&path).unwrap().to_luma8();
+            let rgb = image::RgbImage::from_fn(gray.width(), gray.height(), |x, y| {
+                let g = f32::from(gray.get_pixel(x, y)[0]);
+                image::Rgb(tint.map(|t| (g * t).round() as u8))
+            });
+            rgb.save(&path).unwrap();
+        }
+    }
+}
+
+#[test]
+fn colour_models_train_save_load_and_evaluate_the_same() {
+    use bidirnet::data::model_io::Model;
+    use bidirnet::experiments::checkpoints::NetworkCheckpoints;
+    use bidirnet::experiments::trained::{save_trained, train_and_evaluate_with};
+    use bidirnet::training::features::{FeatureKind, FeaturesConfig};
+    use bidirnet::training::train::TrainConfig;
+    let dir = tempfile::tempdir().unwrap();
+    let (train_dir, test_dir) = (dir.path().join("train"), dir.path().join("test"));
+    colour_folder(&train_dir, 10, 1);
+    colour_folder(&test_dir, 5, 2);
+    let load = |d: &Path| {
+        let classes: Vec<String> = ["sink", "stairs", "printer"].map(String::from).to_vec();
+        bidirnet::data::load_image_folder_channels::<f32>(d, Some(&classes), 24, 3).unwrap()
+    };
+    let (train, test) = (load(&train_dir), load(&test_dir));
+    assert_eq!((train.channels(), train.n_features()), (3, 24 * 24 * 3));
+    // Convolutional features on 5×5×3 patches, through the library.
+    let features = FeaturesConfig {
+        kind: FeatureKind::Conv,
+        patch_size: 5,
+        stride: 2,
+        features: 12,
+        patches: 500,
+        ..FeaturesConfig::default()
+    }
+    .quick();
+    let mut cfg = TrainConfig {
+        hidden_sizes: vec![8],
+        ..TrainConfig::default()
+    };
+    for o in cfg.stages_mut() {
+        o.max_iterations = 15;
+    }
+    let off = CheckpointOptions::off();
+    let ck = NetworkCheckpoints {
+        args: &off,
+        dir: dir.path().join("conv"),
+        network: "model".into(),
+    };
+    let t = train_and_evaluate_with(
+        &train,
+        Some(&test),
+        &cfg,
+        &features,
+        7,
+        &mut Recorder::default(),
+        &ck,
+    )
+    .unwrap();
+    assert_eq!(
+        t.model.features.as_ref().unwrap().geometry.patch_len(),
+        5 * 5 * 3
+    );
+    assert_eq!(t.model.raw_input_len(), 24 * 24 * 3);
+    save_trained(&t, &ck.dir, "conv").unwrap();
+    let loaded = Model::<f32>::load(&ck.dir).unwrap();
+    assert_eq!(loaded, t.model);
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ck.dir.join("model.json")).unwrap()).unwrap();
+    assert_eq!(
+        (
+            meta["format_version"].as_u64(),
+            meta["preprocessing"]["image_channels"].as_u64()
+        ),
+        (Some(3), Some(3))
+    );
+    let x = test.inputs.view();
+    let p = |m: &Model<f32>| m.network.predict_proba(m.inputs(x).view());
+    assert_eq!(p(&loaded), p(&t.model));
+    // The CLI's eval reads the folder in colour because the model says so.
+    let json = dir.path().join("eval.json");
+    let path = |p: &Path| p.to_str().unwrap().to_string();
+    bidirnet(&[
+        "eval",
+        "--model",
+        &path(&ck.dir),
+        "--data",
+        &path(&test_dir),
+        "--json",
+        &path(&json),
+    ]);
+    let e: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(
+        e["accuracy"].as_f64().unwrap(),
+        t.report.after_finetune.as_ref().unwrap().accuracy
+    );
+    // A dense colour model from the CLI: 3·S² inputs, and its filters drawn in colour.
+    let dense = dir.path().join("dense");
+    bidirnet(&[
+        "train",
+        "--data",
+        &path(&train_dir),
+        "--test",
+        &path(&test_dir),
+        "--color",
+        "--size",
+        "12",
+        "--hidden",
+        "10",
+        "--max-epochs",
+        "20",
+        "--finetune-epochs",
+        "5",
+        "--quiet",
+        "--out",
+        &path(&dense),
+    ]);
+    let m = Model::<f32>::load(&dense).unwrap();
+    assert_eq!(
+        (m.network.input_size(), m.preprocessing.channels()),
+        (12 * 12 * 3, 3)
+    );
+    let png = dir.path().join("w.png");
+    bidirnet(&[
+        "viz",
+        "weights",
+        "--model",
+        &path(&dense),
+        "--out",
+        &path(&png),
+    ]);
+    let img = image::open(&png).unwrap().to_rgb8();
+    assert!(
+        img.pixels().any(|p| p[0] != p[1] || p[1] != p[2]),
+        "colour filters drawn in gray"
+    );
+    // IDX data cannot be read in colour.
+    let err =
+        bidirnet::experiments::load_dataset(&dir.path().join("x.idx"), None, 12, 3).unwrap_err();
+    assert!(err.to_string().contains("IDX images are gray"), "{err}");
 }

@@ -590,15 +590,17 @@ fn train_classifier(
 }
 
 /// A labelled data set read as the CLI reads `--data` (an image folder or an IDX file, with
-/// `--labels`): (X float32 (n, d), y int64, class names, image shape or None).
+/// `--labels`; `color` as `--color`): (X float32 (n, d), y int64, class names, image shape or
+/// None).
 #[allow(clippy::type_complexity)]
 #[pyfunction]
-#[pyo3(signature = (path, labels=None, size=50))]
+#[pyo3(signature = (path, labels=None, size=50, color=false))]
 fn load_dataset<'py>(
     py: Python<'py>,
     path: PathBuf,
     labels: Option<PathBuf>,
     size: usize,
+    color: bool,
 ) -> PyResult<(
     Bound<'py, PyArray2<f32>>,
     Bound<'py, PyArray1<i64>>,
@@ -606,7 +608,10 @@ fn load_dataset<'py>(
     Option<(usize, usize)>,
 )> {
     let ds = py
-        .detach(|| bidirnet::experiments::load_dataset(&path, labels.as_deref(), size))
+        .detach(|| {
+            let channels = if color { 3 } else { 1 };
+            bidirnet::experiments::load_dataset(&path, labels.as_deref(), size, channels)
+        })
         .map_err(|e| py_err(e, None))?;
     let y = Array1::from_iter(ds.labels.iter().map(|&c| c as i64));
     Ok((

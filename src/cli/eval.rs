@@ -55,7 +55,8 @@ pub fn load_for_model(
     labels: Option<&PathBuf>,
 ) -> Result<Dataset<f32>> {
     let size = model.preprocessing.image_height.unwrap_or(50);
-    let mut data = load_dataset(path, labels.map(|p| p.as_path()), size)?;
+    let channels = model.preprocessing.channels();
+    let mut data = load_dataset(path, labels.map(|p| p.as_path()), size, channels)?;
     let expected = model.raw_input_len();
     if data.n_features() != expected {
         bail!(

@@ -36,6 +36,9 @@ pub struct OfficeArgs {
     /// Images are resized to size × size.
     #[arg(long, default_value_t = 50)]
     size: usize,
+    /// Read the --data images in colour (RGB) instead of gray (the config's [data] color).
+    #[arg(long)]
+    color: bool,
     /// The classifier's front end: the pixels (dense, the thesis') or convolutional features
     /// (conv, with experiments/conv.toml's settings; default: the config's [features]).
     #[arg(long)]
@@ -57,8 +60,9 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
     if let Some(n) = a.test_per_class {
         exp.test_per_class = n;
     }
+    exp.data.color |= a.color;
     if let Some(kind) = a.features {
-        exp.features = super::train::features_config(kind)?;
+        super::train::apply_features(kind, &mut exp.network, &mut exp.features)?;
         if a.quick {
             exp.features = exp.features.quick();
         }
@@ -85,6 +89,7 @@ pub fn run(a: OfficeArgs) -> Result<()> {
         test: a.test,
         classes: a.classes,
         size: a.size,
+        localizer: true,
     };
     let summary = office::run(&exp, &inputs, &opts, &mut Bars::new(a.common.quiet, ""))?;
     println!("{}", table1_markdown(&summary.table));

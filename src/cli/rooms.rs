@@ -6,6 +6,7 @@ use super::Common;
 use anyhow::Result;
 use bidirnet::experiments::rooms::{self, table2_markdown, RoomsExperiment};
 use bidirnet::experiments::{config_or, RunOptions};
+use bidirnet::training::features::FeatureKind;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -23,6 +24,14 @@ pub struct RoomsArgs {
     /// Tiny networks and searches (same code path), for smoke tests.
     #[arg(long)]
     quick: bool,
+    /// The place classifier's front end: the pixels (dense, the thesis') or convolutional
+    /// features (conv, with experiments/conv.toml's settings; default: the config's
+    /// [scene.features]).
+    #[arg(long)]
+    features: Option<FeatureKind>,
+    /// Read the room photos of the place classifier in colour (RGB) instead of gray.
+    #[arg(long)]
+    color: bool,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -32,6 +41,11 @@ pub struct RoomsArgs {
 
 fn load_experiment(a: &RoomsArgs) -> Result<RoomsExperiment> {
     let mut exp = config_or(a.config.as_deref(), RoomsExperiment::builtin)?;
+    if let Some(kind) = a.features {
+        let scene = &mut exp.scene;
+        super::train::apply_features(kind, &mut scene.network, &mut scene.features)?;
+    }
+    exp.scene.color |= a.color;
     if a.quick {
         exp = exp.quick();
     }

@@ -74,7 +74,7 @@ pub fn run(a: SynthArgs) -> Result<()> {
             synth::write_poc(&a.out, &synth::generate_poc(&cfg, &mut rng)?)?
         }
         What::Office => {
-            let mut cfg = office_experiment(&a)?.data;
+            let mut cfg = office_experiment(&a)?.data.generator;
             cfg.per_class = a.train_per_class.unwrap_or(cfg.per_class);
             synth::write_office(
                 &a.out,

@@ -44,9 +44,10 @@ pub struct TrainArgs {
     /// λ of the softmax head.
     #[arg(long, default_value_t = 1e-4)]
     softmax_l2: f64,
-    /// Decoder transfer function (MATLAB `DecoderTransferFunction`).
-    #[arg(long, default_value = "logsig")]
-    decoder: Transfer,
+    /// Decoder transfer function (MATLAB `DecoderTransferFunction`; default logsig, and
+    /// experiments/conv.toml's purelin with --features conv).
+    #[arg(long)]
+    decoder: Option<Transfer>,
     /// Optimizer of every stage (MATLAB `TrainingAlgorithm`; scg is MATLAB's `trainscg`).
     #[arg(long, default_value = "scg")]
     optimizer: OptimizerKind,
@@ -59,6 +60,9 @@ pub struct TrainArgs {
     /// Images are resized to size × size.
     #[arg(long, default_value_t = 50)]
     size: usize,
+    /// Read image folders in colour (RGB, channels last) instead of gray.
+    #[arg(long)]
+    color: bool,
     /// The front end: the pixels (dense, the thesis') or convolutional features learned on
     /// whitened patches (conv, with the settings of experiments/conv.toml).
     #[arg(long, default_value = "dense")]
@@ -79,7 +83,7 @@ impl TrainArgs {
             sparsity_target: self.sparsity_proportion,
             sparsity_weight: self.sparsity_regularization,
             weight_decay: self.l2_weight_regularization,
-            decoder: self.decoder,
+            decoder: self.decoder.unwrap_or(Transfer::Logsig),
             softmax_weight_decay: self.softmax_l2,
             ..TrainConfig::default()
         };
@@ -97,7 +101,12 @@ impl TrainArgs {
 
 pub fn run(a: TrainArgs) -> Result<()> {
     a.common.apply_threads()?;
-    let cfg = a.config();
+    let mut cfg = a.config();
+    let mut features = FeaturesConfig::default();
+    apply_features(a.features, &mut cfg, &mut features)?;
+    if let Some(d) = a.decoder {
+        cfg.decoder = d;
+    }
     cfg.validate()?;
     let inputs: Vec<&std::path::Path> = [Some(&a.data), a.test.as_ref()]
         .into_iter()
@@ -105,10 +114,11 @@ pub fn run(a: TrainArgs) -> Result<()> {
         .map(|p| p.as_path())
         .collect();
     bidirnet::io::prepare_out(&a.out, &inputs)?;
-    let train = load_dataset(&a.data, a.labels.as_deref(), a.size)?;
+    let channels = if a.color { 3 } else { 1 };
+    let train = load_dataset(&a.data, a.labels.as_deref(), a.size, channels)?;
     let test = match &a.test {
         Some(p) => {
-            let t = load_dataset(p, a.test_labels.as_deref(), a.size)?;
+            let t = load_dataset(p, a.test_labels.as_deref(), a.size, channels)?;
             check_compatible(&train, &t, p)?;
             Some(t)
         }
@@ -125,7 +135,6 @@ pub fn run(a: TrainArgs) -> Result<()> {
         network: "model".into(),
     };
     let mut bars = Bars::new(a.common.quiet, "");
-    let features = features_config(a.features)?;
     let seed = a.common.seed_or(1);
     let trained = train_and_save(&train, test.as_ref(), &cfg, &features, seed, &mut bars, &ck)?;
     for (name, e) in [
@@ -140,10 +149,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// The front end `kind` names: dense, or conv with experiments/conv.toml's settings.
-pub fn features_config(kind: FeatureKind) -> Result<FeaturesConfig> {
-    Ok(match kind {
-        FeatureKind::Dense => FeaturesConfig::default(),
-        FeatureKind::Conv => ConvExperiment::builtin()?.features,
-    })
+/// Puts the front end `kind` names in front of `network`: dense (the pixels), or conv with
+/// experiments/conv.toml's features and decoder.
+pub fn apply_features(
+    kind: FeatureKind,
+    network: &mut TrainConfig,
+    features: &mut FeaturesConfig,
+) -> Result<()> {
+    match kind {
+        FeatureKind::Dense => *features = FeaturesConfig::default(),
+        FeatureKind::Conv => ConvExperiment::builtin()?.apply(network, features),
+    }
+    Ok(())
 }

@@ -1,6 +1,8 @@
 //! The labelled data set (a matrix of examples, one row per example, with integer class
 //! labels), its per-class split, and the one image preprocessing every reader uses:
-//! grayscale, resize to `S×S`, scale to `[0, 1]`, flatten row-major.
+//! grayscale (or RGB), resize to `S×S`, scale to `[0, 1]`, flatten row-major — an RGB image
+//! with its channels last (`R G B` of pixel (0, 0), then of pixel (0, 1), …), the layout of
+//! the convolutional front end's p×p×c patches ([`crate::network::conv`]).
 
 use crate::error::{Error, Result};
 use crate::kernels::real::Real;
@@ -15,7 +17,8 @@ pub struct Dataset<F: Real> {
     pub labels: Vec<usize>,
     /// The name of every class, indexed by label.
     pub class_names: Vec<String>,
-    /// `(height, width)` of the images the rows came from, if they are images.
+    /// `(height, width)` of the images the rows came from, if they are images. A row holds
+    /// `height × width × channels` values (see [`Dataset::channels`]).
     pub image_size: Option<(usize, usize)>,
 }
 
@@ -38,6 +41,15 @@ impl<F: Real> Dataset<F> {
     /// The number of classes (the length of `class_names`).
     pub fn n_classes(&self) -> usize {
         self.class_names.len()
+    }
+
+    /// Colour channels of image rows: `n_features / (height × width)`, 1 (gray) or 3 (RGB,
+    /// channels last); 1 for rows that are not images.
+    pub fn channels(&self) -> usize {
+        match self.image_size {
+            Some((h, w)) if h * w > 0 => self.n_features() / (h * w),
+            _ => 1,
+        }
     }
 
     /// The examples at `rows` (in that order, repetitions allowed), same classes.
@@ -89,9 +101,12 @@ impl<F: Real> Dataset<F> {
             )));
         }
         if let Some((h, w)) = self.image_size {
-            if h.checked_mul(w) != Some(self.n_features()) {
+            let gray = h.checked_mul(w);
+            if gray != Some(self.n_features())
+                && gray.and_then(|g| g.checked_mul(3)) != Some(self.n_features())
+            {
                 return Err(Error::Shape(format!(
-                    "image size {h}x{w} does not match {} features",
+                    "image size {h}x{w} (gray or RGB) does not match {} features",
                     self.n_features()
                 )));
             }
@@ -165,10 +180,42 @@ pub fn image_to_input<F: Real>(img: &image::GrayImage, size: usize) -> Vec<F> {
         .collect()
 }
 
+/// [`image_to_input`] for an RGB image: the three channels resized with the same filter;
+/// `3·size²` values in `[0, 1]`, row-major with the channels last (`R G B R G B …`).
+pub fn rgb_image_to_input<F: Real>(img: &image::RgbImage, size: usize) -> Vec<F> {
+    let side = u32::try_from(size).unwrap_or(u32::MAX);
+    let resized;
+    let pixels = if img.dimensions() == (side, side) {
+        img
+    } else {
+        resized = image::imageops::resize(img, side, side, image::imageops::FilterType::CatmullRom);
+        &resized
+    };
+    pixels
+        .as_raw()
+        .iter()
+        .map(|&p| F::lit(f64::from(p) / 255.0))
+        .collect()
+}
+
 /// [`image_to_input`] for any decoded image: converted to 8-bit luma first (`to_luma8`
 /// handles RGB, RGBA — alpha is dropped — and 16-bit images).
 pub fn preprocess_dynamic<F: Real>(img: &image::DynamicImage, size: usize) -> Vec<F> {
     image_to_input(&img.to_luma8(), size)
+}
+
+/// [`preprocess_dynamic`] with `channels` 1 (gray) or 3 (RGB through `to_rgb8`, channels
+/// last: [`rgb_image_to_input`]). A gray photo read as RGB has three equal channels.
+pub fn preprocess_channels<F: Real>(
+    img: &image::DynamicImage,
+    size: usize,
+    channels: usize,
+) -> Vec<F> {
+    if channels == 3 {
+        rgb_image_to_input(&img.to_rgb8(), size)
+    } else {
+        preprocess_dynamic(img, size)
+    }
 }
 
 #[cfg(test)]
@@ -270,5 +317,34 @@ mod tests {
         let img = image::GrayImage::from_fn(2, 2, |x, y| image::Luma([(y * 2 + x) as u8 * 85]));
         let v: Vec<f64> = image_to_input(&img, 2);
         assert_eq!(v, vec![0.0, 85.0 / 255.0, 170.0 / 255.0, 1.0]);
+    }
+
+    #[test]
+    fn rgb_rows_have_channels_last() {
+        // Pixel (x, y) = (10x + y, 100 + x, 200 + y), row-major, R G B for each pixel.
+        let img = image::RgbImage::from_fn(2, 2, |x, y| {
+            image::Rgb([(10 * x + y) as u8, (100 + x) as u8, (200 + y) as u8])
+        });
+        let v: Vec<f64> = rgb_image_to_input(&img, 2);
+        let expect: Vec<f64> = [0, 100, 200, 10, 101, 200, 1, 100, 201, 11, 101, 201]
+            .iter()
+            .map(|&p| f64::from(p) / 255.0)
+            .collect();
+        assert_eq!(v, expect);
+        // Each channel is resized like a gray image of that channel.
+        let img =
+            image::RgbImage::from_fn(9, 7, |x, y| image::Rgb([(x * 20) as u8, (y * 30) as u8, 7]));
+        let v: Vec<f32> = rgb_image_to_input(&img, 4);
+        let red = image::GrayImage::from_fn(9, 7, |x, _| image::Luma([(x * 20) as u8]));
+        let reds: Vec<f32> = v.iter().step_by(3).copied().collect();
+        assert_eq!(reds, image_to_input::<f32>(&red, 4));
+        let d = Dataset {
+            inputs: Array2::from_shape_vec((1, 48), v).unwrap(),
+            labels: vec![0],
+            class_names: vec!["a".into()],
+            image_size: Some((4, 4)),
+        };
+        assert_eq!(d.channels(), 3);
+        assert!(d.validate().is_ok());
     }
 }

@@ -1,10 +1,11 @@
 //! Image-folder data sets: `dir/<class>/<image>`, one sub-folder per class.
 //!
 //! Class names are the sub-folder names, sorted; files are sorted by name, so the example
-//! order is deterministic. Images are decoded by content (not extension) in parallel, then
-//! preprocessed by [`super::dataset::preprocess_dynamic`].
+//! order is deterministic. Images are decoded by content (not extension) in parallel, turned
+//! upright by their EXIF orientation, then preprocessed by
+//! [`super::dataset::preprocess_channels`] (gray, or RGB with the channels last).
 
-use super::dataset::{preprocess_dynamic, Dataset};
+use super::dataset::{preprocess_channels, Dataset};
 use crate::error::{Error, Result};
 use crate::kernels::real::Real;
 use ndarray::Array2;
@@ -28,8 +29,33 @@ pub const MAX_IMAGE_ALLOC: u64 = 512 * 1024 * 1024;
 /// folders, an empty class folder, a broken symlink or symlink loop, a non-image or corrupt
 /// image, an image larger than [`MAX_IMAGE_SIDE`]. [`Error::InvalidParameter`] if `size == 0`.
 pub fn load_image_folder<F: Real>(dir: &Path, size: usize) -> Result<Dataset<F>> {
-    let classes = list_class_folders(dir)?;
-    load_classes(dir, &classes, size)
+    load_image_folder_channels(dir, None, size, 1)
+}
+
+/// [`load_image_folder`] (every class folder, `classes = None`) or
+/// [`load_image_folder_classes`] with `channels` 1 (gray) or 3 (RGB: rows of `3·size²`
+/// values, channels last).
+///
+/// # Errors
+/// Those of [`load_image_folder`]; [`Error::InvalidParameter`] if `channels` is not 1 or 3.
+pub fn load_image_folder_channels<F: Real>(
+    dir: &Path,
+    classes: Option<&[String]>,
+    size: usize,
+    channels: usize,
+) -> Result<Dataset<F>> {
+    if channels != 1 && channels != 3 {
+        return Err(Error::InvalidParameter(format!(
+            "images have 1 (gray) or 3 (RGB) channels, not {channels}"
+        )));
+    }
+    match classes {
+        Some(classes) => {
+            check_class_folders(dir, classes)?;
+            load_classes(dir, classes, size, channels)
+        }
+        None => load_classes(dir, &list_class_folders(dir)?, size, channels),
+    }
 }
 
 /// Like [`load_image_folder`] but only the named class folders, in the order given (which
@@ -39,6 +65,10 @@ pub fn load_image_folder_classes<F: Real>(
     classes: &[String],
     size: usize,
 ) -> Result<Dataset<F>> {
+    load_image_folder_channels(dir, Some(classes), size, 1)
+}
+
+fn check_class_folders(dir: &Path, classes: &[String]) -> Result<()> {
     for c in classes {
         let p = dir.join(c);
         let meta = std::fs::metadata(&p).map_err(|e| Error::io(&p, e))?;
@@ -46,10 +76,15 @@ pub fn load_image_folder_classes<F: Real>(
             return Err(Error::format(&p, "the class is not a folder"));
         }
     }
-    load_classes(dir, classes, size)
+    Ok(())
 }
 
-fn load_classes<F: Real>(dir: &Path, classes: &[String], size: usize) -> Result<Dataset<F>> {
+fn load_classes<F: Real>(
+    dir: &Path,
+    classes: &[String],
+    size: usize,
+    channels: usize,
+) -> Result<Dataset<F>> {
     if size == 0 {
         return Err(Error::InvalidParameter(
             "image size must be positive".into(),
@@ -81,10 +116,11 @@ fn load_classes<F: Real>(dir: &Path, classes: &[String], size: usize) -> Result<
         files.extend(images.into_iter().map(|p| (p, label)));
     }
     // The rows, decoded and then copied into the matrix: twice the data set.
-    let values = (files.len() as u64).saturating_mul((size as u64).saturating_pow(2));
+    let n_features = size.saturating_mul(size).saturating_mul(channels);
+    let values = (files.len() as u64).saturating_mul(n_features as u64);
     crate::io::check_memory(
         &format!(
-            "{}: {} images of {size} × {size}",
+            "{}: {} images of {size} × {size} × {channels}",
             dir.display(),
             files.len()
         ),
@@ -93,9 +129,8 @@ fn load_classes<F: Real>(dir: &Path, classes: &[String], size: usize) -> Result<
     // `collect` on an indexed parallel iterator keeps the input order: deterministic.
     let rows: Vec<Result<Vec<F>>> = files
         .par_iter()
-        .map(|(p, _)| decode_image(p).map(|img| preprocess_dynamic(&img, size)))
+        .map(|(p, _)| decode_image(p).map(|img| preprocess_channels(&img, size, channels)))
         .collect();
-    let n_features = size * size;
     let mut inputs = Array2::zeros((files.len(), n_features));
     for (mut row, values) in inputs.rows_mut().into_iter().zip(rows) {
         row.assign(&ndarray::ArrayView1::from(&values?));
@@ -202,12 +237,14 @@ fn limits() -> image::Limits {
 
 /// Decodes one image by content, under the loader limits ([`MAX_IMAGE_SIDE`],
 /// [`MAX_IMAGE_ALLOC`]): a huge image is refused from its header, before its pixels are
-/// allocated.
+/// allocated. The image is turned upright by its EXIF orientation (JPEG, TIFF, WebP, PNG),
+/// as a camera's portrait photo is shown.
 ///
 /// # Errors
 /// [`Error::Io`] if `path` cannot be read; [`Error::Format`] naming it if it is not an image,
 /// is corrupt, or exceeds the limits.
 pub fn decode_image(path: &Path) -> Result<image::DynamicImage> {
+    use image::ImageDecoder;
     let file = std::io::BufReader::new(crate::io::open_regular(path)?);
     let mut reader = image::ImageReader::new(file)
         .with_guessed_format()
@@ -216,7 +253,19 @@ pub fn decode_image(path: &Path) -> Result<image::DynamicImage> {
     if reader.format().is_none() {
         return Err(Error::format(path, "not an image file (unknown format)"));
     }
-    reader.decode().map_err(|e| match e {
+    let upright = || -> image::ImageResult<image::DynamicImage> {
+        let mut decoder = reader.into_decoder()?;
+        // `ImageReader::decode`'s own check, which `into_decoder` leaves to the caller.
+        limits().reserve(decoder.total_bytes())?;
+        // An unreadable EXIF block leaves the pixels as stored.
+        let orientation = decoder
+            .orientation()
+            .unwrap_or(image::metadata::Orientation::NoTransforms);
+        let mut img = image::DynamicImage::from_decoder(decoder)?;
+        img.apply_orientation(orientation);
+        Ok(img)
+    };
+    upright().map_err(|e| match e {
         image::ImageError::Limits(_) => Error::format(
             path,
             format!(
@@ -383,6 +432,35 @@ mod tests {
     }
 
     #[test]
+    fn color_folders_give_rgb_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        for (class, rgb) in [("red", [255, 0, 0]), ("teal", [0, 128, 128])] {
+            fs::create_dir(dir.path().join(class)).unwrap();
+            write_png_file(
+                &dir.path().join(class).join("x.png"),
+                &RgbImage::from_pixel(5, 3, Rgb(rgb)),
+            );
+        }
+        let d: Dataset<f32> = load_image_folder_channels(dir.path(), None, 2, 3).unwrap();
+        assert_eq!(
+            (d.n_features(), d.channels(), d.image_size),
+            (12, 3, Some((2, 2)))
+        );
+        let teal = d.inputs.row(1).to_vec();
+        for px in teal.chunks(3) {
+            assert_eq!(px[0], 0.0, "{teal:?}");
+            assert!(
+                px[1..].iter().all(|&v| (v - 128.0 / 255.0).abs() < 1e-6),
+                "{teal:?}"
+            );
+        }
+        let gray: Dataset<f32> = load_image_folder(dir.path(), 2).unwrap();
+        assert_eq!((gray.n_features(), gray.channels()), (4, 1));
+        let e = load_image_folder_channels::<f32>(dir.path(), None, 2, 2).unwrap_err();
+        assert!(e.to_string().contains("1 (gray) or 3 (RGB)"), "{e}");
+    }
+
+    #[test]
     fn bad_files_name_the_file() {
         let d = folder_with("notes.txt", b"hello, not an image");
         expect_error(d.path(), "notes.txt");
@@ -392,6 +470,39 @@ mod tests {
             .unwrap();
         let d = folder_with("cut.png", &png[..png.len() / 2]);
         expect_error(d.path(), "cut.png");
+    }
+
+    /// A minimal EXIF block (a little-endian TIFF header and one IFD entry) holding only the
+    /// orientation tag 0x0112 = `value`.
+    fn exif_orientation(value: u16) -> Vec<u8> {
+        let mut t = b"II*\0".to_vec();
+        t.extend_from_slice(&8u32.to_le_bytes()); // the IFD follows the header
+        t.extend_from_slice(&1u16.to_le_bytes()); // one entry
+        t.extend_from_slice(&0x0112u16.to_le_bytes()); // Orientation
+        t.extend_from_slice(&3u16.to_le_bytes()); // SHORT
+        t.extend_from_slice(&1u32.to_le_bytes()); // one value
+        t.extend_from_slice(&value.to_le_bytes());
+        t.extend_from_slice(&[0, 0, 0, 0, 0, 0]); // padding, then no next IFD
+        t
+    }
+
+    #[test]
+    fn exif_orientation_turns_the_photo_upright() {
+        use image::ImageEncoder;
+        // Stored 4 wide, 2 high, left half black, right half white; EXIF 6 ("rotate 90°
+        // clockwise to view") makes it 2 wide, 4 high, the top half black.
+        let stored = GrayImage::from_fn(4, 2, |x, _| Luma([if x < 2 { 0 } else { 255 }]));
+        let mut jpeg = Vec::new();
+        let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 100);
+        enc.set_exif_metadata(exif_orientation(6)).unwrap();
+        enc.write_image(stored.as_raw(), 4, 2, image::ExtendedColorType::L8)
+            .unwrap();
+        let d = folder_with("portrait.jpg", &jpeg);
+        let img = decode_image(&d.path().join("b").join("portrait.jpg"))
+            .unwrap()
+            .to_luma8();
+        assert_eq!(img.dimensions(), (2, 4));
+        assert!(img.get_pixel(0, 0)[0] < 60 && img.get_pixel(1, 3)[0] > 200);
     }
 
     /// A PNG header (signature, IHDR, IEND) claiming `w×h` 8-bit gray, with valid CRCs.

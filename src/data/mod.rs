@@ -18,10 +18,12 @@ pub mod idx;
 pub mod model_io;
 
 pub use dataset::{
-    image_to_input, preprocess_dynamic, split_per_class, Dataset, RESIZE_FILTER_NAME,
+    image_to_input, preprocess_channels, preprocess_dynamic, rgb_image_to_input, split_per_class,
+    Dataset, RESIZE_FILTER_NAME,
 };
 
 pub use folder::{
-    decode_image, load_image_folder, load_image_folder_classes, MAX_IMAGE_ALLOC, MAX_IMAGE_SIDE,
+    decode_image, load_image_folder, load_image_folder_channels, load_image_folder_classes,
+    MAX_IMAGE_ALLOC, MAX_IMAGE_SIDE,
 };
 pub use idx::{load_idx, parse_idx};

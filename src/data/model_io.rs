@@ -18,7 +18,8 @@
 //! ([`crate::network::conv`]): the description gains `features` (the geometry), and six
 //! tensors follow the softmax's, `features.zca_mean` (d), `features.zca` (d, d),
 //! `features.weight` (K, d), `features.bias` (K), `features.feature_mean` and
-//! `features.feature_std` (K·g²), d = p²c. Models without features are written as format 2.
+//! `features.feature_std` (K·g²), d = p²c. A model of RGB images (`preprocessing.image_channels
+//! = 3`, channels last) is format 3 too. Gray models without features are written as format 2.
 
 use crate::error::{Error, Result};
 use crate::io::{read_regular, write_atomic};
@@ -56,6 +57,9 @@ pub struct Preprocessing {
     pub image_width: Option<usize>,
     /// The resampling filter of the resize.
     pub resize_filter: Option<String>,
+    /// 3 for RGB images (channels last, format 3); absent for gray ones.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_channels: Option<usize>,
 }
 
 impl Preprocessing {
@@ -66,7 +70,24 @@ impl Preprocessing {
             image_height: Some(height),
             image_width: Some(width),
             resize_filter: Some(resize_filter.into()),
+            image_channels: None,
         }
+    }
+    /// [`Preprocessing::image`] with `channels` 1 (gray, the same) or 3 (RGB).
+    pub fn image_with_channels(
+        height: usize,
+        width: usize,
+        channels: usize,
+        resize_filter: &str,
+    ) -> Self {
+        Self {
+            image_channels: (channels != 1).then_some(channels),
+            ..Self::image(height, width, resize_filter)
+        }
+    }
+    /// 1 (gray) or 3 (RGB): the channels of the images this model reads.
+    pub fn channels(&self) -> usize {
+        self.image_channels.unwrap_or(1)
     }
     /// Feature vectors used as they are.
     pub fn vector() -> Self {
@@ -75,6 +96,7 @@ impl Preprocessing {
             image_height: None,
             image_width: None,
             resize_filter: None,
+            image_channels: None,
         }
     }
 }
@@ -257,7 +279,9 @@ impl<F: Real> Model<F> {
     fn meta(&self, weights_checksum: &str) -> ModelMeta {
         ModelMeta {
             format: "bidirnet-model".into(),
-            format_version: if self.features.is_some() {
+            format_version: if self.features.is_some()
+                || self.preprocessing.image_channels.is_some()
+            {
                 FORMAT_VERSION
             } else {
                 DENSE_FORMAT_VERSION
@@ -505,7 +529,25 @@ pub fn parse_meta(text: &str, path: &Path) -> Result<ModelMeta> {
             ),
         ));
     }
+    check_channels(&meta).map_err(|m| Error::format(path, m))?;
     Ok(meta)
+}
+
+/// The image channels of the preprocessing: 1 or 3, and those of the features if any.
+fn check_channels(meta: &ModelMeta) -> std::result::Result<(), String> {
+    let c = meta.preprocessing.channels();
+    if c != 1 && c != 3 {
+        return Err(format!(
+            "preprocessing.image_channels = {c}; images have 1 or 3 channels"
+        ));
+    }
+    match &meta.features {
+        Some(g) if g.channels != c => Err(format!(
+            "features read {} channel(s), the preprocessing gives {c}",
+            g.channels
+        )),
+        _ => Ok(()),
+    }
 }
 
 fn read_network<F: Real>(

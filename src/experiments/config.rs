@@ -214,7 +214,7 @@ pub struct OfficeExperiment {
     pub expects: String,
     pub seed: u64,
     pub test_per_class: usize,
-    pub data: synth::OfficeConfig,
+    pub data: OfficeData,
     pub network: TrainConfig,
     /// The front end between the images and the network (`[features]`; dense by default,
     /// and then not written to the resolved config).
@@ -224,12 +224,65 @@ pub struct OfficeExperiment {
     pub quick: OfficeQuick,
 }
 
+/// The `[data]` table of an office experiment: the built-in generator's settings
+/// ([`synth::OfficeConfig`], its keys at the table's top level) and `color`, whether image
+/// folders given with `--data` are read as RGB (channels last) instead of gray. The
+/// generated objects are gray, so `color = true` needs `--data`.
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(try_from = "toml::Table", into = "toml::Table")]
+pub struct OfficeData {
+    pub generator: synth::OfficeConfig,
+    pub color: bool,
+}
+
+impl OfficeData {
+    /// 3 when the images are read in colour, else 1.
+    pub fn channels(&self) -> usize {
+        if self.color {
+            3
+        } else {
+            1
+        }
+    }
+}
+
+impl TryFrom<toml::Table> for OfficeData {
+    type Error = String;
+    fn try_from(mut table: toml::Table) -> std::result::Result<Self, String> {
+        let color = match table.remove("color") {
+            None => false,
+            Some(toml::Value::Boolean(b)) => b,
+            Some(v) => return Err(format!("data.color must be true or false, not {v}")),
+        };
+        let generator = synth::OfficeConfig::deserialize(toml::Value::Table(table))
+            .map_err(|e| format!("data: {}", e.message()))?;
+        Ok(Self { generator, color })
+    }
+}
+
+impl From<OfficeData> for toml::Table {
+    fn from(d: OfficeData) -> Self {
+        let mut table = match toml::Value::try_from(&d.generator) {
+            Ok(toml::Value::Table(t)) => t,
+            _ => toml::Table::new(),
+        };
+        // Written only when set, so that a gray run's resolved config is as before.
+        if d.color {
+            table.insert("color".into(), toml::Value::Boolean(true));
+        }
+        table
+    }
+}
+
 /// `experiments/conv.toml`: the convolutional front end's defaults (`--features conv`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConvExperiment {
     pub name: String,
     pub reproduces: String,
+    /// The decoder of the network's auto-encoders on top of the features: the pooled
+    /// features are standardized (unbounded), which a sigmoid decoder cannot reconstruct.
+    pub decoder: crate::network::activation::Transfer,
     pub features: FeaturesConfig,
 }
 
@@ -237,6 +290,12 @@ impl ConvExperiment {
     /// The built-in `experiments/conv.toml`.
     pub fn builtin() -> Result<Self> {
         parse(CONV, "experiments/conv.toml")
+    }
+
+    /// Puts these features in front of `network`, whose auto-encoders get [`Self::decoder`].
+    pub fn apply(&self, network: &mut TrainConfig, features: &mut FeaturesConfig) {
+        network.decoder = self.decoder;
+        *features = self.features.clone();
     }
 }
 
@@ -347,7 +406,7 @@ impl OfficeExperiment {
     }
     /// Applies the `[quick]` overrides.
     pub fn quick(mut self) -> Self {
-        self.data.per_class = self.quick.per_class;
+        self.data.generator.per_class = self.quick.per_class;
         self.test_per_class = self.quick.test_per_class;
         self.detector.train_scenes = self.quick.train_scenes;
         self.detector.test_scenes = self.quick.test_scenes;
@@ -454,9 +513,14 @@ impl OfficeExperiment {
     /// whichever is larger (they run one after the other).
     pub fn memory_bytes(&self) -> u64 {
         let classes = synth::OfficeClass::ALL.len();
-        let side = self.data.size as usize;
-        let images = self.data.per_class.saturating_mul(classes);
-        let train = self.data.per_class.saturating_sub(self.test_per_class) * classes;
+        let side = self.data.generator.size as usize;
+        let images = self.data.generator.per_class.saturating_mul(classes);
+        let train = self
+            .data
+            .generator
+            .per_class
+            .saturating_sub(self.test_per_class)
+            * classes;
         let data = (images as u64)
             .saturating_mul(side.saturating_pow(2) as u64)
             .saturating_mul(2 * 4);
@@ -492,12 +556,12 @@ impl OfficeExperiment {
 impl Experiment for OfficeExperiment {
     fn validate(&self) -> Result<()> {
         for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
-            synth_ok(exp.data.validate())?;
-            if exp.data.per_class <= exp.test_per_class {
+            synth_ok(exp.data.generator.validate())?;
+            if exp.data.generator.per_class <= exp.test_per_class {
                 return Err(Error::InvalidParameter(format!(
                     "{name}data.per_class = {} leaves nothing to train on after \
                      test_per_class = {}",
-                    exp.data.per_class, exp.test_per_class
+                    exp.data.generator.per_class, exp.test_per_class
                 )));
             }
             exp.network

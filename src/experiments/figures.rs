@@ -3,7 +3,7 @@
 
 use crate::data::model_io::Model;
 use crate::data::Dataset;
-use crate::figures::{image_grid_png, line_chart_png};
+use crate::figures::{image_grid_png_channels, line_chart_png};
 use crate::network::conv::ConvFeatures;
 use crate::training::train::StageReport;
 use anyhow::Result;
@@ -48,15 +48,13 @@ pub fn weights(model: &Model<f32>, layer: usize, max_units: usize, path: &Path) 
         return conv_filters(f, max_units, path);
     }
     let w = &aes[layer - 1].w1; // (hidden, inputs)
-    let image = match (
-        layer,
-        model.preprocessing.image_height,
-        model.preprocessing.image_width,
-    ) {
+    let pre = &model.preprocessing;
+    let channels = if layer == 1 { pre.channels() } else { 1 };
+    let image = match (layer, pre.image_height, pre.image_width) {
         (1, Some(h), Some(wd)) => Some((h, wd)),
         _ => None,
     };
-    let (th, tw) = tile_shape(w.ncols(), image);
+    let (th, tw) = tile_shape(w.ncols() / channels, image);
     let tiles: Vec<Vec<f32>> = w
         .rows()
         .into_iter()
@@ -64,13 +62,13 @@ pub fn weights(model: &Model<f32>, layer: usize, max_units: usize, path: &Path) 
         .map(|r| r.to_vec())
         .collect();
     let cols = (tiles.len() as f64).sqrt().ceil() as usize;
-    image_grid_png(&tiles, th, tw, cols, true, None, path)?;
+    image_grid_png_channels(&tiles, (th, tw, channels), cols, true, None, path)?;
     Ok(())
 }
 
-/// The K filters of convolutional features as p×p tiles (UFLDL's `displayNetwork` of the
-/// whitened features, W·W_zca): what each feature responds to in a raw patch. Colour
-/// filters show their first channel.
+/// The K filters of convolutional features as p×p×c tiles (UFLDL's `displayNetwork` of the
+/// whitened features, W·W_zca, and `displayColorNetwork` for colour ones): what each feature
+/// responds to in a raw patch.
 fn conv_filters(f: &ConvFeatures, max_units: usize, path: &Path) -> Result<()> {
     let (p, c) = (f.geometry.patch_size, f.geometry.channels);
     let tiles: Vec<Vec<f32>> = f
@@ -78,10 +76,10 @@ fn conv_filters(f: &ConvFeatures, max_units: usize, path: &Path) -> Result<()> {
         .rows()
         .into_iter()
         .take(max_units)
-        .map(|r| r.iter().step_by(c).copied().collect())
+        .map(|r| r.to_vec())
         .collect();
     let cols = (tiles.len() as f64).sqrt().ceil() as usize;
-    image_grid_png(&tiles, p, p, cols, true, None, path)?;
+    image_grid_png_channels(&tiles, (p, p, c), cols, true, None, path)?;
     Ok(())
 }
 
@@ -105,7 +103,8 @@ pub fn reconstructions(model: &Model<f32>, data: &Dataset<f32>, path: &Path) -> 
         tiles.push(recon.row(i).to_vec());
         labels.push(format!("recon. {}", data.class_names[data.labels[r]]));
     }
-    image_grid_png(&tiles, h, w, rows.len(), false, Some(&labels), path)?;
+    let shape = (h, w, data.channels());
+    image_grid_png_channels(&tiles, shape, rows.len(), false, Some(&labels), path)?;
     Ok(())
 }
 
@@ -125,7 +124,8 @@ pub fn samples(data: &Dataset<f32>, per_class: usize, path: &Path) -> Result<()>
             labels.push(data.class_names[class].clone());
         }
     }
-    image_grid_png(&tiles, h, w, per_class, false, Some(&labels), path)?;
+    let shape = (h, w, data.channels());
+    image_grid_png_channels(&tiles, shape, per_class, false, Some(&labels), path)?;
     Ok(())
 }
 

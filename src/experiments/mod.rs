@@ -29,7 +29,7 @@ pub mod reproduce;
 pub mod rooms;
 pub mod trained;
 
-use crate::data::{load_idx, load_image_folder, Dataset};
+use crate::data::{load_idx, load_image_folder_channels, Dataset};
 use crate::io::write_atomic;
 use crate::training::train::TrainObserver;
 use anyhow::{bail, Context, Result};
@@ -98,9 +98,14 @@ pub fn write_resolved_config(out: &Path, exp: &impl serde::Serialize) -> Result<
     Ok(())
 }
 
-/// Loads a labelled data set: an image folder (one sub-folder per class), or IDX images with
-/// an IDX labels file.
-pub fn load_dataset(path: &Path, labels: Option<&Path>, size: usize) -> Result<Dataset<f32>> {
+/// Loads a labelled data set: an image folder (one sub-folder per class; `channels` 1 reads
+/// gray, 3 RGB), or IDX images with an IDX labels file (gray).
+pub fn load_dataset(
+    path: &Path,
+    labels: Option<&Path>,
+    size: usize,
+    channels: usize,
+) -> Result<Dataset<f32>> {
     let ds = if path.is_dir() {
         if labels.is_some() {
             bail!(
@@ -108,8 +113,14 @@ pub fn load_dataset(path: &Path, labels: Option<&Path>, size: usize) -> Result<D
                 path.display()
             );
         }
-        load_image_folder(path, size)?
+        load_image_folder_channels(path, None, size, channels)?
     } else {
+        if channels != 1 {
+            bail!(
+                "{}: colour is for image folders; IDX images are gray",
+                path.display()
+            );
+        }
         load_idx(path, labels)?
     };
     Ok(ds)

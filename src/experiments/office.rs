@@ -11,7 +11,7 @@ use crate::data::{split_per_class, Dataset};
 use crate::eval::metrics::EvalReport;
 pub use crate::experiments::config::{DetectorConfig, OfficeExperiment};
 use crate::io::{write_atomic, write_json};
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use ndarray::{Array2, Axis};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -156,6 +156,8 @@ pub struct OfficeInputs {
     pub test: Option<PathBuf>,
     pub classes: Vec<String>,
     pub size: usize,
+    /// Train and time the localizer after the classifier (built-in data only).
+    pub localizer: bool,
 }
 
 /// What one office run produced.
@@ -180,25 +182,32 @@ pub fn run(
     let (seed, quick, out, checkpoints) =
         (opts.seed, opts.quick, opts.out.as_path(), &opts.checkpoints);
     let start = Instant::now();
+    if a.data.is_none() && exp.data.color {
+        bail!("data.color = true (--color) needs --data: the built-in office objects are drawn in gray");
+    }
     let model_dirs = dirs(out, &NETWORKS);
     checkpoints.check(&model_dirs)?;
     super::write_resolved_config(out, exp)?;
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let (data_seed, split_seed, train_seed): (u64, u64, u64) =
         (master.random(), master.random(), master.random());
+    let channels = exp.data.channels();
     let load = |p: &Path| -> Result<Dataset<f32>> {
         if a.classes.is_empty() {
-            load_dataset(p, None, a.size)
+            load_dataset(p, None, a.size, channels)
         } else {
-            Ok(crate::data::load_image_folder_classes(
-                p, &a.classes, a.size,
+            Ok(crate::data::load_image_folder_channels(
+                p,
+                Some(&a.classes),
+                a.size,
+                channels,
             )?)
         }
     };
     let (all, origin) = match &a.data {
         Some(p) => (load(p)?, p.display().to_string()),
         None => (
-            builtin_data(&exp.data, data_seed)?,
+            builtin_data(&exp.data.generator, data_seed)?,
             "built-in procedural office objects (synth::office)".to_string(),
         ),
     };
@@ -304,7 +313,7 @@ pub fn run(
             &fig.join("reconstructions_office.png"),
         )?;
     }
-    let localizer = if a.data.is_none() {
+    let localizer = if a.data.is_none() && a.localizer {
         let detector_seed: u64 = master.random();
         let ck = NetworkCheckpoints {
             args: checkpoints,
@@ -313,7 +322,9 @@ pub fn run(
         };
         Some(run_detector(exp, &train, detector_seed, out, obs, &ck)?)
     } else {
-        obs.note("the localizer stage needs the built-in office classes; skipped for --data");
+        if a.localizer {
+            obs.note("the localizer stage needs the built-in office classes; skipped for --data");
+        }
         None
     };
     checkpoints.finish(&model_dirs)?;

@@ -1,8 +1,10 @@
 //! Every experiment of `experiments/` on the built-in data — proof of
-//! concept Tests 1 and 2, the office classifier (Table 1) and the localizer timing — and a
+//! concept Tests 1 and 2, the office classifier (Table 1) and the localizer timing, and the
+//! office classifier again on convolutional features (beyond the thesis) — and a
 //! `REPORT.md` that puts each of the thesis' results beside ours, with the figures to look at
 //! first, and the same as one self-contained page, `REPORT.html`.
 
+use super::config::ConvExperiment;
 use super::localizer::BenchReport;
 use super::office::{
     table1_markdown, OfficeExperiment, OfficeInputs, Table1, THESIS_AFTER, THESIS_BEFORE,
@@ -10,6 +12,7 @@ use super::office::{
 use super::poc::{PocExperiment, PocSummary};
 use super::{office, poc, Observer, RunOptions};
 use crate::io::{write_atomic, write_json};
+use crate::training::features::FeaturesConfig;
 use anyhow::Result;
 use serde::Serialize;
 use std::path::Path;
@@ -32,6 +35,11 @@ pub struct Reproduction {
     pub cpu: String,
     pub poc: Vec<PocSummary>,
     pub office: Table1,
+    /// The same classifier on convolutional features (`office --features conv`, no localizer):
+    /// a row beside the thesis' dense one, not instead of it.
+    pub office_conv: Table1,
+    /// Its front end (`experiments/conv.toml`'s `[features]`, quick-sized with `--quick`).
+    pub office_conv_features: FeaturesConfig,
     pub localizer: Option<BenchReport>,
     pub stages: Vec<StageTime>,
 }
@@ -113,6 +121,7 @@ pub fn report_markdown(r: &Reproduction) -> String {
         r.office.testing_images
     );
     s += &table1_markdown(&r.office);
+    s += &conv_markdown(r);
     s += "\n## Randomized block localizer (section 4.2, Figure 14)\n\n";
     match &r.localizer {
         Some(l) => {
@@ -144,6 +153,36 @@ pub fn report_markdown(r: &Reproduction) -> String {
         s += &format!("| {} | {:.1} |\n", t.stage, t.seconds);
     }
     s
+}
+
+/// The office classifier on the thesis' pixels and on convolutional features, side by side.
+fn conv_markdown(r: &Reproduction) -> String {
+    let (d, c, f) = (&r.office, &r.office_conv, &r.office_conv_features);
+    format!(
+        "\n### Beyond the thesis: convolutional features\n\n\
+         The same data, split and network trained on learned convolutional features \
+         (`office --features conv`, `experiments/conv.toml`: {}×{} patches, contrast-normalized \
+         and ZCA-whitened, {} features, {}×{} {:?} pooling) instead of the pixels; results in \
+         `office_conv/`, its filters in `office_conv/figures/weights_office_layer1.png`.\n\n\
+         | front end | before fine-tuning | after fine-tuning | training / test images |\n\
+         |---|---|---|---|\n\
+         | pixels (the thesis') | {} | {} | {} / {} |\n\
+         | convolutional features | {} | {} | {} / {} |\n",
+        f.patch_size,
+        f.patch_size,
+        f.features,
+        f.grid,
+        f.grid,
+        format!("{:?}", f.pooling).to_lowercase(),
+        pct(d.accuracy_before_finetune),
+        pct(d.accuracy_after_finetune),
+        d.training_images,
+        d.testing_images,
+        pct(c.accuracy_before_finetune),
+        pct(c.accuracy_after_finetune),
+        c.training_images,
+        c.testing_images
+    )
 }
 
 /// The figures a reader looks for first, each with a line on what it shows (paths relative
@@ -218,7 +257,8 @@ pub fn report_html(markdown: &str, out: &Path) -> String {
     )
 }
 
-/// Runs every experiment on the built-in data into `out` (`poc1/`, `poc2/`, `office/`) and
+/// Runs every experiment on the built-in data into `out` (`poc1/`, `poc2/`, `office/`,
+/// `office_conv/`) and
 /// writes `report.json` and `REPORT.md`. `seed` replaces every experiment's own seed when
 /// given; `quick` runs their `[quick]` variants.
 pub fn run(
@@ -255,6 +295,7 @@ pub fn run(
         test: None,
         classes: Vec::new(),
         size: 50,
+        localizer: true,
     };
     let opts = RunOptions {
         quick,
@@ -265,6 +306,24 @@ pub fn run(
         stage: "office classifier + localizer".into(),
         seconds: start.elapsed().as_secs_f64(),
     });
+    let start = Instant::now();
+    ConvExperiment::builtin()?.apply(&mut exp.network, &mut exp.features);
+    if quick {
+        exp.features = exp.features.quick();
+    }
+    let conv_inputs = OfficeInputs {
+        localizer: false,
+        ..inputs
+    };
+    let opts = RunOptions {
+        out: out.join("office_conv"),
+        ..opts
+    };
+    let office_conv = office::run(&exp, &conv_inputs, &opts, obs)?;
+    stages.push(StageTime {
+        stage: "office classifier, convolutional features".into(),
+        seconds: start.elapsed().as_secs_f64(),
+    });
     let r = Reproduction {
         bidirnet_version: env!("CARGO_PKG_VERSION").into(),
         seed: seed.unwrap_or(1),
@@ -273,6 +332,8 @@ pub fn run(
         cpu: cpu_model(),
         poc,
         office: office.table,
+        office_conv: office_conv.table,
+        office_conv_features: exp.features,
         localizer: office.localizer,
         stages,
     };

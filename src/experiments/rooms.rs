@@ -22,9 +22,11 @@ mod mapping;
 
 use super::checkpoints::{CheckpointOptions, NetworkCheckpoints};
 use super::detector::{detector_dataset, BlockSampling, LabelledScene};
-use super::trained::train_and_evaluate;
+use super::trained::{train_and_evaluate, train_and_evaluate_with};
 use super::{Observer, RunOptions};
-use crate::data::{decode_image, image_to_input, load_image_folder_classes, Dataset};
+use crate::data::{
+    decode_image, image_to_input, load_image_folder_classes, preprocess_channels, Dataset,
+};
 use crate::eval::folds::{fold_split, stratified_folds};
 use crate::fusion::bam::Association;
 use crate::fusion::scores::{
@@ -33,6 +35,7 @@ use crate::fusion::scores::{
 };
 use crate::io::{write_atomic, write_json};
 use crate::network::stack::StackedNetwork;
+use crate::training::features::FeaturesConfig;
 use crate::training::train::TrainConfig;
 use crate::vision::localize::{localize, LocalizerConfig};
 use anyhow::{bail, Context, Result};
@@ -110,7 +113,25 @@ pub struct RoomsExperiment {
 pub struct SceneClassifierConfig {
     /// Room photos are resized to `image_size × image_size`.
     pub image_size: usize,
+    /// Read the room photos in colour (RGB, channels last) instead of gray.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub color: bool,
+    /// The front end between the photos and the network (`[scene.features]`; dense, the
+    /// thesis' pixels, by default, and then not written to the resolved config).
+    #[serde(default, skip_serializing_if = "FeaturesConfig::is_dense")]
+    pub features: FeaturesConfig,
     pub network: TrainConfig,
+}
+
+impl SceneClassifierConfig {
+    /// 3 for colour photos, else 1.
+    pub fn channels(&self) -> usize {
+        if self.color {
+            3
+        } else {
+            1
+        }
+    }
 }
 
 /// A product-photo folder of the data and the object class its photos show.
@@ -156,6 +177,9 @@ impl RoomsExperiment {
             for o in network.stages_mut() {
                 o.max_iterations = self.quick.max_iterations;
             }
+        }
+        if !self.scene.features.is_dense() {
+            self.scene.features = self.scene.features.clone().quick();
         }
         self.detector.localizer.max_blocks = self.quick.max_blocks;
         self
@@ -217,6 +241,14 @@ impl RoomsExperiment {
         }
         self.detectable()?;
         self.scene.network.validate()?;
+        if !self.scene.features.is_dense() {
+            self.scene.features.validate()?;
+            self.scene.features.geometry(
+                self.scene.image_size,
+                self.scene.image_size,
+                self.scene.channels(),
+            )?;
+        }
         self.detector.network.validate()?;
         self.detector.localizer.validate()?;
         Ok(())
@@ -239,7 +271,7 @@ struct Room {
     place: usize,
     /// The distinct object classes of its mapped products, sorted.
     objects: Vec<usize>,
-    /// The place classifier's input (`image_size²`, row-major, `[0, 1]`).
+    /// The place classifier's input (`image_size²·channels`, row-major, `[0, 1]`).
     input: Vec<f32>,
     /// The photo in gray, `room_width` wide, for the localizer.
     search_image: GrayImage,
@@ -298,14 +330,25 @@ fn read_labels(path: &Path) -> Result<BTreeMap<String, RoomLabel>> {
     })
 }
 
-/// The photo's two views: the place classifier's input and the localizer's gray image.
-fn load_photo(path: &Path, size: usize, width: u32) -> Result<(Vec<f32>, GrayImage)> {
-    let gray = decode_image(path)?.to_luma8();
+/// The photo's two views: the place classifier's input (gray or RGB) and the localizer's
+/// gray image.
+fn load_photo(
+    path: &Path,
+    scene: &SceneClassifierConfig,
+    width: u32,
+) -> Result<(Vec<f32>, GrayImage)> {
+    let photo = decode_image(path)?;
+    let gray = photo.to_luma8();
     let (w, h) = gray.dimensions();
     let height = ((f64::from(h) * f64::from(width) / f64::from(w.max(1))).round() as u32).max(1);
     let search =
         image::imageops::resize(&gray, width, height, image::imageops::FilterType::Triangle);
-    Ok((image_to_input(&gray, size), search))
+    let input = if scene.color {
+        preprocess_channels(&photo, scene.image_size, 3)
+    } else {
+        image_to_input(&gray, scene.image_size)
+    };
+    Ok((input, search))
 }
 
 /// Reads `room_scenes.json`, maps the products, keeps the configured places and decodes the
@@ -354,7 +397,7 @@ fn load_rooms(data: &Path, exp: &RoomsExperiment, mapping: &ProductMapping) -> R
         .collect::<crate::Result<_>>()?;
     let photos: Vec<(Vec<f32>, GrayImage)> = paths
         .par_iter()
-        .map(|path| load_photo(path, exp.scene.image_size, exp.detector.room_width))
+        .map(|path| load_photo(path, &exp.scene, exp.detector.room_width))
         .collect::<Result<_>>()?;
     for ((file, place, objects), (input, search_image)) in kept.into_iter().zip(photos) {
         set.rooms.push(Room {
@@ -395,9 +438,9 @@ fn scene_dataset(rooms: &[Room], rows: &[usize], exp: &RoomsExperiment) -> Resul
         .iter()
         .flat_map(|&r| rooms[r].input.iter().copied())
         .collect();
+    let row_len = side * side * exp.scene.channels();
     Ok(Dataset {
-        inputs: Array2::from_shape_vec((rows.len(), side * side), flat)
-            .context("room input rows")?,
+        inputs: Array2::from_shape_vec((rows.len(), row_len), flat).context("room input rows")?,
         labels: rows.iter().map(|&r| rooms[r].place).collect(),
         class_names: exp.places.clone(),
         image_size: Some((side, side)),
@@ -420,11 +463,6 @@ fn load_products(data: &Path, exp: &RoomsExperiment) -> Result<Dataset<f32>> {
         .map(|p| p.object.clone())
         .collect();
     Ok(products)
-}
-
-/// The rows of `model`'s class probabilities for `data`, in f64.
-fn probabilities(net: &StackedNetwork<f32>, data: &Dataset<f32>) -> Array2<f64> {
-    net.predict_proba(data.inputs.view()).mapv(f64::from)
 }
 
 /// The oracle evidence: 1 for each object class a room's labels hold.
@@ -636,15 +674,21 @@ fn run_fold(
     );
     let label = format!("rooms fold {}:", fold + 1);
     obs.network(&format!("{label} places"));
-    let scene = train_and_evaluate(
+    let scene = train_and_evaluate_with(
         &train_set,
         Some(&test_set),
         &exp.scene.network,
+        &exp.scene.features,
         seeds[0],
         obs,
         &no_checkpoints("places"),
     )?;
-    let pred_s = probabilities(&scene.model.network, &test_set);
+    let scene_inputs = scene.model.inputs(test_set.inputs.view());
+    let pred_s = scene
+        .model
+        .network
+        .predict_proba(scene_inputs.view())
+        .mapv(f64::from);
     obs.network(&format!("{label} detector"));
     let (detector, background_rooms) = train_detector(
         ctx.products,

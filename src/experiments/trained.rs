@@ -137,7 +137,12 @@ fn assemble(
     (network, stages, before_finetune, after_finetune): Stages,
 ) -> Trained {
     let preprocessing = match train.image_size {
-        Some((h, w)) => Preprocessing::image(h, w, crate::data::RESIZE_FILTER_NAME),
+        Some((h, w)) => Preprocessing::image_with_channels(
+            h,
+            w,
+            train.channels(),
+            crate::data::RESIZE_FILTER_NAME,
+        ),
         None => Preprocessing::vector(),
     };
     let training = serde_json::json!({ "seed": seed, "config": cfg });
@@ -185,8 +190,14 @@ pub fn train_and_evaluate_with(
         .context("convolutional features need images (an image folder, not vectors)")?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(FEATURES_STREAM);
-    let learned =
-        learn_conv_features(train.inputs.view(), (h, w, 1), features, &mut rng, observer)?;
+    let channels = train.channels();
+    let learned = learn_conv_features(
+        train.inputs.view(),
+        (h, w, channels),
+        features,
+        &mut rng,
+        observer,
+    )?;
     let conv = learned.features;
     let with_inputs = |d: &Dataset<f32>, inputs| Dataset {
         inputs,
@@ -198,7 +209,8 @@ pub fn train_and_evaluate_with(
     let ftrain = with_inputs(train, learned.train_features);
     let ftest = test.map(|t| with_inputs(t, conv.transform(t.inputs.view())));
     let mut trained = train_and_evaluate(&ftrain, ftest.as_ref(), cfg, seed, observer, ck)?;
-    trained.model.preprocessing = Preprocessing::image(h, w, crate::data::RESIZE_FILTER_NAME);
+    trained.model.preprocessing =
+        Preprocessing::image_with_channels(h, w, channels, crate::data::RESIZE_FILTER_NAME);
     trained.model.training["features"] = serde_json::to_value(features)?;
     trained.model.features = Some(conv);
     trained.report.stages.insert(0, learned.report);

@@ -247,14 +247,46 @@ pub fn image_grid_png(
     labels: Option<&[String]>,
     path: &Path,
 ) -> Result<()> {
+    image_grid_png_channels(
+        tiles,
+        (tile_h, tile_w, 1),
+        cols,
+        normalize_each,
+        labels,
+        path,
+    )
+}
+
+/// [`image_grid_png`] for tiles of `channels` 1 (gray) or 3 (RGB, channels last: each tile
+/// `tile_h·tile_w·3` values, normalized over all three channels together, as UFLDL's
+/// `displayColorNetwork` shows colour features).
+///
+/// # Errors
+/// Those of [`image_grid_png`]; [`Error::InvalidParameter`] for `channels` other than 1 or 3.
+pub fn image_grid_png_channels(
+    tiles: &[Vec<f32>],
+    (tile_h, tile_w, channels): (usize, usize, usize),
+    cols: usize,
+    normalize_each: bool,
+    labels: Option<&[String]>,
+    path: &Path,
+) -> Result<()> {
     if tiles.is_empty() || tile_h == 0 || tile_w == 0 || cols == 0 {
         return Err(Error::InvalidParameter(
             "an image grid needs tiles, a positive tile size and at least one column".into(),
         ));
     }
-    if let Some(i) = tiles.iter().position(|t| t.len() != tile_h * tile_w) {
+    if channels != 1 && channels != 3 {
+        return Err(Error::InvalidParameter(format!(
+            "image tiles have 1 or 3 channels, not {channels}"
+        )));
+    }
+    if let Some(i) = tiles
+        .iter()
+        .position(|t| t.len() != tile_h * tile_w * channels)
+    {
         return Err(Error::Shape(format!(
-            "tile {i} has {} values, expected {tile_h}x{tile_w}",
+            "tile {i} has {} values, expected {tile_h}x{tile_w}x{channels}",
             tiles[i].len()
         )));
     }
@@ -281,7 +313,7 @@ pub fn image_grid_png(
             border + (i as u32 / cols) * cell_h,
         );
         let levels = tile_levels(tile, normalize_each);
-        draw_tile(&mut fig.img, &levels, tile_w, x0, y0, zoom);
+        draw_tile(&mut fig.img, &levels, (tile_w, channels), x0, y0, zoom);
         if let Some(f) = &fitted {
             let cx = Some((x0 + tw / 2) as i32);
             fig.fitted(&f[i], x0 as i32, cx, (y0 + th + 2) as i32, WHITE);
@@ -304,12 +336,23 @@ fn grid_labels(labels: &[String], width: u32) -> Vec<Fitted> {
         .collect()
 }
 
-fn draw_tile(img: &mut RgbImage, levels: &[f32], tile_w: usize, x0: u32, y0: u32, zoom: u32) {
-    for (j, &v) in levels.iter().enumerate() {
-        let color = if v.is_nan() {
+/// Draws one tile of levels in [0, 1] (NaN for a non-finite value), `channels` per pixel.
+fn draw_tile(
+    img: &mut RgbImage,
+    levels: &[f32],
+    (tile_w, channels): (usize, usize),
+    x0: u32,
+    y0: u32,
+    zoom: u32,
+) {
+    let byte = |v: f32| (v * 255.0).round() as u8;
+    for (j, px) in levels.chunks(channels).enumerate() {
+        let color = if px.iter().any(|v| v.is_nan()) {
             Rgb([255, 0, 0])
+        } else if let [r, g, b] = *px {
+            Rgb([byte(r), byte(g), byte(b)])
         } else {
-            let g = (v * 255.0).round() as u8;
+            let g = byte(px[0]);
             Rgb([g, g, g])
         };
         let (tx, ty) = ((j % tile_w) as u32, (j / tile_w) as u32);
@@ -751,6 +794,27 @@ mod tests {
             image_grid_png(&[vec![0.0; 3]], 2, 2, 1, true, None, &path),
             Err(Error::Shape(_))
         ));
+    }
+
+    #[test]
+    fn color_tiles_keep_their_colours() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("color.png");
+        // One 2×2 tile: red, green / blue, white (channels last), drawn as raw [0, 1].
+        let tile = vec![1., 0., 0., 0., 1., 0., 0., 0., 1., 1., 1., 1.];
+        image_grid_png_channels(&[tile], (2, 2, 3), 1, false, None, &path).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        let zoom = tile_zoom(2, 2);
+        let at = |tx: u32, ty: u32| img.get_pixel(2 + tx * zoom, 2 + ty * zoom).0;
+        assert_eq!(
+            [at(0, 0), at(1, 0), at(0, 1), at(1, 1)],
+            [[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 255]]
+        );
+        assert!(matches!(
+            image_grid_png_channels(&[vec![0.0; 4]], (2, 2, 3), 1, true, None, &path),
+            Err(Error::Shape(_))
+        ));
+        assert!(image_grid_png_channels(&[vec![0.0; 8]], (2, 2, 2), 1, true, None, &path).is_err());
     }
 
     #[test]
