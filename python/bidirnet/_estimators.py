@@ -211,18 +211,31 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         λ of the auto-encoders (MATLAB ``L2WeightRegularization``).
     softmax_l2 : float, default 1e-4
         λ_s of the softmax head (CLI ``--softmax-l2``).
-    decoder_transfer_function : {"logsig", "purelin"}, default "logsig"
+    decoder_transfer_function : {"logsig", "purelin"} or None, default None
+        The auto-encoders' decoder; None: "logsig", or with ``features="conv"`` the
+        "purelin" of ``experiments/conv.toml`` (the pooled features are unbounded).
     optimizer : {"scg", "lbfgs", "adam"}, default "scg"
     max_epochs : int, default 400
         Iterations of each auto-encoder and of the softmax head (MATLAB ``MaxEpochs``).
     finetune_epochs : int, default 400
         Iterations of fine-tuning (0: none).
-    features : {"dense"}, default "dense"
-        The feature extractor. Only ``"dense"`` (fully connected auto-encoders) exists;
-        ``"conv"`` is not in the library yet and raises ``ValueError``.
-    image_shape : (int, int) or None
-        When the rows are images of this (height, width), recorded in the saved model so that
-        the CLI resizes its images alike (``bidirnet eval --data FOLDER``); None: vectors.
+    features : {"dense", "conv"}, default "dense"
+        The front end (CLI ``--features``): the pixels themselves, or convolutional features
+        learned on whitened patches of the training images (UFLDL's linear decoder,
+        convolution and pooling; ``experiments/conv.toml``): for every p×p×c patch x,
+        :math:`f_k = \sigma(W_{f,k}\,\hat x + b_{f,k})` with :math:`\hat x` the
+        contrast-normalized patch and :math:`W_f = W W_{zca}`, pooled over a g×g grid and
+        standardized. Needs ``image_shape``.
+    conv_params : dict or None
+        Overrides of ``experiments/conv.toml``'s ``[features]`` keys for ``features="conv"``
+        (``patch_size``, ``stride``, ``features``, ``grid``, ``pooling``, ``zca_epsilon``,
+        ``contrast_epsilon``, ``patches``, ``sparsity_target``, ``sparsity_weight``,
+        ``weight_decay``, ``optimizer``).
+    image_shape : (int, int) or (int, int, int) or None
+        When the rows are images of this (height, width) or (height, width, channels) —
+        RGB rows hold the channels last, as ``load_dataset(..., color=True)`` gives —
+        recorded in the saved model so that the CLI reads its images alike
+        (``bidirnet eval --data FOLDER``); None: vectors.
     random_state : int, RandomState or None
         An int is the CLI's ``--seed`` (the CLI's default is 1).
     verbose : bool, default False
@@ -245,12 +258,13 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         sparsity_regularization: float = 1.0,
         l2_weight_regularization: float = 0.003,
         softmax_l2: float = 1e-4,
-        decoder_transfer_function: str = "logsig",
+        decoder_transfer_function: Optional[str] = None,
         optimizer: str = "scg",
         max_epochs: int = 400,
         finetune_epochs: int = 400,
         features: str = "dense",
-        image_shape: Optional[Tuple[int, int]] = None,
+        conv_params: Optional[dict] = None,
+        image_shape: Optional[Tuple[int, ...]] = None,
         random_state: Any = None,
         verbose: bool = False,
     ):
@@ -264,16 +278,25 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         self.max_epochs = max_epochs
         self.finetune_epochs = finetune_epochs
         self.features = features
+        self.conv_params = conv_params
         self.image_shape = image_shape
         self.random_state = random_state
         self.verbose = verbose
 
-    def _config_json(self) -> str:
-        if self.features != "dense":
-            raise ValueError(
-                f"features={self.features!r}: only 'dense' exists "
-                "('conv', convolutional features, is not in the library yet)"
-            )
+    def _front_end(self) -> Tuple[Optional[str], str]:
+        """(features JSON or None for dense, the decoder the network gets)."""
+        if self.features == "dense":
+            if self.conv_params is not None:
+                raise ValueError("conv_params is for features='conv'")
+            return None, self.decoder_transfer_function or "logsig"
+        if self.features != "conv":
+            raise ValueError(f"features={self.features!r}: expected 'dense' or 'conv'")
+        if self.image_shape is None:
+            raise ValueError("features='conv' needs image_shape=(height, width[, channels])")
+        features, decoder = _native.conv_features_json(json.dumps(self.conv_params or {}))
+        return features, self.decoder_transfer_function or decoder
+
+    def _config_json(self, decoder: str) -> str:
         hidden = self.hidden_sizes
         if isinstance(hidden, (int, np.integer)):
             hidden = (hidden,)
@@ -283,7 +306,7 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
             float(self.sparsity_regularization),
             float(self.l2_weight_regularization),
             float(self.softmax_l2),
-            str(self.decoder_transfer_function),
+            str(decoder),
             str(self.optimizer),
             int(self.max_epochs),
             int(self.finetune_epochs),
@@ -298,7 +321,8 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
     def _fit(self, X, y, validation_data):
         X, y = validate_data(self, X, y, dtype=_FLOATS)
         check_classification_targets(y)
-        config = self._config_json()
+        features, decoder = self._front_end()
+        config = self._config_json(decoder)
         classes, labels = np.unique(y, return_inverse=True)
         names = [str(c) for c in classes]
         if validation_data is None:
@@ -322,6 +346,7 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
             x_test=x_test,
             y_test=[int(c) for c in y_test],
             verbose=bool(self.verbose),
+            features_json=features,
         )
         self.classes_ = classes
         self._set_report(model, json.loads(report))
@@ -402,20 +427,30 @@ def load(path: "os.PathLike[str] | str") -> StackedAutoencoderClassifier:
         )
         if "seed" in training:
             params["random_state"] = int(training["seed"])
+        f = training.get("features")
+        if model.has_conv_features and isinstance(f, dict):
+            defaults = json.loads(_native.conv_features_json("{}")[0])
+            changed = {k: v for k, v in f.items() if k != "kind" and defaults.get(k) != v}
+            params.update(features="conv", conv_params=changed or None)
         est.set_params(**params)
-    kind, h, w = model.preprocessing
+    kind, h, w, c = model.preprocessing
     if kind == "image" and h and w:
-        est.set_params(image_shape=(h, w))
+        est.set_params(image_shape=(h, w) if c == 1 else (h, w, c))
     est.classes_ = np.array(model.class_names)
     est.n_features_in_ = model.input_size
     est._set_report(model, None)
     return est
 
 
-def load_dataset(path, labels=None, size: int = 50):
-    """Data read as the CLI reads ``--data PATH --labels LABELS`` (an image folder, one
-    sub-folder per class, resized to size × size; or IDX files): ``(X, y, class_names,
-    image_shape)`` with X float32 (n, d) in [0, 1] and y int64 indices into class_names."""
-    return _native.load_dataset(
-        os.fspath(path), None if labels is None else os.fspath(labels), int(size)
+def load_dataset(path, labels=None, size: int = 50, color: bool = False):
+    """Data read as the CLI reads ``--data PATH --labels LABELS [--color]`` (an image folder,
+    one sub-folder per class, resized to size × size, gray or with ``color`` RGB with the
+    channels last; or IDX files): ``(X, y, class_names, image_shape)`` with X float32 (n, d)
+    in [0, 1], y int64 indices into class_names, and image_shape (size, size) or, in colour,
+    (size, size, 3)."""
+    X, y, names, shape = _native.load_dataset(
+        os.fspath(path), None if labels is None else os.fspath(labels), int(size), bool(color)
     )
+    if shape is not None and color:
+        shape = (shape[0], shape[1], 3)
+    return X, y, names, shape

@@ -39,7 +39,9 @@ class StackedModel:
     @property
     def training_json(self) -> str: ...
     @property
-    def preprocessing(self) -> Tuple[str, Optional[int], Optional[int]]: ...
+    def has_conv_features(self) -> bool: ...
+    @property
+    def preprocessing(self) -> Tuple[str, Optional[int], Optional[int], int]: ...
     @property
     def autoencoders(self) -> List[Autoencoder]: ...
     @property
@@ -77,13 +79,15 @@ def train_classifier(
     class_names: Sequence[str],
     config_json: str,
     seed: int,
-    image_shape: Optional[Tuple[int, int]] = None,
+    image_shape: Optional[Sequence[int]] = None,
     x_test: Optional[npt.NDArray[np.floating]] = None,
     y_test: Optional[Sequence[int]] = None,
     verbose: bool = False,
+    features_json: Optional[str] = None,
 ) -> Tuple[StackedModel, str]: ...
+def conv_features_json(overrides: str) -> Tuple[str, str]: ...
 def load_dataset(
-    path: str, labels: Optional[str] = None, size: int = 50
+    path: str, labels: Optional[str] = None, size: int = 50, color: bool = False
 ) -> Tuple[ArrayF32, npt.NDArray[np.int64], List[str], Optional[Tuple[int, int]]]: ...
 
 class Association:

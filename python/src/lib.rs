@@ -8,9 +8,11 @@
 
 use bidirnet::data::model_io::Model;
 use bidirnet::data::Dataset;
+use bidirnet::experiments::config::ConvExperiment;
 use bidirnet::experiments::Observer;
 use bidirnet::network::activation::Transfer;
 use bidirnet::network::autoencoder::{SparseAeParams, SparseAutoencoder};
+use bidirnet::training::features::FeaturesConfig;
 use bidirnet::optim::{OptimizerConfig, OptimizerKind, Progress};
 use bidirnet::training::train::{
     train_autoencoder as lib_train_autoencoder, StageReport, TrainConfig, TrainObserver,
@@ -447,20 +449,26 @@ impl StackedModel {
     fn class_names(&self) -> Vec<String> {
         self.inner.class_names.clone()
     }
+    /// The length of a raw input row (the image's for a model with convolutional features).
     #[getter]
     fn input_size(&self) -> usize {
-        self.inner.network.input_size()
+        self.inner.raw_input_len()
+    }
+    /// Whether convolutional features stand between the raw rows and the network.
+    #[getter]
+    fn has_conv_features(&self) -> bool {
+        self.inner.features.is_some()
     }
     /// The `training` record of the description (seed and config) as JSON.
     #[getter]
     fn training_json(&self) -> String {
         self.inner.training.to_string()
     }
-    /// The preprocessing: (kind, image height, image width).
+    /// The preprocessing: (kind, image height, image width, channels).
     #[getter]
-    fn preprocessing(&self) -> (String, Option<usize>, Option<usize>) {
+    fn preprocessing(&self) -> (String, Option<usize>, Option<usize>, usize) {
         let p = &self.inner.preprocessing;
-        (p.kind.clone(), p.image_height, p.image_width)
+        (p.kind.clone(), p.image_height, p.image_width, p.channels())
     }
     /// The auto-encoders, in order.
     #[getter]
@@ -488,9 +496,9 @@ impl StackedModel {
         x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let x = matrix(x)?;
-        check_cols(x.view().ncols(), self.inner.network.input_size())?;
+        check_cols(x.view().ncols(), self.inner.raw_input_len())?;
         let v = x.view();
-        let p = py.detach(|| self.inner.network.predict_proba(v));
+        let p = py.detach(|| self.inner.network.predict_proba(self.inner.inputs(v).view()));
         Ok(p.into_pyarray(py))
     }
     /// The class indices (into `class_names`) of the most probable classes.
@@ -500,9 +508,9 @@ impl StackedModel {
         x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
         let x = matrix(x)?;
-        check_cols(x.view().ncols(), self.inner.network.input_size())?;
+        check_cols(x.view().ncols(), self.inner.raw_input_len())?;
         let v = x.view();
-        let p = py.detach(|| self.inner.network.predict(v));
+        let p = py.detach(|| self.inner.network.predict(self.inner.inputs(v).view()));
         Ok(Array1::from_iter(p.into_iter().map(|c| c as i64)).into_pyarray(py))
     }
     /// The last hidden features h_L(x).
@@ -512,9 +520,9 @@ impl StackedModel {
         x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let x = matrix(x)?;
-        check_cols(x.view().ncols(), self.inner.network.input_size())?;
+        check_cols(x.view().ncols(), self.inner.raw_input_len())?;
         let v = x.view();
-        let f = py.detach(|| self.inner.network.features(v));
+        let f = py.detach(|| self.inner.network.features(self.inner.inputs(v).view()));
         Ok(f.into_pyarray(py))
     }
 }
@@ -525,7 +533,7 @@ impl StackedModel {
 /// Returns the model and `report.json`'s text.
 #[allow(clippy::too_many_arguments)]
 #[pyfunction]
-#[pyo3(signature = (x, labels, class_names, config_json, seed, image_shape=None, x_test=None, y_test=None, verbose=false))]
+#[pyo3(signature = (x, labels, class_names, config_json, seed, image_shape=None, x_test=None, y_test=None, verbose=false, features_json=None))]
 fn train_classifier(
     py: Python<'_>,
     x: &Bound<'_, PyAny>,
@@ -533,13 +541,28 @@ fn train_classifier(
     class_names: Vec<String>,
     config_json: &str,
     seed: u64,
-    image_shape: Option<(usize, usize)>,
+    image_shape: Option<Vec<usize>>,
     x_test: Option<&Bound<'_, PyAny>>,
     y_test: Option<Vec<usize>>,
     verbose: bool,
+    features_json: Option<&str>,
 ) -> PyResult<(StackedModel, String)> {
     let cfg: TrainConfig =
         serde_json::from_str(config_json).map_err(|e| value_err(format!("invalid config: {e}")))?;
+    let features: FeaturesConfig = match features_json {
+        Some(j) => serde_json::from_str(j)
+            .map_err(|e| value_err(format!("invalid features config: {e}")))?,
+        None => FeaturesConfig::default(),
+    };
+    let image = match image_shape.as_deref() {
+        None => None,
+        Some(&[h, w]) | Some(&[h, w, 1]) | Some(&[h, w, 3]) => Some((h, w)),
+        Some(other) => {
+            return Err(value_err(format!(
+                "image_shape {other:?} must be (height, width) or (height, width, 1 or 3)"
+            )))
+        }
+    };
     let dataset = |x: &Bound<'_, PyAny>, labels: Vec<usize>| -> PyResult<Dataset<f32>> {
         let m = matrix(x)?;
         let inputs = match m {
@@ -550,7 +573,7 @@ fn train_classifier(
             inputs,
             labels,
             class_names: class_names.clone(),
-            image_size: image_shape,
+            image_size: image,
         };
         ds.validate().map_err(lib_err)?;
         Ok(ds)
@@ -561,25 +584,27 @@ fn train_classifier(
         (None, None) => None,
         _ => return Err(value_err("x_test and y_test go together")),
     };
-    if let Some((h, w)) = image_shape {
-        if h * w != train.n_features() {
+    if let Some(shape) = &image_shape {
+        let values: usize = shape.iter().product();
+        if values != train.n_features() {
             return Err(value_err(format!(
-                "image_shape {h}x{w} does not match the {} input values",
+                "image_shape {shape:?} does not match the {} input values",
                 train.n_features()
             )));
         }
     }
     let mut obs = PyObserver::new(verbose);
     let result = py.detach(|| {
-        bidirnet::experiments::trained::train_and_evaluate_in_memory(
+        bidirnet::experiments::trained::train_and_evaluate_in_memory_with(
             &train,
             test.as_ref(),
             &cfg,
+            &features,
             seed,
             &mut obs,
         )
     });
-    let trained = result.map_err(|e| py_err(e.into(), obs.pending.take()))?;
+    let trained = result.map_err(|e| py_err(e, obs.pending.take()))?;
     let report = serde_json::to_string(&trained.report).map_err(|e| value_err(e.to_string()))?;
     Ok((
         StackedModel {
@@ -587,6 +612,30 @@ fn train_classifier(
         },
         report,
     ))
+}
+
+/// experiments/conv.toml's front end with `overrides` (a JSON object of its `[features]`
+/// keys) applied and checked, and the decoder it gives the network: (features JSON, decoder).
+#[pyfunction]
+fn conv_features_json(overrides: &str) -> PyResult<(String, String)> {
+    let conv = ConvExperiment::builtin().map_err(lib_err)?;
+    let mut table = serde_json::to_value(&conv.features).map_err(|e| value_err(e.to_string()))?;
+    let given: serde_json::Map<String, serde_json::Value> = serde_json::from_str(overrides)
+        .map_err(|e| value_err(format!("conv_params must be a dict: {e}")))?;
+    for (key, value) in given {
+        match table.get_mut(&key) {
+            Some(slot) if key != "kind" => *slot = value,
+            _ => return Err(value_err(format!("conv_params: unknown key '{key}'"))),
+        }
+    }
+    let features: FeaturesConfig = serde_json::from_value(table)
+        .map_err(|e| value_err(format!("conv_params: {e}")))?;
+    features
+        .validate()
+        .map_err(|e| value_err(format!("conv_params: {e}")))?;
+    let json = serde_json::to_string(&features).map_err(|e| value_err(e.to_string()))?;
+    let decoder = serde_json::to_value(conv.decoder).map_err(|e| value_err(e.to_string()))?;
+    Ok((json, decoder.as_str().unwrap_or("purelin").to_string()))
 }
 
 /// A labelled data set read as the CLI reads `--data` (an image folder or an IDX file, with
@@ -628,6 +677,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Autoencoder>()?;
     m.add_class::<StackedModel>()?;
     m.add_function(wrap_pyfunction!(train_autoencoder, m)?)?;
+    m.add_function(wrap_pyfunction!(conv_features_json, m)?)?;
     m.add_function(wrap_pyfunction!(train_classifier, m)?)?;
     m.add_function(wrap_pyfunction!(train_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(load_dataset, m)?)?;

@@ -69,3 +69,38 @@ def test_same_seed_same_model_bytes_both_ways(tmp_path, digits, cli):
     for t, p in zip(y, pred.astype(int)):
         confusion[t, p] += 1
     np.testing.assert_array_equal(confusion, np.array(report["confusion"]))
+
+
+def test_a_conv_model_predicts_the_same_in_python_and_the_cli(tmp_path, digits, cli):
+    data, labels = _digits_idx(tmp_path, digits, 300)
+    X, y, names, shape = bidirnet.load_dataset(data, labels)
+    conv = dict(patch_size=3, features=8, patches=500, grid=2,
+                optimizer=dict(kind="lbfgs", max_iterations=15))
+    clf = bidirnet.StackedAutoencoderClassifier(
+        hidden_sizes=(10,), max_epochs=15, finetune_epochs=5, features="conv",
+        conv_params=conv, image_shape=shape, random_state=3,
+    ).fit(X, y)
+    assert clf.stages_[0]["stage"] == "patch features"
+    assert clf.get_params()["decoder_transfer_function"] is None
+    clf.save(tmp_path / "conv_model")
+    meta = json.loads((tmp_path / "conv_model" / "model.json").read_text())
+    assert meta["format_version"] == 3 and meta["features"]["patch_size"] == 3
+    assert meta["layers"][0]["decoder_transfer"] == "purelin"
+    report = _cli_eval(cli, tmp_path / "conv_model", data, labels, tmp_path / "eval.json")
+    assert abs(report["accuracy"] - clf.score(X, y)) < 1e-12
+    loaded = bidirnet.load(tmp_path / "conv_model")
+    assert loaded.get_params()["features"] == "conv"
+    assert loaded.get_params()["conv_params"]["patch_size"] == 3
+    np.testing.assert_array_equal(loaded.predict_proba(X), clf.predict_proba(X))
+
+
+def test_colour_folders_load_with_their_shape(tmp_path):
+    for name, rgb in (("red", (250, 10, 10)), ("blue", (10, 10, 250))):
+        (tmp_path / name).mkdir()
+        # A 6 × 4 binary PPM (P6), one colour.
+        (tmp_path / name / "a.ppm").write_bytes(b"P6 6 4 255\n" + bytes(rgb) * 24)
+    X, y, names, shape = bidirnet.load_dataset(tmp_path, size=4, color=True)
+    assert X.shape == (2, 48) and shape == (4, 4, 3) and names == ["blue", "red"]
+    np.testing.assert_allclose(X[1].reshape(4, 4, 3)[..., 0], 250 / 255, rtol=1e-6)
+    gray, _, _, gshape = bidirnet.load_dataset(tmp_path, size=4)
+    assert gray.shape == (2, 16) and gshape == (4, 4)

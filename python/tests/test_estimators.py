@@ -78,7 +78,11 @@ def test_pickle_keeps_the_model(digits):
         (dict(hidden_sizes=()), "at least one hidden layer"),
         (dict(optimizer="sgd"), "unknown optimizer"),
         (dict(decoder_transfer_function="tanh"), "unknown transfer function"),
-        (dict(features="conv"), "features='conv'"),
+        (dict(features="conv"), "features='conv' needs image_shape"),
+        (dict(features="sift"), "expected 'dense' or 'conv'"),
+        (dict(features="conv", image_shape=(8, 8), conv_params={"patch": 3}), "unknown key 'patch'"),
+        (dict(features="conv", image_shape=(8, 8), conv_params={"patch_size": 0}), "patch_size"),
+        (dict(conv_params={"patch_size": 3}), "conv_params is for features='conv'"),
     ],
 )
 def test_bad_arguments_raise_value_error_with_the_cli_message(digits, params, message):

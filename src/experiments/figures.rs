@@ -4,7 +4,7 @@
 use crate::data::model_io::Model;
 use crate::data::Dataset;
 use crate::figures::{image_grid_png_channels, line_chart_png};
-use crate::network::conv::ConvFeatures;
+use crate::network::conv::{normalize_contrast, ConvFeatures};
 use crate::training::train::StageReport;
 use anyhow::Result;
 use std::path::Path;
@@ -80,6 +80,45 @@ fn conv_filters(f: &ConvFeatures, max_units: usize, path: &Path) -> Result<()> {
         .collect();
     let cols = (tiles.len() as f64).sqrt().ceil() as usize;
     image_grid_png_channels(&tiles, (p, p, c), cols, true, None, path)?;
+    Ok(())
+}
+
+/// What the whitening does (UFLDL's PCA/whitening exercise): `count` patches, one from the
+/// centre of each of the first images of `data`, raw (top row), contrast-normalized
+/// (middle) and ZCA-whitened with the model's W_zca and μ (bottom), each tile min–max
+/// normalized. Whitening flattens the smooth gradients of a photo and leaves its edges.
+pub fn whitening(f: &ConvFeatures, data: &Dataset<f32>, count: usize, path: &Path) -> Result<()> {
+    let g = &f.geometry;
+    let (p, c) = (g.patch_size, g.channels);
+    let (y0, x0) = ((g.image_height - p) / 2, (g.image_width - p) / 2);
+    let rows: Vec<Vec<f32>> = (0..count.min(data.len()))
+        .map(|i| {
+            let img = data.inputs.row(i);
+            (0..p)
+                .flat_map(|dy| {
+                    let start = ((y0 + dy) * g.image_width + x0) * c;
+                    img.slice(ndarray::s![start..start + p * c]).to_vec()
+                })
+                .collect()
+        })
+        .collect();
+    if rows.is_empty() {
+        anyhow::bail!("no image to draw patches from");
+    }
+    let raw = ndarray::Array2::from_shape_vec((rows.len(), p * p * c), rows.concat())?;
+    let mut normalized = raw.clone();
+    normalize_contrast(&mut normalized, g.contrast_epsilon);
+    let centred = &normalized - &f.parts.zca_mean;
+    let whitened = centred.dot(&f.parts.zca.t());
+    let tiles: Vec<Vec<f32>> = [&raw, &normalized, &whitened]
+        .iter()
+        .flat_map(|m| m.rows().into_iter().map(|r| r.to_vec()).collect::<Vec<_>>())
+        .collect();
+    let labels: Vec<String> = ["raw", "contrast", "whitened"]
+        .iter()
+        .flat_map(|name| std::iter::repeat_n(name.to_string(), raw.nrows()))
+        .collect();
+    image_grid_png_channels(&tiles, (p, p, c), raw.nrows(), true, Some(&labels), path)?;
     Ok(())
 }
 

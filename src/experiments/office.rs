@@ -306,6 +306,9 @@ pub fn run(
         100,
         &fig.join("weights_office_layer1.png"),
     )?;
+    if let Some(f) = &trained.model.features {
+        figures::whitening(f, &test, 8, &fig.join("whitening_office.png"))?;
+    }
     if trained.model.features.is_none() {
         figures::reconstructions(
             &trained.model,

@@ -182,8 +182,38 @@ pub fn train_and_evaluate_with(
     observer: &mut dyn Observer,
     ck: &NetworkCheckpoints,
 ) -> Result<Trained> {
+    behind_features(train, test, features, seed, observer, |train, test, observer| {
+        train_and_evaluate(train, test, cfg, seed, observer, ck)
+    })
+}
+
+/// [`train_and_evaluate_with`] without checkpoints, touching no file (the Python package's
+/// `fit`), as [`train_and_evaluate_in_memory`].
+pub fn train_and_evaluate_in_memory_with(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    features: &FeaturesConfig,
+    seed: u64,
+    observer: &mut dyn Observer,
+) -> Result<Trained> {
+    behind_features(train, test, features, seed, observer, |train, test, observer| {
+        Ok(train_and_evaluate_in_memory(train, test, cfg, seed, observer)?)
+    })
+}
+
+/// Runs `network` (which trains the network on the data it is given) on the images
+/// themselves when `features` is dense, else on their convolutional features, learned here.
+fn behind_features(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    features: &FeaturesConfig,
+    seed: u64,
+    observer: &mut dyn Observer,
+    network: impl FnOnce(&Dataset<f32>, Option<&Dataset<f32>>, &mut dyn Observer) -> Result<Trained>,
+) -> Result<Trained> {
     if features.is_dense() {
-        return train_and_evaluate(train, test, cfg, seed, observer, ck);
+        return network(train, test, observer);
     }
     let (h, w) = train
         .image_size
@@ -208,7 +238,7 @@ pub fn train_and_evaluate_with(
     // The training images were transformed while fitting the statistics; the test set once.
     let ftrain = with_inputs(train, learned.train_features);
     let ftest = test.map(|t| with_inputs(t, conv.transform(t.inputs.view())));
-    let mut trained = train_and_evaluate(&ftrain, ftest.as_ref(), cfg, seed, observer, ck)?;
+    let mut trained = network(&ftrain, ftest.as_ref(), observer)?;
     trained.model.preprocessing =
         Preprocessing::image_with_channels(h, w, channels, crate::data::RESIZE_FILTER_NAME);
     trained.model.training["features"] = serde_json::to_value(features)?;
