@@ -5,11 +5,16 @@
 use super::Common;
 use anyhow::Result;
 use bidirnet::data::model_io::Model;
+use bidirnet::data::annotations::{read_annotations, ClassMap};
+use bidirnet::experiments::annotated::{
+    annotated_summary, bench_annotations, write_annotated_bench, ApSettings,
+};
 use bidirnet::experiments::localizer::{
     background_class, background_warning, bench_scenes, bench_summary, class_index, input_side,
     load_scene, write_bench,
 };
 use bidirnet::io::{write_json, write_png};
+use bidirnet::vision::detect::{annotate_all, localize_all, AllConfig};
 use bidirnet::vision::localize::{
     annotate, localize, BlockBox, Detection, LocalizerConfig, Resample,
 };
@@ -72,6 +77,13 @@ pub struct LocalizeArgs {
     target: Option<String>,
     #[command(flatten)]
     localizer: LocalizerArgs,
+    /// Every object: classify all --max-blocks blocks, keep those reaching --threshold,
+    /// suppress overlaps per class (non-maximum suppression).
+    #[arg(long)]
+    all: bool,
+    /// With --all: a box overlapping a better one of its class by more than this IoU is dropped.
+    #[arg(long, default_value_t = 0.5)]
+    nms_iou: f64,
     /// Draw the box and the time on the scene into this PNG (Figure 14).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -139,6 +151,9 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
         .map(|t| class_index(&model, t))
         .transpose()?;
     let cfg = a.localizer.config(target, background_class(&model))?;
+    if a.all {
+        return run_localize_all(&a, &model, side, &cfg);
+    }
     let scene = load_scene(&a.image)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
     let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
@@ -167,14 +182,99 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     Ok(())
 }
 
+/// What `localize --all --json` writes.
+#[derive(Serialize)]
+struct AllReport<'a> {
+    image: String,
+    objects: Vec<NamedBox<'a>>,
+    candidates: usize,
+    blocks_tried: usize,
+    elapsed_ms: f64,
+}
+
+#[derive(Serialize)]
+struct NamedBox<'a> {
+    block: BlockBox,
+    class: usize,
+    class_name: &'a str,
+    probability: f64,
+}
+
+fn run_localize_all(
+    a: &LocalizeArgs,
+    model: &Model<f32>,
+    side: usize,
+    cfg: &LocalizerConfig,
+) -> Result<()> {
+    let all = AllConfig {
+        nms_iou: a.nms_iou,
+        ..AllConfig::default()
+    };
+    let decoded = bidirnet::data::decode_image(&a.image)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
+    let found = localize_all(&model.network, &decoded.to_luma8(), side, cfg, &all, &mut rng)?;
+    if let Some(w) = background_warning(model, &a.model) {
+        eprintln!("{w}");
+    }
+    let names = &model.class_names;
+    println!(
+        "{} objects ({} blocks above the threshold) in {} blocks, {:.1} ms",
+        found.boxes.len(),
+        found.candidates,
+        found.blocks_tried,
+        found.elapsed_ms
+    );
+    for b in &found.boxes {
+        let k = &b.block;
+        println!("  {} p = {:.3} at x={} y={} w={} h={}", names[b.class], b.score, k.x, k.y, k.w, k.h);
+    }
+    if let Some(p) = &a.out {
+        write_png(p, &annotate_all(&decoded.to_rgb8(), &found.boxes, &[], names))?;
+    }
+    if let Some(p) = &a.json {
+        let objects = (found.boxes.iter())
+            .map(|b| NamedBox { block: b.block, class: b.class, class_name: &names[b.class], probability: b.score })
+            .collect();
+        let report = AllReport {
+            image: a.image.display().to_string(),
+            objects,
+            candidates: found.candidates,
+            blocks_tried: found.blocks_tried,
+            elapsed_ms: found.elapsed_ms,
+        };
+        write_json(p, &report)?;
+    }
+    Ok(())
+}
+
 #[derive(Args, Debug)]
+#[command(group = clap::ArgGroup::new("ground_truth").required(true).args(["scenes", "annotations"]))]
 pub struct LocalizeBenchArgs {
     /// Model directory.
     #[arg(long)]
     model: PathBuf,
     /// Folder with scenes.json and its scene images (`bidirnet synth --what scenes`).
     #[arg(long)]
-    scenes: PathBuf,
+    scenes: Option<PathBuf>,
+    /// Annotated photos: a COCO .json, a YOLO data.yaml, a folder of Pascal VOC .xml, or a
+    /// scenes.json; reports the search rate and per-class AP@0.5.
+    #[arg(long)]
+    annotations: Option<PathBuf>,
+    /// The image folder of --annotations (default: see the README).
+    #[arg(long)]
+    images: Option<PathBuf>,
+    /// Class synonyms of --annotations, annotation name = model name: couch=sofa,tv=monitor.
+    #[arg(long)]
+    class_map: Option<ClassMap>,
+    /// Lowest score of a box in the AP pass (every object of every image).
+    #[arg(long, default_value_t = 0.05)]
+    ap_threshold: f64,
+    /// IoU above which the AP pass suppresses a box overlapping a better one of its class.
+    #[arg(long, default_value_t = 0.5)]
+    nms_iou: f64,
+    /// Draw the precision-recall curves of the AP pass into this PNG.
+    #[arg(long)]
+    pr_curve: Option<PathBuf>,
     #[command(flatten)]
     localizer: LocalizerArgs,
     /// Write the results as JSON here.
@@ -194,12 +294,18 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
     let base = a.localizer.config(None, None)?;
+    let Some(scenes) = &a.scenes else {
+        return run_annotated_bench(&a, &model, &base);
+    };
+    if a.images.is_some() || a.class_map.is_some() || a.pr_curve.is_some() {
+        anyhow::bail!("--images, --class-map and --pr-curve go with --annotations, not --scenes");
+    }
     if let Some(dir) = &a.annotated {
-        bidirnet::io::prepare_out(dir, &[&a.scenes])?;
+        bidirnet::io::prepare_out(dir, &[scenes])?;
     }
     let report = bench_scenes(
         &model,
-        &a.scenes,
+        scenes,
         &base,
         a.common.seed_or(1),
         a.annotated.as_deref(),
@@ -209,4 +315,34 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     }
     println!("{}", bench_summary(&report));
     write_bench(&report, a.json.as_deref(), a.histogram.as_deref())
+}
+
+fn run_annotated_bench(a: &LocalizeBenchArgs, model: &Model<f32>, base: &LocalizerConfig) -> Result<()> {
+    let path = a.annotations.as_deref().expect("clap requires --scenes or --annotations");
+    let mut ann = read_annotations(path, a.images.as_deref())?;
+    if let Some(map) = &a.class_map {
+        ann.rename_classes(map);
+    }
+    if let Some(dir) = &a.annotated {
+        let mut inputs = vec![path];
+        inputs.extend(a.images.as_deref());
+        bidirnet::io::prepare_out(dir, &inputs)?;
+    }
+    let ap = ApSettings {
+        threshold: a.ap_threshold,
+        all: AllConfig { nms_iou: a.nms_iou, ..AllConfig::default() },
+    };
+    let report = bench_annotations(model, &ann, base, &ap, a.common.seed_or(1), a.annotated.as_deref())?;
+    if let Some(w) = background_warning(model, &a.model) {
+        eprintln!("{w}");
+    }
+    println!("{}", annotated_summary(&report));
+    write_annotated_bench(&report, a.json.as_deref(), a.pr_curve.as_deref())?;
+    if let Some(p) = &a.histogram {
+        let times: Vec<f64> = report.runs.iter().map(|r| r.elapsed_ms).collect();
+        let title = format!("localizer: time of every search ({})", report.searches);
+        let caption = "Counts every search of the search rate, found or not.";
+        bidirnet::figures::histogram_png(&times, 20, &title, "milliseconds", caption, p)?;
+    }
+    Ok(())
 }

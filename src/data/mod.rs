@@ -12,6 +12,7 @@
 //! uses the same row-major order, only weights exchanged with MATLAB code would need a
 //! transpose.
 
+pub mod annotations;
 pub mod dataset;
 pub mod folder;
 pub mod idx;

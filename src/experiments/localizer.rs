@@ -102,7 +102,7 @@ pub struct Spread {
 }
 
 /// The spread of `v`; `None` (JSON `null`) over no values at all.
-fn spread(mut v: Vec<f64>) -> Option<Spread> {
+pub fn spread(mut v: Vec<f64>) -> Option<Spread> {
     if v.is_empty() {
         return None;
     }

@@ -10,6 +10,7 @@
 //! - [`office`]: the office-object classifier and its Table 1 (section 4.2);
 //! - [`detector`]: the localizer's detector data (blocks, background, hard examples);
 //! - [`localizer`]: the localizer over scenes with ground truth, timed (Figure 14);
+//! - [`annotated`]: the localizer on annotated photos (COCO, YOLO, VOC): search rate, AP@0.5;
 //! - [`rooms`]: places helped by objects on the IKEA room photos (Table 2, chapter 5);
 //! - [`reproduce`]: every experiment on the built-in data, and `REPORT.md`;
 //! - [`bench`]: the thesis' workloads timed (`bidirnet bench`, `BENCHMARKS.md`).
@@ -17,6 +18,7 @@
 //! Errors of this layer are [`anyhow::Error`]s whose chain names the file and the problem;
 //! the root cause is a [`crate::Error`] where the library raised it.
 
+pub mod annotated;
 pub mod bench;
 pub mod checkpoints;
 pub mod config;

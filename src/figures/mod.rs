@@ -524,6 +524,32 @@ pub fn line_chart_png(
     write_figure(path, &fig.img)
 }
 
+/// Writes precision-recall curves, one per series of `(recall, precision)` points, on
+/// `[0, 1] × [0, 1]`; each curve joins its points in order, from `(0, p₁)` (a series
+/// without points draws nothing but its legend entry).
+pub fn pr_curve_png(series: &[(String, Vec<(f64, f64)>)], title: &str, path: &Path) -> Result<()> {
+    let axes = Axes {
+        x0: 0.0,
+        x1: 1.0,
+        y0: 0.0,
+        y1: 1.04,
+        log_y: false,
+        integer_y: false,
+    };
+    let mut fig = Canvas::new(CHART_W, CHART_H, WHITE);
+    axes.draw(&mut fig, title, "recall", "precision");
+    for (k, (_, curve)) in series.iter().enumerate() {
+        let start = curve.first().map(|&(_, p)| (0.0, p));
+        let points: Vec<Option<(f32, f32)>> = (start.iter().chain(curve))
+            .map(|&(r, p)| Some((axes.px(r), axes.py(p))))
+            .collect();
+        draw_polyline(&mut fig.img, &points, PALETTE[k % PALETTE.len()]);
+    }
+    let names: Vec<(String, Vec<f64>)> = series.iter().map(|(n, _)| (n.clone(), Vec::new())).collect();
+    draw_legend(&mut fig, &names);
+    write_figure(path, &fig.img)
+}
+
 /// Joins consecutive present points with 2 px lines; an isolated point gets a small square.
 fn draw_polyline(img: &mut RgbImage, points: &[Option<(f32, f32)>], color: Rgb<u8>) {
     for (i, p) in points.iter().enumerate() {

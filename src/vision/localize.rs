@@ -231,7 +231,7 @@ pub struct Detection {
 }
 
 /// The integer range of block sides for a `width×height` scene under `cfg`.
-fn side_range(width: u32, height: u32, cfg: &LocalizerConfig) -> Result<(u32, u32)> {
+pub(super) fn side_range(width: u32, height: u32, cfg: &LocalizerConfig) -> Result<(u32, u32)> {
     let m = width.min(height);
     let lo = (cfg.min_block * f64::from(m)).ceil();
     let hi = (cfg.max_block * f64::from(m)).floor().min(f64::from(m));
@@ -248,7 +248,7 @@ fn side_range(width: u32, height: u32, cfg: &LocalizerConfig) -> Result<(u32, u3
 }
 
 /// Draws one block: side, then x, then y.
-fn draw_block(width: u32, height: u32, (lo, hi): (u32, u32), rng: &mut impl Rng) -> BlockBox {
+pub(super) fn draw_block(width: u32, height: u32, (lo, hi): (u32, u32), rng: &mut impl Rng) -> BlockBox {
     let s = rng.random_range(lo..=hi);
     let x = rng.random_range(0..=width - s);
     let y = rng.random_range(0..=height - s);
@@ -272,13 +272,13 @@ pub fn random_blocks(
 }
 
 /// A summed-area table: `sum[(y·(W+1) + x)]` = Σ of pixels above-left of `(x, y)`.
-struct Integral {
+pub(super) struct Integral {
     stride: usize,
     sum: Vec<u64>,
 }
 
 impl Integral {
-    fn new(img: &GrayImage) -> Self {
+    pub(super) fn new(img: &GrayImage) -> Self {
         let (w, h) = (img.width() as usize, img.height() as usize);
         let stride = w + 1;
         let mut sum = vec![0u64; stride * (h + 1)];
@@ -358,7 +358,7 @@ fn area_row<F: Real>(integral: &Integral, b: &BlockBox, side: usize, row: &mut [
 
 /// Fills `out`, a row-major `(blocks.len(), side²)` buffer, from blocks already checked to
 /// lie in the scene.
-fn fill<F: Real>(
+pub(super) fn fill<F: Real>(
     scene: &GrayImage,
     integral: Option<&Integral>,
     blocks: &[BlockBox],
@@ -430,21 +430,7 @@ pub fn localize<F: Real>(
     rng: &mut impl Rng,
 ) -> Result<Detection> {
     let start = Instant::now();
-    cfg.validate()?;
-    if input_side.checked_mul(input_side) != Some(net.input_size()) || input_side == 0 {
-        return Err(Error::Shape(format!(
-            "the network takes {} inputs, not {input_side}² (input side {input_side})",
-            net.input_size()
-        )));
-    }
-    if let Some(t) = cfg.target {
-        if t >= net.num_classes() {
-            return Err(Error::InvalidParameter(format!(
-                "target class {t} is not below the network's {} classes",
-                net.num_classes()
-            )));
-        }
-    }
+    check_search(net, input_side, cfg)?;
     let (w, h) = scene.dimensions();
     let range = side_range(w, h, cfg)?;
     let integral = (cfg.resample == Resample::Area).then(|| Integral::new(scene));
@@ -505,6 +491,31 @@ pub fn localize<F: Real>(
         elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
         best,
     })
+}
+
+/// Checks a search's configuration against the network: a valid `cfg`, `S²` inputs, a
+/// target class the network has.
+pub(super) fn check_search<F: Real>(
+    net: &StackedNetwork<F>,
+    input_side: usize,
+    cfg: &LocalizerConfig,
+) -> Result<()> {
+    cfg.validate()?;
+    if input_side.checked_mul(input_side) != Some(net.input_size()) || input_side == 0 {
+        return Err(Error::Shape(format!(
+            "the network takes {} inputs, not {input_side}² (input side {input_side})",
+            net.input_size()
+        )));
+    }
+    if let Some(t) = cfg.target {
+        if t >= net.num_classes() {
+            return Err(Error::InvalidParameter(format!(
+                "target class {t} is not below the network's {} classes",
+                net.num_classes()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The box colour of a detection (Figure 14 draws a red box).
@@ -577,7 +588,7 @@ fn annotate_canvas(scene: &GrayImage, det: &Detection, class_names: &[String]) -
 /// Text on a black strip (readable on any scene), kept inside the image: above the point
 /// `(x, y)` (a box's top-left corner) when there is room, else just below it; moved left so
 /// that it does not run off the right edge; wrapped when wider than the image.
-fn label_at(fig: &mut Canvas, (x, y): (u32, u32), text: &str, size: f32, color: Rgb<u8>) {
+pub(super) fn label_at(fig: &mut Canvas, (x, y): (u32, u32), text: &str, size: f32, color: Rgb<u8>) {
     let (width, height) = fig.img.dimensions();
     let fitted = Fitted::wrapped(text, size, width.saturating_sub(4).max(1));
     let (w, h) = (fitted.width() + 4, fitted.height() + 4);

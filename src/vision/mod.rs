@@ -1,5 +1,7 @@
 //! Layer 9, vision: finding objects in scenes with a trained classifier.
 //!
-//! - [`localize`]: the randomized block localizer (section 4.2, Figure 14).
+//! - [`localize`]: the randomized block localizer (section 4.2, Figure 14);
+//! - [`detect`]: every object of a scene, the localizer's blocks with non-maximum suppression.
 
+pub mod detect;
 pub mod localize;

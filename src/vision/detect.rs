@@ -1,0 +1,257 @@
+//! Every object of a scene (`bidirnet localize --all`): the localizer's random blocks
+//! ([`crate::vision::localize`], the same draws for the same seed), all `max_blocks` of them
+//! classified, every block whose probability for a class (not background; the target only,
+//! when there is one) reaches `threshold` kept, then **greedy non-maximum suppression** per
+//! class: in decreasing score, a box is kept unless its IoU with a box of its class already
+//! kept exceeds `nms_iou`. The kept boxes, in decreasing score, are cut to `max_detections`
+//! (COCO's evaluators read at most 100 per image).
+//!
+//! Reference: the greedy NMS of P. Felzenszwalb et al., *Object Detection with
+//! Discriminatively Trained Part-Based Models*, TPAMI 2010 (as in R-CNN and every evaluator
+//! since).
+
+use super::localize::{
+    check_search, draw_block, fill, label_at, side_range, BlockBox, Integral, LocalizerConfig,
+    Resample,
+};
+use crate::error::{Error, Result};
+use crate::eval::detection::{Rect, ScoredBox};
+use crate::figures::text::Canvas;
+use crate::kernels::real::Real;
+use crate::network::stack::StackedNetwork;
+use image::{GrayImage, Rgb, RgbImage};
+use imageproc::drawing::draw_hollow_rect_mut;
+use imageproc::rect::Rect as DrawRect;
+use ndarray::{ArrayView2, Axis};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// The settings of [`localize_all`] beyond the [`LocalizerConfig`] (whose `threshold` is
+/// the lowest score kept).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AllConfig {
+    /// A box whose IoU with a better-scored box of its class exceeds this is dropped.
+    pub nms_iou: f64,
+    /// The most boxes returned.
+    pub max_detections: usize,
+}
+
+impl Default for AllConfig {
+    fn default() -> Self {
+        Self {
+            nms_iou: 0.5,
+            max_detections: 100,
+        }
+    }
+}
+
+impl AllConfig {
+    /// Checks `nms_iou ∈ [0, 1]` and `max_detections ≥ 1`.
+    pub fn validate(&self) -> Result<()> {
+        if !(0.0..=1.0).contains(&self.nms_iou) {
+            return Err(Error::InvalidParameter(format!(
+                "the NMS IoU must be in [0, 1], got {}",
+                self.nms_iou
+            )));
+        }
+        if self.max_detections == 0 {
+            return Err(Error::InvalidParameter("max_detections must be ≥ 1".into()));
+        }
+        Ok(())
+    }
+}
+
+/// A block and its score for one class.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BoxScore {
+    pub block: BlockBox,
+    pub class: usize,
+    pub score: f64,
+}
+
+impl BoxScore {
+    /// As the evaluator's detection.
+    pub fn scored(&self) -> ScoredBox {
+        ScoredBox {
+            class: self.class,
+            score: self.score,
+            rect: rect_of(&self.block),
+        }
+    }
+}
+
+/// A block as a real rectangle.
+pub fn rect_of(b: &BlockBox) -> Rect {
+    Rect {
+        x: b.x.into(),
+        y: b.y.into(),
+        w: b.w.into(),
+        h: b.h.into(),
+    }
+}
+
+/// The outcome of [`localize_all`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AllDetections {
+    /// The kept boxes, in decreasing score.
+    pub boxes: Vec<BoxScore>,
+    /// Boxes above the threshold before suppression.
+    pub candidates: usize,
+    pub blocks_tried: usize,
+    /// Wall-clock time, integral image, classification and suppression included.
+    pub elapsed_ms: f64,
+}
+
+/// Greedy per-class non-maximum suppression (see the [module docs](self)): the kept boxes in
+/// decreasing score (ties in the given order), at most `max`.
+pub fn non_maximum_suppression(mut boxes: Vec<BoxScore>, nms_iou: f64, max: usize) -> Vec<BoxScore> {
+    boxes.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut kept: Vec<BoxScore> = Vec::new();
+    for b in boxes {
+        if kept.len() == max {
+            break;
+        }
+        let overlaps = |k: &BoxScore| k.class == b.class && k.block.iou(&b.block) > nms_iou;
+        if !kept.iter().any(overlaps) {
+            kept.push(b);
+        }
+    }
+    kept
+}
+
+/// Every object of `scene` (see the [module docs](self)). Errors as [`super::localize::localize`].
+pub fn localize_all<F: Real>(
+    net: &StackedNetwork<F>,
+    scene: &GrayImage,
+    input_side: usize,
+    cfg: &LocalizerConfig,
+    all: &AllConfig,
+    rng: &mut impl Rng,
+) -> Result<AllDetections> {
+    let start = Instant::now();
+    check_search(net, input_side, cfg)?;
+    all.validate()?;
+    let (w, h) = scene.dimensions();
+    let range = side_range(w, h, cfg)?;
+    let integral = (cfg.resample == Resample::Area).then(|| Integral::new(scene));
+    let inputs = input_side * input_side;
+    let mut buf = vec![F::zero(); cfg.batch.min(cfg.max_blocks) * inputs];
+    let mut candidates = Vec::new();
+    let mut tried = 0;
+    while tried < cfg.max_blocks {
+        let n = cfg.batch.min(cfg.max_blocks - tried);
+        let blocks: Vec<BlockBox> = (0..n).map(|_| draw_block(w, h, range, rng)).collect();
+        let x = &mut buf[..n * inputs];
+        fill(scene, integral.as_ref(), &blocks, input_side, x);
+        let x = ArrayView2::from_shape((n, inputs), &*x)
+            .map_err(|e| Error::Shape(format!("block matrix of {n} rows of {inputs}: {e}")))?;
+        let p = net.predict_proba(x);
+        for (row, b) in p.axis_iter(Axis(0)).zip(&blocks) {
+            for (class, v) in row.iter().enumerate() {
+                let wanted = cfg.target.is_none_or(|t| t == class) && cfg.background != Some(class);
+                if wanted && v.as_f64() >= cfg.threshold {
+                    candidates.push(BoxScore {
+                        block: *b,
+                        class,
+                        score: v.as_f64(),
+                    });
+                }
+            }
+        }
+        tried += n;
+    }
+    let count = candidates.len();
+    let boxes = non_maximum_suppression(candidates, all.nms_iou, all.max_detections);
+    Ok(AllDetections {
+        boxes,
+        candidates: count,
+        blocks_tried: tried,
+        elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// One colour per class (MATLAB's line colours).
+const COLOURS: [Rgb<u8>; 7] = [
+    Rgb([230, 30, 30]),
+    Rgb([0, 114, 189]),
+    Rgb([237, 177, 32]),
+    Rgb([126, 47, 142]),
+    Rgb([119, 172, 48]),
+    Rgb([77, 190, 238]),
+    Rgb([217, 83, 25]),
+];
+
+/// The scene in colour with every box drawn (a colour per class) and labelled
+/// `"chair 0.93"`; ground-truth boxes, when given, in thin white under them.
+pub fn annotate_all(
+    scene: &RgbImage,
+    found: &[BoxScore],
+    truth: &[BlockBox],
+    class_names: &[String],
+) -> RgbImage {
+    let mut fig = Canvas {
+        img: scene.clone(),
+        texts: Vec::new(),
+    };
+    for t in truth {
+        frame(&mut fig.img, t, 1, Rgb([255, 255, 255]));
+    }
+    let size = if scene.width() >= 480 { 18.0 } else { 12.0 };
+    for b in found.iter().rev() {
+        let colour = COLOURS[b.class % COLOURS.len()];
+        frame(&mut fig.img, &b.block, 3, colour);
+        let name = class_names
+            .get(b.class)
+            .cloned()
+            .unwrap_or_else(|| format!("class {}", b.class));
+        let label = format!("{name} {:.2}", b.score);
+        label_at(&mut fig, (b.block.x, b.block.y), &label, size, colour);
+    }
+    fig.img
+}
+
+/// A frame `thickness` pixels wide inside `b` (clipped at the borders).
+fn frame(img: &mut RgbImage, b: &BlockBox, thickness: u32, colour: Rgb<u8>) {
+    for t in 0..thickness {
+        if b.w > 2 * t && b.h > 2 * t {
+            let r = DrawRect::at((b.x + t) as i32, (b.y + t) as i32).of_size(b.w - 2 * t, b.h - 2 * t);
+            draw_hollow_rect_mut(img, r, colour);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bs(x: u32, class: usize, score: f64) -> BoxScore {
+        BoxScore {
+            block: BlockBox { x, y: 0, w: 10, h: 10 },
+            class,
+            score,
+        }
+    }
+
+    #[test]
+    fn nms_keeps_the_best_of_each_overlapping_group_per_class() {
+        // x = 0 (0.9) and x = 2 (0.8): IoU 80/120 = 2/3 > 0.5, the second goes; x = 6: IoU
+        // with x = 0 is 40/160 = 1/4, kept; x = 2 of class 1 overlaps only class 0: kept.
+        let kept = non_maximum_suppression(
+            vec![bs(2, 0, 0.8), bs(0, 0, 0.9), bs(6, 0, 0.7), bs(2, 1, 0.6)],
+            0.5,
+            100,
+        );
+        assert_eq!(kept, vec![bs(0, 0, 0.9), bs(6, 0, 0.7), bs(2, 1, 0.6)]);
+        // The cap, in decreasing score.
+        assert_eq!(
+            non_maximum_suppression(vec![bs(0, 0, 0.2), bs(50, 0, 0.9)], 0.5, 1),
+            vec![bs(50, 0, 0.9)]
+        );
+        // nms_iou = 1: nothing suppressed but identical boxes are still distinct entries.
+        assert_eq!(non_maximum_suppression(vec![bs(0, 0, 0.9), bs(2, 0, 0.8)], 1.0, 10).len(), 2);
+        assert!(AllConfig { nms_iou: 1.5, ..AllConfig::default() }.validate().is_err());
+        assert!(AllConfig { max_detections: 0, ..AllConfig::default() }.validate().is_err());
+    }
+}
