@@ -286,8 +286,9 @@ fn report(
 /// One line: search rate, mean AP@0.5 and each class' AP and recall.
 pub fn annotated_summary(r: &AnnotatedReport) -> String {
     let pct = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{:.1}%", 100.0 * v));
+    let frac = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
     let classes: Vec<String> = (r.per_class.iter())
-        .map(|c| format!("{} AP {} recall {} ({} boxes)", c.class, pct(c.ap50), pct(c.recall), c.ground_truth))
+        .map(|c| format!("{} AP {} recall {} ({} boxes)", c.class, frac(c.ap50), pct(c.recall), c.ground_truth))
         .collect();
     let time = r.time_ms.as_ref().map_or("n/a".into(), |t| format!("{:.1} ms", t.median));
     format!(
@@ -296,7 +297,7 @@ pub fn annotated_summary(r: &AnnotatedReport) -> String {
         r.negatives,
         r.searches,
         pct(r.search_rate),
-        pct(r.mean_ap50),
+        frac(r.mean_ap50),
         classes.join("; ")
     )
 }

@@ -1,7 +1,10 @@
 //! Layer 9, vision: finding objects in scenes with a trained classifier.
 //!
 //! - [`localize`]: the randomized block localizer (section 4.2, Figure 14);
-//! - [`detect`]: every object of a scene, the localizer's blocks with non-maximum suppression.
+//! - [`detect`]: every object of a scene, the localizer's blocks with non-maximum suppression;
+//! - [`conv_blocks`]: pooled convolutional features of many blocks from integral images of
+//!   the scene's feature maps, one image pyramid per scene.
 
+pub mod conv_blocks;
 pub mod detect;
 pub mod localize;

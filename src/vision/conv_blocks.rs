@@ -1,0 +1,337 @@
+//! Pooled convolutional features of many blocks of one scene, read from integral images of the
+//! scene's feature maps (issue #14, item 3).
+//!
+//! A model with convolutional features ([`crate::network::conv`]) classifies an `S×S` image
+//! from the K feature maps of its p×p patches (stride s), mean-pooled over a g×g grid of cells
+//! and standardized. For a block of a scene, the localizer would resize the block to `S×S`
+//! and compute its maps: `O(S²·p²·K)` per block. Here instead:
+//!
+//! 1. for each level `ℓ` of an image pyramid (scales `σ_ℓ`), the scene is resized once to
+//!    `⌊σ_ℓ·W⌋ × ⌊σ_ℓ·H⌋` (triangle filter) and its K maps computed once, at every position
+//!    `(i, j)` whose patch covers pixels `[j·s, j·s + p) × [i·s, i·s + p)` of the level;
+//! 2. each map gets an integral image `I_k(i, j) = Σ_{i' < i, j' < j} f_k(i', j')` (f64);
+//! 3. a block `(x, y, w, h)` of the scene is read at the level whose scale brings its longer
+//!    side closest to `S`: its positions are those whose patch lies inside the scaled block,
+//!    `j ∈ [⌈σx/s⌉, ⌊(σ(x + w) − p)/s⌋]` (likewise `i`), split into g×g cells by
+//!    [`crate::network::conv::cells`] as the training pipeline splits an image's positions,
+//!    and the mean of map `k` over a cell `[i0, i1) × [j0, j1)` is
+//!    `(I_k(i1, j1) − I_k(i0, j1) − I_k(i1, j0) + I_k(i0, j0)) / ((i1 − i0)(j1 − j0))`:
+//!    4 table reads per cell and feature, so a block costs `O(K·g²)` whatever its size.
+//!
+//! **Exactness.** For a block of exactly the level's `S×S` at a position that is a multiple of
+//! the stride, the positions, cells and contrast-normalized patches are those of the crop
+//! itself, so the pooled features equal [`ConvFeatures::pooled`] of the crop (tests). For
+//! other blocks the training pipeline would resize the crop to `S×S` (Catmull-Rom) and this
+//! reads the scene at the nearest pyramid scale instead: the same patches up to the residual
+//! scale factor (at most the pyramid step, `√2` by default, halved to `2^{1/4}` on average) and
+//! the rounding of the block's edges to the stride; a non-square block's cells are read as
+//! rectangles where the training pipeline stretches the crop. Only mean pooling has this
+//! property (max pooling has no integral image).
+
+use crate::error::{Error, Result};
+use crate::network::conv::{cells, standardize, ConvFeatures, Pooling};
+use crate::vision::localize::BlockBox;
+use image::GrayImage;
+use ndarray::{Array1, Array2, ArrayView1};
+
+/// One pyramid level: its scale, the size of its maps, and the integral images of its maps.
+struct Level {
+    scale: f64,
+    /// Map positions along y and x.
+    rows: usize,
+    cols: usize,
+    /// `integral[((i·(cols+1)) + j)·K + k] = I_k(i, j)`.
+    integral: Vec<f64>,
+}
+
+/// The feature maps of one scene at every pyramid level, ready for [`Self::block_features`].
+pub struct FeaturePyramid<'a> {
+    features: &'a ConvFeatures,
+    levels: Vec<Level>,
+}
+
+/// Scales `1, 1/step, 1/step², …` down to the one that brings the scene's shorter side to
+/// the model's input side `S` (never below it), then the scales above 1 that bring a block of
+/// `min_block_side` pixels up to `S`.
+pub fn pyramid_scales(width: u32, height: u32, input_side: usize, min_block_side: f64, step: f64) -> Vec<f64> {
+    let s = input_side as f64;
+    let lowest = s / f64::from(width.min(height));
+    let highest = (s / min_block_side.max(1.0)).max(lowest);
+    let mut scales = vec![];
+    let mut v = highest;
+    while v > lowest * 1.0001 {
+        scales.push(v);
+        v /= step;
+    }
+    scales.push(lowest);
+    scales
+}
+
+impl<'a> FeaturePyramid<'a> {
+    /// Computes the maps of `scene` at every scale of `scales`, for a gray model.
+    pub fn new(features: &'a ConvFeatures, scene: &GrayImage, scales: &[f64]) -> Result<Self> {
+        let g = &features.geometry;
+        if g.channels != 1 {
+            return Err(Error::InvalidParameter(format!(
+                "integral-image block features take gray models; this one has {} channels",
+                g.channels
+            )));
+        }
+        if g.pooling != Pooling::Mean {
+            return Err(Error::InvalidParameter(
+                "integral-image block features need mean pooling (max pooling has no integral image)".into(),
+            ));
+        }
+        let levels = scales
+            .iter()
+            .map(|&scale| level(features, scene, scale))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self { features, levels })
+    }
+
+    /// The level whose scale brings the block's longer side closest to `S` (in log scale).
+    fn level_for(&self, b: &BlockBox) -> &Level {
+        let s = self.features.geometry.image_width as f64;
+        let side = f64::from(b.w.max(b.h));
+        let miss = |l: &Level| (l.scale * side / s).ln().abs();
+        (self.levels.iter())
+            .min_by(|a, c| miss(a).total_cmp(&miss(c)))
+            .expect("at least one level")
+    }
+
+    /// The pooled, unstandardized features of each block (layout of
+    /// [`ConvFeatures::pooled`]: cell row, cell column, feature).  (blocks, K·g²)
+    pub fn pooled(&self, blocks: &[BlockBox]) -> Result<Array2<f32>> {
+        let len = self.features.output_len();
+        let mut out = Array2::zeros((blocks.len(), len));
+        for (mut row, b) in out.rows_mut().into_iter().zip(blocks) {
+            let l = self.level_for(b);
+            let v = pool_block(l, self.features, b)?;
+            row.assign(&ArrayView1::from(&v[..]));
+        }
+        Ok(out)
+    }
+
+    /// The standardized features of each block: the network's inputs.  (blocks, K·g²)
+    pub fn block_features(&self, blocks: &[BlockBox]) -> Result<Array2<f32>> {
+        let mut f = self.pooled(blocks)?;
+        let p = &self.features.parts;
+        standardize(&mut f, &p.feature_mean, &p.feature_std);
+        Ok(f)
+    }
+}
+
+/// One level: the scene resized by `scale`, its maps, their integral images.
+fn level(features: &ConvFeatures, scene: &GrayImage, scale: f64) -> Result<Level> {
+    let g = &features.geometry;
+    let (w, h) = (
+        ((f64::from(scene.width()) * scale).floor() as u32).max(1),
+        ((f64::from(scene.height()) * scale).floor() as u32).max(1),
+    );
+    let resized = if (w, h) == scene.dimensions() {
+        scene.clone()
+    } else {
+        image::imageops::resize(scene, w, h, image::imageops::FilterType::Triangle)
+    };
+    let mut geometry = g.clone();
+    geometry.image_height = h as usize;
+    geometry.image_width = w as usize;
+    geometry.grid = 1;
+    let k = features.n_maps();
+    let mut parts = features.parts.clone();
+    parts.feature_mean = Array1::zeros(k);
+    parts.feature_std = Array1::ones(k);
+    let at_level = ConvFeatures::new(geometry, parts)
+        .map_err(|e| Error::InvalidParameter(format!("pyramid level ×{scale:.3} ({w}×{h}): {e}")))?;
+    let (rows, cols) = at_level.geometry.map_size();
+    crate::io::check_memory("the feature maps' integral images", ((rows + 1) * (cols + 1) * k * 8) as u64)?;
+    let pixels: Vec<f32> = resized.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
+    let maps = at_level.maps(ArrayView1::from(&pixels[..])); // (rows·cols, K)
+    Ok(Level {
+        scale,
+        rows,
+        cols,
+        integral: integral_images(&maps, rows, cols),
+    })
+}
+
+/// `I_k(i, j)` for every map, interleaved by feature.  ((rows+1)·(cols+1)·K)
+fn integral_images(maps: &Array2<f32>, rows: usize, cols: usize) -> Vec<f64> {
+    let k = maps.ncols();
+    let stride = (cols + 1) * k;
+    let mut sum = vec![0.0f64; (rows + 1) * stride];
+    let mut line = vec![0.0f64; k];
+    for i in 0..rows {
+        line.iter_mut().for_each(|v| *v = 0.0);
+        for j in 0..cols {
+            let m = maps.row(i * cols + j);
+            let (above, here) = sum.split_at_mut((i + 1) * stride);
+            let above = &above[i * stride + (j + 1) * k..][..k];
+            let here = &mut here[(j + 1) * k..][..k];
+            for f in 0..k {
+                line[f] += f64::from(m[f]);
+                here[f] = above[f] + line[f];
+            }
+        }
+    }
+    sum
+}
+
+/// The positions `[lo, hi)` along one axis whose patch lies inside `[a, a + n)` pixels of the
+/// scene, at the level (scale σ, `count` positions).
+fn positions(a: u32, n: u32, scale: f64, patch: usize, stride: usize, count: usize) -> (usize, usize) {
+    let start = f64::from(a) * scale;
+    let end = f64::from(a + n) * scale;
+    let lo = (start / stride as f64 - 1e-9).ceil().max(0.0) as usize;
+    let hi = (((end - patch as f64) / stride as f64 + 1e-9).floor() + 1.0).max(0.0) as usize;
+    (lo.min(count), hi.min(count))
+}
+
+/// Mean of each map over each of the block's g×g cells.
+fn pool_block(l: &Level, features: &ConvFeatures, b: &BlockBox) -> Result<Vec<f32>> {
+    let g = &features.geometry;
+    let (p, s, grid, k) = (g.patch_size, g.stride, g.grid, features.n_maps());
+    let (j0, j1) = positions(b.x, b.w, l.scale, p, s, l.cols);
+    let (i0, i1) = positions(b.y, b.h, l.scale, p, s, l.rows);
+    if j1 < j0 + grid || i1 < i0 + grid {
+        return Err(Error::Shape(format!(
+            "block {}×{} at ({}, {}) holds fewer than {grid}×{grid} patch positions at scale {:.3}",
+            b.w, b.h, b.x, b.y, l.scale
+        )));
+    }
+    let stride = (l.cols + 1) * k;
+    let at = |i: usize, j: usize| &l.integral[i * stride + j * k..][..k];
+    let mut out = vec![0.0f32; k * grid * grid];
+    for (cy, ys) in cells(i1 - i0, grid).enumerate() {
+        for (cx, xs) in cells(j1 - j0, grid).enumerate() {
+            let (ya, yb, xa, xb) = (i0 + ys.start, i0 + ys.end, j0 + xs.start, j0 + xs.end);
+            let n = ((yb - ya) * (xb - xa)) as f64;
+            let (d, c, bb, a) = (at(yb, xb), at(ya, xb), at(yb, xa), at(ya, xa));
+            let cell = &mut out[(cy * grid + cx) * k..][..k];
+            for f in 0..k {
+                cell[f] = ((d[f] - c[f] - bb[f] + a[f]) / n) as f32;
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::conv::{ConvGeometry, ConvParts};
+    use image::Luma;
+    use ndarray::Array2;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Random filters (K = 5, 4×4 patches, stride 2, 2×2 grid, 24×24 input), ZCA = identity.
+    fn features(seed: u64) -> ConvFeatures {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (d, k, grid) = (16, 5, 2);
+        let geometry = ConvGeometry {
+            image_height: 24,
+            image_width: 24,
+            channels: 1,
+            patch_size: 4,
+            stride: 2,
+            grid,
+            pooling: Pooling::Mean,
+            contrast_epsilon: 0.01,
+        };
+        let parts = ConvParts {
+            zca_mean: Array1::zeros(d),
+            zca: Array2::eye(d),
+            weights: Array2::from_shape_fn((k, d), |_| rng.random_range(-1.0..1.0)),
+            bias: Array1::from_shape_fn(k, |_| rng.random_range(-0.5..0.5)),
+            feature_mean: Array1::from_elem(k * grid * grid, 0.5),
+            feature_std: Array1::from_elem(k * grid * grid, 0.2),
+        };
+        ConvFeatures::new(geometry, parts).unwrap()
+    }
+
+    fn scene(seed: u64) -> GrayImage {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        GrayImage::from_fn(97, 70, |_, _| Luma([rng.random::<u8>()]))
+    }
+
+    #[test]
+    fn an_aligned_block_of_the_input_size_gives_the_crops_own_features() {
+        let f = features(1);
+        let scene = scene(2);
+        let pyramid = FeaturePyramid::new(&f, &scene, &[1.0]).unwrap();
+        // Blocks of exactly 24×24 at even (stride-aligned) positions.
+        let blocks = [(0, 0), (10, 4), (72, 46), (30, 20)].map(|(x, y)| BlockBox { x, y, w: 24, h: 24 });
+        let got = pyramid.pooled(&blocks).unwrap();
+        for (row, b) in got.rows().into_iter().zip(&blocks) {
+            let crop = image::imageops::crop_imm(&scene, b.x, b.y, 24, 24).to_image();
+            let px: Vec<f32> = crop.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
+            let direct = f.pooled(Array2::from_shape_vec((1, 576), px).unwrap().view());
+            let err = (&row - &direct.row(0)).mapv(f32::abs).fold(0.0f32, |a, &v| a.max(v));
+            // f64 sums of f32 values: differences at the f32 rounding of the maps (~1e-7).
+            assert!(err < 1e-5, "block {b:?}: max |integral − direct| = {err}");
+        }
+        // Standardized = (pooled − 0.5) / 0.2.
+        let st = pyramid.block_features(&blocks[..1]).unwrap();
+        assert!((st[[0, 0]] - (got[[0, 0]] - 0.5) / 0.2).abs() < 1e-5);
+    }
+
+    #[test]
+    fn any_block_equals_the_cell_means_of_the_full_resolution_maps() {
+        let f = features(3);
+        let scene = scene(4);
+        let pyramid = FeaturePyramid::new(&f, &scene, &[1.0]).unwrap();
+        // The level's maps, computed directly (grid 1, unit statistics).
+        let mut g = f.geometry.clone();
+        (g.image_height, g.image_width, g.grid) = (70, 97, 1);
+        let mut parts = f.parts.clone();
+        parts.feature_mean = Array1::zeros(5);
+        parts.feature_std = Array1::ones(5);
+        let whole = ConvFeatures::new(g.clone(), parts).unwrap();
+        let px: Vec<f32> = scene.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
+        let maps = whole.maps(ArrayView1::from(&px[..]));
+        let (rows, cols) = g.map_size();
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for _ in 0..40 {
+            // Rectangles of any size and offset, odd ones included.
+            let (w, h) = (rng.random_range(9..=97u32), rng.random_range(9..=70u32));
+            let b = BlockBox { x: rng.random_range(0..=97 - w), y: rng.random_range(0..=70 - h), w, h };
+            let got = pyramid.pooled(&[b]).unwrap();
+            // Positions with the patch inside the block: j·2 ≥ x and j·2 + 4 ≤ x + w.
+            let js: Vec<usize> = (0..cols).filter(|&j| j * 2 >= b.x as usize && j * 2 + 4 <= (b.x + b.w) as usize).collect();
+            let is: Vec<usize> = (0..rows).filter(|&i| i * 2 >= b.y as usize && i * 2 + 4 <= (b.y + b.h) as usize).collect();
+            for (cy, ys) in cells(is.len(), 2).enumerate() {
+                for (cx, xs) in cells(js.len(), 2).enumerate() {
+                    for k in 0..5 {
+                        let mut sum = 0.0f64;
+                        for i in ys.clone() {
+                            for j in xs.clone() {
+                                sum += f64::from(maps[[is[i] * cols + js[j], k]]);
+                            }
+                        }
+                        let mean = sum / (ys.len() * xs.len()) as f64;
+                        let v = f64::from(got[[0, (cy * 2 + cx) * 5 + k]]);
+                        assert!((v - mean).abs() < 1e-5, "{b:?} cell ({cy}, {cx}) map {k}: {v} vs {mean}");
+                    }
+                }
+            }
+        }
+        // A block holding fewer than 2×2 positions is an error, not a panic.
+        assert!(pyramid.pooled(&[BlockBox { x: 0, y: 0, w: 5, h: 5 }]).is_err());
+    }
+
+    #[test]
+    fn levels_follow_the_block_size() {
+        let scales = pyramid_scales(640, 480, 24, 48.0, 2f64.sqrt());
+        // From 24/48 = 0.5 down to 24/480 = 0.05 by √2: 0.5, 0.354, 0.25, …, then 0.05.
+        assert!((scales[0] - 0.5).abs() < 1e-12 && (scales[scales.len() - 1] - 0.05).abs() < 1e-12);
+        assert!(scales.windows(2).all(|w| w[0] / w[1] <= 2f64.sqrt() + 1e-9));
+        let f = features(5);
+        let big = GrayImage::from_pixel(200, 150, Luma([90]));
+        let pyramid = FeaturePyramid::new(&f, &big, &pyramid_scales(200, 150, 24, 30.0, 2f64.sqrt())).unwrap();
+        // A 96-pixel block is read at the scale nearest 24/96 = 0.25.
+        let l = pyramid.level_for(&BlockBox { x: 0, y: 0, w: 96, h: 60 });
+        assert!((l.scale - 0.25).abs() / 0.25 < 0.2, "{}", l.scale);
+        assert!(pyramid.pooled(&[BlockBox { x: 10, y: 10, w: 96, h: 60 }]).is_ok());
+    }
+}
