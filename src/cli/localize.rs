@@ -10,14 +10,12 @@ use bidirnet::experiments::annotated::{
     annotated_summary, bench_annotations, write_annotated_bench, ApSettings,
 };
 use bidirnet::experiments::localizer::{
-    background_class, background_warning, bench_scenes, bench_summary, class_index, input_side,
-    load_scene, write_bench,
+    any_input_side, background_class, background_warning, bench_scenes, bench_summary,
+    class_index, load_scene, model_localize, model_localize_all, write_bench,
 };
 use bidirnet::io::{write_json, write_png};
-use bidirnet::vision::detect::{annotate_all, localize_all, AllConfig};
-use bidirnet::vision::localize::{
-    annotate, localize, BlockBox, Detection, LocalizerConfig, Resample,
-};
+use bidirnet::vision::detect::{annotate_all, AllConfig};
+use bidirnet::vision::localize::{annotate, BlockBox, Detection, LocalizerConfig, Resample};
 use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -144,7 +142,7 @@ impl<'a> LocalizeReport<'a> {
 pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
-    let side = input_side(&model, &a.model)?;
+    let side = any_input_side(&model, &a.model)?;
     let target = a
         .target
         .as_deref()
@@ -156,7 +154,7 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     }
     let scene = load_scene(&a.image)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
-    let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
+    let det = model_localize(&model, &scene, side, &cfg, &mut rng)?;
     // Once the search has run: an error before it stays the one line on stderr.
     if let Some(w) = background_warning(&model, &a.model) {
         eprintln!("{w}");
@@ -212,7 +210,7 @@ fn run_localize_all(
     };
     let decoded = bidirnet::data::decode_image(&a.image)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
-    let found = localize_all(&model.network, &decoded.to_luma8(), side, cfg, &all, &mut rng)?;
+    let found = model_localize_all(model, &decoded.to_luma8(), side, cfg, &all, &mut rng)?;
     if let Some(w) = background_warning(model, &a.model) {
         eprintln!("{w}");
     }

@@ -18,11 +18,13 @@
 use crate::data::annotations::{AnnotatedImage, Annotations};
 use crate::data::model_io::Model;
 use crate::eval::detection::{evaluate, ClassScore, Rect, TruthBox};
-use crate::experiments::localizer::{background_class, input_side, spread, Spread};
+use crate::experiments::localizer::{
+    any_input_side, background_class, model_localize, model_localize_all, spread, Spread,
+};
 use crate::figures::pr_curve_png;
 use crate::io::{write_json, write_png};
-use crate::vision::detect::{annotate_all, localize_all, rect_of, AllConfig, BoxScore};
-use crate::vision::localize::{localize, BlockBox, LocalizerConfig};
+use crate::vision::detect::{annotate_all, rect_of, AllConfig, BoxScore};
+use crate::vision::localize::{BlockBox, LocalizerConfig};
 use anyhow::{bail, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -164,7 +166,7 @@ pub fn bench_annotations(
     seed: u64,
     annotated: Option<&Path>,
 ) -> Result<AnnotatedReport> {
-    let side = input_side(model, &ann.source)?;
+    let side = any_input_side(model, &ann.source)?;
     let background = background_class(model);
     ap.all.validate()?;
     let all_cfg = LocalizerConfig {
@@ -181,7 +183,7 @@ pub fn bench_annotations(
         let classes: BTreeSet<usize> = truth.iter().filter(|t| !t.ignore).map(|t| t.class).collect();
         for &c in &classes {
             let cfg = LocalizerConfig { target: Some(c), background, ..base.clone() };
-            let det = localize(&model.network, &gray, side, &cfg, &mut search_rng(seed, i, c as u64))?;
+            let det = model_localize(model, &gray, side, &cfg, &mut search_rng(seed, i, c as u64))?;
             let iou = det.block.map_or(0.0, |b| {
                 (truth.iter().filter(|t| t.class == c && !t.ignore))
                     .map(|t| t.rect.iou(&rect_of(&b)))
@@ -199,7 +201,7 @@ pub fn bench_annotations(
                 elapsed_ms: det.elapsed_ms,
             });
         }
-        let all = localize_all(&model.network, &gray, side, &all_cfg, &ap.all, &mut search_rng(seed, i, u64::MAX))?;
+        let all = model_localize_all(model, &gray, side, &all_cfg, &ap.all, &mut search_rng(seed, i, u64::MAX))?;
         all_times.push(all.elapsed_ms);
         if let (Some(dir), Some(rgb)) = (annotated, rgb) {
             write_annotated(dir, i, img, &rgb, &all.boxes, &truth, &model.class_names)?;

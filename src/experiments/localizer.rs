@@ -6,7 +6,9 @@
 use crate::data::model_io::Model;
 use crate::figures::histogram_png;
 use crate::io::{write_json, write_png};
-use crate::vision::localize::{annotate, localize, BlockBox, LocalizerConfig};
+use crate::vision::conv_blocks::{localize_all_conv, localize_conv};
+use crate::vision::detect::{localize_all, AllConfig, AllDetections};
+use crate::vision::localize::{annotate, localize, BlockBox, Detection, LocalizerConfig};
 use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -30,6 +32,45 @@ pub fn input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
         );
     }
     Ok(side)
+}
+
+/// The model's square input side for a dense model; for a model with convolutional features,
+/// the features' input side (searched through [`crate::vision::conv_blocks`]).
+pub fn any_input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
+    match &model.features {
+        Some(f) => Ok(f.geometry.image_width),
+        None => input_side(model, path),
+    }
+}
+
+/// [`localize`] for a dense model, [`localize_conv`] for one with convolutional features.
+pub fn model_localize(
+    model: &Model<f32>,
+    scene: &image::GrayImage,
+    side: usize,
+    cfg: &LocalizerConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<Detection> {
+    Ok(match &model.features {
+        Some(f) => localize_conv(&model.network, f, scene, cfg, rng)?,
+        None => localize(&model.network, scene, side, cfg, rng)?,
+    })
+}
+
+/// [`localize_all`] for a dense model, [`localize_all_conv`] for one with convolutional
+/// features.
+pub fn model_localize_all(
+    model: &Model<f32>,
+    scene: &image::GrayImage,
+    side: usize,
+    cfg: &LocalizerConfig,
+    all: &AllConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<AllDetections> {
+    Ok(match &model.features {
+        Some(f) => localize_all_conv(&model.network, f, scene, cfg, all, rng)?,
+        None => localize_all(&model.network, scene, side, cfg, all, rng)?,
+    })
 }
 
 /// The ground-truth box of a scene object.

@@ -30,9 +30,79 @@
 
 use crate::error::{Error, Result};
 use crate::network::conv::{cells, standardize, ConvFeatures, Pooling};
-use crate::vision::localize::BlockBox;
+use crate::network::stack::StackedNetwork;
+use crate::vision::detect::{search_all, AllConfig, AllDetections};
+use crate::vision::localize::{check_target, search, BlockBox, Detection, LocalizerConfig};
 use image::GrayImage;
 use ndarray::{Array1, Array2, ArrayView1};
+use rand::Rng;
+use std::time::Instant;
+
+/// The ratio of two neighbouring pyramid scales.
+pub const PYRAMID_STEP: f64 = std::f64::consts::SQRT_2;
+
+/// Checks a conv model for a search: valid `cfg`, a square gray mean-pooled input, the
+/// network reading the features, the target one of its classes.
+fn check_conv(net: &StackedNetwork<f32>, features: &ConvFeatures, cfg: &LocalizerConfig) -> Result<()> {
+    cfg.validate()?;
+    let g = &features.geometry;
+    if g.image_height != g.image_width {
+        return Err(Error::InvalidParameter(format!(
+            "the localizer takes square inputs; the features read {}×{} images",
+            g.image_height, g.image_width
+        )));
+    }
+    if net.input_size() != features.output_len() {
+        return Err(Error::Shape(format!(
+            "the network takes {} inputs, the features give {}",
+            net.input_size(),
+            features.output_len()
+        )));
+    }
+    check_target(net, cfg)
+}
+
+/// The pyramid of a scene for a search under `cfg`: from the scale that brings the smallest
+/// block to `S` down to the one that brings the scene's shorter side to `S`.
+pub fn scene_pyramid<'a>(features: &'a ConvFeatures, scene: &GrayImage, cfg: &LocalizerConfig) -> Result<FeaturePyramid<'a>> {
+    let (w, h) = scene.dimensions();
+    let smallest = (cfg.min_block * f64::from(w.min(h))).ceil();
+    let scales = pyramid_scales(w, h, features.geometry.image_width, smallest, PYRAMID_STEP);
+    FeaturePyramid::new(features, scene, &scales)
+}
+
+/// [`crate::vision::localize::localize`] for a model with convolutional features: the same
+/// blocks for the same seed, their features read from the scene's pyramid (built once, its
+/// time included).
+pub fn localize_conv(
+    net: &StackedNetwork<f32>,
+    features: &ConvFeatures,
+    scene: &GrayImage,
+    cfg: &LocalizerConfig,
+    rng: &mut impl Rng,
+) -> Result<Detection> {
+    let start = Instant::now();
+    check_conv(net, features, cfg)?;
+    let pyramid = scene_pyramid(features, scene, cfg)?;
+    let mut inputs = |b: &[BlockBox]| pyramid.block_features(b);
+    search(net, scene.dimensions(), cfg, &mut inputs, start, rng)
+}
+
+/// [`crate::vision::detect::localize_all`] for a model with convolutional features.
+pub fn localize_all_conv(
+    net: &StackedNetwork<f32>,
+    features: &ConvFeatures,
+    scene: &GrayImage,
+    cfg: &LocalizerConfig,
+    all: &AllConfig,
+    rng: &mut impl Rng,
+) -> Result<AllDetections> {
+    let start = Instant::now();
+    check_conv(net, features, cfg)?;
+    let pyramid = scene_pyramid(features, scene, cfg)?;
+    let mut inputs = |b: &[BlockBox]| pyramid.block_features(b);
+    search_all(net, scene.dimensions(), cfg, all, &mut inputs, start, rng)
+}
 
 /// One pyramid level: its scale, the size of its maps, and the integral images of its maps.
 struct Level {
@@ -318,6 +388,51 @@ mod tests {
         }
         // A block holding fewer than 2×2 positions is an error, not a panic.
         assert!(pyramid.pooled(&[BlockBox { x: 0, y: 0, w: 5, h: 5 }]).is_err());
+    }
+
+    #[test]
+    fn conv_searches_draw_the_dense_blocks_and_refuse_bad_models() {
+        use crate::network::activation::Transfer;
+        use crate::network::autoencoder::SparseAutoencoder;
+        use crate::network::softmax::Softmax;
+        use crate::vision::localize::random_blocks;
+        let f = features(6);
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let (v, hidden) = (f.output_len(), 3);
+        let ae = SparseAutoencoder {
+            w1: Array2::from_shape_fn((hidden, v), |_| rng.random_range(-1.0..1.0)),
+            b1: Array1::zeros(hidden),
+            w2: Array2::zeros((v, hidden)),
+            b2: Array1::zeros(v),
+            decoder: Transfer::Logsig,
+        };
+        let head = Softmax { w: Array2::from_shape_fn((2, hidden), |_| rng.random_range(-2.0..2.0)), b: Array1::zeros(2) };
+        let net = StackedNetwork::new(vec![ae], head).unwrap();
+        let big = scene(7);
+        // An impossible threshold: every block tried, the best one reported, and the first
+        // blocks are the dense localizer's for the same seed.
+        let cfg = LocalizerConfig { threshold: 1.0, max_blocks: 50, min_block: 0.5, ..LocalizerConfig::default() };
+        let det = localize_conv(&net, &f, &big, &cfg, &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
+        assert!(!det.found && det.blocks_tried == 50 && det.best.is_some());
+        let first = random_blocks(97, 70, &cfg, 50, &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
+        assert!(first.contains(&det.best.unwrap().0));
+        let low = LocalizerConfig { threshold: 0.01, ..cfg.clone() };
+        let all = localize_all_conv(&net, &f, &big, &low, &AllConfig::default(), &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
+        assert_eq!(all.blocks_tried, 50);
+        assert!(!all.boxes.is_empty() && all.boxes.windows(2).all(|w| w[0].score >= w[1].score));
+        // Max pooling has no integral image; a network of the wrong width is refused.
+        let mut g = f.geometry.clone();
+        g.pooling = Pooling::Max;
+        let max = ConvFeatures::new(g, f.parts.clone()).unwrap();
+        assert!(localize_conv(&net, &max, &big, &cfg, &mut rng).is_err());
+        let other = features(1);
+        let mut parts = other.parts.clone();
+        parts.feature_mean = Array1::zeros(4 * 4);
+        parts.feature_std = Array1::ones(4 * 4);
+        parts.weights = parts.weights.slice(ndarray::s![..4, ..]).to_owned();
+        parts.bias = parts.bias.slice(ndarray::s![..4]).to_owned();
+        let narrow = ConvFeatures::new(other.geometry.clone(), parts).unwrap();
+        assert!(matches!(localize_conv(&net, &narrow, &big, &cfg, &mut rng), Err(Error::Shape(_))));
     }
 
     #[test]

@@ -11,8 +11,8 @@
 //! since).
 
 use super::localize::{
-    check_search, draw_block, fill, label_at, side_range, BlockBox, Integral, LocalizerConfig,
-    Resample,
+    check_search, draw_block, label_at, pixel_inputs, side_range, BlockBox, BlockInputs,
+    LocalizerConfig,
 };
 use crate::error::{Error, Result};
 use crate::eval::detection::{Rect, ScoredBox};
@@ -22,7 +22,7 @@ use crate::network::stack::StackedNetwork;
 use image::{GrayImage, Rgb, RgbImage};
 use imageproc::drawing::draw_hollow_rect_mut;
 use imageproc::rect::Rect as DrawRect;
-use ndarray::{ArrayView2, Axis};
+use ndarray::Axis;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -132,22 +132,28 @@ pub fn localize_all<F: Real>(
 ) -> Result<AllDetections> {
     let start = Instant::now();
     check_search(net, input_side, cfg)?;
+    let mut inputs = pixel_inputs(scene, input_side, cfg);
+    search_all(net, scene.dimensions(), cfg, all, &mut inputs, start, rng)
+}
+
+/// The search of [`localize_all`] over blocks whose inputs `inputs` computes.
+pub(super) fn search_all<F: Real>(
+    net: &StackedNetwork<F>,
+    (w, h): (u32, u32),
+    cfg: &LocalizerConfig,
+    all: &AllConfig,
+    inputs: &mut BlockInputs<'_, F>,
+    start: Instant,
+    rng: &mut impl Rng,
+) -> Result<AllDetections> {
     all.validate()?;
-    let (w, h) = scene.dimensions();
     let range = side_range(w, h, cfg)?;
-    let integral = (cfg.resample == Resample::Area).then(|| Integral::new(scene));
-    let inputs = input_side * input_side;
-    let mut buf = vec![F::zero(); cfg.batch.min(cfg.max_blocks) * inputs];
     let mut candidates = Vec::new();
     let mut tried = 0;
     while tried < cfg.max_blocks {
         let n = cfg.batch.min(cfg.max_blocks - tried);
         let blocks: Vec<BlockBox> = (0..n).map(|_| draw_block(w, h, range, rng)).collect();
-        let x = &mut buf[..n * inputs];
-        fill(scene, integral.as_ref(), &blocks, input_side, x);
-        let x = ArrayView2::from_shape((n, inputs), &*x)
-            .map_err(|e| Error::Shape(format!("block matrix of {n} rows of {inputs}: {e}")))?;
-        let p = net.predict_proba(x);
+        let p = net.predict_proba(inputs(&blocks)?.view());
         for (row, b) in p.axis_iter(Axis(0)).zip(&blocks) {
             for (class, v) in row.iter().enumerate() {
                 let wanted = cfg.target.is_none_or(|t| t == class) && cfg.background != Some(class);

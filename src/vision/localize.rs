@@ -55,7 +55,7 @@ use crate::network::stack::StackedNetwork;
 use image::{GrayImage, Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_rect_mut, draw_hollow_rect_mut};
 use imageproc::rect::Rect;
-use ndarray::{Array2, ArrayView2, Axis};
+use ndarray::{Array2, Axis};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -431,11 +431,37 @@ pub fn localize<F: Real>(
 ) -> Result<Detection> {
     let start = Instant::now();
     check_search(net, input_side, cfg)?;
-    let (w, h) = scene.dimensions();
-    let range = side_range(w, h, cfg)?;
+    let mut inputs = pixel_inputs(scene, input_side, cfg);
+    search(net, scene.dimensions(), cfg, &mut inputs, start, rng)
+}
+
+/// The network inputs of a batch of blocks, as a `(blocks, inputs)` matrix.
+pub(super) type BlockInputs<'a, F> = dyn FnMut(&[BlockBox]) -> Result<Array2<F>> + 'a;
+
+/// The block pixels resized to `S×S` ([`Resample`]), the integral image built once.
+pub(super) fn pixel_inputs<'a, F: Real>(
+    scene: &'a GrayImage,
+    input_side: usize,
+    cfg: &LocalizerConfig,
+) -> impl FnMut(&[BlockBox]) -> Result<Array2<F>> + 'a {
     let integral = (cfg.resample == Resample::Area).then(|| Integral::new(scene));
-    let inputs = input_side * input_side;
-    let mut buf = vec![F::zero(); cfg.batch.min(cfg.max_blocks) * inputs];
+    move |blocks: &[BlockBox]| {
+        let mut buf = vec![F::zero(); blocks.len() * input_side * input_side];
+        fill(scene, integral.as_ref(), blocks, input_side, &mut buf);
+        to_matrix(buf, blocks.len(), input_side)
+    }
+}
+
+/// The search of [`localize`] over blocks whose inputs `inputs` computes.
+pub(super) fn search<F: Real>(
+    net: &StackedNetwork<F>,
+    (w, h): (u32, u32),
+    cfg: &LocalizerConfig,
+    inputs: &mut BlockInputs<'_, F>,
+    start: Instant,
+    rng: &mut impl Rng,
+) -> Result<Detection> {
+    let range = side_range(w, h, cfg)?;
     let mut blocks = Vec::with_capacity(cfg.batch.min(cfg.max_blocks));
     let mut best: Option<(BlockBox, usize, f64)> = None;
     let mut tried = 0;
@@ -443,11 +469,8 @@ pub fn localize<F: Real>(
         let n = cfg.batch.min(cfg.max_blocks - tried);
         blocks.clear();
         blocks.extend((0..n).map(|_| draw_block(w, h, range, rng)));
-        let x = &mut buf[..n * inputs];
-        fill(scene, integral.as_ref(), &blocks, input_side, x);
-        let x = ArrayView2::from_shape((n, inputs), &*x)
-            .map_err(|e| Error::Shape(format!("block matrix of {n} rows of {inputs}: {e}")))?;
-        let p = net.predict_proba(x);
+        let x = inputs(&blocks)?;
+        let p = net.predict_proba(x.view());
         for (i, (row, b)) in p.axis_iter(Axis(0)).zip(&blocks).enumerate() {
             let (class, prob) = match cfg.target {
                 Some(t) => (t, row[t].as_f64()),
@@ -507,6 +530,11 @@ pub(super) fn check_search<F: Real>(
             net.input_size()
         )));
     }
+    check_target(net, cfg)
+}
+
+/// Checks that the target class, if any, is one of the network's.
+pub(super) fn check_target<F: Real>(net: &StackedNetwork<F>, cfg: &LocalizerConfig) -> Result<()> {
     if let Some(t) = cfg.target {
         if t >= net.num_classes() {
             return Err(Error::InvalidParameter(format!(
