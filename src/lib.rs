@@ -34,6 +34,8 @@
 //!    - [`optim::lbfgs`], [`optim::scg`], [`optim::adam`]: the three optimizers;
 //!    - [`optim::state`]: their states between two iterations, for resuming exactly;
 //! 4. [`data`] — data sets and file formats
+//!    - [`data::annotations`]: object boxes of real photos (COCO JSON, YOLO, Pascal VOC,
+//!      `scenes.json`);
 //!    - [`data::dataset`]: the `Dataset` type, per-class splits, the image preprocessing;
 //!    - [`data::idx`]: IDX (MNIST) files;
 //!    - [`data::folder`]: image folders, one sub-folder per class;
@@ -41,6 +43,7 @@
 //! 5. [`eval`] — evaluation
 //!    - [`eval::metrics`]: the confusion matrix and the thesis' Appendix A rates;
 //!    - [`eval::folds`]: stratified K-fold cross-validation;
+//!    - [`eval::detection`]: per-class AP@0.5 (VOC all-point), recall, PR curves;
 //! 6. [`training`] — training
 //!    - [`training::report`]: what a stage reports;
 //!    - [`training::checkpoint`]: checkpoint files and resuming bit for bit;
@@ -51,6 +54,8 @@
 //!    - [`fusion::scores`]: scene and object scores fused and scored (Table 2);
 //! 8. [`figures`] — PNG figures (confusion matrices, image grids, line charts, histograms);
 //! 9. [`vision`] — [`vision::localize`], the randomized block localizer (section 4.2);
+//!    [`vision::detect`], every object of a scene with non-maximum suppression;
+//!    [`vision::conv_blocks`], block features from integral images of conv feature maps;
 //! 10. [`experiments`] — the experiments, each from a validated config, with progress through
 //!     an [`experiments::Observer`] and a typed report it also writes
 //!     - [`experiments::config`]: the experiment files of `experiments/`;
@@ -61,6 +66,7 @@
 //!     - [`experiments::office`]: the office classifier and Table 1 (section 4.2);
 //!     - [`experiments::detector`]: the localizer's detector data;
 //!     - [`experiments::localizer`]: the localizer over scenes with ground truth, timed;
+//!     - [`experiments::annotated`]: the localizer on annotated photos, search rate and AP;
 //!     - [`experiments::rooms`]: places and objects on the IKEA rooms (Table 2);
 //!     - [`experiments::reproduce`]: every experiment on the built-in data, `REPORT.md`;
 //!     - [`experiments::bench`]: the thesis' workloads timed.

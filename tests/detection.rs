@@ -55,12 +55,15 @@ fn scene(w: u32, h: u32, rects: &[(u32, u32, u32, u32)]) -> GrayImage {
     })
 }
 
+/// A file name, width, height and white rectangles `(x, y, w, h)`.
+type Photo = (&'static str, u32, u32, Vec<(u32, u32, u32, u32)>);
+
 /// Three photos: one white 48×44 box, two boxes (one 44×48), and none (a negative); written
 /// as PNGs into `dir/images`, with the COCO, YOLO and VOC annotations of the same boxes.
 fn write_data_sets(dir: &Path) {
     let images = dir.join("images/val");
     std::fs::create_dir_all(&images).unwrap();
-    let photos: [(&str, u32, u32, Vec<(u32, u32, u32, u32)>); 3] = [
+    let photos: [Photo; 3] = [
         ("a.png", 160, 120, vec![(90, 40, 48, 44)]),
         ("b.png", 200, 120, vec![(10, 10, 44, 48), (130, 60, 48, 48)]),
         ("c.png", 160, 120, vec![]),
@@ -71,7 +74,8 @@ fn write_data_sets(dir: &Path) {
     std::fs::create_dir_all(dir.join("voc")).unwrap();
     for (i, (name, w, h, rects)) in photos.iter().enumerate() {
         scene(*w, *h, rects).save(images.join(name)).unwrap();
-        coco_images.push(serde_json::json!({"id": i + 1, "file_name": name, "width": w, "height": h}));
+        coco_images
+            .push(serde_json::json!({"id": i + 1, "file_name": name, "width": w, "height": h}));
         let mut yolo = String::new();
         let mut voc = format!(
             "<annotation><filename>{name}</filename><size><width>{w}</width><height>{h}</height></size>"
@@ -110,11 +114,19 @@ fn write_data_sets(dir: &Path) {
         "categories": [{"id": 7, "name": "light"}, {"id": 9, "name": "other"}],
     });
     std::fs::write(dir.join("coco.json"), coco.to_string()).unwrap();
-    std::fs::write(dir.join("data.yaml"), "path: .\nval: images/val\nnames:\n  0: light\n").unwrap();
+    std::fs::write(
+        dir.join("data.yaml"),
+        "path: .\nval: images/val\nnames:\n  0: light\n",
+    )
+    .unwrap();
 }
 
 fn boxes(a: &Annotations) -> Vec<(String, Vec<LabeledBox>)> {
-    let mut v: Vec<_> = a.images.iter().map(|i| (i.name.clone(), i.boxes.clone())).collect();
+    let mut v: Vec<_> = a
+        .images
+        .iter()
+        .map(|i| (i.name.clone(), i.boxes.clone()))
+        .collect();
     v.sort_by(|x, y| x.0.cmp(&y.0));
     v
 }
@@ -130,13 +142,25 @@ fn coco_yolo_and_voc_give_the_same_boxes() {
     let voc = read_annotations(&d.join("voc"), Some(&images)).unwrap();
     assert_eq!(coco.images.len(), 3);
     assert_eq!((coco.images[1].width, coco.images[1].height), (200, 120));
-    assert_eq!(coco.images[1].boxes[0], LabeledBox { class: "light".into(), x: 10.0, y: 10.0, w: 44.0, h: 48.0, ignore: false });
+    assert_eq!(
+        coco.images[1].boxes[0],
+        LabeledBox {
+            class: "light".into(),
+            x: 10.0,
+            y: 10.0,
+            w: 44.0,
+            h: 48.0,
+            ignore: false
+        }
+    );
     assert_eq!(boxes(&coco), boxes(&voc));
     // YOLO's fractions round-trip through decimal text: equal to 1e-9 pixel.
     for ((n1, b1), (n2, b2)) in boxes(&coco).iter().zip(boxes(&yolo)) {
         assert_eq!((n1, b1.len()), (&n2, b2.len()));
         for (p, q) in b1.iter().zip(&b2) {
-            let close = [(p.x, q.x), (p.y, q.y), (p.w, q.w), (p.h, q.h)].iter().all(|(a, b)| (a - b).abs() < 1e-9);
+            let close = [(p.x, q.x), (p.y, q.y), (p.w, q.w), (p.h, q.h)]
+                .iter()
+                .all(|(a, b)| (a - b).abs() < 1e-9);
             assert!(close && p.class == q.class, "{p:?} vs {q:?}");
         }
     }
@@ -156,38 +180,72 @@ fn bad_annotations_are_one_line_errors_naming_file_and_entry() {
     let images = d.join("images/val");
     let coco = std::fs::read_to_string(d.join("coco.json")).unwrap();
     let cases = [
-        (r#""bbox":[90,40,48,44]"#, r#""bbox":[150,40,48,44]"#, "outside the 160×120 image"),
-        (r#""bbox":[90,40,48,44]"#, r#""bbox":[90,40,-5,44]"#, "must be positive"),
+        (
+            r#""bbox":[90,40,48,44]"#,
+            r#""bbox":[150,40,48,44]"#,
+            "outside the 160×120 image",
+        ),
+        (
+            r#""bbox":[90,40,48,44]"#,
+            r#""bbox":[90,40,-5,44]"#,
+            "must be positive",
+        ),
         (r#""image_id":1"#, r#""image_id":42"#, "unknown image id 42"),
-        (r#""category_id":7"#, r#""category_id":8"#, "unknown category id 8"),
-        (r#""file_name":"a.png""#, r#""file_name":"../a.png""#, "must stay inside"),
+        (
+            r#""category_id":7"#,
+            r#""category_id":8"#,
+            "unknown category id 8",
+        ),
+        (
+            r#""file_name":"a.png""#,
+            r#""file_name":"../a.png""#,
+            "must stay inside",
+        ),
     ];
     for (from, to, message) in cases {
         assert!(coco.contains(from), "{from}");
         let path = d.join("bad.json");
         std::fs::write(&path, coco.replacen(from, to, 1)).unwrap();
-        let e = read_annotations(&path, Some(&images)).unwrap_err().to_string();
-        assert!(e.contains("bad.json") && e.contains(message) && !e.contains('\n'), "{e}");
+        let e = read_annotations(&path, Some(&images))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bad.json") && e.contains(message) && !e.contains('\n'),
+            "{e}"
+        );
         let entry = ["annotations[0]", "images[0]", "\"../a.png\""];
         assert!(entry.iter().any(|n| e.contains(n)), "{e}");
     }
     // YOLO: an unknown class id, a box past the border.
     let label = d.join("labels/val/a.txt");
     std::fs::write(&label, "3 0.5 0.5 0.1 0.1\n").unwrap();
-    let e = read_annotations(&d.join("data.yaml"), None).unwrap_err().to_string();
-    assert!(e.contains("a.txt") && e.contains("line 1") && e.contains("unknown class id 3"), "{e}");
+    let e = read_annotations(&d.join("data.yaml"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("a.txt") && e.contains("line 1") && e.contains("unknown class id 3"),
+        "{e}"
+    );
     std::fs::write(&label, "0 0.95 0.5 0.2 0.1\n").unwrap();
-    let e = read_annotations(&d.join("data.yaml"), None).unwrap_err().to_string();
+    let e = read_annotations(&d.join("data.yaml"), None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("a.txt") && e.contains("outside"), "{e}");
     // VOC: an image not in the folder, then a broken file.
     let voc = d.join("voc/c.xml");
     std::fs::write(&voc, "<annotation><filename>zzz.png</filename><object><name>x</name><bndbox><xmin>1</xmin><ymin>1</ymin><xmax>5</xmax><ymax>5</ymax></bndbox></object></annotation>").unwrap();
-    let e = read_annotations(&d.join("voc"), Some(&images)).unwrap_err().to_string();
+    let e = read_annotations(&d.join("voc"), Some(&images))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("zzz.png"), "{e}");
     std::fs::write(&voc, "<annotation>").unwrap();
-    let e = read_annotations(&d.join("voc"), Some(&images)).unwrap_err().to_string();
+    let e = read_annotations(&d.join("voc"), Some(&images))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("c.xml") && e.contains("not valid XML"), "{e}");
-    let e = read_annotations(&d.join("images"), None).unwrap_err().to_string();
+    let e = read_annotations(&d.join("images"), None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("no .xml file"), "{e}");
 }
 
@@ -199,7 +257,11 @@ fn the_built_in_scenes_json_stays_readable() {
         .arg(dir.path())
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let index = synth::read_scenes_json(&dir.path().join("scenes.json")).unwrap();
     for path in [dir.path().join("scenes.json"), dir.path().to_path_buf()] {
         let a = read_annotations(&path, None).unwrap();
@@ -207,7 +269,10 @@ fn the_built_in_scenes_json_stays_readable() {
         for (img, entry) in a.images.iter().zip(&index.scenes) {
             assert_eq!(img.boxes.len(), entry.objects.len());
             for (b, o) in img.boxes.iter().zip(&entry.objects) {
-                assert_eq!((b.class.as_str(), b.x, b.w), (o.class.name(), f64::from(o.x), f64::from(o.w)));
+                assert_eq!(
+                    (b.class.as_str(), b.x, b.w),
+                    (o.class.name(), f64::from(o.x), f64::from(o.w))
+                );
             }
         }
     }
@@ -221,11 +286,28 @@ fn bench_scores_a_detector_that_finds_every_box() {
     let mut ann = read_annotations(&d.join("coco.json"), Some(&d.join("images/val"))).unwrap();
     ann.rename_classes(&"light=bright".parse().unwrap());
     // Blocks of 0.35–0.45 of the shorter side (120): 42–54 px, as the boxes.
-    let base = LocalizerConfig { min_block: 0.35, max_block: 0.45, ..LocalizerConfig::default() };
-    let r = bench_annotations(&bright_model(), &ann, &base, &ApSettings::default(), 3, None).unwrap();
+    let base = LocalizerConfig {
+        min_block: 0.35,
+        max_block: 0.45,
+        ..LocalizerConfig::default()
+    };
+    let r = bench_annotations(
+        &bright_model(),
+        &ann,
+        &base,
+        &ApSettings::default(),
+        3,
+        None,
+    )
+    .unwrap();
     // One search per (image, class): a and b hold "bright"; c is a negative.
     assert_eq!((r.images, r.negatives, r.searches), (3, 1, 2));
-    assert_eq!(r.search_rate, Some(1.0), "{:?}", r.runs.iter().map(|s| s.iou).collect::<Vec<_>>());
+    assert_eq!(
+        r.search_rate,
+        Some(1.0),
+        "{:?}",
+        r.runs.iter().map(|s| s.iou).collect::<Vec<_>>()
+    );
     let c = &r.per_class[0];
     assert_eq!((c.class.as_str(), c.ground_truth), ("bright", 3));
     // Every box is found (recall 1); NMS at 0.5 can leave a second box on a square, ranked
@@ -234,8 +316,19 @@ fn bench_scores_a_detector_that_finds_every_box() {
     assert!(c.ap50.unwrap() > 0.7, "{:?}", c.ap50);
     // Without the class map, "light" is not a model class: nothing to score.
     let plain = read_annotations(&d.join("coco.json"), Some(&d.join("images/val"))).unwrap();
-    let r = bench_annotations(&bright_model(), &plain, &base, &ApSettings::default(), 3, None).unwrap();
-    assert_eq!((r.searches, r.negatives, r.classes_left_out.clone()), (0, 3, vec!["light".to_string()]));
+    let r = bench_annotations(
+        &bright_model(),
+        &plain,
+        &base,
+        &ApSettings::default(),
+        3,
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        (r.searches, r.negatives, r.classes_left_out.clone()),
+        (0, 3, vec!["light".to_string()])
+    );
 }
 
 #[test]
@@ -246,19 +339,41 @@ fn cli_localize_all_and_bench_on_annotations() {
     let model = d.join("model");
     bright_model().save(&model).unwrap();
     let run = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_bidirnet")).args(args).output().unwrap();
-        (out.status.code(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+        let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
     };
     let s = |p: &Path| p.to_str().unwrap().to_string();
     let (js, pr, annotated) = (d.join("bench.json"), d.join("pr.png"), d.join("annotated"));
     let (code, stdout, stderr) = run(&[
-        "localize-bench", "--model", &s(&model), "--annotations", &s(&d.join("data.yaml")),
-        "--class-map", "light=bright", "--min-block", "0.35", "--max-block", "0.45",
-        "--json", &s(&js), "--pr-curve", &s(&pr), "--annotated", &s(&annotated),
+        "localize-bench",
+        "--model",
+        &s(&model),
+        "--annotations",
+        &s(&d.join("data.yaml")),
+        "--class-map",
+        "light=bright",
+        "--min-block",
+        "0.35",
+        "--max-block",
+        "0.45",
+        "--json",
+        &s(&js),
+        "--pr-curve",
+        &s(&pr),
+        "--annotated",
+        &s(&annotated),
     ]);
     assert_eq!(code, Some(0), "{stderr}");
     assert!(stdout.contains("search rate 100.0%"), "{stdout}");
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
     assert_eq!(report["per_class"][0]["class"], "bright");
     assert!(report["per_class"][0]["ap50"].as_f64().unwrap() > 0.7);
     assert_eq!(report["negatives"], 1);
@@ -267,21 +382,62 @@ fn cli_localize_all_and_bench_on_annotations() {
     // localize --all on photo b finds both squares.
     let out_json = d.join("all.json");
     let (code, _, stderr) = run(&[
-        "localize", "--model", &s(&model), "--image", &s(&d.join("images/val/b.png")), "--all",
-        "--min-block", "0.35", "--max-block", "0.45", "--nms-iou", "0.1", "--json", &s(&out_json),
-        "--out", &s(&d.join("all.png")),
+        "localize",
+        "--model",
+        &s(&model),
+        "--image",
+        &s(&d.join("images/val/b.png")),
+        "--all",
+        "--min-block",
+        "0.35",
+        "--max-block",
+        "0.45",
+        "--nms-iou",
+        "0.1",
+        "--json",
+        &s(&out_json),
+        "--out",
+        &s(&d.join("all.png")),
     ]);
     assert_eq!(code, Some(0), "{stderr}");
-    let all: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out_json).unwrap()).unwrap();
-    let xs: Vec<u64> = all["objects"].as_array().unwrap().iter().map(|o| o["block"]["x"].as_u64().unwrap()).collect();
-    assert!(xs.len() == 2 && xs.iter().any(|&x| x < 40) && xs.iter().any(|&x| x > 100), "{xs:?}");
+    let all: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out_json).unwrap()).unwrap();
+    let xs: Vec<u64> = all["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["block"]["x"].as_u64().unwrap())
+        .collect();
+    assert!(
+        xs.len() == 2 && xs.iter().any(|&x| x < 40) && xs.iter().any(|&x| x > 100),
+        "{xs:?}"
+    );
     // A bad class map, and --images without --annotations, are one-line errors.
-    let (code, _, stderr) = run(&["localize-bench", "--model", &s(&model), "--annotations", &s(&d.join("coco.json")), "--class-map", "light"]);
+    let (code, _, stderr) = run(&[
+        "localize-bench",
+        "--model",
+        &s(&model),
+        "--annotations",
+        &s(&d.join("coco.json")),
+        "--class-map",
+        "light",
+    ]);
     assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("NAME=NAME"), "{stderr}");
-    let (code, _, stderr) = run(&["localize-bench", "--model", &s(&model), "--scenes", &s(d), "--images", &s(d)]);
+    let (code, _, stderr) = run(&[
+        "localize-bench",
+        "--model",
+        &s(&model),
+        "--scenes",
+        &s(d),
+        "--images",
+        &s(d),
+    ]);
     assert_eq!(code, Some(1));
-    assert!(stderr.contains("go with --annotations") && stderr.lines().count() == 1, "{stderr}");
+    assert!(
+        stderr.contains("go with --annotations") && stderr.lines().count() == 1,
+        "{stderr}"
+    );
 }
 
 /// The real photos of ../shared/data/real-boxes (development data): every annotation reads
@@ -290,11 +446,22 @@ fn cli_localize_all_and_bench_on_annotations() {
 fn real_boxes_read_when_present() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real-boxes");
     if !root.join("coco128/data.yaml").is_file() {
-        eprintln!("skipped: {} is absent (development data only)", root.display());
+        eprintln!(
+            "skipped: {} is absent (development data only)",
+            root.display()
+        );
         return;
     }
-    let yolo = read_annotations(&root.join("coco128/data.yaml"), Some(&root.join("coco128/images/val2017"))).unwrap();
-    let coco = read_annotations(&root.join("tiny_coco/annotations/instances_val2017.json"), Some(&root.join("tiny_coco/val2017"))).unwrap();
+    let yolo = read_annotations(
+        &root.join("coco128/data.yaml"),
+        Some(&root.join("coco128/images/val2017")),
+    )
+    .unwrap();
+    let coco = read_annotations(
+        &root.join("tiny_coco/annotations/instances_val2017.json"),
+        Some(&root.join("tiny_coco/val2017")),
+    )
+    .unwrap();
     assert_eq!((yolo.images.len(), coco.images.len()), (128, 50));
     for a in [&yolo, &coco] {
         assert!(a.class_names().iter().any(|c| c == "chair"));

@@ -4,14 +4,14 @@
 
 use super::Common;
 use anyhow::Result;
-use bidirnet::data::model_io::Model;
 use bidirnet::data::annotations::{read_annotations, ClassMap};
+use bidirnet::data::model_io::Model;
 use bidirnet::experiments::annotated::{
     annotated_summary, bench_annotations, write_annotated_bench, ApSettings,
 };
 use bidirnet::experiments::localizer::{
-    any_input_side, background_class, background_warning, bench_scenes, bench_summary,
-    class_index, load_scene, model_localize, model_localize_all, write_bench,
+    any_input_side, background_class, background_warning, bench_scenes, bench_summary, class_index,
+    load_scene, model_localize, model_localize_all, write_bench,
 };
 use bidirnet::io::{write_json, write_png};
 use bidirnet::vision::detect::{annotate_all, AllConfig};
@@ -222,16 +222,31 @@ fn run_localize_all(
         found.blocks_tried,
         found.elapsed_ms
     );
-    for b in &found.boxes {
+    const SHOWN: usize = 20;
+    if found.boxes.len() > SHOWN {
+        println!("  (the best {SHOWN}; --json lists them all)");
+    }
+    for b in found.boxes.iter().take(SHOWN) {
         let k = &b.block;
-        println!("  {} p = {:.3} at x={} y={} w={} h={}", names[b.class], b.score, k.x, k.y, k.w, k.h);
+        println!(
+            "  {} p = {:.3} at x={} y={} w={} h={}",
+            names[b.class], b.score, k.x, k.y, k.w, k.h
+        );
     }
     if let Some(p) = &a.out {
-        write_png(p, &annotate_all(&decoded.to_rgb8(), &found.boxes, &[], names))?;
+        write_png(
+            p,
+            &annotate_all(&decoded.to_rgb8(), &found.boxes, &[], names),
+        )?;
     }
     if let Some(p) = &a.json {
         let objects = (found.boxes.iter())
-            .map(|b| NamedBox { block: b.block, class: b.class, class_name: &names[b.class], probability: b.score })
+            .map(|b| NamedBox {
+                block: b.block,
+                class: b.class,
+                class_name: &names[b.class],
+                probability: b.score,
+            })
             .collect();
         let report = AllReport {
             image: a.image.display().to_string(),
@@ -315,8 +330,15 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     write_bench(&report, a.json.as_deref(), a.histogram.as_deref())
 }
 
-fn run_annotated_bench(a: &LocalizeBenchArgs, model: &Model<f32>, base: &LocalizerConfig) -> Result<()> {
-    let path = a.annotations.as_deref().expect("clap requires --scenes or --annotations");
+fn run_annotated_bench(
+    a: &LocalizeBenchArgs,
+    model: &Model<f32>,
+    base: &LocalizerConfig,
+) -> Result<()> {
+    let path = a
+        .annotations
+        .as_deref()
+        .expect("clap requires --scenes or --annotations");
     let mut ann = read_annotations(path, a.images.as_deref())?;
     if let Some(map) = &a.class_map {
         ann.rename_classes(map);
@@ -328,9 +350,19 @@ fn run_annotated_bench(a: &LocalizeBenchArgs, model: &Model<f32>, base: &Localiz
     }
     let ap = ApSettings {
         threshold: a.ap_threshold,
-        all: AllConfig { nms_iou: a.nms_iou, ..AllConfig::default() },
+        all: AllConfig {
+            nms_iou: a.nms_iou,
+            ..AllConfig::default()
+        },
     };
-    let report = bench_annotations(model, &ann, base, &ap, a.common.seed_or(1), a.annotated.as_deref())?;
+    let report = bench_annotations(
+        model,
+        &ann,
+        base,
+        &ap,
+        a.common.seed_or(1),
+        a.annotated.as_deref(),
+    )?;
     if let Some(w) = background_warning(model, &a.model) {
         eprintln!("{w}");
     }

@@ -167,7 +167,12 @@ pub fn image_size(file: &Path) -> Result<(u32, u32)> {
 
 /// Checks a box against its image: positive size, inside up to [`EDGE_TOLERANCE`]; the box
 /// is then clipped to the image.
-fn checked_box(mut b: LabeledBox, img: (u32, u32), origin: &Path, entry: &str) -> Result<LabeledBox> {
+fn checked_box(
+    mut b: LabeledBox,
+    img: (u32, u32),
+    origin: &Path,
+    entry: &str,
+) -> Result<LabeledBox> {
     let (iw, ih) = (f64::from(img.0), f64::from(img.1));
     let finite = [b.x, b.y, b.w, b.h].iter().all(|v| v.is_finite());
     if !finite || b.w <= 0.0 || b.h <= 0.0 {
@@ -215,7 +220,10 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
         let id = c.get("id").and_then(Value::as_i64);
         let name = c.get("name").and_then(Value::as_str);
         let (Some(id), Some(name)) = (id, name) else {
-            return Err(Error::format(path, format!("categories[{i}]: needs an integer id and a name")));
+            return Err(Error::format(
+                path,
+                format!("categories[{i}]: needs an integer id and a name"),
+            ));
         };
         categories.insert(id, name.to_string());
     }
@@ -226,16 +234,26 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
         let id = im.get("id").and_then(Value::as_i64);
         let name = im.get("file_name").and_then(Value::as_str);
         let (Some(id), Some(name)) = (id, name) else {
-            return Err(Error::format(path, format!("{entry}: needs an integer id and a file_name")));
+            return Err(Error::format(
+                path,
+                format!("{entry}: needs an integer id and a file_name"),
+            ));
         };
         let file = inside(&dir, name, path)?;
-        let dim = |k: &str| im.get(k).and_then(Value::as_u64).and_then(|v| u32::try_from(v).ok());
+        let dim = |k: &str| {
+            im.get(k)
+                .and_then(Value::as_u64)
+                .and_then(|v| u32::try_from(v).ok())
+        };
         let (width, height) = match (dim("width"), dim("height")) {
             (Some(w), Some(h)) if w > 0 && h > 0 => (w, h),
             _ => image_size(&file)?,
         };
         if by_id.insert(id, out.len()).is_some() {
-            return Err(Error::format(path, format!("{entry}: image id {id} given twice")));
+            return Err(Error::format(
+                path,
+                format!("{entry}: image id {id} given twice"),
+            ));
         }
         out.push(AnnotatedImage {
             name: name.to_string(),
@@ -249,26 +267,52 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
         let entry = format!("annotations[{i}]");
         let image_id = a.get("image_id").and_then(Value::as_i64);
         let Some(&k) = image_id.and_then(|id| by_id.get(&id)) else {
-            return Err(Error::format(path, format!("{entry}: unknown image id {}", a.get("image_id").unwrap_or(&Value::Null))));
+            return Err(Error::format(
+                path,
+                format!(
+                    "{entry}: unknown image id {}",
+                    a.get("image_id").unwrap_or(&Value::Null)
+                ),
+            ));
         };
         let cat = a.get("category_id").and_then(Value::as_i64);
         let Some(class) = cat.and_then(|c| categories.get(&c)) else {
-            return Err(Error::format(path, format!("{entry}: unknown category id {}", a.get("category_id").unwrap_or(&Value::Null))));
+            return Err(Error::format(
+                path,
+                format!(
+                    "{entry}: unknown category id {}",
+                    a.get("category_id").unwrap_or(&Value::Null)
+                ),
+            ));
         };
         let bbox: Option<Vec<f64>> = a
             .get("bbox")
             .and_then(Value::as_array)
             .and_then(|v| v.iter().map(Value::as_f64).collect());
         let Some([x, y, w, h]) = bbox.as_deref().and_then(|b| <[f64; 4]>::try_from(b).ok()) else {
-            return Err(Error::format(path, format!("{entry}: bbox must be [x, y, w, h]")));
+            return Err(Error::format(
+                path,
+                format!("{entry}: bbox must be [x, y, w, h]"),
+            ));
         };
         let crowd = a.get("iscrowd").and_then(Value::as_i64).unwrap_or(0) != 0;
         let img = &mut out[k];
-        let b = LabeledBox { class: class.clone(), x, y, w, h, ignore: crowd };
+        let b = LabeledBox {
+            class: class.clone(),
+            x,
+            y,
+            w,
+            h,
+            ignore: crowd,
+        };
         let entry = format!("{entry} (image {})", img.name);
-        img.boxes.push(checked_box(b, (img.width, img.height), path, &entry)?);
+        img.boxes
+            .push(checked_box(b, (img.width, img.height), path, &entry)?);
     }
-    Ok(Annotations { source: path.to_path_buf(), images: out })
+    Ok(Annotations {
+        source: path.to_path_buf(),
+        images: out,
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -288,7 +332,11 @@ fn unquote(s: &str) -> String {
     let s = s.trim();
     let quoted = s.len() >= 2
         && ((s.starts_with('"') && s.ends_with('"')) || (s.starts_with('\'') && s.ends_with('\'')));
-    if quoted { s[1..s.len() - 1].to_string() } else { s.to_string() }
+    if quoted {
+        s[1..s.len() - 1].to_string()
+    } else {
+        s.to_string()
+    }
 }
 
 /// Drops a `# comment` that is not inside quotes.
@@ -322,26 +370,44 @@ pub fn parse_yolo_yaml(text: &str, origin: &Path) -> Result<YoloData> {
                 data.names.push(unquote(rest));
             } else if let Some((k, v)) = item.split_once(':') {
                 let k: usize = k.trim().parse().map_err(|_| {
-                    Error::format(origin, format!("line {}: names key {k:?} is not a class index", n + 1))
+                    Error::format(
+                        origin,
+                        format!("line {}: names key {k:?} is not a class index", n + 1),
+                    )
                 })?;
                 mapped.insert(k, unquote(v));
             } else {
-                return Err(Error::format(origin, format!("line {}: cannot read {item:?} under names", n + 1)));
+                return Err(Error::format(
+                    origin,
+                    format!("line {}: cannot read {item:?} under names", n + 1),
+                ));
             }
             continue;
         }
         in_names = false;
-        let Some((key, value)) = item.split_once(':') else { continue };
+        let Some((key, value)) = item.split_once(':') else {
+            continue;
+        };
         let value = value.trim();
         match key.trim() {
             "path" => data.path = Some(unquote(value)),
             "val" => data.val = Some(unquote(value)),
             "names" if value.is_empty() => in_names = true,
             "names" => {
-                let inner = value.strip_prefix('[').and_then(|v| v.strip_suffix(']')).ok_or_else(|| {
-                    Error::format(origin, format!("line {}: names must be a list or a map", n + 1))
-                })?;
-                data.names = inner.split(',').map(unquote).filter(|s| !s.is_empty()).collect();
+                let inner = value
+                    .strip_prefix('[')
+                    .and_then(|v| v.strip_suffix(']'))
+                    .ok_or_else(|| {
+                        Error::format(
+                            origin,
+                            format!("line {}: names must be a list or a map", n + 1),
+                        )
+                    })?;
+                data.names = inner
+                    .split(',')
+                    .map(unquote)
+                    .filter(|s| !s.is_empty())
+                    .collect();
             }
             _ => {}
         }
@@ -349,13 +415,19 @@ pub fn parse_yolo_yaml(text: &str, origin: &Path) -> Result<YoloData> {
     if !mapped.is_empty() {
         for (i, (&k, v)) in mapped.iter().enumerate() {
             if k != i {
-                return Err(Error::format(origin, format!("names: class {i} is missing (the map jumps to {k})")));
+                return Err(Error::format(
+                    origin,
+                    format!("names: class {i} is missing (the map jumps to {k})"),
+                ));
             }
             data.names.push(v.clone());
         }
     }
     if data.names.is_empty() {
-        return Err(Error::format(origin, "no class names (a `names:` list or map)"));
+        return Err(Error::format(
+            origin,
+            "no class names (a `names:` list or map)",
+        ));
     }
     Ok(data)
 }
@@ -370,29 +442,52 @@ pub fn read_yolo(yaml: &Path, images: Option<&Path>) -> Result<Annotations> {
         Some(d) => d.to_path_buf(),
         None => {
             let val = data.val.as_deref().ok_or_else(|| {
-                Error::format(yaml, "no `val:` image folder; give the images with --images")
+                Error::format(
+                    yaml,
+                    "no `val:` image folder; give the images with --images",
+                )
             })?;
             let root = folder_inside(&parent(yaml), data.path.as_deref().unwrap_or("."), yaml)?;
             folder_inside(&root, val, yaml)?
         }
     };
     let labels = labels_dir(&dir).ok_or_else(|| {
-        Error::format(&dir, "the image folder has no `images` component to swap for `labels`")
+        Error::format(
+            &dir,
+            "the image folder has no `images` component to swap for `labels`",
+        )
     })?;
     let mut out = Vec::new();
     for file in image_files(&dir)? {
-        let name = file.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        let name = file
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned();
         let (width, height) = image_size(&file)?;
-        let stem = file.file_stem().unwrap_or_default().to_string_lossy().into_owned();
+        let stem = file
+            .file_stem()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned();
         let label = labels.join(format!("{stem}.txt"));
         let boxes = if label.is_file() {
             read_yolo_labels(&label, &data.names, (width, height))?
         } else {
             Vec::new()
         };
-        out.push(AnnotatedImage { name, file, width, height, boxes });
+        out.push(AnnotatedImage {
+            name,
+            file,
+            width,
+            height,
+            boxes,
+        });
     }
-    Ok(Annotations { source: yaml.to_path_buf(), images: out })
+    Ok(Annotations {
+        source: yaml.to_path_buf(),
+        images: out,
+    })
 }
 
 /// A folder named in a `data.yaml`, inside `dir` ([`inside`]); `.` and a leading `./` are
@@ -414,7 +509,11 @@ fn labels_dir(images: &Path) -> Option<PathBuf> {
     let k = parts.iter().rposition(|c| c.as_os_str() == "images")?;
     let mut out = PathBuf::new();
     for (i, c) in parts.iter().enumerate() {
-        out.push(if i == k { std::ffi::OsStr::new("labels") } else { c.as_os_str() });
+        out.push(if i == k {
+            std::ffi::OsStr::new("labels")
+        } else {
+            c.as_os_str()
+        });
     }
     Some(out)
 }
@@ -425,7 +524,10 @@ fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut v = Vec::new();
     for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
         let p = e.map_err(|e| Error::io(dir, e))?.path();
-        let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        let ext = p
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
         if p.is_file() && ext.is_some_and(|e| EXT.contains(&e.as_str())) {
             v.push(p);
         }
@@ -444,15 +546,38 @@ fn read_yolo_labels(path: &Path, names: &[String], img: (u32, u32)) -> Result<Ve
         if f.is_empty() {
             continue;
         }
-        let nums: Option<Vec<f64>> = f.get(1..5).and_then(|v| v.iter().map(|s| s.parse().ok()).collect());
+        let nums: Option<Vec<f64>> = f
+            .get(1..5)
+            .and_then(|v| v.iter().map(|s| s.parse().ok()).collect());
         let (Some(nums), 5) = (nums, f.len()) else {
-            return Err(Error::format(path, format!("{entry}: expected `class cx cy w h`, got {line:?}")));
+            return Err(Error::format(
+                path,
+                format!("{entry}: expected `class cx cy w h`, got {line:?}"),
+            ));
         };
-        let class = f[0].parse::<usize>().ok().and_then(|c| names.get(c)).ok_or_else(|| {
-            Error::format(path, format!("{entry}: unknown class id {} (data.yaml names {})", f[0], names.len()))
-        })?;
+        let class = f[0]
+            .parse::<usize>()
+            .ok()
+            .and_then(|c| names.get(c))
+            .ok_or_else(|| {
+                Error::format(
+                    path,
+                    format!(
+                        "{entry}: unknown class id {} (data.yaml names {})",
+                        f[0],
+                        names.len()
+                    ),
+                )
+            })?;
         let (w, h) = (nums[2] * iw, nums[3] * ih);
-        let b = LabeledBox { class: class.clone(), x: nums[0] * iw - w / 2.0, y: nums[1] * ih - h / 2.0, w, h, ignore: false };
+        let b = LabeledBox {
+            class: class.clone(),
+            x: nums[0] * iw - w / 2.0,
+            y: nums[1] * ih - h / 2.0,
+            w,
+            h,
+            ignore: false,
+        };
         boxes.push(checked_box(b, img, path, &entry)?);
     }
     Ok(boxes)
@@ -479,11 +604,20 @@ pub fn read_voc(dir: &Path, images: Option<&Path>) -> Result<Annotations> {
         }
     }
     if xmls.is_empty() {
-        return Err(Error::format(dir, "no .xml file (not a Pascal VOC annotation folder)"));
+        return Err(Error::format(
+            dir,
+            "no .xml file (not a Pascal VOC annotation folder)",
+        ));
     }
     xmls.sort();
-    let images = xmls.iter().map(|x| read_voc_file(x, &image_dir)).collect::<Result<_>>()?;
-    Ok(Annotations { source: dir.to_path_buf(), images })
+    let images = xmls
+        .iter()
+        .map(|x| read_voc_file(x, &image_dir))
+        .collect::<Result<_>>()?;
+    Ok(Annotations {
+        source: dir.to_path_buf(),
+        images,
+    })
 }
 
 fn child<'a>(node: roxmltree::Node<'a, 'a>, tag: &str) -> Option<roxmltree::Node<'a, 'a>> {
@@ -505,7 +639,11 @@ pub fn read_voc_file(path: &Path, image_dir: &Path) -> Result<AnnotatedImage> {
         .to_string();
     let file = inside(image_dir, &name, path)?;
     let size = child(root, "size").map(|s| {
-        let n = |t| child_text(s, t).and_then(|v| v.parse::<u32>().ok()).filter(|&v| v > 0);
+        let n = |t| {
+            child_text(s, t)
+                .and_then(|v| v.parse::<u32>().ok())
+                .filter(|&v| v > 0)
+        };
         (n("width"), n("height"))
     });
     let (width, height) = match size {
@@ -513,23 +651,48 @@ pub fn read_voc_file(path: &Path, image_dir: &Path) -> Result<AnnotatedImage> {
         _ => image_size(&file)?,
     };
     let mut boxes = Vec::new();
-    for (i, obj) in root.children().filter(|c| c.has_tag_name("object")).enumerate() {
+    for (i, obj) in root
+        .children()
+        .filter(|c| c.has_tag_name("object"))
+        .enumerate()
+    {
         let entry = format!("object {}", i + 1);
         let class = child_text(obj, "name")
             .filter(|s| !s.is_empty())
             .ok_or_else(|| Error::format(path, format!("{entry}: no <name>")))?;
-        let bb = child(obj, "bndbox").ok_or_else(|| Error::format(path, format!("{entry}: no <bndbox>")))?;
+        let bb = child(obj, "bndbox")
+            .ok_or_else(|| Error::format(path, format!("{entry}: no <bndbox>")))?;
         let coord = |t: &str| {
-            child_text(bb, t).and_then(|v| v.parse::<f64>().ok()).ok_or_else(|| {
-                Error::format(path, format!("{entry}: <bndbox> needs a number in <{t}>"))
-            })
+            child_text(bb, t)
+                .and_then(|v| v.parse::<f64>().ok())
+                .ok_or_else(|| {
+                    Error::format(path, format!("{entry}: <bndbox> needs a number in <{t}>"))
+                })
         };
-        let (x0, y0, x1, y1) = (coord("xmin")?, coord("ymin")?, coord("xmax")?, coord("ymax")?);
+        let (x0, y0, x1, y1) = (
+            coord("xmin")?,
+            coord("ymin")?,
+            coord("xmax")?,
+            coord("ymax")?,
+        );
         let difficult = child_text(obj, "difficult").is_some_and(|d| d == "1");
-        let b = LabeledBox { class: class.to_string(), x: x0 - 1.0, y: y0 - 1.0, w: x1 - x0 + 1.0, h: y1 - y0 + 1.0, ignore: difficult };
+        let b = LabeledBox {
+            class: class.to_string(),
+            x: x0 - 1.0,
+            y: y0 - 1.0,
+            w: x1 - x0 + 1.0,
+            h: y1 - y0 + 1.0,
+            ignore: difficult,
+        };
         boxes.push(checked_box(b, (width, height), path, &entry)?);
     }
-    Ok(AnnotatedImage { name, file, width, height, boxes })
+    Ok(AnnotatedImage {
+        name,
+        file,
+        width,
+        height,
+        boxes,
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -547,13 +710,36 @@ pub fn read_scenes(path: &Path, images: Option<&Path>) -> Result<Annotations> {
         let boxes = entry
             .objects
             .iter()
-            .map(|o| LabeledBox { class: o.class.name().to_string(), x: o.x.into(), y: o.y.into(), w: o.w.into(), h: o.h.into(), ignore: false })
+            .map(|o| LabeledBox {
+                class: o.class.name().to_string(),
+                x: o.x.into(),
+                y: o.y.into(),
+                w: o.w.into(),
+                h: o.h.into(),
+                ignore: false,
+            })
             .enumerate()
-            .map(|(k, b)| checked_box(b, (width, height), path, &format!("scene {} object {k}", entry.file)))
+            .map(|(k, b)| {
+                checked_box(
+                    b,
+                    (width, height),
+                    path,
+                    &format!("scene {} object {k}", entry.file),
+                )
+            })
             .collect::<Result<_>>()?;
-        out.push(AnnotatedImage { name: entry.file.clone(), file, width, height, boxes });
+        out.push(AnnotatedImage {
+            name: entry.file.clone(),
+            file,
+            width,
+            height,
+            boxes,
+        });
     }
-    Ok(Annotations { source: path.to_path_buf(), images: out })
+    Ok(Annotations {
+        source: path.to_path_buf(),
+        images: out,
+    })
 }
 
 #[cfg(test)]
@@ -568,7 +754,10 @@ mod tests {
         assert_eq!(d.names, ["person", "dining table"]);
         assert_eq!(d.val.as_deref(), Some("images/val"));
         let block = "names:\n- chair\n- \"couch # not a comment\"\nnc: 2\n";
-        assert_eq!(parse_yolo_yaml(block, o).unwrap().names, ["chair", "couch # not a comment"]);
+        assert_eq!(
+            parse_yolo_yaml(block, o).unwrap().names,
+            ["chair", "couch # not a comment"]
+        );
         let inline = "nc: 2\nnames: ['chair', tv]\n";
         assert_eq!(parse_yolo_yaml(inline, o).unwrap().names, ["chair", "tv"]);
         assert!(parse_yolo_yaml("names:\n  0: a\n  2: c\n", o).is_err());
@@ -579,7 +768,10 @@ mod tests {
     fn class_map_parses_pairs_and_refuses_nonsense() {
         let m: ClassMap = "couch=sofa, dining table=dining_table".parse().unwrap();
         assert_eq!(m.0.get("couch").map(String::as_str), Some("sofa"));
-        assert_eq!(m.0.get("dining table").map(String::as_str), Some("dining_table"));
+        assert_eq!(
+            m.0.get("dining table").map(String::as_str),
+            Some("dining_table")
+        );
         assert!("couch".parse::<ClassMap>().is_err());
         assert!("a=b,a=c".parse::<ClassMap>().is_err());
         assert!("=b".parse::<ClassMap>().is_err());
@@ -587,7 +779,10 @@ mod tests {
 
     #[test]
     fn labels_folder_swaps_the_last_images_component() {
-        assert_eq!(labels_dir(Path::new("d/images/val")), Some(PathBuf::from("d/labels/val")));
+        assert_eq!(
+            labels_dir(Path::new("d/images/val")),
+            Some(PathBuf::from("d/labels/val"))
+        );
         assert_eq!(labels_dir(Path::new("d/x")), None);
     }
 }

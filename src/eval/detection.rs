@@ -104,14 +104,22 @@ pub fn evaluate(
     num_classes: usize,
     iou_threshold: f64,
 ) -> DetectionScores {
-    assert_eq!(truths.len(), detections.len(), "one detection list per image");
+    assert_eq!(
+        truths.len(),
+        detections.len(),
+        "one detection list per image"
+    );
     let per_class: Vec<ClassScore> = (0..num_classes)
         .map(|c| class_score(truths, detections, c, iou_threshold))
         .collect();
-    let aps: Vec<f64> = per_class.iter().filter_map(|s| s.average_precision).collect();
+    let aps: Vec<f64> = per_class
+        .iter()
+        .filter_map(|s| s.average_precision)
+        .collect();
     DetectionScores {
         iou_threshold,
-        mean_average_precision: (!aps.is_empty()).then(|| aps.iter().sum::<f64>() / aps.len() as f64),
+        mean_average_precision: (!aps.is_empty())
+            .then(|| aps.iter().sum::<f64>() / aps.len() as f64),
         per_class,
     }
 }
@@ -191,10 +199,18 @@ fn class_score(
     let positives = (truths.iter().flatten())
         .filter(|t| t.class == class && !t.ignore)
         .count();
-    let detections_n = detections.iter().flatten().filter(|d| d.class == class).count();
+    let detections_n = detections
+        .iter()
+        .flatten()
+        .filter(|d| d.class == class)
+        .count();
     let hits = match_class(truths, detections, class, iou_threshold);
     let tp = hits.iter().filter(|&&h| h).count();
-    let curve = if positives > 0 { pr_curve(&hits, positives) } else { Vec::new() };
+    let curve = if positives > 0 {
+        pr_curve(&hits, positives)
+    } else {
+        Vec::new()
+    };
     ClassScore {
         class,
         ground_truth: positives,
@@ -214,10 +230,18 @@ mod tests {
         Rect { x, y, w, h }
     }
     fn det(score: f64, rect: Rect) -> ScoredBox {
-        ScoredBox { class: 0, score, rect }
+        ScoredBox {
+            class: 0,
+            score,
+            rect,
+        }
     }
     fn truth(rect: Rect, ignore: bool) -> TruthBox {
-        TruthBox { class: 0, rect, ignore }
+        TruthBox {
+            class: 0,
+            rect,
+            ignore,
+        }
     }
 
     #[test]
@@ -251,8 +275,14 @@ mod tests {
     #[test]
     fn average_precision_of_a_hand_worked_example() {
         let truths = vec![
-            vec![truth(r(0.0, 0.0, 10.0, 10.0), false), truth(r(50.0, 50.0, 10.0, 10.0), false)],
-            vec![truth(r(0.0, 0.0, 10.0, 10.0), false), truth(r(30.0, 30.0, 10.0, 10.0), true)],
+            vec![
+                truth(r(0.0, 0.0, 10.0, 10.0), false),
+                truth(r(50.0, 50.0, 10.0, 10.0), false),
+            ],
+            vec![
+                truth(r(0.0, 0.0, 10.0, 10.0), false),
+                truth(r(30.0, 30.0, 10.0, 10.0), true),
+            ],
         ];
         let dets = vec![
             vec![
@@ -261,17 +291,29 @@ mod tests {
                 det(0.5, r(55.0, 55.0, 10.0, 10.0)), // IoU 25/175 with g2
                 det(0.4, r(50.0, 50.0, 10.0, 10.0)),
             ],
-            vec![det(0.7, r(30.0, 30.0, 10.0, 10.0)), det(0.6, r(0.0, 0.0, 10.0, 10.0))],
+            vec![
+                det(0.7, r(30.0, 30.0, 10.0, 10.0)),
+                det(0.6, r(0.0, 0.0, 10.0, 10.0)),
+            ],
         ];
         let s = evaluate(&truths, &dets, 2, 0.5);
         let c = &s.per_class[0];
         assert_eq!((c.ground_truth, c.detections, c.true_positives), (3, 6, 3));
         assert!((c.average_precision.unwrap() - 34.0 / 45.0).abs() < 1e-12);
         assert_eq!(c.recall, Some(1.0));
-        let expected = [(1.0 / 3.0, 1.0), (1.0 / 3.0, 0.5), (2.0 / 3.0, 2.0 / 3.0), (2.0 / 3.0, 0.5), (1.0, 0.6)];
+        let expected = [
+            (1.0 / 3.0, 1.0),
+            (1.0 / 3.0, 0.5),
+            (2.0 / 3.0, 2.0 / 3.0),
+            (2.0 / 3.0, 0.5),
+            (1.0, 0.6),
+        ];
         assert_eq!(c.curve.len(), expected.len());
         for (got, want) in c.curve.iter().zip(expected) {
-            assert!((got.0 - want.0).abs() < 1e-12 && (got.1 - want.1).abs() < 1e-12, "{got:?} vs {want:?}");
+            assert!(
+                (got.0 - want.0).abs() < 1e-12 && (got.1 - want.1).abs() < 1e-12,
+                "{got:?} vs {want:?}"
+            );
         }
         // Class 1 has no ground truth: no AP, and the mean is class 0's alone.
         assert_eq!(s.per_class[1].average_precision, None);
@@ -285,13 +327,22 @@ mod tests {
         // at recall 1, AP 1/2; no detection: AP 0, recall 0.
         let good = det(0.9, r(0.0, 0.0, 10.0, 10.0));
         let bad = det(0.95, r(40.0, 40.0, 10.0, 10.0));
-        assert_eq!(evaluate(&truths, &[vec![good]], 1, 0.5).per_class[0].average_precision, Some(1.0));
+        assert_eq!(
+            evaluate(&truths, &[vec![good]], 1, 0.5).per_class[0].average_precision,
+            Some(1.0)
+        );
         let s = evaluate(&truths, &[vec![good, bad]], 1, 0.5);
         assert_eq!(s.per_class[0].average_precision, Some(0.5));
         let s = evaluate(&truths, &[vec![]], 1, 0.5);
-        assert_eq!((s.per_class[0].average_precision, s.per_class[0].recall), (Some(0.0), Some(0.0)));
+        assert_eq!(
+            (s.per_class[0].average_precision, s.per_class[0].recall),
+            (Some(0.0), Some(0.0))
+        );
         // Below the IoU threshold (0.25 IoU at threshold 0.5) is a miss.
         let half = det(0.9, r(0.0, 0.0, 10.0, 2.5));
-        assert_eq!(evaluate(&truths, &[vec![half]], 1, 0.5).per_class[0].true_positives, 0);
+        assert_eq!(
+            evaluate(&truths, &[vec![half]], 1, 0.5).per_class[0].true_positives,
+            0
+        );
     }
 }

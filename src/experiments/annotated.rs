@@ -125,7 +125,12 @@ fn truths(model: &Model<f32>, img: &AnnotatedImage, background: Option<usize>) -
         .filter_map(|b| {
             model_class(model, &b.class, background).map(|class| TruthBox {
                 class,
-                rect: Rect { x: b.x, y: b.y, w: b.w, h: b.h },
+                rect: Rect {
+                    x: b.x,
+                    y: b.y,
+                    w: b.w,
+                    h: b.h,
+                },
                 ignore: b.ignore,
             })
         })
@@ -176,13 +181,22 @@ pub fn bench_annotations(
         ..base.clone()
     };
     all_cfg.validate()?;
-    let (mut runs, mut truth_lists, mut found_lists, mut all_times) = (vec![], vec![], vec![], vec![]);
+    let (mut runs, mut truth_lists, mut found_lists, mut all_times) =
+        (vec![], vec![], vec![], vec![]);
     for (i, img) in ann.images.iter().enumerate() {
         let (gray, rgb) = load(img, annotated.is_some())?;
         let truth = truths(model, img, background);
-        let classes: BTreeSet<usize> = truth.iter().filter(|t| !t.ignore).map(|t| t.class).collect();
+        let classes: BTreeSet<usize> = truth
+            .iter()
+            .filter(|t| !t.ignore)
+            .map(|t| t.class)
+            .collect();
         for &c in &classes {
-            let cfg = LocalizerConfig { target: Some(c), background, ..base.clone() };
+            let cfg = LocalizerConfig {
+                target: Some(c),
+                background,
+                ..base.clone()
+            };
             let det = model_localize(model, &gray, side, &cfg, &mut search_rng(seed, i, c as u64))?;
             let iou = det.block.map_or(0.0, |b| {
                 (truth.iter().filter(|t| t.class == c && !t.ignore))
@@ -201,7 +215,14 @@ pub fn bench_annotations(
                 elapsed_ms: det.elapsed_ms,
             });
         }
-        let all = model_localize_all(model, &gray, side, &all_cfg, &ap.all, &mut search_rng(seed, i, u64::MAX))?;
+        let all = model_localize_all(
+            model,
+            &gray,
+            side,
+            &all_cfg,
+            &ap.all,
+            &mut search_rng(seed, i, u64::MAX),
+        )?;
         all_times.push(all.elapsed_ms);
         if let (Some(dir), Some(rgb)) = (annotated, rgb) {
             write_annotated(dir, i, img, &rgb, &all.boxes, &truth, &model.class_names)?;
@@ -210,7 +231,17 @@ pub fn bench_annotations(
         truth_lists.push(truth);
     }
     let scores = evaluate(&truth_lists, &found_lists, model.class_names.len(), 0.5);
-    Ok(report(model, ann, base, ap, background, runs, &truth_lists, scores, all_times))
+    Ok(report(
+        model,
+        ann,
+        base,
+        ap,
+        background,
+        runs,
+        &truth_lists,
+        scores,
+        all_times,
+    ))
 }
 
 fn write_annotated(
@@ -229,7 +260,10 @@ fn write_annotated(
         h: (r.h.round() as u32).max(1),
     };
     let boxes: Vec<BlockBox> = truth.iter().map(|t| to_block(&t.rect)).collect();
-    let stem = Path::new(&img.name).file_stem().unwrap_or_default().to_string_lossy();
+    let stem = Path::new(&img.name)
+        .file_stem()
+        .unwrap_or_default()
+        .to_string_lossy();
     let path = dir.join(format!("{i:04}_{stem}.png"));
     Ok(write_png(&path, &annotate_all(rgb, found, &boxes, names))?)
 }
@@ -265,11 +299,18 @@ fn report(
         .filter(|s| Some(s.class) != background && s.ground_truth > 0)
         .map(|s| (model.class_names[s.class].clone(), s.curve.clone()))
         .collect();
-    let correct: Vec<f64> = runs.iter().filter(|r| r.correct).map(|r| r.elapsed_ms).collect();
+    let correct: Vec<f64> = runs
+        .iter()
+        .filter(|r| r.correct)
+        .map(|r| r.elapsed_ms)
+        .collect();
     AnnotatedReport {
         annotations: ann.source.display().to_string(),
         images: ann.images.len(),
-        negatives: truth_lists.iter().filter(|t| t.iter().all(|b| b.ignore)).count(),
+        negatives: truth_lists
+            .iter()
+            .filter(|t| t.iter().all(|b| b.ignore))
+            .count(),
         classes_left_out: left_out,
         searches: runs.len(),
         search_rate: (!runs.is_empty()).then(|| correct.len() as f64 / runs.len() as f64),
@@ -278,7 +319,10 @@ fn report(
         per_class,
         mean_ap50: scores.mean_average_precision,
         all_time_ms: spread(all_times),
-        config: LocalizerConfig { background, ..base.clone() },
+        config: LocalizerConfig {
+            background,
+            ..base.clone()
+        },
         ap: ap.clone(),
         runs,
         curves,
@@ -290,9 +334,20 @@ pub fn annotated_summary(r: &AnnotatedReport) -> String {
     let pct = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{:.1}%", 100.0 * v));
     let frac = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
     let classes: Vec<String> = (r.per_class.iter())
-        .map(|c| format!("{} AP {} recall {} ({} boxes)", c.class, frac(c.ap50), pct(c.recall), c.ground_truth))
+        .map(|c| {
+            format!(
+                "{} AP {} recall {} ({} boxes)",
+                c.class,
+                frac(c.ap50),
+                pct(c.recall),
+                c.ground_truth
+            )
+        })
         .collect();
-    let time = r.time_ms.as_ref().map_or("n/a".into(), |t| format!("{:.1} ms", t.median));
+    let time = r
+        .time_ms
+        .as_ref()
+        .map_or("n/a".into(), |t| format!("{:.1} ms", t.median));
     format!(
         "{} images ({} negatives), {} searches: search rate {} (right class, IoU >= 0.5), median time to find {time}; mean AP@0.5 {}; {}",
         r.images,
@@ -305,15 +360,26 @@ pub fn annotated_summary(r: &AnnotatedReport) -> String {
 }
 
 /// Writes the report JSON and the precision-recall figure.
-pub fn write_annotated_bench(r: &AnnotatedReport, json: Option<&Path>, pr_curve: Option<&Path>) -> Result<()> {
+pub fn write_annotated_bench(
+    r: &AnnotatedReport,
+    json: Option<&Path>,
+    pr_curve: Option<&Path>,
+) -> Result<()> {
     if let Some(p) = json {
         write_json(p, r)?;
     }
     if let Some(p) = pr_curve {
         let series: Vec<(String, Vec<(f64, f64)>)> = (r.curves.iter())
             .map(|(name, curve)| {
-                let ap = r.per_class.iter().find(|c| &c.class == name).and_then(|c| c.ap50);
-                (format!("{name} (AP {:.2})", ap.unwrap_or(0.0)), curve.clone())
+                let ap = r
+                    .per_class
+                    .iter()
+                    .find(|c| &c.class == name)
+                    .and_then(|c| c.ap50);
+                (
+                    format!("{name} (AP {:.2})", ap.unwrap_or(0.0)),
+                    curve.clone(),
+                )
             })
             .collect();
         let title = format!("precision-recall at IoU 0.5, {} images", r.images);

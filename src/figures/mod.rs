@@ -545,7 +545,10 @@ pub fn pr_curve_png(series: &[(String, Vec<(f64, f64)>)], title: &str, path: &Pa
             .collect();
         draw_polyline(&mut fig.img, &points, PALETTE[k % PALETTE.len()]);
     }
-    let names: Vec<(String, Vec<f64>)> = series.iter().map(|(n, _)| (n.clone(), Vec::new())).collect();
+    let names: Vec<(String, Vec<f64>)> = series
+        .iter()
+        .map(|(n, _)| (n.clone(), Vec::new()))
+        .collect();
     draw_legend(&mut fig, &names);
     write_figure(path, &fig.img)
 }

@@ -43,7 +43,11 @@ pub const PYRAMID_STEP: f64 = std::f64::consts::SQRT_2;
 
 /// Checks a conv model for a search: valid `cfg`, a square gray mean-pooled input, the
 /// network reading the features, the target one of its classes.
-fn check_conv(net: &StackedNetwork<f32>, features: &ConvFeatures, cfg: &LocalizerConfig) -> Result<()> {
+fn check_conv(
+    net: &StackedNetwork<f32>,
+    features: &ConvFeatures,
+    cfg: &LocalizerConfig,
+) -> Result<()> {
     cfg.validate()?;
     let g = &features.geometry;
     if g.image_height != g.image_width {
@@ -64,7 +68,11 @@ fn check_conv(net: &StackedNetwork<f32>, features: &ConvFeatures, cfg: &Localize
 
 /// The pyramid of a scene for a search under `cfg`: from the scale that brings the smallest
 /// block to `S` down to the one that brings the scene's shorter side to `S`.
-pub fn scene_pyramid<'a>(features: &'a ConvFeatures, scene: &GrayImage, cfg: &LocalizerConfig) -> Result<FeaturePyramid<'a>> {
+pub fn scene_pyramid<'a>(
+    features: &'a ConvFeatures,
+    scene: &GrayImage,
+    cfg: &LocalizerConfig,
+) -> Result<FeaturePyramid<'a>> {
     let (w, h) = scene.dimensions();
     let smallest = (cfg.min_block * f64::from(w.min(h))).ceil();
     let scales = pyramid_scales(w, h, features.geometry.image_width, smallest, PYRAMID_STEP);
@@ -123,7 +131,13 @@ pub struct FeaturePyramid<'a> {
 /// Scales `1, 1/step, 1/step², …` down to the one that brings the scene's shorter side to
 /// the model's input side `S` (never below it), then the scales above 1 that bring a block of
 /// `min_block_side` pixels up to `S`.
-pub fn pyramid_scales(width: u32, height: u32, input_side: usize, min_block_side: f64, step: f64) -> Vec<f64> {
+pub fn pyramid_scales(
+    width: u32,
+    height: u32,
+    input_side: usize,
+    min_block_side: f64,
+    step: f64,
+) -> Vec<f64> {
     let s = input_side as f64;
     let lowest = s / f64::from(width.min(height));
     let highest = (s / min_block_side.max(1.0)).max(lowest);
@@ -211,11 +225,19 @@ fn level(features: &ConvFeatures, scene: &GrayImage, scale: f64) -> Result<Level
     let mut parts = features.parts.clone();
     parts.feature_mean = Array1::zeros(k);
     parts.feature_std = Array1::ones(k);
-    let at_level = ConvFeatures::new(geometry, parts)
-        .map_err(|e| Error::InvalidParameter(format!("pyramid level ×{scale:.3} ({w}×{h}): {e}")))?;
+    let at_level = ConvFeatures::new(geometry, parts).map_err(|e| {
+        Error::InvalidParameter(format!("pyramid level ×{scale:.3} ({w}×{h}): {e}"))
+    })?;
     let (rows, cols) = at_level.geometry.map_size();
-    crate::io::check_memory("the feature maps' integral images", ((rows + 1) * (cols + 1) * k * 8) as u64)?;
-    let pixels: Vec<f32> = resized.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
+    crate::io::check_memory(
+        "the feature maps' integral images",
+        ((rows + 1) * (cols + 1) * k * 8) as u64,
+    )?;
+    let pixels: Vec<f32> = resized
+        .as_raw()
+        .iter()
+        .map(|&v| f32::from(v) / 255.0)
+        .collect();
     let maps = at_level.maps(ArrayView1::from(&pixels[..])); // (rows·cols, K)
     Ok(Level {
         scale,
@@ -249,7 +271,14 @@ fn integral_images(maps: &Array2<f32>, rows: usize, cols: usize) -> Vec<f64> {
 
 /// The positions `[lo, hi)` along one axis whose patch lies inside `[a, a + n)` pixels of the
 /// scene, at the level (scale σ, `count` positions).
-fn positions(a: u32, n: u32, scale: f64, patch: usize, stride: usize, count: usize) -> (usize, usize) {
+fn positions(
+    a: u32,
+    n: u32,
+    scale: f64,
+    patch: usize,
+    stride: usize,
+    count: usize,
+) -> (usize, usize) {
     let start = f64::from(a) * scale;
     let end = f64::from(a + n) * scale;
     let lo = (start / stride as f64 - 1e-9).ceil().max(0.0) as usize;
@@ -331,13 +360,20 @@ mod tests {
         let scene = scene(2);
         let pyramid = FeaturePyramid::new(&f, &scene, &[1.0]).unwrap();
         // Blocks of exactly 24×24 at even (stride-aligned) positions.
-        let blocks = [(0, 0), (10, 4), (72, 46), (30, 20)].map(|(x, y)| BlockBox { x, y, w: 24, h: 24 });
+        let blocks =
+            [(0, 0), (10, 4), (72, 46), (30, 20)].map(|(x, y)| BlockBox { x, y, w: 24, h: 24 });
         let got = pyramid.pooled(&blocks).unwrap();
         for (row, b) in got.rows().into_iter().zip(&blocks) {
             let crop = image::imageops::crop_imm(&scene, b.x, b.y, 24, 24).to_image();
-            let px: Vec<f32> = crop.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
+            let px: Vec<f32> = crop
+                .as_raw()
+                .iter()
+                .map(|&v| f32::from(v) / 255.0)
+                .collect();
             let direct = f.pooled(Array2::from_shape_vec((1, 576), px).unwrap().view());
-            let err = (&row - &direct.row(0)).mapv(f32::abs).fold(0.0f32, |a, &v| a.max(v));
+            let err = (&row - &direct.row(0))
+                .mapv(f32::abs)
+                .fold(0.0f32, |a, &v| a.max(v));
             // f64 sums of f32 values: differences at the f32 rounding of the maps (~1e-7).
             assert!(err < 1e-5, "block {b:?}: max |integral − direct| = {err}");
         }
@@ -358,18 +394,31 @@ mod tests {
         parts.feature_mean = Array1::zeros(5);
         parts.feature_std = Array1::ones(5);
         let whole = ConvFeatures::new(g.clone(), parts).unwrap();
-        let px: Vec<f32> = scene.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
+        let px: Vec<f32> = scene
+            .as_raw()
+            .iter()
+            .map(|&v| f32::from(v) / 255.0)
+            .collect();
         let maps = whole.maps(ArrayView1::from(&px[..]));
         let (rows, cols) = g.map_size();
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         for _ in 0..40 {
             // Rectangles of any size and offset, odd ones included.
             let (w, h) = (rng.random_range(9..=97u32), rng.random_range(9..=70u32));
-            let b = BlockBox { x: rng.random_range(0..=97 - w), y: rng.random_range(0..=70 - h), w, h };
+            let b = BlockBox {
+                x: rng.random_range(0..=97 - w),
+                y: rng.random_range(0..=70 - h),
+                w,
+                h,
+            };
             let got = pyramid.pooled(&[b]).unwrap();
             // Positions with the patch inside the block: j·2 ≥ x and j·2 + 4 ≤ x + w.
-            let js: Vec<usize> = (0..cols).filter(|&j| j * 2 >= b.x as usize && j * 2 + 4 <= (b.x + b.w) as usize).collect();
-            let is: Vec<usize> = (0..rows).filter(|&i| i * 2 >= b.y as usize && i * 2 + 4 <= (b.y + b.h) as usize).collect();
+            let js: Vec<usize> = (0..cols)
+                .filter(|&j| j * 2 >= b.x as usize && j * 2 + 4 <= (b.x + b.w) as usize)
+                .collect();
+            let is: Vec<usize> = (0..rows)
+                .filter(|&i| i * 2 >= b.y as usize && i * 2 + 4 <= (b.y + b.h) as usize)
+                .collect();
             for (cy, ys) in cells(is.len(), 2).enumerate() {
                 for (cx, xs) in cells(js.len(), 2).enumerate() {
                     for k in 0..5 {
@@ -381,13 +430,23 @@ mod tests {
                         }
                         let mean = sum / (ys.len() * xs.len()) as f64;
                         let v = f64::from(got[[0, (cy * 2 + cx) * 5 + k]]);
-                        assert!((v - mean).abs() < 1e-5, "{b:?} cell ({cy}, {cx}) map {k}: {v} vs {mean}");
+                        assert!(
+                            (v - mean).abs() < 1e-5,
+                            "{b:?} cell ({cy}, {cx}) map {k}: {v} vs {mean}"
+                        );
                     }
                 }
             }
         }
         // A block holding fewer than 2×2 positions is an error, not a panic.
-        assert!(pyramid.pooled(&[BlockBox { x: 0, y: 0, w: 5, h: 5 }]).is_err());
+        assert!(pyramid
+            .pooled(&[BlockBox {
+                x: 0,
+                y: 0,
+                w: 5,
+                h: 5
+            }])
+            .is_err());
     }
 
     #[test]
@@ -406,18 +465,37 @@ mod tests {
             b2: Array1::zeros(v),
             decoder: Transfer::Logsig,
         };
-        let head = Softmax { w: Array2::from_shape_fn((2, hidden), |_| rng.random_range(-2.0..2.0)), b: Array1::zeros(2) };
+        let head = Softmax {
+            w: Array2::from_shape_fn((2, hidden), |_| rng.random_range(-2.0..2.0)),
+            b: Array1::zeros(2),
+        };
         let net = StackedNetwork::new(vec![ae], head).unwrap();
         let big = scene(7);
         // An impossible threshold: every block tried, the best one reported, and the first
         // blocks are the dense localizer's for the same seed.
-        let cfg = LocalizerConfig { threshold: 1.0, max_blocks: 50, min_block: 0.5, ..LocalizerConfig::default() };
+        let cfg = LocalizerConfig {
+            threshold: 1.0,
+            max_blocks: 50,
+            min_block: 0.5,
+            ..LocalizerConfig::default()
+        };
         let det = localize_conv(&net, &f, &big, &cfg, &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
         assert!(!det.found && det.blocks_tried == 50 && det.best.is_some());
         let first = random_blocks(97, 70, &cfg, 50, &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
         assert!(first.contains(&det.best.unwrap().0));
-        let low = LocalizerConfig { threshold: 0.01, ..cfg.clone() };
-        let all = localize_all_conv(&net, &f, &big, &low, &AllConfig::default(), &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
+        let low = LocalizerConfig {
+            threshold: 0.01,
+            ..cfg.clone()
+        };
+        let all = localize_all_conv(
+            &net,
+            &f,
+            &big,
+            &low,
+            &AllConfig::default(),
+            &mut ChaCha8Rng::seed_from_u64(4),
+        )
+        .unwrap();
         assert_eq!(all.blocks_tried, 50);
         assert!(!all.boxes.is_empty() && all.boxes.windows(2).all(|w| w[0].score >= w[1].score));
         // Max pooling has no integral image; a network of the wrong width is refused.
@@ -432,7 +510,10 @@ mod tests {
         parts.weights = parts.weights.slice(ndarray::s![..4, ..]).to_owned();
         parts.bias = parts.bias.slice(ndarray::s![..4]).to_owned();
         let narrow = ConvFeatures::new(other.geometry.clone(), parts).unwrap();
-        assert!(matches!(localize_conv(&net, &narrow, &big, &cfg, &mut rng), Err(Error::Shape(_))));
+        assert!(matches!(
+            localize_conv(&net, &narrow, &big, &cfg, &mut rng),
+            Err(Error::Shape(_))
+        ));
     }
 
     #[test]
@@ -443,10 +524,24 @@ mod tests {
         assert!(scales.windows(2).all(|w| w[0] / w[1] <= 2f64.sqrt() + 1e-9));
         let f = features(5);
         let big = GrayImage::from_pixel(200, 150, Luma([90]));
-        let pyramid = FeaturePyramid::new(&f, &big, &pyramid_scales(200, 150, 24, 30.0, 2f64.sqrt())).unwrap();
+        let pyramid =
+            FeaturePyramid::new(&f, &big, &pyramid_scales(200, 150, 24, 30.0, 2f64.sqrt()))
+                .unwrap();
         // A 96-pixel block is read at the scale nearest 24/96 = 0.25.
-        let l = pyramid.level_for(&BlockBox { x: 0, y: 0, w: 96, h: 60 });
+        let l = pyramid.level_for(&BlockBox {
+            x: 0,
+            y: 0,
+            w: 96,
+            h: 60,
+        });
         assert!((l.scale - 0.25).abs() / 0.25 < 0.2, "{}", l.scale);
-        assert!(pyramid.pooled(&[BlockBox { x: 10, y: 10, w: 96, h: 60 }]).is_ok());
+        assert!(pyramid
+            .pooled(&[BlockBox {
+                x: 10,
+                y: 10,
+                w: 96,
+                h: 60
+            }])
+            .is_ok());
     }
 }

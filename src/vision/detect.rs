@@ -106,7 +106,11 @@ pub struct AllDetections {
 
 /// Greedy per-class non-maximum suppression (see the [module docs](self)): the kept boxes in
 /// decreasing score (ties in the given order), at most `max`.
-pub fn non_maximum_suppression(mut boxes: Vec<BoxScore>, nms_iou: f64, max: usize) -> Vec<BoxScore> {
+pub fn non_maximum_suppression(
+    mut boxes: Vec<BoxScore>,
+    nms_iou: f64,
+    max: usize,
+) -> Vec<BoxScore> {
     boxes.sort_by(|a, b| b.score.total_cmp(&a.score));
     let mut kept: Vec<BoxScore> = Vec::new();
     for b in boxes {
@@ -222,7 +226,8 @@ pub fn annotate_all(
 fn frame(img: &mut RgbImage, b: &BlockBox, thickness: u32, colour: Rgb<u8>) {
     for t in 0..thickness {
         if b.w > 2 * t && b.h > 2 * t {
-            let r = DrawRect::at((b.x + t) as i32, (b.y + t) as i32).of_size(b.w - 2 * t, b.h - 2 * t);
+            let r =
+                DrawRect::at((b.x + t) as i32, (b.y + t) as i32).of_size(b.w - 2 * t, b.h - 2 * t);
             draw_hollow_rect_mut(img, r, colour);
         }
     }
@@ -234,7 +239,12 @@ mod tests {
 
     fn bs(x: u32, class: usize, score: f64) -> BoxScore {
         BoxScore {
-            block: BlockBox { x, y: 0, w: 10, h: 10 },
+            block: BlockBox {
+                x,
+                y: 0,
+                w: 10,
+                h: 10,
+            },
             class,
             score,
         }
@@ -256,8 +266,21 @@ mod tests {
             vec![bs(50, 0, 0.9)]
         );
         // nms_iou = 1: nothing suppressed but identical boxes are still distinct entries.
-        assert_eq!(non_maximum_suppression(vec![bs(0, 0, 0.9), bs(2, 0, 0.8)], 1.0, 10).len(), 2);
-        assert!(AllConfig { nms_iou: 1.5, ..AllConfig::default() }.validate().is_err());
-        assert!(AllConfig { max_detections: 0, ..AllConfig::default() }.validate().is_err());
+        assert_eq!(
+            non_maximum_suppression(vec![bs(0, 0, 0.9), bs(2, 0, 0.8)], 1.0, 10).len(),
+            2
+        );
+        assert!(AllConfig {
+            nms_iou: 1.5,
+            ..AllConfig::default()
+        }
+        .validate()
+        .is_err());
+        assert!(AllConfig {
+            max_detections: 0,
+            ..AllConfig::default()
+        }
+        .validate()
+        .is_err());
     }
 }

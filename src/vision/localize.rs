@@ -248,7 +248,12 @@ pub(super) fn side_range(width: u32, height: u32, cfg: &LocalizerConfig) -> Resu
 }
 
 /// Draws one block: side, then x, then y.
-pub(super) fn draw_block(width: u32, height: u32, (lo, hi): (u32, u32), rng: &mut impl Rng) -> BlockBox {
+pub(super) fn draw_block(
+    width: u32,
+    height: u32,
+    (lo, hi): (u32, u32),
+    rng: &mut impl Rng,
+) -> BlockBox {
     let s = rng.random_range(lo..=hi);
     let x = rng.random_range(0..=width - s);
     let y = rng.random_range(0..=height - s);
@@ -616,7 +621,13 @@ fn annotate_canvas(scene: &GrayImage, det: &Detection, class_names: &[String]) -
 /// Text on a black strip (readable on any scene), kept inside the image: above the point
 /// `(x, y)` (a box's top-left corner) when there is room, else just below it; moved left so
 /// that it does not run off the right edge; wrapped when wider than the image.
-pub(super) fn label_at(fig: &mut Canvas, (x, y): (u32, u32), text: &str, size: f32, color: Rgb<u8>) {
+pub(super) fn label_at(
+    fig: &mut Canvas,
+    (x, y): (u32, u32),
+    text: &str,
+    size: f32,
+    color: Rgb<u8>,
+) {
     let (width, height) = fig.img.dimensions();
     let fitted = Fitted::wrapped(text, size, width.saturating_sub(4).max(1));
     let (w, h) = (fitted.width() + 4, fitted.height() + 4);
