@@ -167,6 +167,9 @@ fn coco_yolo_and_voc_give_the_same_boxes() {
     // YOLO read the sizes from the PNG headers.
     assert_eq!((yolo.images[1].width, yolo.images[1].height), (200, 120));
     assert_eq!(coco.class_names(), ["light"]);
+    // Ratios 48/44, 44/48, 48/48 sorted: 0.917, 1, 1.091; the median of three is 1.
+    assert_eq!(coco.aspect_quantiles(1), [1.0]);
+    assert_eq!(coco.aspect_quantiles(3), [44.0 / 48.0, 1.0, 48.0 / 44.0]);
     let mut renamed = coco.clone();
     renamed.rename_classes(&"light=bright".parse::<ClassMap>().unwrap());
     assert_eq!(renamed.class_names(), ["bright"]);

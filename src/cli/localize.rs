@@ -43,6 +43,10 @@ pub struct LocalizerArgs {
     /// Block resizing: area (fast box filter) or exact (the training preprocessing).
     #[arg(long, default_value = "area")]
     resample: Resample,
+    /// Width/height ratios of the blocks, one drawn per block (e.g. 0.75,1,1.5: those of the
+    /// training boxes); default: square blocks, as in the thesis.
+    #[arg(long, value_delimiter = ',')]
+    aspect_ratios: Vec<f64>,
 }
 
 impl LocalizerArgs {
@@ -56,6 +60,7 @@ impl LocalizerArgs {
             batch: self.batch,
             resample: self.resample,
             background,
+            aspect_ratios: self.aspect_ratios.clone(),
         };
         cfg.validate()?;
         Ok(cfg)

@@ -77,6 +77,21 @@ impl Annotations {
         }
     }
 
+    /// `n` width / height ratios spread like the (non-ignored) boxes': the quantiles
+    /// `(k + ½)/n` of their ratios, for the localizer's `aspect_ratios`. Empty without boxes.
+    pub fn aspect_quantiles(&self, n: usize) -> Vec<f64> {
+        let mut r: Vec<f64> = (self.images.iter().flat_map(|i| &i.boxes))
+            .filter(|b| !b.ignore)
+            .map(|b| b.w / b.h)
+            .collect();
+        if r.is_empty() {
+            return r;
+        }
+        r.sort_by(f64::total_cmp);
+        let at = |q: f64| r[((q * r.len() as f64) as usize).min(r.len() - 1)];
+        (0..n).map(|k| at((k as f64 + 0.5) / n as f64)).collect()
+    }
+
     /// The class names present, sorted.
     pub fn class_names(&self) -> Vec<String> {
         let mut v: Vec<String> = (self.images.iter().flat_map(|i| &i.boxes))

@@ -156,7 +156,9 @@ pub(super) fn search_all<F: Real>(
     let mut tried = 0;
     while tried < cfg.max_blocks {
         let n = cfg.batch.min(cfg.max_blocks - tried);
-        let blocks: Vec<BlockBox> = (0..n).map(|_| draw_block(w, h, range, rng)).collect();
+        let blocks: Vec<BlockBox> = (0..n)
+            .map(|_| draw_block(w, h, range, &cfg.aspect_ratios, rng))
+            .collect();
         let p = net.predict_proba(inputs(&blocks)?.view());
         for (row, b) in p.axis_iter(Axis(0)).zip(&blocks) {
             for (class, v) in row.iter().enumerate() {

@@ -121,6 +121,11 @@ pub struct LocalizerConfig {
     /// A class that is never an answer (a detector's "background"): without a target, a block
     /// whose most probable class is this one is passed over.
     pub background: Option<usize>,
+    /// Width / height ratios of the blocks (e.g. those of the training boxes): each block
+    /// draws one uniformly after its side and is a rectangle of the side's area. Empty: square
+    /// blocks, the thesis' draw.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub aspect_ratios: Vec<f64>,
 }
 
 impl Default for LocalizerConfig {
@@ -134,6 +139,7 @@ impl Default for LocalizerConfig {
             batch: 64,
             resample: Resample::Area,
             background: None,
+            aspect_ratios: Vec::new(),
         }
     }
 }
@@ -161,6 +167,13 @@ impl LocalizerConfig {
         }
         if self.max_blocks == 0 {
             return bad("localizer max_blocks must be ≥ 1".into());
+        }
+        if let Some(r) = self
+            .aspect_ratios
+            .iter()
+            .find(|r| !(r.is_finite() && **r > 0.0))
+        {
+            return bad(format!("block aspect ratios must be positive, got {r}"));
         }
         Ok(())
     }
@@ -247,17 +260,29 @@ pub(super) fn side_range(width: u32, height: u32, cfg: &LocalizerConfig) -> Resu
     Ok((lo, (hi as u32).max(lo)))
 }
 
-/// Draws one block: side, then x, then y.
+/// Draws one block: side, then (with aspect ratios) the ratio r, then x, then y. A ratio
+/// makes the block `round(s·√r) × round(s/√r)`, each side within the scene.
 pub(super) fn draw_block(
     width: u32,
     height: u32,
     (lo, hi): (u32, u32),
+    ratios: &[f64],
     rng: &mut impl Rng,
 ) -> BlockBox {
     let s = rng.random_range(lo..=hi);
-    let x = rng.random_range(0..=width - s);
-    let y = rng.random_range(0..=height - s);
-    BlockBox { x, y, w: s, h: s }
+    let (w, h) = if ratios.is_empty() {
+        (s, s)
+    } else {
+        let r = ratios[rng.random_range(0..ratios.len())].sqrt();
+        let side = |v: f64, max: u32| (v.round() as u32).clamp(1, max);
+        (
+            side(f64::from(s) * r, width),
+            side(f64::from(s) / r, height),
+        )
+    };
+    let x = rng.random_range(0..=width - w);
+    let y = rng.random_range(0..=height - h);
+    BlockBox { x, y, w, h }
 }
 
 /// The first `n` blocks [`localize`] examines on a `width×height` scene for this `rng` state
@@ -272,7 +297,7 @@ pub fn random_blocks(
     cfg.validate()?;
     let range = side_range(width, height, cfg)?;
     Ok((0..n)
-        .map(|_| draw_block(width, height, range, rng))
+        .map(|_| draw_block(width, height, range, &cfg.aspect_ratios, rng))
         .collect())
 }
 
@@ -473,7 +498,7 @@ pub(super) fn search<F: Real>(
     while tried < cfg.max_blocks {
         let n = cfg.batch.min(cfg.max_blocks - tried);
         blocks.clear();
-        blocks.extend((0..n).map(|_| draw_block(w, h, range, rng)));
+        blocks.extend((0..n).map(|_| draw_block(w, h, range, &cfg.aspect_ratios, rng)));
         let x = inputs(&blocks)?;
         let p = net.predict_proba(x.view());
         for (i, (row, b)) in p.axis_iter(Axis(0)).zip(&blocks).enumerate() {
@@ -714,7 +739,39 @@ mod tests {
             batch: 64,
             resample: Resample::Area,
             background: None,
+            aspect_ratios: Vec::new(),
         }
+    }
+
+    #[test]
+    fn aspect_ratios_draw_rectangles_and_leave_squares_alone() {
+        let cfg = LocalizerConfig {
+            aspect_ratios: vec![0.5, 2.0],
+            ..bright_cfg()
+        };
+        let blocks = random_blocks(160, 120, &cfg, 200, &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+        // Sides 42–54 (0.35–0.45 of 120): r = 2 gives w ≈ 1.41·s, h ≈ s/1.41, and back.
+        assert!(blocks.iter().all(|b| b.fits(160, 120)));
+        assert!(blocks.iter().any(|b| b.w > b.h) && blocks.iter().any(|b| b.w < b.h));
+        assert!(blocks.iter().all(|b| {
+            let r = f64::from(b.w) / f64::from(b.h);
+            (r / 2.0 - 1.0).abs() < 0.06 || (r / 0.5 - 1.0).abs() < 0.06
+        }));
+        // Without ratios, the thesis' square draws, unchanged.
+        let squares = random_blocks(
+            160,
+            120,
+            &bright_cfg(),
+            5,
+            &mut ChaCha8Rng::seed_from_u64(2),
+        )
+        .unwrap();
+        assert!(squares.iter().all(|b| b.w == b.h));
+        let bad = LocalizerConfig {
+            aspect_ratios: vec![1.0, 0.0],
+            ..bright_cfg()
+        };
+        assert!(bad.validate().is_err());
     }
 
     #[test]
