@@ -55,7 +55,7 @@ use crate::network::stack::StackedNetwork;
 use image::{GrayImage, Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_rect_mut, draw_hollow_rect_mut};
 use imageproc::rect::Rect;
-use ndarray::{Array2, ArrayView2, Axis};
+use ndarray::{Array2, Axis};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -121,6 +121,11 @@ pub struct LocalizerConfig {
     /// A class that is never an answer (a detector's "background"): without a target, a block
     /// whose most probable class is this one is passed over.
     pub background: Option<usize>,
+    /// Width / height ratios of the blocks (e.g. those of the training boxes): each block
+    /// draws one uniformly after its side and is a rectangle of the side's area. Empty: square
+    /// blocks, the thesis' draw.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub aspect_ratios: Vec<f64>,
 }
 
 impl Default for LocalizerConfig {
@@ -134,6 +139,7 @@ impl Default for LocalizerConfig {
             batch: 64,
             resample: Resample::Area,
             background: None,
+            aspect_ratios: Vec::new(),
         }
     }
 }
@@ -161,6 +167,13 @@ impl LocalizerConfig {
         }
         if self.max_blocks == 0 {
             return bad("localizer max_blocks must be ≥ 1".into());
+        }
+        if let Some(r) = self
+            .aspect_ratios
+            .iter()
+            .find(|r| !(r.is_finite() && **r > 0.0))
+        {
+            return bad(format!("block aspect ratios must be positive, got {r}"));
         }
         Ok(())
     }
@@ -231,7 +244,7 @@ pub struct Detection {
 }
 
 /// The integer range of block sides for a `width×height` scene under `cfg`.
-fn side_range(width: u32, height: u32, cfg: &LocalizerConfig) -> Result<(u32, u32)> {
+pub(super) fn side_range(width: u32, height: u32, cfg: &LocalizerConfig) -> Result<(u32, u32)> {
     let m = width.min(height);
     let lo = (cfg.min_block * f64::from(m)).ceil();
     let hi = (cfg.max_block * f64::from(m)).floor().min(f64::from(m));
@@ -247,12 +260,29 @@ fn side_range(width: u32, height: u32, cfg: &LocalizerConfig) -> Result<(u32, u3
     Ok((lo, (hi as u32).max(lo)))
 }
 
-/// Draws one block: side, then x, then y.
-fn draw_block(width: u32, height: u32, (lo, hi): (u32, u32), rng: &mut impl Rng) -> BlockBox {
+/// Draws one block: side, then (with aspect ratios) the ratio r, then x, then y. A ratio
+/// makes the block `round(s·√r) × round(s/√r)`, each side within the scene.
+pub(super) fn draw_block(
+    width: u32,
+    height: u32,
+    (lo, hi): (u32, u32),
+    ratios: &[f64],
+    rng: &mut impl Rng,
+) -> BlockBox {
     let s = rng.random_range(lo..=hi);
-    let x = rng.random_range(0..=width - s);
-    let y = rng.random_range(0..=height - s);
-    BlockBox { x, y, w: s, h: s }
+    let (w, h) = if ratios.is_empty() {
+        (s, s)
+    } else {
+        let r = ratios[rng.random_range(0..ratios.len())].sqrt();
+        let side = |v: f64, max: u32| (v.round() as u32).clamp(1, max);
+        (
+            side(f64::from(s) * r, width),
+            side(f64::from(s) / r, height),
+        )
+    };
+    let x = rng.random_range(0..=width - w);
+    let y = rng.random_range(0..=height - h);
+    BlockBox { x, y, w, h }
 }
 
 /// The first `n` blocks [`localize`] examines on a `width×height` scene for this `rng` state
@@ -267,18 +297,18 @@ pub fn random_blocks(
     cfg.validate()?;
     let range = side_range(width, height, cfg)?;
     Ok((0..n)
-        .map(|_| draw_block(width, height, range, rng))
+        .map(|_| draw_block(width, height, range, &cfg.aspect_ratios, rng))
         .collect())
 }
 
 /// A summed-area table: `sum[(y·(W+1) + x)]` = Σ of pixels above-left of `(x, y)`.
-struct Integral {
+pub(super) struct Integral {
     stride: usize,
     sum: Vec<u64>,
 }
 
 impl Integral {
-    fn new(img: &GrayImage) -> Self {
+    pub(super) fn new(img: &GrayImage) -> Self {
         let (w, h) = (img.width() as usize, img.height() as usize);
         let stride = w + 1;
         let mut sum = vec![0u64; stride * (h + 1)];
@@ -358,7 +388,7 @@ fn area_row<F: Real>(integral: &Integral, b: &BlockBox, side: usize, row: &mut [
 
 /// Fills `out`, a row-major `(blocks.len(), side²)` buffer, from blocks already checked to
 /// lie in the scene.
-fn fill<F: Real>(
+pub(super) fn fill<F: Real>(
     scene: &GrayImage,
     integral: Option<&Integral>,
     blocks: &[BlockBox],
@@ -430,38 +460,47 @@ pub fn localize<F: Real>(
     rng: &mut impl Rng,
 ) -> Result<Detection> {
     let start = Instant::now();
-    cfg.validate()?;
-    if input_side.checked_mul(input_side) != Some(net.input_size()) || input_side == 0 {
-        return Err(Error::Shape(format!(
-            "the network takes {} inputs, not {input_side}² (input side {input_side})",
-            net.input_size()
-        )));
-    }
-    if let Some(t) = cfg.target {
-        if t >= net.num_classes() {
-            return Err(Error::InvalidParameter(format!(
-                "target class {t} is not below the network's {} classes",
-                net.num_classes()
-            )));
-        }
-    }
-    let (w, h) = scene.dimensions();
-    let range = side_range(w, h, cfg)?;
+    check_search(net, input_side, cfg)?;
+    let mut inputs = pixel_inputs(scene, input_side, cfg);
+    search(net, scene.dimensions(), cfg, &mut inputs, start, rng)
+}
+
+/// The network inputs of a batch of blocks, as a `(blocks, inputs)` matrix.
+pub(super) type BlockInputs<'a, F> = dyn FnMut(&[BlockBox]) -> Result<Array2<F>> + 'a;
+
+/// The block pixels resized to `S×S` ([`Resample`]), the integral image built once.
+pub(super) fn pixel_inputs<'a, F: Real>(
+    scene: &'a GrayImage,
+    input_side: usize,
+    cfg: &LocalizerConfig,
+) -> impl FnMut(&[BlockBox]) -> Result<Array2<F>> + 'a {
     let integral = (cfg.resample == Resample::Area).then(|| Integral::new(scene));
-    let inputs = input_side * input_side;
-    let mut buf = vec![F::zero(); cfg.batch.min(cfg.max_blocks) * inputs];
+    move |blocks: &[BlockBox]| {
+        let mut buf = vec![F::zero(); blocks.len() * input_side * input_side];
+        fill(scene, integral.as_ref(), blocks, input_side, &mut buf);
+        to_matrix(buf, blocks.len(), input_side)
+    }
+}
+
+/// The search of [`localize`] over blocks whose inputs `inputs` computes.
+pub(super) fn search<F: Real>(
+    net: &StackedNetwork<F>,
+    (w, h): (u32, u32),
+    cfg: &LocalizerConfig,
+    inputs: &mut BlockInputs<'_, F>,
+    start: Instant,
+    rng: &mut impl Rng,
+) -> Result<Detection> {
+    let range = side_range(w, h, cfg)?;
     let mut blocks = Vec::with_capacity(cfg.batch.min(cfg.max_blocks));
     let mut best: Option<(BlockBox, usize, f64)> = None;
     let mut tried = 0;
     while tried < cfg.max_blocks {
         let n = cfg.batch.min(cfg.max_blocks - tried);
         blocks.clear();
-        blocks.extend((0..n).map(|_| draw_block(w, h, range, rng)));
-        let x = &mut buf[..n * inputs];
-        fill(scene, integral.as_ref(), &blocks, input_side, x);
-        let x = ArrayView2::from_shape((n, inputs), &*x)
-            .map_err(|e| Error::Shape(format!("block matrix of {n} rows of {inputs}: {e}")))?;
-        let p = net.predict_proba(x);
+        blocks.extend((0..n).map(|_| draw_block(w, h, range, &cfg.aspect_ratios, rng)));
+        let x = inputs(&blocks)?;
+        let p = net.predict_proba(x.view());
         for (i, (row, b)) in p.axis_iter(Axis(0)).zip(&blocks).enumerate() {
             let (class, prob) = match cfg.target {
                 Some(t) => (t, row[t].as_f64()),
@@ -505,6 +544,36 @@ pub fn localize<F: Real>(
         elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
         best,
     })
+}
+
+/// Checks a search's configuration against the network: a valid `cfg`, `S²` inputs, a
+/// target class the network has.
+pub(super) fn check_search<F: Real>(
+    net: &StackedNetwork<F>,
+    input_side: usize,
+    cfg: &LocalizerConfig,
+) -> Result<()> {
+    cfg.validate()?;
+    if input_side.checked_mul(input_side) != Some(net.input_size()) || input_side == 0 {
+        return Err(Error::Shape(format!(
+            "the network takes {} inputs, not {input_side}² (input side {input_side})",
+            net.input_size()
+        )));
+    }
+    check_target(net, cfg)
+}
+
+/// Checks that the target class, if any, is one of the network's.
+pub(super) fn check_target<F: Real>(net: &StackedNetwork<F>, cfg: &LocalizerConfig) -> Result<()> {
+    if let Some(t) = cfg.target {
+        if t >= net.num_classes() {
+            return Err(Error::InvalidParameter(format!(
+                "target class {t} is not below the network's {} classes",
+                net.num_classes()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The box colour of a detection (Figure 14 draws a red box).
@@ -577,7 +646,13 @@ fn annotate_canvas(scene: &GrayImage, det: &Detection, class_names: &[String]) -
 /// Text on a black strip (readable on any scene), kept inside the image: above the point
 /// `(x, y)` (a box's top-left corner) when there is room, else just below it; moved left so
 /// that it does not run off the right edge; wrapped when wider than the image.
-fn label_at(fig: &mut Canvas, (x, y): (u32, u32), text: &str, size: f32, color: Rgb<u8>) {
+pub(super) fn label_at(
+    fig: &mut Canvas,
+    (x, y): (u32, u32),
+    text: &str,
+    size: f32,
+    color: Rgb<u8>,
+) {
     let (width, height) = fig.img.dimensions();
     let fitted = Fitted::wrapped(text, size, width.saturating_sub(4).max(1));
     let (w, h) = (fitted.width() + 4, fitted.height() + 4);
@@ -664,7 +739,39 @@ mod tests {
             batch: 64,
             resample: Resample::Area,
             background: None,
+            aspect_ratios: Vec::new(),
         }
+    }
+
+    #[test]
+    fn aspect_ratios_draw_rectangles_and_leave_squares_alone() {
+        let cfg = LocalizerConfig {
+            aspect_ratios: vec![0.5, 2.0],
+            ..bright_cfg()
+        };
+        let blocks = random_blocks(160, 120, &cfg, 200, &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+        // Sides 42–54 (0.35–0.45 of 120): r = 2 gives w ≈ 1.41·s, h ≈ s/1.41, and back.
+        assert!(blocks.iter().all(|b| b.fits(160, 120)));
+        assert!(blocks.iter().any(|b| b.w > b.h) && blocks.iter().any(|b| b.w < b.h));
+        assert!(blocks.iter().all(|b| {
+            let r = f64::from(b.w) / f64::from(b.h);
+            (r / 2.0 - 1.0).abs() < 0.06 || (r / 0.5 - 1.0).abs() < 0.06
+        }));
+        // Without ratios, the thesis' square draws, unchanged.
+        let squares = random_blocks(
+            160,
+            120,
+            &bright_cfg(),
+            5,
+            &mut ChaCha8Rng::seed_from_u64(2),
+        )
+        .unwrap();
+        assert!(squares.iter().all(|b| b.w == b.h));
+        let bad = LocalizerConfig {
+            aspect_ratios: vec![1.0, 0.0],
+            ..bright_cfg()
+        };
+        assert!(bad.validate().is_err());
     }
 
     #[test]
