@@ -32,6 +32,7 @@ echo "== torch loss+grad, inference";  peer torch_grad sae_torch.py --threads 2 
 echo "== bidirnet bench, 1 thread";    "$BIN" bench --threads 1 --only ae_loss_grad,infer_1000_blocks --json "$OUT/bidirnet_t1.json"
 echo "== torch L-BFGS (m = 10)";       peer torch_lbfgs sae_torch.py --threads 2 --part lbfgs --hist 10 --reps 1
 echo "== torch whole stack";           peer torch_stack sae_torch.py --threads 2 --part stack --iters 50 --hist 10 --reps 1
+echo "== torch conv features";         peer torch_conv "$PWD/benchmarks/conv_torch.py" --threads 2 --reps 10
 echo "== bidirnet office: peak memory and the localizer on 640x480 scenes"
 /usr/bin/time -v "$BIN" office --out "$OUT/office" --quiet --threads 2 > "$OUT/office.txt" 2> "$OUT/office_time.txt"
 "$BIN" synth --what scenes --scenes 50 --scene-size 640x480 --seed 7 --out "$OUT/scenes640"

@@ -34,6 +34,7 @@ torch = {
     "lbfgs": grab(r"t=2 lbfgs .*?median\s+([\d.]+) s", text("torch_lbfgs.txt"), 1e3),
     "lbfgs_loss": grab(r"final loss ([\d.]+)", text("torch_lbfgs.txt")),
     "stack": grab(r"median total\s+([\d.]+) s", text("torch_stack.txt"), 1e3),
+    "conv": grab(r"conv_features t=2 float32: median ([\d.]+) ms", text("torch_conv.txt")),
 }
 gemm = t2.get("gemm_2048", {}).get("gflops")
 ae = t2.get("ae_loss_grad", {})
@@ -91,6 +92,15 @@ row("localizer, median time to find an object in a 640×480 scene", f(loc_median
     "thesis: 1–13 s", "", "< 20 ms", None if loc_median is None else loc_median < 20)
 row("peak memory of `bidirnet office`", f(None if rss_kb is None else rss_kb / 1024, "MB", 0),
     "", "", "< 300 MB", None if rss_kb is None else rss_kb / 1024 < 300)
+conv = t2.get("conv_features", {})
+r = ratio(torch["conv"], ms(t2, "conv_features"))
+conv_share = conv.get("gflops") / gemm if conv.get("gflops") and gemm else None
+row("conv features, 32 RGB 64×64 images, K = 400 8×8 filters, 2×2 mean pooling",
+    f(ms(t2, "conv_features")), f(torch["conv"]), f(r, "×", 2), "≥ 1.5× PyTorch",
+    None if r is None else r >= 1.5)
+row("… as a share of the measured GEMM roofline",
+    f(conv.get("gflops"), "GFLOP/s") + (f" ({100 * conv_share:.0f}%)" if conv_share else ""),
+    "", "", "≥ 70% of gemm_2048", None if conv_share is None else conv_share >= 0.70)
 s1, s2 = ms(t1, "ae_loss_grad"), ms(t2, "ae_loss_grad")
 sc = ratio(s1, s2)
 row("thread scaling of the loss + gradient (1 → 2 threads)", f"{f(s1)} → {f(s2)}", "",
