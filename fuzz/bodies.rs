@@ -9,7 +9,8 @@
 #![allow(dead_code)]
 
 use bidirnet::data::model_io::Model;
-use bidirnet::experiments::config::{parse, OfficeExperiment, PocExperiment};
+use bidirnet::experiments::config::{parse, ConvExperiment, OfficeExperiment, PocExperiment};
+use bidirnet::experiments::rooms::RoomsExperiment;
 use bidirnet::fusion::scores::{parse_training_labels, FusionInputs, LabelTable, ScoreTable};
 use std::path::Path;
 
@@ -51,13 +52,19 @@ pub fn model(data: &[u8]) -> bool {
     }
 }
 
-/// An experiment config (TOML), read as both experiment kinds.
+/// An experiment config (TOML), read as every experiment kind (poc, office, conv, rooms).
 pub fn experiment(data: &[u8]) -> bool {
     let Ok(text) = std::str::from_utf8(data) else {
         return false;
     };
-    let poc = parse::<PocExperiment>(text, "fuzz.toml").is_ok();
-    parse::<OfficeExperiment>(text, "fuzz.toml").is_ok() || poc
+    let name = "fuzz.toml";
+    let accepted = [
+        parse::<PocExperiment>(text, name).is_ok(),
+        parse::<OfficeExperiment>(text, name).is_ok(),
+        parse::<ConvExperiment>(text, name).is_ok(),
+        parse::<RoomsExperiment>(text, name).is_ok(),
+    ];
+    accepted.contains(&true)
 }
 
 /// The CSV readers of `bidirnet fuse`: scene scores, object scores and labels, split as in
@@ -172,6 +179,8 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
     let (v1_weights, v1_json) = format1(&weights, &json);
     let poc = include_str!("../experiments/poc_test1.toml");
     let office = include_str!("../experiments/office.toml");
+    let conv = include_str!("../experiments/conv.toml");
+    let rooms = include_str!("../experiments/rooms.toml");
     vec![
         ("idx", "images_labels", join(1, &images, &labels)),
         ("idx", "images_only", join(0, &images, &[])),
@@ -184,6 +193,8 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
         ),
         ("experiment", "poc_test1.toml", poc.as_bytes().to_vec()),
         ("experiment", "office.toml", office.as_bytes().to_vec()),
+        ("experiment", "conv.toml", conv.as_bytes().to_vec()),
+        ("experiment", "rooms.toml", rooms.as_bytes().to_vec()),
         ("csv", "fuse_trio", csv_trio()),
     ]
 }

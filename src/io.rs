@@ -69,15 +69,22 @@ pub fn check_memory(what: &str, bytes: u64) -> Result<()> {
     )))
 }
 
-/// A zeroed vector of `n` elements for a size read from input: [`check_memory`]ed, then
-/// allocated fallibly (an allocation failure is an error, not an abort).
-pub fn try_zeroed<T: Clone + Default>(what: &str, n: usize) -> Result<Vec<T>> {
+/// An empty vector with room for `n` elements, for a size read from input:
+/// [`check_memory`]ed, then reserved fallibly (an allocation failure is an error, not an
+/// abort).
+pub fn try_with_capacity<T>(what: &str, n: usize) -> Result<Vec<T>> {
     let bytes = (n as u64).saturating_mul(std::mem::size_of::<T>() as u64);
     check_memory(what, bytes)?;
     let mut v = Vec::new();
     v.try_reserve_exact(n).map_err(|_| {
         Error::InvalidParameter(format!("{what}: cannot allocate {} MiB", bytes >> 20))
     })?;
+    Ok(v)
+}
+
+/// A zeroed vector of `n` elements for a size read from input (see [`try_with_capacity`]).
+pub fn try_zeroed<T: Clone + Default>(what: &str, n: usize) -> Result<Vec<T>> {
+    let mut v = try_with_capacity(what, n)?;
     v.resize(n, T::default());
     Ok(v)
 }
@@ -202,6 +209,35 @@ pub fn prepare_out(dir: &Path, inputs: &[&Path]) -> Result<()> {
         .map_err(|e| Error::format(dir, format!("cannot write into the output folder: {e}")))
 }
 
+/// Checks an output file before any work: `path` must not be a folder, nor one of the input
+/// files `inputs` (it would be overwritten), and its folder is checked as by [`prepare_out`]
+/// (created if absent, writable, outside the input folders).
+pub fn prepare_out_file(path: &Path, inputs: &[&Path]) -> Result<()> {
+    if path.is_dir() {
+        return Err(Error::format(path, "the output file is a folder"));
+    }
+    if path.file_name().is_none() {
+        return Err(Error::format(path, "the output file has no file name"));
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    prepare_out(dir, inputs)?;
+    let Ok(target) = path.canonicalize() else {
+        return Ok(()); // not there yet: no input can be it
+    };
+    for input in inputs.iter().filter(|p| p.is_file()) {
+        if input.canonicalize().is_ok_and(|i| i == target) {
+            return Err(Error::format(
+                path,
+                format!("the output file is the input {}", input.display()),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Serializes `value` as pretty JSON and writes it atomically.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let mut text = serde_json::to_string_pretty(value)
@@ -273,5 +309,25 @@ mod tests {
             .to_string()
             .contains("limit"));
         assert!(read_text(Path::new("/dev/zero")).is_err());
+    }
+
+    #[test]
+    fn output_files_are_checked_before_work() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("data");
+        std::fs::create_dir(&data).unwrap();
+        let input = dir.path().join("model.json");
+        std::fs::write(&input, b"{}").unwrap();
+        let fresh = dir.path().join("new/report.json");
+        assert!(prepare_out_file(&fresh, &[&data, &input]).is_ok());
+        let cases = [
+            (dir.path().to_path_buf(), "is a folder"),
+            (data.join("x.json"), "inside the input data folder"),
+            (input.clone(), "is the input"),
+        ];
+        for (path, needle) in cases {
+            let e = prepare_out_file(&path, &[&data, &input]).unwrap_err();
+            assert!(e.to_string().contains(needle), "{}: {e}", path.display());
+        }
     }
 }

@@ -53,7 +53,12 @@ fn save_model(dir: &Path, name: &str, inputs: usize) -> PathBuf {
     let model = Model {
         network: StackedNetwork::new(vec![ae], Softmax::init(3, 2, &mut rng)).unwrap(),
         class_names: vec!["a".into(), "b".into()],
-        preprocessing: Preprocessing::image(50, 50, "catmull-rom"),
+        // A square input is an image's, anything else a vector (a model's description
+        // must agree with its network).
+        preprocessing: match (1..=inputs).find(|s| s * s == inputs) {
+            Some(side) => Preprocessing::image(side, side, "catmull-rom"),
+            None => Preprocessing::vector(),
+        },
         training: serde_json::Value::Null,
         features: None,
     };

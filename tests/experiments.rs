@@ -301,20 +301,21 @@ fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
     let off = CheckpointOptions::off();
     let ck = NetworkCheckpoints {
         args: &off,
-        dir: dir.path().join("model"),
+        dir: Some(dir.path().join("model")),
         network: "model".into(),
     };
+    let model_dir = ck.dir.clone().unwrap();
     let mut rec = Recorder::default();
     let t =
         train_and_evaluate_with(&train, Some(&test), &cfg, &features, 7, &mut rec, &ck).unwrap();
     assert_eq!(t.report.stages[0].stage, "patch features");
     assert_eq!(t.model.network.input_size(), 12 * 2 * 2);
     assert_eq!(t.model.raw_input_len(), 24 * 24);
-    save_trained(&t, &ck.dir, "conv").unwrap();
-    let loaded = Model::<f32>::load(&ck.dir).unwrap();
+    save_trained(&t, &model_dir, "conv").unwrap();
+    let loaded = Model::<f32>::load(&model_dir).unwrap();
     assert_eq!(loaded, t.model);
     let meta: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(ck.dir.join("model.json")).unwrap()).unwrap();
+        serde_json::from_slice(&std::fs::read(model_dir.join("model.json")).unwrap()).unwrap();
     assert_eq!(meta["format_version"], 3);
     assert_eq!(meta["features"]["patch_size"], 5);
     let x = test.inputs.view();
@@ -325,7 +326,7 @@ fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
     bidirnet(&[
         "eval",
         "--model",
-        ck.dir.to_str().unwrap(),
+        model_dir.to_str().unwrap(),
         "--data",
         test_dir.to_str().unwrap(),
         "--json",

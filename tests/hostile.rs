@@ -529,3 +529,255 @@ fn sizes_above_the_memory_limit_are_refused_before_allocation() {
     let o = run(&["bench", "--max-memory", "12X"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+// ---------- round two: what the first round left ----------
+
+const ROOMS: &str = include_str!("../experiments/rooms.toml");
+
+/// A results folder whose `config.resolved.toml` says it holds a `mode` run.
+fn results_of(dir: &Path, mode: &str) -> PathBuf {
+    fs::create_dir_all(dir).unwrap();
+    fs::write(
+        dir.join("config.resolved.toml"),
+        format!("# bidirnet run: {mode}\nname = \"x\"\n"),
+    )
+    .unwrap();
+    dir.to_path_buf()
+}
+
+#[test]
+fn a_quick_run_into_the_results_of_a_full_run_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = results_of(&dir.path().join("full"), "full");
+    let e = fails(&["poc", "--quick", "--quiet", "--out", s(&full)]);
+    says(&e, &["full", "holds the results of a full run", "a quick run would mix"]);
+    let quick = results_of(&dir.path().join("quick"), "quick");
+    let e = fails(&["office", "--quiet", "--out", s(&quick)]);
+    says(&e, &["holds the results of a quick run", "a full run would mix"]);
+    // A folder of an earlier version: the report's `quick` field says which.
+    let old = dir.path().join("old");
+    fs::create_dir_all(&old).unwrap();
+    fs::write(old.join("summary.json"), r#"{"quick": false}"#).unwrap();
+    let e = fails(&["poc", "--quick", "--quiet", "--out", s(&old)]);
+    says(&e, &["summary.json", "full run"]);
+    // reproduce checks every experiment's folder before the first starts.
+    let all = dir.path().join("all");
+    results_of(&all.join("office"), "full");
+    let start = Instant::now();
+    let e = fails(&["reproduce", "--quick", "--quiet", "--out", s(&all)]);
+    says(&e, &["office", "full run"]);
+    assert!(start.elapsed() < Duration::from_secs(10), "refused only after work");
+    assert!(!all.join("poc1").exists(), "poc ran before the refusal");
+}
+
+#[test]
+fn a_run_records_its_mode_in_the_resolved_config() {
+    use bidirnet::experiments::{check_run_mode, write_resolved_config, RunOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let opts = RunOptions {
+        quick: true,
+        ..RunOptions::new(1, dir.path().join("o"))
+    };
+    write_resolved_config(&opts, &serde_json::json!({"name": "x"})).unwrap();
+    let text = fs::read_to_string(opts.out.join("config.resolved.toml")).unwrap();
+    assert!(text.starts_with("# bidirnet run: quick\n"), "{text}");
+    assert!(check_run_mode(&opts.out, true).is_ok());
+    assert!(check_run_mode(&opts.out, false).is_err());
+    // The resolved config stays a valid TOML file.
+    assert!(text.parse::<toml::Table>().is_ok());
+}
+
+#[test]
+fn a_training_set_of_one_class_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    // (Image folders of one class folder were refused already.) IDX labels all 0, and a
+    // folder whose second class folder holds no image.
+    let px: Vec<u8> = (0..4 * 16).map(|i| (i * 37 % 256) as u8).collect();
+    let images = dir.path().join("images.idx");
+    let labels = dir.path().join("labels.idx");
+    fs::write(&images, idx(&[4, 4, 4], &px)).unwrap();
+    fs::write(&labels, idx(&[4], &[0, 0, 0, 0])).unwrap();
+    let out = dir.path().join("m");
+    let mut args = train_args(s(&images), s(&out));
+    args.extend_from_slice(&["--labels", s(&labels)]);
+    let e = fails(&args);
+    says(&e, &["images.idx", "all of one class (\"0\")", "at least two classes"]);
+    let data = image_folder(dir.path());
+    for f in fs::read_dir(data.join("b")).unwrap() {
+        fs::remove_file(f.unwrap().path()).unwrap();
+    }
+    let e = fails(&train_args(s(&data), s(&out)));
+    says(&e, &["images", "b"]);
+}
+
+#[test]
+fn a_class_without_training_examples_is_warned_about_once() {
+    let dir = tempfile::tempdir().unwrap();
+    // Six 4×4 images labelled 0, 0, 0, 2, 2, 2: class "1" is listed (labels run 0..=2) and
+    // has no example.
+    let px: Vec<u8> = (0..6 * 16).map(|i| (i * 37 % 256) as u8).collect();
+    let images = dir.path().join("images.idx");
+    let labels = dir.path().join("labels.idx");
+    fs::write(&images, idx(&[6, 4, 4], &px)).unwrap();
+    fs::write(&labels, idx(&[6], &[0, 0, 0, 2, 2, 2])).unwrap();
+    let out = dir.path().join("m");
+    let mut args = train_args(s(&images), s(&out));
+    args.extend_from_slice(&["--labels", s(&labels)]);
+    let o = run(&args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
+    assert_eq!(warnings.len(), 1, "{err}");
+    says(warnings[0], &["images.idx", "fewer than two training examples", "\"1\" (0)"]);
+}
+
+#[test]
+fn output_files_and_folders_are_checked_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = image_folder(dir.path());
+    let model = save_model(dir.path(), "model", 8, &["a", "b"]);
+    let folder = dir.path().join("a_folder");
+    fs::create_dir(&folder).unwrap();
+    let file = dir.path().join("a_file");
+    fs::write(&file, "x").unwrap();
+    let eval = |flag: &str, p: &Path| {
+        fails(&["eval", "--model", s(&model), "--data", s(&data), flag, s(p)])
+    };
+    says(&eval("--json", &folder), &["a_folder", "the output file is a folder"]);
+    says(&eval("--png", &data.join("a/x.png")), &["inside the input data folder"]);
+    let weights = model.join("model.safetensors");
+    let e = fails(&["viz", "weights", "--model", s(&model), "--out", s(&weights)]);
+    says(&e, &["inside the input data folder"]);
+    let e = fails(&["synth", "--what", "office", "--out", s(&file)]);
+    says(&e, &["a_file", "the output folder is a file"]);
+    let e = fails(&["reproduce", "--quick", "--quiet", "--out", s(&file)]);
+    says(&e, &["the output folder is a file"]);
+    let e = fails(&["bench", "--only", "softmax", "--json", s(&folder)]);
+    says(&e, &["the output file is a folder"]);
+    let ikea = dir.path().join("ikea");
+    fs::create_dir(&ikea).unwrap();
+    let inside = ikea.join("results");
+    let e = fails(&["rooms", "--quick", "--data", s(&ikea), "--out", s(&inside)]);
+    says(&e, &["inside the input data folder"]);
+    let scene = dir.path().join("scene.png");
+    scene_png(&scene);
+    let e = fails(&[
+        "localize", "--model", s(&model), "--image", s(&scene), "--json", s(&scene),
+    ]);
+    says(&e, &["scene.png", "the output file is the input"]);
+    let scenes = scenes_dir(dir.path(), "scene.png");
+    let o = bench(dir.path(), &scenes, &["--histogram", s(&folder)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    says(&err, &["the output file is a folder"]);
+}
+
+#[test]
+fn the_remaining_input_sizes_are_refused_above_the_memory_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    // synth: a million scenes of 10⁴ × 10⁴ pixels.
+    let e = fails(&[
+        "synth", "--what", "scenes", "--scenes", "1000000", "--scene-size", "10000x10000",
+        "--out", s(&out),
+    ]);
+    says(&e, &["1000000 images of 10000 × 10000 pixels", "memory limit"]);
+    let e = fails(&["synth", "--what", "office", "--train-per-class", "1000000000000", "--out", s(&out)]);
+    says(&e, &["images of", "memory limit"]);
+    // localize: a batch of 10¹² blocks.
+    let model = save_model(dir.path(), "model", 16, &["sofa", "chair"]);
+    let scene = dir.path().join("scene.png");
+    scene_png(&scene);
+    let e = fails(&[
+        "localize", "--model", s(&model), "--image", s(&scene), "--batch", "1000000000000",
+        "--max-blocks", "1000000000000",
+    ]);
+    says(&e, &["--batch 1000000000000", "memory limit"]);
+    // Convolutional features: the default 20 000 patches do not fit in 16 MiB, the tiny
+    // network does.
+    let data = image_folder(dir.path());
+    let mut args = train_args(s(&data), s(&out));
+    let z = args.iter().position(|a| *a == "--size").unwrap();
+    args[z + 1] = "16";
+    args.extend_from_slice(&["--features", "conv", "--max-memory", "16M"]);
+    let e = fails(&args);
+    says(&e, &["the convolutional features needs about", "16 MiB"]);
+}
+
+#[test]
+fn a_model_description_that_disagrees_with_its_network_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let ae = SparseAutoencoder::<f32>::init(16, 3, Transfer::Logsig, &mut rng);
+    let model = Model {
+        network: StackedNetwork::new(vec![ae], Softmax::init(3, 2, &mut rng)).unwrap(),
+        class_names: vec!["a".into(), "b".into()],
+        // 100 000 × 100 000 pixels for a network of 16 inputs: every image resized to 40 GB.
+        preprocessing: Preprocessing::image(100_000, 100_000, "catmull-rom"),
+        training: serde_json::Value::Null,
+        features: None,
+    };
+    let path = dir.path().join("m");
+    model.save(&path).unwrap();
+    let data = image_folder(dir.path());
+    let e = fails(&["eval", "--model", s(&path), "--data", s(&data)]);
+    says(&e, &["model.safetensors", "does not match the network's input"]);
+}
+
+#[test]
+fn rooms_files_named_by_the_config_stay_inside_the_data_folder() {
+    for (key, line) in [
+        ("rooms_file", "rooms_file = \"room_scenes.json\""),
+        ("rooms_folder", "rooms_folder = \"room_scenes\""),
+    ] {
+        for bad in ["../elsewhere", "/etc"] {
+            let e = config_fails("rooms", ROOMS, |t| t.replace(line, &format!("{key} = \"{bad}\"")));
+            says(&e, &["exp.toml", key, bad, "must stay inside"]);
+        }
+    }
+}
+
+#[test]
+fn a_network_without_a_model_folder_writes_no_file_when_its_loss_diverges() {
+    use bidirnet::experiments::checkpoints::{CheckpointOptions, NetworkCheckpoints};
+    use bidirnet::experiments::trained::train_and_evaluate;
+    use bidirnet::experiments::Quiet;
+    use bidirnet::training::train::TrainConfig;
+    let cwd_file = Path::new("nonfinite.safetensors");
+    let before = cwd_file.exists();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let inputs = ndarray::Array2::from_shape_fn((6, 4), |_| rand::Rng::random::<f32>(&mut rng));
+    let train = bidirnet::data::Dataset {
+        inputs,
+        labels: vec![0, 1, 0, 1, 0, 1],
+        class_names: vec!["a".into(), "b".into()],
+        image_size: None,
+    };
+    // λ = 1e300 is inf in f32: the first cost is already non-finite.
+    let mut cfg = TrainConfig {
+        hidden_sizes: vec![3],
+        weight_decay: 1e300,
+        ..TrainConfig::default()
+    };
+    for o in cfg.stages_mut() {
+        o.max_iterations = 3;
+    }
+    let ck = NetworkCheckpoints::none("places");
+    let e = train_and_evaluate(&train, None, &cfg, 1, &mut Quiet, &ck)
+        .err()
+        .expect("an error");
+    assert!(e.to_string().contains("non-finite"), "{e}");
+    assert!(!e.to_string().contains("saved in"), "{e}");
+    assert_eq!(cwd_file.exists(), before, "nonfinite.safetensors written into the cwd");
+    // Checkpoints asked for a network without a folder: refused, nothing written.
+    let every = CheckpointOptions::new(Some(1), false, None);
+    let ck = NetworkCheckpoints {
+        args: &every,
+        dir: None,
+        network: "x".into(),
+    };
+    let e = train_and_evaluate(&train, None, &cfg, 1, &mut Quiet, &ck)
+        .err()
+        .expect("an error");
+    assert!(e.to_string().contains("need a model folder"), "{e}");
+}

@@ -25,6 +25,9 @@ pub struct BenchArgs {
 
 pub fn run(a: BenchArgs) -> Result<()> {
     a.common.apply_threads()?;
+    if let Some(p) = &a.json {
+        bidirnet::io::prepare_out_file(p, &[])?;
+    }
     let results = bench::run(&a.only, a.runs, a.common.seed_or(0), &mut |name, t| {
         let gf = t
             .gflops

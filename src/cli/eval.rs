@@ -70,6 +70,9 @@ pub fn load_for_model(
 
 pub fn run(a: EvalArgs) -> Result<()> {
     apply_threads(a.threads.threads)?;
+    for p in a.json.iter().chain(&a.png) {
+        bidirnet::io::prepare_out_file(p, &[&a.model, &a.data])?;
+    }
     let model = Model::<f32>::load(&a.model)?;
     let data = load_for_model(&model, &a.data, a.labels.as_ref())?;
     let pred = model

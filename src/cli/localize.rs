@@ -129,8 +129,22 @@ impl<'a> LocalizeReport<'a> {
     }
 }
 
+/// Refuses a `--batch` whose blocks and activations (`min(batch, max_blocks)` rows of the
+/// raw input and of every layer, f32, twice for the products' outputs) exceed the memory
+/// limit.
+fn check_batch_memory(model: &Model<f32>, cfg: &LocalizerConfig) -> Result<()> {
+    let rows = cfg.batch.min(cfg.max_blocks) as u64;
+    let widths = model.network.layer_sizes().iter().sum::<usize>() + model.raw_input_len();
+    let bytes = rows.saturating_mul(widths as u64).saturating_mul(2 * 4);
+    bidirnet::io::check_memory(&format!("--batch {}", cfg.batch), bytes)?;
+    Ok(())
+}
+
 pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
+    for p in a.out.iter().chain(&a.json) {
+        bidirnet::io::prepare_out_file(p, &[&a.model, &a.image])?;
+    }
     let model = Model::<f32>::load(&a.model)?;
     let side = input_side(&model, &a.model)?;
     let target = a
@@ -139,6 +153,7 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
         .map(|t| class_index(&model, t))
         .transpose()?;
     let cfg = a.localizer.config(target, background_class(&model))?;
+    check_batch_memory(&model, &cfg)?;
     let scene = load_scene(&a.image)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
     let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
@@ -194,8 +209,12 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
     let base = a.localizer.config(None, None)?;
+    check_batch_memory(&model, &base)?;
     if let Some(dir) = &a.annotated {
         bidirnet::io::prepare_out(dir, &[&a.scenes])?;
+    }
+    for p in a.json.iter().chain(&a.histogram) {
+        bidirnet::io::prepare_out_file(p, &[&a.model, &a.scenes])?;
     }
     let report = bench_scenes(
         &model,

@@ -43,6 +43,7 @@ pub fn run(a: PocArgs) -> Result<()> {
         PocExperiment::builtin(a.test.unwrap_or(1))
     })?;
     let exp = if a.quick { exp.quick() } else { exp };
+    bidirnet::io::prepare_out(&a.out, &[])?;
     let seed = a.common.seed_or(exp.seed);
     let opts = RunOptions {
         seed,

@@ -64,18 +64,35 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
     ))
 }
 
+/// Refuses `images` images of `width` × `height` pixels (8-bit, held until written, plus an
+/// f32 canvas each while drawn) above the memory limit, before generating any.
+fn check_images_memory(images: usize, width: u32, height: u32) -> Result<()> {
+    let pixels = u64::from(width).saturating_mul(u64::from(height));
+    let bytes = (images as u64).saturating_mul(pixels).saturating_add(pixels * 4 * 2);
+    let what = format!("{images} images of {width} × {height} pixels");
+    bidirnet::io::check_memory(&what, bytes)?;
+    Ok(())
+}
+
 pub fn run(a: SynthArgs) -> Result<()> {
+    bidirnet::io::prepare_out(&a.out, &[])?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
     let n = match a.what {
         What::Poc => {
             let mut cfg = experiment_or(a.config.as_deref(), || PocExperiment::builtin(1))?.data;
             cfg.train_per_class = a.train_per_class.unwrap_or(cfg.train_per_class);
             cfg.test_per_class = a.test_per_class.unwrap_or(cfg.test_per_class);
+            // Shapes and patterns, 9 classes each, training and test images.
+            let images = (cfg.train_per_class.saturating_add(cfg.test_per_class))
+                .saturating_mul(2 * synth::Shape::ALL.len());
+            check_images_memory(images, cfg.size, cfg.size)?;
             synth::write_poc(&a.out, &synth::generate_poc(&cfg, &mut rng)?)?
         }
         What::Office => {
             let mut cfg = office_experiment(&a)?.data;
             cfg.per_class = a.train_per_class.unwrap_or(cfg.per_class);
+            let images = cfg.per_class.saturating_mul(synth::OfficeClass::ALL.len());
+            check_images_memory(images, cfg.size, cfg.size)?;
             synth::write_office(
                 &a.out,
                 &cfg,
@@ -90,6 +107,7 @@ pub fn run(a: SynthArgs) -> Result<()> {
                 height,
                 ..office_experiment(&a)?.detector.scenes
             };
+            check_images_memory(a.scenes, width, height)?;
             synth::write_scenes(&a.out, &synth::generate_scenes(&cfg, a.scenes, &mut rng)?)?
         }
     };

@@ -8,7 +8,7 @@ use anyhow::Result;
 use bidirnet::experiments::checkpoints::NetworkCheckpoints;
 use bidirnet::experiments::config::ConvExperiment;
 use bidirnet::experiments::trained::train_and_save;
-use bidirnet::experiments::{check_compatible, load_dataset};
+use bidirnet::experiments::{check_compatible, check_training_classes, load_dataset};
 use bidirnet::network::activation::Transfer;
 use bidirnet::optim::OptimizerKind;
 use bidirnet::training::features::{FeatureKind, FeaturesConfig};
@@ -118,13 +118,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
         "training",
         cfg.memory_bytes(train.n_features(), train.len(), train.n_classes()),
     )?;
+    let mut bars = Bars::new(a.common.quiet, "");
+    check_training_classes(&train, &a.data.display().to_string(), &mut bars)?;
     let checkpoints = a.checkpoints.options();
     let ck = NetworkCheckpoints {
         args: &checkpoints,
-        dir: a.out.clone(),
+        dir: Some(a.out.clone()),
         network: "model".into(),
     };
-    let mut bars = Bars::new(a.common.quiet, "");
     let features = features_config(a.features)?;
     let seed = a.common.seed_or(1);
     let trained = train_and_save(&train, test.as_ref(), &cfg, &features, seed, &mut bars, &ck)?;

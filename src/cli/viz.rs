@@ -39,6 +39,7 @@ pub fn run(a: VizArgs) -> Result<()> {
             max_units,
             out,
         } => {
+            bidirnet::io::prepare_out_file(&out, &[&model])?;
             let m = Model::<f32>::load(&model)?;
             figures::weights(&m, layer, max_units, &out)?;
             println!("wrote {}", out.display());

@@ -96,7 +96,10 @@ fn load_classes<F: Real>(dir: &Path, classes: &[String], size: usize) -> Result<
         .map(|(p, _)| decode_image(p).map(|img| preprocess_dynamic(&img, size)))
         .collect();
     let n_features = size * size;
-    let mut inputs = Array2::zeros((files.len(), n_features));
+    let what = format!("{}: the data set", dir.display());
+    let zeros = crate::io::try_zeroed(&what, files.len() * n_features)?;
+    let mut inputs = Array2::from_shape_vec((files.len(), n_features), zeros)
+        .map_err(|e| Error::format(dir, e.to_string()))?;
     for (mut row, values) in inputs.rows_mut().into_iter().zip(rows) {
         row.assign(&ndarray::ArrayView1::from(&values?));
     }

@@ -78,14 +78,11 @@ fn assemble<F: Real>(
         None => vec![0; n],
     };
     let n_classes = labels.iter().max().map_or(1, |m| m + 1);
-    let inputs = Array2::from_shape_vec(
-        (n, rows * cols),
-        pixels
-            .iter()
-            .map(|&p| F::lit(f64::from(p) / 255.0))
-            .collect(),
-    )
-    .map_err(|e| Error::format(images, e.to_string()))?;
+    let what = format!("{}: the images as values", images.display());
+    let mut values = crate::io::try_with_capacity(&what, pixels.len())?;
+    values.extend(pixels.iter().map(|&p| F::lit(f64::from(p) / 255.0)));
+    let inputs = Array2::from_shape_vec((n, rows * cols), values)
+        .map_err(|e| Error::format(images, e.to_string()))?;
     Ok(Dataset {
         inputs,
         labels,
@@ -255,7 +252,7 @@ fn read_header(r: &mut dyn Read, buf: &mut [u8], path: &Path) -> Result<()> {
 /// Reads exactly `expected` bytes, rejecting a short or a longer stream. The buffer grows with
 /// what is actually read, never pre-sized from the (untrusted) header.
 fn read_exactly(r: Box<dyn Read + '_>, expected: usize, path: &Path) -> Result<Vec<u8>> {
-    let mut data = Vec::new();
+    let mut data = crate::io::try_with_capacity(&format!("{}: the data", path.display()), expected)?;
     let limit = u64::try_from(expected)
         .unwrap_or(u64::MAX)
         .saturating_add(1);

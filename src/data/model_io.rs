@@ -21,7 +21,7 @@
 //! `features.feature_std` (K·g²), d = p²c. Models without features are written as format 2.
 
 use crate::error::{Error, Result};
-use crate::io::{read_regular, write_atomic};
+use crate::io::write_atomic;
 use crate::kernels::real::Real;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::SparseAutoencoder;
@@ -178,13 +178,12 @@ impl<F: Real> Model<F> {
     /// format, or inconsistent (a missing tensor, a wrong shape or dtype, a checksum mismatch).
     pub fn load(dir: &Path) -> Result<Self> {
         let weights_path = dir.join(WEIGHTS_FILE);
-        let bytes = read_regular(&weights_path)?;
+        let bytes = read_weights(&weights_path)?;
         if has_embedded_meta(&bytes, &weights_path)? {
             return Self::from_safetensors(&bytes, &weights_path);
         }
         let meta_path = dir.join(META_FILE);
-        let text = String::from_utf8(read_regular(&meta_path)?)
-            .map_err(|_| Error::format(&meta_path, "not UTF-8 text"))?;
+        let text = crate::io::read_text(&meta_path)?;
         Self::from_v1(&bytes, &text, &weights_path, &meta_path)
     }
 
@@ -415,6 +414,18 @@ fn read_features(t: &SafeTensors, g: &ConvGeometry, path: &Path) -> Result<ConvF
     ConvFeatures::new(g.clone(), parts).map_err(|m| Error::format(path, format!("features: {m}")))
 }
 
+/// The bytes of a weights file, refused before reading when the file and the network built
+/// from it (its values once more, as f32 or f64) exceed the memory limit; the read stops
+/// at the size announced (a file that grows meanwhile is refused).
+fn read_weights(path: &Path) -> Result<Vec<u8>> {
+    let len = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+    crate::io::check_memory(
+        &format!("{}: the model", path.display()),
+        len.saturating_mul(2),
+    )?;
+    crate::io::read_limited(path, len)
+}
+
 /// (name, shape, little-endian bytes) of one tensor.
 type NamedTensor = (String, Vec<usize>, Vec<u8>);
 
@@ -495,6 +506,7 @@ pub fn parse_meta(text: &str, path: &Path) -> Result<ModelMeta> {
             ));
         }
     }
+    check_input_size(&meta, path)?;
     if meta.class_names.len() != *sizes.last().unwrap() {
         return Err(Error::format(
             path,
@@ -506,6 +518,47 @@ pub fn parse_meta(text: &str, path: &Path) -> Result<ModelMeta> {
         ));
     }
     Ok(meta)
+}
+
+/// The description's image size against its network: an image model's height × width (times
+/// the channels of its features) is its raw input's length — the network's input, or the
+/// features' input, whose tensors do not depend on the image size — and one input of that
+/// size must fit the memory limit, so that a description cannot ask for huge inputs.
+fn check_input_size(meta: &ModelMeta, path: &Path) -> Result<()> {
+    let p = &meta.preprocessing;
+    let raw = match &meta.features {
+        Some(g) => g
+            .image_height
+            .checked_mul(g.image_width)
+            .and_then(|n| n.checked_mul(g.channels)),
+        None => Some(meta.layer_sizes[0]),
+    };
+    let image = match (p.kind.as_str(), p.image_height, p.image_width) {
+        ("image", Some(h), Some(w)) => h.checked_mul(w).map(|n| (h, w, n)),
+        ("vector", None, None) if meta.features.is_none() => return Ok(()),
+        _ => {
+            return Err(Error::format(
+                path,
+                format!("preprocessing {:?} is neither an image of a size nor a vector", p.kind),
+            ))
+        }
+    };
+    let channels = meta.features.as_ref().map_or(1, |g| g.channels);
+    match (image, raw) {
+        (Some((h, w, n)), Some(r)) if n.checked_mul(channels) == Some(r) => {
+            crate::io::check_memory(
+                &format!("{}: an input of {h} × {w} pixels", path.display()),
+                (r as u64).saturating_mul(8),
+            )
+        }
+        _ => Err(Error::format(
+            path,
+            format!(
+                "preprocessing image {:?} × {:?} does not match the network's input",
+                p.image_height, p.image_width
+            ),
+        )),
+    }
 }
 
 fn read_network<F: Real>(

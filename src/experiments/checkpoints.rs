@@ -12,7 +12,8 @@
 //!
 //! When a loss becomes non-finite, the last finite parameters are written to
 //! `nonfinite.safetensors` in the model folder (same format, `kind` "non_finite"), and the
-//! error says so.
+//! error says so. A network trained without a model folder ([`NetworkCheckpoints::none`]:
+//! `rooms`, the Python package) writes nothing at all, not even those.
 
 use crate::data::model_io::fnv1a64_iter;
 use crate::data::Dataset;
@@ -107,13 +108,39 @@ impl CheckpointOptions {
 /// The checkpoints of one network of a command.
 pub struct NetworkCheckpoints<'a> {
     pub args: &'a CheckpointOptions,
-    /// The network's model folder.
-    pub dir: PathBuf,
+    /// The network's model folder; `None`: no folder, no file is ever written or read.
+    pub dir: Option<PathBuf>,
     /// Its name in the command ("model", "shapes", "patterns", "office", "detector").
     pub network: String,
 }
 
+/// The options of a network without checkpoints.
+static OFF: std::sync::OnceLock<CheckpointOptions> = std::sync::OnceLock::new();
+
+impl NetworkCheckpoints<'static> {
+    /// A network trained without a model folder: no checkpoint, no resuming, and no
+    /// `nonfinite.safetensors` after a non-finite loss (the error alone says it).
+    pub fn none(network: &str) -> Self {
+        Self {
+            args: OFF.get_or_init(CheckpointOptions::off),
+            dir: None,
+            network: network.to_string(),
+        }
+    }
+}
+
 impl NetworkCheckpoints<'_> {
+    /// Refuses options that would write checkpoints without a model folder.
+    pub fn check(&self) -> Result<()> {
+        if self.dir.is_none() && self.args.active() {
+            bail!(
+                "{}: checkpoints need a model folder (this network has none)",
+                self.network
+            );
+        }
+        Ok(())
+    }
+
     /// What ties a checkpoint to this training run.
     pub fn identity(&self, data: &Dataset<f32>, cfg: &TrainConfig, seed: u64) -> Value {
         // Hashed value by value: a byte copy of the inputs would add their size to the peak.
@@ -135,7 +162,9 @@ impl NetworkCheckpoints<'_> {
 
     /// The checkpoint to continue from, when resuming and this network has one.
     pub fn resume_point(&self, identity: &Value) -> Result<Option<TrainResume<f32>>> {
-        let path = self.dir.join(CHECKPOINT_FILE);
+        let Some(path) = self.dir.as_ref().map(|d| d.join(CHECKPOINT_FILE)) else {
+            return Ok(None);
+        };
         if !self.args.resume || !path.exists() {
             return Ok(None);
         }
@@ -165,9 +194,9 @@ impl NetworkCheckpoints<'_> {
     }
 }
 
-/// Writes checkpoints into a model folder.
+/// Writes checkpoints into a model folder (none: writes nothing).
 pub struct DiskSink {
-    dir: PathBuf,
+    dir: Option<PathBuf>,
     identity: Value,
     settings: Value,
     stop_after: Option<usize>,
@@ -182,10 +211,13 @@ impl DiskSink {
         name: &str,
         kind: CheckpointKind,
         s: &TrainSnapshot<'_, f32>,
-    ) -> crate::Result<PathBuf> {
-        let path = self.dir.join(name);
+    ) -> crate::Result<Option<PathBuf>> {
+        let Some(dir) = &self.dir else {
+            return Ok(None);
+        };
+        let path = dir.join(name);
         checkpoint::write(&path, kind, &self.identity, &self.settings, s)?;
-        Ok(path)
+        Ok(Some(path))
     }
 
     /// Adds where the last finite parameters were saved to a non-finite error.
@@ -204,7 +236,9 @@ impl DiskSink {
 
 impl CheckpointSink<f32> for DiskSink {
     fn save(&mut self, s: &TrainSnapshot<'_, f32>) -> crate::Result<()> {
-        let path = self.write(CHECKPOINT_FILE, CheckpointKind::Resumable, s)?;
+        let Some(path) = self.write(CHECKPOINT_FILE, CheckpointKind::Resumable, s)? else {
+            return Ok(());
+        };
         let written = self.written.fetch_add(1, Ordering::SeqCst) + 1;
         if self.stop_after == Some(written) {
             return Err(Error::Interrupted(format!(
@@ -216,8 +250,7 @@ impl CheckpointSink<f32> for DiskSink {
     }
 
     fn non_finite(&mut self, s: &TrainSnapshot<'_, f32>) -> crate::Result<()> {
-        let path = self.write(NON_FINITE_FILE, CheckpointKind::NonFinite, s)?;
-        self.non_finite_saved = Some(path);
+        self.non_finite_saved = self.write(NON_FINITE_FILE, CheckpointKind::NonFinite, s)?;
         Ok(())
     }
 }

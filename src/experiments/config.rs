@@ -485,7 +485,14 @@ impl OfficeExperiment {
         let det_net = det_cfg.memory_bytes(input, blocks, classes + 1);
         let scenes = (d.train_scenes.saturating_add(d.test_scenes) as u64)
             .saturating_mul(u64::from(d.scenes.width) * u64::from(d.scenes.height));
-        data.saturating_add(net.max(det_data.saturating_add(det_net).saturating_add(scenes)))
+        let conv = match self.features.geometry(side, side, 1) {
+            Ok(g) if !self.features.is_dense() => self.features.memory_bytes(images, &g),
+            _ => 0,
+        };
+        data.saturating_add(
+            net.saturating_add(conv)
+                .max(det_data.saturating_add(det_net).saturating_add(scenes)),
+        )
     }
 }
 

@@ -89,12 +89,109 @@ pub fn config_or<T: config::Experiment>(
     }
 }
 
+/// The first line of `config.resolved.toml`: the mode of the run that wrote the folder.
+fn mode_line(quick: bool) -> &'static str {
+    if quick {
+        "# bidirnet run: quick"
+    } else {
+        "# bidirnet run: full"
+    }
+}
+
+fn mode_name(quick: bool) -> &'static str {
+    if quick {
+        "quick"
+    } else {
+        "full"
+    }
+}
+
+/// The mode (quick: true) recorded in the results folder `out`, and the file that says so:
+/// the first line of `config.resolved.toml`, else the `quick` field of `report.json` or
+/// `summary.json` (the reports of earlier versions).
+fn recorded_mode(out: &Path) -> Option<(bool, PathBuf)> {
+    let config = out.join("config.resolved.toml");
+    if let Ok(text) = crate::io::read_text(&config) {
+        let first = text.lines().next().unwrap_or("");
+        for quick in [true, false] {
+            if first == mode_line(quick) {
+                return Some((quick, config));
+            }
+        }
+    }
+    ["report.json", "summary.json"].into_iter().find_map(|name| {
+        let path = out.join(name);
+        let text = crate::io::read_text(&path).ok()?;
+        let json: serde_json::Value = serde_json::from_str(&text).ok()?;
+        Some((json.get("quick")?.as_bool()?, path))
+    })
+}
+
+/// Refuses a run (quick when `quick`) into a results folder `out` that holds the results of
+/// the other mode, before any work: its files would mix a smoke test with a result.
+pub fn check_run_mode(out: &Path, quick: bool) -> Result<()> {
+    match recorded_mode(out) {
+        Some((recorded, file)) if recorded != quick => bail!(
+            "{}: holds the results of a {} run ({}); a {} run would mix with them: \
+             give another --out or delete the folder",
+            out.display(),
+            mode_name(recorded),
+            file.display(),
+            mode_name(quick)
+        ),
+        _ => Ok(()),
+    }
+}
+
 /// Creates a run's output folder and writes its resolved config there
-/// (`config.resolved.toml`), the first thing every experiment writes.
-pub fn write_resolved_config(out: &Path, exp: &impl serde::Serialize) -> Result<()> {
+/// (`config.resolved.toml`, its first line the run's mode), the first thing every experiment
+/// writes.
+pub fn write_resolved_config(opts: &RunOptions, exp: &impl serde::Serialize) -> Result<()> {
+    let out = opts.out.as_path();
+    check_run_mode(out, opts.quick)?;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     let resolved = toml::to_string_pretty(exp).context("cannot serialize the resolved config")?;
-    write_atomic(&out.join("config.resolved.toml"), resolved.as_bytes())?;
+    let text = format!("{}\n{resolved}", mode_line(opts.quick));
+    write_atomic(&out.join("config.resolved.toml"), text.as_bytes())?;
+    Ok(())
+}
+
+/// Refuses a training set whose examples fall in fewer than two classes (nothing to tell
+/// apart), and warns once, through `obs`, of the classes with fewer than two examples;
+/// `origin` names the data in both.
+pub fn check_training_classes(
+    train: &Dataset<f32>,
+    origin: &str,
+    obs: &mut dyn Observer,
+) -> Result<()> {
+    let counts = train.class_counts();
+    let present: Vec<&String> = train
+        .class_names
+        .iter()
+        .zip(&counts)
+        .filter(|(_, &n)| n > 0)
+        .map(|(c, _)| c)
+        .collect();
+    if present.len() < 2 {
+        bail!(
+            "{origin}: the training examples are all of one class ({}); a classifier needs \
+             at least two classes with examples",
+            present.first().map_or("none".to_string(), |c| format!("{c:?}"))
+        );
+    }
+    let few: Vec<String> = train
+        .class_names
+        .iter()
+        .zip(&counts)
+        .filter(|(_, &n)| n < 2)
+        .map(|(c, n)| format!("{c:?} ({n})"))
+        .collect();
+    if !few.is_empty() {
+        obs.warning(&format!(
+            "warning: {origin}: classes with fewer than two training examples: {}",
+            few.join(", ")
+        ));
+    }
     Ok(())
 }
 

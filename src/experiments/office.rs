@@ -182,7 +182,7 @@ pub fn run(
     let start = Instant::now();
     let model_dirs = dirs(out, &NETWORKS);
     checkpoints.check(&model_dirs)?;
-    super::write_resolved_config(out, exp)?;
+    super::write_resolved_config(opts, exp)?;
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let (data_seed, split_seed, train_seed): (u64, u64, u64) =
         (master.random(), master.random(), master.random());
@@ -219,6 +219,7 @@ pub fn run(
             split
         }
     };
+    super::check_training_classes(&train, &origin, obs)?;
     warn_if_few_training_images(&train, &test, obs);
     figures::samples(&train, 6, &out.join("figure12_samples.png"))?; // Figure 12
     obs.network("office:");
@@ -231,7 +232,7 @@ pub fn run(
     ));
     let ck = NetworkCheckpoints {
         args: checkpoints,
-        dir: model_dirs[0].clone(),
+        dir: Some(model_dirs[0].clone()),
         network: "office".into(),
     };
     let features = &exp.features;
@@ -308,7 +309,7 @@ pub fn run(
         let detector_seed: u64 = master.random();
         let ck = NetworkCheckpoints {
             args: checkpoints,
-            dir: model_dirs[1].clone(),
+            dir: Some(model_dirs[1].clone()),
             network: "detector".into(),
         };
         Some(run_detector(exp, &train, detector_seed, out, obs, &ck)?)

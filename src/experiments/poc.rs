@@ -90,10 +90,10 @@ pub fn run(exp: &PocExperiment, opts: &RunOptions, obs: &mut dyn Observer) -> Re
     checkpoints.check(&model_dirs)?;
     let ck = |i: usize, network: &str| NetworkCheckpoints {
         args: checkpoints,
-        dir: model_dirs[i].clone(),
+        dir: Some(model_dirs[i].clone()),
         network: network.into(),
     };
-    super::write_resolved_config(out, exp)?;
+    super::write_resolved_config(opts, exp)?;
 
     // Seeds of the three random parts, drawn in a fixed order from the run's seed.
     let mut master = ChaCha8Rng::seed_from_u64(seed);

@@ -227,6 +227,11 @@ pub fn run(
     out: &Path,
     obs: &mut dyn Observer,
 ) -> Result<Reproduction> {
+    crate::io::prepare_out(out, &[])?;
+    // Every results folder of the run, checked before the first experiment starts.
+    for dir in [out.to_path_buf(), out.join("poc1"), out.join("poc2"), out.join("office")] {
+        super::check_run_mode(&dir, quick)?;
+    }
     let mut stages = Vec::new();
     let mut poc = Vec::new();
     for (test, dir) in [(1, "poc1"), (2, "poc2")] {

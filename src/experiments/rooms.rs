@@ -20,7 +20,7 @@
 
 mod mapping;
 
-use super::checkpoints::{CheckpointOptions, NetworkCheckpoints};
+use super::checkpoints::NetworkCheckpoints;
 use super::detector::{detector_dataset, BlockSampling, LabelledScene};
 use super::trained::train_and_evaluate;
 use super::{Observer, RunOptions};
@@ -215,6 +215,17 @@ impl RoomsExperiment {
         if self.detector.products.is_empty() {
             bail!("[detector] needs at least one product folder");
         }
+        let names = [("rooms_file", &self.rooms_file), ("rooms_folder", &self.rooms_folder)]
+            .into_iter()
+            .chain(
+                self.detector
+                    .products
+                    .iter()
+                    .map(|p| ("detector.products.folder", &p.folder)),
+            );
+        for (key, name) in names {
+            crate::io::inside(Path::new("the --data folder"), name, Path::new(key))?;
+        }
         self.detectable()?;
         self.scene.network.validate()?;
         self.detector.network.validate()?;
@@ -348,6 +359,14 @@ fn load_rooms(data: &Path, exp: &RoomsExperiment, mapping: &ProductMapping) -> R
     }
     let folder = data.join(&exp.rooms_folder);
     let labels_file = data.join(&exp.rooms_file);
+    // Each kept photo as the place classifier's input (f32) and the localizer's gray image
+    // (room_width wide, taken at most 4 times as tall).
+    let (side, width) = (exp.scene.image_size as u64, u64::from(exp.detector.room_width));
+    let per_photo = (side * side * 4).saturating_add(width.saturating_mul(width) * 4);
+    crate::io::check_memory(
+        &format!("{}: the {} room photos", labels_file.display(), kept.len()),
+        per_photo.saturating_mul(kept.len() as u64),
+    )?;
     let paths: Vec<PathBuf> = kept
         .iter()
         .map(|(file, _, _)| crate::io::inside(&folder, file, &labels_file))
@@ -563,19 +582,9 @@ fn train_detector(
         &exp.detector.network,
         seeds.1,
         obs,
-        &no_checkpoints("detector"),
+        &NetworkCheckpoints::none("detector"),
     )?;
     Ok((trained.model.network, empty.len()))
-}
-
-/// `rooms` trains small networks in seconds: it writes no checkpoints.
-fn no_checkpoints(network: &str) -> NetworkCheckpoints<'static> {
-    static OFF: std::sync::OnceLock<CheckpointOptions> = std::sync::OnceLock::new();
-    NetworkCheckpoints {
-        args: OFF.get_or_init(CheckpointOptions::off),
-        dir: PathBuf::new(),
-        network: network.to_string(),
-    }
 }
 
 /// What one fold produced (`report.json`'s `per_fold`).
@@ -642,7 +651,7 @@ fn run_fold(
         &exp.scene.network,
         seeds[0],
         obs,
-        &no_checkpoints("places"),
+        &NetworkCheckpoints::none("places"),
     )?;
     let pred_s = probabilities(&scene.model.network, &test_set);
     obs.network(&format!("{label} detector"));
@@ -845,6 +854,9 @@ pub fn run(
 ) -> Result<RoomsReport> {
     let (seed, quick, out) = (opts.seed, opts.quick, opts.out.as_path());
     let start = Instant::now();
+    exp.check()?;
+    super::check_run_mode(out, quick)?;
+    crate::io::prepare_out(out, &[data])?;
     check_data(data, exp)?;
     let mapping = ProductMapping::new(&exp.objects)?;
     let detectable = exp.detectable()?;
@@ -860,7 +872,7 @@ pub fn run(
         products.len(),
         exp.folds
     ));
-    super::write_resolved_config(out, exp)?;
+    super::write_resolved_config(opts, exp)?;
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let places: Vec<usize> = set.rooms.iter().map(|r| r.place).collect();
     let fold_of = stratified_folds(&places, exp.places.len(), exp.folds, &mut master)?;

@@ -95,13 +95,14 @@ pub fn train_and_evaluate(
     ck: &NetworkCheckpoints,
 ) -> Result<Trained> {
     cfg.validate()?;
+    ck.check()?;
     let identity = ck.identity(train, cfg, seed);
     let resume = ck.resume_point(&identity)?;
-    if let Some(r) = &resume {
+    if let (Some(r), Some(dir)) = (&resume, &ck.dir) {
         observer.note(&format!(
             "resuming {} from {} ({} stages finished)",
             ck.network,
-            ck.dir.join(CHECKPOINT_FILE).display(),
+            dir.join(CHECKPOINT_FILE).display(),
             r.finished.len()
         ));
     }
@@ -114,7 +115,7 @@ pub fn train_and_evaluate(
     Ok(assemble(train, test, cfg, seed, stages))
 }
 
-/// [`train_and_evaluate`] without checkpoints, touching no file (the Python package's
+/// [`train_and_evaluate`] without a model folder, touching no file (the Python package's
 /// `fit`): the same random draws, so the same model bytes.
 pub fn train_and_evaluate_in_memory(
     train: &Dataset<f32>,
@@ -122,10 +123,9 @@ pub fn train_and_evaluate_in_memory(
     cfg: &TrainConfig,
     seed: u64,
     observer: &mut dyn Observer,
-) -> crate::Result<Trained> {
-    cfg.validate()?;
-    let stages = train_stages(train, test, cfg, seed, observer, &mut Checkpointing::off())?;
-    Ok(assemble(train, test, cfg, seed, stages))
+) -> Result<Trained> {
+    let ck = NetworkCheckpoints::none("model");
+    train_and_evaluate(train, test, cfg, seed, observer, &ck)
 }
 
 /// The model and its report from the trained stages.
@@ -254,11 +254,11 @@ pub fn train_and_save(
         train.n_classes(),
         train.len()
     ));
-    let dirs = [ck.dir.clone()];
+    let dir = ck.dir.clone().context("train_and_save: no model folder to save into")?;
+    let dirs = [dir.clone()];
     ck.args.check(&dirs)?;
     let trained = train_and_evaluate_with(train, test, cfg, features, seed, observer, ck)?;
-    save_trained(&trained, &ck.dir, "test")
-        .with_context(|| format!("saving {}", ck.dir.display()))?;
+    save_trained(&trained, &dir, "test").with_context(|| format!("saving {}", dir.display()))?;
     ck.args.finish(&dirs)?;
     Ok(trained)
 }

@@ -247,7 +247,9 @@ impl ScoreTable {
             ),
             cells.saturating_mul(8),
         )?;
-        let mut scores = Array2::zeros((rows.len(), classes.len()));
+        let zeros = crate::io::try_zeroed(&format!("{}", path.display()), rows.len() * classes.len())?;
+        let mut scores = Array2::from_shape_vec((rows.len(), classes.len()), zeros)
+            .map_err(|e| Error::format(path, e.to_string()))?;
         let mut seen = HashMap::new();
         let mut ids = Vec::with_capacity(rows.len());
         let mut lines = Vec::with_capacity(rows.len());

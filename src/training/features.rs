@@ -136,6 +136,29 @@ impl FeaturesConfig {
         self.optimizer.validate()
     }
 
+    /// An upper estimate of the bytes learning and applying the features to `images` images
+    /// of geometry `g` needs (f32): the sampled patches three times (raw, whitened, the
+    /// auto-encoder's activations), the d × d whitening matrices, the auto-encoder's θ with
+    /// its optimizer history, one im2col buffer (positions × p²c) and K maps per thread, and
+    /// the pooled features of every image (d = p²c, K = `features`).
+    pub fn memory_bytes(&self, images: usize, g: &ConvGeometry) -> u64 {
+        let d = g.patch_len() as u64;
+        let k = self.features as u64;
+        let (mh, mw) = g.map_size();
+        let positions = (mh as u64).saturating_mul(mw as u64);
+        let patches = (self.patches as u64).saturating_mul(d.saturating_add(k)).saturating_mul(3);
+        let zca = d.saturating_mul(d).saturating_mul(4);
+        let history = 2 * self.optimizer.lbfgs_history as u64 + 6;
+        let theta = k.saturating_mul(d).saturating_mul(2).saturating_mul(history);
+        let threads = rayon::current_num_threads() as u64;
+        let per_image = positions.saturating_mul(d.saturating_add(k)).saturating_mul(threads);
+        let pooled = (images as u64).saturating_mul(k.saturating_mul((g.grid * g.grid) as u64));
+        [patches, zca, theta, per_image, pooled]
+            .into_iter()
+            .fold(0u64, u64::saturating_add)
+            .saturating_mul(4)
+    }
+
     /// The patch auto-encoder's hyper-parameters.
     pub fn patch_params(&self) -> SparseAeParams {
         SparseAeParams {
@@ -237,6 +260,10 @@ pub fn learn_conv_features(
             images.ncols()
         )));
     }
+    crate::io::check_memory(
+        "the convolutional features",
+        cfg.memory_bytes(images.nrows(), &g),
+    )?;
     let mut patches = sample_patches(images, &g, cfg.patches, rng);
     normalize_contrast(&mut patches, cfg.contrast_epsilon);
     let (zca_mean, zca_matrix) = zca(patches.view(), cfg.zca_epsilon)?;
