@@ -550,10 +550,20 @@ fn a_quick_run_into_the_results_of_a_full_run_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let full = results_of(&dir.path().join("full"), "full");
     let e = fails(&["poc", "--quick", "--quiet", "--out", s(&full)]);
-    says(&e, &["full", "holds the results of a full run", "a quick run would mix"]);
+    says(
+        &e,
+        &[
+            "full",
+            "holds the results of a full run",
+            "a quick run would mix",
+        ],
+    );
     let quick = results_of(&dir.path().join("quick"), "quick");
     let e = fails(&["office", "--quiet", "--out", s(&quick)]);
-    says(&e, &["holds the results of a quick run", "a full run would mix"]);
+    says(
+        &e,
+        &["holds the results of a quick run", "a full run would mix"],
+    );
     // A folder of an earlier version: the report's `quick` field says which.
     let old = dir.path().join("old");
     fs::create_dir_all(&old).unwrap();
@@ -566,7 +576,10 @@ fn a_quick_run_into_the_results_of_a_full_run_is_refused() {
     let start = Instant::now();
     let e = fails(&["reproduce", "--quick", "--quiet", "--out", s(&all)]);
     says(&e, &["office", "full run"]);
-    assert!(start.elapsed() < Duration::from_secs(10), "refused only after work");
+    assert!(
+        start.elapsed() < Duration::from_secs(10),
+        "refused only after work"
+    );
     assert!(!all.join("poc1").exists(), "poc ran before the refusal");
 }
 
@@ -601,7 +614,14 @@ fn a_training_set_of_one_class_is_refused() {
     let mut args = train_args(s(&images), s(&out));
     args.extend_from_slice(&["--labels", s(&labels)]);
     let e = fails(&args);
-    says(&e, &["images.idx", "all of one class (\"0\")", "at least two classes"]);
+    says(
+        &e,
+        &[
+            "images.idx",
+            "all of one class (\"0\")",
+            "at least two classes",
+        ],
+    );
     let data = image_folder(dir.path());
     for f in fs::read_dir(data.join("b")).unwrap() {
         fs::remove_file(f.unwrap().path()).unwrap();
@@ -628,7 +648,14 @@ fn a_class_without_training_examples_is_warned_about_once() {
     assert_eq!(o.status.code(), Some(0), "{err}");
     let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
     assert_eq!(warnings.len(), 1, "{err}");
-    says(warnings[0], &["images.idx", "fewer than two training examples", "\"1\" (0)"]);
+    says(
+        warnings[0],
+        &[
+            "images.idx",
+            "fewer than two training examples",
+            "\"1\" (0)",
+        ],
+    );
 }
 
 #[test]
@@ -643,8 +670,14 @@ fn output_files_and_folders_are_checked_before_any_work() {
     let eval = |flag: &str, p: &Path| {
         fails(&["eval", "--model", s(&model), "--data", s(&data), flag, s(p)])
     };
-    says(&eval("--json", &folder), &["a_folder", "the output file is a folder"]);
-    says(&eval("--png", &data.join("a/x.png")), &["inside the input data folder"]);
+    says(
+        &eval("--json", &folder),
+        &["a_folder", "the output file is a folder"],
+    );
+    says(
+        &eval("--png", &data.join("a/x.png")),
+        &["inside the input data folder"],
+    );
     let weights = model.join("model.safetensors");
     let e = fails(&["viz", "weights", "--model", s(&model), "--out", s(&weights)]);
     says(&e, &["inside the input data folder"]);
@@ -662,7 +695,13 @@ fn output_files_and_folders_are_checked_before_any_work() {
     let scene = dir.path().join("scene.png");
     scene_png(&scene);
     let e = fails(&[
-        "localize", "--model", s(&model), "--image", s(&scene), "--json", s(&scene),
+        "localize",
+        "--model",
+        s(&model),
+        "--image",
+        s(&scene),
+        "--json",
+        s(&scene),
     ]);
     says(&e, &["scene.png", "the output file is the input"]);
     let scenes = scenes_dir(dir.path(), "scene.png");
@@ -678,19 +717,44 @@ fn the_remaining_input_sizes_are_refused_above_the_memory_limit() {
     let out = dir.path().join("o");
     // synth: a million scenes of 10⁴ × 10⁴ pixels.
     let e = fails(&[
-        "synth", "--what", "scenes", "--scenes", "1000000", "--scene-size", "10000x10000",
-        "--out", s(&out),
+        "synth",
+        "--what",
+        "scenes",
+        "--scenes",
+        "1000000",
+        "--scene-size",
+        "10000x10000",
+        "--out",
+        s(&out),
     ]);
-    says(&e, &["1000000 images of 10000 × 10000 pixels", "memory limit"]);
-    let e = fails(&["synth", "--what", "office", "--train-per-class", "1000000000000", "--out", s(&out)]);
+    says(
+        &e,
+        &["1000000 images of 10000 × 10000 pixels", "memory limit"],
+    );
+    let e = fails(&[
+        "synth",
+        "--what",
+        "office",
+        "--train-per-class",
+        "1000000000000",
+        "--out",
+        s(&out),
+    ]);
     says(&e, &["images of", "memory limit"]);
     // localize: a batch of 10¹² blocks.
     let model = save_model(dir.path(), "model", 16, &["sofa", "chair"]);
     let scene = dir.path().join("scene.png");
     scene_png(&scene);
     let e = fails(&[
-        "localize", "--model", s(&model), "--image", s(&scene), "--batch", "1000000000000",
-        "--max-blocks", "1000000000000",
+        "localize",
+        "--model",
+        s(&model),
+        "--image",
+        s(&scene),
+        "--batch",
+        "1000000000000",
+        "--max-blocks",
+        "1000000000000",
     ]);
     says(&e, &["--batch 1000000000000", "memory limit"]);
     // Convolutional features: the default 20 000 patches do not fit in 16 MiB, the tiny
@@ -721,7 +785,10 @@ fn a_model_description_that_disagrees_with_its_network_is_refused() {
     model.save(&path).unwrap();
     let data = image_folder(dir.path());
     let e = fails(&["eval", "--model", s(&path), "--data", s(&data)]);
-    says(&e, &["model.safetensors", "does not match the network's input"]);
+    says(
+        &e,
+        &["model.safetensors", "does not match the network's input"],
+    );
 }
 
 #[test]
@@ -731,7 +798,9 @@ fn rooms_files_named_by_the_config_stay_inside_the_data_folder() {
         ("rooms_folder", "rooms_folder = \"room_scenes\""),
     ] {
         for bad in ["../elsewhere", "/etc"] {
-            let e = config_fails("rooms", ROOMS, |t| t.replace(line, &format!("{key} = \"{bad}\"")));
+            let e = config_fails("rooms", ROOMS, |t| {
+                t.replace(line, &format!("{key} = \"{bad}\""))
+            });
             says(&e, &["exp.toml", key, bad, "must stay inside"]);
         }
     }
@@ -768,7 +837,11 @@ fn a_network_without_a_model_folder_writes_no_file_when_its_loss_diverges() {
         .expect("an error");
     assert!(e.to_string().contains("non-finite"), "{e}");
     assert!(!e.to_string().contains("saved in"), "{e}");
-    assert_eq!(cwd_file.exists(), before, "nonfinite.safetensors written into the cwd");
+    assert_eq!(
+        cwd_file.exists(),
+        before,
+        "nonfinite.safetensors written into the cwd"
+    );
     // Checkpoints asked for a network without a folder: refused, nothing written.
     let every = CheckpointOptions::new(Some(1), false, None);
     let ck = NetworkCheckpoints {

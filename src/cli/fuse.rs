@@ -50,8 +50,11 @@ pub fn run(a: FuseArgs) -> Result<()> {
     if let Some(p) = &a.save_association {
         let inputs = [&a.scene_scores, &a.object_scores, &a.labels];
         let given = a.train_labels.iter().chain(&a.association);
-        let inputs: Vec<&std::path::Path> =
-            inputs.into_iter().chain(given).map(|p| p.as_path()).collect();
+        let inputs: Vec<&std::path::Path> = inputs
+            .into_iter()
+            .chain(given)
+            .map(|p| p.as_path())
+            .collect();
         bidirnet::io::prepare_out_file(p, &inputs)?;
     }
     let inputs = FusionInputs::read(&a.scene_scores, &a.object_scores, &a.labels)?;

@@ -68,7 +68,9 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
 /// f32 canvas each while drawn) above the memory limit, before generating any.
 fn check_images_memory(images: usize, width: u32, height: u32) -> Result<()> {
     let pixels = u64::from(width).saturating_mul(u64::from(height));
-    let bytes = (images as u64).saturating_mul(pixels).saturating_add(pixels * 4 * 2);
+    let bytes = (images as u64)
+        .saturating_mul(pixels)
+        .saturating_add(pixels * 4 * 2);
     let what = format!("{images} images of {width} × {height} pixels");
     bidirnet::io::check_memory(&what, bytes)?;
     Ok(())

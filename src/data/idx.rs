@@ -252,7 +252,8 @@ fn read_header(r: &mut dyn Read, buf: &mut [u8], path: &Path) -> Result<()> {
 /// Reads exactly `expected` bytes, rejecting a short or a longer stream. The buffer grows with
 /// what is actually read, never pre-sized from the (untrusted) header.
 fn read_exactly(r: Box<dyn Read + '_>, expected: usize, path: &Path) -> Result<Vec<u8>> {
-    let mut data = crate::io::try_with_capacity(&format!("{}: the data", path.display()), expected)?;
+    let mut data =
+        crate::io::try_with_capacity(&format!("{}: the data", path.display()), expected)?;
     let limit = u64::try_from(expected)
         .unwrap_or(u64::MAX)
         .saturating_add(1);

@@ -418,7 +418,9 @@ fn read_features(t: &SafeTensors, g: &ConvGeometry, path: &Path) -> Result<ConvF
 /// from it (its values once more, as f32 or f64) exceed the memory limit; the read stops
 /// at the size announced (a file that grows meanwhile is refused).
 fn read_weights(path: &Path) -> Result<Vec<u8>> {
-    let len = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
     crate::io::check_memory(
         &format!("{}: the model", path.display()),
         len.saturating_mul(2),
@@ -539,7 +541,10 @@ fn check_input_size(meta: &ModelMeta, path: &Path) -> Result<()> {
         _ => {
             return Err(Error::format(
                 path,
-                format!("preprocessing {:?} is neither an image of a size nor a vector", p.kind),
+                format!(
+                    "preprocessing {:?} is neither an image of a size nor a vector",
+                    p.kind
+                ),
             ))
         }
     };

@@ -119,12 +119,14 @@ fn recorded_mode(out: &Path) -> Option<(bool, PathBuf)> {
             }
         }
     }
-    ["report.json", "summary.json"].into_iter().find_map(|name| {
-        let path = out.join(name);
-        let text = crate::io::read_text(&path).ok()?;
-        let json: serde_json::Value = serde_json::from_str(&text).ok()?;
-        Some((json.get("quick")?.as_bool()?, path))
-    })
+    ["report.json", "summary.json"]
+        .into_iter()
+        .find_map(|name| {
+            let path = out.join(name);
+            let text = crate::io::read_text(&path).ok()?;
+            let json: serde_json::Value = serde_json::from_str(&text).ok()?;
+            Some((json.get("quick")?.as_bool()?, path))
+        })
 }
 
 /// Refuses a run (quick when `quick`) into a results folder `out` that holds the results of
@@ -176,7 +178,9 @@ pub fn check_training_classes(
         bail!(
             "{origin}: the training examples are all of one class ({}); a classifier needs \
              at least two classes with examples",
-            present.first().map_or("none".to_string(), |c| format!("{c:?}"))
+            present
+                .first()
+                .map_or("none".to_string(), |c| format!("{c:?}"))
         );
     }
     let few: Vec<String> = train

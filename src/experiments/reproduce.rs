@@ -229,7 +229,12 @@ pub fn run(
 ) -> Result<Reproduction> {
     crate::io::prepare_out(out, &[])?;
     // Every results folder of the run, checked before the first experiment starts.
-    for dir in [out.to_path_buf(), out.join("poc1"), out.join("poc2"), out.join("office")] {
+    for dir in [
+        out.to_path_buf(),
+        out.join("poc1"),
+        out.join("poc2"),
+        out.join("office"),
+    ] {
         super::check_run_mode(&dir, quick)?;
     }
     let mut stages = Vec::new();

@@ -215,14 +215,17 @@ impl RoomsExperiment {
         if self.detector.products.is_empty() {
             bail!("[detector] needs at least one product folder");
         }
-        let names = [("rooms_file", &self.rooms_file), ("rooms_folder", &self.rooms_folder)]
-            .into_iter()
-            .chain(
-                self.detector
-                    .products
-                    .iter()
-                    .map(|p| ("detector.products.folder", &p.folder)),
-            );
+        let names = [
+            ("rooms_file", &self.rooms_file),
+            ("rooms_folder", &self.rooms_folder),
+        ]
+        .into_iter()
+        .chain(
+            self.detector
+                .products
+                .iter()
+                .map(|p| ("detector.products.folder", &p.folder)),
+        );
         for (key, name) in names {
             crate::io::inside(Path::new("the --data folder"), name, Path::new(key))?;
         }
@@ -361,7 +364,10 @@ fn load_rooms(data: &Path, exp: &RoomsExperiment, mapping: &ProductMapping) -> R
     let labels_file = data.join(&exp.rooms_file);
     // Each kept photo as the place classifier's input (f32) and the localizer's gray image
     // (room_width wide, taken at most 4 times as tall).
-    let (side, width) = (exp.scene.image_size as u64, u64::from(exp.detector.room_width));
+    let (side, width) = (
+        exp.scene.image_size as u64,
+        u64::from(exp.detector.room_width),
+    );
     let per_photo = (side * side * 4).saturating_add(width.saturating_mul(width) * 4);
     crate::io::check_memory(
         &format!("{}: the {} room photos", labels_file.display(), kept.len()),

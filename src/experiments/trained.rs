@@ -254,7 +254,10 @@ pub fn train_and_save(
         train.n_classes(),
         train.len()
     ));
-    let dir = ck.dir.clone().context("train_and_save: no model folder to save into")?;
+    let dir = ck
+        .dir
+        .clone()
+        .context("train_and_save: no model folder to save into")?;
     let dirs = [dir.clone()];
     ck.args.check(&dirs)?;
     let trained = train_and_evaluate_with(train, test, cfg, features, seed, observer, ck)?;

@@ -247,7 +247,8 @@ impl ScoreTable {
             ),
             cells.saturating_mul(8),
         )?;
-        let zeros = crate::io::try_zeroed(&format!("{}", path.display()), rows.len() * classes.len())?;
+        let zeros =
+            crate::io::try_zeroed(&format!("{}", path.display()), rows.len() * classes.len())?;
         let mut scores = Array2::from_shape_vec((rows.len(), classes.len()), zeros)
             .map_err(|e| Error::format(path, e.to_string()))?;
         let mut seen = HashMap::new();

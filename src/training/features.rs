@@ -146,12 +146,19 @@ impl FeaturesConfig {
         let k = self.features as u64;
         let (mh, mw) = g.map_size();
         let positions = (mh as u64).saturating_mul(mw as u64);
-        let patches = (self.patches as u64).saturating_mul(d.saturating_add(k)).saturating_mul(3);
+        let patches = (self.patches as u64)
+            .saturating_mul(d.saturating_add(k))
+            .saturating_mul(3);
         let zca = d.saturating_mul(d).saturating_mul(4);
         let history = 2 * self.optimizer.lbfgs_history as u64 + 6;
-        let theta = k.saturating_mul(d).saturating_mul(2).saturating_mul(history);
+        let theta = k
+            .saturating_mul(d)
+            .saturating_mul(2)
+            .saturating_mul(history);
         let threads = rayon::current_num_threads() as u64;
-        let per_image = positions.saturating_mul(d.saturating_add(k)).saturating_mul(threads);
+        let per_image = positions
+            .saturating_mul(d.saturating_add(k))
+            .saturating_mul(threads);
         let pooled = (images as u64).saturating_mul(k.saturating_mul((g.grid * g.grid) as u64));
         [patches, zca, theta, per_image, pooled]
             .into_iter()
