@@ -144,8 +144,22 @@ impl<'a> LocalizeReport<'a> {
     }
 }
 
+/// Refuses a `--batch` whose blocks and activations (`min(batch, max_blocks)` rows of the
+/// raw input and of every layer, f32, twice for the products' outputs) exceed the memory
+/// limit.
+fn check_batch_memory(model: &Model<f32>, cfg: &LocalizerConfig) -> Result<()> {
+    let rows = cfg.batch.min(cfg.max_blocks) as u64;
+    let widths = model.network.layer_sizes().iter().sum::<usize>() + model.raw_input_len();
+    let bytes = rows.saturating_mul(widths as u64).saturating_mul(2 * 4);
+    bidirnet::io::check_memory(&format!("--batch {}", cfg.batch), bytes)?;
+    Ok(())
+}
+
 pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
+    for p in a.out.iter().chain(&a.json) {
+        bidirnet::io::prepare_out_file(p, &[&a.model, &a.image])?;
+    }
     let model = Model::<f32>::load(&a.model)?;
     let side = any_input_side(&model, &a.model)?;
     let target = a
@@ -154,6 +168,7 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
         .map(|t| class_index(&model, t))
         .transpose()?;
     let cfg = a.localizer.config(target, background_class(&model))?;
+    check_batch_memory(&model, &cfg)?;
     if a.all {
         return run_localize_all(&a, &model, side, &cfg);
     }
@@ -312,6 +327,19 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     a.common.apply_threads()?;
     let model = Model::<f32>::load(&a.model)?;
     let base = a.localizer.config(None, None)?;
+    check_batch_memory(&model, &base)?;
+    let inputs: Vec<&std::path::Path> = [
+        Some(a.model.as_path()),
+        a.scenes.as_deref(),
+        a.annotations.as_deref(),
+        a.images.as_deref(),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    for p in a.json.iter().chain(&a.histogram).chain(&a.pr_curve) {
+        bidirnet::io::prepare_out_file(p, &inputs)?;
+    }
     let Some(scenes) = &a.scenes else {
         return run_annotated_bench(&a, &model, &base);
     };
