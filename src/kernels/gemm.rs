@@ -65,6 +65,12 @@
 //! call (the sparse auto-encoder's row blocks rely on this), and [`sgemm_packed`] with a
 //! [`PackedB`] has the bits of [`sgemm`]: the kernel reads the same packed panels.
 //!
+//! Inside the kernel, subnormal operands count as zero and subnormal results are flushed to
+//! zero (MXCSR's DAZ and FTZ, set for each work item and restored after it): a term or an
+//! element of C below 2⁻¹²⁶ ≈ 1.2·10⁻³⁸ is 0. This avoids the ~100-cycle micro-code assist of
+//! every FMA that meets a subnormal, which made the fine-tuning gradient δᵀa⁽¹⁾ on trained
+//! logistic units (whole columns of σ(z) < 2⁻¹²⁶) ~200× slower (see `FlushSubnormals`).
+//!
 //! # Rust version
 //!
 //! The AVX-512 intrinsics used here are stable since Rust 1.89, above the workspace's declared
@@ -239,6 +245,55 @@ unsafe fn sgemm_raw(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
     blocked(alpha, a, b, beta, c)
 }
 
+/// While alive, the calling thread's vector unit treats subnormal operands as zero (MXCSR.DAZ)
+/// and flushes subnormal results to zero (MXCSR.FTZ); the previous mode comes back on drop.
+///
+/// Why: an FMA that reads or produces a subnormal takes a micro-code assist of ~100 cycles
+/// instead of 1/2. Trained logistic units give subnormals: σ(z) < 2⁻¹²⁶ for z < −87, and a
+/// hidden unit that is off for every example makes whole columns of a⁽ˡ⁾ subnormal. The
+/// fine-tuning gradient δᵀa⁽¹⁾ (300 × 2018 × 300) then ran at ~0.7 GFLOP/s instead of ~150,
+/// and fine-tuning took 2× the time of the first auto-encoder (`bench --only office`). What
+/// changes: a term below 2⁻¹²⁶ ≈ 1.2·10⁻³⁸ counts as zero, an element of C below it is 0.
+/// Each tile is computed under the same mode on every thread, so the result stays
+/// bit-identical across thread counts.
+struct FlushSubnormals {
+    #[cfg(target_arch = "x86_64")]
+    saved: u32,
+}
+
+impl FlushSubnormals {
+    #[cfg(target_arch = "x86_64")]
+    const DAZ_FTZ: u32 = (1 << 6) | (1 << 15);
+
+    fn new() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let mut saved = 0u32;
+            let flushed;
+            // SAFETY: stmxcsr/ldmxcsr read and write one u32 and the control register; the
+            // new value only sets DAZ and FTZ (no exception is unmasked).
+            unsafe {
+                std::arch::asm!("stmxcsr [{}]", in(reg) &mut saved, options(nostack, preserves_flags));
+                flushed = saved | Self::DAZ_FTZ;
+                std::arch::asm!("ldmxcsr [{}]", in(reg) &flushed, options(nostack, preserves_flags, readonly));
+            }
+            FlushSubnormals { saved }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        FlushSubnormals {}
+    }
+}
+
+impl Drop for FlushSubnormals {
+    fn drop(&mut self) {
+        // SAFETY: restores the value read in `new`.
+        #[cfg(target_arch = "x86_64")]
+        unsafe {
+            std::arch::asm!("ldmxcsr [{}]", in(reg) &self.saved, options(nostack, preserves_flags, readonly));
+        }
+    }
+}
+
 /// Where `blocked` finds B's packed blocks: packed from a strided B at each call, or
 /// already packed once ([`PackedB`]).
 #[derive(Clone, Copy)]
@@ -324,6 +379,7 @@ unsafe fn blocked_from(alpha: f32, a: Mat, b_src: BSource, n: usize, beta: f32, 
                 let chunk = b_panels.div_ceil(nsplit);
                 let nchunks = b_panels.div_ceil(chunk);
                 (0..a_panels * nchunks).into_par_iter().for_each(|item| {
+                    let _flush = FlushSubnormals::new();
                     let (ir, ch) = (item / nchunks, item % nchunks);
                     let rows = (mcur - ir * MR).min(MR);
                     // Local A micro-panel for the fused case: kc × MR, 18 KiB.
@@ -913,6 +969,30 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn subnormals_count_as_zero_and_the_callers_mode_is_restored() {
+        if !avx512_available() {
+            return eprintln!("skipped: no AVX-512 (the fallback GEMM keeps subnormals)");
+        }
+        use ndarray::array;
+        // a·b with a = 1e-39 (subnormal, read as 0 under DAZ), and 2⁻⁷⁰·2⁻⁷⁰ = 2⁻¹⁴⁰ (a
+        // subnormal result, flushed to 0 under FTZ); 1·1 = 1 is unaffected.
+        let tiny = f32::from_bits(0x000a_e398); // ≈ 1.0e-39
+        let small = 2f32.powi(-70);
+        let a = array![[tiny, 0.0], [small, 0.0], [1.0, 0.0]];
+        let b = array![[1.0f32], [0.0]];
+        let mut c = Array2::<f32>::from_elem((3, 1), f32::NAN);
+        let bs = array![[small], [0.0]];
+        sgemm(1.0, a.view(), b.view(), 0.0, &mut c.view_mut());
+        assert_eq!(c[[0, 0]], 0.0, "a subnormal operand counts as zero");
+        assert_eq!(c[[2, 0]], 1.0);
+        sgemm(1.0, a.view(), bs.view(), 0.0, &mut c.view_mut());
+        assert_eq!(c[[1, 0]], 0.0, "a subnormal result is flushed to zero");
+        // Outside the GEMM the thread computes with subnormals again.
+        assert!(std::hint::black_box(small) * std::hint::black_box(small) > 0.0);
+        assert!(std::hint::black_box(tiny) * std::hint::black_box(1.0f32) > 0.0);
     }
 
     #[test]
