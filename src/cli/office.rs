@@ -10,6 +10,7 @@ use bidirnet::experiments::localizer::bench_summary;
 use bidirnet::experiments::office::{self, table1_markdown, OfficeInputs};
 use bidirnet::experiments::{config_or, RunOptions};
 use bidirnet::training::features::FeatureKind;
+use bidirnet::kernels::precision::Precision;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -40,6 +41,11 @@ pub struct OfficeArgs {
     /// (conv, with experiments/conv.toml's settings; default: the config's [features]).
     #[arg(long)]
     features: Option<FeatureKind>,
+    /// The arithmetic of the training's matrix products: f32 (default), bf16 (inputs
+    /// rounded to bf16, f32 sums) or bf16x3 (three bf16 products, ≈ 16 bits), on AMX; a
+    /// machine without AMX runs f32 and says so. Overrides the config's `precision`.
+    #[arg(long)]
+    precision: Option<Precision>,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -56,6 +62,9 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
     }
     if let Some(n) = a.test_per_class {
         exp.test_per_class = n;
+    }
+    if let Some(p) = a.precision {
+        exp.network.precision = p;
     }
     if let Some(kind) = a.features {
         exp.features = super::train::features_config(kind)?;

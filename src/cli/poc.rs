@@ -7,6 +7,7 @@ use super::Common;
 use anyhow::Result;
 use bidirnet::experiments::config::PocExperiment;
 use bidirnet::experiments::{config_or, poc, RunOptions};
+use bidirnet::kernels::precision::Precision;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -22,6 +23,11 @@ pub struct PocArgs {
     /// Small data and few iterations (same code path), for smoke tests.
     #[arg(long)]
     quick: bool,
+    /// The arithmetic of the training's matrix products: f32 (default), bf16 (inputs
+    /// rounded to bf16, f32 sums) or bf16x3 (three bf16 products, ≈ 16 bits), on AMX; a
+    /// machine without AMX runs f32 and says so. Overrides the config's `precision`.
+    #[arg(long)]
+    precision: Option<Precision>,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -42,7 +48,10 @@ pub fn run(a: PocArgs) -> Result<()> {
     let exp = config_or(a.config.as_deref(), || {
         PocExperiment::builtin(a.test.unwrap_or(1))
     })?;
-    let exp = if a.quick { exp.quick() } else { exp };
+    let mut exp = if a.quick { exp.quick() } else { exp };
+    if let Some(p) = a.precision {
+        exp.network.precision = p;
+    }
     let seed = a.common.seed_or(exp.seed);
     let opts = RunOptions {
         seed,

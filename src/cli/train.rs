@@ -9,6 +9,7 @@ use bidirnet::experiments::checkpoints::NetworkCheckpoints;
 use bidirnet::experiments::config::ConvExperiment;
 use bidirnet::experiments::trained::train_and_save;
 use bidirnet::experiments::{check_compatible, load_dataset};
+use bidirnet::kernels::precision::Precision;
 use bidirnet::network::activation::Transfer;
 use bidirnet::optim::OptimizerKind;
 use bidirnet::training::features::{FeatureKind, FeaturesConfig};
@@ -63,6 +64,11 @@ pub struct TrainArgs {
     /// whitened patches (conv, with the settings of experiments/conv.toml).
     #[arg(long, default_value = "dense")]
     features: FeatureKind,
+    /// The arithmetic of the training's matrix products: f32, bf16 (inputs rounded to bf16,
+    /// f32 sums) or bf16x3 (three bf16 products, ≈ 16 bits), on AMX; a machine without AMX
+    /// runs f32 and says so.
+    #[arg(long, default_value = "f32")]
+    precision: Precision,
     #[command(flatten)]
     common: Common,
     #[command(flatten)]
@@ -81,6 +87,7 @@ impl TrainArgs {
             weight_decay: self.l2_weight_regularization,
             decoder: self.decoder,
             softmax_weight_decay: self.softmax_l2,
+            precision: self.precision,
             ..TrainConfig::default()
         };
         for (opt, iters) in [

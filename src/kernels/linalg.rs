@@ -57,6 +57,44 @@ pub fn gemm_in(
     }
 }
 
+/// C ← α·A·B + β·C for the models' costs, in `precision` when F is f32 ([`gemm_in`] on AMX)
+/// and exactly as [`gemm`] otherwise: f64 (the tests' reference type) ignores the precision,
+/// and so does a machine without AMX, which runs f32 and says so once on stderr
+/// ([`runs_in`]). `Precision::F32` is [`gemm`], bit for bit.
+pub fn gemm_at<F: Real>(
+    precision: Precision,
+    alpha: F,
+    a: ArrayView2<F>,
+    b: ArrayView2<F>,
+    beta: F,
+    c: &mut ArrayViewMut2<F>,
+) {
+    let is_f32 = std::any::TypeId::of::<F>() == std::any::TypeId::of::<f32>();
+    if !is_f32 || runs_in(precision) == Precision::F32 {
+        return gemm(alpha, a, b, beta, c);
+    }
+    // SAFETY: F *is* f32 here, so these casts are between identical types.
+    unsafe {
+        let a32 = std::mem::transmute_copy::<ArrayView2<F>, ArrayView2<f32>>(&a);
+        let b32 = std::mem::transmute_copy::<ArrayView2<F>, ArrayView2<f32>>(&b);
+        let c32 = &mut *(c as *mut ArrayViewMut2<F> as *mut ArrayViewMut2<f32>);
+        gemm_in(precision, alpha.as_f64() as f32, a32, b32, beta.as_f64() as f32, c32);
+    }
+}
+
+/// The precision the f32 products of [`gemm_at`] run in: `precision` itself where AMX runs
+/// (see [`crate::kernels::amx::amx_available`]), f32 otherwise, said once on stderr.
+pub fn runs_in(precision: Precision) -> Precision {
+    if precision == Precision::F32 || crate::kernels::amx::amx_available() {
+        return precision;
+    }
+    static SAID: std::sync::Once = std::sync::Once::new();
+    SAID.call_once(|| {
+        eprintln!("bidirnet: precision {precision} needs AMX, which this machine lacks; running f32")
+    });
+    Precision::F32
+}
+
 /// Σᵢ A[i, :] (a vector of column sums), deterministic.
 pub fn column_sums<F: Real>(a: ArrayView2<F>) -> Array1<F> {
     let mut sums = Array1::zeros(a.ncols());

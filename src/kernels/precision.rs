@@ -28,6 +28,12 @@ pub enum Precision {
 }
 
 impl Precision {
+    /// Whether this is the default, `F32` (for `skip_serializing_if`: a config or report
+    /// written by an f32 run reads as it did before the option existed).
+    pub fn is_f32(&self) -> bool {
+        *self == Precision::F32
+    }
+
     /// The lowercase name (`f32`, `bf16`, `bf16x3`).
     pub fn name(self) -> &'static str {
         match self {

@@ -23,12 +23,17 @@
 //! is MATLAB's `SparsityProportion`, `sparsity_weight` its `SparsityRegularization` and
 //! `weight_decay` its `L2WeightRegularization`.
 //!
+//! The five matrix products of J and ∇J run in the objective's
+//! [`crate::kernels::precision::Precision`] (`f32` by default; `bf16` and `bf16x3` on AMX);
+//! the element-wise work, the sums and θ stay f32.
+//!
 //! Reference: A. Ng, *Sparse autoencoder*, CS294A lecture notes (2011), sections 2.2–3.
 
 use crate::error::{Error, Result};
 use crate::kernels::linalg::{
-    add_column_sums, column_sums, ensure_shape, gather_rows, gemm, CHUNK_ROWS,
+    add_column_sums, column_sums, ensure_shape, gather_rows, gemm, gemm_at, CHUNK_ROWS,
 };
+use crate::kernels::precision::Precision;
 use crate::kernels::real::Real;
 use crate::network::activation::bias_transfer;
 use crate::network::activation::Transfer;
@@ -212,6 +217,7 @@ pub struct SparseAeObjective<'a, F: Real> {
     params: SparseAeParams,
     layout: Layout,
     block_rows: usize,
+    precision: Precision,
     buffers: AeBuffers<F>,
 }
 
@@ -238,6 +244,7 @@ impl<'a, F: Real> SparseAeObjective<'a, F> {
             x,
             params: params.clone(),
             block_rows: BLOCK_ROWS,
+            precision: Precision::F32,
             buffers: AeBuffers {
                 a2: Array2::zeros((0, 0)),
                 delta3: Array2::zeros((0, 0)),
@@ -245,6 +252,13 @@ impl<'a, F: Real> SparseAeObjective<'a, F> {
                 batch_x: Array2::zeros((0, 0)),
             },
         })
+    }
+
+    /// The same objective with its matrix products in `precision` (f32 views only; see
+    /// [`gemm_at`]).
+    pub fn with_precision(mut self, precision: Precision) -> Self {
+        self.precision = precision;
+        self
     }
 
     /// The same objective with blocks of `rows` rows (tests: a multiple of
@@ -264,7 +278,7 @@ impl<F: Real> Objective<F> for SparseAeObjective<'_, F> {
         let x = self.x;
         ae_cost_grad(
             x,
-            &self.params,
+            (&self.params, self.precision),
             &self.layout,
             self.block_rows,
             &mut self.buffers,
@@ -283,7 +297,7 @@ impl<F: Real> BatchObjective<F> for SparseAeObjective<'_, F> {
         gather_rows(self.x, rows, &mut batch);
         let j = ae_cost_grad(
             batch.view(),
-            &self.params,
+            (&self.params, self.precision),
             &self.layout,
             self.block_rows,
             &mut self.buffers,
@@ -301,7 +315,7 @@ impl<F: Real> BatchObjective<F> for SparseAeObjective<'_, F> {
 /// `block_rows` rows, accumulating the gradients (see [`BLOCK_ROWS`]).
 fn ae_cost_grad<F: Real>(
     x: ArrayView2<F>,
-    p: &SparseAeParams,
+    (p, precision): (&SparseAeParams, Precision),
     layout: &Layout,
     block_rows: usize,
     buf: &mut AeBuffers<F>,
@@ -317,7 +331,7 @@ fn ae_cost_grad<F: Real>(
     ensure_shape(&mut buf.delta2, (rows, h));
 
     // Forward. a2 = σ(X W1ᵀ + b1)   (N, h)
-    gemm(F::one(), x, w1.t(), F::zero(), &mut buf.a2.view_mut());
+    gemm_at(precision, F::one(), x, w1.t(), F::zero(), &mut buf.a2.view_mut());
     bias_transfer(buf.a2.view_mut(), b1, Transfer::Logsig);
     let rho_hat = column_sums(buf.a2.view()).mapv(|s| s.as_f64() / n as f64); // (h)
     let (kl, sparsity_delta) = sparsity_terms(&rho_hat, p.sparsity_target, p.sparsity_weight, n);
@@ -339,6 +353,7 @@ fn ae_cost_grad<F: Real>(
             a2: buf.a2.slice(s![start..end, ..]),
             first: start == 0,
             inv_n: F::lit(1.0 / n as f64),
+            precision,
         };
         let delta3 = buf.delta3.slice_mut(s![..end - start, ..]);
         let delta2 = buf.delta2.slice_mut(s![..end - start, ..]);
@@ -367,6 +382,8 @@ struct Block<'a, F> {
     first: bool,
     /// 1/N.
     inv_n: F,
+    /// The arithmetic of the block's matrix products.
+    precision: Precision,
 }
 
 /// What the blocks add up: Σᵢ (x̂ᵢ − xᵢ)² row by row (summed in row order at the end), Σᵢ δ3ᵢ
@@ -396,7 +413,8 @@ fn block_backward<F: Real>(
         F::one()
     };
     // x̂ = f(a2 W2ᵀ + b2)   (B, v), kept in delta3 until it becomes δ3.
-    gemm(F::one(), block.a2, w2.t(), F::zero(), &mut delta3);
+    let pr = block.precision;
+    gemm_at(pr, F::one(), block.a2, w2.t(), F::zero(), &mut delta3);
     bias_transfer(delta3.view_mut(), b2, p.decoder);
     // Loss term and δ3 = (x̂ − x) ⊙ f'(x̂) / N, fused in one sweep.
     reconstruction_delta(
@@ -407,13 +425,13 @@ fn block_backward<F: Real>(
         &mut sums.row_squared_errors,
     );
     // ∂J/∂W2 = δ3ᵀ a2 + λW2   (v, h);  ∂J/∂b2 = Σᵢ δ3
-    gemm(F::one(), delta3.t(), block.a2, beta, &mut g[1]);
+    gemm_at(pr, F::one(), delta3.t(), block.a2, beta, &mut g[1]);
     add_column_sums(&mut sums.delta3, delta3.view());
     // δ2 = (δ3 W2 + s) ⊙ a2(1 − a2), sⱼ = β(−ρ/ρ̂ⱼ + (1 − ρ)/(1 − ρ̂ⱼ))/N   (B, h)
-    gemm(F::one(), delta3.view(), w2, F::zero(), &mut delta2);
+    gemm_at(pr, F::one(), delta3.view(), w2, F::zero(), &mut delta2);
     hidden_delta(delta2.view_mut(), block.a2, sparsity_delta);
     // ∂J/∂W1 = δ2ᵀ X + λW1   (h, v);  ∂J/∂b1 = Σᵢ δ2
-    gemm(F::one(), delta2.t(), block.x, beta, &mut g[0]);
+    gemm_at(pr, F::one(), delta2.t(), block.x, beta, &mut g[0]);
     add_column_sums(&mut sums.delta2, delta2.view());
 }
 

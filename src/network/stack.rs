@@ -15,9 +15,13 @@
 //! set the encoders' part to zero with `encoder_weight_decay = 0`). Biases are not decayed.
 //! θ = [W⁽¹⁾, b⁽¹⁾, …, W⁽ᴸ⁾, b⁽ᴸ⁾, W, b]. The decoders of the auto-encoders are kept in the
 //! network (for reconstruction and figures) but take no part in fine-tuning.
+//!
+//! The matrix products of J and ∇J run in the objective's
+//! [`crate::kernels::precision::Precision`] (`f32` by default); the rest stays f32.
 
 use crate::error::{Error, Result};
-use crate::kernels::linalg::{column_sums, ensure_shape, gather_rows, gemm};
+use crate::kernels::linalg::{column_sums, ensure_shape, gather_rows, gemm_at};
+use crate::kernels::precision::Precision;
 use crate::kernels::real::Real;
 use crate::network::activation::bias_transfer;
 use crate::network::activation::Transfer;
@@ -181,6 +185,7 @@ pub struct FinetuneObjective<'a, F: Real> {
     acts: Vec<Array2<F>>,   // a⁽¹⁾ … a⁽ᴸ⁾, then the logits / δ of the head
     deltas: Vec<Array2<F>>, // δ⁽¹⁾ … δ⁽ᴸ⁾
     batch: (Array2<F>, Vec<usize>),
+    precision: Precision,
 }
 
 impl<'a, F: Real> FinetuneObjective<'a, F> {
@@ -214,7 +219,15 @@ impl<'a, F: Real> FinetuneObjective<'a, F> {
             acts: Vec::new(),
             deltas: Vec::new(),
             batch: (Array2::zeros((0, 0)), Vec::new()),
+            precision: Precision::F32,
         })
+    }
+
+    /// The same objective with its matrix products in `precision` (f32 views only; see
+    /// [`gemm_at`]).
+    pub fn with_precision(mut self, precision: Precision) -> Self {
+        self.precision = precision;
+        self
     }
 
     fn run(&mut self, x: ArrayView2<F>, labels: &[usize], theta: &[F], grad: &mut [F]) -> F {
@@ -227,7 +240,8 @@ impl<'a, F: Real> FinetuneObjective<'a, F> {
             ensure_shape(&mut self.acts[l], (n, self.sizes[l + 1]));
             let (below, here) = self.acts.split_at_mut(l);
             let input = if l == 0 { x } else { below[l - 1].view() };
-            gemm(
+            gemm_at(
+                self.precision,
                 F::one(),
                 input,
                 th[2 * l].t(),
@@ -268,7 +282,7 @@ impl<'a, F: Real> FinetuneObjective<'a, F> {
             let input = if l == 0 { x } else { self.acts[l - 1].view() };
             // ∂J/∂W⁽ˡ⁾ = δᵀ a⁽ˡ⁻¹⁾ + λW⁽ˡ⁾;  ∂J/∂b⁽ˡ⁾ = Σᵢ δᵢ
             g[2 * l].assign(&th[2 * l]);
-            gemm(F::one(), delta.t(), input, lambda, &mut g[2 * l]);
+            gemm_at(self.precision, F::one(), delta.t(), input, lambda, &mut g[2 * l]);
             g[2 * l + 1].row_mut(0).assign(&column_sums(delta.view()));
             if l > 0 {
                 // δ⁽ˡ⁻¹⁾ = δ W⁽ˡ⁾ ⊙ a⁽ˡ⁻¹⁾(1 − a⁽ˡ⁻¹⁾)   (N, h_{l−1})
@@ -279,7 +293,8 @@ impl<'a, F: Real> FinetuneObjective<'a, F> {
                 } else {
                     &self.deltas[l]
                 };
-                gemm(
+                gemm_at(
+                    self.precision,
                     F::one(),
                     delta.view(),
                     th[2 * l],

@@ -19,6 +19,7 @@
 //! Bengio et al., *Greedy layer-wise training of deep networks*, NIPS 2006.
 
 use crate::error::{Error, Result};
+use crate::kernels::precision::Precision;
 use crate::kernels::real::Real;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
@@ -59,6 +60,11 @@ pub struct TrainConfig {
     pub softmax: OptimizerConfig,
     /// Optimizer of fine-tuning; `max_iterations = 0` skips fine-tuning.
     pub finetune: OptimizerConfig,
+    /// The arithmetic of the auto-encoders' and fine-tuning's matrix products (`f32`, `bf16`,
+    /// `bf16x3`; see [`crate::kernels::precision`]); weights and element-wise work stay f32.
+    /// Without AMX a bf16 run is an f32 run (said once on stderr).
+    #[serde(skip_serializing_if = "Precision::is_f32")]
+    pub precision: Precision,
 }
 
 impl Default for TrainConfig {
@@ -81,6 +87,7 @@ impl Default for TrainConfig {
             pretrain: opt(400),
             softmax: opt(400),
             finetune: opt(400),
+            precision: Precision::F32,
         }
     }
 }
@@ -460,7 +467,7 @@ pub fn train_autoencoder<F: Real>(
     autoencoder_stage(
         0,
         x,
-        params,
+        (params, Precision::F32),
         optimizer,
         stage,
         &mut Opaque(rng),
@@ -473,7 +480,7 @@ pub fn train_autoencoder<F: Real>(
 fn autoencoder_stage<F: Real, R: ResumableRng>(
     index: usize,
     x: ArrayView2<F>,
-    params: &SparseAeParams,
+    (params, precision): (&SparseAeParams, Precision),
     optimizer: &OptimizerConfig,
     name: &str,
     rng: &mut R,
@@ -481,7 +488,7 @@ fn autoencoder_stage<F: Real, R: ResumableRng>(
     ck: &mut Checkpointing<'_, F>,
 ) -> Result<(SparseAutoencoder<F>, StageReport)> {
     let (v, h) = (x.ncols(), params.hidden_size);
-    let mut objective = SparseAeObjective::new(x, params)?;
+    let mut objective = SparseAeObjective::new(x, params)?.with_precision(precision);
     let init = |r: &mut R| SparseAutoencoder::<F>::init(v, h, params.decoder, r).to_theta();
     let (theta, report) = stage(
         index,
@@ -600,7 +607,7 @@ pub fn pretrain_with<F: Real, R: ResumableRng>(
         let (ae, report) = autoencoder_stage(
             l,
             input,
-            &cfg.layer_params(l),
+            (&cfg.layer_params(l), cfg.precision),
             &cfg.pretrain,
             &name,
             rng,
@@ -659,7 +666,8 @@ pub fn finetune_with<F: Real, R: ResumableRng>(
         softmax: cfg.softmax_weight_decay,
         encoders: cfg.finetune_encoder_weight_decay,
     };
-    let mut objective = FinetuneObjective::new(x, labels, &network.layer_sizes(), decay)?;
+    let mut objective = FinetuneObjective::new(x, labels, &network.layer_sizes(), decay)?
+        .with_precision(cfg.precision);
     let start = network.to_finetune_theta();
     let (theta, report) = stage(
         cfg.hidden_sizes.len() + 1,
