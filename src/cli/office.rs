@@ -10,6 +10,7 @@ use bidirnet::experiments::localizer::bench_summary;
 use bidirnet::experiments::office::{self, table1_markdown, OfficeInputs};
 use bidirnet::experiments::{config_or, RunOptions};
 use bidirnet::training::features::FeatureKind;
+use bidirnet::kernels::precision::Precision;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -43,6 +44,11 @@ pub struct OfficeArgs {
     /// (conv, with experiments/conv.toml's settings; default: the config's [features]).
     #[arg(long)]
     features: Option<FeatureKind>,
+    /// The arithmetic of the training's matrix products: f32 (default), bf16 (inputs
+    /// rounded to bf16, f32 sums) or bf16x3 (three bf16 products, ≈ 16 bits), on AMX; a
+    /// machine without AMX runs f32 and says so. Overrides the config's `precision`.
+    #[arg(long)]
+    precision: Option<Precision>,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -61,6 +67,9 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
         exp.test_per_class = n;
     }
     exp.data.color |= a.color;
+    if let Some(p) = a.precision {
+        exp.network.precision = p;
+    }
     if let Some(kind) = a.features {
         super::train::apply_features(kind, &mut exp.network, &mut exp.features)?;
         if a.quick {
