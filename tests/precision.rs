@@ -51,7 +51,11 @@ fn errors(
             let mut g = vec![0.0f32; theta.len()];
             let j = f64::from(cost_grad(p, &theta, &mut g));
             let g: Vec<f64> = g.iter().map(|&v| f64::from(v)).collect();
-            (p, (j - exact.0).abs() / exact.0.abs(), relative(&g, &exact.1))
+            (
+                p,
+                (j - exact.0).abs() / exact.0.abs(),
+                relative(&g, &exact.1),
+            )
         })
         .collect()
 }
@@ -60,10 +64,21 @@ fn check(name: &str, errs: &[(Precision, f64, f64)]) {
     let f32_error = errs[0].2;
     for &(p, cost, grad) in errs {
         println!("{name} {p}: cost relative error {cost:.2e}, gradient relative error {grad:.2e}");
-        assert!(grad < bound(p), "{name} {p}: gradient error {grad:.2e} ≥ {:.0e}", bound(p));
-        assert!(cost < bound(p), "{name} {p}: cost error {cost:.2e} ≥ {:.0e}", bound(p));
+        assert!(
+            grad < bound(p),
+            "{name} {p}: gradient error {grad:.2e} ≥ {:.0e}",
+            bound(p)
+        );
+        assert!(
+            cost < bound(p),
+            "{name} {p}: cost error {cost:.2e} ≥ {:.0e}",
+            bound(p)
+        );
         if p != Precision::F32 && amx_available() {
-            assert!(grad > 1.5 * f32_error, "{name} {p}: no worse than f32: did it run f32?");
+            assert!(
+                grad > 1.5 * f32_error,
+                "{name} {p}: no worse than f32: did it run f32?"
+            );
         }
     }
     if !amx_available() {

@@ -9,8 +9,8 @@ use bidirnet::experiments::config::OfficeExperiment;
 use bidirnet::experiments::localizer::bench_summary;
 use bidirnet::experiments::office::{self, table1_markdown, OfficeInputs};
 use bidirnet::experiments::{config_or, RunOptions};
-use bidirnet::training::features::FeatureKind;
 use bidirnet::kernels::precision::Precision;
+use bidirnet::training::features::FeatureKind;
 use clap::Args;
 use std::path::PathBuf;
 

@@ -274,6 +274,7 @@ pub fn run(
         out.join("poc1"),
         out.join("poc2"),
         out.join("office"),
+        out.join("office_conv"),
     ] {
         super::check_run_mode(&dir, quick)?;
     }

@@ -182,9 +182,14 @@ pub fn train_and_evaluate_with(
     observer: &mut dyn Observer,
     ck: &NetworkCheckpoints,
 ) -> Result<Trained> {
-    behind_features(train, test, features, seed, observer, |train, test, observer| {
-        train_and_evaluate(train, test, cfg, seed, observer, ck)
-    })
+    behind_features(
+        train,
+        test,
+        features,
+        seed,
+        observer,
+        |train, test, observer| train_and_evaluate(train, test, cfg, seed, observer, ck),
+    )
 }
 
 /// [`train_and_evaluate_with`] without checkpoints, touching no file (the Python package's
@@ -197,9 +202,18 @@ pub fn train_and_evaluate_in_memory_with(
     seed: u64,
     observer: &mut dyn Observer,
 ) -> Result<Trained> {
-    behind_features(train, test, features, seed, observer, |train, test, observer| {
-        Ok(train_and_evaluate_in_memory(train, test, cfg, seed, observer)?)
-    })
+    behind_features(
+        train,
+        test,
+        features,
+        seed,
+        observer,
+        |train, test, observer| {
+            Ok(train_and_evaluate_in_memory(
+                train, test, cfg, seed, observer,
+            )?)
+        },
+    )
 }
 
 /// Runs `network` (which trains the network on the data it is given) on the images

@@ -78,7 +78,14 @@ pub fn gemm_at<F: Real>(
         let a32 = std::mem::transmute_copy::<ArrayView2<F>, ArrayView2<f32>>(&a);
         let b32 = std::mem::transmute_copy::<ArrayView2<F>, ArrayView2<f32>>(&b);
         let c32 = &mut *(c as *mut ArrayViewMut2<F> as *mut ArrayViewMut2<f32>);
-        gemm_in(precision, alpha.as_f64() as f32, a32, b32, beta.as_f64() as f32, c32);
+        gemm_in(
+            precision,
+            alpha.as_f64() as f32,
+            a32,
+            b32,
+            beta.as_f64() as f32,
+            c32,
+        );
     }
 }
 
@@ -90,7 +97,9 @@ pub fn runs_in(precision: Precision) -> Precision {
     }
     static SAID: std::sync::Once = std::sync::Once::new();
     SAID.call_once(|| {
-        eprintln!("bidirnet: precision {precision} needs AMX, which this machine lacks; running f32")
+        eprintln!(
+            "bidirnet: precision {precision} needs AMX, which this machine lacks; running f32"
+        )
     });
     Precision::F32
 }

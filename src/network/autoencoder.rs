@@ -331,7 +331,14 @@ fn ae_cost_grad<F: Real>(
     ensure_shape(&mut buf.delta2, (rows, h));
 
     // Forward. a2 = σ(X W1ᵀ + b1)   (N, h)
-    gemm_at(precision, F::one(), x, w1.t(), F::zero(), &mut buf.a2.view_mut());
+    gemm_at(
+        precision,
+        F::one(),
+        x,
+        w1.t(),
+        F::zero(),
+        &mut buf.a2.view_mut(),
+    );
     bias_transfer(buf.a2.view_mut(), b1, Transfer::Logsig);
     let rho_hat = column_sums(buf.a2.view()).mapv(|s| s.as_f64() / n as f64); // (h)
     let (kl, sparsity_delta) = sparsity_terms(&rho_hat, p.sparsity_target, p.sparsity_weight, n);

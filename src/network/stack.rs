@@ -282,7 +282,14 @@ impl<'a, F: Real> FinetuneObjective<'a, F> {
             let input = if l == 0 { x } else { self.acts[l - 1].view() };
             // ∂J/∂W⁽ˡ⁾ = δᵀ a⁽ˡ⁻¹⁾ + λW⁽ˡ⁾;  ∂J/∂b⁽ˡ⁾ = Σᵢ δᵢ
             g[2 * l].assign(&th[2 * l]);
-            gemm_at(self.precision, F::one(), delta.t(), input, lambda, &mut g[2 * l]);
+            gemm_at(
+                self.precision,
+                F::one(),
+                delta.t(),
+                input,
+                lambda,
+                &mut g[2 * l],
+            );
             g[2 * l + 1].row_mut(0).assign(&column_sums(delta.view()));
             if l > 0 {
                 // δ⁽ˡ⁻¹⁾ = δ W⁽ˡ⁾ ⊙ a⁽ˡ⁻¹⁾(1 − a⁽ˡ⁻¹⁾)   (N, h_{l−1})
