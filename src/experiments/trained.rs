@@ -208,11 +208,7 @@ pub fn train_and_evaluate_in_memory_with(
         features,
         seed,
         observer,
-        |train, test, observer| {
-            Ok(train_and_evaluate_in_memory(
-                train, test, cfg, seed, observer,
-            )?)
-        },
+        |train, test, observer| train_and_evaluate_in_memory(train, test, cfg, seed, observer),
     )
 }
 
