@@ -270,19 +270,14 @@ fn office_folder(dir: &Path, per_class: usize, seed: u64) -> bidirnet::data::Dat
     bidirnet::data::load_image_folder_classes(dir, &classes, 24).unwrap()
 }
 
-#[test]
-fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
-    use bidirnet::data::model_io::Model;
-    use bidirnet::experiments::checkpoints::NetworkCheckpoints;
-    use bidirnet::experiments::trained::{save_trained, train_and_evaluate_with};
+/// Convolutional features (5×5 patches, stride 2, 12 features) under an 8-unit network, each
+/// stage a few iterations: small enough for a test.
+fn tiny_conv() -> (
+    bidirnet::training::features::FeaturesConfig,
+    bidirnet::training::train::TrainConfig,
+) {
     use bidirnet::training::features::{FeatureKind, FeaturesConfig};
     use bidirnet::training::train::TrainConfig;
-    let dir = tempfile::tempdir().unwrap();
-    let (train_dir, test_dir) = (dir.path().join("train"), dir.path().join("test"));
-    let (train, test) = (
-        office_folder(&train_dir, 10, 1),
-        office_folder(&test_dir, 5, 2),
-    );
     let features = FeaturesConfig {
         kind: FeatureKind::Conv,
         patch_size: 5,
@@ -299,6 +294,21 @@ fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
     for o in cfg.stages_mut() {
         o.max_iterations = 15;
     }
+    (features, cfg)
+}
+
+#[test]
+fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
+    use bidirnet::data::model_io::Model;
+    use bidirnet::experiments::checkpoints::NetworkCheckpoints;
+    use bidirnet::experiments::trained::{save_trained, train_and_evaluate_with};
+    let dir = tempfile::tempdir().unwrap();
+    let (train_dir, test_dir) = (dir.path().join("train"), dir.path().join("test"));
+    let (train, test) = (
+        office_folder(&train_dir, 10, 1),
+        office_folder(&test_dir, 5, 2),
+    );
+    let (features, cfg) = tiny_conv();
     let off = CheckpointOptions::off();
     let ck = NetworkCheckpoints {
         args: &off,
@@ -361,8 +371,6 @@ fn colour_models_train_save_load_and_evaluate_the_same() {
     use bidirnet::data::model_io::Model;
     use bidirnet::experiments::checkpoints::NetworkCheckpoints;
     use bidirnet::experiments::trained::{save_trained, train_and_evaluate_with};
-    use bidirnet::training::features::{FeatureKind, FeaturesConfig};
-    use bidirnet::training::train::TrainConfig;
     let dir = tempfile::tempdir().unwrap();
     let (train_dir, test_dir) = (dir.path().join("train"), dir.path().join("test"));
     colour_folder(&train_dir, 10, 1);
@@ -374,22 +382,7 @@ fn colour_models_train_save_load_and_evaluate_the_same() {
     let (train, test) = (load(&train_dir), load(&test_dir));
     assert_eq!((train.channels(), train.n_features()), (3, 24 * 24 * 3));
     // Convolutional features on 5×5×3 patches, through the library.
-    let features = FeaturesConfig {
-        kind: FeatureKind::Conv,
-        patch_size: 5,
-        stride: 2,
-        features: 12,
-        patches: 500,
-        ..FeaturesConfig::default()
-    }
-    .quick();
-    let mut cfg = TrainConfig {
-        hidden_sizes: vec![8],
-        ..TrainConfig::default()
-    };
-    for o in cfg.stages_mut() {
-        o.max_iterations = 15;
-    }
+    let (features, cfg) = tiny_conv();
     let off = CheckpointOptions::off();
     let model_dir = dir.path().join("conv");
     let ck = NetworkCheckpoints {

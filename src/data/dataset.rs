@@ -164,6 +164,15 @@ pub const RESIZE_FILTER_NAME: &str = "catmull-rom";
 /// widens the kernel by the shrink factor when down-sampling, so shrinking a 500×500 photo to
 /// 50×50 averages instead of aliasing. Output is row-major.
 pub fn image_to_input<F: Real>(img: &image::GrayImage, size: usize) -> Vec<F> {
+    resized_unit(img, size)
+}
+
+/// `img` resized to `size×size` (Catmull-Rom, each channel alike), its bytes scaled to
+/// `[0, 1]` in the buffer's order.
+fn resized_unit<F: Real, P: image::Pixel<Subpixel = u8> + 'static>(
+    img: &image::ImageBuffer<P, Vec<u8>>,
+    size: usize,
+) -> Vec<F> {
     let side = u32::try_from(size).unwrap_or(u32::MAX);
     let resized;
     // Resampling an image to its own size is the identity; skip the work.
@@ -183,19 +192,7 @@ pub fn image_to_input<F: Real>(img: &image::GrayImage, size: usize) -> Vec<F> {
 /// [`image_to_input`] for an RGB image: the three channels resized with the same filter;
 /// `3·size²` values in `[0, 1]`, row-major with the channels last (`R G B R G B …`).
 pub fn rgb_image_to_input<F: Real>(img: &image::RgbImage, size: usize) -> Vec<F> {
-    let side = u32::try_from(size).unwrap_or(u32::MAX);
-    let resized;
-    let pixels = if img.dimensions() == (side, side) {
-        img
-    } else {
-        resized = image::imageops::resize(img, side, side, image::imageops::FilterType::CatmullRom);
-        &resized
-    };
-    pixels
-        .as_raw()
-        .iter()
-        .map(|&p| F::lit(f64::from(p) / 255.0))
-        .collect()
+    resized_unit(img, size)
 }
 
 /// [`image_to_input`] for any decoded image: converted to 8-bit luma first (`to_luma8`
