@@ -44,10 +44,13 @@ pub fn exp_f32(x: f32) -> f32 {
     er * two_n
 }
 
-/// σ(z) = 1 / (1 + e^(−z)) through [`exp_f32`].
+/// σ(z) = 1 / (1 + e^(−z)) through [`exp_f32`], with −z at most 87 so that σ stays a normal
+/// number (≥ 1.6·10⁻³⁸): a subnormal result costs the division a micro-code assist, some
+/// hundred cycles, and saturated units give one at every position. NaN stays NaN.
 #[inline(always)]
 pub fn sigmoid_f32(z: f32) -> f32 {
-    1.0 / (1.0 + exp_f32(-z))
+    let minus_z = if -z > 87.0 { 87.0 } else { -z };
+    1.0 / (1.0 + exp_f32(minus_z))
 }
 
 #[inline(always)]
@@ -110,14 +113,15 @@ mod tests {
     fn sigmoid_matches_f64_and_saturates() {
         let mut worst = 0.0f64;
         for z in grid() {
-            let want = 1.0 / (1.0 + (-(z as f64).clamp(-88.0, 87.0)).exp());
+            let want = 1.0 / (1.0 + (-(z as f64).clamp(-87.0, 87.0)).exp());
             let rel = ((sigmoid_f32(z) as f64 - want) / want).abs();
             worst = worst.max(rel);
         }
         assert!(worst < 4e-7, "worst relative error {worst:e}");
         assert_eq!(sigmoid_f32(0.0), 0.5);
         assert_eq!(sigmoid_f32(100.0), 1.0);
-        assert!(sigmoid_f32(-100.0) >= 0.0 && sigmoid_f32(-100.0) < 1e-37);
+        assert!(sigmoid_f32(-100.0) >= f32::MIN_POSITIVE && sigmoid_f32(-100.0) < 1e-37);
+        assert!(sigmoid_f32(f32::NAN).is_nan());
     }
 
     #[test]
