@@ -162,7 +162,7 @@ fn conv_markdown(r: &Reproduction) -> String {
         "\n### Beyond the thesis: convolutional features\n\n\
          The same data, split and network trained on learned convolutional features \
          (`office --features conv`, `experiments/conv.toml`: {}×{} patches, contrast-normalized \
-         and ZCA-whitened, {} features, {}×{} {:?} pooling) instead of the pixels; results in \
+         and ZCA-whitened, {} features, {}×{} {} pooling) instead of the pixels; results in \
          `office_conv/`, its filters in `office_conv/figures/weights_office_layer1.png`.\n\n\
          | front end | before fine-tuning | after fine-tuning | training / test images |\n\
          |---|---|---|---|\n\
