@@ -12,8 +12,9 @@ use bidirnet::experiments::config::ConvExperiment;
 use bidirnet::experiments::Observer;
 use bidirnet::network::activation::Transfer;
 use bidirnet::network::autoencoder::{SparseAeParams, SparseAutoencoder};
-use bidirnet::training::features::FeaturesConfig;
+use bidirnet::network::stack::StackedNetwork;
 use bidirnet::optim::{OptimizerConfig, OptimizerKind, Progress};
+use bidirnet::training::features::FeaturesConfig;
 use bidirnet::training::train::{
     train_autoencoder as lib_train_autoencoder, StageReport, TrainConfig, TrainObserver,
 };
@@ -417,6 +418,22 @@ struct StackedModel {
     inner: Model<f32>,
 }
 
+impl StackedModel {
+    /// `f` on the network's inputs for the raw rows `x` (checked against the model's raw input
+    /// length; through the model's features, if any), without the GIL.
+    fn on_inputs<T: Send>(
+        &self,
+        py: Python<'_>,
+        x: &Bound<'_, PyAny>,
+        f: impl FnOnce(&StackedNetwork<f32>, ArrayView2<f32>) -> T + Send,
+    ) -> PyResult<T> {
+        let x = matrix(x)?;
+        check_cols(x.view().ncols(), self.inner.raw_input_len())?;
+        let v = x.view();
+        Ok(py.detach(|| f(&self.inner.network, self.inner.inputs(v).view())))
+    }
+}
+
 #[pymethods]
 impl StackedModel {
     /// Loads a model directory (`model.safetensors`), as `bidirnet eval --model DIR`.
@@ -495,10 +512,7 @@ impl StackedModel {
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let x = matrix(x)?;
-        check_cols(x.view().ncols(), self.inner.raw_input_len())?;
-        let v = x.view();
-        let p = py.detach(|| self.inner.network.predict_proba(self.inner.inputs(v).view()));
+        let p = self.on_inputs(py, x, |net, v| net.predict_proba(v))?;
         Ok(p.into_pyarray(py))
     }
     /// The class indices (into `class_names`) of the most probable classes.
@@ -507,10 +521,7 @@ impl StackedModel {
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
-        let x = matrix(x)?;
-        check_cols(x.view().ncols(), self.inner.raw_input_len())?;
-        let v = x.view();
-        let p = py.detach(|| self.inner.network.predict(self.inner.inputs(v).view()));
+        let p = self.on_inputs(py, x, |net, v| net.predict(v))?;
         Ok(Array1::from_iter(p.into_iter().map(|c| c as i64)).into_pyarray(py))
     }
     /// The last hidden features h_L(x).
@@ -519,10 +530,7 @@ impl StackedModel {
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let x = matrix(x)?;
-        check_cols(x.view().ncols(), self.inner.raw_input_len())?;
-        let v = x.view();
-        let f = py.detach(|| self.inner.network.features(self.inner.inputs(v).view()));
+        let f = self.on_inputs(py, x, |net, v| net.features(v))?;
         Ok(f.into_pyarray(py))
     }
 }
@@ -628,8 +636,8 @@ fn conv_features_json(overrides: &str) -> PyResult<(String, String)> {
             _ => return Err(value_err(format!("conv_params: unknown key '{key}'"))),
         }
     }
-    let features: FeaturesConfig = serde_json::from_value(table)
-        .map_err(|e| value_err(format!("conv_params: {e}")))?;
+    let features: FeaturesConfig =
+        serde_json::from_value(table).map_err(|e| value_err(format!("conv_params: {e}")))?;
     features
         .validate()
         .map_err(|e| value_err(format!("conv_params: {e}")))?;

@@ -55,6 +55,17 @@ pub fn weights(model: &Model<f32>, layer: usize, max_units: usize, path: &Path) 
         _ => None,
     };
     let (th, tw) = tile_shape(w.ncols() / channels, image);
+    unit_grid(w.view(), max_units, (th, tw, channels), path)
+}
+
+/// The first `max_units` rows of `w` as a square-ish grid of `shape` tiles, each min–max
+/// normalized.
+fn unit_grid(
+    w: ndarray::ArrayView2<f32>,
+    max_units: usize,
+    shape: (usize, usize, usize),
+    path: &Path,
+) -> Result<()> {
     let tiles: Vec<Vec<f32>> = w
         .rows()
         .into_iter()
@@ -62,7 +73,7 @@ pub fn weights(model: &Model<f32>, layer: usize, max_units: usize, path: &Path) 
         .map(|r| r.to_vec())
         .collect();
     let cols = (tiles.len() as f64).sqrt().ceil() as usize;
-    image_grid_png_channels(&tiles, (th, tw, channels), cols, true, None, path)?;
+    image_grid_png_channels(&tiles, shape, cols, true, None, path)?;
     Ok(())
 }
 
@@ -71,16 +82,7 @@ pub fn weights(model: &Model<f32>, layer: usize, max_units: usize, path: &Path) 
 /// responds to in a raw patch.
 fn conv_filters(f: &ConvFeatures, max_units: usize, path: &Path) -> Result<()> {
     let (p, c) = (f.geometry.patch_size, f.geometry.channels);
-    let tiles: Vec<Vec<f32>> = f
-        .filters()
-        .rows()
-        .into_iter()
-        .take(max_units)
-        .map(|r| r.to_vec())
-        .collect();
-    let cols = (tiles.len() as f64).sqrt().ceil() as usize;
-    image_grid_png_channels(&tiles, (p, p, c), cols, true, None, path)?;
-    Ok(())
+    unit_grid(f.filters().view(), max_units, (p, p, c), path)
 }
 
 /// What the whitening does (UFLDL's PCA/whitening exercise): `count` patches, one from the
