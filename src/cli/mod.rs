@@ -3,6 +3,7 @@
 
 mod bench;
 mod checkpoints;
+mod detector;
 mod eval;
 mod fuse;
 mod localize;
@@ -45,6 +46,8 @@ enum Command {
     Office(office::OfficeArgs),
     /// Find an object in a scene by classifying random blocks (section 4.2, Figure 14).
     Localize(localize::LocalizeArgs),
+    /// Train the localizer's detector on real annotated photos and score it on held-out ones.
+    Detector(detector::DetectorArgs),
     /// Time the localizer over a folder of scenes with ground truth.
     LocalizeBench(localize::LocalizeBenchArgs),
     /// Run every experiment of experiments/ on the built-in data and write REPORT.md.
@@ -71,6 +74,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Viz(a) => viz::run(a),
         Command::Office(a) => office::run(a),
         Command::Localize(a) => localize::run_localize(a),
+        Command::Detector(a) => detector::run(a),
         Command::LocalizeBench(a) => localize::run_bench(a),
         Command::Fuse(a) => fuse::run(a),
         Command::Rooms(a) => rooms::run(a),

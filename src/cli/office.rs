@@ -5,7 +5,7 @@ use super::checkpoints::CheckpointArgs;
 use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
-use bidirnet::experiments::config::OfficeExperiment;
+use bidirnet::experiments::config::{DetectorFeatures, OfficeExperiment};
 use bidirnet::experiments::localizer::bench_summary;
 use bidirnet::experiments::office::{self, table1_markdown, OfficeInputs};
 use bidirnet::experiments::{config_or, RunOptions};
@@ -44,6 +44,11 @@ pub struct OfficeArgs {
     /// (conv, with experiments/conv.toml's settings; default: the config's [features]).
     #[arg(long)]
     features: Option<FeatureKind>,
+    /// The localizer's detector's front end: the block's pixels (the thesis') or its
+    /// convolutional features (conv, with the config's [detector.conv]; searched through
+    /// integral images of the scene's feature maps). Default: the config's [detector] features.
+    #[arg(long, value_name = "pixels|conv")]
+    detector_features: Option<DetectorFeatures>,
     /// The arithmetic of the training's matrix products: f32 (default), bf16 (inputs
     /// rounded to bf16, f32 sums) or bf16x3 (three bf16 products, ≈ 16 bits), on AMX; a
     /// machine without AMX runs f32 and says so. Overrides the config's `precision`.
@@ -75,6 +80,10 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
         if a.quick {
             exp.features = exp.features.quick();
         }
+    }
+    if let Some(kind) = a.detector_features {
+        exp.detector.features = kind;
+        exp.detector.conv_front_end()?;
     }
     Ok(exp)
 }

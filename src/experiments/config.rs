@@ -356,6 +356,52 @@ pub struct DetectorConfig {
     /// Hard-example mining after the first training; absent: none.
     #[serde(default)]
     pub mining: Option<MiningConfig>,
+    /// The detector's front end: `"pixels"` (the thesis', the default) or `"conv"`
+    /// (`[detector.conv]`'s features, searched through integral images of the scene's maps).
+    #[serde(default, skip_serializing_if = "DetectorFeatures::is_pixels")]
+    pub features: DetectorFeatures,
+    /// The convolutional front end of a `features = "conv"` detector.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conv: Option<DetectorConv>,
+}
+
+/// What the localizer's detector reads from a block (`[detector] features`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DetectorFeatures {
+    /// The block's pixels, resized to the input side (the thesis).
+    #[default]
+    Pixels,
+    /// The block's pooled convolutional features ([`crate::vision::conv_blocks`]).
+    Conv,
+}
+
+impl std::str::FromStr for DetectorFeatures {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "pixels" => Ok(Self::Pixels),
+            "conv" => Ok(Self::Conv),
+            _ => Err(format!("unknown detector features '{s}' (pixels or conv)")),
+        }
+    }
+}
+
+impl DetectorFeatures {
+    /// For `skip_serializing_if`: the thesis' detector writes no `features` key.
+    pub fn is_pixels(&self) -> bool {
+        *self == Self::Pixels
+    }
+}
+
+/// `[detector.conv]`: the convolutional front end of the detector and the decoder of the
+/// auto-encoders on top of it (as `experiments/conv.toml` for the classifier; the detector's
+/// search reads every block's features, so it is sized for speed).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorConv {
+    pub decoder: crate::network::activation::Transfer,
+    pub features: FeaturesConfig,
 }
 
 /// Hard-example mining ("bootstrapping": K.-K. Sung, T. Poggio, *Example-based learning for
@@ -420,6 +466,9 @@ impl OfficeExperiment {
             o.max_iterations = self.quick.max_iterations;
         }
         self.features = self.features.quick();
+        if let Some(c) = &mut self.detector.conv {
+            c.features = c.features.clone().quick();
+        }
         self
     }
 }
@@ -462,9 +511,40 @@ impl DetectorConfig {
         if let Some(m) = &self.mining {
             m.validate()?;
         }
+        self.conv_front_end()?;
         synth_ok(self.scenes.validate())?;
         scenes_readable(&self.scenes)?;
         self.localizer.validate()
+    }
+}
+
+impl DetectorConfig {
+    /// The detector's front end and the decoder of its auto-encoders (`None`: `[network]`'s):
+    /// dense for `features = "pixels"`, `[detector.conv]` (required, `kind = "conv"`,
+    /// mean pooling, one channel) for `"conv"`.
+    pub fn conv_front_end(&self) -> Result<Option<&DetectorConv>> {
+        let conv = match (self.features, &self.conv) {
+            (DetectorFeatures::Pixels, _) => return Ok(None),
+            (DetectorFeatures::Conv, None) => {
+                return Err(Error::InvalidParameter(
+                    "detector.features = \"conv\" needs a [detector.conv] table".into(),
+                ))
+            }
+            (DetectorFeatures::Conv, Some(c)) => c,
+        };
+        let f = &conv.features;
+        let bad = |what: &str| Error::InvalidParameter(format!("detector.conv.features: {what}"));
+        if f.is_dense() {
+            return Err(bad("kind must be \"conv\""));
+        }
+        if f.pooling != crate::network::conv::Pooling::Mean {
+            return Err(bad(
+                "pooling must be \"mean\" (the search reads blocks from integral images)",
+            ));
+        }
+        f.validate()
+            .map_err(|e| Error::InvalidParameter(format!("detector.conv.{e}")))?;
+        Ok(Some(conv))
     }
 }
 
@@ -546,7 +626,20 @@ impl OfficeExperiment {
         let det_data = (blocks as u64)
             .saturating_mul(input as u64)
             .saturating_mul(2 * 4);
-        let det_net = det_cfg.memory_bytes(input, blocks, classes + 1);
+        let det_side = d.input_side.unwrap_or(side);
+        let (det_input, det_conv) = match d.conv_front_end() {
+            Ok(Some(c)) => match c.features.geometry(det_side, det_side, 1) {
+                Ok(g) => (
+                    c.features.features * g.grid * g.grid,
+                    c.features.memory_bytes(blocks, &g),
+                ),
+                Err(_) => (input, 0),
+            },
+            _ => (input, 0),
+        };
+        let det_net = det_cfg
+            .memory_bytes(det_input, blocks, classes + 1)
+            .saturating_add(det_conv);
         let scenes = (d.train_scenes.saturating_add(d.test_scenes) as u64)
             .saturating_mul(u64::from(d.scenes.width) * u64::from(d.scenes.height));
         let conv = match self.features.geometry(side, side, 1) {

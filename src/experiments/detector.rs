@@ -16,6 +16,7 @@
 
 use crate::data::Dataset;
 use crate::experiments::config::MiningConfig;
+use crate::network::conv::ConvFeatures;
 use crate::network::stack::StackedNetwork;
 use crate::vision::localize::{extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample};
 use anyhow::{Context, Result};
@@ -27,6 +28,9 @@ use rand::Rng;
 pub struct LabelledScene<'a> {
     pub image: &'a GrayImage,
     pub objects: Vec<(BlockBox, usize)>,
+    /// Boxes that are no positives (objects too small to learn from, crowd regions) but
+    /// that background blocks must stay clear of as of the objects.
+    pub avoid: Vec<BlockBox>,
 }
 
 /// How many blocks of each kind are cut from each scene (see the [module docs](self)).
@@ -41,8 +45,10 @@ pub struct BlockSampling {
     pub max_background_iou: f64,
 }
 
-/// A square block around `t`: its side `t.w` times a factor uniform in `scale`, its centre
-/// shifted by up to `offset` of the side in x and y, kept inside the `w`×`h` scene.
+/// A block around `t` of its shape: its sides times one factor uniform in `scale`, its
+/// centre shifted by up to `offset` of the side in x and y (of the width in x and the height
+/// in y for a rectangle), kept inside the `w`×`h` scene (at least 8 pixels a side where the
+/// scene allows). A square `t` gives a square block.
 pub fn block_around(
     t: &BlockBox,
     scale: (f64, f64),
@@ -51,19 +57,24 @@ pub fn block_around(
     h: u32,
     rng: &mut impl Rng,
 ) -> BlockBox {
-    let s0 = t.w as f64;
-    let side = (s0 * rng.random_range(scale.0..=scale.1))
-        .round()
-        .clamp(8.0, w.min(h) as f64);
-    let cx = t.x as f64 + s0 / 2.0 + s0 * rng.random_range(-offset..=offset);
-    let cy = t.y as f64 + s0 / 2.0 + s0 * rng.random_range(-offset..=offset);
-    let x = (cx - side / 2.0).round().clamp(0.0, w as f64 - side);
-    let y = (cy - side / 2.0).round().clamp(0.0, h as f64 - side);
+    let (tw, th) = (f64::from(t.w), f64::from(t.h));
+    let f = rng.random_range(scale.0..=scale.1);
+    let fit = |s0: f64, limit: u32| (s0 * f).round().max(8.0).min(f64::from(limit));
+    let (bw, bh) = if t.w == t.h {
+        let side = fit(tw, w.min(h));
+        (side, side)
+    } else {
+        (fit(tw, w), fit(th, h))
+    };
+    let cx = f64::from(t.x) + tw / 2.0 + tw * rng.random_range(-offset..=offset);
+    let cy = f64::from(t.y) + th / 2.0 + th * rng.random_range(-offset..=offset);
+    let x = (cx - bw / 2.0).round().clamp(0.0, f64::from(w) - bw);
+    let y = (cy - bh / 2.0).round().clamp(0.0, f64::from(h) - bh);
     BlockBox {
         x: x as u32,
         y: y as u32,
-        w: side as u32,
-        h: side as u32,
+        w: bw as u32,
+        h: bh as u32,
     }
 }
 
@@ -85,10 +96,9 @@ fn scene_blocks(
         }
     }
     let clear = |b: &BlockBox| {
-        scene
-            .objects
-            .iter()
-            .all(|(t, _)| b.iou(t) < s.max_background_iou)
+        (scene.objects.iter().map(|(t, _)| t))
+            .chain(&scene.avoid)
+            .all(|t| b.iou(t) < s.max_background_iou)
     };
     for (t, _) in &scene.objects {
         let mut misses = 0;
@@ -191,9 +201,11 @@ pub fn detector_dataset(
 ///
 /// the `cfg.per_scene` most confident mistakes of each kind are returned, as rows of
 /// `side×side` inputs with their labels. `background` is the background class; the scenes'
-/// blocks are drawn from `rng` scene after scene.
+/// blocks are drawn from `rng` scene after scene. A detector with convolutional `features`
+/// classifies the blocks' features (the rows returned stay pixels).
 pub fn mine_hard_blocks(
     network: &StackedNetwork<f32>,
+    features: Option<&ConvFeatures>,
     scenes: &[LabelledScene],
     localizer: &LocalizerConfig,
     cfg: &MiningConfig,
@@ -206,7 +218,10 @@ pub fn mine_hard_blocks(
         let (w, h) = scene.image.dimensions();
         let blocks = random_blocks(w, h, localizer, cfg.blocks_per_scene, rng)?;
         let x = extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?;
-        let p = network.predict_proba(x.view());
+        let p = match features {
+            Some(f) => network.predict_proba(f.transform(x.view()).view()),
+            None => network.predict_proba(x.view()),
+        };
         let (mut negatives, mut positives) = (Vec::new(), Vec::new());
         for (i, (b, pi)) in blocks.iter().zip(p.axis_iter(Axis(0))).enumerate() {
             let best = scene
@@ -214,6 +229,9 @@ pub fn mine_hard_blocks(
                 .iter()
                 .map(|(t, c)| (b.iou(t), *c))
                 .max_by(|a, b| a.0.total_cmp(&b.0));
+            if scene.avoid.iter().any(|t| b.iou(t) >= cfg.max_negative_iou) {
+                continue; // on a box that is neither a positive nor background
+            }
             match best {
                 Some((iou, class)) if iou >= cfg.min_positive_iou => {
                     let pc = pi[class] as f64;
@@ -284,6 +302,7 @@ mod tests {
         let scene = LabelledScene {
             image: &image,
             objects: vec![(object, 1)],
+            avoid: vec![],
         };
         let localizer = LocalizerConfig {
             min_block: 0.2,
@@ -304,6 +323,7 @@ mod tests {
         let seed = 7;
         let (rows, labels) = mine_hard_blocks(
             &net,
+            None,
             &[scene],
             &localizer,
             &cfg,

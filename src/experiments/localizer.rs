@@ -201,7 +201,7 @@ pub fn bench_scenes(
             index.scenes.len()
         );
     }
-    let side = input_side(model, dir)?;
+    let side = any_input_side(model, dir)?;
     let background = background_class(model);
     let mut runs = Vec::new();
     for (s, entry) in index.scenes.iter().enumerate() {
@@ -218,7 +218,7 @@ pub fn bench_scenes(
             let mut rng = ChaCha8Rng::seed_from_u64(
                 seed ^ ((s as u64) << 8 | o as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );
-            let det = localize(&model.network, &scene, side, &cfg, &mut rng)?;
+            let det = model_localize(model, &scene, side, &cfg, &mut rng)?;
             let truth = object_box(obj);
             let iou = det.block.as_ref().map_or(0.0, |b| b.iou(&truth));
             if let Some(dir) = annotated {

@@ -27,6 +27,7 @@ pub mod figures;
 pub mod localizer;
 pub mod office;
 pub mod poc;
+pub mod real_detector;
 pub mod reproduce;
 pub mod rooms;
 pub mod trained;

@@ -5,7 +5,7 @@
 use super::checkpoints::{dirs, NetworkCheckpoints};
 use super::detector::{detector_dataset, mine_hard_blocks, BlockSampling, LabelledScene};
 use super::localizer::{bench_scenes, object_box, write_bench, BenchReport};
-use super::trained::{save_trained, train_and_evaluate, train_and_evaluate_with};
+use super::trained::{save_trained, train_and_evaluate_with};
 use super::{check_compatible, figures, load_dataset, Observer, RunOptions};
 use crate::data::{split_per_class, Dataset};
 use crate::eval::metrics::EvalReport;
@@ -378,6 +378,7 @@ fn labelled(scenes: &[synth::Scene]) -> Vec<LabelledScene<'_>> {
         .map(|s| LabelledScene {
             image: &s.image,
             objects: s.objects.iter().map(|o| (object_box(o), o.label)).collect(),
+            avoid: vec![],
         })
         .collect()
 }
@@ -431,7 +432,13 @@ fn run_detector(
         o.max_iterations = cfg.max_iterations;
     }
     network.finetune.max_iterations = cfg.finetune_iterations.unwrap_or(cfg.max_iterations);
-    let mut trained = train_and_evaluate(&data, None, &network, train_seed, obs, ck)?;
+    let mut features = crate::training::features::FeaturesConfig::default();
+    if let Some(conv) = cfg.conv_front_end()? {
+        network.decoder = conv.decoder;
+        features = conv.features.clone();
+    }
+    let mut trained =
+        train_and_evaluate_with(&data, None, &network, &features, train_seed, obs, ck)?;
     if let (Some(m), Some(scenes)) = (&cfg.mining, &train_scenes) {
         let labelled = labelled(scenes);
         let mut mine_rng = ChaCha8Rng::seed_from_u64(rng.random());
@@ -441,6 +448,7 @@ fn run_detector(
         for round in 1..=m.rounds {
             let (rows, labels) = mine_hard_blocks(
                 &trained.model.network,
+                trained.model.features.as_ref(),
                 &labelled,
                 &cfg.localizer,
                 m,
@@ -458,9 +466,10 @@ fn run_detector(
             let mined = Array2::from_shape_vec((labels.len(), side * side), rows)?;
             data.inputs.append(Axis(0), mined.view())?;
             data.labels.extend(labels);
+            let inputs = trained.model.inputs(data.inputs.view()).into_owned();
             let report = crate::training::train::finetune(
                 &mut trained.model.network,
-                data.inputs.view(),
+                inputs.view(),
                 &data.labels,
                 &tune,
                 &mut mine_rng,

@@ -597,6 +597,7 @@ fn train_detector(
         .map(|&r| LabelledScene {
             image: &rooms[r].search_image,
             objects: Vec::new(),
+            avoid: Vec::new(),
         })
         .collect();
     let sampling = BlockSampling {

@@ -305,17 +305,20 @@ pub fn normalize_contrast(patches: &mut Array2<f32>, epsilon: f64) {
 pub fn im2col(image: ArrayView1<f32>, g: &ConvGeometry) -> Array2<f32> {
     let (mh, mw) = g.map_size();
     let (p, c, w) = (g.patch_size, g.channels, g.image_width);
-    let mut out = Array2::zeros((mh * mw, g.patch_len()));
-    for (pos, mut row) in out.rows_mut().into_iter().enumerate() {
+    let (len, line) = (g.patch_len(), p * c);
+    let image = image
+        .as_slice()
+        .map_or_else(|| image.to_vec().into(), std::borrow::Cow::from);
+    let mut out = vec![0.0f32; mh * mw * len];
+    // Plain slices: an ndarray slice per patch line costs more than copying its p·c values.
+    for (pos, row) in out.chunks_exact_mut(len).enumerate() {
         let (y0, x0) = ((pos / mw) * g.stride, (pos % mw) * g.stride);
-        for dy in 0..p {
+        for (dy, dst) in row.chunks_exact_mut(line).enumerate() {
             let start = ((y0 + dy) * w + x0) * c;
-            let src = image.slice(ndarray::s![start..start + p * c]);
-            row.slice_mut(ndarray::s![dy * p * c..(dy + 1) * p * c])
-                .assign(&src);
+            dst.copy_from_slice(&image[start..start + line]);
         }
     }
-    out
+    Array2::from_shape_vec((mh * mw, len), out).expect("im2col: (positions, p²c)")
 }
 
 /// x ← (x − mean) / std, column by column (a zero std leaves the column at 0).

@@ -7,11 +7,11 @@
 //! and compute its maps: `O(S²·p²·K)` per block. Here instead:
 //!
 //! 1. for each level `ℓ` of an image pyramid (scales `σ_ℓ`), the scene is resized once to
-//!    `⌊σ_ℓ·W⌋ × ⌊σ_ℓ·H⌋` (triangle filter) and its K maps computed once, at every position
+//!    `⌊σ_ℓ·W⌋ × ⌊σ_ℓ·H⌋` (the localizer's `Area` box filter, as the training crops) and its K maps computed once, at every position
 //!    `(i, j)` whose patch covers pixels `[j·s, j·s + p) × [i·s, i·s + p)` of the level;
 //! 2. each map gets an integral image `I_k(i, j) = Σ_{i' < i, j' < j} f_k(i', j')` (f64);
-//! 3. a block `(x, y, w, h)` of the scene is read at the level whose scale brings its longer
-//!    side closest to `S`: its positions are those whose patch lies inside the scaled block,
+//! 3. a block `(x, y, w, h)` of the scene is read at the level whose scale brings `√(w·h)`
+//!    closest to `S` (among the levels where it holds g×g positions): its positions are those whose patch lies inside the scaled block,
 //!    `j ∈ [⌈σx/s⌉, ⌊(σ(x + w) − p)/s⌋]` (likewise `i`), split into g×g cells by
 //!    [`crate::network::conv::cells`] as the training pipeline splits an image's positions,
 //!    and the mean of map `k` over a cell `[i0, i1) × [j0, j1)` is
@@ -32,7 +32,9 @@ use crate::error::{Error, Result};
 use crate::network::conv::{cells, standardize, ConvFeatures, Pooling};
 use crate::network::stack::StackedNetwork;
 use crate::vision::detect::{search_all, AllConfig, AllDetections};
-use crate::vision::localize::{check_target, search, BlockBox, Detection, LocalizerConfig};
+use crate::vision::localize::{
+    area_resample, check_target, search, BlockBox, Detection, Integral, LocalizerConfig,
+};
 use image::GrayImage;
 use ndarray::{Array1, Array2, ArrayView1};
 use rand::Rng;
@@ -166,20 +168,34 @@ impl<'a> FeaturePyramid<'a> {
                 "integral-image block features need mean pooling (max pooling has no integral image)".into(),
             ));
         }
+        let integral = Integral::new(scene);
         let levels = scales
             .iter()
-            .map(|&scale| level(features, scene, scale))
+            .map(|&scale| level(features, scene, &integral, scale))
             .collect::<Result<Vec<_>>>()?;
         Ok(Self { features, levels })
     }
 
-    /// The level whose scale brings the block's longer side closest to `S` (in log scale).
+    /// The level whose scale brings the block's size `√(w·h)` closest to `S` (in log scale;
+    /// its side for a square) among those where it holds at least g×g positions;
+    /// none: the largest scale (and [`pool_block`] refuses the block).
     fn level_for(&self, b: &BlockBox) -> &Level {
-        let s = self.features.geometry.image_width as f64;
-        let side = f64::from(b.w.max(b.h));
+        let g = &self.features.geometry;
+        let s = g.image_width as f64;
+        let side = (f64::from(b.w) * f64::from(b.h)).sqrt();
         let miss = |l: &Level| (l.scale * side / s).ln().abs();
-        (self.levels.iter())
+        let fits = |l: &Level| {
+            let (j0, j1) = positions(b.x, b.w, l.scale, g.patch_size, g.stride, l.cols);
+            let (i0, i1) = positions(b.y, b.h, l.scale, g.patch_size, g.stride, l.rows);
+            j1 >= j0 + g.grid && i1 >= i0 + g.grid
+        };
+        (self.levels.iter().filter(|l| fits(l)))
             .min_by(|a, c| miss(a).total_cmp(&miss(c)))
+            .or_else(|| {
+                self.levels
+                    .iter()
+                    .max_by(|a, c| a.scale.total_cmp(&c.scale))
+            })
             .expect("at least one level")
     }
 
@@ -206,17 +222,17 @@ impl<'a> FeaturePyramid<'a> {
 }
 
 /// One level: the scene resized by `scale`, its maps, their integral images.
-fn level(features: &ConvFeatures, scene: &GrayImage, scale: f64) -> Result<Level> {
+fn level(
+    features: &ConvFeatures,
+    scene: &GrayImage,
+    integral: &Integral,
+    scale: f64,
+) -> Result<Level> {
     let g = &features.geometry;
     let (w, h) = (
         ((f64::from(scene.width()) * scale).floor() as u32).max(1),
         ((f64::from(scene.height()) * scale).floor() as u32).max(1),
     );
-    let resized = if (w, h) == scene.dimensions() {
-        scene.clone()
-    } else {
-        image::imageops::resize(scene, w, h, image::imageops::FilterType::Triangle)
-    };
     let mut geometry = g.clone();
     geometry.image_height = h as usize;
     geometry.image_width = w as usize;
@@ -233,11 +249,16 @@ fn level(features: &ConvFeatures, scene: &GrayImage, scale: f64) -> Result<Level
         "the feature maps' integral images",
         ((rows + 1) * (cols + 1) * k * 8) as u64,
     )?;
-    let pixels: Vec<f32> = resized
-        .as_raw()
-        .iter()
-        .map(|&v| f32::from(v) / 255.0)
-        .collect();
+    // The localizer's `Area` resampling (a box filter from the scene's summed-area table),
+    // as the detector's training crops are resized: O(1) per pixel of the level.
+    let whole = BlockBox {
+        x: 0,
+        y: 0,
+        w: scene.width(),
+        h: scene.height(),
+    };
+    let mut pixels = vec![0.0f32; (w * h) as usize];
+    area_resample(integral, &whole, (w as usize, h as usize), &mut pixels);
     let maps = at_level.maps(ArrayView1::from(&pixels[..])); // (rows·cols, K)
     Ok(Level {
         scale,

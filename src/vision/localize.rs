@@ -345,42 +345,53 @@ fn cell_edges(s: u32, side: usize) -> Vec<(usize, usize)> {
         .collect()
 }
 
-/// Fills one row with the `Area` resampling of `b`.
+/// Fills one row with the `Area` resampling of `b` to `side×side`.
 fn area_row<F: Real>(integral: &Integral, b: &BlockBox, side: usize, row: &mut [F]) {
+    area_resample(integral, b, (side, side), row);
+}
+
+/// The `Area` resampling of `b` to `out_w×out_h` pixels, row-major, into `row`: each output
+/// pixel is the mean of its cell of the block (cell edges `round(j·w/out_w)`), scaled to [0, 1].
+pub(super) fn area_resample<F: Real>(
+    integral: &Integral,
+    b: &BlockBox,
+    (out_w, out_h): (usize, usize),
+    row: &mut [F],
+) {
     let (bx, by) = (b.x as usize, b.y as usize);
     let out = |total: u64, n: usize| F::lit(total as f64 / (n as f64 * 255.0));
-    if (b.w as usize) < side || (b.h as usize) < side {
+    if (b.w as usize) < out_w || (b.h as usize) < out_h {
         // Upsampling: cells may be empty and are widened to one pixel, so they overlap.
-        let cols = cell_edges(b.w, side);
-        for (i, &(r0, r1)) in cell_edges(b.h, side).iter().enumerate() {
+        let cols = cell_edges(b.w, out_w);
+        for (i, &(r0, r1)) in cell_edges(b.h, out_h).iter().enumerate() {
             for (j, &(c0, c1)) in cols.iter().enumerate() {
                 let total = integral.rect(bx + c0, bx + c1, by + r0, by + r1);
-                row[i * side + j] = out(total, (r1 - r0) * (c1 - c0));
+                row[i * out_w + j] = out(total, (r1 - r0) * (c1 - c0));
             }
         }
         return;
     }
-    // The cells tile the block: read the (S+1)² cell corners once, one row of corners at a
-    // time, and difference neighbours (exact integer sums; c·n / (n·255) = c/255 exactly).
-    let edges = |s: u32| -> Vec<usize> {
-        let (s, n) = (s as usize, side);
+    // The cells tile the block: read the cell corners once, one row of corners at a time,
+    // and difference neighbours (exact integer sums; c·n / (n·255) = c/255 exactly).
+    let edges = |s: u32, n: usize| -> Vec<usize> {
+        let s = s as usize;
         (0..=n).map(|j| (j * s + n / 2) / n).collect()
     };
-    let (xe, ye) = (edges(b.w), edges(b.h));
+    let (xe, ye) = (edges(b.w, out_w), edges(b.h, out_h));
     let stride = integral.stride;
     let corners = |y: usize, dst: &mut Vec<u64>| {
         let line = &integral.sum[(by + y) * stride + bx..(by + y) * stride + bx + b.w as usize + 1];
         dst.clear();
         dst.extend(xe.iter().map(|&x| line[x]));
     };
-    let (mut top, mut bottom) = (Vec::with_capacity(side + 1), Vec::with_capacity(side + 1));
+    let (mut top, mut bottom) = (Vec::with_capacity(out_w + 1), Vec::with_capacity(out_w + 1));
     corners(ye[0], &mut top);
-    for i in 0..side {
+    for i in 0..out_h {
         corners(ye[i + 1], &mut bottom);
         let nh = ye[i + 1] - ye[i];
-        for j in 0..side {
+        for j in 0..out_w {
             let total = bottom[j + 1] + top[j] - bottom[j] - top[j + 1];
-            row[i * side + j] = out(total, nh * (xe[j + 1] - xe[j]));
+            row[i * out_w + j] = out(total, nh * (xe[j + 1] - xe[j]));
         }
         std::mem::swap(&mut top, &mut bottom);
     }

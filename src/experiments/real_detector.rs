@@ -1,0 +1,775 @@
+//! `bidirnet detector`: a detector for objects of real photos (issue #14, item 4), trained the
+//! way the office experiment trains the localizer's ([`super::detector`]), on annotated
+//! photos instead of generated scenes, and scored on held-out annotated photos with
+//! [`super::annotated::bench_annotations`] (the thesis' single-target search rate and VOC AP@0.5).
+//!
+//! The training set, at `input_side × input_side` pixels, gray:
+//! - **positives**: whole product photos of the classes (`[data] products`, one folder per
+//!   class) and `crops_per_object` jittered crops of every box of a class in the training
+//!   annotations whose shorter side is at least `min_object_side` pixels (the others, and
+//!   crowd regions, are only kept clear of the negatives);
+//! - **negatives** ("background"): near misses around every box and random localizer blocks
+//!   of the training photos whose IoU with every box of a class stays below
+//!   `max_background_iou`, and random blocks of the room photos whose item lists name none of
+//!   `[data.rooms] exclude` (the IKEA rooms without a seat or a table);
+//! - `[mining]` rounds of hard examples ([`super::detector::mine_hard_blocks`]: false positives
+//!   clear of every box, missed positives on them), each followed by more fine-tuning.
+//!
+//! The blocks' shapes follow the training boxes: `aspect_ratios` quantiles of their
+//! width / height ratios (Annotations::aspect_quantiles) become the localizer's. The
+//! search threshold is chosen on the `[data] val` photos (the best search rate over
+//! `[choose] thresholds`, ties to the higher threshold), and the reports at the chosen
+//! threshold are written per validation source.
+//!
+//! Every path of `[data]` is relative to `--data` and stays inside it ([`crate::io::inside`]).
+
+use super::annotated::{
+    annotated_summary, bench_annotations, write_annotated_bench, AnnotatedReport, ApSettings,
+};
+use super::checkpoints::{dirs, NetworkCheckpoints};
+use super::config::{parse, Experiment, MiningConfig};
+use super::detector::{detector_dataset, mine_hard_blocks, BlockSampling, LabelledScene};
+use super::trained::{save_trained, train_and_evaluate_with};
+use super::{Observer, RunOptions};
+use crate::data::annotations::{read_annotations, AnnotatedImage, Annotations, ClassMap};
+use crate::data::Dataset;
+use crate::error::Error;
+use crate::io::{inside, write_json};
+use crate::network::activation::Transfer;
+use crate::training::features::FeaturesConfig;
+use crate::training::train::TrainConfig;
+use crate::vision::localize::{BlockBox, LocalizerConfig};
+use anyhow::{bail, Context, Result};
+use image::GrayImage;
+use ndarray::{Array2, Axis};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+const REAL_DETECTOR: &str = include_str!("../../experiments/real_detector.toml");
+
+/// `experiments/real_detector.toml`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealDetectorExperiment {
+    pub name: String,
+    pub reproduces: String,
+    pub seed: u64,
+    /// The detector's object classes (a "background" class follows them). An annotation's
+    /// class matches one by name, spaces and underscores alike (`dining table`).
+    pub classes: Vec<String>,
+    /// Annotation class → detector class, for synonyms (`sofa = "couch"`).
+    #[serde(default)]
+    pub class_map: BTreeMap<String, String>,
+    /// Blocks and product photos are resized to `input_side × input_side`.
+    pub input_side: usize,
+    /// The decoder of the network's auto-encoders; absent: `[network]`'s.
+    #[serde(default)]
+    pub decoder: Option<Transfer>,
+    /// Aspect ratios of the localizer's blocks: this many quantiles of the training boxes'
+    /// width / height ratios (0: the thesis' squares).
+    pub aspect_ratios: usize,
+    pub data: RealData,
+    pub sampling: RealSampling,
+    pub network: TrainConfig,
+    /// The front end (`[features]`, as in office.toml; dense by default).
+    #[serde(default, skip_serializing_if = "FeaturesConfig::is_dense")]
+    pub features: FeaturesConfig,
+    /// The search (its `threshold` is replaced by the one chosen on `[data] val`).
+    pub localizer: LocalizerConfig,
+    #[serde(default)]
+    pub mining: Option<MiningConfig>,
+    pub choose: Choose,
+    pub quick: RealQuick,
+}
+
+/// Where the photos come from (paths relative to `--data`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealData {
+    /// A folder with one sub-folder of product photos per class (classes without one are
+    /// left out); absent: none.
+    #[serde(default)]
+    pub products: Option<String>,
+    /// Room photos that serve as negatives; absent: none.
+    #[serde(default)]
+    pub rooms: Option<RoomNegatives>,
+    /// Annotated training photos.
+    pub train: Vec<AnnotationSource>,
+    /// Annotated photos for choosing the threshold (and reported).
+    pub val: Vec<AnnotationSource>,
+}
+
+/// An annotation file and its image folder (absent: the reader's default).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnnotationSource {
+    pub annotations: String,
+    #[serde(default)]
+    pub images: Option<String>,
+}
+
+/// Room photos with item lists (`room_scenes.json` of the IKEA data: `{"file": {"items":
+/// [...]}}`); a room whose items contain none of `exclude` (as substrings) is a negative.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoomNegatives {
+    pub index: String,
+    pub folder: String,
+    pub exclude: Vec<String>,
+    /// Random blocks cut from each such room.
+    pub blocks_per_room: usize,
+}
+
+/// How the training blocks are cut ([`BlockSampling`], plus the smallest box learned from).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealSampling {
+    pub crops_per_object: usize,
+    pub crop_jitter: f64,
+    pub near_misses_per_object: usize,
+    pub near_miss_offset: f64,
+    pub near_miss_scale: (f64, f64),
+    pub background_per_scene: usize,
+    pub max_background_iou: f64,
+    /// A box whose shorter side has fewer pixels is no positive (only kept clear of).
+    pub min_object_side: u32,
+}
+
+/// `[choose]`: the search thresholds tried on the validation photos.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Choose {
+    pub thresholds: Vec<f64>,
+}
+
+/// `[quick]` (`--quick`): the same code path on a few photos and iterations.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealQuick {
+    /// At most this many photos of each annotation source and of the rooms.
+    pub max_images: usize,
+    pub hidden_sizes: Vec<usize>,
+    pub max_iterations: usize,
+}
+
+impl RealDetectorExperiment {
+    /// The built-in `experiments/real_detector.toml`.
+    pub fn builtin() -> crate::Result<Self> {
+        parse(REAL_DETECTOR, "experiments/real_detector.toml")
+    }
+
+    /// Applies the `[quick]` overrides.
+    pub fn quick(mut self) -> Self {
+        self.network.hidden_sizes = self.quick.hidden_sizes.clone();
+        for o in self.network.stages_mut() {
+            o.max_iterations = self.quick.max_iterations;
+        }
+        self.features = self.features.quick();
+        if let Some(m) = &mut self.mining {
+            m.iterations = m.iterations.min(self.quick.max_iterations);
+        }
+        self
+    }
+
+    /// The class map as [`Annotations::rename_classes`] takes it.
+    fn class_map(&self) -> ClassMap {
+        ClassMap(self.class_map.clone())
+    }
+}
+
+impl Experiment for RealDetectorExperiment {
+    fn validate(&self) -> crate::Result<()> {
+        let bad = |m: String| Err(Error::InvalidParameter(m));
+        if self.classes.is_empty() {
+            return bad("classes must name at least one class".into());
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for c in &self.classes {
+            if !seen.insert(norm(c)) || c == super::localizer::BACKGROUND {
+                return bad(format!(
+                    "classes: {c:?} is named twice or is the background"
+                ));
+            }
+        }
+        if self.input_side < 8 || self.input_side > 256 {
+            return bad(format!(
+                "input_side must be 8 to 256, got {}",
+                self.input_side
+            ));
+        }
+        if self.data.train.is_empty() || self.data.val.is_empty() {
+            return bad("data.train and data.val must name at least one annotation file".into());
+        }
+        if self.choose.thresholds.is_empty()
+            || self
+                .choose
+                .thresholds
+                .iter()
+                .any(|t| !(0.0..=1.0).contains(t))
+        {
+            return bad("choose.thresholds must be a non-empty list of values in [0, 1]".into());
+        }
+        if self.aspect_ratios > 16 {
+            return bad(format!(
+                "aspect_ratios must be 0 to 16, got {}",
+                self.aspect_ratios
+            ));
+        }
+        let s = &self.sampling;
+        if !(0.0..=1.0).contains(&s.max_background_iou) || !(0.0..0.9).contains(&s.crop_jitter) {
+            return bad("sampling: max_background_iou in [0, 1], crop_jitter in [0, 0.9)".into());
+        }
+        let (lo, hi) = s.near_miss_scale;
+        if !(0.01..=10.0).contains(&lo) || !(lo..=10.0).contains(&hi) {
+            return bad(format!(
+                "sampling.near_miss_scale must be 0.01 <= low <= high <= 10, got ({lo}, {hi})"
+            ));
+        }
+        if !(0.0..=10.0).contains(&s.near_miss_offset) {
+            return bad(format!(
+                "sampling.near_miss_offset must be 0 to 10, got {}",
+                s.near_miss_offset
+            ));
+        }
+        for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
+            exp.network
+                .validate()
+                .map_err(|e| Error::InvalidParameter(format!("{name}network: {e}")))?;
+            if !exp.features.is_dense() {
+                exp.features
+                    .validate()
+                    .map_err(|e| Error::InvalidParameter(format!("{name}{e}")))?;
+            }
+        }
+        if let Some(m) = &self.mining {
+            m.validate()?;
+        }
+        self.localizer.validate()
+    }
+}
+
+/// A class name compared with spaces and underscores alike.
+fn norm(name: &str) -> String {
+    name.replace(' ', "_")
+}
+
+/// What `detector` writes into `report.json` (besides the model and the validation reports).
+#[derive(Serialize)]
+pub struct RealDetectorReport {
+    pub classes: Vec<String>,
+    /// Training images: product photos, crops and blocks of each kind, by class.
+    pub training_images: BTreeMap<String, usize>,
+    pub train_photos: usize,
+    pub negative_rooms: usize,
+    pub mined: usize,
+    /// The localizer's block shapes (width / height), from the training boxes.
+    pub aspect_ratios: Vec<f64>,
+    /// Each threshold tried and its search rate over every validation search.
+    pub thresholds: Vec<ThresholdRate>,
+    pub chosen_threshold: f64,
+    /// One line per validation source at the chosen threshold.
+    pub val: Vec<ValSummary>,
+    pub seconds: f64,
+}
+
+#[derive(Serialize)]
+pub struct ThresholdRate {
+    pub threshold: f64,
+    pub searches: usize,
+    pub search_rate: Option<f64>,
+}
+
+#[derive(Serialize)]
+pub struct ValSummary {
+    pub annotations: String,
+    /// The file with the whole report (`val_<i>.json`) and its PR figure (`val_<i>_pr.png`).
+    pub report: String,
+    pub searches: usize,
+    pub search_rate: Option<f64>,
+    pub mean_ap50: Option<f64>,
+    pub median_ms: Option<f64>,
+    pub summary: String,
+}
+
+/// One annotation source read, renamed to the detector's classes and decoded to gray.
+struct Photos {
+    annotations: Annotations,
+    gray: Vec<GrayImage>,
+}
+
+fn read_source(
+    root: &Path,
+    src: &AnnotationSource,
+    exp: &RealDetectorExperiment,
+    max_images: Option<usize>,
+    origin: &Path,
+) -> Result<Photos> {
+    let ann_path = inside(root, &src.annotations, origin)?;
+    let images = match &src.images {
+        Some(i) => Some(inside(root, i, origin)?),
+        None => None,
+    };
+    let mut annotations = read_annotations(&ann_path, images.as_deref())?;
+    annotations.rename_classes(&exp.class_map());
+    if let Some(n) = max_images {
+        annotations.images.truncate(n);
+    }
+    let gray = (annotations.images.iter())
+        .map(|img| decode_gray(img))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Photos { annotations, gray })
+}
+
+fn decode_gray(img: &AnnotatedImage) -> Result<GrayImage> {
+    let g = crate::data::decode_image(&img.file)?.to_luma8();
+    if g.dimensions() != (img.width, img.height) {
+        bail!(
+            "{}: the image is {}×{}, the annotation says {}×{}",
+            img.file.display(),
+            g.width(),
+            g.height(),
+            img.width,
+            img.height
+        );
+    }
+    Ok(g)
+}
+
+/// A box in whole pixels, inside the `w×h` image (at least one pixel).
+fn pixel_box(b: &crate::data::annotations::LabeledBox, w: u32, h: u32) -> BlockBox {
+    let x = (b.x.round().max(0.0) as u32).min(w - 1);
+    let y = (b.y.round().max(0.0) as u32).min(h - 1);
+    BlockBox {
+        x,
+        y,
+        w: (b.w.round().max(1.0) as u32).min(w - x),
+        h: (b.h.round().max(1.0) as u32).min(h - y),
+    }
+}
+
+/// The photo's boxes of the detector's classes: positives (class index) and boxes only to
+/// keep clear of (too small, crowd).
+fn labelled<'a>(
+    img: &AnnotatedImage,
+    gray: &'a GrayImage,
+    classes: &[String],
+    min_side: u32,
+) -> LabelledScene<'a> {
+    let (mut objects, mut avoid) = (vec![], vec![]);
+    for b in &img.boxes {
+        let Some(class) = classes.iter().position(|c| norm(c) == norm(&b.class)) else {
+            continue;
+        };
+        let pb = pixel_box(b, gray.width(), gray.height());
+        if b.ignore || pb.w.min(pb.h) < min_side {
+            avoid.push(pb);
+        } else {
+            objects.push((pb, class));
+        }
+    }
+    LabelledScene {
+        image: gray,
+        objects,
+        avoid,
+    }
+}
+
+/// The rooms of `r` whose items name none of `r.exclude`, decoded to gray.
+fn negative_rooms(
+    root: &Path,
+    r: &RoomNegatives,
+    max_images: Option<usize>,
+    origin: &Path,
+) -> Result<Vec<GrayImage>> {
+    let index = inside(root, &r.index, origin)?;
+    let folder = inside(root, &r.folder, origin)?;
+    let json: serde_json::Value = serde_json::from_str(&crate::io::read_text(&index)?)
+        .map_err(|e| Error::format(&index, format!("not valid JSON: {e}")))?;
+    let rooms = json
+        .as_object()
+        .ok_or_else(|| Error::format(&index, "expected an object of rooms"))?;
+    let mut out = vec![];
+    for (name, room) in rooms {
+        let items = room
+            .get("items")
+            .and_then(|v| v.as_array())
+            .ok_or_else(|| Error::format(&index, format!("room {name:?}: no `items` list")))?;
+        let names = items.iter().filter_map(|v| v.as_str());
+        if names
+            .clone()
+            .any(|i| r.exclude.iter().any(|x| i.contains(x.as_str())))
+        {
+            continue;
+        }
+        if max_images.is_some_and(|n| out.len() >= n) {
+            break;
+        }
+        let file = inside(&folder, name, &index)?;
+        out.push(crate::data::decode_image(&file)?.to_luma8());
+    }
+    Ok(out)
+}
+
+/// The product photos of the classes that have a folder, labelled in the detector's classes.
+fn products(
+    root: &Path,
+    dir: &str,
+    exp: &RealDetectorExperiment,
+    origin: &Path,
+) -> Result<Dataset<f32>> {
+    let dir = inside(root, dir, origin)?;
+    let present: Vec<String> = (exp.classes.iter())
+        .filter(|c| dir.join(c).is_dir())
+        .cloned()
+        .collect();
+    let side = exp.input_side;
+    if present.is_empty() {
+        return Ok(empty_objects(exp));
+    }
+    let d = crate::data::load_image_folder_classes::<f32>(&dir, &present, side)?;
+    let to_model: Vec<usize> = (present.iter())
+        .map(|c| {
+            exp.classes
+                .iter()
+                .position(|m| m == c)
+                .expect("a class of the list")
+        })
+        .collect();
+    Ok(Dataset {
+        labels: d.labels.iter().map(|&l| to_model[l]).collect(),
+        class_names: exp.classes.clone(),
+        ..d
+    })
+}
+
+fn empty_objects(exp: &RealDetectorExperiment) -> Dataset<f32> {
+    let side = exp.input_side;
+    Dataset {
+        inputs: Array2::zeros((0, side * side)),
+        labels: vec![],
+        class_names: exp.classes.clone(),
+        image_size: Some((side, side)),
+    }
+}
+
+/// What one `detector` run produced.
+pub struct RealDetectorSummary {
+    pub report: RealDetectorReport,
+    pub val: Vec<AnnotatedReport>,
+}
+
+/// Trains the detector of `exp` on the photos under `data` into `opts.out` (`model/`,
+/// `report.json`, `val_<i>.json` and `val_<i>_pr.png`).
+pub fn run(
+    exp: &RealDetectorExperiment,
+    data: &Path,
+    config_origin: &Path,
+    opts: &RunOptions,
+    obs: &mut dyn Observer,
+) -> Result<RealDetectorSummary> {
+    let start = Instant::now();
+    let out = opts.out.as_path();
+    let model_dirs = dirs(out, &["model"]);
+    opts.checkpoints.check(&model_dirs)?;
+    if !data.is_dir() {
+        bail!("{}: the data folder does not exist", data.display());
+    }
+    super::write_resolved_config(opts, exp)?;
+    let max_images = opts.quick.then_some(exp.quick.max_images);
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let (crop_seed, train_seed, mine_seed, bench_seed): (u64, u64, u64, u64) =
+        (rng.random(), rng.random(), rng.random(), rng.random());
+
+    let train: Vec<Photos> = (exp.data.train.iter())
+        .map(|s| read_source(data, s, exp, max_images, config_origin))
+        .collect::<Result<_>>()?;
+    let rooms = match &exp.data.rooms {
+        Some(r) => negative_rooms(data, r, max_images, config_origin)?,
+        None => vec![],
+    };
+    let objects = match &exp.data.products {
+        Some(p) => products(data, p, exp, config_origin)?,
+        None => empty_objects(exp),
+    };
+    let mut localizer = exp.localizer.clone();
+    localizer.aspect_ratios = aspect_ratios(&train, exp);
+    let scenes: Vec<LabelledScene> = (train.iter())
+        .flat_map(|p| p.annotations.images.iter().zip(&p.gray))
+        .map(|(img, g)| labelled(img, g, &exp.classes, exp.sampling.min_object_side))
+        .collect();
+    let (data_set, counts) = training_set(exp, &objects, &scenes, &rooms, &localizer, crop_seed)?;
+    super::check_training_classes(
+        &data_set,
+        &format!("{}: the detector's training set", config_origin.display()),
+        obs,
+    )?;
+    obs.note(&format!(
+        "detector: {} training images from {} photos, {} product photos and {} rooms",
+        data_set.len(),
+        scenes.len(),
+        objects.len(),
+        rooms.len()
+    ));
+    let mut network = exp.network.clone();
+    if let Some(d) = exp.decoder {
+        network.decoder = d;
+    }
+    let ck = NetworkCheckpoints {
+        args: &opts.checkpoints,
+        dir: Some(model_dirs[0].clone()),
+        network: "detector".into(),
+    };
+    obs.network("detector:");
+    let mut trained = train_and_evaluate_with(
+        &data_set,
+        None,
+        &network,
+        &exp.features,
+        train_seed,
+        obs,
+        &ck,
+    )?;
+    let mined = match &exp.mining {
+        Some(m) => mine(
+            &mut trained,
+            data_set,
+            &scenes,
+            &localizer,
+            m,
+            exp,
+            &network,
+            mine_seed,
+            obs,
+        )?,
+        None => 0,
+    };
+    save_trained(&trained, &model_dirs[0], "detector")?;
+    let (thresholds, chosen, val) = choose_and_report(
+        exp,
+        data,
+        config_origin,
+        &trained.model,
+        &localizer,
+        bench_seed,
+        max_images,
+        obs,
+    )?;
+    let mut summaries = vec![];
+    for (i, r) in val.iter().enumerate() {
+        let json = out.join(format!("val_{i}.json"));
+        write_annotated_bench(r, Some(&json), Some(&out.join(format!("val_{i}_pr.png"))))?;
+        summaries.push(ValSummary {
+            annotations: r.annotations.clone(),
+            report: format!("val_{i}.json"),
+            searches: r.searches,
+            search_rate: r.search_rate,
+            mean_ap50: r.mean_ap50,
+            median_ms: r.time_ms_all.as_ref().map(|s| s.median),
+            summary: annotated_summary(r),
+        });
+    }
+    let report = RealDetectorReport {
+        classes: exp.classes.clone(),
+        training_images: counts,
+        train_photos: scenes.len(),
+        negative_rooms: rooms.len(),
+        mined,
+        aspect_ratios: localizer.aspect_ratios.clone(),
+        thresholds,
+        chosen_threshold: chosen,
+        val: summaries,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    write_json(&out.join("report.json"), &report)?;
+    opts.checkpoints.finish(&model_dirs)?;
+    Ok(RealDetectorSummary { report, val })
+}
+
+/// The localizer's aspect ratios: `exp.aspect_ratios` quantiles of the training boxes of
+/// the detector's classes (none: squares).
+fn aspect_ratios(train: &[Photos], exp: &RealDetectorExperiment) -> Vec<f64> {
+    if exp.aspect_ratios == 0 {
+        return vec![];
+    }
+    let images = (train.iter().flat_map(|p| p.annotations.images.iter()))
+        .map(|img| AnnotatedImage {
+            boxes: (img.boxes.iter())
+                .filter(|b| exp.classes.iter().any(|c| norm(c) == norm(&b.class)))
+                .cloned()
+                .collect(),
+            ..img.clone()
+        })
+        .collect();
+    let ann = Annotations {
+        source: PathBuf::new(),
+        images,
+    };
+    ann.aspect_quantiles(exp.aspect_ratios)
+}
+
+/// The blocks of the photos and the rooms, and the product photos, with their counts by
+/// class name.
+fn training_set(
+    exp: &RealDetectorExperiment,
+    objects: &Dataset<f32>,
+    scenes: &[LabelledScene],
+    rooms: &[GrayImage],
+    localizer: &LocalizerConfig,
+    seed: u64,
+) -> Result<(Dataset<f32>, BTreeMap<String, usize>)> {
+    let s = &exp.sampling;
+    let sampling = BlockSampling {
+        crops_per_object: s.crops_per_object,
+        crop_jitter: s.crop_jitter,
+        near_misses_per_object: s.near_misses_per_object,
+        near_miss_offset: s.near_miss_offset,
+        near_miss_scale: s.near_miss_scale,
+        background_per_scene: s.background_per_scene,
+        max_background_iou: s.max_background_iou,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let side = exp.input_side;
+    let mut set = detector_dataset(objects, true, scenes, &sampling, localizer, side, &mut rng)?;
+    if let Some(r) = &exp.data.rooms {
+        let room_scenes: Vec<LabelledScene> = (rooms.iter())
+            .map(|image| LabelledScene {
+                image,
+                objects: vec![],
+                avoid: vec![],
+            })
+            .collect();
+        let room_sampling = BlockSampling {
+            background_per_scene: r.blocks_per_room,
+            ..sampling
+        };
+        let extra = detector_dataset(
+            objects,
+            false,
+            &room_scenes,
+            &room_sampling,
+            localizer,
+            side,
+            &mut rng,
+        )?;
+        set.inputs.append(Axis(0), extra.inputs.view())?;
+        set.labels.extend(extra.labels);
+    }
+    let mut counts = BTreeMap::new();
+    for &l in &set.labels {
+        *counts.entry(set.class_names[l].clone()).or_insert(0) += 1;
+    }
+    Ok((set, counts))
+}
+
+/// `m.rounds` rounds of hard examples from the training photos, each followed by
+/// `m.iterations` of fine-tuning on everything so far; the number of blocks mined.
+#[allow(clippy::too_many_arguments)]
+fn mine(
+    trained: &mut super::trained::Trained,
+    mut data: Dataset<f32>,
+    scenes: &[LabelledScene],
+    localizer: &LocalizerConfig,
+    m: &MiningConfig,
+    exp: &RealDetectorExperiment,
+    network: &TrainConfig,
+    seed: u64,
+    obs: &mut dyn Observer,
+) -> Result<usize> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut tune = network.clone();
+    tune.finetune.max_iterations = m.iterations;
+    let background = exp.classes.len();
+    let side = exp.input_side;
+    let mut total = 0;
+    for round in 1..=m.rounds {
+        let (rows, labels) = mine_hard_blocks(
+            &trained.model.network,
+            trained.model.features.as_ref(),
+            scenes,
+            localizer,
+            m,
+            side,
+            background,
+            &mut rng,
+        )?;
+        let negatives = labels.iter().filter(|&&l| l == background).count();
+        obs.note(&format!(
+            "detector: mining round {round}: {negatives} false positives and {} missed positives \
+             join {} training images",
+            labels.len() - negatives,
+            data.len()
+        ));
+        total += labels.len();
+        let mined = Array2::from_shape_vec((labels.len(), side * side), rows)?;
+        data.inputs.append(Axis(0), mined.view())?;
+        data.labels.extend(labels);
+        let inputs = trained.model.inputs(data.inputs.view()).into_owned();
+        let report = crate::training::train::finetune(
+            &mut trained.model.network,
+            inputs.view(),
+            &data.labels,
+            &tune,
+            &mut rng,
+            obs,
+        )?;
+        trained.report.stages.push(report);
+    }
+    Ok(total)
+}
+
+/// Benches the detector on every validation source at each threshold of `[choose]`, keeps
+/// the best search rate over all their searches (ties: the higher threshold), and returns
+/// the rates, the choice and the reports at it.
+#[allow(clippy::too_many_arguments)]
+fn choose_and_report(
+    exp: &RealDetectorExperiment,
+    data: &Path,
+    origin: &Path,
+    model: &crate::data::model_io::Model<f32>,
+    localizer: &LocalizerConfig,
+    seed: u64,
+    max_images: Option<usize>,
+    obs: &mut dyn Observer,
+) -> Result<(Vec<ThresholdRate>, f64, Vec<AnnotatedReport>)> {
+    let val: Vec<Annotations> = (exp.data.val.iter())
+        .map(|s| read_source(data, s, exp, max_images, origin).map(|p| p.annotations))
+        .collect::<Result<_>>()?;
+    let mut thresholds: Vec<f64> = exp.choose.thresholds.clone();
+    thresholds.sort_by(|a, b| b.total_cmp(a));
+    let (mut rates, mut best): (Vec<ThresholdRate>, Option<(f64, f64, Vec<AnnotatedReport>)>) =
+        (vec![], None);
+    for &t in &thresholds {
+        let cfg = LocalizerConfig {
+            threshold: t,
+            ..localizer.clone()
+        };
+        let reports = (val.iter())
+            .map(|a| bench_annotations(model, a, &cfg, &ApSettings::default(), seed, None))
+            .collect::<Result<Vec<_>>>()
+            .context("benching the detector on the validation photos")?;
+        let searches: usize = reports.iter().map(|r| r.searches).sum();
+        let correct: f64 = (reports.iter())
+            .map(|r| r.search_rate.unwrap_or(0.0) * r.searches as f64)
+            .sum();
+        let rate = (searches > 0).then(|| correct / searches as f64);
+        obs.note(&format!(
+            "detector: threshold {t}: search rate {} over {searches} validation searches",
+            rate.map_or("n/a".into(), |r| format!("{:.1}%", 100.0 * r))
+        ));
+        rates.push(ThresholdRate {
+            threshold: t,
+            searches,
+            search_rate: rate,
+        });
+        let r = rate.unwrap_or(0.0);
+        if best.as_ref().is_none_or(|(b, _, _)| r > *b) {
+            best = Some((r, t, reports));
+        }
+    }
+    let (_, chosen, reports) = best.expect("at least one threshold");
+    Ok((rates, chosen, reports))
+}
