@@ -470,3 +470,157 @@ fn real_boxes_read_when_present() {
         assert!(a.class_names().iter().any(|c| c == "chair"));
     }
 }
+
+/// A `bidirnet detector` experiment on the photos of [`write_data_sets`]: "light" boxes,
+/// trained on the COCO file, the threshold chosen on the YOLO one; pixels, few iterations.
+const TINY_DETECTOR: &str = r#"
+name = "tiny"
+reproduces = "test"
+seed = 3
+classes = ["light"]
+input_side = 8
+aspect_ratios = 2
+[data]
+[[data.train]]
+annotations = "coco.json"
+images = "images/val"
+[[data.val]]
+annotations = "data.yaml"
+[sampling]
+crops_per_object = 6
+crop_jitter = 0.05
+near_misses_per_object = 2
+near_miss_offset = 0.7
+near_miss_scale = [0.6, 2.0]
+background_per_scene = 12
+max_background_iou = 0.3
+min_object_side = 8
+[network]
+hidden_sizes = [6]
+sparsity_target = 0.1
+sparsity_weight = 1.0
+weight_decay = 0.001
+decoder = "logsig"
+softmax_weight_decay = 1e-3
+finetune_encoder_weight_decay = 0.0
+[network.pretrain]
+kind = "lbfgs"
+max_iterations = 30
+[network.softmax]
+kind = "lbfgs"
+max_iterations = 30
+[network.finetune]
+kind = "lbfgs"
+max_iterations = 30
+[localizer]
+threshold = 0.9
+max_blocks = 300
+min_block = 0.35
+max_block = 0.45
+batch = 64
+resample = "area"
+[mining]
+rounds = 1
+blocks_per_scene = 20
+threshold = 0.9
+max_negative_iou = 0.3
+min_positive_iou = 0.6
+per_scene = 2
+iterations = 10
+[choose]
+thresholds = [0.6, 0.9]
+[quick]
+max_images = 2
+hidden_sizes = [4]
+max_iterations = 5
+"#;
+
+#[test]
+fn detector_trains_on_annotated_photos_and_chooses_its_threshold_on_others() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let data = d.join("data");
+    write_data_sets(&data);
+    let config = d.join("tiny.toml");
+    std::fs::write(&config, TINY_DETECTOR).unwrap();
+    let out = d.join("det");
+    let run = |config: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+            .args(["detector", "--quiet", "--config"])
+            .arg(config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let o = run(&config);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let chosen = report["chosen_threshold"].as_f64().unwrap();
+    assert!(chosen == 0.6 || chosen == 0.9, "{report}");
+    assert_eq!(report["thresholds"].as_array().unwrap().len(), 2);
+    assert_eq!(report["train_photos"], 3);
+    assert_eq!(report["aspect_ratios"].as_array().unwrap().len(), 2);
+    // 3 boxes × 6 crops of "light"; background blocks besides.
+    assert_eq!(report["training_images"]["light"], 18);
+    let val: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("val_0.json")).unwrap()).unwrap();
+    assert_eq!(val["images"], 3);
+    assert_eq!(val["per_class"][0]["class"], "light");
+    assert!(out.join("val_0_pr.png").is_file() && out.join("model/model.safetensors").is_file());
+    // The model is a detector the localizer takes: a "background" class after "light".
+    let model = Model::<f32>::load(&out.join("model")).unwrap();
+    assert_eq!(model.class_names, vec!["light", "background"]);
+
+    // A data path leaving --data is refused, naming the entry, before any training.
+    let escaping = d.join("escaping.toml");
+    std::fs::write(
+        &escaping,
+        TINY_DETECTOR.replace("\"coco.json\"", "\"../coco.json\""),
+    )
+    .unwrap();
+    let o = run(&escaping);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("\"../coco.json\"") && stderr.lines().count() == 1,
+        "{stderr}"
+    );
+}
+
+#[test]
+fn detector_quick_on_the_real_photos_when_present() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    if !root.join("real-boxes/coco128/data.yaml").is_file() || !root.join("ikea").is_dir() {
+        eprintln!(
+            "skipped: {} is absent (development data only)",
+            root.display()
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("det");
+    let o = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+        .args(["detector", "--quick", "--quiet", "--data"])
+        .arg(&root)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    // Two training and two validation sources of 6 photos each (--quick), 6 rooms.
+    assert_eq!(report["train_photos"], 12);
+    assert_eq!(report["negative_rooms"], 6);
+    assert_eq!(report["val"].as_array().unwrap().len(), 2);
+    let model = Model::<f32>::load(&out.join("model")).unwrap();
+    assert!(
+        model.features.is_some(),
+        "the built-in config reads conv features"
+    );
+}

@@ -46,10 +46,10 @@ enum Command {
     Office(office::OfficeArgs),
     /// Find an object in a scene by classifying random blocks (section 4.2, Figure 14).
     Localize(localize::LocalizeArgs),
-    /// Train the localizer's detector on real annotated photos and score it on held-out ones.
-    Detector(detector::DetectorArgs),
     /// Time the localizer over a folder of scenes with ground truth.
     LocalizeBench(localize::LocalizeBenchArgs),
+    /// Train the localizer's detector on real annotated photos and score it on held-out ones.
+    Detector(detector::DetectorArgs),
     /// Run every experiment of experiments/ on the built-in data and write REPORT.md.
     Reproduce(reproduce::ReproduceArgs),
     /// Figures of a saved model (learned features).

@@ -512,6 +512,9 @@ impl DetectorConfig {
             m.validate()?;
         }
         self.conv_front_end()?;
+        if let Some(c) = &self.conv {
+            c.validate()?;
+        }
         synth_ok(self.scenes.validate())?;
         scenes_readable(&self.scenes)?;
         self.localizer.validate()
@@ -523,16 +526,20 @@ impl DetectorConfig {
     /// dense for `features = "pixels"`, `[detector.conv]` (required, `kind = "conv"`,
     /// mean pooling, one channel) for `"conv"`.
     pub fn conv_front_end(&self) -> Result<Option<&DetectorConv>> {
-        let conv = match (self.features, &self.conv) {
-            (DetectorFeatures::Pixels, _) => return Ok(None),
-            (DetectorFeatures::Conv, None) => {
-                return Err(Error::InvalidParameter(
-                    "detector.features = \"conv\" needs a [detector.conv] table".into(),
-                ))
-            }
-            (DetectorFeatures::Conv, Some(c)) => c,
-        };
-        let f = &conv.features;
+        match (self.features, &self.conv) {
+            (DetectorFeatures::Pixels, _) => Ok(None),
+            (DetectorFeatures::Conv, None) => Err(Error::InvalidParameter(
+                "detector.features = \"conv\" needs a [detector.conv] table".into(),
+            )),
+            (DetectorFeatures::Conv, Some(c)) => c.validate().map(|()| Some(c)),
+        }
+    }
+}
+
+impl DetectorConv {
+    /// A conv front end with mean pooling (the search reads blocks from integral images).
+    pub fn validate(&self) -> Result<()> {
+        let f = &self.features;
         let bad = |what: &str| Error::InvalidParameter(format!("detector.conv.features: {what}"));
         if f.is_dense() {
             return Err(bad("kind must be \"conv\""));
@@ -542,9 +549,10 @@ impl DetectorConfig {
                 "pooling must be \"mean\" (the search reads blocks from integral images)",
             ));
         }
-        f.validate()
-            .map_err(|e| Error::InvalidParameter(format!("detector.conv.{e}")))?;
-        Ok(Some(conv))
+        f.validate().map_err(|e| match e {
+            Error::InvalidParameter(m) => Error::InvalidParameter(format!("detector.conv.{m}")),
+            e => e,
+        })
     }
 }
 
@@ -698,6 +706,56 @@ mod tests {
         assert!(office < 1 << 30 && poc < 1 << 30, "{office} {poc}");
         let conv = ConvExperiment::builtin().unwrap();
         assert_eq!((conv.features.patch_size, conv.features.features), (8, 400));
+    }
+
+    #[test]
+    fn a_conv_detector_needs_its_table_and_mean_pooling() {
+        let exp =
+            |edit: &dyn Fn(&str) -> String| parse::<OfficeExperiment>(&edit(OFFICE), "o.toml");
+        let conv = exp(&|s| s.replace("features = \"pixels\"", "features = \"conv\"")).unwrap();
+        assert_eq!(conv.detector.features, DetectorFeatures::Conv);
+        assert_eq!(
+            conv.detector
+                .conv_front_end()
+                .unwrap()
+                .unwrap()
+                .features
+                .features,
+            64
+        );
+        let quick = conv.clone().quick();
+        assert!(quick.detector.conv.unwrap().features.features <= 32);
+        for (edit, field) in [
+            (
+                &(|s: &str| {
+                    s.replace(
+                        "[detector.conv.features]",
+                        "[detector.conv.features]\npooling = \"max\"",
+                    )
+                    .replace("pooling = \"mean\"\nzca", "zca")
+                }) as &dyn Fn(&str) -> String,
+                "pooling must be \"mean\"",
+            ),
+            (
+                &|s: &str| s.replace("stride = 2\nfeatures = 64", "stride = 0\nfeatures = 64"),
+                "detector.conv.features.patch_size",
+            ),
+            (
+                &|s: &str| s.replace("features = \"pixels\"", "features = \"sift\""),
+                "unknown variant",
+            ),
+        ] {
+            let e = exp(edit).unwrap_err().to_string();
+            assert!(e.contains(field), "{e}");
+        }
+        // conv without its table
+        let mut no_table = conv.detector.clone();
+        no_table.conv = None;
+        let e = no_table.validate().unwrap_err().to_string();
+        assert!(e.contains("[detector.conv]"), "{e}");
+        // The thesis' detector writes neither key to the resolved config.
+        let text = toml::to_string(&OfficeExperiment::builtin().unwrap()).unwrap();
+        assert!(!text.contains("features = \"pixels\""), "{text}");
     }
 
     #[test]

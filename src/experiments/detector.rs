@@ -367,6 +367,32 @@ mod tests {
     }
 
     #[test]
+    fn blocks_around_a_rectangle_keep_its_shape_and_stay_inside() {
+        let t = BlockBox {
+            x: 40,
+            y: 30,
+            w: 60,
+            h: 20,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..200 {
+            let b = block_around(&t, (0.8, 1.2), 0.3, 160, 120, &mut rng);
+            assert!(b.x + b.w <= 160 && b.y + b.h <= 120, "{b:?}");
+            let ratio = f64::from(b.w) / f64::from(b.h);
+            assert!((ratio - 3.0).abs() < 0.35, "{b:?}");
+        }
+        // A square stays a square, however close to the border.
+        let sq = BlockBox {
+            x: 0,
+            y: 0,
+            w: 50,
+            h: 50,
+        };
+        let b = block_around(&sq, (1.5, 2.0), 0.7, 160, 120, &mut rng);
+        assert_eq!(b.w, b.h);
+    }
+
+    #[test]
     fn each_kind_of_mistake_is_mined_on_its_own() {
         // Background everywhere: right clear of the object, a miss on the tight blocks.
         let (_, labels, _) = mine([0.0, 0.0, 10.0], 5);

@@ -478,6 +478,7 @@ pub fn run(
     if !data.is_dir() {
         bail!("{}: the data folder does not exist", data.display());
     }
+    check_paths(exp, data, config_origin)?;
     super::write_resolved_config(opts, exp)?;
     let max_images = opts.quick.then_some(exp.quick.max_images);
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
@@ -587,6 +588,23 @@ pub fn run(
     write_json(&out.join("report.json"), &report)?;
     opts.checkpoints.finish(&model_dirs)?;
     Ok(RealDetectorSummary { report, val })
+}
+
+/// Refuses, before any work, a `[data]` path that would leave `data`.
+fn check_paths(exp: &RealDetectorExperiment, data: &Path, origin: &Path) -> Result<()> {
+    let d = &exp.data;
+    let sources = d.train.iter().chain(&d.val);
+    let mut names: Vec<&String> = sources
+        .flat_map(|s| std::iter::once(&s.annotations).chain(&s.images))
+        .collect();
+    names.extend(&d.products);
+    if let Some(r) = &d.rooms {
+        names.extend([&r.index, &r.folder]);
+    }
+    for n in names {
+        inside(data, n, origin)?;
+    }
+    Ok(())
 }
 
 /// The localizer's aspect ratios: `exp.aspect_ratios` quantiles of the training boxes of

@@ -548,14 +548,26 @@ mod tests {
         let pyramid =
             FeaturePyramid::new(&f, &big, &pyramid_scales(200, 150, 24, 30.0, 2f64.sqrt()))
                 .unwrap();
-        // A 96-pixel block is read at the scale nearest 24/96 = 0.25.
-        let l = pyramid.level_for(&BlockBox {
-            x: 0,
-            y: 0,
-            w: 96,
-            h: 60,
-        });
-        assert!((l.scale - 0.25).abs() / 0.25 < 0.2, "{}", l.scale);
+        // A 96×96 block is read at the scale nearest 24/96 = 0.25, a 96×60 one at the scale
+        // nearest 24/√(96·60) = 0.316.
+        let at = |w, h| pyramid.level_for(&BlockBox { x: 0, y: 0, w, h }).scale;
+        assert!((at(96, 96) - 0.25).abs() / 0.25 < 0.2, "{}", at(96, 96));
+        let (l, want) = (at(96, 60), 24.0 / (96.0f64 * 60.0).sqrt());
+        assert!(
+            (l / want).ln().abs() <= 2f64.sqrt().ln() / 2.0 + 1e-9,
+            "{l}"
+        );
+        // A block 10 wide and 140 tall would be read at 0.566 (nearest 24/√(10·140) = 0.64),
+        // where its 5.7 pixels hold one patch position across (4×4 patches, stride 2): it is
+        // read at 0.8 instead (three positions), not refused.
+        let narrow = BlockBox {
+            x: 5,
+            y: 5,
+            w: 10,
+            h: 140,
+        };
+        assert!((pyramid.level_for(&narrow).scale - 0.8).abs() < 1e-9);
+        assert!(pyramid.pooled(&[narrow]).is_ok());
         assert!(pyramid
             .pooled(&[BlockBox {
                 x: 10,
