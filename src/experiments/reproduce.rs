@@ -1,10 +1,11 @@
 //! Every experiment of `experiments/` on the built-in data — proof of
 //! concept Tests 1 and 2, the office classifier (Table 1) and the localizer timing, and the
-//! office classifier again on convolutional features (beyond the thesis) — and a
+//! office classifier and the localizer's detector again on convolutional features (beyond
+//! the thesis) — and a
 //! `REPORT.md` that puts each of the thesis' results beside ours, with the figures to look at
 //! first, and the same as one self-contained page, `REPORT.html`.
 
-use super::config::ConvExperiment;
+use super::config::{ConvExperiment, DetectorFeatures};
 use super::localizer::BenchReport;
 use super::office::{
     table1_markdown, OfficeExperiment, OfficeInputs, Table1, THESIS_AFTER, THESIS_BEFORE,
@@ -35,12 +36,16 @@ pub struct Reproduction {
     pub cpu: String,
     pub poc: Vec<PocSummary>,
     pub office: Table1,
-    /// The same classifier on convolutional features (`office --features conv`, no localizer):
+    /// The same classifier on convolutional features (`office --features conv`):
     /// a row beside the thesis' dense one, not instead of it.
     pub office_conv: Table1,
     /// Its front end (`experiments/conv.toml`'s `[features]`, quick-sized with `--quick`).
     pub office_conv_features: FeaturesConfig,
     pub localizer: Option<BenchReport>,
+    /// The localizer with the detector on convolutional features (`[detector] features =
+    /// "conv"`, office.toml's `[detector.conv]`), in the `office_conv/` run: a row beside the
+    /// thesis' dense detector.
+    pub localizer_conv: Option<BenchReport>,
     pub stages: Vec<StageTime>,
 }
 
@@ -143,6 +148,7 @@ pub fn report_markdown(r: &Reproduction) -> String {
         }
         None => s += "not run\n",
     }
+    s += &conv_localizer_markdown(r);
     s += &figures_markdown(r);
     s += "\n## Not run here\n\nThe thesis' Table 2 (places helped by objects, chapter 5) needs \
           real room photos: `bidirnet rooms --data ../shared/data/ikea --out results/rooms` runs \
@@ -182,6 +188,38 @@ fn conv_markdown(r: &Reproduction) -> String {
         pct(c.accuracy_after_finetune),
         c.training_images,
         c.testing_images
+    )
+}
+
+/// The localizer with the thesis' dense detector and with the detector on convolutional
+/// features, side by side (the two runs draw the same test scenes).
+fn conv_localizer_markdown(r: &Reproduction) -> String {
+    let (Some(d), Some(c)) = (&r.localizer, &r.localizer_conv) else {
+        return String::new();
+    };
+    let row = |name: &str, l: &BenchReport| {
+        let median = |s: &Option<super::localizer::Spread>| {
+            s.as_ref()
+                .map_or("n/a".into(), |t| format!("{:.1} ms", t.median))
+        };
+        format!(
+            "| {name} | {} of {} | {} | {} |\n",
+            l.detection_rate.map_or("n/a".to_string(), pct),
+            l.searches,
+            median(&l.time_ms),
+            median(&l.time_ms_all)
+        )
+    };
+    format!(
+        "\n### Beyond the thesis: the detector on convolutional features\n\n\
+         The localizer's detector trained on the same blocks' convolutional features \
+         (`[detector] features = \"conv\"`, office.toml's `[detector.conv]`), every block's \
+         features read from integral images of the scene's feature maps (`vision::conv_blocks`); \
+         results in `office_conv/`, on the same test scenes as `office/`.\n\n\
+         | detector | right class, IoU ≥ 0.5 | median time to find (correct) | median time (every search) |\n\
+         |---|---|---|---|\n{}{}",
+        row("pixels (the thesis')", d),
+        row("convolutional features", c)
     )
 }
 
@@ -322,17 +360,14 @@ pub fn run(
     if quick {
         exp.features = exp.features.quick();
     }
-    let conv_inputs = OfficeInputs {
-        localizer: false,
-        ..inputs
-    };
+    exp.detector.features = DetectorFeatures::Conv;
     let opts = RunOptions {
         out: out.join("office_conv"),
         ..opts
     };
-    let office_conv = office::run(&exp, &conv_inputs, &opts, obs)?;
+    let office_conv = office::run(&exp, &inputs, &opts, obs)?;
     stages.push(StageTime {
-        stage: "office classifier, convolutional features".into(),
+        stage: "office classifier + localizer, convolutional features".into(),
         seconds: start.elapsed().as_secs_f64(),
     });
     let r = Reproduction {
@@ -346,6 +381,7 @@ pub fn run(
         office_conv: office_conv.table,
         office_conv_features: exp.features,
         localizer: office.localizer,
+        localizer_conv: office_conv.localizer,
         stages,
     };
     write_json(&out.join("report.json"), &r)?;
