@@ -8,6 +8,9 @@
 // Each user (one fuzz target, the smoke test, the seed writer) takes what it needs.
 #![allow(dead_code)]
 
+use bidirnet::data::annotations::{
+    parse_annotation_json, parse_voc, parse_yolo_labels, parse_yolo_yaml, Annotations,
+};
 use bidirnet::data::model_io::Model;
 use bidirnet::experiments::config::{parse, ConvExperiment, OfficeExperiment, PocExperiment};
 use bidirnet::experiments::rooms::RoomsExperiment;
@@ -18,11 +21,12 @@ use std::path::Path;
 pub type Body = fn(&[u8]) -> bool;
 
 /// The readers under test, by target name.
-pub const TARGETS: [(&str, Body); 4] = [
+pub const TARGETS: [(&str, Body); 5] = [
     ("idx", idx),
     ("model", model),
     ("experiment", experiment),
     ("csv", csv),
+    ("annotations", annotations),
 ];
 
 /// IDX images (and labels): byte 0 chooses whether labels follow, bytes 1–2 (little-endian)
@@ -83,6 +87,61 @@ pub fn csv(data: &[u8]) -> bool {
         return false;
     };
     FusionInputs::align(&s, &o, &labels, p).is_ok()
+}
+
+/// The image folder the annotation readers are given: absent, so that an image whose size
+/// the text does not give is an error (an I/O one), never a read of a real file.
+const NO_IMAGES: &str = "/nonexistent-bidirnet-fuzz-images";
+
+/// The width and height of the image a YOLO label file is read for (YOLO gives no size).
+const YOLO_IMAGE: (u32, u32) = (640, 480);
+
+/// The annotation readers: byte 0 chooses the format, the rest is its text. 0: a `.json`
+/// (COCO, or the built-in `scenes.json` with a `scenes` list); 1: one Pascal VOC `.xml`;
+/// 2: a YOLO `data.yaml` and a label file, split as in [`idx`], the labels read with the
+/// yaml's names for a [`YOLO_IMAGE`] image. What a reader returns is then summarized as the
+/// localizer does (class names, aspect-ratio quantiles).
+pub fn annotations(data: &[u8]) -> bool {
+    let Some((&format, rest)) = data.split_first() else {
+        return false;
+    };
+    let images = Path::new(NO_IMAGES);
+    let read = match format % 3 {
+        0 => parse_annotation_json(&text(rest), Path::new("fuzz.json"), Some(images)),
+        1 => parse_voc(&text(rest), Path::new("fuzz.xml"), images).map(|image| Annotations {
+            source: "fuzz.xml".into(),
+            images: vec![image],
+        }),
+        _ => yolo(rest),
+    };
+    let Ok(read) = read else {
+        return false;
+    };
+    let _ = (read.class_names(), read.aspect_quantiles(3));
+    true
+}
+
+/// A YOLO `data.yaml` and one label file (the half of [`annotations`]), as one image.
+fn yolo(data: &[u8]) -> bidirnet::Result<Annotations> {
+    let (yaml, labels) = split(data);
+    let (yaml_path, labels_path) = (Path::new("data.yaml"), Path::new("labels/fuzz.txt"));
+    let names = parse_yolo_yaml(&text(yaml), yaml_path)?.names;
+    let boxes = parse_yolo_labels(&text(labels), labels_path, &names, YOLO_IMAGE)?;
+    let image = bidirnet::data::annotations::AnnotatedImage {
+        name: "fuzz.jpg".into(),
+        file: Path::new(NO_IMAGES).join("fuzz.jpg"),
+        width: YOLO_IMAGE.0,
+        height: YOLO_IMAGE.1,
+        boxes,
+    };
+    Ok(Annotations {
+        source: yaml_path.into(),
+        images: vec![image],
+    })
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
 }
 
 /// Splits at the little-endian u16 of the first two bytes (clamped to the length).
@@ -196,6 +255,19 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
         ("experiment", "conv.toml", conv.as_bytes().to_vec()),
         ("experiment", "rooms.toml", rooms.as_bytes().to_vec()),
         ("csv", "fuse_trio", csv_trio()),
+        ("annotations", "coco.json", tagged(0, COCO_SEED)),
+        ("annotations", "scenes.json", tagged(0, SCENES_SEED)),
+        ("annotations", "voc.xml", tagged(1, VOC_SEED)),
+        (
+            "annotations",
+            "yolo_map",
+            join(2, YOLO_MAP_SEED.as_bytes(), YOLO_LABELS_SEED.as_bytes()),
+        ),
+        (
+            "annotations",
+            "yolo_list",
+            join(2, YOLO_LIST_SEED.as_bytes(), b"1 0.5 0.5 0.25 1\n"),
+        ),
     ]
 }
 
@@ -210,3 +282,53 @@ fn csv_trio() -> Vec<u8> {
     out.remove(0);
     out
 }
+
+/// `format` then `text`: an input of [`annotations`].
+fn tagged(format: u8, text: &str) -> Vec<u8> {
+    let mut out = vec![format];
+    out.extend_from_slice(text.as_bytes());
+    out
+}
+
+/// A COCO file: two images (sizes given), a box each, one of them a crowd region, and an
+/// image without boxes.
+const COCO_SEED: &str = r#"{"images": [
+  {"id": 5802, "file_name": "000000005802.jpg", "width": 640, "height": 480},
+  {"id": 12448, "file_name": "000000012448.jpg", "width": 500, "height": 375},
+  {"id": 7, "file_name": "empty.jpg", "width": 32, "height": 32}],
+ "annotations": [
+  {"id": 1, "image_id": 5802, "category_id": 62, "bbox": [10.5, 20.25, 100.0, 150.75], "iscrowd": 0},
+  {"id": 2, "image_id": 12448, "category_id": 63, "bbox": [0, 0, 500, 375.01], "iscrowd": 1}],
+ "categories": [{"id": 62, "name": "chair"}, {"id": 63, "name": "couch"}]}
+"#;
+
+/// A built-in `scenes.json` (`bidirnet synth --what scenes`): square boxes, labels
+/// matching their classes.
+const SCENES_SEED: &str = r#"{"width": 96, "height": 64, "scenes": [
+  {"file": "scene_0000.png", "objects": [
+    {"class": "chair", "label": 5, "x": 4, "y": 8, "w": 32, "h": 32},
+    {"class": "monitor", "label": 7, "x": 50, "y": 10, "w": 40, "h": 40}]},
+  {"file": "scene_0001.png", "objects": []}]}
+"#;
+
+/// A Pascal VOC file: its size, an object, a difficult object.
+const VOC_SEED: &str = r#"<annotation>
+  <folder>VOC2007</folder>
+  <filename>000005.jpg</filename>
+  <size><width>500</width><height>375</height><depth>3</depth></size>
+  <object><name>chair</name><pose>Rear</pose><truncated>0</truncated><difficult>0</difficult>
+    <bndbox><xmin>263</xmin><ymin>211</ymin><xmax>324</xmax><ymax>339</ymax></bndbox></object>
+  <object><name>chair</name><difficult>1</difficult>
+    <bndbox><xmin>1</xmin><ymin>1</ymin><xmax>500</xmax><ymax>375</ymax></bndbox></object>
+</annotation>
+"#;
+
+/// A `data.yaml` with `names` as a map, comments and quotes.
+const YOLO_MAP_SEED: &str = "# a COCO subset\npath: .\ntrain: images/train2017\n\
+    val: images/val2017\nnames:\n  0: person\n  1: 'dining table'  # quoted\n  2: couch\n";
+
+/// Label lines for [`YOLO_MAP_SEED`]'s classes.
+const YOLO_LABELS_SEED: &str = "0 0.479492 0.688771 0.955609 0.5955\n\n2 0.5 0.5 1 1\n";
+
+/// A `data.yaml` with `names` as an inline list.
+const YOLO_LIST_SEED: &str = "nc: 2\nnames: [\"chair\", tv]\nval: images/val\n";

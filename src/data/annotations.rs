@@ -19,6 +19,10 @@
 //! its header (no pixel decoded). A box reaching more than [`EDGE_TOLERANCE`] pixels past the
 //! image, a box of zero or negative size, an annotation of an unknown image and an unknown
 //! class id are one-line errors naming the file and the entry.
+//!
+//! Each file reader reads its text and hands it to a text parser ([`parse_annotation_json`],
+//! [`parse_coco`], [`parse_scenes`], [`parse_voc`], [`parse_yolo_yaml`],
+//! [`parse_yolo_labels`]): the fuzz target `annotations` feeds those.
 
 use crate::error::{Error, Result};
 use crate::io::{inside, read_text};
@@ -143,14 +147,7 @@ pub fn read_annotations(path: &Path, images: Option<&Path>) -> Result<Annotation
     }
     match ext.to_ascii_lowercase().as_str() {
         "yaml" | "yml" => read_yolo(path, images),
-        "json" => {
-            let json = parse_json(path)?;
-            if json.get("scenes").is_some() {
-                read_scenes(path, images)
-            } else {
-                coco_from_json(path, &json, images)
-            }
-        }
+        "json" => parse_annotation_json(&read_text(path)?, path, images),
         _ => Err(Error::format(
             path,
             "unknown annotation format (expected a COCO .json, a YOLO data.yaml, a folder of \
@@ -165,9 +162,23 @@ fn parent(path: &Path) -> PathBuf {
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
-fn parse_json(path: &Path) -> Result<Value> {
-    serde_json::from_str(&read_text(path)?)
-        .map_err(|e| Error::format(path, format!("not valid JSON: {e}")))
+fn parse_json(text: &str, path: &Path) -> Result<Value> {
+    serde_json::from_str(text).map_err(|e| Error::format(path, format!("not valid JSON: {e}")))
+}
+
+/// The annotations of a `.json` file's text (read from `path`): the built-in `scenes.json`
+/// when it has a `scenes` list, COCO otherwise; `images` as in [`read_annotations`].
+pub fn parse_annotation_json(
+    text: &str,
+    path: &Path,
+    images: Option<&Path>,
+) -> Result<Annotations> {
+    let json = parse_json(text, path)?;
+    if json.get("scenes").is_some() {
+        parse_scenes(text, path, images)
+    } else {
+        coco_from_json(path, &json, images)
+    }
 }
 
 /// The width and height from the image's header.
@@ -220,7 +231,12 @@ fn checked_box(
 
 /// A COCO JSON file (`instances_*.json`).
 pub fn read_coco(path: &Path, images: Option<&Path>) -> Result<Annotations> {
-    coco_from_json(path, &parse_json(path)?, images)
+    parse_coco(&read_text(path)?, path, images)
+}
+
+/// The text of a COCO JSON file read from `path` (images default to its folder).
+pub fn parse_coco(text: &str, path: &Path, images: Option<&Path>) -> Result<Annotations> {
+    coco_from_json(path, &parse_json(text, path)?, images)
 }
 
 fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<Annotations> {
@@ -553,9 +569,20 @@ fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// One YOLO label file: `class cx cy w h` per line, fractions of the image.
 fn read_yolo_labels(path: &Path, names: &[String], img: (u32, u32)) -> Result<Vec<LabeledBox>> {
+    parse_yolo_labels(&read_text(path)?, path, names, img)
+}
+
+/// The text of a YOLO label file read from `path`: `class cx cy w h` per line, fractions of
+/// the `img` (width, height) image, class ids indexing `names`.
+pub fn parse_yolo_labels(
+    text: &str,
+    path: &Path,
+    names: &[String],
+    img: (u32, u32),
+) -> Result<Vec<LabeledBox>> {
     let (iw, ih) = (f64::from(img.0), f64::from(img.1));
     let mut boxes = Vec::new();
-    for (n, line) in read_text(path)?.lines().enumerate() {
+    for (n, line) in text.lines().enumerate() {
         let entry = format!("line {}", n + 1);
         let f: Vec<&str> = line.split_whitespace().collect();
         if f.is_empty() {
@@ -645,8 +672,12 @@ fn child_text<'a>(node: roxmltree::Node<'a, 'a>, tag: &str) -> Option<&'a str> {
 
 /// One VOC file: `<filename>`, `<size>`, and an `<object>` per box.
 pub fn read_voc_file(path: &Path, image_dir: &Path) -> Result<AnnotatedImage> {
-    let text = read_text(path)?;
-    let doc = roxmltree::Document::parse(&text)
+    parse_voc(&read_text(path)?, path, image_dir)
+}
+
+/// The text of one VOC file read from `path`, its image in `image_dir`.
+pub fn parse_voc(text: &str, path: &Path, image_dir: &Path) -> Result<AnnotatedImage> {
+    let doc = roxmltree::Document::parse(text)
         .map_err(|e| Error::format(path, format!("not valid XML: {e}")))?;
     let root = doc.root_element();
     let name = child_text(root, "filename")
@@ -717,6 +748,21 @@ pub fn read_voc_file(path: &Path, image_dir: &Path) -> Result<AnnotatedImage> {
 /// The built-in `scenes.json` (`bidirnet synth --what scenes`); images beside it by default.
 pub fn read_scenes(path: &Path, images: Option<&Path>) -> Result<Annotations> {
     let index = synth::read_scenes_json(path).map_err(|e| Error::format(path, e.to_string()))?;
+    scenes_annotations(&index, path, images)
+}
+
+/// The text of a `scenes.json` read from `path`; images beside it by default.
+pub fn parse_scenes(text: &str, path: &Path, images: Option<&Path>) -> Result<Annotations> {
+    let index =
+        synth::parse_scenes_json(text, path).map_err(|e| Error::format(path, e.to_string()))?;
+    scenes_annotations(&index, path, images)
+}
+
+fn scenes_annotations(
+    index: &synth::ScenesIndex,
+    path: &Path,
+    images: Option<&Path>,
+) -> Result<Annotations> {
     let dir = images.map_or_else(|| parent(path), Path::to_path_buf);
     let mut out = Vec::new();
     for entry in &index.scenes {

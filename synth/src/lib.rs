@@ -66,8 +66,8 @@ pub use office::{
 pub use patterns::{clean_pattern, grid_box, render_pattern};
 pub use poc::{generate_poc, generate_poc_seeded, Kind, PocConfig, PocData, Sample};
 pub use scenes::{
-    generate_scene, generate_scenes, generate_scenes_seeded, read_scenes_json, write_scenes, Scene,
-    SceneConfig, SceneEntry, SceneObject, ScenesIndex, SCENES_FILE,
+    generate_scene, generate_scenes, generate_scenes_seeded, parse_scenes_json, read_scenes_json,
+    write_scenes, Scene, SceneConfig, SceneEntry, SceneObject, ScenesIndex, SCENES_FILE,
 };
 pub use shapes::Shape;
 pub use write::{write_poc, META_FILE};

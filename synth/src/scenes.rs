@@ -351,8 +351,13 @@ fn plain_name(name: &str) -> bool {
 /// Reads a `scenes.json` back, checking that every label matches its class and every box is
 /// square and inside the image. Every error names the file.
 pub fn read_scenes_json(path: &Path) -> Result<ScenesIndex> {
-    let text = read_index_text(path)?;
-    let index: ScenesIndex = serde_json::from_str(&text).map_err(|source| SynthError::Parse {
+    parse_scenes_json(&read_index_text(path)?, path)
+}
+
+/// Parses the text of a `scenes.json` read from `path` (which errors name), with the checks
+/// of [`read_scenes_json`].
+pub fn parse_scenes_json(text: &str, path: &Path) -> Result<ScenesIndex> {
+    let index: ScenesIndex = serde_json::from_str(text).map_err(|source| SynthError::Parse {
         path: path.to_path_buf(),
         source,
     })?;

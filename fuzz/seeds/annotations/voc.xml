@@ -1,0 +1,9 @@
+<annotation>
+  <folder>VOC2007</folder>
+  <filename>000005.jpg</filename>
+  <size><width>500</width><height>375</height><depth>3</depth></size>
+  <object><name>chair</name><pose>Rear</pose><truncated>0</truncated><difficult>0</difficult>
+    <bndbox><xmin>263</xmin><ymin>211</ymin><xmax>324</xmax><ymax>339</ymax></bndbox></object>
+  <object><name>chair</name><difficult>1</difficult>
+    <bndbox><xmin>1</xmin><ymin>1</ymin><xmax>500</xmax><ymax>375</ymax></bndbox></object>
+</annotation>
