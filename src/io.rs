@@ -189,8 +189,9 @@ pub fn prepare_out(dir: &Path, inputs: &[&Path]) -> Result<()> {
     if dir.exists() && !dir.is_dir() {
         return Err(Error::format(dir, "the output folder is a file"));
     }
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let out = dir.canonicalize().map_err(|e| Error::io(dir, e))?;
+    // Resolved before the folder is created: a refused folder is not left inside the data
+    // (an empty class folder in an image folder would change the next run's classes).
+    let out = resolved(dir)?;
     for input in inputs.iter().filter(|p| p.is_dir()) {
         let data = input.canonicalize().map_err(|e| Error::io(*input, e))?;
         if out.starts_with(&data) {
@@ -203,10 +204,39 @@ pub fn prepare_out(dir: &Path, inputs: &[&Path]) -> Result<()> {
             ));
         }
     }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let probe = dir.join(format!(".bidirnet-write-test{}", std::process::id()));
     std::fs::write(&probe, b"")
         .and_then(|()| std::fs::remove_file(&probe))
         .map_err(|e| Error::format(dir, format!("cannot write into the output folder: {e}")))
+}
+
+/// `path` absolute with its symbolic links resolved, also where its end does not exist yet:
+/// its nearest existing ancestor canonicalized, the missing rest appended (`..` there taken
+/// lexically, as creating the missing folders would give).
+fn resolved(path: &Path) -> Result<PathBuf> {
+    for base in path.ancestors() {
+        let canonical = if base.as_os_str().is_empty() {
+            std::env::current_dir().and_then(|d| d.canonicalize())
+        } else {
+            base.canonicalize()
+        };
+        let Ok(mut out) = canonical else {
+            continue;
+        };
+        let rest = path.strip_prefix(base).unwrap_or(Path::new(""));
+        for c in rest.components() {
+            match c {
+                Component::ParentDir => {
+                    out.pop();
+                }
+                Component::Normal(n) => out.push(n),
+                _ => {}
+            }
+        }
+        return Ok(out);
+    }
+    Err(Error::format(path, "cannot resolve the folder"))
 }
 
 /// Checks an output file before any work: `path` must not be a folder, nor one of the input

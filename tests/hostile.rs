@@ -854,3 +854,147 @@ fn a_network_without_a_model_folder_writes_no_file_when_its_loss_diverges() {
         .expect("an error");
     assert!(e.to_string().contains("need a model folder"), "{e}");
 }
+
+// ---------- issue #15, round three: what the audit of round two still found ----------
+
+/// A refused output folder inside the data is not created there: an empty folder in an image
+/// folder would be an extra class of the next run.
+#[test]
+fn a_refused_output_folder_is_not_left_inside_the_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = image_folder(dir.path());
+    for inside in [data.join("model"), data.join("new/deeper"), data.join("a/../m")] {
+        let e = fails(&train_args(s(&data), s(&inside)));
+        says(&e, &["inside the input data folder"]);
+    }
+    let mut left: Vec<String> = fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(left, ["a", "b"], "the data folder changed");
+    assert!(!data.join("a/model").exists() && !data.join("a/m").exists());
+}
+
+/// `localize-bench` of a random 16×16 chair model over `--annotations annotations`.
+fn annotations_bench(dir: &Path, annotations: &Path, extra: &[&str]) -> Output {
+    let model = save_model(dir, "model", 16, &["chair", "background"]);
+    let mut args = vec![
+        "localize-bench",
+        "--model",
+        s(&model),
+        "--annotations",
+        s(annotations),
+        "--max-blocks",
+        "4",
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+/// Expects `out` to be a one-line error saying every one of `what`.
+fn refused(out: &Output, what: &[&str]) {
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    says(&err, what);
+}
+
+/// A COCO file `dir/coco/c.json` with `categories` (JSON) and a chair box in its one image,
+/// `a.png` beside it.
+fn coco_dir(dir: &Path, categories: &str) -> PathBuf {
+    let coco = dir.join("coco");
+    fs::create_dir_all(&coco).unwrap();
+    scene_png(&coco.join("a.png"));
+    let json = format!(
+        r#"{{"images": [{{"id": 1, "file_name": "a.png", "width": 64, "height": 64}}],
+            "annotations": [{{"image_id": 1, "category_id": 1, "bbox": [8, 8, 32, 32]}}],
+            "categories": {categories}}}"#
+    );
+    fs::write(coco.join("c.json"), json).unwrap();
+    coco.join("c.json")
+}
+
+#[test]
+fn bench_outputs_stay_out_of_the_annotated_image_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": "chair"}]"#);
+    let images = coco.parent().unwrap();
+    let ok = annotations_bench(dir.path(), &coco, &[]);
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    // COCO's images are the file's folder by default, and with --images.
+    let annotated = images.join("annotated");
+    let json = images.join("bench.json");
+    for extra in [
+        vec!["--annotated", s(&annotated)],
+        vec!["--json", s(&json)],
+        vec!["--images", s(images), "--annotated", s(&annotated)],
+    ] {
+        let o = annotations_bench(dir.path(), &coco, &extra);
+        refused(&o, &["inside the input data folder"]);
+    }
+    assert!(!annotated.exists() && !json.exists());
+}
+
+#[cfg(unix)]
+#[test]
+fn a_label_or_xml_file_that_is_a_fifo_or_a_device_is_refused_not_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    // YOLO: a.png's label file a FIFO, then /dev/zero.
+    let yolo = dir.path().join("yolo");
+    fs::create_dir_all(yolo.join("images/val")).unwrap();
+    fs::create_dir_all(yolo.join("labels/val")).unwrap();
+    scene_png(&yolo.join("images/val/a.png"));
+    let yaml = yolo.join("data.yaml");
+    fs::write(&yaml, "path: .\nval: images/val\nnames: [chair]\n").unwrap();
+    let label = yolo.join("labels/val/a.txt");
+    if !make_fifo(&label) {
+        eprintln!("skipped: no mkfifo");
+        return;
+    }
+    refused(
+        &annotations_bench(dir.path(), &yaml, &[]),
+        &["a.txt", "not a regular file"],
+    );
+    fs::remove_file(&label).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", &label).unwrap();
+    refused(
+        &annotations_bench(dir.path(), &yaml, &[]),
+        &["a.txt", "not a regular file"],
+    );
+    // Pascal VOC: one good file and one FIFO.
+    let voc = dir.path().join("voc");
+    fs::create_dir_all(&voc).unwrap();
+    let xml = "<annotation><filename>a.png</filename><size><width>64</width>\
+               <height>64</height></size><object><name>chair</name><bndbox><xmin>9</xmin>\
+               <ymin>9</ymin><xmax>40</xmax><ymax>40</ymax></bndbox></object></annotation>";
+    fs::write(voc.join("1.xml"), xml).unwrap();
+    assert!(make_fifo(&voc.join("2.xml")));
+    let images = yolo.join("images/val");
+    refused(
+        &annotations_bench(dir.path(), &voc, &["--images", s(&images)]),
+        &["2.xml", "not a regular file"],
+    );
+}
+
+#[test]
+fn duplicate_class_names_or_ids_in_annotations_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let names = r#"[{"id": 1, "name": "chair"}, {"id": 2, "name": "chair"}]"#;
+    refused(
+        &annotations_bench(dir.path(), &coco_dir(dir.path(), names), &[]),
+        &["c.json", "categories[1]", "\"chair\" given twice"],
+    );
+    let ids = r#"[{"id": 1, "name": "chair"}, {"id": 1, "name": "sofa"}]"#;
+    refused(
+        &annotations_bench(dir.path(), &coco_dir(dir.path(), ids), &[]),
+        &["c.json", "categories[1]", "id 1 given twice"],
+    );
+    let yaml = dir.path().join("data.yaml");
+    fs::write(&yaml, "val: images\nnames:\n  0: chair\n  1: sofa\n  2: chair\n").unwrap();
+    refused(
+        &annotations_bench(dir.path(), &yaml, &[]),
+        &["data.yaml", "\"chair\" given twice (classes 0 and 2)"],
+    );
+}

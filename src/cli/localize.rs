@@ -376,9 +376,16 @@ fn run_annotated_bench(
     if let Some(map) = &a.class_map {
         ann.rename_classes(map);
     }
+    // The image folders are known once the annotations are read (COCO's default is the
+    // file's folder): no output goes inside them.
+    let folders = ann.image_folders();
+    let mut inputs = vec![path];
+    inputs.extend(a.images.as_deref());
+    inputs.extend(folders.iter().map(PathBuf::as_path));
+    for p in a.json.iter().chain(&a.histogram).chain(&a.pr_curve) {
+        bidirnet::io::prepare_out_file(p, &inputs)?;
+    }
     if let Some(dir) = &a.annotated {
-        let mut inputs = vec![path];
-        inputs.extend(a.images.as_deref());
         bidirnet::io::prepare_out(dir, &inputs)?;
     }
     let ap = ApSettings {

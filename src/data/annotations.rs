@@ -96,6 +96,18 @@ impl Annotations {
         (0..n).map(|k| at((k as f64 + 0.5) / n as f64)).collect()
     }
 
+    /// The folders of the images, each once, in order of first appearance: input data that
+    /// an output folder must stay out of.
+    pub fn image_folders(&self) -> Vec<PathBuf> {
+        let mut out: Vec<PathBuf> = Vec::new();
+        for dir in self.images.iter().filter_map(|i| i.file.parent()) {
+            if !out.iter().any(|d| d == dir) {
+                out.push(dir.to_path_buf());
+            }
+        }
+        out
+    }
+
     /// The class names present, sorted.
     pub fn class_names(&self) -> Vec<String> {
         let mut v: Vec<String> = (self.images.iter().flat_map(|i| &i.boxes))
@@ -247,16 +259,29 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
             .ok_or_else(|| Error::format(path, format!("no \"{key}\" list (not a COCO file)")))
     };
     let mut categories = HashMap::new();
+    let mut ids_by_name = HashMap::new();
     for (i, c) in list("categories")?.iter().enumerate() {
+        let entry = format!("categories[{i}]");
         let id = c.get("id").and_then(Value::as_i64);
         let name = c.get("name").and_then(Value::as_str);
         let (Some(id), Some(name)) = (id, name) else {
             return Err(Error::format(
                 path,
-                format!("categories[{i}]: needs an integer id and a name"),
+                format!("{entry}: needs an integer id and a name"),
             ));
         };
-        categories.insert(id, name.to_string());
+        if categories.insert(id, name.to_string()).is_some() {
+            return Err(Error::format(
+                path,
+                format!("{entry}: category id {id} given twice"),
+            ));
+        }
+        if let Some(first) = ids_by_name.insert(name.to_string(), id) {
+            return Err(Error::format(
+                path,
+                format!("{entry}: class name {name:?} given twice (ids {first} and {id})"),
+            ));
+        }
     }
     let mut out = Vec::new();
     let mut by_id = HashMap::new();
@@ -460,6 +485,14 @@ pub fn parse_yolo_yaml(text: &str, origin: &Path) -> Result<YoloData> {
             "no class names (a `names:` list or map)",
         ));
     }
+    for (k, name) in data.names.iter().enumerate() {
+        if let Some(first) = data.names[..k].iter().position(|n| n == name) {
+            return Err(Error::format(
+                origin,
+                format!("names: class name {name:?} given twice (classes {first} and {k})"),
+            ));
+        }
+    }
     Ok(data)
 }
 
@@ -502,7 +535,9 @@ pub fn read_yolo(yaml: &Path, images: Option<&Path>) -> Result<Annotations> {
             .to_string_lossy()
             .into_owned();
         let label = labels.join(format!("{stem}.txt"));
-        let boxes = if label.is_file() {
+        // Anything under the label's name is read (a FIFO or a device is refused there); only
+        // a missing label makes a negative.
+        let boxes = if label.symlink_metadata().is_ok() {
             read_yolo_labels(&label, &data.names, (width, height))?
         } else {
             Vec::new()
@@ -559,7 +594,8 @@ fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
             .extension()
             .and_then(|e| e.to_str())
             .map(str::to_ascii_lowercase);
-        if p.is_file() && ext.is_some_and(|e| EXT.contains(&e.as_str())) {
+        // Not `is_file`: a FIFO or a device named like an image is refused when read.
+        if !p.is_dir() && ext.is_some_and(|e| EXT.contains(&e.as_str())) {
             v.push(p);
         }
     }
@@ -641,7 +677,8 @@ pub fn read_voc(dir: &Path, images: Option<&Path>) -> Result<Annotations> {
     let mut xmls = Vec::new();
     for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
         let p = e.map_err(|e| Error::io(dir, e))?.path();
-        if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) && p.is_file() {
+        // Not `is_file`: a FIFO or a device named `.xml` is refused when read, not skipped.
+        if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) && !p.is_dir() {
             xmls.push(p);
         }
     }
