@@ -998,3 +998,27 @@ fn duplicate_class_names_or_ids_in_annotations_are_refused() {
         &["data.yaml", "\"chair\" given twice (classes 0 and 2)"],
     );
 }
+
+#[test]
+fn annotations_of_no_image_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let coco = dir.path().join("empty.json");
+    fs::write(&coco, r#"{"images": [], "annotations": [], "categories": []}"#).unwrap();
+    refused(
+        &annotations_bench(dir.path(), &coco, &[]),
+        &["empty.json", "no image"],
+    );
+}
+
+#[test]
+fn a_class_map_entry_that_renames_nothing_is_warned_about_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": "chair"}]"#);
+    let o = annotations_bench(dir.path(), &coco, &["--class-map", "chair=chair,couch=sofa"]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{err}");
+    let warnings: Vec<&str> = err.lines().filter(|l| l.contains("--class-map")).collect();
+    assert_eq!(warnings.len(), 1, "{err}");
+    says(warnings[0], &["warning: ", "couch", "c.json"]);
+    assert!(!warnings[0].contains("chair"), "{err}");
+}

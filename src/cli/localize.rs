@@ -374,6 +374,14 @@ fn run_annotated_bench(
         .expect("clap requires --scenes or --annotations");
     let mut ann = read_annotations(path, a.images.as_deref())?;
     if let Some(map) = &a.class_map {
+        let unused = map.unused(&ann.class_names());
+        if !unused.is_empty() {
+            eprintln!(
+                "warning: --class-map: {} names no class of {}",
+                unused.join(", "),
+                path.display()
+            );
+        }
         ann.rename_classes(map);
     }
     // The image folders are known once the annotations are read (COCO's default is the

@@ -123,6 +123,17 @@ impl Annotations {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ClassMap(pub BTreeMap<String, String>);
 
+impl ClassMap {
+    /// The names the map renames that are not among `classes` (a typo, or a map written for
+    /// other data).
+    pub fn unused<'a>(&'a self, classes: &[String]) -> Vec<&'a str> {
+        (self.0.keys())
+            .filter(|from| !classes.contains(from))
+            .map(String::as_str)
+            .collect()
+    }
+}
+
 impl std::str::FromStr for ClassMap {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
@@ -147,8 +158,19 @@ impl std::str::FromStr for ClassMap {
 /// `.yaml`/`.yml` file is YOLO, a `.json` file is the built-in `scenes.json` when it has a
 /// `scenes` list and COCO otherwise. `images` is the image folder; by default the folder of
 /// the annotation file (COCO, `scenes.json`), `JPEGImages/` beside a VOC folder (else the
-/// folder itself), and the `val:` split of a `data.yaml`.
+/// folder itself), and the `val:` split of a `data.yaml`. Annotations of no image are refused.
 pub fn read_annotations(path: &Path, images: Option<&Path>) -> Result<Annotations> {
+    let ann = read_by_kind(path, images)?;
+    if ann.images.is_empty() {
+        return Err(Error::format(
+            path,
+            "the annotations list no image (nothing to search or score)",
+        ));
+    }
+    Ok(ann)
+}
+
+fn read_by_kind(path: &Path, images: Option<&Path>) -> Result<Annotations> {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
     if path.is_dir() {
         let scenes = path.join(synth::SCENES_FILE);
