@@ -602,6 +602,9 @@ fn train_classifier(
         }
     }
     let mut obs = PyObserver::new(verbose);
+    // The CLI's check (`bidirnet train`), on the labels `y`: one class is a ValueError.
+    bidirnet::experiments::check_training_classes(&train, "y", &mut obs)
+        .map_err(|e| py_err(e, None))?;
     let result = py.detach(|| {
         bidirnet::experiments::trained::train_and_evaluate_in_memory_with(
             &train,

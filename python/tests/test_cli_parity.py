@@ -5,6 +5,7 @@ import json
 import subprocess
 
 import numpy as np
+import pytest
 
 import bidirnet
 from conftest import write_idx
@@ -104,3 +105,23 @@ def test_colour_folders_load_with_their_shape(tmp_path):
     np.testing.assert_allclose(X[1].reshape(4, 4, 3)[..., 0], 250 / 255, rtol=1e-6)
     gray, _, _, gshape = bidirnet.load_dataset(tmp_path, size=4)
     assert gray.shape == (2, 16) and gshape == (4, 4)
+
+
+def test_one_class_is_refused_with_the_cli_message(tmp_path, digits, cli):
+    X, y = digits
+    ones = np.flatnonzero(y == 1)[:40]
+    data, labels = _digits_idx(tmp_path, (X[ones], y[ones]), len(ones))
+    run = subprocess.run(
+        [cli, "train", "--data", data, "--labels", labels, "--quiet", "--out", str(tmp_path / "m")],
+        capture_output=True, text=True,
+    )
+    assert run.returncode != 0
+    cli_message = run.stderr.strip().splitlines()[-1]
+    assert f"{data}: the training examples are all of one class" in cli_message, cli_message
+    clf = bidirnet.StackedAutoencoderClassifier(hidden_sizes=(8,), max_epochs=5, random_state=0)
+    with pytest.raises(ValueError) as raised:
+        clf.fit(X[ones], y[ones])
+    # The same sentence after the name of the data (the CLI's file, Python's `y`); the class
+    # names agree too (IDX label 1 is class "1", and so is y's 1).
+    assert str(raised.value) == "y" + cli_message.split(data, 1)[1], (str(raised.value), cli_message)
+    assert not hasattr(clf, "model_")
