@@ -863,7 +863,11 @@ fn a_network_without_a_model_folder_writes_no_file_when_its_loss_diverges() {
 fn a_refused_output_folder_is_not_left_inside_the_data() {
     let dir = tempfile::tempdir().unwrap();
     let data = image_folder(dir.path());
-    for inside in [data.join("model"), data.join("new/deeper"), data.join("a/../m")] {
+    for inside in [
+        data.join("model"),
+        data.join("new/deeper"),
+        data.join("a/../m"),
+    ] {
         let e = fails(&train_args(s(&data), s(&inside)));
         says(&e, &["inside the input data folder"]);
     }
@@ -922,7 +926,11 @@ fn bench_outputs_stay_out_of_the_annotated_image_folder() {
     let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": "chair"}]"#);
     let images = coco.parent().unwrap();
     let ok = annotations_bench(dir.path(), &coco, &[]);
-    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
     // COCO's images are the file's folder by default, and with --images.
     let annotated = images.join("annotated");
     let json = images.join("bench.json");
@@ -992,7 +1000,11 @@ fn duplicate_class_names_or_ids_in_annotations_are_refused() {
         &["c.json", "categories[1]", "id 1 given twice"],
     );
     let yaml = dir.path().join("data.yaml");
-    fs::write(&yaml, "val: images\nnames:\n  0: chair\n  1: sofa\n  2: chair\n").unwrap();
+    fs::write(
+        &yaml,
+        "val: images\nnames:\n  0: chair\n  1: sofa\n  2: chair\n",
+    )
+    .unwrap();
     refused(
         &annotations_bench(dir.path(), &yaml, &[]),
         &["data.yaml", "\"chair\" given twice (classes 0 and 2)"],
@@ -1003,7 +1015,11 @@ fn duplicate_class_names_or_ids_in_annotations_are_refused() {
 fn annotations_of_no_image_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let coco = dir.path().join("empty.json");
-    fs::write(&coco, r#"{"images": [], "annotations": [], "categories": []}"#).unwrap();
+    fs::write(
+        &coco,
+        r#"{"images": [], "annotations": [], "categories": []}"#,
+    )
+    .unwrap();
     refused(
         &annotations_bench(dir.path(), &coco, &[]),
         &["empty.json", "no image"],
@@ -1014,7 +1030,11 @@ fn annotations_of_no_image_are_refused() {
 fn a_class_map_entry_that_renames_nothing_is_warned_about_once() {
     let dir = tempfile::tempdir().unwrap();
     let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": "chair"}]"#);
-    let o = annotations_bench(dir.path(), &coco, &["--class-map", "chair=chair,couch=sofa"]);
+    let o = annotations_bench(
+        dir.path(),
+        &coco,
+        &["--class-map", "chair=chair,couch=sofa"],
+    );
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "{err}");
     let warnings: Vec<&str> = err.lines().filter(|l| l.contains("--class-map")).collect();
