@@ -19,6 +19,10 @@
 //! its header (no pixel decoded). A box reaching more than [`EDGE_TOLERANCE`] pixels past the
 //! image, a box of zero or negative size, an annotation of an unknown image and an unknown
 //! class id are one-line errors naming the file and the entry.
+//!
+//! Each file reader reads its text and hands it to a text parser ([`parse_annotation_json`],
+//! [`parse_coco`], [`parse_scenes`], [`parse_voc`], [`parse_yolo_yaml`],
+//! [`parse_yolo_labels`]): the fuzz target `annotations` feeds those.
 
 use crate::error::{Error, Result};
 use crate::io::{inside, read_text};
@@ -92,6 +96,18 @@ impl Annotations {
         (0..n).map(|k| at((k as f64 + 0.5) / n as f64)).collect()
     }
 
+    /// The folders of the images, each once, in order of first appearance: input data that
+    /// an output folder must stay out of.
+    pub fn image_folders(&self) -> Vec<PathBuf> {
+        let mut out: Vec<PathBuf> = Vec::new();
+        for dir in self.images.iter().filter_map(|i| i.file.parent()) {
+            if !out.iter().any(|d| d == dir) {
+                out.push(dir.to_path_buf());
+            }
+        }
+        out
+    }
+
     /// The class names present, sorted.
     pub fn class_names(&self) -> Vec<String> {
         let mut v: Vec<String> = (self.images.iter().flat_map(|i| &i.boxes))
@@ -106,6 +122,17 @@ impl Annotations {
 /// Class synonyms, `annotation name → model name` (`--class-map couch=sofa,tv=monitor`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ClassMap(pub BTreeMap<String, String>);
+
+impl ClassMap {
+    /// The names the map renames that are not among `classes` (a typo, or a map written for
+    /// other data).
+    pub fn unused<'a>(&'a self, classes: &[String]) -> Vec<&'a str> {
+        (self.0.keys())
+            .filter(|from| !classes.contains(from))
+            .map(String::as_str)
+            .collect()
+    }
+}
 
 impl std::str::FromStr for ClassMap {
     type Err = String;
@@ -131,8 +158,19 @@ impl std::str::FromStr for ClassMap {
 /// `.yaml`/`.yml` file is YOLO, a `.json` file is the built-in `scenes.json` when it has a
 /// `scenes` list and COCO otherwise. `images` is the image folder; by default the folder of
 /// the annotation file (COCO, `scenes.json`), `JPEGImages/` beside a VOC folder (else the
-/// folder itself), and the `val:` split of a `data.yaml`.
+/// folder itself), and the `val:` split of a `data.yaml`. Annotations of no image are refused.
 pub fn read_annotations(path: &Path, images: Option<&Path>) -> Result<Annotations> {
+    let ann = read_by_kind(path, images)?;
+    if ann.images.is_empty() {
+        return Err(Error::format(
+            path,
+            "the annotations list no image (nothing to search or score)",
+        ));
+    }
+    Ok(ann)
+}
+
+fn read_by_kind(path: &Path, images: Option<&Path>) -> Result<Annotations> {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
     if path.is_dir() {
         let scenes = path.join(synth::SCENES_FILE);
@@ -143,14 +181,7 @@ pub fn read_annotations(path: &Path, images: Option<&Path>) -> Result<Annotation
     }
     match ext.to_ascii_lowercase().as_str() {
         "yaml" | "yml" => read_yolo(path, images),
-        "json" => {
-            let json = parse_json(path)?;
-            if json.get("scenes").is_some() {
-                read_scenes(path, images)
-            } else {
-                coco_from_json(path, &json, images)
-            }
-        }
+        "json" => parse_annotation_json(&read_text(path)?, path, images),
         _ => Err(Error::format(
             path,
             "unknown annotation format (expected a COCO .json, a YOLO data.yaml, a folder of \
@@ -165,9 +196,23 @@ fn parent(path: &Path) -> PathBuf {
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
-fn parse_json(path: &Path) -> Result<Value> {
-    serde_json::from_str(&read_text(path)?)
-        .map_err(|e| Error::format(path, format!("not valid JSON: {e}")))
+fn parse_json(text: &str, path: &Path) -> Result<Value> {
+    serde_json::from_str(text).map_err(|e| Error::format(path, format!("not valid JSON: {e}")))
+}
+
+/// The annotations of a `.json` file's text (read from `path`): the built-in `scenes.json`
+/// when it has a `scenes` list, COCO otherwise; `images` as in [`read_annotations`].
+pub fn parse_annotation_json(
+    text: &str,
+    path: &Path,
+    images: Option<&Path>,
+) -> Result<Annotations> {
+    let json = parse_json(text, path)?;
+    if json.get("scenes").is_some() {
+        parse_scenes(text, path, images)
+    } else {
+        coco_from_json(path, &json, images)
+    }
 }
 
 /// The width and height from the image's header.
@@ -220,7 +265,12 @@ fn checked_box(
 
 /// A COCO JSON file (`instances_*.json`).
 pub fn read_coco(path: &Path, images: Option<&Path>) -> Result<Annotations> {
-    coco_from_json(path, &parse_json(path)?, images)
+    parse_coco(&read_text(path)?, path, images)
+}
+
+/// The text of a COCO JSON file read from `path` (images default to its folder).
+pub fn parse_coco(text: &str, path: &Path, images: Option<&Path>) -> Result<Annotations> {
+    coco_from_json(path, &parse_json(text, path)?, images)
 }
 
 fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<Annotations> {
@@ -231,16 +281,29 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
             .ok_or_else(|| Error::format(path, format!("no \"{key}\" list (not a COCO file)")))
     };
     let mut categories = HashMap::new();
+    let mut ids_by_name = HashMap::new();
     for (i, c) in list("categories")?.iter().enumerate() {
+        let entry = format!("categories[{i}]");
         let id = c.get("id").and_then(Value::as_i64);
         let name = c.get("name").and_then(Value::as_str);
         let (Some(id), Some(name)) = (id, name) else {
             return Err(Error::format(
                 path,
-                format!("categories[{i}]: needs an integer id and a name"),
+                format!("{entry}: needs an integer id and a name"),
             ));
         };
-        categories.insert(id, name.to_string());
+        if categories.insert(id, name.to_string()).is_some() {
+            return Err(Error::format(
+                path,
+                format!("{entry}: category id {id} given twice"),
+            ));
+        }
+        if let Some(first) = ids_by_name.insert(name.to_string(), id) {
+            return Err(Error::format(
+                path,
+                format!("{entry}: class name {name:?} given twice (ids {first} and {id})"),
+            ));
+        }
     }
     let mut out = Vec::new();
     let mut by_id = HashMap::new();
@@ -444,6 +507,14 @@ pub fn parse_yolo_yaml(text: &str, origin: &Path) -> Result<YoloData> {
             "no class names (a `names:` list or map)",
         ));
     }
+    for (k, name) in data.names.iter().enumerate() {
+        if let Some(first) = data.names[..k].iter().position(|n| n == name) {
+            return Err(Error::format(
+                origin,
+                format!("names: class name {name:?} given twice (classes {first} and {k})"),
+            ));
+        }
+    }
     Ok(data)
 }
 
@@ -486,7 +557,9 @@ pub fn read_yolo(yaml: &Path, images: Option<&Path>) -> Result<Annotations> {
             .to_string_lossy()
             .into_owned();
         let label = labels.join(format!("{stem}.txt"));
-        let boxes = if label.is_file() {
+        // Anything under the label's name is read (a FIFO or a device is refused there); only
+        // a missing label makes a negative.
+        let boxes = if label.symlink_metadata().is_ok() {
             read_yolo_labels(&label, &data.names, (width, height))?
         } else {
             Vec::new()
@@ -543,7 +616,8 @@ fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
             .extension()
             .and_then(|e| e.to_str())
             .map(str::to_ascii_lowercase);
-        if p.is_file() && ext.is_some_and(|e| EXT.contains(&e.as_str())) {
+        // Not `is_file`: a FIFO or a device named like an image is refused when read.
+        if !p.is_dir() && ext.is_some_and(|e| EXT.contains(&e.as_str())) {
             v.push(p);
         }
     }
@@ -553,9 +627,20 @@ fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// One YOLO label file: `class cx cy w h` per line, fractions of the image.
 fn read_yolo_labels(path: &Path, names: &[String], img: (u32, u32)) -> Result<Vec<LabeledBox>> {
+    parse_yolo_labels(&read_text(path)?, path, names, img)
+}
+
+/// The text of a YOLO label file read from `path`: `class cx cy w h` per line, fractions of
+/// the `img` (width, height) image, class ids indexing `names`.
+pub fn parse_yolo_labels(
+    text: &str,
+    path: &Path,
+    names: &[String],
+    img: (u32, u32),
+) -> Result<Vec<LabeledBox>> {
     let (iw, ih) = (f64::from(img.0), f64::from(img.1));
     let mut boxes = Vec::new();
-    for (n, line) in read_text(path)?.lines().enumerate() {
+    for (n, line) in text.lines().enumerate() {
         let entry = format!("line {}", n + 1);
         let f: Vec<&str> = line.split_whitespace().collect();
         if f.is_empty() {
@@ -614,7 +699,8 @@ pub fn read_voc(dir: &Path, images: Option<&Path>) -> Result<Annotations> {
     let mut xmls = Vec::new();
     for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
         let p = e.map_err(|e| Error::io(dir, e))?.path();
-        if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) && p.is_file() {
+        // Not `is_file`: a FIFO or a device named `.xml` is refused when read, not skipped.
+        if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) && !p.is_dir() {
             xmls.push(p);
         }
     }
@@ -645,8 +731,12 @@ fn child_text<'a>(node: roxmltree::Node<'a, 'a>, tag: &str) -> Option<&'a str> {
 
 /// One VOC file: `<filename>`, `<size>`, and an `<object>` per box.
 pub fn read_voc_file(path: &Path, image_dir: &Path) -> Result<AnnotatedImage> {
-    let text = read_text(path)?;
-    let doc = roxmltree::Document::parse(&text)
+    parse_voc(&read_text(path)?, path, image_dir)
+}
+
+/// The text of one VOC file read from `path`, its image in `image_dir`.
+pub fn parse_voc(text: &str, path: &Path, image_dir: &Path) -> Result<AnnotatedImage> {
+    let doc = roxmltree::Document::parse(text)
         .map_err(|e| Error::format(path, format!("not valid XML: {e}")))?;
     let root = doc.root_element();
     let name = child_text(root, "filename")
@@ -717,6 +807,21 @@ pub fn read_voc_file(path: &Path, image_dir: &Path) -> Result<AnnotatedImage> {
 /// The built-in `scenes.json` (`bidirnet synth --what scenes`); images beside it by default.
 pub fn read_scenes(path: &Path, images: Option<&Path>) -> Result<Annotations> {
     let index = synth::read_scenes_json(path).map_err(|e| Error::format(path, e.to_string()))?;
+    scenes_annotations(&index, path, images)
+}
+
+/// The text of a `scenes.json` read from `path`; images beside it by default.
+pub fn parse_scenes(text: &str, path: &Path, images: Option<&Path>) -> Result<Annotations> {
+    let index =
+        synth::parse_scenes_json(text, path).map_err(|e| Error::format(path, e.to_string()))?;
+    scenes_annotations(&index, path, images)
+}
+
+fn scenes_annotations(
+    index: &synth::ScenesIndex,
+    path: &Path,
+    images: Option<&Path>,
+) -> Result<Annotations> {
     let dir = images.map_or_else(|| parent(path), Path::to_path_buf);
     let mut out = Vec::new();
     for entry in &index.scenes {
