@@ -27,7 +27,17 @@
 //! ([`AmxPackedB`], the weights' case). The micro-kernel keeps a 32×32 block of C in four
 //! tile registers (2 A tiles × 2 B tiles: 4 loads per 4 `tdpbf16ps`) and runs a range of
 //! chunks; C blocks of a work unit (≤ `MU × NU`) live in an f32 scratch, reloaded for each
-//! `KB`-chunk slice of k so that the unit's A and B slices stay in L2.
+//! `KB`-chunk slice of k so that the unit's A and B slices stay in L2 and the two A tiles of
+//! a slice in L1. Packing is vectorized (AVX-512 rounding, a 16 × 16 register transpose where
+//! the source runs across the tile's rows) and goes along the source's contiguous lines; the
+//! packed A, and B when it is not packed beforehand, live in per-thread buffers reused from
+//! call to call.
+//!
+//! Measured on this machine (2 cores, a throw-away loop-order experiment, 2026-12-15): the
+//! kernel reaches ≈ 2.5 TFLOP/s per core when its tiles are in L1 but ≈ 1.1–1.3 with one
+//! operand streamed from L2, whatever the loop order (C kept in tiles over the whole k, or
+//! over 8- or 16-chunk slices), with or without software prefetches: `tileloadd` from L2 is
+//! the limit.
 //!
 //! # Determinism
 //!
@@ -57,12 +67,13 @@ const CHUNK: usize = 32;
 const TILE: usize = 16;
 /// Rows and columns of the micro-kernel's C block (2 × 2 tiles).
 const BLOCK: usize = 32;
-/// Rows of a work unit (a multiple of BLOCK): its A slice is MU × KB·32 bf16 = 256 KiB.
+/// Rows of a work unit (a multiple of BLOCK): its A slice is MU × KB·32 bf16 = 128 KiB.
 const MU: usize = 256;
 /// Columns of a work unit (a multiple of BLOCK): its f32 scratch is MU × NU × 4 = 256 KiB.
 const NU: usize = 256;
-/// Packed chunks per k slice of a work unit.
-const KB: usize = 16;
+/// Packed chunks per k slice of a work unit: a 2-tile A slice is 16 KiB, so it stays in
+/// L1 (48 KiB) while the B slices stream past it from L2.
+const KB: usize = 8;
 
 /// One packed tile: 16 rows of 32 bf16 (or 16 pairs), 1 KiB, aligned for `tileloadd`.
 #[derive(Clone, Copy)]
@@ -232,23 +243,51 @@ fn pack(m: Mat, parts: &[Part], vnni: bool) -> Packed {
 }
 
 /// [`pack`] into `tiles`' storage (grown if short; every tile is overwritten, so a reused
-/// buffer needs no clearing and a packed A per call costs no page faults after the first).
+/// buffer needs no clearing and a packed operand per call costs no page faults after the
+/// first). Where M is contiguous along x (a row-major B, a transposed A) the work goes one
+/// 32-deep chunk at a time across all blocks, so each of M's lines is read from start to end
+/// (few pages, sequential streams); otherwise one 16-row block at a time, its rows in order.
 fn pack_into(m: Mat, parts: &[Part], vnni: bool, mut tiles: Vec<Tile>) -> Packed {
     let blocks = m.rows.div_ceil(BLOCK) * 2;
-    let chunks = m.cols.div_ceil(CHUNK) * parts.len();
+    let np = parts.len();
+    let k_chunks = m.cols.div_ceil(CHUNK);
+    let chunks = k_chunks * np;
     if tiles.len() < blocks * chunks {
         tiles = vec![ZERO_TILE; blocks * chunks];
     }
-    tiles[..blocks * chunks]
-        .par_chunks_mut(chunks.max(1))
-        .enumerate()
-        .for_each(|(blk, row)| {
-            for (i, tile) in row.iter_mut().enumerate() {
-                let (c, part) = (i / parts.len(), parts[i % parts.len()]);
-                pack_tile(tile, m, TILE * blk, CHUNK * c, part, vnni);
-            }
-        });
+    let out = TilesPtr(tiles.as_mut_ptr());
+    let tile = |blk: usize, c: usize| {
+        for (r, &part) in parts.iter().enumerate() {
+            // SAFETY: tile (blk, c·P + r) is inside `tiles` and written by this call only.
+            let t = unsafe { &mut *out.at(blk * chunks + c * np + r) };
+            pack_tile(t, m, TILE * blk, CHUNK * c, part, vnni);
+        }
+    };
+    if m.rs == 1 && m.cs != 1 {
+        (0..k_chunks)
+            .into_par_iter()
+            .for_each(|c| (0..blocks).for_each(|blk| tile(blk, c)));
+    } else {
+        (0..blocks)
+            .into_par_iter()
+            .for_each(|blk| (0..k_chunks).for_each(|c| tile(blk, c)));
+    }
     Packed { tiles, chunks }
+}
+
+/// The tiles being packed, shared by the packing threads (each writes its own tiles).
+#[derive(Clone, Copy)]
+struct TilesPtr(*mut Tile);
+
+// SAFETY: only used inside `pack_into`, where every tile is written by exactly one thread.
+unsafe impl Send for TilesPtr {}
+unsafe impl Sync for TilesPtr {}
+
+impl TilesPtr {
+    /// The i-th tile (a method, so closures capture the whole `Sync` wrapper).
+    fn at(self, i: usize) -> *mut Tile {
+        self.0.wrapping_add(i)
+    }
 }
 
 /// One tile of [`pack`]: the vector path where M is contiguous along k or along x, the
@@ -299,10 +338,11 @@ unsafe fn part_bits(v: std::arch::x86_64::__m512, part: Part) -> std::arch::x86_
     }
 }
 
-/// [`pack_tile`] with AVX-512. M contiguous along k (`cs = 1`): row x of P is two 16-lane
-/// loads, narrowed to 32 bf16 in k order = 16 pairs. M contiguous along x (`rs = 1`): column
-/// y of P is two 16-lane loads (k = 2y, 2y + 1), interleaved as lo | hi << 16. A line that
-/// matches the tile's row layout is stored; otherwise it is scattered down a column.
+/// [`pack_tile`] with AVX-512. M contiguous along k (`cs = 1`): line x of P (its row) is
+/// two 16-lane loads, narrowed to 32 bf16 in k order = 16 pairs. M contiguous along x
+/// (`rs = 1`): line y of P (its column) is two 16-lane loads (k = 2y, 2y + 1), interleaved as
+/// lo | hi << 16. Lines that match the tile's row layout (x for A, y for B) are stored as
+/// they are, the others after a 16 × 16 transpose in registers.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw")]
 unsafe fn pack_tile_avx512(t: &mut Tile, m: Mat, x0: usize, p0: usize, part: Part, vnni: bool) {
@@ -311,49 +351,71 @@ unsafe fn pack_tile_avx512(t: &mut Tile, m: Mat, x0: usize, p0: usize, part: Par
         let n = end.saturating_sub(from).min(16);
         ((1u32 << n) - 1) as __mmask16
     };
-    let col_idx = _mm512_mullo_epi32(
-        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
-        _mm512_set1_epi32(TILE as i32),
-    );
-    let dst = t.0.as_mut_ptr();
-    // Writes line `l` of P (a row if `as_row`, else a column) into the tile.
-    let put = |l: usize, v: __m512i, as_row: bool| {
-        if as_row {
-            _mm512_storeu_si512(dst.add(l * TILE) as *mut _, v);
-        } else {
-            _mm512_i32scatter_epi32::<4>(dst.add(l) as *mut _, col_idx, v);
-        }
-    };
-    if m.cs == 1 {
-        for x in 0..TILE {
-            let v = if x0 + x < m.rows {
-                let row = m.ptr.offset((x0 + x) as isize * m.rs).add(p0);
-                let lo = _mm512_maskz_loadu_ps(lanes(p0, m.cols), row);
-                let hi = _mm512_maskz_loadu_ps(lanes(p0 + 16, m.cols), row.add(16));
-                let (lo, hi) = (part_bits(lo, part), part_bits(hi, part));
-                _mm512_inserti64x4::<1>(
-                    _mm512_castsi256_si512(_mm512_cvtepi32_epi16(lo)),
-                    _mm512_cvtepi32_epi16(hi),
-                )
-            } else {
-                _mm512_setzero_si512()
-            };
-            put(x, v, !vnni);
+    let mut lines = [_mm512_setzero_si512(); TILE];
+    let lines_are_x = m.cs == 1;
+    if lines_are_x {
+        for (x, line) in lines.iter_mut().enumerate().take(m.rows.saturating_sub(x0)) {
+            let row = m.ptr.offset((x0 + x) as isize * m.rs).add(p0);
+            let lo = _mm512_maskz_loadu_ps(lanes(p0, m.cols), row);
+            let hi = _mm512_maskz_loadu_ps(lanes(p0 + 16, m.cols), row.add(16));
+            let (lo, hi) = (part_bits(lo, part), part_bits(hi, part));
+            *line = _mm512_inserti64x4::<1>(
+                _mm512_castsi256_si512(_mm512_cvtepi32_epi16(lo)),
+                _mm512_cvtepi32_epi16(hi),
+            );
         }
     } else {
         let xs = lanes(x0, m.rows);
-        for y in 0..CHUNK / 2 {
-            let col = |p: usize| {
-                if p < m.cols {
-                    let src = m.ptr.offset(p as isize * m.cs).add(x0);
-                    part_bits(_mm512_maskz_loadu_ps(xs, src), part)
-                } else {
-                    _mm512_setzero_si512()
-                }
-            };
+        let col = |p: usize| {
+            if p < m.cols {
+                let src = m.ptr.offset(p as isize * m.cs).add(x0);
+                part_bits(_mm512_maskz_loadu_ps(xs, src), part)
+            } else {
+                _mm512_setzero_si512()
+            }
+        };
+        for (y, line) in lines.iter_mut().enumerate() {
             let (even, odd) = (col(p0 + 2 * y), col(p0 + 2 * y + 1));
-            put(y, _mm512_or_si512(even, _mm512_slli_epi32::<16>(odd)), vnni);
+            *line = _mm512_or_si512(even, _mm512_slli_epi32::<16>(odd));
         }
+    }
+    if lines_are_x == vnni {
+        transpose_16x16(&mut lines);
+    }
+    let dst = t.0.as_mut_ptr();
+    for (r, line) in lines.iter().enumerate() {
+        _mm512_storeu_si512(dst.add(r * TILE) as *mut _, *line);
+    }
+}
+
+/// Transposes 16 vectors of 16 32-bit lanes in place (row r lane j ↔ row j lane r): pairs of
+/// rows interleaved by 32 bits, then 64 bits, then 128-bit lanes twice.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn transpose_16x16(r: &mut [std::arch::x86_64::__m512i; 16]) {
+    use std::arch::x86_64::*;
+    let mut t = [_mm512_setzero_si512(); 16];
+    for i in 0..8 {
+        t[2 * i] = _mm512_unpacklo_epi32(r[2 * i], r[2 * i + 1]);
+        t[2 * i + 1] = _mm512_unpackhi_epi32(r[2 * i], r[2 * i + 1]);
+    }
+    for i in 0..4 {
+        let q = 4 * i;
+        r[q] = _mm512_unpacklo_epi64(t[q], t[q + 2]);
+        r[q + 1] = _mm512_unpackhi_epi64(t[q], t[q + 2]);
+        r[q + 2] = _mm512_unpacklo_epi64(t[q + 1], t[q + 3]);
+        r[q + 3] = _mm512_unpackhi_epi64(t[q + 1], t[q + 3]);
+    }
+    for h in [0, 8] {
+        for i in 0..4 {
+            t[h + i] = _mm512_shuffle_i32x4::<0x88>(r[h + i], r[h + i + 4]);
+            t[h + i + 4] = _mm512_shuffle_i32x4::<0xdd>(r[h + i], r[h + i + 4]);
+        }
+    }
+    for i in 0..8 {
+        r[i] = _mm512_shuffle_i32x4::<0x88>(t[i], t[i + 8]);
+        r[i + 8] = _mm512_shuffle_i32x4::<0xdd>(t[i], t[i + 8]);
     }
 }
 
@@ -413,6 +475,7 @@ impl AmxPackedB {
 
 /// C ← α·A·B + β·C in `precision` (Bf16 or Bf16x3; see the module header). A: (m, k),
 /// B: (k, n), any strides; β = 0 does not read C. Panics on mismatched shapes or F32.
+/// B is packed into the calling thread's buffer, reused by its next call.
 pub fn gemm_bf16(
     precision: Precision,
     alpha: f32,
@@ -422,7 +485,14 @@ pub fn gemm_bf16(
     c: &mut ArrayViewMut2<f32>,
 ) {
     check_shapes(a.dim(), b.dim(), c.dim());
-    gemm_bf16_packed(alpha, a, &AmxPackedB::new(b, precision), beta, c)
+    if !amx_available() {
+        return gemm_bf16_packed(alpha, a, &AmxPackedB::new(b, precision), beta, c);
+    }
+    let (a_parts, b_parts) = parts(precision);
+    let reuse = PACKED_B.with(|p| std::mem::take(&mut *p.borrow_mut()));
+    let pb = pack_into(strided(&b.t()), b_parts, true, reuse);
+    gemm_tiles(alpha, a, a_parts, &pb, b.nrows(), beta, c);
+    PACKED_B.with(|p| *p.borrow_mut() = pb.tiles);
 }
 
 /// C ← α·A·B + β·C with B packed beforehand, in the precision B was packed for.
@@ -438,16 +508,30 @@ pub fn gemm_bf16_packed(
     if let Some(plain) = &b.plain {
         return sgemm(alpha, expand_a(a, a_parts).view(), plain.view(), beta, c);
     }
+    let pb = b.packed.as_ref().expect("AMX-packed B");
+    gemm_tiles(alpha, a, a_parts, pb, b.k, beta, c);
+}
+
+/// The AMX GEMM on a packed B (k rows): packs A's `a_parts` into the calling thread's
+/// buffer, then runs the work units over C in parallel.
+fn gemm_tiles(
+    alpha: f32,
+    a: ArrayView2<f32>,
+    a_parts: &[Part],
+    pb: &Packed,
+    k: usize,
+    beta: f32,
+    c: &mut ArrayViewMut2<f32>,
+) {
     let (m, n) = c.dim();
     if m == 0 || n == 0 {
         return;
     }
-    if b.k == 0 || alpha == 0.0 {
+    if k == 0 || alpha == 0.0 {
         return c.map_inplace(|x| *x = if beta == 0.0 { 0.0 } else { beta * *x });
     }
     let reuse = PACKED_A.with(|p| std::mem::take(&mut *p.borrow_mut()));
     let pa = pack_into(strided(&a), a_parts, false, reuse);
-    let pb = b.packed.as_ref().expect("AMX-packed B");
     let cv = Mat::of(c.as_mut_ptr(), (m, n), c.strides());
     let (mu, nu) = unit_shape(m, n);
     let units_n = n.div_ceil(nu);
@@ -483,6 +567,8 @@ fn unit_shape(m: usize, n: usize) -> (usize, usize) {
 thread_local! {
     /// The calling thread's packed A of its last bf16 GEMM, reused by the next one.
     static PACKED_A: RefCell<Vec<Tile>> = const { RefCell::new(Vec::new()) };
+    /// The calling thread's packed B of its last [`gemm_bf16`], reused likewise.
+    static PACKED_B: RefCell<Vec<Tile>> = const { RefCell::new(Vec::new()) };
     /// The calling thread's f32 scratch for a unit's C blocks (taken out while in use).
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
@@ -534,7 +620,9 @@ unsafe fn unit(
     beta: f32,
 ) {
     let (bi, bj) = (rows.div_ceil(BLOCK), cols.div_ceil(BLOCK));
-    let ld = bj * BLOCK;
+    // One tile row (64 B) of padding, so a C tile's 16 rows do not all fall into the same
+    // few L1 sets (a 1 KiB stride would).
+    let ld = bj * BLOCK + TILE;
     let mut acc = SCRATCH.with(|s| std::mem::take(&mut *s.borrow_mut()));
     acc.resize(bi * BLOCK * ld, 0.0);
     let chunks = pa.chunks;
@@ -561,6 +649,7 @@ unsafe fn unit(
 #[cfg(not(target_arch = "x86_64"))]
 #[allow(clippy::too_many_arguments)]
 unsafe fn unit(
+    _: usize,
     _: &Packed,
     _: &Packed,
     _: Mat,
@@ -911,7 +1000,7 @@ mod tests {
         (17, 33, 15),
         (32, 64, 32),
         (45, 100, 70),
-        (70, 530, 40),  // two k slices (KB chunks = 512 deep in bf16)
+        (70, 530, 40),  // three k slices (KB chunks = 256 deep in bf16)
         (300, 65, 290), // several work units, edges in both
     ];
 
