@@ -7,6 +7,7 @@ use bidirnet::experiments::config::{OfficeExperiment, PocExperiment};
 use bidirnet::experiments::office::OfficeInputs;
 use bidirnet::experiments::rooms::RoomsExperiment;
 use bidirnet::experiments::{bench, office, poc, reproduce, rooms, Observer, RunOptions};
+use bidirnet::kernels::precision::Precision;
 use bidirnet::optim::Progress;
 use bidirnet::training::train::{StageReport, TrainObserver};
 use bidirnet::Error;
@@ -248,7 +249,7 @@ fn rooms_through_the_library_when_the_ikea_data_is_present() {
 #[test]
 fn bench_names_its_workloads_and_refuses_unknown_ones() {
     assert!(bench::workload_names().contains(&"gemm_2048"));
-    let err = bench::run(&["nope".into()], 1, 0, &mut |_, _| {}).unwrap_err();
+    let err = bench::run(&["nope".into()], 1, 0, Precision::F32, &mut |_, _| {}).unwrap_err();
     assert!(err.to_string().contains("unknown workload 'nope'"), "{err}");
 }
 

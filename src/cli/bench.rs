@@ -5,6 +5,7 @@ use super::Common;
 use anyhow::Result;
 use bidirnet::experiments::bench;
 use bidirnet::io::write_json;
+use bidirnet::kernels::precision::Precision;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -16,6 +17,11 @@ pub struct BenchArgs {
     /// Timed repetitions per workload (after one warm-up).
     #[arg(long, default_value_t = 5)]
     runs: usize,
+    /// The arithmetic of the matrix products of gemm_2048, ae_loss_grad, finetune_loss_grad,
+    /// lbfgs_200 and office: f32 (default), bf16 or bf16x3 (AMX; a machine without AMX
+    /// runs f32 and says so).
+    #[arg(long, default_value = "f32")]
+    precision: Precision,
     /// Write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -28,7 +34,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if let Some(p) = &a.json {
         bidirnet::io::prepare_out_file(p, &[])?;
     }
-    let results = bench::run(&a.only, a.runs, a.common.seed_or(0), &mut |name, t| {
+    let results = bench::run(&a.only, a.runs, a.common.seed_or(0), a.precision, &mut |name, t| {
         let gf = t
             .gflops
             .map_or(String::new(), |g| format!(", {g:.1} GFLOP/s"));

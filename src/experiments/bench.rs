@@ -1,8 +1,13 @@
 //! The thesis' workloads timed (`bidirnet bench`), for comparison with
 //! the PyTorch / numpy peers (`../shared/peers/`). Shapes and FLOP counts follow the peers'
 //! `common.py`: v = 2500, h = 300, N = 2018, k = 8, X uniform in [0, 1].
+//!
+//! A [`Precision`] other than f32 runs the matrix products of `gemm_2048`, `ae_loss_grad`,
+//! `finetune_loss_grad`, `lbfgs_200` and `office` in it (AMX; f32 where the machine lacks
+//! it, said once); the softmax, inference, block extraction and conv workloads stay f32.
 
-use crate::kernels::linalg::gemm;
+use crate::kernels::linalg::{gemm_in, runs_in};
+use crate::kernels::precision::Precision;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
 use crate::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
@@ -81,11 +86,11 @@ fn timing(
     }
 }
 
-fn ae_loss_grad(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+fn ae_loss_grad(runs: usize, rng: &mut ChaCha8Rng, precision: Precision) -> Result<Timing> {
     let x = uniform(N, V, rng);
     let theta = SparseAutoencoder::<f32>::init(V, H, Transfer::Logsig, rng).to_theta();
     let mut grad = vec![0.0; theta.len()];
-    let mut obj = SparseAeObjective::new(x.view(), &thesis_ae())?;
+    let mut obj = SparseAeObjective::new(x.view(), &thesis_ae())?.with_precision(precision);
     let (med, min, j) = time(runs, || obj.cost_grad(&theta, &mut grad));
     // The peers' FLOP model: five GEMMs of 2·N·v·h each.
     Ok(timing(
@@ -97,7 +102,7 @@ fn ae_loss_grad(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
     ))
 }
 
-fn softmax_loss_grad(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+fn softmax_loss_grad(runs: usize, rng: &mut ChaCha8Rng, _: Precision) -> Result<Timing> {
     let f = uniform(N, H, rng);
     let labels: Vec<usize> = (0..N).map(|_| rng.random_range(0..K)).collect();
     let theta = Softmax::<f32>::init(H, K, rng).to_theta();
@@ -121,7 +126,7 @@ fn thesis_stack(rng: &mut ChaCha8Rng) -> Result<StackedNetwork<f32>> {
     Ok(StackedNetwork::new(aes, Softmax::init(H, K, rng))?)
 }
 
-fn finetune_loss_grad(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+fn finetune_loss_grad(runs: usize, rng: &mut ChaCha8Rng, precision: Precision) -> Result<Timing> {
     let x = uniform(N, V, rng);
     let labels: Vec<usize> = (0..N).map(|_| rng.random_range(0..K)).collect();
     let net = thesis_stack(rng)?;
@@ -131,7 +136,8 @@ fn finetune_loss_grad(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
         softmax: 1e-4,
         encoders: 0.0,
     };
-    let mut obj = FinetuneObjective::new(x.view(), &labels, &net.layer_sizes(), decay)?;
+    let mut obj = FinetuneObjective::new(x.view(), &labels, &net.layer_sizes(), decay)?
+        .with_precision(precision);
     let (med, min, j) = time(runs, || obj.cost_grad(&theta, &mut grad));
     // Forward 2N(vh + hh + hk); backward: weight gradients of every layer, input deltas of
     // all but the first.
@@ -141,7 +147,7 @@ fn finetune_loss_grad(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
     Ok(timing(med, min, runs, Some(flops), Some(j as f64)))
 }
 
-fn infer_1000_blocks(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+fn infer_1000_blocks(runs: usize, rng: &mut ChaCha8Rng, _: Precision) -> Result<Timing> {
     let x = uniform(1000, V, rng);
     let net = thesis_stack(rng)?;
     // Repeated inference packs the weights once (as the localizer can), outside the timing.
@@ -156,11 +162,11 @@ fn infer_1000_blocks(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
     ))
 }
 
-fn gemm_2048(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+fn gemm_2048(runs: usize, rng: &mut ChaCha8Rng, precision: Precision) -> Result<Timing> {
     let (a, b) = (uniform(2048, 2048, rng), uniform(2048, 2048, rng));
     let mut c = Array2::<f32>::zeros((2048, 2048));
     let (med, min, _) = time(runs, || {
-        gemm(1.0, a.view(), b.view(), 0.0, &mut c.view_mut())
+        gemm_in(runs_in(precision), 1.0, a.view(), b.view(), 0.0, &mut c.view_mut())
     });
     Ok(timing(med, min, runs, Some(2.0 * 2048f64.powi(3)), None))
 }
@@ -169,7 +175,7 @@ fn gemm_2048(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
 /// patches at stride 1, 2×2 mean pooling): issue #13's benchmark shape.
 const CONV_IMAGES: usize = 32;
 
-fn conv_features(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+fn conv_features(runs: usize, rng: &mut ChaCha8Rng, _: Precision) -> Result<Timing> {
     let g = ConvGeometry {
         image_height: 64,
         image_width: 64,
@@ -209,11 +215,11 @@ fn fixed_lbfgs(iterations: usize) -> OptimizerConfig {
     }
 }
 
-fn lbfgs_200(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+fn lbfgs_200(runs: usize, rng: &mut ChaCha8Rng, precision: Precision) -> Result<Timing> {
     let x = uniform(N, V, rng);
     let init = SparseAutoencoder::<f32>::init(V, H, Transfer::Logsig, rng).to_theta();
     let cfg = fixed_lbfgs(200);
-    let mut obj = SparseAeObjective::new(x.view(), &thesis_ae())?;
+    let mut obj = SparseAeObjective::new(x.view(), &thesis_ae())?.with_precision(precision);
     let (med, min, report) = time(runs, || {
         let mut theta = init.clone();
         lbfgs(&cfg, &mut obj, &mut theta, &mut |_| {})
@@ -227,7 +233,7 @@ fn lbfgs_200(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
 
 /// Cutting 1000 random square blocks (the localizer's draw: 0.2–0.9 of the shorter side) out
 /// of a 640×480 scene and resizing each to 50×50 with the box filter.
-fn extract_1000_blocks(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+fn extract_1000_blocks(runs: usize, rng: &mut ChaCha8Rng, _: Precision) -> Result<Timing> {
     let scene = image::GrayImage::from_fn(640, 480, |_, _| image::Luma([rng.random::<u8>()]));
     let cfg = LocalizerConfig::default();
     let blocks = random_blocks(640, 480, &cfg, 1000, rng)?;
@@ -245,7 +251,7 @@ pub const OFFICE_ITERATIONS: usize = 50;
 /// fine-tuning, [`OFFICE_ITERATIONS`] L-BFGS iterations (m = 10) each, λ = 0.003 for the
 /// auto-encoders and the head, no decay on the encoders while fine-tuning (as the peers'
 /// `sae_torch.py --part stack`). The loss is fine-tuning's last.
-fn office(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
+fn office(runs: usize, rng: &mut ChaCha8Rng, precision: Precision) -> Result<Timing> {
     let x = uniform(N, V, rng);
     let labels: Vec<usize> = (0..N).map(|_| rng.random_range(0..K)).collect();
     let opt = fixed_lbfgs(OFFICE_ITERATIONS);
@@ -254,6 +260,7 @@ fn office(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
         pretrain: opt.clone(),
         softmax: opt.clone(),
         finetune: opt,
+        precision,
         ..TrainConfig::default()
     };
     let seed: u64 = rng.random();
@@ -266,7 +273,7 @@ fn office(runs: usize, rng: &mut ChaCha8Rng) -> Result<Timing> {
     Ok(timing(med, min, runs, None, Some(loss?)))
 }
 
-type Workload = fn(usize, &mut ChaCha8Rng) -> Result<Timing>;
+type Workload = fn(usize, &mut ChaCha8Rng, Precision) -> Result<Timing>;
 
 const WORKLOADS: [(&str, Workload, usize); 9] = [
     ("gemm_2048", gemm_2048, 0),
@@ -286,12 +293,14 @@ pub fn workload_names() -> Vec<&'static str> {
 }
 
 /// Times the workloads named in `only` (all when empty), each with `runs` timed repetitions
-/// after a warm-up (the optimizer workloads: one) from an RNG seeded with `seed`, and hands
-/// each result to `on_result` as soon as it is measured.
+/// after a warm-up (the optimizer workloads: one) from an RNG seeded with `seed`, in
+/// `precision` (see the module header), and hands each result to `on_result` as soon as it
+/// is measured.
 pub fn run(
     only: &[String],
     runs: usize,
     seed: u64,
+    precision: Precision,
     on_result: &mut dyn FnMut(&str, &Timing),
 ) -> Result<BTreeMap<String, Timing>> {
     if runs == 0 {
@@ -311,7 +320,7 @@ pub fn run(
             continue;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let t = f(if fixed_runs > 0 { fixed_runs } else { runs }, &mut rng)?;
+        let t = f(if fixed_runs > 0 { fixed_runs } else { runs }, &mut rng, precision)?;
         on_result(name, &t);
         results.insert(name.to_string(), t);
     }
