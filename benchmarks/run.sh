@@ -24,8 +24,9 @@ if [ -z "$PY" ]; then
 fi
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
-cargo build --release --quiet
-cargo build --release --quiet --example gemm_bench
+# One build for both: the example's dev-dependencies change the feature set, so two
+# separate builds would each rebuild the binary.
+cargo build --release --quiet --bins --example gemm_bench
 BIN=$PWD/target/release/bidirnet
 peer() { # name, then the peer command; its output goes to $OUT/name.txt
     local name=$1; shift
