@@ -34,21 +34,27 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if let Some(p) = &a.json {
         bidirnet::io::prepare_out_file(p, &[])?;
     }
-    let results = bench::run(&a.only, a.runs, a.common.seed_or(0), a.precision, &mut |name, t| {
-        let gf = t
-            .gflops
-            .map_or(String::new(), |g| format!(", {g:.1} GFLOP/s"));
-        let fl = t
-            .final_loss
-            .map_or(String::new(), |l| format!(", loss {l:.5}"));
-        let fl = t
-            .evaluations
-            .map_or(fl.clone(), |e| format!("{fl}, {e} evaluations"));
-        println!(
-            "{name:>20}: median {:9.2} ms (min {:.2}, {} runs){gf}{fl}",
-            t.median_ms, t.min_ms, t.runs
-        );
-    })?;
+    let results = bench::run(
+        &a.only,
+        a.runs,
+        a.common.seed_or(0),
+        a.precision,
+        &mut |name, t| {
+            let gf = t
+                .gflops
+                .map_or(String::new(), |g| format!(", {g:.1} GFLOP/s"));
+            let fl = t
+                .final_loss
+                .map_or(String::new(), |l| format!(", loss {l:.5}"));
+            let fl = t
+                .evaluations
+                .map_or(fl.clone(), |e| format!("{fl}, {e} evaluations"));
+            println!(
+                "{name:>20}: median {:9.2} ms (min {:.2}, {} runs){gf}{fl}",
+                t.median_ms, t.min_ms, t.runs
+            );
+        },
+    )?;
     if let Some(p) = &a.json {
         write_json(p, &results)?;
     }

@@ -47,6 +47,10 @@ pub struct LocalizerArgs {
     /// training boxes); default: square blocks, as in the thesis.
     #[arg(long, value_delimiter = ',')]
     aspect_ratios: Vec<f64>,
+    /// After a block reaches the threshold, classify this many blocks around it (shifted by
+    /// up to 20%, scaled by up to 2^±¼) and answer the most probable; 0: the thesis' search.
+    #[arg(long, default_value_t = 0)]
+    refine: usize,
 }
 
 impl LocalizerArgs {
@@ -61,6 +65,7 @@ impl LocalizerArgs {
             resample: self.resample,
             background,
             aspect_ratios: self.aspect_ratios.clone(),
+            refine: self.refine,
         };
         cfg.validate()?;
         Ok(cfg)

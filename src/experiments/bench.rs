@@ -166,7 +166,14 @@ fn gemm_2048(runs: usize, rng: &mut ChaCha8Rng, precision: Precision) -> Result<
     let (a, b) = (uniform(2048, 2048, rng), uniform(2048, 2048, rng));
     let mut c = Array2::<f32>::zeros((2048, 2048));
     let (med, min, _) = time(runs, || {
-        gemm_in(runs_in(precision), 1.0, a.view(), b.view(), 0.0, &mut c.view_mut())
+        gemm_in(
+            runs_in(precision),
+            1.0,
+            a.view(),
+            b.view(),
+            0.0,
+            &mut c.view_mut(),
+        )
     });
     Ok(timing(med, min, runs, Some(2.0 * 2048f64.powi(3)), None))
 }
@@ -320,7 +327,11 @@ pub fn run(
             continue;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let t = f(if fixed_runs > 0 { fixed_runs } else { runs }, &mut rng, precision)?;
+        let t = f(
+            if fixed_runs > 0 { fixed_runs } else { runs },
+            &mut rng,
+            precision,
+        )?;
         on_result(name, &t);
         results.insert(name.to_string(), t);
     }

@@ -401,6 +401,9 @@ impl DetectorFeatures {
 #[serde(deny_unknown_fields)]
 pub struct DetectorConv {
     pub decoder: crate::network::activation::Transfer,
+    /// The search's local refinement for this detector ([`LocalizerConfig::refine`]).
+    #[serde(default)]
+    pub refine: usize,
     pub features: FeaturesConfig,
 }
 

@@ -14,10 +14,9 @@
 //!    object stays below `max_background_iou`, labelled background. A scene without objects
 //!    (a room known to hold none of the classes) gives background blocks only.
 
+use crate::data::model_io::Model;
 use crate::data::Dataset;
 use crate::experiments::config::MiningConfig;
-use crate::network::conv::ConvFeatures;
-use crate::network::stack::StackedNetwork;
 use crate::vision::localize::{extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample};
 use anyhow::{Context, Result};
 use image::GrayImage;
@@ -201,11 +200,10 @@ pub fn detector_dataset(
 ///
 /// the `cfg.per_scene` most confident mistakes of each kind are returned, as rows of
 /// `side×side` inputs with their labels. `background` is the background class; the scenes'
-/// blocks are drawn from `rng` scene after scene. A detector with convolutional `features`
+/// blocks are drawn from `rng` scene after scene. A detector with convolutional features
 /// classifies the blocks' features (the rows returned stay pixels).
 pub fn mine_hard_blocks(
-    network: &StackedNetwork<f32>,
-    features: Option<&ConvFeatures>,
+    detector: &Model<f32>,
     scenes: &[LabelledScene],
     localizer: &LocalizerConfig,
     cfg: &MiningConfig,
@@ -218,10 +216,9 @@ pub fn mine_hard_blocks(
         let (w, h) = scene.image.dimensions();
         let blocks = random_blocks(w, h, localizer, cfg.blocks_per_scene, rng)?;
         let x = extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?;
-        let p = match features {
-            Some(f) => network.predict_proba(f.transform(x.view()).view()),
-            None => network.predict_proba(x.view()),
-        };
+        let p = detector
+            .network
+            .predict_proba(detector.inputs(x.view()).view());
         let (mut negatives, mut positives) = (Vec::new(), Vec::new());
         for (i, (b, pi)) in blocks.iter().zip(p.axis_iter(Axis(0))).enumerate() {
             let best = scene
@@ -275,7 +272,10 @@ mod tests {
 
     /// A 2-class + background detector on `side²` inputs that ignores its input and gives
     /// the probabilities `softmax(logits)` to every block.
-    fn constant_network(side: usize, logits: [f32; 3]) -> StackedNetwork<f32> {
+    fn constant_network(
+        side: usize,
+        logits: [f32; 3],
+    ) -> crate::network::stack::StackedNetwork<f32> {
         let visible = side * side;
         let ae = SparseAutoencoder {
             w1: Array2::zeros((1, visible)),
@@ -288,7 +288,7 @@ mod tests {
             w: Array2::zeros((3, 1)),
             b: Array1::from(logits.to_vec()),
         };
-        StackedNetwork::new(vec![ae], head).unwrap()
+        crate::network::stack::StackedNetwork::new(vec![ae], head).unwrap()
     }
 
     fn mine(logits: [f32; 3], per_scene: usize) -> (Vec<f32>, Vec<usize>, Vec<BlockBox>) {
@@ -321,9 +321,15 @@ mod tests {
         let side = 4;
         let net = constant_network(side, logits);
         let seed = 7;
+        let model = Model {
+            network: net,
+            class_names: vec!["a".into(), "b".into(), "background".into()],
+            preprocessing: crate::data::model_io::Preprocessing::image(side, side, "catmull-rom"),
+            training: serde_json::json!({}),
+            features: None,
+        };
         let (rows, labels) = mine_hard_blocks(
-            &net,
-            None,
+            &model,
             &[scene],
             &localizer,
             &cfg,

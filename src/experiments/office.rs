@@ -433,9 +433,11 @@ fn run_detector(
     }
     network.finetune.max_iterations = cfg.finetune_iterations.unwrap_or(cfg.max_iterations);
     let mut features = crate::training::features::FeaturesConfig::default();
+    let mut localizer = cfg.localizer.clone();
     if let Some(conv) = cfg.conv_front_end()? {
         network.decoder = conv.decoder;
         features = conv.features.clone();
+        localizer.refine = conv.refine;
     }
     let mut trained =
         train_and_evaluate_with(&data, None, &network, &features, train_seed, obs, ck)?;
@@ -447,8 +449,7 @@ fn run_detector(
         let background = objects.n_classes();
         for round in 1..=m.rounds {
             let (rows, labels) = mine_hard_blocks(
-                &trained.model.network,
-                trained.model.features.as_ref(),
+                &trained.model,
                 &labelled,
                 &cfg.localizer,
                 m,
@@ -491,7 +492,7 @@ fn run_detector(
     let report = bench_scenes(
         &trained.model,
         &scenes_dir,
-        &cfg.localizer,
+        &localizer,
         bench_seed,
         Some(&annotated),
     )?;

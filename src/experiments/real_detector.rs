@@ -319,7 +319,7 @@ fn read_source(
         annotations.images.truncate(n);
     }
     let gray = (annotations.images.iter())
-        .map(|img| decode_gray(img))
+        .map(decode_gray)
         .collect::<Result<Vec<_>>>()?;
     Ok(Photos { annotations, gray })
 }
@@ -705,8 +705,7 @@ fn mine(
     let mut total = 0;
     for round in 1..=m.rounds {
         let (rows, labels) = mine_hard_blocks(
-            &trained.model.network,
-            trained.model.features.as_ref(),
+            &trained.model,
             scenes,
             localizer,
             m,
@@ -758,8 +757,9 @@ fn choose_and_report(
         .collect::<Result<_>>()?;
     let mut thresholds: Vec<f64> = exp.choose.thresholds.clone();
     thresholds.sort_by(|a, b| b.total_cmp(a));
-    let (mut rates, mut best): (Vec<ThresholdRate>, Option<(f64, f64, Vec<AnnotatedReport>)>) =
-        (vec![], None);
+    // (search rate, threshold, reports) of the best threshold so far.
+    let mut best: Option<(f64, f64, Vec<AnnotatedReport>)> = None;
+    let mut rates = vec![];
     for &t in &thresholds {
         let cfg = LocalizerConfig {
             threshold: t,

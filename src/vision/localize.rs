@@ -126,6 +126,15 @@ pub struct LocalizerConfig {
     /// blocks, the thesis' draw.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub aspect_ratios: Vec<f64>,
+    /// Local refinement after the stopping rule: this many blocks around the answer (centre
+    /// shifted by up to ±20% of its sides, sides scaled by 2^±¼), and the one most probable
+    /// for the answer's class becomes the answer. 0: none, the thesis' search.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub refine: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Default for LocalizerConfig {
@@ -140,6 +149,7 @@ impl Default for LocalizerConfig {
             resample: Resample::Area,
             background: None,
             aspect_ratios: Vec::new(),
+            refine: 0,
         }
     }
 }
@@ -533,12 +543,14 @@ pub(super) fn search<F: Real>(
                 best = Some((*b, class, prob));
             }
             if prob >= cfg.threshold {
+                let (block, probability, extra) =
+                    refine(net, (w, h), cfg, inputs, (*b, class, prob), rng)?;
                 return Ok(Detection {
                     found: true,
-                    block: Some(*b),
+                    block: Some(block),
                     class: Some(class),
-                    probability: prob,
-                    blocks_tried: tried + i + 1,
+                    probability,
+                    blocks_tried: tried + i + 1 + extra,
                     elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
                     best,
                 });
@@ -555,6 +567,53 @@ pub(super) fn search<F: Real>(
         elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
         best,
     })
+}
+
+/// [`LocalizerConfig::refine`]: `cfg.refine` blocks around `hit` (drawn from `rng` after the
+/// search's), classified in one batch; the block most probable for the hit's class (the hit
+/// itself on ties), its probability and the number of blocks classified.
+fn refine<F: Real>(
+    net: &StackedNetwork<F>,
+    (w, h): (u32, u32),
+    cfg: &LocalizerConfig,
+    inputs: &mut BlockInputs<'_, F>,
+    (hit, class, prob): (BlockBox, usize, f64),
+    rng: &mut impl Rng,
+) -> Result<(BlockBox, f64, usize)> {
+    if cfg.refine == 0 {
+        return Ok((hit, prob, 0));
+    }
+    let around: Vec<BlockBox> = (0..cfg.refine).map(|_| jittered(&hit, w, h, rng)).collect();
+    let p = net.predict_proba(inputs(&around)?.view());
+    let mut best = (hit, prob);
+    for (b, row) in around.iter().zip(p.axis_iter(Axis(0))) {
+        if row[class].as_f64() > best.1 {
+            best = (*b, row[class].as_f64());
+        }
+    }
+    Ok((best.0, best.1, cfg.refine))
+}
+
+/// A block near `b`: each side scaled by 2^u, u uniform in [−¼, ¼], the centre shifted by up
+/// to ±20% of the side, kept inside the `w×h` scene.
+fn jittered(b: &BlockBox, w: u32, h: u32, rng: &mut impl Rng) -> BlockBox {
+    let f = 2f64.powf(rng.random_range(-0.25..=0.25));
+    let side = |s: u32, max: u32| ((f64::from(s) * f).round() as u32).clamp(1, max);
+    let (bw, bh) = (side(b.w, w), side(b.h, h));
+    let mut centre =
+        |x: u32, s: u32| f64::from(x) + f64::from(s) * (0.5 + rng.random_range(-0.2..=0.2));
+    let (cx, cy) = (centre(b.x, b.w), centre(b.y, b.h));
+    let place = |c: f64, s: u32, max: u32| {
+        (c - f64::from(s) / 2.0)
+            .round()
+            .clamp(0.0, f64::from(max - s)) as u32
+    };
+    BlockBox {
+        x: place(cx, bw, w),
+        y: place(cy, bh, h),
+        w: bw,
+        h: bh,
+    }
 }
 
 /// Checks a search's configuration against the network: a valid `cfg`, `S²` inputs, a
@@ -751,7 +810,35 @@ mod tests {
             resample: Resample::Area,
             background: None,
             aspect_ratios: Vec::new(),
+            refine: 0,
         }
+    }
+
+    #[test]
+    fn refinement_answers_the_most_probable_block_around_the_first_hit() {
+        let (scene, _) = scene_with_square(90, 40, 48);
+        let net = bright_net();
+        let plain = bright_cfg();
+        let refined = LocalizerConfig {
+            refine: 64,
+            ..bright_cfg()
+        };
+        let run = |cfg: &LocalizerConfig| {
+            localize(&net, &scene, SIDE, cfg, &mut ChaCha8Rng::seed_from_u64(4)).unwrap()
+        };
+        let (a, b) = (run(&plain), run(&refined));
+        // The same search up to the hit, then 64 blocks around it.
+        assert!(a.found && b.found);
+        assert_eq!(b.blocks_tried, a.blocks_tried + 64);
+        assert!(b.probability >= a.probability, "{b:?} vs {a:?}");
+        let x: Array2<f32> =
+            extract_blocks(&scene, &[b.block.unwrap()], SIDE, Resample::Area).unwrap();
+        let p = net.predict_proba(x.view())[[0, 1]] as f64;
+        assert!((p - b.probability).abs() < 1e-6);
+        // Same seed, same answer.
+        assert_eq!(run(&refined).block, b.block);
+        // Refinement is off in the thesis' config and not written to its reports.
+        assert!(!serde_json::to_string(&plain).unwrap().contains("refine"));
     }
 
     #[test]
