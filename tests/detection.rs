@@ -480,6 +480,7 @@ seed = 3
 classes = ["light"]
 input_side = 8
 aspect_ratios = 2
+min_object_side = 8
 [data]
 [[data.train]]
 annotations = "coco.json"
@@ -494,7 +495,6 @@ near_miss_offset = 0.7
 near_miss_scale = [0.6, 2.0]
 background_per_scene = 12
 max_background_iou = 0.3
-min_object_side = 8
 [network]
 hidden_sizes = [6]
 sparsity_target = 0.1

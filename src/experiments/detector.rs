@@ -32,8 +32,10 @@ pub struct LabelledScene<'a> {
     pub avoid: Vec<BlockBox>,
 }
 
-/// How many blocks of each kind are cut from each scene (see the [module docs](self)).
-#[derive(Clone, Debug)]
+/// How many blocks of each kind are cut from each scene (see the [module docs](self); the
+/// `[sampling]` table of `experiments/real_detector.toml`).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct BlockSampling {
     pub crops_per_object: usize,
     pub crop_jitter: f64,
@@ -258,6 +260,54 @@ pub fn mine_hard_blocks(
         }
     }
     Ok((rows, labels))
+}
+
+/// `m.rounds` rounds of hard examples ([`mine_hard_blocks`] on `scenes`), each added to
+/// `data` (pixel rows, as [`detector_dataset`] gives them) and followed by `m.iterations` of
+/// fine-tuning of `trained`'s network (otherwise as `network`) on all of `data`; draws from
+/// `rng`. Returns the number of blocks mined.
+#[allow(clippy::too_many_arguments)]
+pub fn mining_rounds(
+    trained: &mut super::trained::Trained,
+    data: &mut Dataset<f32>,
+    scenes: &[LabelledScene],
+    localizer: &LocalizerConfig,
+    m: &MiningConfig,
+    network: &crate::training::train::TrainConfig,
+    rng: &mut impl Rng,
+    obs: &mut dyn super::Observer,
+) -> Result<usize> {
+    let mut tune = network.clone();
+    tune.finetune.max_iterations = m.iterations;
+    let (side, _) = data.image_size.context("the detector's rows are images")?;
+    let background = data.n_classes() - 1;
+    let mut total = 0;
+    for round in 1..=m.rounds {
+        let (rows, labels) =
+            mine_hard_blocks(&trained.model, scenes, localizer, m, side, background, rng)?;
+        let negatives = labels.iter().filter(|&&l| l == background).count();
+        obs.note(&format!(
+            "detector: mining round {round}: {negatives} false positives and {} missed \
+             positives join {} training images",
+            labels.len() - negatives,
+            data.len()
+        ));
+        total += labels.len();
+        let mined = Array2::from_shape_vec((labels.len(), side * side), rows)?;
+        data.inputs.append(Axis(0), mined.view())?;
+        data.labels.extend(labels);
+        let inputs = trained.model.inputs(data.inputs.view()).into_owned();
+        let report = crate::training::train::finetune(
+            &mut trained.model.network,
+            inputs.view(),
+            &data.labels,
+            &tune,
+            rng,
+            obs,
+        )?;
+        trained.report.stages.push(report);
+    }
+    Ok(total)
 }
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 //! built-in data) the randomized block localizer's detector and its timing.
 
 use super::checkpoints::{dirs, NetworkCheckpoints};
-use super::detector::{detector_dataset, mine_hard_blocks, BlockSampling, LabelledScene};
+use super::detector::{detector_dataset, mining_rounds, BlockSampling, LabelledScene};
 use super::localizer::{bench_scenes, object_box, write_bench, BenchReport};
 use super::trained::{save_trained, train_and_evaluate_with};
 use super::{check_compatible, figures, load_dataset, Observer, RunOptions};
@@ -12,7 +12,7 @@ use crate::eval::metrics::EvalReport;
 pub use crate::experiments::config::{DetectorConfig, OfficeExperiment};
 use crate::io::{write_atomic, write_json};
 use anyhow::{bail, Context, Result};
-use ndarray::{Array2, Axis};
+use ndarray::Array2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -442,42 +442,18 @@ fn run_detector(
     let mut trained =
         train_and_evaluate_with(&data, None, &network, &features, train_seed, obs, ck)?;
     if let (Some(m), Some(scenes)) = (&cfg.mining, &train_scenes) {
-        let labelled = labelled(scenes);
         let mut mine_rng = ChaCha8Rng::seed_from_u64(rng.random());
-        let mut tune = network.clone();
-        tune.finetune.max_iterations = m.iterations;
-        let background = objects.n_classes();
-        for round in 1..=m.rounds {
-            let (rows, labels) = mine_hard_blocks(
-                &trained.model,
-                &labelled,
-                &cfg.localizer,
-                m,
-                side,
-                background,
-                &mut mine_rng,
-            )?;
-            let negatives = labels.iter().filter(|&&l| l == background).count();
-            obs.note(&format!(
-                "detector: mining round {round}: {negatives} false positives and {} missed \
-                 positives join {} training images",
-                labels.len() - negatives,
-                data.len()
-            ));
-            let mined = Array2::from_shape_vec((labels.len(), side * side), rows)?;
-            data.inputs.append(Axis(0), mined.view())?;
-            data.labels.extend(labels);
-            let inputs = trained.model.inputs(data.inputs.view()).into_owned();
-            let report = crate::training::train::finetune(
-                &mut trained.model.network,
-                inputs.view(),
-                &data.labels,
-                &tune,
-                &mut mine_rng,
-                obs,
-            )?;
-            trained.report.stages.push(report);
-        }
+        let scenes = labelled(scenes);
+        mining_rounds(
+            &mut trained,
+            &mut data,
+            &scenes,
+            &cfg.localizer,
+            m,
+            &network,
+            &mut mine_rng,
+            obs,
+        )?;
     }
     let model_dir = out.join("detector_model");
     save_trained(&trained, &model_dir, "detector")?;

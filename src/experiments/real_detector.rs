@@ -28,7 +28,7 @@ use super::annotated::{
 };
 use super::checkpoints::{dirs, NetworkCheckpoints};
 use super::config::{parse, Experiment, MiningConfig};
-use super::detector::{detector_dataset, mine_hard_blocks, BlockSampling, LabelledScene};
+use super::detector::{detector_dataset, mining_rounds, BlockSampling, LabelledScene};
 use super::trained::{save_trained, train_and_evaluate_with};
 use super::{Observer, RunOptions};
 use crate::data::annotations::{read_annotations, AnnotatedImage, Annotations, ClassMap};
@@ -73,7 +73,10 @@ pub struct RealDetectorExperiment {
     /// width / height ratios (0: the thesis' squares).
     pub aspect_ratios: usize,
     pub data: RealData,
-    pub sampling: RealSampling,
+    /// How the training blocks are cut from each photo.
+    pub sampling: BlockSampling,
+    /// A box whose shorter side has fewer pixels is no positive (only kept clear of).
+    pub min_object_side: u32,
     pub network: TrainConfig,
     /// The front end (`[features]`, as in office.toml; dense by default).
     #[serde(default, skip_serializing_if = "FeaturesConfig::is_dense")]
@@ -122,21 +125,6 @@ pub struct RoomNegatives {
     pub exclude: Vec<String>,
     /// Random blocks cut from each such room.
     pub blocks_per_room: usize,
-}
-
-/// How the training blocks are cut ([`BlockSampling`], plus the smallest box learned from).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RealSampling {
-    pub crops_per_object: usize,
-    pub crop_jitter: f64,
-    pub near_misses_per_object: usize,
-    pub near_miss_offset: f64,
-    pub near_miss_scale: (f64, f64),
-    pub background_per_scene: usize,
-    pub max_background_iou: f64,
-    /// A box whose shorter side has fewer pixels is no positive (only kept clear of).
-    pub min_object_side: u32,
 }
 
 /// `[choose]`: the search thresholds tried on the validation photos.
@@ -500,7 +488,7 @@ pub fn run(
     localizer.aspect_ratios = aspect_ratios(&train, exp);
     let scenes: Vec<LabelledScene> = (train.iter())
         .flat_map(|p| p.annotations.images.iter().zip(&p.gray))
-        .map(|(img, g)| labelled(img, g, &exp.classes, exp.sampling.min_object_side))
+        .map(|(img, g)| labelled(img, g, &exp.classes, exp.min_object_side))
         .collect();
     let (data_set, counts) = training_set(exp, &objects, &scenes, &rooms, &localizer, crop_seed)?;
     super::check_training_classes(
@@ -535,17 +523,20 @@ pub fn run(
         &ck,
     )?;
     let mined = match &exp.mining {
-        Some(m) => mine(
-            &mut trained,
-            data_set,
-            &scenes,
-            &localizer,
-            m,
-            exp,
-            &network,
-            mine_seed,
-            obs,
-        )?,
+        Some(m) => {
+            let mut rng = ChaCha8Rng::seed_from_u64(mine_seed);
+            let mut data = data_set;
+            mining_rounds(
+                &mut trained,
+                &mut data,
+                &scenes,
+                &localizer,
+                m,
+                &network,
+                &mut rng,
+                obs,
+            )?
+        }
         None => 0,
     };
     save_trained(&trained, &model_dirs[0], "detector")?;
@@ -639,16 +630,7 @@ fn training_set(
     localizer: &LocalizerConfig,
     seed: u64,
 ) -> Result<(Dataset<f32>, BTreeMap<String, usize>)> {
-    let s = &exp.sampling;
-    let sampling = BlockSampling {
-        crops_per_object: s.crops_per_object,
-        crop_jitter: s.crop_jitter,
-        near_misses_per_object: s.near_misses_per_object,
-        near_miss_offset: s.near_miss_offset,
-        near_miss_scale: s.near_miss_scale,
-        background_per_scene: s.background_per_scene,
-        max_background_iou: s.max_background_iou,
-    };
+    let sampling = exp.sampling.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let side = exp.input_side;
     let mut set = detector_dataset(objects, true, scenes, &sampling, localizer, side, &mut rng)?;
@@ -681,61 +663,6 @@ fn training_set(
         *counts.entry(set.class_names[l].clone()).or_insert(0) += 1;
     }
     Ok((set, counts))
-}
-
-/// `m.rounds` rounds of hard examples from the training photos, each followed by
-/// `m.iterations` of fine-tuning on everything so far; the number of blocks mined.
-#[allow(clippy::too_many_arguments)]
-fn mine(
-    trained: &mut super::trained::Trained,
-    mut data: Dataset<f32>,
-    scenes: &[LabelledScene],
-    localizer: &LocalizerConfig,
-    m: &MiningConfig,
-    exp: &RealDetectorExperiment,
-    network: &TrainConfig,
-    seed: u64,
-    obs: &mut dyn Observer,
-) -> Result<usize> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut tune = network.clone();
-    tune.finetune.max_iterations = m.iterations;
-    let background = exp.classes.len();
-    let side = exp.input_side;
-    let mut total = 0;
-    for round in 1..=m.rounds {
-        let (rows, labels) = mine_hard_blocks(
-            &trained.model,
-            scenes,
-            localizer,
-            m,
-            side,
-            background,
-            &mut rng,
-        )?;
-        let negatives = labels.iter().filter(|&&l| l == background).count();
-        obs.note(&format!(
-            "detector: mining round {round}: {negatives} false positives and {} missed positives \
-             join {} training images",
-            labels.len() - negatives,
-            data.len()
-        ));
-        total += labels.len();
-        let mined = Array2::from_shape_vec((labels.len(), side * side), rows)?;
-        data.inputs.append(Axis(0), mined.view())?;
-        data.labels.extend(labels);
-        let inputs = trained.model.inputs(data.inputs.view()).into_owned();
-        let report = crate::training::train::finetune(
-            &mut trained.model.network,
-            inputs.view(),
-            &data.labels,
-            &tune,
-            &mut rng,
-            obs,
-        )?;
-        trained.report.stages.push(report);
-    }
-    Ok(total)
 }
 
 /// Benches the detector on every validation source at each threshold of `[choose]`, keeps
