@@ -1042,3 +1042,17 @@ fn a_class_map_entry_that_renames_nothing_is_warned_about_once() {
     says(warnings[0], &["warning: ", "couch", "c.json"]);
     assert!(!warnings[0].contains("chair"), "{err}");
 }
+
+#[test]
+fn an_ap_threshold_outside_zero_one_is_refused_naming_its_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": "chair"}]"#);
+    for bad in ["-1", "0", "1.5", "NaN"] {
+        // `=` keeps clap from reading "-1" as a flag.
+        let flag = format!("--ap-threshold={bad}");
+        refused(
+            &annotations_bench(dir.path(), &coco, &[&flag]),
+            &["--ap-threshold", "(0, 1]"],
+        );
+    }
+}

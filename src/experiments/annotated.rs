@@ -174,6 +174,12 @@ pub fn bench_annotations(
     let side = any_input_side(model, &ann.source)?;
     let background = background_class(model);
     ap.all.validate()?;
+    if !(ap.threshold > 0.0 && ap.threshold <= 1.0) {
+        bail!(
+            "the AP pass's threshold (--ap-threshold) must be in (0, 1], got {}",
+            ap.threshold
+        );
+    }
     let all_cfg = LocalizerConfig {
         target: None,
         threshold: ap.threshold,
