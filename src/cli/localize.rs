@@ -51,6 +51,10 @@ pub struct LocalizerArgs {
     /// up to 20%, scaled by up to 2^±¼) and answer the most probable; 0: the thesis' search.
     #[arg(long, default_value_t = 0)]
     refine: usize,
+    /// With --refine: answer the mean box of the blocks around the hit that reach the
+    /// threshold (box voting) instead of the most probable one.
+    #[arg(long, requires = "refine")]
+    refine_vote: bool,
 }
 
 impl LocalizerArgs {
@@ -66,6 +70,7 @@ impl LocalizerArgs {
             background,
             aspect_ratios: self.aspect_ratios.clone(),
             refine: self.refine,
+            refine_vote: self.refine_vote,
         };
         cfg.validate()?;
         Ok(cfg)

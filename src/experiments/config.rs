@@ -404,6 +404,15 @@ pub struct DetectorConv {
     /// The search's local refinement for this detector ([`LocalizerConfig::refine`]).
     #[serde(default)]
     pub refine: usize,
+    /// Box voting in the refinement ([`LocalizerConfig::refine_vote`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub refine_vote: bool,
+    /// This detector's training scenes; absent: `[detector] train_scenes`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_scenes: Option<usize>,
+    /// This detector's localizer threshold; absent: `[detector.localizer] threshold`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub threshold: Option<f64>,
     pub features: FeaturesConfig,
 }
 
@@ -471,6 +480,7 @@ impl OfficeExperiment {
         self.features = self.features.quick();
         if let Some(c) = &mut self.detector.conv {
             c.features = c.features.clone().quick();
+            c.train_scenes = c.train_scenes.map(|_| self.quick.train_scenes);
         }
         self
     }
@@ -528,6 +538,20 @@ impl DetectorConfig {
     /// The detector's front end and the decoder of its auto-encoders (`None`: `[network]`'s):
     /// dense for `features = "pixels"`, `[detector.conv]` (required, `kind = "conv"`,
     /// mean pooling, one channel) for `"conv"`.
+    /// The settings the detector trains and searches with: for a conv front end,
+    /// `[detector.conv]`'s `train_scenes`, `threshold`, `refine` and `refine_vote` replace
+    /// `[detector]`'s; the thesis' pixels detector is `self` unchanged.
+    pub fn resolved(&self) -> Result<DetectorConfig> {
+        let mut d = self.clone();
+        if let Some(c) = self.conv_front_end()? {
+            d.train_scenes = c.train_scenes.unwrap_or(d.train_scenes);
+            d.localizer.threshold = c.threshold.unwrap_or(d.localizer.threshold);
+            d.localizer.refine = c.refine;
+            d.localizer.refine_vote = c.refine_vote;
+        }
+        Ok(d)
+    }
+
     pub fn conv_front_end(&self) -> Result<Option<&DetectorConv>> {
         match (self.features, &self.conv) {
             (DetectorFeatures::Pixels, _) => Ok(None),
@@ -550,6 +574,21 @@ impl DetectorConv {
         if f.pooling != crate::network::conv::Pooling::Mean {
             return Err(bad(
                 "pooling must be \"mean\" (the search reads blocks from integral images)",
+            ));
+        }
+        if let Some(n) = self.train_scenes {
+            at_least_one("detector.conv.train_scenes", n)?;
+        }
+        if let Some(t) = self.threshold {
+            if !(t > 0.0 && t <= 1.0) {
+                return Err(Error::InvalidParameter(format!(
+                    "detector.conv.threshold must be in (0, 1], got {t}"
+                )));
+            }
+        }
+        if self.refine_vote && self.refine == 0 {
+            return Err(Error::InvalidParameter(
+                "detector.conv.refine_vote needs refine ≥ 1 (the blocks that vote)".into(),
             ));
         }
         f.validate().map_err(|e| match e {
@@ -616,7 +655,8 @@ impl OfficeExperiment {
             .saturating_mul(side.saturating_pow(2) as u64)
             .saturating_mul(2 * 4);
         let net = self.network.memory_bytes(side * side, train, classes);
-        let d = &self.detector;
+        let resolved = self.detector.resolved();
+        let d = resolved.as_ref().unwrap_or(&self.detector);
         let per_scene = d.background_per_scene.saturating_add(
             d.scenes
                 .objects_max
@@ -759,6 +799,47 @@ mod tests {
         // The thesis' detector writes neither key to the resolved config.
         let text = toml::to_string(&OfficeExperiment::builtin().unwrap()).unwrap();
         assert!(!text.contains("features = \"pixels\""), "{text}");
+    }
+
+    #[test]
+    fn the_conv_detector_overrides_scenes_threshold_and_refinement_and_the_thesis_one_does_not() {
+        let exp =
+            |edit: &dyn Fn(&str) -> String| parse::<OfficeExperiment>(&edit(OFFICE), "o.toml");
+        let to_conv = |s: &str| s.replace("features = \"pixels\"", "features = \"conv\"");
+        let key = |d: &DetectorConfig| {
+            let l = &d.localizer;
+            (d.train_scenes, l.threshold, l.refine, l.refine_vote)
+        };
+        let pixels = OfficeExperiment::builtin().unwrap().detector;
+        assert_eq!(key(&pixels.resolved().unwrap()), (1200, 0.9, 0, false));
+        let text = |d: &DetectorConfig| toml::to_string(d).unwrap();
+        assert_eq!(text(&pixels.resolved().unwrap()), text(&pixels));
+        let conv = exp(&to_conv).unwrap();
+        assert_eq!(
+            key(&conv.detector.resolved().unwrap()),
+            (2400, 0.95, 64, true)
+        );
+        // --quick sizes the conv detector's own scenes too.
+        let quick = conv.clone().quick();
+        assert_eq!(quick.detector.resolved().unwrap().train_scenes, 10);
+        for (from, to, says) in [
+            (
+                "train_scenes = 2400",
+                "train_scenes = 0",
+                "detector.conv.train_scenes",
+            ),
+            (
+                "threshold = 0.95",
+                "threshold = 1.5",
+                "detector.conv.threshold",
+            ),
+            ("refine = 64 ", "refine = 0 ", "refine_vote needs refine"),
+        ] {
+            let e = exp(&|s| to_conv(s).replacen(from, to, 1))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(says), "{from} -> {to}: {e}");
+        }
     }
 
     #[test]

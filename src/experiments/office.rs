@@ -392,7 +392,8 @@ fn run_detector(
     obs: &mut dyn Observer,
     ck: &NetworkCheckpoints,
 ) -> Result<BenchReport> {
-    let cfg = &exp.detector;
+    let resolved = exp.detector.resolved()?;
+    let cfg = &resolved;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (scene_seed, test_seed, crop_seed, train_seed, bench_seed): (u64, u64, u64, u64, u64) = (
         rng.random(),
@@ -433,11 +434,9 @@ fn run_detector(
     }
     network.finetune.max_iterations = cfg.finetune_iterations.unwrap_or(cfg.max_iterations);
     let mut features = crate::training::features::FeaturesConfig::default();
-    let mut localizer = cfg.localizer.clone();
     if let Some(conv) = cfg.conv_front_end()? {
         network.decoder = conv.decoder;
         features = conv.features.clone();
-        localizer.refine = conv.refine;
     }
     let mut trained =
         train_and_evaluate_with(&data, None, &network, &features, train_seed, obs, ck)?;
@@ -468,7 +467,7 @@ fn run_detector(
     let report = bench_scenes(
         &trained.model,
         &scenes_dir,
-        &localizer,
+        &cfg.localizer,
         bench_seed,
         Some(&annotated),
     )?;

@@ -131,6 +131,12 @@ pub struct LocalizerConfig {
     /// for the answer's class becomes the answer. 0: none, the thesis' search.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub refine: usize,
+    /// With `refine`: the answer is the mean box of the hit and of the blocks around it that
+    /// reach the threshold for its class ("box voting": S. Gidaris, N. Komodakis, *Object
+    /// detection via a multi-region & semantic segmentation-aware CNN model*, ICCV 2015)
+    /// instead of the most probable one; its probability is theirs, averaged.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub refine_vote: bool,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -150,6 +156,7 @@ impl Default for LocalizerConfig {
             background: None,
             aspect_ratios: Vec::new(),
             refine: 0,
+            refine_vote: false,
         }
     }
 }
@@ -585,13 +592,42 @@ fn refine<F: Real>(
     }
     let around: Vec<BlockBox> = (0..cfg.refine).map(|_| jittered(&hit, w, h, rng)).collect();
     let p = net.predict_proba(inputs(&around)?.view());
+    let probs = p.axis_iter(Axis(0)).map(|row| row[class].as_f64());
+    if cfg.refine_vote {
+        let voters: Vec<(BlockBox, f64)> = std::iter::once((hit, prob))
+            .chain(around.iter().copied().zip(probs))
+            .filter(|&(_, q)| q >= cfg.threshold)
+            .collect();
+        return Ok((mean_box(&voters), mean_of(&voters), cfg.refine));
+    }
     let mut best = (hit, prob);
-    for (b, row) in around.iter().zip(p.axis_iter(Axis(0))) {
-        if row[class].as_f64() > best.1 {
-            best = (*b, row[class].as_f64());
+    for (b, q) in around.iter().zip(probs) {
+        if q > best.1 {
+            best = (*b, q);
         }
     }
     Ok((best.0, best.1, cfg.refine))
+}
+
+/// The mean of `boxes`' edges, rounded to pixels (`boxes` is not empty).
+fn mean_box(boxes: &[(BlockBox, f64)]) -> BlockBox {
+    let n = boxes.len() as f64;
+    let mean = |f: fn(&BlockBox) -> u32| {
+        (boxes.iter().map(|(b, _)| f64::from(f(b))).sum::<f64>() / n).round() as u32
+    };
+    let (x, y) = (mean(|b| b.x), mean(|b| b.y));
+    let (right, bottom) = (mean(|b| b.x + b.w), mean(|b| b.y + b.h));
+    BlockBox {
+        x,
+        y,
+        w: (right - x).max(1),
+        h: (bottom - y).max(1),
+    }
+}
+
+/// The mean probability of `boxes` (not empty).
+fn mean_of(boxes: &[(BlockBox, f64)]) -> f64 {
+    boxes.iter().map(|(_, q)| q).sum::<f64>() / boxes.len() as f64
 }
 
 /// A block near `b`: each side scaled by 2^u, u uniform in [−¼, ¼], the centre shifted by up
@@ -811,6 +847,7 @@ mod tests {
             background: None,
             aspect_ratios: Vec::new(),
             refine: 0,
+            refine_vote: false,
         }
     }
 
@@ -839,6 +876,61 @@ mod tests {
         assert_eq!(run(&refined).block, b.block);
         // Refinement is off in the thesis' config and not written to its reports.
         assert!(!serde_json::to_string(&plain).unwrap().contains("refine"));
+    }
+
+    #[test]
+    fn box_voting_answers_the_mean_of_the_blocks_that_reach_the_threshold() {
+        let (scene, truth) = scene_with_square(90, 40, 48);
+        let net = bright_net();
+        let voted = LocalizerConfig {
+            refine: 64,
+            refine_vote: true,
+            ..bright_cfg()
+        };
+        let run = |cfg: &LocalizerConfig| {
+            localize(&net, &scene, SIDE, cfg, &mut ChaCha8Rng::seed_from_u64(4)).unwrap()
+        };
+        let plain = run(&bright_cfg());
+        let d = run(&voted);
+        assert!(d.found);
+        assert_eq!(d.blocks_tried, plain.blocks_tried + 64);
+        assert!(d.probability >= voted.threshold, "{d:?}");
+        // Every voter is a hit, and every hit has IoU ≥ 0.5 (see bright_cfg).
+        assert!(d.block.unwrap().iou(&truth) >= 0.5, "{d:?}");
+        assert_eq!(run(&voted).block, d.block);
+        let mean = mean_box(&[
+            (
+                BlockBox {
+                    x: 0,
+                    y: 10,
+                    w: 10,
+                    h: 10,
+                },
+                1.0,
+            ),
+            (
+                BlockBox {
+                    x: 4,
+                    y: 0,
+                    w: 20,
+                    h: 10,
+                },
+                0.5,
+            ),
+        ]);
+        assert_eq!(
+            mean,
+            BlockBox {
+                x: 2,
+                y: 5,
+                w: 15,
+                h: 10
+            }
+        );
+        assert_eq!(mean_of(&[(mean, 1.0), (mean, 0.5)]), 0.75);
+        assert!(!serde_json::to_string(&bright_cfg())
+            .unwrap()
+            .contains("vote"));
     }
 
     #[test]
