@@ -535,9 +535,6 @@ impl DetectorConfig {
 }
 
 impl DetectorConfig {
-    /// The detector's front end and the decoder of its auto-encoders (`None`: `[network]`'s):
-    /// dense for `features = "pixels"`, `[detector.conv]` (required, `kind = "conv"`,
-    /// mean pooling, one channel) for `"conv"`.
     /// The settings the detector trains and searches with: for a conv front end,
     /// `[detector.conv]`'s `train_scenes`, `threshold`, `refine` and `refine_vote` replace
     /// `[detector]`'s; the thesis' pixels detector is `self` unchanged.
@@ -552,6 +549,9 @@ impl DetectorConfig {
         Ok(d)
     }
 
+    /// The detector's front end and the decoder of its auto-encoders (`None`: `[network]`'s):
+    /// dense for `features = "pixels"`, `[detector.conv]` (required, `kind = "conv"`,
+    /// mean pooling, one channel) for `"conv"`.
     pub fn conv_front_end(&self) -> Result<Option<&DetectorConv>> {
         match (self.features, &self.conv) {
             (DetectorFeatures::Pixels, _) => Ok(None),
