@@ -24,7 +24,7 @@ use crate::experiments::localizer::{
 use crate::figures::pr_curve_png;
 use crate::io::{write_json, write_png};
 use crate::vision::detect::{annotate_all, rect_of, AllConfig, BoxScore};
-use crate::vision::localize::{BlockBox, LocalizerConfig};
+use crate::vision::localize::{check_threshold, BlockBox, LocalizerConfig};
 use anyhow::{bail, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -174,12 +174,7 @@ pub fn bench_annotations(
     let side = any_input_side(model, &ann.source)?;
     let background = background_class(model);
     ap.all.validate()?;
-    if !(ap.threshold > 0.0 && ap.threshold <= 1.0) {
-        bail!(
-            "the AP pass's threshold (--ap-threshold) must be in (0, 1], got {}",
-            ap.threshold
-        );
-    }
+    check_threshold("the AP pass's threshold (--ap-threshold)", ap.threshold)?;
     let all_cfg = LocalizerConfig {
         target: None,
         threshold: ap.threshold,

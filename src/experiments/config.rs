@@ -580,11 +580,7 @@ impl DetectorConv {
             at_least_one("detector.conv.train_scenes", n)?;
         }
         if let Some(t) = self.threshold {
-            if !(t > 0.0 && t <= 1.0) {
-                return Err(Error::InvalidParameter(format!(
-                    "detector.conv.threshold must be in (0, 1], got {t}"
-                )));
-            }
+            crate::vision::localize::check_threshold("detector.conv.threshold", t)?;
         }
         if self.refine_vote && self.refine == 0 {
             return Err(Error::InvalidParameter(

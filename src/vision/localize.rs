@@ -161,17 +161,22 @@ impl Default for LocalizerConfig {
     }
 }
 
+/// Checks that a search threshold named `name` (for the message) is a probability in `(0, 1]`.
+pub fn check_threshold(name: &str, threshold: f64) -> Result<()> {
+    if !(threshold > 0.0 && threshold <= 1.0) {
+        return Err(Error::InvalidParameter(format!(
+            "{name} must be in (0, 1], got {threshold}"
+        )));
+    }
+    Ok(())
+}
+
 impl LocalizerConfig {
     /// Checks `threshold ∈ (0, 1]`, `0 < min_block ≤ max_block ≤ 1`, `batch ≥ 1`,
     /// `max_blocks ≥ 1`.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidParameter(m));
-        if !(self.threshold > 0.0 && self.threshold <= 1.0) {
-            return bad(format!(
-                "localizer threshold must be in (0, 1], got {}",
-                self.threshold
-            ));
-        }
+        check_threshold("localizer threshold", self.threshold)?;
         if !(self.min_block > 0.0 && self.min_block <= self.max_block && self.max_block <= 1.0) {
             return bad(format!(
                 "block sizes must satisfy 0 < min_block ≤ max_block ≤ 1, got min_block = {}, \
