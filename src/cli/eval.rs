@@ -5,7 +5,7 @@ use anyhow::{bail, Result};
 use bidirnet::data::model_io::Model;
 use bidirnet::data::Dataset;
 use bidirnet::eval::metrics::{ConfusionMatrix, EvalReport};
-use bidirnet::experiments::load_dataset;
+use bidirnet::experiments::{load_dataset_split, Split};
 use bidirnet::io::write_json;
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -56,7 +56,14 @@ pub fn load_for_model(
 ) -> Result<Dataset<f32>> {
     let size = model.preprocessing.image_height.unwrap_or(50);
     let channels = model.preprocessing.channels();
-    let mut data = load_dataset(path, labels.map(|p| p.as_path()), size, channels)?;
+    // A CIFAR-10 batch folder is evaluated on its test batch.
+    let mut data = load_dataset_split(
+        path,
+        labels.map(|p| p.as_path()),
+        size,
+        channels,
+        Split::Test,
+    )?;
     let expected = model.raw_input_len();
     if data.n_features() != expected {
         bail!(

@@ -8,7 +8,9 @@ use anyhow::Result;
 use bidirnet::experiments::checkpoints::NetworkCheckpoints;
 use bidirnet::experiments::config::ConvExperiment;
 use bidirnet::experiments::trained::train_and_save;
-use bidirnet::experiments::{check_compatible, check_training_classes, load_dataset};
+use bidirnet::experiments::{
+    check_compatible, check_training_classes, load_dataset, load_dataset_split, Split,
+};
 use bidirnet::kernels::precision::Precision;
 use bidirnet::network::activation::Transfer;
 use bidirnet::optim::OptimizerKind;
@@ -125,7 +127,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let train = load_dataset(&a.data, a.labels.as_deref(), a.size, channels)?;
     let test = match &a.test {
         Some(p) => {
-            let t = load_dataset(p, a.test_labels.as_deref(), a.size, channels)?;
+            let t = load_dataset_split(p, a.test_labels.as_deref(), a.size, channels, Split::Test)?;
             check_compatible(&train, &t, p)?;
             Some(t)
         }

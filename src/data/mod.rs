@@ -4,7 +4,8 @@
 //! - an **image folder** ([`load_image_folder`]): one sub-folder per class, as the thesis'
 //!   object and scene data sets (Section 4, Table 1) are organised;
 //! - **IDX** files ([`load_idx`]), the MNIST format used by the UFLDL exercises the thesis'
-//!   sparse auto-encoder follows.
+//!   sparse auto-encoder follows;
+//! - **CIFAR-10 batches** ([`cifar::load_cifar`]), binary or pickled.
 //!
 //! Every image goes through the single preprocessing [`image_to_input`]: grayscale, resize to
 //! `S×S`, scale to `[0, 1]`, flatten **row-major** (`pixel (y, x)` is feature `y·S + x`).
@@ -13,6 +14,7 @@
 //! transpose.
 
 pub mod annotations;
+pub mod cifar;
 pub mod dataset;
 pub mod folder;
 pub mod idx;

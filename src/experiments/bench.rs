@@ -192,6 +192,9 @@ fn conv_features(runs: usize, rng: &mut ChaCha8Rng, _: Precision) -> Result<Timi
         grid: 2,
         pooling: Pooling::Mean,
         contrast_epsilon: 0.01,
+        encoder: Default::default(),
+        threshold: 0.0,
+        split: false,
     };
     let (d, k) = (g.patch_len(), 400);
     let parts = ConvParts {

@@ -32,6 +32,7 @@ pub mod reproduce;
 pub mod rooms;
 pub mod trained;
 
+pub use crate::data::cifar::Split;
 use crate::data::{load_idx, load_image_folder_channels, Dataset};
 use crate::io::write_atomic;
 use crate::training::train::TrainObserver;
@@ -210,6 +211,28 @@ pub fn load_dataset(
     size: usize,
     channels: usize,
 ) -> Result<Dataset<f32>> {
+    load_dataset_split(path, labels, size, channels, Split::Train)
+}
+
+/// [`load_dataset`] for one half of a CIFAR-10 batch folder: `data_batch_*` for
+/// [`Split::Train`] (`--data`), `test_batch` for [`Split::Test`] (`--test`); an image folder,
+/// an IDX file or a single batch file is read whole either way.
+pub fn load_dataset_split(
+    path: &Path,
+    labels: Option<&Path>,
+    size: usize,
+    channels: usize,
+    split: Split,
+) -> Result<Dataset<f32>> {
+    if crate::data::cifar::is_cifar(path) {
+        if labels.is_some() {
+            bail!(
+                "{}: --labels is for IDX files, not CIFAR-10 batches",
+                path.display()
+            );
+        }
+        return Ok(crate::data::cifar::load_cifar(path, split, size, channels)?);
+    }
     let ds = if path.is_dir() {
         if labels.is_some() {
             bail!(

@@ -6,20 +6,25 @@
 //! 1. contrast normalization: x̂ = (x − m·1) / √(v + ε_c), m and v the patch's mean and
 //!    variance;
 //! 2. ZCA whitening: x̃ = W_zca·(x̂ − μ), with μ the mean training patch;
-//! 3. the auto-encoder's encoder: fₖ = σ(Wₖ·x̃ + bₖ), k = 1..K.
+//! 3. the encoder, one of
+//!    - the auto-encoder's own (the thesis'): fₖ = σ(Wₖ·x̃ + bₖ), k = 1..K;
+//!    - the soft threshold (Coates & Ng, "The Importance of Encoding Versus Training with
+//!      Sparse Coding and Vector Quantization", ICML 2011) on the same filters, each scaled to
+//!      unit norm (ŵₖ = Wₖ/‖Wₖ‖, no bias): fₖ = max(0, ŵₖ·x̃ − α); with the polarity split,
+//!      2K maps [max(0, ŵₖ·x̃ − α), max(0, −ŵₖ·x̃ − α)].
 //!
 //! Whitening folds into the encoder: W_f = W·W_zca, b_f = b − W_f·μ, so fₖ = σ(W_f,ₖ·x̂ + b_f,ₖ);
 //! and since x̂ = (x − m·1)/σₓ, W_f·x̂ = (W_f·x − m·(W_f·1)) / σₓ. The K maps at every position
 //! are therefore one matrix product, (positions × p²c) · (p²c × K), over the raw patches,
 //! plus one rank-one correction and a scaling per position.
 //!
-//! The maps are pooled (mean or max) over a g×g grid of nearly equal cells, and the K·g²
+//! The maps are pooled (sum, mean or max) over a g×g grid of nearly equal cells, and the K·g²
 //! pooled values are standardized with the training set's mean and standard deviation.
 //! Pooled features are laid out cell by cell (row of cells, column of cells, feature).
 
 use crate::kernels::linalg::gemm;
 use crate::kernels::vmath::sigmoid_bias;
-use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis};
+use ndarray::{Array1, Array2, ArrayView1, ArrayView2, ArrayViewMut2, Axis};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -32,6 +37,45 @@ pub enum Pooling {
     Mean,
     /// The maximum over the cell.
     Max,
+    /// The sum over the cell (Coates et al.'s quadrant pooling).
+    Sum,
+}
+
+/// What each position's filter responses become (see the module header).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Encoder {
+    /// The auto-encoder's encoder, σ(W·x̃ + b).
+    #[default]
+    Sigmoid,
+    /// max(0, ŵ·x̃ − α) on the unit-norm filters.
+    SoftThreshold,
+}
+
+impl Encoder {
+    /// The default (for `skip_serializing_if`).
+    pub fn is_sigmoid(&self) -> bool {
+        *self == Encoder::Sigmoid
+    }
+}
+
+impl std::str::FromStr for Encoder {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "sigmoid" => Ok(Self::Sigmoid),
+            "soft_threshold" => Ok(Self::SoftThreshold),
+            _ => Err(format!("unknown encoder '{s}' (sigmoid or soft_threshold)")),
+        }
+    }
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 /// The geometry of the transform.
@@ -50,12 +94,29 @@ pub struct ConvGeometry {
     pub pooling: Pooling,
     /// ε_c of the contrast normalization.
     pub contrast_epsilon: f64,
+    /// The encoder (absent in the models of earlier versions: the sigmoid).
+    #[serde(default, skip_serializing_if = "Encoder::is_sigmoid")]
+    pub encoder: Encoder,
+    /// α of the soft threshold.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub threshold: f64,
+    /// The soft threshold's polarity split: 2K maps instead of K.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub split: bool,
 }
 
 impl ConvGeometry {
     /// p²c, the length of a patch.
     pub fn patch_len(&self) -> usize {
         self.patch_size * self.patch_size * self.channels
+    }
+    /// Maps per filter: 2 with the polarity split, else 1.
+    pub fn maps_per_filter(&self) -> usize {
+        if self.split {
+            2
+        } else {
+            1
+        }
     }
     /// Positions of the maps along (y, x).
     pub fn map_size(&self) -> (usize, usize) {
@@ -84,6 +145,15 @@ impl ConvGeometry {
         }
         if !(self.contrast_epsilon.is_finite() && self.contrast_epsilon >= 0.0) {
             return Err("contrast_epsilon must be finite and >= 0".into());
+        }
+        if !(self.threshold.is_finite() && self.threshold >= 0.0) {
+            return Err(format!(
+                "threshold must be finite and >= 0, got {}",
+                self.threshold
+            ));
+        }
+        if self.encoder == Encoder::Sigmoid && (self.split || self.threshold != 0.0) {
+            return Err("threshold and split are for the soft_threshold encoder".into());
         }
         Ok(())
     }
@@ -128,7 +198,7 @@ impl ConvFeatures {
         geometry.check()?;
         let d = geometry.patch_len();
         let k = parts.weights.nrows();
-        let pooled = k * geometry.grid * geometry.grid;
+        let pooled = k * geometry.maps_per_filter() * geometry.grid * geometry.grid;
         let shapes_ok = parts.zca_mean.len() == d
             && parts.zca.dim() == (d, d)
             && parts.weights.ncols() == d
@@ -141,12 +211,10 @@ impl ConvFeatures {
                 geometry.grid
             ));
         }
-        let w64 = parts.weights.mapv(f64::from);
+        let (w64, b64) = encoder_weights(&geometry, &parts);
         let folded = w64.dot(&parts.zca.mapv(f64::from)); // (K, d)
-        let folded_bias =
-            Array1::from_iter((0..k).map(|j| {
-                parts.bias[j] as f64 - folded.row(j).dot(&parts.zca_mean.mapv(f64::from))
-            }));
+        let mu = parts.zca_mean.mapv(f64::from);
+        let folded_bias = Array1::from_iter((0..k).map(|j| b64[j] - folded.row(j).dot(&mu)));
         let ones_response = folded.sum_axis(Axis(1));
         Ok(Self {
             folded_t: folded.t().mapv(|v| v as f32),
@@ -162,28 +230,44 @@ impl ConvFeatures {
         self.folded_t.t().to_owned()
     }
 
-    /// K, the number of learned features.
-    pub fn n_maps(&self) -> usize {
+    /// K, the number of learned filters.
+    pub fn n_filters(&self) -> usize {
         self.parts.weights.nrows()
     }
 
-    /// K·g², the length of an output row.
+    /// The maps of an image: K, or 2K with the polarity split.
+    pub fn n_maps(&self) -> usize {
+        self.n_filters() * self.geometry.maps_per_filter()
+    }
+
+    /// (maps)·g², the length of an output row.
     pub fn output_len(&self) -> usize {
         self.n_maps() * self.geometry.grid * self.geometry.grid
     }
 
     /// The pooled, unstandardized features of every image (one row each).  (n, K·g²)
     pub fn pooled(&self, images: ArrayView2<f32>) -> Array2<f32> {
-        let rows: Vec<Vec<f32>> = images
-            .axis_iter(Axis(0))
-            .into_par_iter()
-            .map(|img| self.pool(&self.maps(img)))
-            .collect();
-        let mut out = Array2::zeros((rows.len(), self.output_len()));
-        for (mut o, r) in out.rows_mut().into_iter().zip(rows) {
-            o.assign(&ArrayView1::from(&r[..]));
-        }
+        let mut out = Array2::zeros((images.nrows(), self.output_len()));
+        self.pooled_into(images, out.view_mut());
         out
+    }
+
+    /// [`Self::pooled`] into the rows of `out`, which the caller allocated.  (n, K·g²)
+    pub fn pooled_into(&self, images: ArrayView2<f32>, mut out: ArrayViewMut2<f32>) {
+        assert_eq!(
+            out.dim(),
+            (images.nrows(), self.output_len()),
+            "pooled_into: shape"
+        );
+        out.axis_iter_mut(Axis(0))
+            .into_par_iter()
+            .zip(images.axis_iter(Axis(0)))
+            .for_each(|(mut o, img)| {
+                let o = o
+                    .as_slice_mut()
+                    .expect("rows of a standard matrix are contiguous");
+                self.pool(&self.maps(img), o);
+            });
     }
 
     /// The standardized features of every image: (pooled − mean) / std.  (n, K·g²)
@@ -193,11 +277,12 @@ impl ConvFeatures {
         f
     }
 
-    /// The K feature maps of one image, position by position.  (positions, K)
+    /// The feature maps of one image, position by position.  (positions, maps)
     pub fn maps(&self, image: ArrayView1<f32>) -> Array2<f32> {
         let g = &self.geometry;
         let patches = im2col(image, g); // (P, d)
-        let mut z = Array2::zeros((patches.nrows(), self.n_maps()));
+        let k = self.n_filters();
+        let mut z = Array2::zeros((patches.nrows(), k));
         gemm(
             1.0,
             patches.view(),
@@ -218,28 +303,73 @@ impl ConvFeatures {
             for (zk, &rk) in zrow.iter_mut().zip(r) {
                 *zk = (*zk - m * rk) * scale;
             }
-            sigmoid_bias(zrow, b);
+            if g.encoder == Encoder::Sigmoid {
+                sigmoid_bias(zrow, b);
+            }
         }
-        z
+        match g.encoder {
+            Encoder::Sigmoid => z,
+            Encoder::SoftThreshold => soft_threshold(&z, b, g.threshold as f32, g.split),
+        }
     }
 
-    /// Mean or max of each map over each of the g×g cells.  (K·g²)
-    fn pool(&self, maps: &Array2<f32>) -> Vec<f32> {
+    /// Sum, mean or max of each map over each of the g×g cells, into `out`.  (maps·g²)
+    fn pool(&self, maps: &Array2<f32>, out: &mut [f32]) {
         let g = &self.geometry;
         let (mh, mw) = g.map_size();
         let k = self.n_maps();
-        let mut out = vec![0.0f32; self.output_len()];
         for (cy, ys) in cells(mh, g.grid).enumerate() {
             for (cx, xs) in cells(mw, g.grid).enumerate() {
                 let cell = &mut out[(cy * g.grid + cx) * k..][..k];
                 pool_cell(maps, mw, ys.clone(), xs, g.pooling, cell);
             }
         }
-        out
     }
 }
 
-/// Summarizes the positions (ys × xs) of the maps into `cell` (one value per map).
+/// The encoder's weights and bias in whitened space, in f64: the auto-encoder's for the
+/// sigmoid; its rows scaled to unit norm, with no bias, for the soft threshold.
+fn encoder_weights(g: &ConvGeometry, parts: &ConvParts) -> (Array2<f64>, Array1<f64>) {
+    let mut w = parts.weights.mapv(f64::from);
+    match g.encoder {
+        Encoder::Sigmoid => (w, parts.bias.mapv(f64::from)),
+        Encoder::SoftThreshold => {
+            for mut row in w.rows_mut() {
+                let norm = row.dot(&row).sqrt();
+                if norm > 0.0 {
+                    row /= norm;
+                }
+            }
+            (w, Array1::zeros(parts.bias.len()))
+        }
+    }
+}
+
+/// The soft threshold of the responses z + b: max(0, z + b − α), followed with the split by
+/// max(0, −(z + b) − α).  (positions, K or 2K)
+fn soft_threshold(z: &Array2<f32>, bias: &[f32], alpha: f32, split: bool) -> Array2<f32> {
+    let k = z.ncols();
+    let width = if split { 2 * k } else { k };
+    let mut out = Array2::zeros((z.nrows(), width));
+    for (zrow, mut orow) in z.rows().into_iter().zip(out.rows_mut()) {
+        let zrow = zrow
+            .as_slice()
+            .expect("rows of a standard matrix are contiguous");
+        let orow = orow
+            .as_slice_mut()
+            .expect("rows of a standard matrix are contiguous");
+        let (pos, neg) = orow.split_at_mut(k);
+        for ((o, &v), &b) in pos.iter_mut().zip(zrow).zip(bias) {
+            *o = (v + b - alpha).max(0.0);
+        }
+        for ((o, &v), &b) in neg.iter_mut().zip(zrow).zip(bias) {
+            *o = (-(v + b) - alpha).max(0.0);
+        }
+    }
+    out
+}
+
+/// Summarizes the positions (ys × xs) of the maps into `cell` (one value per map), in f64.
 fn pool_cell(
     maps: &Array2<f32>,
     map_width: usize,
@@ -248,22 +378,25 @@ fn pool_cell(
     pooling: Pooling,
     cell: &mut [f32],
 ) {
-    let mut acc = vec![
-        if pooling == Pooling::Max {
-            f64::NEG_INFINITY
-        } else {
-            0.0
-        };
-        cell.len()
-    ];
+    let start = if pooling == Pooling::Max {
+        f64::NEG_INFINITY
+    } else {
+        0.0
+    };
+    let mut acc = vec![start; cell.len()];
     let count = (ys.len() * xs.len()) as f64;
     for y in ys {
         for x in xs.clone() {
-            for (a, &v) in acc.iter_mut().zip(maps.row(y * map_width + x)) {
-                *a = match pooling {
-                    Pooling::Mean => *a + v as f64,
-                    Pooling::Max => a.max(v as f64),
-                };
+            let row = maps.row(y * map_width + x);
+            let row = row
+                .as_slice()
+                .expect("rows of a standard matrix are contiguous");
+            if pooling == Pooling::Max {
+                acc.iter_mut()
+                    .zip(row)
+                    .for_each(|(a, &v)| *a = a.max(v as f64));
+            } else {
+                acc.iter_mut().zip(row).for_each(|(a, &v)| *a += v as f64);
             }
         }
     }
@@ -344,6 +477,9 @@ mod tests {
             grid: 2,
             pooling,
             contrast_epsilon: 0.01,
+            encoder: Default::default(),
+            threshold: 0.0,
+            split: false,
         }
     }
 
@@ -367,7 +503,7 @@ mod tests {
     fn reference(g: &ConvGeometry, p: &ConvParts, image: &[f32]) -> Vec<f32> {
         let (mh, mw) = g.map_size();
         let k = p.weights.nrows();
-        let mut maps = Array2::<f32>::zeros((mh * mw, k));
+        let mut maps = Array2::<f32>::zeros((mh * mw, k * g.maps_per_filter()));
         for my in 0..mh {
             for mx in 0..mw {
                 let mut x = Vec::new();
@@ -394,24 +530,33 @@ mod tests {
                     })
                     .collect();
                 for j in 0..k {
-                    let z: f64 = (0..x.len())
-                        .map(|i| p.weights[[j, i]] as f64 * white[i])
-                        .sum::<f64>()
-                        + p.bias[j] as f64;
-                    maps[[my * mw + mx, j]] = (1.0 / (1.0 + (-z).exp())) as f32;
+                    let w = p.weights.row(j).mapv(f64::from);
+                    let wx: f64 = (0..x.len()).map(|i| w[i] * white[i]).sum();
+                    let pos = my * mw + mx;
+                    if g.encoder == Encoder::Sigmoid {
+                        let z = wx + p.bias[j] as f64;
+                        maps[[pos, j]] = (1.0 / (1.0 + (-z).exp())) as f32;
+                        continue;
+                    }
+                    let z = wx / w.dot(&w).sqrt();
+                    maps[[pos, j]] = (z - g.threshold).max(0.0) as f32;
+                    if g.split {
+                        maps[[pos, k + j]] = (-z - g.threshold).max(0.0) as f32;
+                    }
                 }
             }
         }
         let mut out = Vec::new();
         for ys in cells(mh, g.grid) {
             for xs in cells(mw, g.grid) {
-                for j in 0..k {
+                for j in 0..k * g.maps_per_filter() {
                     let vals: Vec<f32> = ys
                         .clone()
                         .flat_map(|y| xs.clone().map(move |x| (y, x)))
                         .map(|(y, x)| maps[[y * mw + x, j]])
                         .collect();
                     out.push(match g.pooling {
+                        Pooling::Sum => vals.iter().sum::<f32>(),
                         Pooling::Mean => vals.iter().sum::<f32>() / vals.len() as f32,
                         Pooling::Max => vals.iter().cloned().fold(f32::MIN, f32::max),
                     });
@@ -423,9 +568,25 @@ mod tests {
 
     #[test]
     fn the_folded_transform_matches_the_definition() {
-        for pooling in [Pooling::Mean, Pooling::Max] {
-            let g = geometry(pooling);
-            let p = parts(&g, 5);
+        let soft = |split| ConvGeometry {
+            encoder: Encoder::SoftThreshold,
+            threshold: 0.25,
+            split,
+            ..geometry(Pooling::Sum)
+        };
+        let geometries = [
+            geometry(Pooling::Mean),
+            geometry(Pooling::Max),
+            geometry(Pooling::Sum),
+            soft(false),
+            soft(true),
+        ];
+        for g in geometries {
+            let pooling = g.pooling;
+            let mut p = parts(&g, 5);
+            let pooled = 5 * g.maps_per_filter() * g.grid * g.grid;
+            p.feature_mean = Array1::zeros(pooled);
+            p.feature_std = Array1::ones(pooled);
             let conv = ConvFeatures::new(g.clone(), p.clone()).unwrap();
             let images = Array2::from_shape_fn((3, g.input_len()), |(i, j)| {
                 ((i * 7 + j * 13) % 29) as f32 / 29.0
@@ -433,8 +594,14 @@ mod tests {
             let got = conv.pooled(images.view());
             for (i, img) in images.rows().into_iter().enumerate() {
                 let want = reference(&g, &p, img.as_slice().unwrap());
+                assert_eq!(got.row(i).len(), want.len());
                 for (a, b) in got.row(i).iter().zip(&want) {
-                    assert!((a - b).abs() < 2e-5, "{pooling:?}: {a} vs {b}");
+                    // Sums of 8 positions: 8× the tolerance of one.
+                    assert!(
+                        (a - b).abs() < 2e-4,
+                        "{pooling:?} {:?}: {a} vs {b}",
+                        g.encoder
+                    );
                 }
             }
         }

@@ -17,11 +17,12 @@ use crate::kernels::eigen::symmetric_eigen;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::SparseAeParams;
 use crate::network::conv::{
-    normalize_contrast, standardize, ConvFeatures, ConvGeometry, ConvParts, Pooling,
+    normalize_contrast, standardize, ConvFeatures, ConvGeometry, ConvParts, Encoder, Pooling,
 };
 use crate::optim::OptimizerConfig;
 use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand::Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Which front end turns an image into the network's input.
@@ -65,6 +66,16 @@ pub struct FeaturesConfig {
     pub zca_epsilon: f64,
     /// ε_c of the per-patch contrast normalization (inputs in [0, 1]).
     pub contrast_epsilon: f64,
+    /// The encoder applied to the learned filters: the auto-encoder's sigmoid (the default)
+    /// or the soft threshold max(0, ŵ·x̃ − α) (see [`crate::network::conv`]).
+    #[serde(skip_serializing_if = "Encoder::is_sigmoid")]
+    pub encoder: Encoder,
+    /// α of the soft threshold.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub threshold: f64,
+    /// The soft threshold's polarity split (2K maps).
+    #[serde(skip_serializing_if = "is_false")]
+    pub split: bool,
     /// Random patches the auto-encoder learns from.
     pub patches: usize,
     /// The patch auto-encoder: ρ, β, λ (its decoder is always `purelin`).
@@ -89,6 +100,9 @@ impl Default for FeaturesConfig {
             pooling: Pooling::Mean,
             zca_epsilon: 0.1,
             contrast_epsilon: 0.01,
+            encoder: Encoder::Sigmoid,
+            threshold: 0.0,
+            split: false,
             patches: 20_000,
             sparsity_target: 0.035,
             sparsity_weight: 5.0,
@@ -96,6 +110,14 @@ impl Default for FeaturesConfig {
             optimizer: OptimizerConfig::default(),
         }
     }
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 impl FeaturesConfig {
@@ -188,6 +210,9 @@ impl FeaturesConfig {
             grid: self.grid,
             pooling: self.pooling,
             contrast_epsilon: self.contrast_epsilon,
+            encoder: self.encoder,
+            threshold: self.threshold,
+            split: self.split,
         };
         g.check()
             .map_err(|m| Error::InvalidParameter(format!("features: {m}")))?;
@@ -284,7 +309,7 @@ pub fn learn_conv_features(
         rng,
         observer,
     )?;
-    let pooled_len = cfg.features * cfg.grid * cfg.grid;
+    let pooled_len = cfg.features * if cfg.split { 2 } else { 1 } * cfg.grid * cfg.grid;
     let parts = ConvParts {
         zca_mean,
         zca: zca_matrix,
@@ -308,17 +333,35 @@ pub fn learn_conv_features(
     })
 }
 
-/// The mean and (population) standard deviation of every column, in f64.
-fn column_mean_std(x: ArrayView2<f32>) -> (Array1<f32>, Array1<f32>) {
-    let x64 = x.mapv(f64::from);
-    let mean = x64
-        .mean_axis(Axis(0))
-        .unwrap_or_else(|| Array1::zeros(x.ncols()));
-    let var = (&x64 - &mean)
-        .mapv(|v| v * v)
-        .mean_axis(Axis(0))
-        .unwrap_or_else(|| Array1::zeros(x.ncols()));
-    (mean.mapv(|v| v as f32), var.mapv(|v| v.sqrt() as f32))
+/// The mean and (population) standard deviation of every column, in f64: each column's sum
+/// over the rows in order, then its squared deviations likewise (no f64 copy of `x`; columns
+/// in parallel blocks, so the bits do not depend on the thread count).
+pub fn column_mean_std(x: ArrayView2<f32>) -> (Array1<f32>, Array1<f32>) {
+    let n = x.nrows().max(1) as f64;
+    let block = 256;
+    let blocks: Vec<(Vec<f32>, Vec<f32>)> = (0..x.ncols().div_ceil(block))
+        .into_par_iter()
+        .map(|b| {
+            let cols = b * block..((b + 1) * block).min(x.ncols());
+            let part = x.slice(ndarray::s![.., cols]);
+            let mut sum = vec![0.0f64; part.ncols()];
+            for row in part.rows() {
+                sum.iter_mut().zip(row).for_each(|(s, &v)| *s += v as f64);
+            }
+            let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+            let mut dev = vec![0.0f64; part.ncols()];
+            for row in part.rows() {
+                for ((d, &v), m) in dev.iter_mut().zip(row).zip(&mean) {
+                    let c = v as f64 - m;
+                    *d += c * c;
+                }
+            }
+            let std = dev.iter().map(|d| (d / n).sqrt() as f32).collect();
+            (mean.iter().map(|&m| m as f32).collect(), std)
+        })
+        .collect();
+    let (mean, std): (Vec<Vec<f32>>, Vec<Vec<f32>>) = blocks.into_iter().unzip();
+    (Array1::from(mean.concat()), Array1::from(std.concat()))
 }
 
 #[cfg(test)]

@@ -135,11 +135,6 @@ impl TrainConfig {
 
     /// Checks every range once.
     pub fn validate(&self) -> Result<()> {
-        if self.hidden_sizes.is_empty() {
-            return Err(Error::InvalidParameter(
-                "at least one hidden layer is needed".into(),
-            ));
-        }
         for l in 0..self.hidden_sizes.len() {
             self.layer_params(l).validate()?;
         }

@@ -358,6 +358,9 @@ mod tests {
             grid,
             pooling: Pooling::Mean,
             contrast_epsilon: 0.01,
+            encoder: Default::default(),
+            threshold: 0.0,
+            split: false,
         };
         let parts = ConvParts {
             zca_mean: Array1::zeros(d),
