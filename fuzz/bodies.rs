@@ -21,13 +21,23 @@ use std::path::Path;
 pub type Body = fn(&[u8]) -> bool;
 
 /// The readers under test, by target name.
-pub const TARGETS: [(&str, Body); 5] = [
+pub const TARGETS: [(&str, Body); 6] = [
     ("idx", idx),
     ("model", model),
     ("experiment", experiment),
     ("csv", csv),
     ("annotations", annotations),
+    ("cifar", cifar),
 ];
+
+/// A CIFAR-10 batch: byte 0 even, the rest is a binary batch; odd, a pickled one.
+pub fn cifar(data: &[u8]) -> bool {
+    let Some((&flags, rest)) = data.split_first() else {
+        return false;
+    };
+    let origin = Path::new(if flags & 1 == 1 { "data_batch_1" } else { "data_batch_1.bin" });
+    bidirnet::data::cifar::parse_batch(rest, flags & 1 == 1, origin).is_ok()
+}
 
 /// IDX images (and labels): byte 0 chooses whether labels follow, bytes 1–2 (little-endian)
 /// where the images end.
@@ -223,6 +233,19 @@ fn format1(weights: &[u8], json: &str) -> (Vec<u8>, String) {
 }
 
 /// Valid inputs of every target, by target name: (file name, bytes).
+/// Two records of a batch, binary or pickled, behind the format byte of [`cifar`].
+fn cifar_seed(pickle: bool) -> Vec<u8> {
+    use bidirnet::data::cifar::{write, IMAGE_BYTES};
+    let images: Vec<u8> = (0..2 * IMAGE_BYTES).map(|i| (i % 251) as u8).collect();
+    let mut out = vec![u8::from(pickle)];
+    if pickle {
+        out.extend(write::pickle(&[3, 7], &images));
+    } else {
+        out.extend(write::binary(&[3, 7], &images));
+    }
+    out
+}
+
 pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
     let images = idx_bytes(
         &[3, 2, 2],
@@ -255,6 +278,8 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
         ("experiment", "conv.toml", conv.as_bytes().to_vec()),
         ("experiment", "rooms.toml", rooms.as_bytes().to_vec()),
         ("csv", "fuse_trio", csv_trio()),
+        ("cifar", "binary", cifar_seed(false)),
+        ("cifar", "pickle", cifar_seed(true)),
         ("annotations", "coco.json", tagged(0, COCO_SEED)),
         ("annotations", "scenes.json", tagged(0, SCENES_SEED)),
         ("annotations", "voc.xml", tagged(1, VOC_SEED)),

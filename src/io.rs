@@ -52,6 +52,15 @@ pub fn set_memory_limit(bytes: u64) {
     MEMORY_LIMIT.store(bytes, std::sync::atomic::Ordering::Relaxed);
 }
 
+/// The process' peak resident memory in bytes (`VmHWM` of `/proc/self/status`), where the
+/// system tells it.
+pub fn peak_resident_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
 /// Refuses `bytes` (what `what` would need) above the [`memory_limit`], before allocating.
 ///
 /// # Errors

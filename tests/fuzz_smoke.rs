@@ -8,7 +8,7 @@ mod bodies;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// Mutations per target; all five targets together take well under a second in release.
+/// Mutations per target; all six targets together take well under a second in release.
 const ITERATIONS: usize = 3000;
 
 /// Values that stress header fields (sizes, counts, lengths) when written over them.

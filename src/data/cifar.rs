@@ -246,9 +246,24 @@ fn check_class_names(names: &[String], dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// A binary batch: whole 3073-byte records.
+/// Parses the bytes of one batch (`pickle`: the Python form, else the binary one) into its
+/// labels and planar images (3072 bytes each); `origin` is named in errors.
+pub fn parse_batch(bytes: &[u8], pickle: bool, origin: &Path) -> Result<(Vec<usize>, Vec<u8>)> {
+    let batch = if pickle {
+        parse_pickle(bytes, origin)?
+    } else {
+        parse_binary(bytes, origin)?
+    };
+    Ok((batch.labels, batch.images))
+}
+
+/// A binary batch file.
 fn read_binary(path: &Path) -> Result<Batch> {
-    let bytes = crate::io::read_limited(path, MAX_BATCH_BYTES)?;
+    parse_binary(&crate::io::read_limited(path, MAX_BATCH_BYTES)?, path)
+}
+
+/// A binary batch: whole 3073-byte records.
+fn parse_binary(bytes: &[u8], path: &Path) -> Result<Batch> {
     if bytes.is_empty() || bytes.len() % RECORD_BYTES != 0 {
         return Err(Error::format(
             path,
@@ -271,11 +286,15 @@ fn read_binary(path: &Path) -> Result<Batch> {
 
 /// Parses a pickle file into a value (numpy arrays as their `BUILD` state).
 fn read_pickle_value(path: &Path) -> Result<Value> {
-    let bytes = crate::io::read_limited(path, MAX_BATCH_BYTES)?;
+    pickle_value(&crate::io::read_limited(path, MAX_BATCH_BYTES)?, path)
+}
+
+/// Parses pickle bytes into a value.
+fn pickle_value(bytes: &[u8], path: &Path) -> Result<Value> {
     let options = serde_pickle::DeOptions::new()
         .replace_unresolved_globals()
         .keep_restore_state();
-    serde_pickle::value_from_slice(&bytes, options)
+    serde_pickle::value_from_slice(bytes, options)
         .map_err(|e| Error::format(path, format!("not a readable pickle: {e}")))
 }
 
@@ -291,9 +310,14 @@ fn dict_entry<'a>(dict: &'a Value, key: &str) -> Option<&'a Value> {
     })
 }
 
-/// A pickle batch: `labels` and the `data` array.
+/// A pickle batch file.
 fn read_pickle(path: &Path) -> Result<Batch> {
-    let value = read_pickle_value(path)?;
+    parse_pickle(&crate::io::read_limited(path, MAX_BATCH_BYTES)?, path)
+}
+
+/// A pickle batch: `labels` and the `data` array.
+fn parse_pickle(bytes: &[u8], path: &Path) -> Result<Batch> {
+    let value = pickle_value(bytes, path)?;
     let bad = |m: String| Error::format(path, m);
     if !matches!(value, Value::Dict(_)) {
         return Err(bad("the pickle is not a dict (a CIFAR batch is one)".into()));

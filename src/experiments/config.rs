@@ -19,6 +19,7 @@ const TEST1: &str = include_str!("../../experiments/poc_test1.toml");
 const TEST2: &str = include_str!("../../experiments/poc_test2.toml");
 const OFFICE: &str = include_str!("../../experiments/office.toml");
 const CONV: &str = include_str!("../../experiments/conv.toml");
+const CIFAR10: &str = include_str!("../../experiments/cifar10.toml");
 
 /// A config that can check its own ranges.
 pub trait Experiment: DeserializeOwned {
@@ -307,6 +308,47 @@ impl Experiment for ConvExperiment {
             ));
         }
         self.features.validate()
+    }
+}
+
+/// An experiment file for `bidirnet train --config` (`experiments/cifar10.toml`): how the
+/// images are read, the front end and the network on top; the data sets come from the
+/// command line, whose options override the file's.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainExperiment {
+    pub name: String,
+    pub reproduces: String,
+    /// The seed when `--seed` is not given.
+    pub seed: u64,
+    pub data: TrainData,
+    #[serde(default, skip_serializing_if = "FeaturesConfig::is_dense")]
+    pub features: FeaturesConfig,
+    pub network: TrainConfig,
+}
+
+/// The `[data]` table of a training experiment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainData {
+    /// Images are resized to `size × size` (CIFAR-10: 32, its own size).
+    pub size: usize,
+    /// Read in colour (RGB, channels last) instead of gray.
+    pub color: bool,
+}
+
+impl TrainExperiment {
+    /// The built-in `experiments/cifar10.toml`.
+    pub fn cifar10() -> Result<Self> {
+        parse(CIFAR10, "experiments/cifar10.toml")
+    }
+}
+
+impl Experiment for TrainExperiment {
+    fn validate(&self) -> Result<()> {
+        at_least_one("data.size", self.data.size)?;
+        self.features.validate()?;
+        self.network.validate()
     }
 }
 

@@ -11,7 +11,7 @@ use crate::eval::metrics::EvalReport;
 use crate::figures::confusion_png;
 use crate::io::write_json;
 use crate::network::stack::StackedNetwork;
-use crate::training::features::{learn_conv_features, FeaturesConfig};
+use crate::training::features::{learn_conv_features, transform_with_progress, FeaturesConfig};
 use crate::training::train::{
     evaluate, finetune_with, pretrain_with, Checkpointing, StageReport, TrainConfig,
 };
@@ -19,6 +19,7 @@ use anyhow::{Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// What `report.json` holds.
@@ -33,6 +34,16 @@ pub struct TrainReport {
     pub stages: Vec<StageReport>,
     pub before_finetune: Option<EvalReport>,
     pub after_finetune: Option<EvalReport>,
+    /// The final evaluation on the test data: `after_finetune`, or `before_finetune` when
+    /// nothing is fine-tuned (a head on fixed features).
+    pub test: Option<EvalReport>,
+    /// Wall-clock seconds of each part of the run ("reading", "features" — learning the
+    /// filters —, "encoding train", "encoding test", each network stage, "total").
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub seconds: BTreeMap<String, f64>,
+    /// The process' peak resident memory (`VmHWM` of `/proc/self/status`), where known.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_memory_bytes: Option<u64>,
 }
 
 /// A trained model with its evaluations.
@@ -161,8 +172,11 @@ fn assemble(
         test_examples: test.map(|t| t.len()),
         classes: train.class_names.clone(),
         stages,
+        test: after_finetune.clone().or_else(|| before_finetune.clone()),
         before_finetune,
         after_finetune,
+        seconds: BTreeMap::new(),
+        peak_memory_bytes: None,
     };
     Trained { model, report }
 }
@@ -247,8 +261,23 @@ fn behind_features(
     };
     // The training images were transformed while fitting the statistics; the test set once.
     let ftrain = with_inputs(train, learned.train_features);
-    let ftest = test.map(|t| with_inputs(t, conv.transform(t.inputs.view())));
+    let clock = std::time::Instant::now();
+    let ftest = match test {
+        Some(t) => {
+            let f =
+                transform_with_progress(&conv, t.inputs.view(), "encoding test images", observer)?;
+            Some(with_inputs(t, f))
+        }
+        None => None,
+    };
+    let test_seconds = clock.elapsed().as_secs_f64();
     let mut trained = network(&ftrain, ftest.as_ref(), observer)?;
+    let seconds = &mut trained.report.seconds;
+    seconds.insert("features".into(), learned.report.seconds);
+    seconds.insert("encoding train".into(), learned.encoding_seconds);
+    if test.is_some() {
+        seconds.insert("encoding test".into(), test_seconds);
+    }
     trained.model.preprocessing =
         Preprocessing::image_with_channels(h, w, channels, crate::data::RESIZE_FILTER_NAME);
     trained.model.training["features"] = serde_json::to_value(features)?;
@@ -284,13 +313,16 @@ pub fn save_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
 }
 
 /// `bidirnet train`: trains on `train` (evaluating on `test`), saves the model directory
-/// `ck.dir` and deletes the run's checkpoints once it is written.
+/// `ck.dir` and deletes the run's checkpoints once it is written; `reading_seconds` (the time
+/// the data took to read) goes into the report's timings.
+#[allow(clippy::too_many_arguments)]
 pub fn train_and_save(
     train: &Dataset<f32>,
     test: Option<&Dataset<f32>>,
     cfg: &TrainConfig,
     features: &FeaturesConfig,
     seed: u64,
+    reading_seconds: f64,
     observer: &mut dyn Observer,
     ck: &NetworkCheckpoints,
 ) -> Result<Trained> {
@@ -312,7 +344,18 @@ pub fn train_and_save(
         .context("train_and_save: no model folder to save into")?;
     let dirs = [dir.clone()];
     ck.args.check(&dirs)?;
-    let trained = train_and_evaluate_with(train, test, cfg, features, seed, observer, ck)?;
+    let clock = std::time::Instant::now();
+    let mut trained = train_and_evaluate_with(train, test, cfg, features, seed, observer, ck)?;
+    let report = &mut trained.report;
+    for st in &report.stages {
+        report.seconds.entry(st.stage.clone()).or_insert(st.seconds);
+    }
+    report.seconds.insert("reading".into(), reading_seconds);
+    report.seconds.insert(
+        "total".into(),
+        reading_seconds + clock.elapsed().as_secs_f64(),
+    );
+    report.peak_memory_bytes = crate::io::peak_resident_bytes();
     save_trained(&trained, &dir, "test").with_context(|| format!("saving {}", dir.display()))?;
     ck.args.finish(&dirs)?;
     Ok(trained)

@@ -266,7 +266,7 @@ impl ConvFeatures {
                 let o = o
                     .as_slice_mut()
                     .expect("rows of a standard matrix are contiguous");
-                self.pool(&self.maps(img), o);
+                self.pool_image(img, o);
             });
     }
 
@@ -279,49 +279,111 @@ impl ConvFeatures {
 
     /// The feature maps of one image, position by position.  (positions, maps)
     pub fn maps(&self, image: ArrayView1<f32>) -> Array2<f32> {
+        let positions = self.geometry.map_size();
+        let patches = im2col_rows(image, &self.geometry, 0..positions.0);
+        let mut z = self.responses(patches.view());
+        let mut maps = Array2::zeros((z.nrows(), self.n_maps()));
+        for (mut zrow, mut mrow) in z.rows_mut().into_iter().zip(maps.rows_mut()) {
+            let zrow = zrow.as_slice_mut().expect("contiguous");
+            self.encode(zrow, mrow.as_slice_mut().expect("contiguous"));
+        }
+        maps
+    }
+
+    /// W_f·x̂ of every patch (one a row): the raw product, its rank-one correction and the
+    /// scaling.  (patches, K)
+    fn responses(&self, patches: ArrayView2<f32>) -> Array2<f32> {
         let g = &self.geometry;
-        let patches = im2col(image, g); // (P, d)
-        let k = self.n_filters();
-        let mut z = Array2::zeros((patches.nrows(), k));
-        gemm(
-            1.0,
-            patches.view(),
-            self.folded_t.view(),
-            0.0,
-            &mut z.view_mut(),
-        );
+        let mut z = Array2::zeros((patches.nrows(), self.n_filters()));
+        gemm(1.0, patches, self.folded_t.view(), 0.0, &mut z.view_mut());
         let d = g.patch_len() as f64;
         let r = self.ones_response.as_slice().expect("contiguous");
-        let b = self.folded_bias.as_slice().expect("contiguous");
         for (mut zrow, prow) in z.rows_mut().into_iter().zip(patches.rows()) {
             let (m, scale) = contrast(prow, d, g.contrast_epsilon);
             let (m, scale) = (m as f32, scale as f32);
             let zrow = zrow
                 .as_slice_mut()
                 .expect("rows of a standard matrix are contiguous");
-            // z ← (z − m·r)·scale, then σ(z + b_f) by the vectorized sigmoid.
+            // z ← (z − m·r)·scale.
             for (zk, &rk) in zrow.iter_mut().zip(r) {
                 *zk = (*zk - m * rk) * scale;
             }
-            if g.encoder == Encoder::Sigmoid {
-                sigmoid_bias(zrow, b);
-            }
         }
+        z
+    }
+
+    /// The encoder on one position's responses z (K) into its maps (K or 2K): σ(z + b_f), or
+    /// the soft threshold of z + b_f. `z` is used as scratch.
+    fn encode(&self, z: &mut [f32], maps: &mut [f32]) {
+        let g = &self.geometry;
+        let b = self.folded_bias.as_slice().expect("contiguous");
         match g.encoder {
-            Encoder::Sigmoid => z,
-            Encoder::SoftThreshold => soft_threshold(&z, b, g.threshold as f32, g.split),
+            Encoder::Sigmoid => {
+                sigmoid_bias(z, b);
+                maps.copy_from_slice(z);
+            }
+            Encoder::SoftThreshold => soft_threshold(z, b, g.threshold as f32, maps),
         }
     }
 
-    /// Sum, mean or max of each map over each of the g×g cells, into `out`.  (maps·g²)
-    fn pool(&self, maps: &Array2<f32>, out: &mut [f32]) {
+    /// Sum, mean or max of each map over each of the g×g cells, into `out` (maps·g²),
+    /// without keeping the maps: the positions are encoded a few map rows at a time and
+    /// added to their cell, each cell's positions in increasing (y, x) order, in f64.
+    fn pool_image(&self, image: ArrayView1<f32>, out: &mut [f32]) {
         let g = &self.geometry;
         let (mh, mw) = g.map_size();
-        let k = self.n_maps();
+        let maps = self.n_maps();
+        let start = if g.pooling == Pooling::Max {
+            f64::NEG_INFINITY
+        } else {
+            0.0
+        };
+        let mut acc = vec![start; out.len()];
+        let cell_of = |n: usize| -> Vec<usize> {
+            let mut of = vec![0; n];
+            for (c, r) in cells(n, g.grid).enumerate() {
+                of[r].fill(c);
+            }
+            of
+        };
+        let (cell_y, cell_x) = (cell_of(mh), cell_of(mw));
+        // Map rows per chunk: the chunk's responses (rows·mw × K f32) stay within ~256 KiB.
+        let rows = (65_536 / (mw * self.n_filters()).max(1)).clamp(1, mh);
+        let mut encoded = vec![0.0f32; maps];
+        for y0 in (0..mh).step_by(rows) {
+            let ys = y0..(y0 + rows).min(mh);
+            let patches = im2col_rows(image, g, ys.clone());
+            let mut z = self.responses(patches.view());
+            for (i, mut zrow) in z.rows_mut().into_iter().enumerate() {
+                let (y, x) = (y0 + i / mw, i % mw);
+                self.encode(zrow.as_slice_mut().expect("contiguous"), &mut encoded);
+                let cell = (cell_y[y] * g.grid + cell_x[x]) * maps;
+                let a = &mut acc[cell..cell + maps];
+                if g.pooling == Pooling::Max {
+                    a.iter_mut()
+                        .zip(&encoded)
+                        .for_each(|(a, &v)| *a = a.max(v as f64));
+                } else {
+                    a.iter_mut()
+                        .zip(&encoded)
+                        .for_each(|(a, &v)| *a += v as f64);
+                }
+            }
+        }
         for (cy, ys) in cells(mh, g.grid).enumerate() {
             for (cx, xs) in cells(mw, g.grid).enumerate() {
-                let cell = &mut out[(cy * g.grid + cx) * k..][..k];
-                pool_cell(maps, mw, ys.clone(), xs, g.pooling, cell);
+                let count = (ys.len() * xs.len()) as f64;
+                let cell = (cy * g.grid + cx) * maps;
+                for (o, &a) in out[cell..cell + maps]
+                    .iter_mut()
+                    .zip(&acc[cell..cell + maps])
+                {
+                    *o = if g.pooling == Pooling::Mean {
+                        (a / count) as f32
+                    } else {
+                        a as f32
+                    };
+                }
             }
         }
     }
@@ -345,67 +407,16 @@ fn encoder_weights(g: &ConvGeometry, parts: &ConvParts) -> (Array2<f64>, Array1<
     }
 }
 
-/// The soft threshold of the responses z + b: max(0, z + b − α), followed with the split by
-/// max(0, −(z + b) − α).  (positions, K or 2K)
-fn soft_threshold(z: &Array2<f32>, bias: &[f32], alpha: f32, split: bool) -> Array2<f32> {
-    let k = z.ncols();
-    let width = if split { 2 * k } else { k };
-    let mut out = Array2::zeros((z.nrows(), width));
-    for (zrow, mut orow) in z.rows().into_iter().zip(out.rows_mut()) {
-        let zrow = zrow
-            .as_slice()
-            .expect("rows of a standard matrix are contiguous");
-        let orow = orow
-            .as_slice_mut()
-            .expect("rows of a standard matrix are contiguous");
-        let (pos, neg) = orow.split_at_mut(k);
-        for ((o, &v), &b) in pos.iter_mut().zip(zrow).zip(bias) {
-            *o = (v + b - alpha).max(0.0);
-        }
-        for ((o, &v), &b) in neg.iter_mut().zip(zrow).zip(bias) {
-            *o = (-(v + b) - alpha).max(0.0);
-        }
+/// The soft threshold of one position's responses z + b into `maps`: max(0, z + b − α),
+/// followed with the split (`maps` twice as long) by max(0, −(z + b) − α).
+fn soft_threshold(z: &[f32], bias: &[f32], alpha: f32, maps: &mut [f32]) {
+    let k = z.len();
+    let (pos, neg) = maps.split_at_mut(k);
+    for ((o, &v), &b) in pos.iter_mut().zip(z).zip(bias) {
+        *o = (v + b - alpha).max(0.0);
     }
-    out
-}
-
-/// Summarizes the positions (ys × xs) of the maps into `cell` (one value per map), in f64.
-fn pool_cell(
-    maps: &Array2<f32>,
-    map_width: usize,
-    ys: std::ops::Range<usize>,
-    xs: std::ops::Range<usize>,
-    pooling: Pooling,
-    cell: &mut [f32],
-) {
-    let start = if pooling == Pooling::Max {
-        f64::NEG_INFINITY
-    } else {
-        0.0
-    };
-    let mut acc = vec![start; cell.len()];
-    let count = (ys.len() * xs.len()) as f64;
-    for y in ys {
-        for x in xs.clone() {
-            let row = maps.row(y * map_width + x);
-            let row = row
-                .as_slice()
-                .expect("rows of a standard matrix are contiguous");
-            if pooling == Pooling::Max {
-                acc.iter_mut()
-                    .zip(row)
-                    .for_each(|(a, &v)| *a = a.max(v as f64));
-            } else {
-                acc.iter_mut().zip(row).for_each(|(a, &v)| *a += v as f64);
-            }
-        }
-    }
-    for (c, a) in cell.iter_mut().zip(acc) {
-        *c = if pooling == Pooling::Mean {
-            (a / count) as f32
-        } else {
-            a as f32
-        };
+    for ((o, &v), &b) in neg.iter_mut().zip(z).zip(bias) {
+        *o = (-(v + b) - alpha).max(0.0);
     }
 }
 
@@ -436,22 +447,32 @@ pub fn normalize_contrast(patches: &mut Array2<f32>, epsilon: f64) {
 /// Every patch of an image (stride s) as the rows of a matrix, each in (y, x, channel) order.
 /// (positions, p²c)
 pub fn im2col(image: ArrayView1<f32>, g: &ConvGeometry) -> Array2<f32> {
-    let (mh, mw) = g.map_size();
+    im2col_rows(image, g, 0..g.map_size().0)
+}
+
+/// The patches of the map rows `ys` (all their positions), as [`im2col`].  (|ys|·mw, p²c)
+fn im2col_rows(
+    image: ArrayView1<f32>,
+    g: &ConvGeometry,
+    ys: std::ops::Range<usize>,
+) -> Array2<f32> {
+    let (_, mw) = g.map_size();
     let (p, c, w) = (g.patch_size, g.channels, g.image_width);
     let (len, line) = (g.patch_len(), p * c);
     let image = image
         .as_slice()
         .map_or_else(|| image.to_vec().into(), std::borrow::Cow::from);
-    let mut out = vec![0.0f32; mh * mw * len];
+    let positions = ys.len() * mw;
+    let mut out = vec![0.0f32; positions * len];
     // Plain slices: an ndarray slice per patch line costs more than copying its p·c values.
     for (pos, row) in out.chunks_exact_mut(len).enumerate() {
-        let (y0, x0) = ((pos / mw) * g.stride, (pos % mw) * g.stride);
+        let (y0, x0) = ((ys.start + pos / mw) * g.stride, (pos % mw) * g.stride);
         for (dy, dst) in row.chunks_exact_mut(line).enumerate() {
             let start = ((y0 + dy) * w + x0) * c;
             dst.copy_from_slice(&image[start..start + line]);
         }
     }
-    Array2::from_shape_vec((mh * mw, len), out).expect("im2col: (positions, p²c)")
+    Array2::from_shape_vec((positions, len), out).expect("im2col: (positions, p²c)")
 }
 
 /// x ← (x − mean) / std, column by column (a zero std leaves the column at 0).

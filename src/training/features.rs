@@ -178,10 +178,12 @@ impl FeaturesConfig {
             .saturating_mul(2)
             .saturating_mul(history);
         let threads = rayon::current_num_threads() as u64;
+        let maps = k.saturating_mul(g.maps_per_filter() as u64);
         let per_image = positions
             .saturating_mul(d.saturating_add(k))
+            .saturating_add(maps.saturating_mul(2 * (g.grid * g.grid) as u64))
             .saturating_mul(threads);
-        let pooled = (images as u64).saturating_mul(k.saturating_mul((g.grid * g.grid) as u64));
+        let pooled = (images as u64).saturating_mul(maps.saturating_mul((g.grid * g.grid) as u64));
         [patches, zca, theta, per_image, pooled]
             .into_iter()
             .fold(0u64, u64::saturating_add)
@@ -272,6 +274,8 @@ pub struct LearnedFeatures {
     pub report: StageReport,
     /// `features.transform(images)`, computed once while fitting the statistics.  (n, K·g²)
     pub train_features: Array2<f32>,
+    /// Wall-clock time of encoding the training images.
+    pub encoding_seconds: f64,
 }
 
 /// Learns the features on `images` ((n, h·w·c), values in [0, 1]) and the statistics that
@@ -319,7 +323,9 @@ pub fn learn_conv_features(
         feature_std: Array1::ones(pooled_len),
     };
     let unscaled = ConvFeatures::new(g.clone(), parts).map_err(Error::InvalidParameter)?;
-    let mut pooled = unscaled.pooled(images);
+    let clock = std::time::Instant::now();
+    let mut pooled = pooled_with_progress(&unscaled, images, "encoding training images", observer)?;
+    let encoding_seconds = clock.elapsed().as_secs_f64();
     let (mean, std) = column_mean_std(pooled.view());
     standardize(&mut pooled, &mean, &std);
     let mut parts = unscaled.parts;
@@ -330,7 +336,49 @@ pub fn learn_conv_features(
         features: conv,
         report,
         train_features: pooled,
+        encoding_seconds,
     })
+}
+
+/// Images encoded between two progress reports.
+const ENCODE_CHUNK: usize = 1024;
+
+/// [`ConvFeatures::pooled`] with progress: the images in chunks of [`ENCODE_CHUNK`] (each
+/// chunk in parallel), reported to `observer` as the items of `stage`.
+pub fn pooled_with_progress(
+    conv: &ConvFeatures,
+    images: ArrayView2<f32>,
+    stage: &str,
+    observer: &mut dyn TrainObserver,
+) -> Result<Array2<f32>> {
+    let (n, len) = (images.nrows(), conv.output_len());
+    let what = format!("the {stage}' features");
+    let zeros = crate::io::try_zeroed(&what, n.saturating_mul(len))?;
+    let mut out = Array2::from_shape_vec((n, len), zeros)
+        .map_err(|e| Error::Shape(format!("{what}: {e}")))?;
+    observer.items(stage, 0, n);
+    for start in (0..n).step_by(ENCODE_CHUNK) {
+        let rows = start..(start + ENCODE_CHUNK).min(n);
+        let end = rows.end;
+        conv.pooled_into(
+            images.slice(ndarray::s![rows.clone(), ..]),
+            out.slice_mut(ndarray::s![rows, ..]),
+        );
+        observer.items(stage, end, n);
+    }
+    Ok(out)
+}
+
+/// [`ConvFeatures::transform`] with the progress of [`pooled_with_progress`].
+pub fn transform_with_progress(
+    conv: &ConvFeatures,
+    images: ArrayView2<f32>,
+    stage: &str,
+    observer: &mut dyn TrainObserver,
+) -> Result<Array2<f32>> {
+    let mut f = pooled_with_progress(conv, images, stage, observer)?;
+    standardize(&mut f, &conv.parts.feature_mean, &conv.parts.feature_std);
+    Ok(f)
 }
 
 /// The mean and (population) standard deviation of every column, in f64: each column's sum

@@ -117,13 +117,16 @@ impl TrainConfig {
         sizes.extend(self.hidden_sizes.iter().map(|&h| h as u64));
         sizes.push(classes as u64);
         let n = examples as u64;
-        for w in sizes.windows(2) {
+        let head = sizes.len() - 2;
+        for (l, w) in sizes.windows(2).enumerate() {
             let (v, h) = (w[0], w[1]);
             let params = v.saturating_mul(h).saturating_mul(2).saturating_add(v + h);
             all_params = all_params.saturating_add(params / 2);
+            // The head reads its input in place: only its outputs are per example.
+            let per_example = if l == head { h } else { v.saturating_add(h) };
             let stage = params
                 .saturating_mul(m(&self.pretrain))
-                .saturating_add(n.saturating_mul(v.saturating_add(h)).saturating_mul(3));
+                .saturating_add(n.saturating_mul(per_example).saturating_mul(3));
             worst = worst.max(stage);
         }
         let total: u64 = sizes.iter().fold(0u64, |a, &s| a.saturating_add(s));
@@ -173,6 +176,9 @@ pub trait TrainObserver {
     fn iteration(&mut self, _stage: &str, _progress: &Progress) {}
     /// The stage finished.
     fn stage_end(&mut self, _stage: &str, _report: &StageReport) {}
+    /// A stage that goes through `total` items (images encoded, say) has done `done`; its
+    /// first call has `done = 0`, its last `done = total`.
+    fn items(&mut self, _stage: &str, _done: usize, _total: usize) {}
     /// Asked once per optimizer iteration, right after [`TrainObserver::iteration`]: `true`
     /// stops training with [`Error::Interrupted`] (Ctrl-C in Python). The parameters are not
     /// touched; nothing is saved beyond the checkpoints already written.
@@ -613,7 +619,6 @@ pub fn pretrain_with<F: Real, R: ResumableRng>(
         autoencoders.push(ae);
         reports.push(report);
     }
-    let features = features.unwrap_or_else(|| x.to_owned());
     let head = SoftmaxStage {
         labels,
         classes,
@@ -621,7 +626,9 @@ pub fn pretrain_with<F: Real, R: ResumableRng>(
         optimizer: &cfg.softmax,
     };
     let index = cfg.hidden_sizes.len();
-    let (softmax, report) = head.run(index, features.view(), rng, observer, ck)?;
+    // Without hidden layers the head reads x itself (no copy of a large feature matrix).
+    let input = features.as_ref().map_or(x, |f| f.view());
+    let (softmax, report) = head.run(index, input, rng, observer, ck)?;
     reports.push(report);
     Ok((StackedNetwork::new(autoencoders, softmax)?, reports))
 }
