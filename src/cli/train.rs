@@ -272,7 +272,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
 fn draw_per_class(data: &Dataset<f32>, n: usize, seed: u64) -> bidirnet::Result<Dataset<f32>> {
     use rand::SeedableRng;
     if n == 0 {
-        return Err(bidirnet::Error::InvalidParameter("must be at least 1".into()));
+        return Err(bidirnet::Error::InvalidParameter(
+            "must be at least 1".into(),
+        ));
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(0x5_0B5E7);

@@ -420,7 +420,7 @@ fn read_features(t: &SafeTensors, g: &ConvGeometry, path: &Path) -> Result<ConvF
         .first()
         .copied()
         .unwrap_or(0);
-    let pooled = k * g.grid * g.grid;
+    let pooled = k * g.maps_per_filter() * g.grid * g.grid;
     let v32 = |name: &str, len: usize| -> Result<Array1<f32>> {
         Ok(vector::<f64>(t, name, len, path)?.mapv(|v| v as f32))
     };
