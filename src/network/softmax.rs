@@ -11,6 +11,16 @@
 //!
 //! Subtracting the row maximum (log-sum-exp) keeps exp from overflowing. The bias is not
 //! decayed. θ = [W, b].
+//!
+//! The same linear head can instead be trained as one-vs-all L2-SVMs (the squared hinge loss;
+//! Coates, Lee & Ng 2011 train their classifier so), with tᵢc = +1 for c = yᵢ, −1 otherwise:
+//!
+//! ```text
+//! J = (1/N) Σᵢ Σ_c max(0, 1 − tᵢc zᵢc)² + (λ/2)‖W‖²,   ∂J/∂zᵢc = −2 tᵢc max(0, 1 − tᵢc zᵢc)/N
+//! ```
+//!
+//! The class predicted is argmax_c zᵢc either way, so the head is kept and used as a
+//! [`Softmax`] (its "probabilities" are then the softmax of SVM scores, uncalibrated).
 
 use crate::error::{Error, Result};
 use crate::kernels::linalg::{column_sums, ensure_shape, gather_rows, gemm};
@@ -115,11 +125,52 @@ pub fn cross_entropy_delta<F: Real>(z: &mut Array2<F>, labels: &[usize]) -> f64 
         .sum()
 }
 
+/// The loss a linear head is trained with (see the module header).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadLoss {
+    /// The softmax's cross-entropy (UFLDL's `softmaxCost`).
+    #[default]
+    CrossEntropy,
+    /// One-vs-all squared hinge (L2-SVM).
+    SquaredHinge,
+}
+
+impl HeadLoss {
+    /// The default (for `skip_serializing_if`).
+    pub fn is_cross_entropy(&self) -> bool {
+        *self == HeadLoss::CrossEntropy
+    }
+}
+
+/// Turns Z (in place) into ∂J/∂Z of the squared hinge and returns N times its mean loss,
+/// Σᵢ Σ_c max(0, 1 − tᵢc zᵢc)², in f64.
+pub fn squared_hinge_delta<F: Real>(z: &mut Array2<F>, labels: &[usize]) -> f64 {
+    let inv_n = 1.0 / z.nrows() as f64;
+    z.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .zip(labels.par_iter())
+        .map(|(mut row, &y)| {
+            let mut loss = 0.0f64;
+            for (c, v) in row.iter_mut().enumerate() {
+                let t = if c == y { 1.0 } else { -1.0 };
+                let margin = (1.0 - t * v.as_f64()).max(0.0);
+                loss += margin * margin;
+                *v = F::lit(-2.0 * t * margin * inv_n);
+            }
+            loss
+        })
+        .collect::<Vec<f64>>()
+        .into_iter()
+        .sum()
+}
+
 /// The softmax cost on fixed features, as an [`Objective`].
 pub struct SoftmaxObjective<'a, F: Real> {
     features: ArrayView2<'a, F>,
     labels: &'a [usize],
     weight_decay: f64,
+    loss: HeadLoss,
     layout: Layout,
     z: Array2<F>,
     batch: (Array2<F>, Vec<usize>),
@@ -144,9 +195,16 @@ impl<'a, F: Real> SoftmaxObjective<'a, F> {
             features,
             labels,
             weight_decay,
+            loss: HeadLoss::CrossEntropy,
             z: Array2::zeros((0, 0)),
             batch: (Array2::zeros((0, 0)), Vec::new()),
         })
+    }
+
+    /// The same head trained with `loss` instead of the cross-entropy.
+    pub fn with_loss(mut self, loss: HeadLoss) -> Self {
+        self.loss = loss;
+        self
     }
 }
 
@@ -166,10 +224,11 @@ pub fn check_labels(rows: usize, labels: &[usize], classes: usize) -> Result<()>
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn softmax_cost_grad<F: Real>(
     a: ArrayView2<F>,
     labels: &[usize],
-    lambda: f64,
+    (lambda, loss): (f64, HeadLoss),
     layout: &Layout,
     z: &mut Array2<F>,
     theta: &[F],
@@ -181,7 +240,10 @@ fn softmax_cost_grad<F: Real>(
     // Z = A Wᵀ + b   (N, k)
     gemm(F::one(), a, w.t(), F::zero(), &mut z.view_mut());
     z.axis_iter_mut(Axis(0)).for_each(|mut row| row += &b);
-    let nll = cross_entropy_delta(z, labels);
+    let nll = match loss {
+        HeadLoss::CrossEntropy => cross_entropy_delta(z, labels),
+        HeadLoss::SquaredHinge => squared_hinge_delta(z, labels),
+    };
     let cost = nll / a.nrows() as f64 + 0.5 * lambda * sum_squares(&th, &[0]);
     let mut g = layout.split_mut(grad);
     // ∂J/∂W = δᵀA + λW   (k, d);  ∂J/∂b = Σᵢ δᵢ
@@ -199,7 +261,7 @@ impl<F: Real> Objective<F> for SoftmaxObjective<'_, F> {
         softmax_cost_grad(
             self.features,
             self.labels,
-            self.weight_decay,
+            (self.weight_decay, self.loss),
             &self.layout,
             &mut self.z,
             theta,
@@ -220,7 +282,7 @@ impl<F: Real> BatchObjective<F> for SoftmaxObjective<'_, F> {
         let j = softmax_cost_grad(
             bx.view(),
             &by,
-            self.weight_decay,
+            (self.weight_decay, self.loss),
             &self.layout,
             &mut self.z,
             theta,
@@ -253,6 +315,31 @@ mod tests {
             let e = check_gradient(&mut obj, &theta, 1e-5).relative_error;
             assert!(e < 1e-6, "λ = {lambda}: {e}");
         }
+    }
+
+    #[test]
+    fn squared_hinge_gradient_check_with_and_without_decay() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let a = Array2::from_shape_simple_fn((12, 6), || rng.random_range(-1.0..1.0));
+        let labels: Vec<usize> = (0..12).map(|i| i % 4).collect();
+        // Weights large enough that some margins are met (terms at 0) and others not.
+        let theta: Vec<f64> = (0..softmax_layout(6, 4).len())
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        for lambda in [0.0, 1e-2] {
+            let mut obj = SoftmaxObjective::new(a.view(), &labels, 4, lambda)
+                .unwrap()
+                .with_loss(HeadLoss::SquaredHinge);
+            let e = check_gradient(&mut obj, &theta, 1e-5).relative_error;
+            assert!(e < 1e-6, "λ = {lambda}: {e}");
+        }
+        // W = 0, b = 0: every margin is 1, so J = k (one unit loss per class).
+        let zero = vec![0.0; theta.len()];
+        let mut g = vec![0.0; theta.len()];
+        let mut obj = SoftmaxObjective::new(a.view(), &labels, 4, 0.0)
+            .unwrap()
+            .with_loss(HeadLoss::SquaredHinge);
+        assert!((obj.cost_grad(&zero, &mut g) - 4.0).abs() < 1e-12);
     }
 
     #[test]

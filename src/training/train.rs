@@ -23,7 +23,7 @@ use crate::kernels::precision::Precision;
 use crate::kernels::real::Real;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
-use crate::network::softmax::{Softmax, SoftmaxObjective};
+use crate::network::softmax::{HeadLoss, Softmax, SoftmaxObjective};
 use crate::network::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
 use crate::optim::{minimize_resumable, OptimState, OptimizerConfig, Progress, Snapshot};
 use crate::training::checkpoint::{
@@ -52,6 +52,10 @@ pub struct TrainConfig {
     pub decoder: Transfer,
     /// λ of the softmax head, in its own training and in fine-tuning.
     pub softmax_weight_decay: f64,
+    /// The loss of the head's own training: the softmax's cross-entropy (the default) or the
+    /// one-vs-all squared hinge (L2-SVM); fine-tuning always uses the cross-entropy.
+    #[serde(skip_serializing_if = "HeadLoss::is_cross_entropy")]
+    pub head_loss: HeadLoss,
     /// λ on the encoder weights during fine-tuning (UFLDL: 0).
     pub finetune_encoder_weight_decay: f64,
     /// Optimizer of each auto-encoder.
@@ -83,6 +87,7 @@ impl Default for TrainConfig {
             weight_decay: 0.003,
             decoder: Transfer::Logsig,
             softmax_weight_decay: 1e-4,
+            head_loss: HeadLoss::CrossEntropy,
             finetune_encoder_weight_decay: 0.0,
             pretrain: opt(400),
             softmax: opt(400),
@@ -521,6 +526,7 @@ pub fn train_softmax<F: Real>(
         labels,
         classes,
         weight_decay,
+        loss: HeadLoss::CrossEntropy,
         optimizer,
     };
     head.run(
@@ -537,6 +543,7 @@ struct SoftmaxStage<'a> {
     labels: &'a [usize],
     classes: usize,
     weight_decay: f64,
+    loss: HeadLoss,
     optimizer: &'a OptimizerConfig,
 }
 
@@ -550,7 +557,8 @@ impl SoftmaxStage<'_> {
         ck: &mut Checkpointing<'_, F>,
     ) -> Result<(Softmax<F>, StageReport)> {
         let (d, k) = (features.ncols(), self.classes);
-        let mut objective = SoftmaxObjective::new(features, self.labels, k, self.weight_decay)?;
+        let mut objective =
+            SoftmaxObjective::new(features, self.labels, k, self.weight_decay)?.with_loss(self.loss);
         let init = |r: &mut R| Softmax::<F>::init(d, k, r).to_theta();
         let (theta, report) = stage(
             index,
@@ -623,6 +631,7 @@ pub fn pretrain_with<F: Real, R: ResumableRng>(
         labels,
         classes,
         weight_decay: cfg.softmax_weight_decay,
+        loss: cfg.head_loss,
         optimizer: &cfg.softmax,
     };
     let index = cfg.hidden_sizes.len();
