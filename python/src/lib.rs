@@ -260,6 +260,13 @@ fn train_config(
         opt.kind = kind;
         opt.max_iterations = iters;
     }
+    // The estimators are stacked networks: the library's softmax-only head (no hidden layer,
+    // `train --config` on fixed features) is not one of them.
+    if cfg.hidden_sizes.is_empty() {
+        return Err(value_err(
+            "invalid parameter: at least one hidden layer is needed",
+        ));
+    }
     cfg.validate().map_err(lib_err)?;
     Ok(cfg)
 }

@@ -80,7 +80,7 @@ fn unit_grid(
 /// The K filters of convolutional features as p×p×c tiles (UFLDL's `displayNetwork` of the
 /// whitened features, W·W_zca, and `displayColorNetwork` for colour ones): what each feature
 /// responds to in a raw patch.
-fn conv_filters(f: &ConvFeatures, max_units: usize, path: &Path) -> Result<()> {
+pub fn conv_filters(f: &ConvFeatures, max_units: usize, path: &Path) -> Result<()> {
     let (p, c) = (f.geometry.patch_size, f.geometry.channels);
     unit_grid(f.filters().view(), max_units, (p, p, c), path)
 }

@@ -289,10 +289,17 @@ fn behind_features(
 /// The ChaCha stream the features' draws come from (the network's use stream 0).
 const FEATURES_STREAM: u64 = 0xF3A7;
 
-/// Saves the model, `report.json` and the confusion matrices into `out`.
+/// Filters drawn in `filters.png` (the first ones of a larger front end).
+const FILTERS_DRAWN: usize = 400;
+
+/// Saves the model, `report.json`, the confusion matrices and, for a model with
+/// convolutional features, its filters (`filters.png`) into `out`.
 pub fn save_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
     t.model.save(out)?;
     write_json(&out.join("report.json"), &t.report)?;
+    if let Some(f) = &t.model.features {
+        super::figures::conv_filters(f, FILTERS_DRAWN, &out.join("filters.png"))?;
+    }
     for (name, eval) in [
         ("before_finetune", &t.report.before_finetune),
         ("after_finetune", &t.report.after_finetune),
