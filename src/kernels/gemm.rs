@@ -1,4 +1,5 @@
-//! A packed, cache-blocked f32 GEMM with an AVX-512 micro-kernel: C ← α·A·B + β·C.
+//! A packed, cache-blocked f32 GEMM with AVX-512, AVX2 and portable micro-kernels:
+//! C ← α·A·B + β·C, with the same bits on every path.
 //!
 //! # Algorithm
 //!
@@ -77,24 +78,130 @@
 //! `rust-version` (1.85); `lib.rs` tells clippy so (`#[clippy::msrv = "1.89"]`), and the
 //! workspace MSRV should be raised to 1.89 to match.
 //!
-//! # Dispatch
+//! # Paths
 //!
-//! [`sgemm`] uses the AVX-512 path when `is_x86_feature_detected!("avx512f")` and falls back
-//! to ndarray's `general_mat_mul` (matrixmultiply) otherwise. Degenerate cases (m or n = 0;
-//! k = 0 or α = 0, where C ← β·C) are handled directly. `crate::kernels::linalg::gemm` routes `f32`
-//! here and `f64` to `general_mat_mul`.
+//! The blocked driver above is generic over a [`Micro`]: its micro-kernel, its packing and its
+//! blocking (`MR`, `NR`, `NC`, `MB`; `KC` is common, it decides the bits). Three exist:
+//!
+//! - AVX-512 (this file): 12 × 32, as described above;
+//! - AVX2 + FMA ([`avx2`]): 6 × 16 on 12 ymm accumulators, `NC = 256` for a 512 KiB L2;
+//! - portable ([`scalar`]): 4 × 8 with `f32::mul_add`, flushing subnormals explicitly instead
+//!   of through MXCSR (see its header for the one boundary case where that differs).
+//!
+//! Each runs the per-element sequence of "Determinism", so all three give the same bits for
+//! every shape, stride, α, β and thread count (tests below, on the paths the CPU runs).
+//! [`sgemm`] runs the path of [`crate::kernels::dispatch::selected`] (the widest the CPU has,
+//! or `BIDIRNET_KERNELS`); [`sgemm_with`] runs a given one; [`kernel_path`] names the one in
+//! use. Degenerate cases (m or n = 0; k = 0 or α = 0, where C ← β·C) are handled directly,
+//! identically on every path. `crate::kernels::linalg::gemm` routes `f32` here and `f64` to
+//! ndarray's `general_mat_mul`.
 
-use ndarray::{linalg::general_mat_mul, ArrayView2, ArrayViewMut2};
+use super::dispatch::{selected, KernelPath};
+use ndarray::{ArrayView2, ArrayViewMut2};
 use rayon::prelude::*;
 use std::cell::RefCell;
 
-/// Rows of a micro-tile (broadcast dimension).
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+mod scalar;
+
+/// What the blocked driver needs from a path: its blocking, packing and micro-kernel.
+trait Micro {
+    /// Rows of a micro-tile (broadcast dimension), at most [`MR_MAX`].
+    const MR: usize;
+    /// Columns of a micro-tile (vector dimension), a multiple of 8.
+    const NR: usize;
+    /// Width of a packed B block (a multiple of `NR`).
+    const NC: usize;
+    /// Rows of a packed A block.
+    const MB: usize;
+    /// Whether work items run under MXCSR's DAZ/FTZ ([`FlushSubnormals`]); a path that does
+    /// not set them flushes explicitly.
+    const SETS_MXCSR: bool;
+
+    /// Packs a `kc`-deep micro-panel of width `W` (MR or NR): `dst[p·W + t] = src[t·st + p·sp]`
+    /// for `t < w`, zero for `w ≤ t < W` (the edge padding the kernel relies on).
+    unsafe fn pack(
+        dst: *mut f32,
+        width: usize,
+        src: *const f32,
+        w: usize,
+        st: isize,
+        sp: isize,
+        kc: usize,
+    );
+
+    /// C[0..m_eff, 0..n_eff] ← α·Ã·B̃ + β·C for the packed kc × MR panel Ã and kc × NR panel
+    /// B̃ (64-byte aligned), in the order of the module's "Determinism"; β = 0 does not read C.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tile(
+        kc: usize,
+        a: *const f32,
+        b: *const f32,
+        c: *mut f32,
+        rs_c: isize,
+        cs_c: isize,
+        m_eff: usize,
+        n_eff: usize,
+        alpha: f32,
+        beta: f32,
+    );
+}
+
+/// The largest `MR` of any path (sizes the work items' local A panel).
+const MR_MAX: usize = 12;
+
+/// The AVX-512 path (this file's micro-kernel and packing).
+struct Avx512;
+
+impl Micro for Avx512 {
+    const MR: usize = MR;
+    const NR: usize = NR;
+    const NC: usize = NC;
+    const MB: usize = MB;
+    const SETS_MXCSR: bool = true;
+
+    unsafe fn pack(
+        dst: *mut f32,
+        width: usize,
+        src: *const f32,
+        w: usize,
+        st: isize,
+        sp: isize,
+        kc: usize,
+    ) {
+        pack_vec(dst, width, src, w, st, sp, kc, pack_contig, pack_gather)
+    }
+
+    unsafe fn tile(
+        kc: usize,
+        a: *const f32,
+        b: *const f32,
+        c: *mut f32,
+        rs_c: isize,
+        cs_c: isize,
+        m_eff: usize,
+        n_eff: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        // A last panel at most 16 wide (n = 300 = 9·32 + 12) runs the half-width kernel
+        // instead of wasting half of its FMAs on padding.
+        if n_eff <= NR / 2 {
+            kernel_avx512::<1>(kc, a, b, c, rs_c, cs_c, m_eff, n_eff, alpha, beta)
+        } else {
+            kernel_avx512::<2>(kc, a, b, c, rs_c, cs_c, m_eff, n_eff, alpha, beta)
+        }
+    }
+}
+
+/// Rows of an AVX-512 micro-tile (broadcast dimension).
 pub const MR: usize = 12;
-/// Columns of a micro-tile (vector dimension: two 16-lane zmm registers).
+/// Columns of an AVX-512 micro-tile (vector dimension: two 16-lane zmm registers).
 pub const NR: usize = 32;
 /// Depth of a k block: the A micro-panel (KC × MR f32 = 18 KiB) fits L1d (48 KiB).
 pub const KC: usize = 384;
-/// Width of a packed B block: KC × NC f32 = 768 KiB, resident in L2 (2 MiB).
+/// Width of an AVX-512 packed B block: KC × NC f32 = 768 KiB, resident in L2 (2 MiB).
 pub const NC: usize = 512;
 /// How many k steps ahead the kernel prefetches its B micro-panel.
 const PF_B: usize = 16;
@@ -185,7 +292,8 @@ fn check_shapes((m, k): (usize, usize), (k2, n): (usize, usize), c: (usize, usiz
     assert_eq!(c, (m, n), "gemm: output shape mismatch");
 }
 
-/// β = 0 does not read C (it may hold NaN). Panics on mismatched shapes.
+/// β = 0 does not read C (it may hold NaN). Panics on mismatched shapes. Runs on the path
+/// [`kernel_path`] names.
 pub fn sgemm(
     alpha: f32,
     a: ArrayView2<f32>,
@@ -193,29 +301,41 @@ pub fn sgemm(
     beta: f32,
     c: &mut ArrayViewMut2<f32>,
 ) {
+    sgemm_with(selected(), alpha, a, b, beta, c)
+}
+
+/// [`sgemm`] on a given path (the bits are the same on every path). Panics if the CPU does
+/// not run `path` ([`KernelPath::supported`]) or on mismatched shapes.
+pub fn sgemm_with(
+    path: KernelPath,
+    alpha: f32,
+    a: ArrayView2<f32>,
+    b: ArrayView2<f32>,
+    beta: f32,
+    c: &mut ArrayViewMut2<f32>,
+) {
     check_shapes(a.dim(), b.dim(), c.dim());
-    if !avx512_available() {
-        general_mat_mul(alpha, &a, &b, beta, c);
-        return;
-    }
+    assert!(
+        path.supported(),
+        "gemm: this CPU cannot run the {} path",
+        path.name()
+    );
     let am = Mat::of(a.as_ptr(), a.dim(), a.strides());
     let bm = Mat::of(b.as_ptr(), b.dim(), b.strides());
     let cm = Mat::of(c.as_mut_ptr(), c.dim(), c.strides());
     // SAFETY: the three `Mat`s describe live views with their own shapes and strides; `c` is
     // borrowed mutably for the whole call.
-    unsafe { sgemm_raw(alpha, am, bm, beta, cm) }
+    unsafe { sgemm_raw(path, alpha, am, bm, beta, cm) }
 }
 
-/// Whether the AVX-512 path is used on this machine.
+/// The name of the path [`sgemm`] runs on: `"avx512"`, `"avx2"` or `"scalar"`.
+pub fn kernel_path() -> &'static str {
+    selected().name()
+}
+
+/// Whether the f32 kernels run the AVX-512 path in this process.
 pub fn avx512_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    selected() == KernelPath::Avx512
 }
 
 /// C ← β·C, with β = 0 writing zeros without reading C.
@@ -228,7 +348,7 @@ unsafe fn scale(c: Mat, beta: f32) {
     }
 }
 
-unsafe fn sgemm_raw(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
+unsafe fn sgemm_raw(path: KernelPath, alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     if m == 0 || n == 0 {
         return;
@@ -239,10 +359,31 @@ unsafe fn sgemm_raw(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
     }
     // The kernel's fast store wants C's rows contiguous; a column-major C is handled as
     // Cᵀ ← α·Bᵀ·Aᵀ + β·Cᵀ.
-    if c.cs != 1 && c.rs == 1 {
-        return blocked(alpha, b.t(), a.t(), beta, c.t());
+    let (a, b, c) = if c.cs != 1 && c.rs == 1 {
+        (b.t(), a.t(), c.t())
+    } else {
+        (a, b, c)
+    };
+    blocked_on(path, alpha, a, BSource::Strided(b), b.cols, beta, c)
+}
+
+/// [`blocked_from`] on the micro-kernel of `path`.
+unsafe fn blocked_on(
+    path: KernelPath,
+    alpha: f32,
+    a: Mat,
+    b_src: BSource,
+    n: usize,
+    beta: f32,
+    c: Mat,
+) {
+    match path {
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx512 => blocked_from::<Avx512>(alpha, a, b_src, n, beta, c),
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx2 => blocked_from::<avx2::Avx2>(alpha, a, b_src, n, beta, c),
+        _ => blocked_from::<scalar::Scalar>(alpha, a, b_src, n, beta, c),
     }
-    blocked(alpha, a, b, beta, c)
 }
 
 /// While alive, the calling thread's vector unit treats subnormal operands as zero (MXCSR.DAZ)
@@ -302,69 +443,53 @@ enum BSource<'a> {
     Packed(&'a PackedB),
 }
 
-unsafe fn blocked(alpha: f32, a: Mat, b: Mat, beta: f32, c: Mat) {
-    blocked_from(alpha, a, BSource::Strided(b), b.cols, beta, c)
-}
-
-unsafe fn blocked_from(alpha: f32, a: Mat, b_src: BSource, n: usize, beta: f32, c: Mat) {
+unsafe fn blocked_from<K: Micro>(alpha: f32, a: Mat, b_src: BSource, n: usize, beta: f32, c: Mat) {
+    const { assert!(K::MR <= MR_MAX && K::NR % 8 == 0 && K::NC % K::NR == 0) };
+    let (mr, nr) = (K::MR, K::NR);
     let (m, k) = (a.rows, a.cols);
     let threads = rayon::current_num_threads().max(1);
-    let mb = m.min(MB);
+    let mb = m.min(K::MB);
     let kc_max = k.min(KC);
-    let nc_max = n.min(NC);
+    let nc_max = n.min(K::NC);
+    // With a single jc block (n ≤ NC, e.g. the workload's n = 300 on AVX-512, where A is the
+    // large operand), each A micro-panel is used once: pack it inside its work item, into L1,
+    // instead of in a separate pass through a buffer that spills to L3.
+    let fused = n <= K::NC;
     // Packed A block: ⌈mb/MR⌉ micro-panels, each kc × MR (row p of panel holds A[i0..i0+MR, p]).
-    let mut abuf = take_buf(
-        &PACK_A,
-        if n <= NC {
-            0
-        } else {
-            mb.div_ceil(MR) * MR * kc_max
-        },
-    );
+    let a_len = if fused {
+        0
+    } else {
+        mb.div_ceil(mr) * mr * kc_max
+    };
+    let mut abuf = take_buf(&PACK_A, a_len);
     // Packed B block: ⌈nc/NR⌉ micro-panels, each kc × NR (row p holds B[p, j0..j0+NR]).
     let b_len = match b_src {
-        BSource::Strided(_) => nc_max.div_ceil(NR) * NR * kc_max,
+        BSource::Strided(_) => nc_max.div_ceil(nr) * nr * kc_max,
         BSource::Packed(_) => 0,
     };
     let mut bbuf = take_buf(&PACK_B, b_len);
-    let abase = Mat {
-        ptr: abuf.as_mut_ptr() as *mut f32,
-        rows: 0,
-        cols: 0,
-        rs: 0,
-        cs: 0,
-    };
-    let bbase = Mat {
-        ptr: bbuf.as_mut_ptr() as *mut f32,
-        rows: 0,
-        cols: 0,
-        rs: 0,
-        cs: 0,
-    };
+    let abase = Mat::of(abuf.as_mut_ptr() as *const f32, (0, 0), &[0, 0]);
+    let bbase = Mat::of(bbuf.as_mut_ptr() as *const f32, (0, 0), &[0, 0]);
 
-    for ic in (0..m).step_by(MB) {
-        let mcur = (m - ic).min(MB);
-        let a_panels = mcur.div_ceil(MR);
+    for ic in (0..m).step_by(K::MB) {
+        let mcur = (m - ic).min(K::MB);
+        let a_panels = mcur.div_ceil(mr);
         for pc in (0..k).step_by(KC) {
             let kc = (k - pc).min(KC);
             let beta_eff = if pc == 0 { beta } else { 1.0 };
-            // With a single jc block (n ≤ NC, e.g. the workload's n = 300, where A is the
-            // large operand), each A micro-panel is used once: pack it inside its work item,
-            // into L1, instead of in a separate pass through a buffer that spills to L3.
-            let fused = n <= NC;
             if !fused {
                 (0..a_panels).into_par_iter().for_each(|ir| {
-                    let rows = (mcur - ir * MR).min(MR);
-                    let dst = abase.base().add(ir * MR * kc);
-                    pack(dst, MR, a.at(ic + ir * MR, pc), rows, a.rs, a.cs, kc);
+                    let rows = (mcur - ir * mr).min(mr);
+                    let dst = abase.base().add(ir * mr * kc);
+                    K::pack(dst, mr, a.at(ic + ir * mr, pc), rows, a.rs, a.cs, kc);
                 });
             }
-            for jc in (0..n).step_by(NC) {
-                let ncur = (n - jc).min(NC);
-                let b_panels = ncur.div_ceil(NR);
+            for jc in (0..n).step_by(K::NC) {
+                let ncur = (n - jc).min(K::NC);
+                let b_panels = ncur.div_ceil(nr);
                 let bblock = match b_src {
                     BSource::Strided(b) => {
-                        pack_b_block(bbase.base(), b, pc, kc, jc, ncur);
+                        pack_b_block::<K>(bbase.base(), b, pc, kc, jc, ncur);
                         bbase
                     }
                     BSource::Packed(p) => Mat {
@@ -379,33 +504,23 @@ unsafe fn blocked_from(alpha: f32, a: Mat, b_src: BSource, n: usize, beta: f32, 
                 let chunk = b_panels.div_ceil(nsplit);
                 let nchunks = b_panels.div_ceil(chunk);
                 (0..a_panels * nchunks).into_par_iter().for_each(|item| {
-                    let _flush = FlushSubnormals::new();
+                    let _flush = K::SETS_MXCSR.then(FlushSubnormals::new);
                     let (ir, ch) = (item / nchunks, item % nchunks);
-                    let rows = (mcur - ir * MR).min(MR);
-                    // Local A micro-panel for the fused case: kc × MR, 18 KiB.
-                    let mut local = [Align64([0.0; 16]); KC * MR / 16];
+                    let rows = (mcur - ir * mr).min(mr);
+                    // Local A micro-panel for the fused case: kc × MR, at most 18 KiB.
+                    let mut local = [Align64([0.0; 16]); KC * MR_MAX / 16];
                     let ap = if fused {
                         let dst = local.as_mut_ptr() as *mut f32;
-                        pack(dst, MR, a.at(ic + ir * MR, pc), rows, a.rs, a.cs, kc);
+                        K::pack(dst, mr, a.at(ic + ir * mr, pc), rows, a.rs, a.cs, kc);
                         dst as *const f32
                     } else {
-                        abase.base().add(ir * MR * kc) as *const f32
+                        abase.base().add(ir * mr * kc) as *const f32
                     };
                     for jr in ch * chunk..((ch + 1) * chunk).min(b_panels) {
-                        let cols = (ncur - jr * NR).min(NR);
-                        let bp = bblock.base().add(jr * NR * kc);
-                        let cp = c.at(ic + ir * MR, jc + jr * NR);
-                        // A last panel at most 16 wide (n = 300 = 9·32 + 12) runs the
-                        // half-width kernel instead of wasting half of its FMAs on padding.
-                        if cols <= NR / 2 {
-                            kernel_avx512::<1>(
-                                kc, ap, bp, cp, c.rs, c.cs, rows, cols, alpha, beta_eff,
-                            );
-                        } else {
-                            kernel_avx512::<2>(
-                                kc, ap, bp, cp, c.rs, c.cs, rows, cols, alpha, beta_eff,
-                            );
-                        }
+                        let cols = (ncur - jr * nr).min(nr);
+                        let bp = bblock.base().add(jr * nr * kc);
+                        let cp = c.at(ic + ir * mr, jc + jr * nr);
+                        K::tile(kc, ap, bp, cp, c.rs, c.cs, rows, cols, alpha, beta_eff);
                     }
                 });
             }
@@ -417,68 +532,74 @@ unsafe fn blocked_from(alpha: f32, a: Mat, b_src: BSource, n: usize, beta: f32, 
 
 /// Packs B[pc..pc+kc, jc..jc+ncur] into ⌈ncur/NR⌉ micro-panels at `dst`, each kc × NR
 /// (parallel over panels).
-unsafe fn pack_b_block(dst: *mut f32, b: Mat, pc: usize, kc: usize, jc: usize, ncur: usize) {
+unsafe fn pack_b_block<K: Micro>(
+    dst: *mut f32,
+    b: Mat,
+    pc: usize,
+    kc: usize,
+    jc: usize,
+    ncur: usize,
+) {
     let base = Mat { ptr: dst, ..b };
-    (0..ncur.div_ceil(NR)).into_par_iter().for_each(|jr| {
-        let cols = (ncur - jr * NR).min(NR);
-        let dst = base.base().add(jr * NR * kc);
+    let nr = K::NR;
+    (0..ncur.div_ceil(nr)).into_par_iter().for_each(|jr| {
+        let cols = (ncur - jr * nr).min(nr);
+        let dst = base.base().add(jr * nr * kc);
         // B micro-panel: t indexes columns (stride cs), p rows (stride rs).
-        pack(dst, NR, b.at(pc, jc + jr * NR), cols, b.cs, b.rs, kc);
+        K::pack(dst, nr, b.at(pc, jc + jr * nr), cols, b.cs, b.rs, kc);
     });
 }
 
 /// A (k, n) right-hand operand packed once, in the micro-panel layout of every (k block,
 /// n block) that [`sgemm`] packs at each call, for repeated products with the same B (the
 /// weights of a network at inference). [`sgemm_packed`] with it gives the bits of [`sgemm`]
-/// with the strided B: the kernel reads the same packed panels.
+/// with the strided B: the kernel reads the same packed panels. The layout is that of the
+/// path [`sgemm`] runs on when the operand is packed, and [`sgemm_packed`] runs that path.
 pub struct PackedB {
     k: usize,
     n: usize,
+    path: KernelPath,
     /// The (pc, jc) blocks in loop order, each ⌈nc/NR⌉ micro-panels of kc × NR.
     panels: Vec<Align64>,
-    /// B itself where the AVX-512 path is not available (the fallback reads it).
-    plain: Option<ndarray::Array2<f32>>,
 }
 
 impl PackedB {
     /// Packs `b` (k, n), any strides.
     pub fn new(b: ArrayView2<f32>) -> Self {
+        Self::with_path(selected(), b)
+    }
+
+    /// Packs `b` for `path` (which the CPU must run).
+    fn with_path(path: KernelPath, b: ArrayView2<f32>) -> Self {
+        assert!(
+            path.supported(),
+            "gemm: this CPU cannot run the {} path",
+            path.name()
+        );
         let (k, n) = b.dim();
-        if !avx512_available() {
-            return PackedB {
-                k,
-                n,
-                panels: Vec::new(),
-                plain: Some(b.to_owned()),
-            };
-        }
-        let mut panels = vec![Align64([0.0; 16]); k * n.div_ceil(NR) * NR / 16 + 1];
+        let (nr, nc) = path_blocking(path);
+        let panels = vec![Align64([0.0; 16]); k * n.div_ceil(nr) * nr / 16 + 1];
         let bm = Mat::of(b.as_ptr(), (k, n), b.strides());
-        let mut packed = PackedB {
-            k,
-            n,
-            panels: Vec::new(),
-            plain: None,
-        };
-        let base = panels.as_mut_ptr() as *mut f32;
+        let mut packed = PackedB { k, n, path, panels };
+        let base = packed.panels.as_mut_ptr() as *mut f32;
         for pc in (0..k).step_by(KC) {
             let kc = (k - pc).min(KC);
-            for jc in (0..n).step_by(NC) {
+            for jc in (0..n).step_by(nc) {
+                let ncur = (n - jc).min(nc);
                 // SAFETY: `bm` describes the live view `b`; the block lies inside `panels`
                 // (k · ⌈n/NR⌉ · NR floats in all).
                 unsafe {
-                    pack_b_block(
-                        base.add(packed.offset(pc, jc)),
-                        bm,
-                        pc,
-                        kc,
-                        jc,
-                        (n - jc).min(NC),
-                    )
-                };
+                    let dst = base.add(packed.offset(pc, jc));
+                    match path {
+                        #[cfg(target_arch = "x86_64")]
+                        KernelPath::Avx512 => pack_b_block::<Avx512>(dst, bm, pc, kc, jc, ncur),
+                        #[cfg(target_arch = "x86_64")]
+                        KernelPath::Avx2 => pack_b_block::<avx2::Avx2>(dst, bm, pc, kc, jc, ncur),
+                        _ => pack_b_block::<scalar::Scalar>(dst, bm, pc, kc, jc, ncur),
+                    }
+                }
             }
         }
-        packed.panels = panels;
         packed
     }
 
@@ -490,13 +611,25 @@ impl PackedB {
     /// Offset (in floats) of block (pc, jc): the blocks before it in loop order. Every k block
     /// holds all ⌈n/NR⌉ panels; block jc within it starts after ⌈jc/NR⌉ of them.
     fn offset(&self, pc: usize, jc: usize) -> usize {
-        let panel_width = self.n.div_ceil(NR) * NR;
+        let nr = path_blocking(self.path).0;
+        let panel_width = self.n.div_ceil(nr) * nr;
         pc * panel_width + jc * (self.k - pc).min(KC)
     }
 
     fn block(&self, pc: usize, jc: usize) -> *const f32 {
         // SAFETY: the offset of a block inside the buffer `new` allocated.
         unsafe { (self.panels.as_ptr() as *const f32).add(self.offset(pc, jc)) }
+    }
+}
+
+/// (NR, NC) of a path.
+fn path_blocking(path: KernelPath) -> (usize, usize) {
+    match path {
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx512 => (Avx512::NR, Avx512::NC),
+        #[cfg(target_arch = "x86_64")]
+        KernelPath::Avx2 => (avx2::Avx2::NR, avx2::Avx2::NC),
+        _ => (scalar::Scalar::NR, scalar::Scalar::NC),
     }
 }
 
@@ -510,10 +643,6 @@ pub fn sgemm_packed(
 ) {
     check_shapes(a.dim(), b.dim(), c.dim());
     let ((m, k), n) = (a.dim(), b.dim().1);
-    if let Some(plain) = &b.plain {
-        general_mat_mul(alpha, &a, plain, beta, c);
-        return;
-    }
     let am = Mat::of(a.as_ptr(), (m, k), a.strides());
     let cm = Mat::of(c.as_mut_ptr(), (m, n), c.strides());
     if m == 0 || n == 0 {
@@ -525,14 +654,15 @@ pub fn sgemm_packed(
         if k == 0 || alpha == 0.0 {
             return scale(cm, beta);
         }
-        blocked_from(alpha, am, BSource::Packed(b), n, beta, cm)
+        blocked_on(b.path, alpha, am, BSource::Packed(b), n, beta, cm)
     }
 }
 
-/// Packs a `kc`-deep micro-panel of width `W` (MR or NR): `dst[p·W + t] = src[t·st + p·sp]`
-/// for `t < w`, zero for `w ≤ t < W` (the edge padding the kernel relies on).
+/// [`Micro::pack`] for the vector paths, with their `contig` (st = 1) and `gather` (sp = 1)
+/// routines; other strides take scalar loops.
 #[inline(always)]
-unsafe fn pack(
+#[allow(clippy::too_many_arguments)]
+unsafe fn pack_vec(
     dst: *mut f32,
     width: usize,
     src: *const f32,
@@ -540,18 +670,20 @@ unsafe fn pack(
     st: isize,
     sp: isize,
     kc: usize,
+    contig: unsafe fn(*mut f32, usize, *const f32, usize, isize, usize),
+    gather: unsafe fn(*mut f32, usize, *const f32, usize, isize, usize),
 ) {
     if w < width {
         std::ptr::write_bytes(dst, 0, width * kc);
     }
     if st == 1 {
-        // Contiguous along the panel width: one run of w per p, as masked vector copies (a
+        // Contiguous along the panel width: one run of w per p, as vector copies (a
         // `memcpy` call per 48-byte run costs more than the copy).
-        pack_contig(dst, width, src, w, sp, kc);
+        contig(dst, width, src, w, sp, kc);
     } else if sp == 1 && st > 0 && st.checked_mul(15).is_some_and(|x| x <= i32::MAX as isize) {
-        // Contiguous along k (a row-major A, a transposed B): one masked 16-lane gather per
-        // p and group of 16 panel columns; the scalar loop below costs ~2 cycles/element.
-        pack_gather(dst, width, src, w, st, kc);
+        // Contiguous along k (a row-major A, a transposed B): one masked gather per p and
+        // group of panel columns; the scalar loop below costs ~2 cycles/element.
+        gather(dst, width, src, w, st, kc);
     } else if sp == 1 {
         // Contiguous along k (a transposed operand): read runs along p, in blocks of 8 p so
         // the strided writes stay within a few cache lines.
@@ -576,7 +708,7 @@ unsafe fn pack(
     }
 }
 
-/// [`pack`]'s `sp = 1` case with AVX-512 gathers: `dst[p·W + t] = src[t·st + p]`, t < w.
+/// [`pack_vec`]'s `sp = 1` case with AVX-512 gathers: `dst[p·W + t] = src[t·st + p]`, t < w.
 /// The caller has zero-filled the padding when w < W.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
@@ -602,7 +734,7 @@ unsafe fn pack_gather(
     }
 }
 
-/// [`pack`]'s `st = 1` case: `dst[p·W + t] = src[t + p·sp]`, t < w, by masked vector copies.
+/// [`pack_vec`]'s `st = 1` case: `dst[p·W + t] = src[t + p·sp]`, t < w, by masked vector copies.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn pack_contig(
@@ -973,9 +1105,14 @@ mod tests {
 
     #[test]
     fn subnormals_count_as_zero_and_the_callers_mode_is_restored() {
-        if !avx512_available() {
-            return eprintln!("skipped: no AVX-512 (the fallback GEMM keeps subnormals)");
+        for path in supported_paths() {
+            subnormals_on(path);
         }
+    }
+
+    fn subnormals_on(path: KernelPath) {
+        let sgemm =
+            |alpha, a, b, beta, c: &mut ArrayViewMut2<f32>| sgemm_with(path, alpha, a, b, beta, c);
         use ndarray::array;
         // a·b with a = 1e-39 (subnormal, read as 0 under DAZ), and 2⁻⁷⁰·2⁻⁷⁰ = 2⁻¹⁴⁰ (a
         // subnormal result, flushed to 0 under FTZ); 1·1 = 1 is unaffected.
@@ -986,13 +1123,243 @@ mod tests {
         let mut c = Array2::<f32>::from_elem((3, 1), f32::NAN);
         let bs = array![[small], [0.0]];
         sgemm(1.0, a.view(), b.view(), 0.0, &mut c.view_mut());
-        assert_eq!(c[[0, 0]], 0.0, "a subnormal operand counts as zero");
+        assert_eq!(
+            c[[0, 0]],
+            0.0,
+            "{path:?}: a subnormal operand counts as zero"
+        );
         assert_eq!(c[[2, 0]], 1.0);
         sgemm(1.0, a.view(), bs.view(), 0.0, &mut c.view_mut());
-        assert_eq!(c[[1, 0]], 0.0, "a subnormal result is flushed to zero");
+        assert_eq!(
+            c[[1, 0]],
+            0.0,
+            "{path:?}: a subnormal result is flushed to zero"
+        );
         // Outside the GEMM the thread computes with subnormals again.
         assert!(std::hint::black_box(small) * std::hint::black_box(small) > 0.0);
         assert!(std::hint::black_box(tiny) * std::hint::black_box(1.0f32) > 0.0);
+    }
+
+    /// The paths this CPU runs, narrowest (the portable reference) first.
+    fn supported_paths() -> Vec<KernelPath> {
+        KernelPath::ALL
+            .into_iter()
+            .filter(|p| p.supported())
+            .collect()
+    }
+
+    /// C ← α·A·B + β·C on `path` in a rayon pool of `threads`, from `c0` (NaN where β = 0),
+    /// into a C stored row-major or column-major.
+    #[allow(clippy::too_many_arguments)]
+    fn run_on(
+        path: KernelPath,
+        threads: usize,
+        alpha: f32,
+        a: ArrayView2<f32>,
+        b: ArrayView2<f32>,
+        beta: f32,
+        c0: &Array2<f32>,
+        column_major: bool,
+    ) -> Array2<f32> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let start = if beta == 0.0 {
+            Array2::from_elem(c0.dim(), f32::NAN)
+        } else {
+            c0.clone()
+        };
+        let mut ct = start.t().to_owned();
+        let mut c = start;
+        let mut cv = if column_major {
+            ct.view_mut().reversed_axes()
+        } else {
+            c.view_mut()
+        };
+        pool.install(|| sgemm_with(path, alpha, a, b, beta, &mut cv));
+        cv.to_owned()
+    }
+
+    fn same_bits(x: &Array2<f32>, y: &Array2<f32>) -> bool {
+        x.dim() == y.dim() && x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits())
+    }
+
+    /// One (A, B) pair in one of six storages: plain, transposed, or a strided slice of a
+    /// twice wider array (`variant` picks A's and B's).
+    fn operand(rows: usize, cols: usize, variant: usize, rng: &mut ChaCha8Rng) -> Array2<f32> {
+        match variant % 3 {
+            0 => random(rows, cols, rng),
+            1 => random(cols, rows, rng).reversed_axes(),
+            _ => random(rows, 2 * cols, rng),
+        }
+    }
+
+    fn view_of(x: &Array2<f32>, variant: usize, cols: usize) -> ArrayView2<'_, f32> {
+        match variant % 3 {
+            2 => x.slice(ndarray::s![.., ..2 * cols;2]),
+            _ => x.view(),
+        }
+    }
+
+    #[test]
+    fn every_path_gives_the_same_bits_on_odd_shapes() {
+        let paths = supported_paths();
+        let dims = [1, 5, 13, 31, 385, 777];
+        let coefs = [0.0f32, 1.0, 0.5];
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut case = 0usize;
+        for &m in &dims {
+            for &n in &dims {
+                for &k in &dims {
+                    if m * n * k > 385 * 385 * 777 {
+                        continue; // the largest (up to 777³) come in their own test
+                    }
+                    case += 1;
+                    let (alpha, beta) = (coefs[case % 3], coefs[(case / 3) % 3]);
+                    let (va, vb) = (case % 3, (case / 3 + 1) % 3);
+                    let a = operand(m, k, va, &mut rng);
+                    let b = operand(k, n, vb, &mut rng);
+                    let (av, bv) = (view_of(&a, va, k), view_of(&b, vb, n));
+                    let c0 = random(m, n, &mut rng);
+                    let column_major = case % 4 == 3;
+                    let want = run_on(paths[0], 1, alpha, av, bv, beta, &c0, column_major);
+                    for &path in &paths {
+                        for threads in [1, 2] {
+                            let got = run_on(path, threads, alpha, av, bv, beta, &c0, column_major);
+                            assert!(
+                                same_bits(&want, &got),
+                                "({m},{k},{n}) α={alpha} β={beta} views {va},{vb} \
+                                 col-major {column_major}: {path:?} on {threads} threads"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn every_path_gives_the_same_bits_on_large_odd_shapes() {
+        let paths = supported_paths();
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        for &(m, k, n, alpha, beta) in &[
+            (777, 777, 777, 0.5, 1.0),
+            (385, 777, 777, 1.0, 0.5),
+            (777, 385, 31, 1.0, 0.0),
+            (13, 2 * KC + 1, 1100, 0.5, 0.5),
+        ] {
+            let a = random(k, m, &mut rng);
+            let b = random(k, n, &mut rng);
+            let c0 = random(m, n, &mut rng);
+            let want = run_on(paths[0], 2, alpha, a.t(), b.view(), beta, &c0, false);
+            for &path in &paths[1..] {
+                for threads in [1, 2] {
+                    let got = run_on(path, threads, alpha, a.t(), b.view(), beta, &c0, false);
+                    assert!(
+                        same_bits(&want, &got),
+                        "({m},{k},{n}): {path:?}, {threads} threads"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn every_path_flushes_the_same_subnormals() {
+        // Operands around 2⁻⁶³ (products near 2⁻¹²⁶, many of them subnormal before the sum),
+        // a sprinkling of subnormal operands and C entries, signed zeros: the flushes of DAZ
+        // and FTZ decide most elements, and every path must make the same decisions.
+        let paths = supported_paths();
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let tiny = |rows, cols, rng: &mut ChaCha8Rng| {
+            Array2::from_shape_fn((rows, cols), |_| match rng.random_range(0..8) {
+                0 => f32::from_bits(rng.random_range(1..0x0080_0000)), // subnormal
+                1 => -0.0,
+                _ => rng.random_range(-1.0f32..1.0) * 2f32.powi(-63),
+            })
+        };
+        let (mut zeros, mut nonzeros) = (0, 0);
+        for &(m, k, n) in &[(13, 31, 37), (7, KC + 9, 20), (40, 5, 9)] {
+            let a = tiny(m, k, &mut rng);
+            let b = tiny(k, n, &mut rng);
+            let c0 = tiny(m, n, &mut rng);
+            for (alpha, beta) in [
+                (1.0, 0.0),
+                (0.5, 1.0),
+                (3.0, 0.5),
+                (f32::MIN_POSITIVE / 4.0, 1.0),
+            ] {
+                let want = run_on(paths[0], 1, alpha, a.view(), b.view(), beta, &c0, false);
+                zeros += want.iter().filter(|&&x| x == 0.0).count();
+                nonzeros += want.iter().filter(|&&x| x != 0.0).count();
+                for &path in &paths[1..] {
+                    let got = run_on(path, 2, alpha, a.view(), b.view(), beta, &c0, false);
+                    assert!(
+                        same_bits(&want, &got),
+                        "({m},{k},{n}) α={alpha} β={beta}: {path:?}"
+                    );
+                }
+            }
+        }
+        assert!(
+            zeros > 0 && nonzeros > 0,
+            "{zeros} zeros, {nonzeros} others"
+        );
+    }
+
+    #[test]
+    fn scalar_path_matches_the_f64_reference() {
+        let mut rng = ChaCha8Rng::seed_from_u64(24);
+        for &(m, k, n, alpha, beta) in &[
+            (31, 385, 13, 1.0, 0.0),
+            (5, 777, 31, 0.5, 1.0),
+            (13, 13, 385, 1.0, 0.5),
+            (1, 1, 1, 0.5, 0.5),
+            (40, 2 * KC + 3, 9, -2.0, 0.25),
+        ] {
+            let a = random(m, k, &mut rng);
+            let bt = random(n, k, &mut rng);
+            let c0 = random(m, n, &mut rng);
+            for column_major in [false, true] {
+                let got = run_on(
+                    KernelPath::Scalar,
+                    2,
+                    alpha,
+                    a.view(),
+                    bt.t(),
+                    beta,
+                    &c0,
+                    column_major,
+                );
+                check(alpha, a.view(), bt.t(), beta, &c0, &got);
+            }
+        }
+    }
+
+    #[test]
+    fn prepacked_b_gives_the_bits_of_every_path() {
+        let mut rng = ChaCha8Rng::seed_from_u64(25);
+        let (m, k, n) = (29, KC + 40, 300);
+        let a = random(m, k, &mut rng);
+        let bt = random(n, k, &mut rng);
+        let c0 = random(m, n, &mut rng);
+        let want = run_on(
+            KernelPath::Scalar,
+            1,
+            1.5,
+            a.view(),
+            bt.t(),
+            0.5,
+            &c0,
+            false,
+        );
+        for path in supported_paths() {
+            let packed = PackedB::with_path(path, bt.t());
+            let mut c = c0.clone();
+            sgemm_packed(1.5, a.view(), &packed, 0.5, &mut c.view_mut());
+            assert!(same_bits(&want, &c), "{path:?}");
+        }
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! Every reduction over examples (column sums, sums of squares) is split into fixed chunks of
 //! rows whose partial sums are combined in order, so the result is bit-identical whatever the
 //! number of threads (the chunking does not depend on it). f32 GEMM goes through
-//! [`crate::kernels::gemm`] (packed AVX-512, parallel over blocks of C, never over k), f64 through
+//! [`crate::kernels::gemm`] (packed, parallel over blocks of C, never over k), f64 through
 //! ndarray's `general_mat_mul`, whose threaded path also splits the output, not the inner
 //! dimension; both are therefore deterministic too.
 
@@ -23,8 +23,8 @@ pub fn gemm<F: Real>(
     beta: F,
     c: &mut ArrayViewMut2<F>,
 ) {
-    // f32 goes to the packed AVX-512 GEMM (which itself falls back to matrixmultiply without
-    // AVX-512); f64 to ndarray's `general_mat_mul`.
+    // f32 goes to the packed GEMM (AVX-512, AVX2 or portable kernels, same bits); f64 to
+    // ndarray's `general_mat_mul`.
     if std::any::TypeId::of::<F>() == std::any::TypeId::of::<f32>() {
         // SAFETY: F *is* f32 here, so these casts are between identical types.
         unsafe {

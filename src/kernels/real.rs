@@ -4,6 +4,8 @@
 //! `f64` (gradient checks). Reductions that decide convergence (norms, dot products of
 //! optimizer vectors) are accumulated in `f64` whatever `Real` is.
 
+#[cfg(target_arch = "x86_64")]
+use crate::kernels::dispatch::KernelPath;
 use ndarray::NdFloat;
 use rayon::prelude::*;
 
@@ -61,8 +63,9 @@ pub(crate) const CHUNK: usize = 1 << 15;
 /// Σ aᵢ·bᵢ accumulated in `f64`, deterministic for any thread count.
 ///
 /// Each chunk is summed in 8 interleaved lanes (element i goes to lane i mod 8) combined
-/// pairwise at the end, so the loop has no serial dependency and vectorizes; the AVX-512 entry
-/// point (chosen at run time) runs the same operations, so it gives the same bits.
+/// pairwise at the end, so the loop has no serial dependency and vectorizes; the AVX-512 and
+/// AVX2 entry points (chosen at run time, [`crate::kernels::dispatch`]) run the same
+/// operations, so they give the same bits.
 pub fn dot_f64<F: Real>(a: &[F], b: &[F]) -> f64 {
     debug_assert_eq!(a.len(), b.len());
     if a.len() <= CHUNK {
@@ -79,9 +82,11 @@ pub fn dot_f64<F: Real>(a: &[F], b: &[F]) -> f64 {
 /// Σ aᵢ·bᵢ of one chunk (at most [`CHUNK`] elements), in [`dot_f64`]'s lanes.
 pub(crate) fn dot_chunk<F: Real>(a: &[F], b: &[F]) -> f64 {
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::gemm::avx512_available() {
-        // SAFETY: the CPU has AVX-512F (checked above).
-        return unsafe { dot_lanes_avx512(a, b) };
+    match crate::kernels::dispatch::selected() {
+        // SAFETY: the selected path is one the CPU runs.
+        KernelPath::Avx512 => return unsafe { dot_lanes_avx512(a, b) },
+        KernelPath::Avx2 => return unsafe { dot_lanes_avx2(a, b) },
+        KernelPath::Scalar => {}
     }
     dot_lanes(a, b)
 }
@@ -89,6 +94,12 @@ pub(crate) fn dot_chunk<F: Real>(a: &[F], b: &[F]) -> f64 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn dot_lanes_avx512<F: Real>(a: &[F], b: &[F]) -> f64 {
+    dot_lanes(a, b)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn dot_lanes_avx2<F: Real>(a: &[F], b: &[F]) -> f64 {
     dot_lanes(a, b)
 }
 
@@ -148,10 +159,23 @@ fn update_dot<F: Real>(v: &mut [F], w: &[F], u: &[F], f: impl Fn(F, F) -> F + Sy
 
 fn update_dot_chunk<F: Real>(v: &mut [F], w: &[F], u: &[F], f: &impl Fn(F, F) -> F) -> f64 {
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::gemm::avx512_available() {
-        // SAFETY: the CPU has AVX-512F (checked above).
-        return unsafe { update_dot_lanes_avx512(v, w, u, f) };
+    match crate::kernels::dispatch::selected() {
+        // SAFETY: the selected path is one the CPU runs.
+        KernelPath::Avx512 => return unsafe { update_dot_lanes_avx512(v, w, u, f) },
+        KernelPath::Avx2 => return unsafe { update_dot_lanes_avx2(v, w, u, f) },
+        KernelPath::Scalar => {}
     }
+    update_dot_lanes(v, w, u, f)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn update_dot_lanes_avx2<F: Real>(
+    v: &mut [F],
+    w: &[F],
+    u: &[F],
+    f: &impl Fn(F, F) -> F,
+) -> f64 {
     update_dot_lanes(v, w, u, f)
 }
 

@@ -9,9 +9,12 @@
 //!
 //! The loops have no branches and no calls, so the compiler turns them into 16-lane AVX-512
 //! code inside [`sigmoid_bias`]'s `avx512f` entry point and 8-lane code in its `avx2`
-//! one (chosen at run time). Every step is the same IEEE operation in both (`mul_add` is a fused
+//! one (chosen at run time by [`crate::kernels::dispatch`]). Every step is the same IEEE operation in both (`mul_add` is a fused
 //! multiply-add either way), so the two paths give bit-identical results. Relative error
 //! against an f64 reference: below 3·10⁻⁷ for exp, below 4·10⁻⁷ for σ (tests).
+
+#[cfg(target_arch = "x86_64")]
+use crate::kernels::dispatch::KernelPath;
 
 const LOG2E: f32 = std::f32::consts::LOG2_E;
 /// ln 2 = LN2_HI + LN2_LO, LN2_HI with few significant bits so that n·LN2_HI is exact.
@@ -75,15 +78,11 @@ unsafe fn sigmoid_bias_avx2(row: &mut [f32], bias: &[f32]) {
 /// `row[i] ← σ(row[i] + bias[i])` for every `i < min(row.len(), bias.len())`.
 pub fn sigmoid_bias(row: &mut [f32], bias: &[f32]) {
     #[cfg(target_arch = "x86_64")]
-    {
-        if crate::kernels::gemm::avx512_available() {
-            // SAFETY: the CPU has AVX-512F and FMA (checked by avx512_available).
-            return unsafe { sigmoid_bias_avx512(row, bias) };
-        }
-        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-            // SAFETY: both features were just detected.
-            return unsafe { sigmoid_bias_avx2(row, bias) };
-        }
+    match crate::kernels::dispatch::selected() {
+        // SAFETY: the selected path is one the CPU runs (AVX-512F and FMA, or AVX2 and FMA).
+        KernelPath::Avx512 => return unsafe { sigmoid_bias_avx512(row, bias) },
+        KernelPath::Avx2 => return unsafe { sigmoid_bias_avx2(row, bias) },
+        KernelPath::Scalar => {}
     }
     sigmoid_bias_portable(row, bias)
 }

@@ -204,8 +204,7 @@ pub fn affine_transfer<F: Real>(
 /// GEMM's k block ([`crate::kernels::gemm::KC`]) and of the column sums' chunk, so that the weight
 /// gradients and bias sums accumulated block by block add the same partial sums in the same
 /// order as one pass over all N rows: the result is bit-identical to unblocked evaluation
-/// (on the AVX-512 GEMM; the matrixmultiply fallback blocks k its own way, so there the bits
-/// for N > `BLOCK_ROWS` may differ from one pass by rounding).
+/// (in f32, on every GEMM path).
 pub const BLOCK_ROWS: usize = 12 * crate::kernels::gemm::KC;
 const _: () = assert!(
     BLOCK_ROWS.is_multiple_of(crate::kernels::gemm::KC) && BLOCK_ROWS.is_multiple_of(CHUNK_ROWS)
@@ -642,14 +641,9 @@ mod tests {
         };
         let (j1, g1) = run(usize::MAX);
         let (j2, g2) = run(crate::kernels::gemm::KC);
-        if crate::kernels::gemm::avx512_available() {
-            assert_eq!(j1.to_bits(), j2.to_bits());
-            assert!(g1.iter().zip(&g2).all(|(a, b)| a.to_bits() == b.to_bits()));
-        } else {
-            // matrixmultiply's k blocking differs: the sums agree to rounding only.
-            assert!((j1 - j2).abs() <= 1e-5 * j1.abs());
-            assert!(g1.iter().zip(&g2).all(|(a, b)| (a - b).abs() <= 1e-5));
-        }
+        // Every f32 GEMM path blocks k at KC (no matrixmultiply fallback any more).
+        assert_eq!(j1.to_bits(), j2.to_bits());
+        assert!(g1.iter().zip(&g2).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     #[test]

@@ -1,0 +1,229 @@
+//! The AVX2 + FMA path of [`super`]: packing and a 6 × 16 micro-kernel for CPUs without
+//! AVX-512, in the shape of BLIS's Haswell/Zen `sgemm` kernel
+//! (`kernels/haswell/3/bli_gemm_haswell_asm_d6x8.c`, `bli_sgemm_haswell_asm_6x16`).
+//!
+//! `NR = 16` columns are two ymm registers and `MR = 6` rows are broadcast one scalar at a
+//! time: 12 ymm accumulators + 2 B vectors + 1 broadcast of the 16 ymm registers. A k step is
+//! 12 FMAs (6 cycles on Zen 3's two 256-bit FMA pipes) against 2 vector loads and 6
+//! broadcasts, and 12 independent chains cover the 4-cycle FMA latency (≥ 8 needed).
+//!
+//! Blocking (AMD EPYC Zen 3: L1d 32 KiB, L2 512 KiB per core, L3 32 MiB shared): the A
+//! micro-panel (`KC × MR` = 384·6·4 B = 9 KiB) stays in L1; the B micro-panel it meets
+//! (`KC × NR` = 24 KiB) streams from L2, where the packed B block (`KC × NC`, 384 KiB at
+//! `NC = 256`) lives; at 64 B of B per 6 cycles that is far below L2 bandwidth.
+//!
+//! The per-element operations are those of the AVX-512 kernel (the module header's
+//! "Determinism"): the same FMA chain, the same `α·acc` and `fma(β', c, t)`, under the same
+//! MXCSR DAZ/FTZ, so the two give the same bits.
+
+use super::Micro;
+use std::arch::x86_64::*;
+
+/// The AVX2 + FMA kernels (see the module header).
+pub(super) struct Avx2;
+
+const MR: usize = 6;
+const NR: usize = 16;
+/// How many k steps ahead the kernel prefetches its B micro-panel (one line per step).
+const PF_B: usize = 12;
+
+impl Micro for Avx2 {
+    const MR: usize = MR;
+    const NR: usize = NR;
+    const NC: usize = 256;
+    const MB: usize = 3072;
+    const SETS_MXCSR: bool = true;
+
+    unsafe fn pack(
+        dst: *mut f32,
+        width: usize,
+        src: *const f32,
+        w: usize,
+        st: isize,
+        sp: isize,
+        kc: usize,
+    ) {
+        super::pack_vec(dst, width, src, w, st, sp, kc, pack_contig, pack_gather)
+    }
+
+    unsafe fn tile(
+        kc: usize,
+        a: *const f32,
+        b: *const f32,
+        c: *mut f32,
+        rs_c: isize,
+        cs_c: isize,
+        m_eff: usize,
+        n_eff: usize,
+        alpha: f32,
+        beta: f32,
+    ) {
+        // An edge panel at most 8 wide (n = 300 = 18·16 + 12 has none; 2500 = 156·16 + 4 has)
+        // runs the half-width kernel.
+        if n_eff <= NR / 2 {
+            kernel::<1>(kc, a, b, c, rs_c, cs_c, m_eff, n_eff, alpha, beta)
+        } else {
+            kernel::<2>(kc, a, b, c, rs_c, cs_c, m_eff, n_eff, alpha, beta)
+        }
+    }
+}
+
+/// `dst[0..cnt] = src[0..cnt]` in 8-, 4- and 1-lane moves (no masked stores: AMD runs
+/// `vmaskmovps` to memory as a slow micro-coded sequence).
+#[inline(always)]
+unsafe fn copy_run(dst: *mut f32, src: *const f32, cnt: usize) {
+    let mut t = 0;
+    while t + 8 <= cnt {
+        _mm256_storeu_ps(dst.add(t), _mm256_loadu_ps(src.add(t)));
+        t += 8;
+    }
+    if t + 4 <= cnt {
+        _mm_storeu_ps(dst.add(t), _mm_loadu_ps(src.add(t)));
+        t += 4;
+    }
+    while t < cnt {
+        *dst.add(t) = *src.add(t);
+        t += 1;
+    }
+}
+
+/// The `st = 1` case of [`super::pack_vec`]: `dst[p·W + t] = src[t + p·sp]`, t < w.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn pack_contig(
+    dst: *mut f32,
+    width: usize,
+    src: *const f32,
+    w: usize,
+    sp: isize,
+    kc: usize,
+) {
+    for p in 0..kc {
+        copy_run(dst.add(p * width), src.offset(p as isize * sp), w);
+    }
+}
+
+/// The `sp = 1` case of [`super::pack_vec`] with masked 8-lane gathers (masked-off lanes
+/// are not read): `dst[p·W + t] = src[t·st + p]`, t < w. The caller zero-filled the padding.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn pack_gather(
+    dst: *mut f32,
+    width: usize,
+    src: *const f32,
+    w: usize,
+    st: isize,
+    kc: usize,
+) {
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let idx = _mm256_mullo_epi32(lanes, _mm256_set1_epi32(st as i32));
+    for g in (0..w).step_by(8) {
+        let cnt = (w - g).min(8);
+        let mask = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(cnt as i32), lanes));
+        let base = src.offset(g as isize * st);
+        for p in 0..kc {
+            let v = _mm256_mask_i32gather_ps::<4>(_mm256_setzero_ps(), base.add(p), idx, mask);
+            let d = dst.add(p * width + g);
+            match cnt {
+                8 => _mm256_storeu_ps(d, v),
+                6 => {
+                    _mm_storeu_ps(d, _mm256_castps256_ps128(v));
+                    let hi = _mm_castps_si128(_mm256_extractf128_ps::<1>(v));
+                    _mm_storel_epi64(d.add(4) as *mut __m128i, hi);
+                }
+                _ => {
+                    let mut tmp = [0.0f32; 8];
+                    _mm256_storeu_ps(tmp.as_mut_ptr(), v);
+                    copy_run(d, tmp.as_ptr(), cnt);
+                }
+            }
+        }
+    }
+}
+
+/// The MR × (8·NV) micro-kernel: C[0..m_eff, 0..n_eff] ← α·Ã·B̃ + β·C, with Ã the packed
+/// kc × MR A micro-panel and B̃ the packed kc × NR B micro-panel (both 32-byte aligned; with
+/// NV = 1 only the first 8 columns of B̃ are read). β = 0 does not read C.
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn kernel<const NV: usize>(
+    kc: usize,
+    a: *const f32,
+    b: *const f32,
+    c: *mut f32,
+    rs_c: isize,
+    cs_c: isize,
+    m_eff: usize,
+    n_eff: usize,
+    alpha: f32,
+    beta: f32,
+) {
+    let mut acc = [[_mm256_setzero_ps(); NV]; MR];
+    if cs_c == 1 {
+        for i in 0..m_eff {
+            let cp = c.offset(i as isize * rs_c) as *const i8;
+            _mm_prefetch::<_MM_HINT_T0>(cp);
+            _mm_prefetch::<_MM_HINT_T0>(cp.add(4 * 8 * NV - 1));
+        }
+    }
+    let mut ap = a;
+    let mut bp = b;
+    macro_rules! step {
+        ($p:expr) => {{
+            let bq = bp.add($p * NR);
+            _mm_prefetch::<_MM_HINT_T0>(bq.add(PF_B * NR) as *const i8);
+            let mut bv = [_mm256_setzero_ps(); NV];
+            for (h, v) in bv.iter_mut().enumerate() {
+                *v = _mm256_load_ps(bq.add(8 * h));
+            }
+            let aq = ap.add($p * MR);
+            for (i, row) in acc.iter_mut().enumerate() {
+                let av = _mm256_broadcast_ss(&*aq.add(i));
+                for (r, &v) in row.iter_mut().zip(&bv) {
+                    *r = _mm256_fmadd_ps(av, v, *r);
+                }
+            }
+        }};
+    }
+    for _ in 0..kc / 4 {
+        step!(0);
+        step!(1);
+        step!(2);
+        step!(3);
+        ap = ap.add(4 * MR);
+        bp = bp.add(4 * NR);
+    }
+    for _ in 0..kc % 4 {
+        step!(0);
+        ap = ap.add(MR);
+        bp = bp.add(NR);
+    }
+    let va = _mm256_set1_ps(alpha);
+    if m_eff == MR && n_eff == 8 * NV && cs_c == 1 {
+        let vb = _mm256_set1_ps(beta);
+        for (i, row) in acc.iter().enumerate() {
+            let cp = c.offset(i as isize * rs_c);
+            for (h, &v) in row.iter().enumerate() {
+                let t = _mm256_mul_ps(va, v);
+                let r = if beta == 0.0 {
+                    t
+                } else {
+                    _mm256_fmadd_ps(vb, _mm256_loadu_ps(cp.add(8 * h)), t)
+                };
+                _mm256_storeu_ps(cp.add(8 * h), r);
+            }
+        }
+    } else {
+        // Edge tile or strided C: the same two roundings (α·acc, then fma with β·c), scalar.
+        let mut tile = [[0.0f32; NR]; MR];
+        for (i, row) in acc.iter().enumerate() {
+            for (h, &v) in row.iter().enumerate() {
+                _mm256_storeu_ps(tile[i].as_mut_ptr().add(8 * h), _mm256_mul_ps(va, v));
+            }
+        }
+        for (i, trow) in tile.iter().enumerate().take(m_eff) {
+            for (j, &t) in trow.iter().enumerate().take(n_eff) {
+                let p = c.offset(i as isize * rs_c + j as isize * cs_c);
+                *p = if beta == 0.0 { t } else { beta.mul_add(*p, t) };
+            }
+        }
+    }
+}
