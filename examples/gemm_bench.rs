@@ -1,7 +1,11 @@
 //! GEMM speed against the machine's own peaks, measured in one run: a register-only f32 FMA
-//! loop and a register-only AMX `tdpbf16ps` loop, then `sgemm` at 2048³ and at the five GEMMs
-//! of the 2500→300 auto-encoder on N = 2018, then the bf16 and bf16x3 GEMMs
-//! (`bidirnet::kernels::amx`) at 2048³ and on the workload shapes.
+//! loop (zmm on the AVX-512 path, ymm on the AVX2 one) and a register-only AMX `tdpbf16ps`
+//! loop, then `sgemm` (on the path `kernel_path()` names, `BIDIRNET_KERNELS` to force one) at
+//! 2048³, at the five GEMMs of the 2500→300 auto-encoder on N = 2018 and at the CIFAR im2col
+//! product (729×108)·(108×1600), once as one call and once as many independent calls from the
+//! pool's workers at the same time (each then runs mostly on its own thread, the conv
+//! front end's pattern), then the bf16 and bf16x3 GEMMs (`bidirnet::kernels::amx`) at 2048³
+//! and on the workload shapes.
 //!
 //! `cargo run --release --example gemm_bench [threads] [reps]`
 //!
@@ -19,7 +23,8 @@
 //! own thread pool once from `MATMUL_NUM_THREADS` (set here from `threads`).
 
 use bidirnet::kernels::amx::{amx_available, gemm_bf16, gemm_bf16_packed, AmxPackedB};
-use bidirnet::kernels::gemm::{avx512_available, sgemm};
+use bidirnet::kernels::dispatch::{selected, KernelPath};
+use bidirnet::kernels::gemm::{kernel_path, sgemm};
 use bidirnet::kernels::precision::Precision;
 use ndarray::{linalg::general_mat_mul, Array2, ArrayView2};
 use rand::{Rng, SeedableRng};
@@ -52,6 +57,24 @@ unsafe fn fma_loop(iters: usize) -> f64 {
     }
     std::hint::black_box(acc);
     (iters * 24 * 32) as f64
+}
+
+/// The AVX2 peak loop: 12 independent ymm accumulator chains (as `fma_avx2.c`: 2 FMA pipes ×
+/// 4-cycle latency needs ≥ 8), no memory traffic. Returns the flops done.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_loop_avx2(iters: usize) -> f64 {
+    use std::arch::x86_64::*;
+    let mut acc = [_mm256_setzero_ps(); 12];
+    let x = _mm256_set1_ps(std::hint::black_box(0.999));
+    let y = _mm256_set1_ps(std::hint::black_box(1e-3));
+    for _ in 0..iters {
+        for a in acc.iter_mut() {
+            *a = _mm256_fmadd_ps(*a, x, y);
+        }
+    }
+    std::hint::black_box(acc);
+    (iters * 12 * 16) as f64
 }
 
 /// The `ldtilecfg` operand: palette 1, eight tiles of 16 rows × 64 bytes.
@@ -110,6 +133,11 @@ unsafe fn fma_loop(_: usize) -> f64 {
 }
 
 #[cfg(not(target_arch = "x86_64"))]
+unsafe fn fma_loop_avx2(_: usize) -> f64 {
+    f64::NAN
+}
+
+#[cfg(not(target_arch = "x86_64"))]
 unsafe fn tdp_loop(_: usize) -> f64 {
     f64::NAN
 }
@@ -160,8 +188,11 @@ fn peak_of(kernel: fn() -> f64) -> f64 {
 }
 
 fn fma_peak() -> f64 {
-    // SAFETY: only called when AVX-512F is available (checked in `main`).
-    peak_of(|| unsafe { fma_loop(4_000_000) })
+    // SAFETY: the loop of the selected path, which the CPU runs (checked in `main`).
+    match selected() {
+        KernelPath::Avx512 => peak_of(|| unsafe { fma_loop(4_000_000) }),
+        _ => peak_of(|| unsafe { fma_loop_avx2(4_000_000) }),
+    }
 }
 
 fn amx_peak() -> f64 {
@@ -230,6 +261,7 @@ fn main() {
     let a2 = random(nn, h, &mut rng);
     let d3 = random(nn, v, &mut rng);
     let d2 = random(nn, h, &mut rng);
+    let (col, wc) = (random(729, 108, &mut rng), random(108, 1600, &mut rng));
     let cases: Vec<(&str, ArrayView2<f32>, ArrayView2<f32>)> = vec![
         ("2048^3", s.view(), s2.view()),
         ("X.W1t  2018x2500.2500x300", x.view(), w1.t()),
@@ -237,6 +269,7 @@ fn main() {
         ("d3t.a2 2500x2018.2018x300", d3.t(), a2.view()),
         ("d3.W2  2018x2500.2500x300", d3.view(), w2.view()),
         ("d2t.X  300x2018.2018x2500", d2.t(), x.view()),
+        ("im2col 729x108.108x1600", col.view(), wc.view()),
     ];
     let gflop = |a: &ArrayView2<f32>, b: &ArrayView2<f32>| {
         2.0 * (a.nrows() * a.ncols() * b.ncols()) as f64 * 1e-9
@@ -249,8 +282,9 @@ fn main() {
         println!(
             "threads {threads}; reps {reps}; GFLOP/s best / median; % of peak per rep max / median / min"
         );
-        if !avx512_available() {
-            println!("no AVX-512: the f32 GEMM falls back to matrixmultiply; nothing to compare");
+        println!("f32 GEMM path: {}", kernel_path());
+        if selected() == KernelPath::Scalar {
+            println!("portable kernels: no register peak to compare with");
             return;
         }
         println!("{:36} {:7.1} GFLOP/s", "f32 FMA peak (registers)", best_of(fma_peak));
@@ -264,6 +298,17 @@ fn main() {
                     general_mat_mul(1.0, a, b, 0.0, &mut c.view_mut())
                 });
             }
+        }
+        if keep("f32 im2col x many") {
+            // 4 independent products per worker, all started at once from inside the pool.
+            let calls = 4 * threads;
+            let mut cs = vec![Array2::<f32>::zeros((729, 1600)); calls];
+            let flops = calls as f64 * gflop(&col.view(), &wc.view());
+            report(&format!("f32 im2col x {calls} concurrent"), flops, fma_peak, 1.0, reps, || {
+                use rayon::prelude::*;
+                cs.par_iter_mut()
+                    .for_each(|c| sgemm(1.0, col.view(), wc.view(), 0.0, &mut c.view_mut()));
+            });
         }
         if !amx_available() {
             println!("no AMX here (CPU or kernel): the bf16 GEMMs are not timed");

@@ -115,6 +115,11 @@ trait Micro {
     const NC: usize;
     /// Rows of a packed A block.
     const MB: usize;
+    /// Width of the jc blocks of an (·, k) · (k, n) product (a multiple of `NR`): `NC` unless
+    /// a path sizes them to the shape.
+    fn block_width(_n: usize, _kc: usize) -> usize {
+        Self::NC
+    }
     /// Whether work items run under MXCSR's DAZ/FTZ ([`FlushSubnormals`]); a path that does
     /// not set them flushes explicitly.
     const SETS_MXCSR: bool;
@@ -450,11 +455,12 @@ unsafe fn blocked_from<K: Micro>(alpha: f32, a: Mat, b_src: BSource, n: usize, b
     let threads = rayon::current_num_threads().max(1);
     let mb = m.min(K::MB);
     let kc_max = k.min(KC);
-    let nc_max = n.min(K::NC);
+    let nc_blk = K::block_width(n, kc_max);
+    let nc_max = n.min(nc_blk);
     // With a single jc block (n ≤ NC, e.g. the workload's n = 300 on AVX-512, where A is the
     // large operand), each A micro-panel is used once: pack it inside its work item, into L1,
     // instead of in a separate pass through a buffer that spills to L3.
-    let fused = n <= K::NC;
+    let fused = n <= nc_blk;
     // Packed A block: ⌈mb/MR⌉ micro-panels, each kc × MR (row p of panel holds A[i0..i0+MR, p]).
     let a_len = if fused {
         0
@@ -484,8 +490,8 @@ unsafe fn blocked_from<K: Micro>(alpha: f32, a: Mat, b_src: BSource, n: usize, b
                     K::pack(dst, mr, a.at(ic + ir * mr, pc), rows, a.rs, a.cs, kc);
                 });
             }
-            for jc in (0..n).step_by(K::NC) {
-                let ncur = (n - jc).min(K::NC);
+            for jc in (0..n).step_by(nc_blk) {
+                let ncur = (n - jc).min(nc_blk);
                 let b_panels = ncur.div_ceil(nr);
                 let bblock = match b_src {
                     BSource::Strided(b) => {
@@ -507,8 +513,9 @@ unsafe fn blocked_from<K: Micro>(alpha: f32, a: Mat, b_src: BSource, n: usize, b
                     let _flush = K::SETS_MXCSR.then(FlushSubnormals::new);
                     let (ir, ch) = (item / nchunks, item % nchunks);
                     let rows = (mcur - ir * mr).min(mr);
-                    // Local A micro-panel for the fused case: kc × MR, at most 18 KiB.
-                    let mut local = [Align64([0.0; 16]); KC * MR_MAX / 16];
+                    // Local A micro-panel for the fused case: kc × MR, at most 18 KiB, left
+                    // uninitialized (`pack` writes all of it, padding included).
+                    let mut local = std::mem::MaybeUninit::<[Align64; KC * MR_MAX / 16]>::uninit();
                     let ap = if fused {
                         let dst = local.as_mut_ptr() as *mut f32;
                         K::pack(dst, mr, a.at(ic + ir * mr, pc), rows, a.rs, a.cs, kc);
@@ -516,7 +523,18 @@ unsafe fn blocked_from<K: Micro>(alpha: f32, a: Mat, b_src: BSource, n: usize, b
                     } else {
                         abase.base().add(ir * mr * kc) as *const f32
                     };
-                    for jr in ch * chunk..((ch + 1) * chunk).min(b_panels) {
+                    let tiles = ch * chunk..((ch + 1) * chunk).min(b_panels);
+                    let ahead = NextPanel::new(
+                        fused && ir + 1 < a_panels,
+                        a,
+                        ic + (ir + 1) * mr,
+                        pc,
+                        kc,
+                        mr,
+                        tiles.len(),
+                    );
+                    for (q, jr) in tiles.enumerate() {
+                        ahead.prefetch_part(q);
                         let cols = (ncur - jr * nr).min(nr);
                         let bp = bblock.base().add(jr * nr * kc);
                         let cp = c.at(ic + ir * mr, jc + jr * nr);
@@ -528,6 +546,56 @@ unsafe fn blocked_from<K: Micro>(alpha: f32, a: Mat, b_src: BSource, n: usize, b
     }
     put_buf(&PACK_A, abuf);
     put_buf(&PACK_B, bbuf);
+}
+
+/// The source of the A micro-panel a fused work item packs next (rows i0.., columns pc..pc+kc
+/// of a row-major A), prefetched a part per tile while this item computes: the rows are short
+/// runs in memory (kc·4 B each) that the hardware prefetchers pick up too late.
+struct NextPanel {
+    row0: *const f32,
+    rs: isize,
+    rows: usize,
+    lines_per_row: usize,
+    per_tile: usize,
+}
+
+impl NextPanel {
+    /// Nothing to prefetch unless `wanted` and A is row-major.
+    unsafe fn new(
+        wanted: bool,
+        a: Mat,
+        i0: usize,
+        pc: usize,
+        kc: usize,
+        mr: usize,
+        tiles: usize,
+    ) -> Self {
+        let on = wanted && a.cs == 1 && i0 < a.rows;
+        let rows = if on { (a.rows - i0).min(mr) } else { 0 };
+        let lines_per_row = (kc * 4).div_ceil(64) + 1;
+        NextPanel {
+            row0: if on { a.at(i0, pc) } else { std::ptr::null() },
+            rs: a.rs,
+            rows,
+            lines_per_row,
+            per_tile: (rows * lines_per_row).div_ceil(tiles.max(1)),
+        }
+    }
+
+    /// Prefetches the `q`-th share of the panel's cache lines.
+    #[inline(always)]
+    unsafe fn prefetch_part(&self, q: usize) {
+        #[cfg(target_arch = "x86_64")]
+        for line in q * self.per_tile..((q + 1) * self.per_tile).min(self.rows * self.lines_per_row)
+        {
+            let (t, l) = (line / self.lines_per_row, line % self.lines_per_row);
+            // Wrapping: the last line may lie past the end of A (a prefetch never faults).
+            let p = (self.row0 as *const i8)
+                .wrapping_offset(t as isize * self.rs * 4)
+                .wrapping_add(64 * l);
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p);
+        }
+    }
 }
 
 /// Packs B[pc..pc+kc, jc..jc+ncur] into ⌈ncur/NR⌉ micro-panels at `dst`, each kc × NR
@@ -1453,6 +1521,89 @@ mod kbench {
                 "kc {kc} panels {npanels}: {:.1} GFLOP/s",
                 (2 * MR * NR * kc * npanels * reps) as f64 / dt * 1e-9
             );
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    #[ignore]
+    fn kernel_peak_avx2() {
+        type K = avx2::Avx2;
+        if !KernelPath::Avx2.supported() {
+            return;
+        }
+        let (mr, nr) = (K::MR, K::NR);
+        for &(kc, npanels) in &[(128usize, 1usize), (384, 1), (384, 4), (384, 16), (384, 64)] {
+            let a = vec![Align64([0.5; 16]); kc * mr / 16 + 1];
+            let b = vec![Align64([0.25; 16]); kc * nr * npanels / 16 + 1];
+            let mut c = vec![0f32; mr * nr * npanels];
+            let reps = 200_000_000 / (kc * npanels);
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                for j in 0..npanels {
+                    unsafe {
+                        K::tile(
+                            kc,
+                            a.as_ptr() as *const f32,
+                            (b.as_ptr() as *const f32).add(j * kc * nr),
+                            c.as_mut_ptr().add(j * nr),
+                            (nr * npanels) as isize,
+                            1,
+                            mr,
+                            nr,
+                            1.0,
+                            1.0,
+                        );
+                    }
+                }
+            }
+            let dt = t.elapsed().as_secs_f64();
+            println!(
+                "avx2 kc {kc} panels {npanels}: {:.1} GFLOP/s",
+                (2 * mr * nr * kc * npanels * reps) as f64 / dt * 1e-9
+            );
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    #[ignore]
+    fn pack_speed_avx2() {
+        type K = avx2::Avx2;
+        let (m, k) = (2018usize, 2500usize);
+        let src = vec![1.0f32; m * k];
+        let mut dst = vec![Align64([0.0; 16]); KC * 16 / 16 + 1];
+        for (name, w, st, sp) in [
+            ("A row-major (gather)", K::MR, k as isize, 1isize),
+            ("A col-major (contig)", K::MR, 1, m as isize),
+            ("B row-major (contig)", K::NR, 1, m as isize),
+            ("B transposed (gather)", K::NR, k as isize, 1),
+        ] {
+            let t = std::time::Instant::now();
+            let mut elems = 0usize;
+            for rep in 0..20 {
+                for ir in 0..300 {
+                    let off = if st == 1 {
+                        ir * w + rep
+                    } else {
+                        ir * w * k + rep * 16
+                    };
+                    unsafe {
+                        K::pack(
+                            dst.as_mut_ptr() as *mut f32,
+                            w,
+                            src.as_ptr().add(off % (m * k / 2)),
+                            w,
+                            st,
+                            sp,
+                            KC,
+                        )
+                    };
+                    elems += w * KC;
+                }
+            }
+            let ns = t.elapsed().as_secs_f64() * 1e9 / elems as f64;
+            println!("{name}: {ns:.2} ns/element");
         }
     }
 }
