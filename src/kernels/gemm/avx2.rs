@@ -109,7 +109,10 @@ unsafe fn pack_contig(
     const AHEAD: usize = 8;
     for p in 0..kc {
         if p + AHEAD < kc {
-            _mm_prefetch::<_MM_HINT_T0>(src.offset((p + AHEAD) as isize * sp) as *const i8);
+            // A run of w floats may span two lines: fetch its first and last.
+            let ahead = src.offset((p + AHEAD) as isize * sp);
+            _mm_prefetch::<_MM_HINT_T0>(ahead as *const i8);
+            _mm_prefetch::<_MM_HINT_T0>(ahead.add(w - 1) as *const i8);
         }
         copy_run(dst.add(p * width), src.offset(p as isize * sp), w);
     }
