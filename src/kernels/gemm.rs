@@ -45,7 +45,8 @@
 //! nothing beyond a different packing loop: runs contiguous along the panel width (a
 //! transposed A, a row-major B) are masked vector copies; runs contiguous along k (a
 //! row-major A, a transposed B) are masked 16-lane gathers, one per k index (a scalar
-//! transposing loop cost ~2 cycles per element and ~25% of the n = 300 GEMMs). Edge tiles are
+//! transposing loop cost ~2 cycles per element and ~25% of the n = 300 GEMMs; the AVX2 path
+//! transposes 8 × 8 blocks in registers instead, see `gemm/avx2.rs`). Edge tiles are
 //! zero-padded in the packed buffers; the kernel then writes only the valid part of its tile,
 //! and an edge panel ≤ 16 columns wide (n = 300 = 9·32 + 12) runs a half-width MR × 16
 //! kernel.
@@ -80,13 +81,14 @@
 //!
 //! # Paths
 //!
-//! The blocked driver above is generic over a [`Micro`]: its micro-kernel, its packing and its
+//! The blocked driver above is generic over a `Micro`: its micro-kernel, its packing and its
 //! blocking (`MR`, `NR`, `NC`, `MB`; `KC` is common, it decides the bits). Three exist:
 //!
 //! - AVX-512 (this file): 12 × 32, as described above;
-//! - AVX2 + FMA ([`avx2`]): 6 × 16 on 12 ymm accumulators, `NC = 256` for a 512 KiB L2;
-//! - portable ([`scalar`]): 4 × 8 with `f32::mul_add`, flushing subnormals explicitly instead
-//!   of through MXCSR (see its header for the one boundary case where that differs).
+//! - AVX2 + FMA (`gemm/avx2.rs`): 6 × 16 on 12 ymm accumulators, `NC = 320` for a 512 KiB
+//!   L2, register transposes instead of gathers;
+//! - portable (`gemm/scalar.rs`): 4 × 8 with `f32::mul_add`, flushing subnormals explicitly
+//!   instead of through MXCSR (see its header for the one boundary case where that differs).
 //!
 //! Each runs the per-element sequence of "Determinism", so all three give the same bits for
 //! every shape, stride, α, β and thread count (tests below, on the paths the CPU runs).

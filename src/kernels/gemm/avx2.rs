@@ -9,8 +9,22 @@
 //!
 //! Blocking (AMD EPYC Zen 3: L1d 32 KiB, L2 512 KiB per core, L3 32 MiB shared): the A
 //! micro-panel (`KC × MR` = 384·6·4 B = 9 KiB) stays in L1; the B micro-panel it meets
-//! (`KC × NR` = 24 KiB) streams from L2, where the packed B block (`KC × NC`, 384 KiB at
-//! `NC = 256`) lives; at 64 B of B per 6 cycles that is far below L2 bandwidth.
+//! (`KC × NR` = 24 KiB) streams from L2, where the packed B block (`KC × NC`, 480 KiB at
+//! `NC = 320`) lives; at 64 B of B per 6 cycles that is far below L2 bandwidth. `NC = 320`
+//! rather than 256 so that the workload's n = 300 is one jc block, whose A panels are packed
+//! inside their work items (the driver's "fused" case: measured ≈ 5% faster than a separate
+//! A pass); jc blocks are evened out and widened for k < KC ([`Avx2::block_width`]).
+//!
+//! Packing: k-contiguous operands (a row-major A, a transposed B) are transposed 8 × 8 in
+//! registers (`vgatherdps` costs ~4 cycles per element on Zen 3), runs are copied without
+//! masked stores, and both prefetch the source ahead: A rows of one micro-panel are short
+//! runs (1.5 KiB) in memory that the hardware prefetchers pick up late, and for n = 300 an A
+//! element meets only 600 flops, so its packing is ~10% of the product if it waits on DRAM.
+//!
+//! Measured (`examples/gemm_bench.rs`, AMD EPYC, 2 vCPUs shared with other work, load ≈ 6):
+//! the micro-kernel alone on L1/L2-resident panels ≈ 92–96 GFLOP/s per core against ≈ 103
+//! for a register-only FMA loop (≈ 93%); the whole GEMM 80–87% of the FMA peak on 2048³ and
+//! 72–86% on the auto-encoder's shapes (the median of a run; quieter moments give more).
 //!
 //! The per-element operations are those of the AVX-512 kernel (the module header's
 //! "Determinism"): the same FMA chain, the same `α·acc` and `fma(β', c, t)`, under the same
