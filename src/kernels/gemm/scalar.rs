@@ -3,15 +3,19 @@
 //! increasing order, then t = α·acc, c ← fma(β', c, t)).
 //!
 //! The vector paths get their flush-to-zero semantics from MXCSR (DAZ, FTZ). This path does
-//! not touch MXCSR (it must also hold where there is none, and `f32::mul_add` without the
-//! `fma` target feature is a call to the C library's `fmaf`, which on an old x86 CPU is a
-//! software routine): it computes every operation with IEEE gradual underflow and flushes
-//! explicitly: operands when they are packed (and α, β and C when read), each result after
-//! its operation ([`ftz`]). A correctly rounded operation followed by a flush of a subnormal
-//! result is what FTZ gives, except on one boundary: x86 detects tininess after rounding, so a
-//! result within 2⁻¹⁵¹ below 2⁻¹²⁶ that rounds to the largest subnormal without FTZ but to
-//! 2⁻¹²⁶ with an unbounded exponent is kept (as that subnormal) by the hardware and flushed
-//! here. That needs an exact sum within 2⁻²⁵ (relative) of 2⁻¹²⁶; it is not handled.
+//! not touch MXCSR: it must also hold where there is none, and on x86-64 without the `fma`
+//! target feature `f32::mul_add` is an indirect call to `fmaf` (Rust 1.95: compiler_builtins'
+//! libm, which picks `vfmadd` when the CPU has FMA, which honours MXCSR, and otherwise a
+//! correctly rounded software routine, which computes through f64 and does not flush f32
+//! subnormals). So it computes every operation with IEEE gradual underflow (MXCSR as the
+//! caller left it, normally without DAZ/FTZ) and flushes explicitly: operands when they are
+//! packed (and α, β and C when read), each result after its operation ([`ftz`]).
+//!
+//! A correctly rounded operation followed by a flush of a subnormal result is what FTZ gives,
+//! but for one boundary: x86 detects tininess after rounding, so an exact result in
+//! [2⁻¹²⁶ − 2⁻¹⁵¹, 2⁻¹²⁶ − 2⁻¹⁵⁰) (it rounds to 2⁻¹²⁶ with an unbounded exponent, to the
+//! largest subnormal in f32) is presumably not flushed by the hardware but is flushed here.
+//! An element of C must land within 2⁻²⁵ (relative) of 2⁻¹²⁶ for that; it is not handled.
 
 use super::Micro;
 
