@@ -38,6 +38,104 @@ pub fn gemm<F: Real>(
     general_mat_mul(alpha, &a, &b, beta, c);
 }
 
+/// Lanes of the thin products' dot products (a multiple of every SIMD width).
+const LANES: usize = 16;
+
+/// Columns of A per work item of [`thin_atb`].
+const THIN_BLOCK: usize = 512;
+
+/// The largest row count of B (or column count of D) the thin products are for.
+pub const THIN_MAX: usize = 64;
+
+/// Σ aᵢ·bᵢ in [`LANES`] interleaved lanes (element i to lane i mod 16), the lanes added as a
+/// pairwise tree, then the tail in order: the same IEEE operations whatever the instruction
+/// set (no FMA), so the same bits on every machine.
+#[inline(always)]
+fn dot_lanes<F: Real>(a: &[F], b: &[F]) -> F {
+    let mut acc = [F::zero(); LANES];
+    let body = a.len() / LANES * LANES;
+    for (x, y) in a[..body]
+        .chunks_exact(LANES)
+        .zip(b[..body].chunks_exact(LANES))
+    {
+        for l in 0..LANES {
+            acc[l] = acc[l] + x[l] * y[l];
+        }
+    }
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            acc[l] = acc[l] + acc[l + width];
+        }
+    }
+    a[body..]
+        .iter()
+        .zip(&b[body..])
+        .fold(acc[0], |s, (&x, &y)| s + x * y)
+}
+
+/// C = A·Bᵀ for a B of few rows (a linear head's weights): A (n, d), B (k, d), C (n, k);
+/// each element one [`dot_lanes`] of two rows, the rows of C in parallel. One pass over A,
+/// where the packed GEMM would copy it first. Needs A and B in standard layout (else it
+/// is [`gemm`]).
+pub fn thin_abt<F: Real>(a: ArrayView2<F>, b: ArrayView2<F>, c: &mut Array2<F>) {
+    ensure_shape(c, (a.nrows(), b.nrows()));
+    let (Some(_), Some(bs)) = (a.as_slice(), b.as_slice()) else {
+        gemm(F::one(), a, b.t(), F::zero(), &mut c.view_mut());
+        return;
+    };
+    let d = a.ncols();
+    c.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .zip(a.axis_iter(Axis(0)))
+        .for_each(|(mut crow, arow)| {
+            let arow = arow.to_slice().expect("a standard row");
+            for (cv, brow) in crow.iter_mut().zip(bs.chunks_exact(d.max(1))) {
+                *cv = dot_lanes(arow, brow);
+            }
+        });
+}
+
+/// G ← β·G + Dᵀ·A for a D of few columns (a head's output deltas): D (n, k), A (n, d),
+/// G (k, d). Each element is Σᵢ dᵢc·aᵢⱼ over i in increasing order (no FMA), the columns
+/// of A in blocks of [`THIN_BLOCK`] in parallel: one pass over A, the same bits for any
+/// thread count and instruction set. Needs D and A in standard layout (else [`gemm`]).
+pub fn thin_atb<F: Real>(dlt: ArrayView2<F>, a: ArrayView2<F>, beta: F, g: &mut ArrayViewMut2<F>) {
+    let (Some(ds), Some(_)) = (dlt.as_slice(), a.as_slice()) else {
+        gemm(F::one(), dlt.t(), a, beta, g);
+        return;
+    };
+    let (k, d) = (dlt.ncols(), a.ncols());
+    assert_eq!(g.dim(), (k, d), "thin_atb: G must be (k, d)");
+    let blocks: Vec<(usize, Vec<F>)> = (0..d.div_ceil(THIN_BLOCK))
+        .into_par_iter()
+        .map(|blk| {
+            let cols = blk * THIN_BLOCK..((blk + 1) * THIN_BLOCK).min(d);
+            let w = cols.len();
+            let mut acc = vec![F::zero(); k * w];
+            for (arow, drow) in a.rows().into_iter().zip(ds.chunks_exact(k.max(1))) {
+                let arow = &arow.to_slice().expect("a standard row")[cols.clone()];
+                for (c, &dc) in drow.iter().enumerate() {
+                    for (s, &x) in acc[c * w..(c + 1) * w].iter_mut().zip(arow) {
+                        *s = *s + dc * x;
+                    }
+                }
+            }
+            (cols.start, acc)
+        })
+        .collect();
+    for (start, acc) in blocks {
+        let w = acc.len() / k.max(1);
+        for c in 0..k {
+            let mut grow = g.slice_mut(ndarray::s![c, start..start + w]);
+            for (gv, &s) in grow.iter_mut().zip(&acc[c * w..(c + 1) * w]) {
+                *gv = beta * *gv + s;
+            }
+        }
+    }
+}
+
 /// C ← α·A·B + β·C in the given precision, for f32 views of any strides. A: (m, k),
 /// B: (k, n), C: (m, n); β = 0 does not read C. `F32` is exactly
 /// [`crate::kernels::gemm::sgemm`]; `Bf16` and `Bf16x3` run on AMX where available (see
@@ -157,6 +255,48 @@ pub fn ensure_shape<F: Real>(buf: &mut Array2<F>, dim: (usize, usize)) {
 mod tests {
     use super::*;
     use ndarray::array;
+
+    #[test]
+    fn thin_products_match_gemm_and_do_not_depend_on_threads() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let (n, d, k) = (77, 1100, 10);
+        let a = Array2::from_shape_simple_fn((n, d), || rng.random_range(-1.0f64..1.0));
+        let b = Array2::from_shape_simple_fn((k, d), || rng.random_range(-1.0f64..1.0));
+        let mut c = Array2::zeros((0, 0));
+        thin_abt(a.view(), b.view(), &mut c);
+        let want = a.dot(&b.t());
+        assert!(c
+            .iter()
+            .zip(want.iter())
+            .all(|(x, y)| (x - y).abs() < 1e-10));
+        let dl = Array2::from_shape_simple_fn((n, k), || rng.random_range(-1.0f64..1.0));
+        let mut g = Array2::from_elem((k, d), 0.5);
+        thin_atb(dl.view(), a.view(), 2.0, &mut g.view_mut());
+        let want = dl.t().dot(&a) + 1.0;
+        assert!(g
+            .iter()
+            .zip(want.iter())
+            .all(|(x, y)| (x - y).abs() < 1e-10));
+        // f32, one thread against the pool's.
+        let (a32, b32, d32) = (
+            a.mapv(|v| v as f32),
+            b.mapv(|v| v as f32),
+            dl.mapv(|v| v as f32),
+        );
+        let run = || {
+            let mut c = Array2::zeros((0, 0));
+            thin_abt(a32.view(), b32.view(), &mut c);
+            let mut g = Array2::zeros((k, d));
+            thin_atb(d32.view(), a32.view(), 0.0, &mut g.view_mut());
+            (c, g)
+        };
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        assert_eq!(one.install(run), run());
+    }
 
     #[test]
     fn column_sums_match_sum_axis() {

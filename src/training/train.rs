@@ -557,8 +557,8 @@ impl SoftmaxStage<'_> {
         ck: &mut Checkpointing<'_, F>,
     ) -> Result<(Softmax<F>, StageReport)> {
         let (d, k) = (features.ncols(), self.classes);
-        let mut objective =
-            SoftmaxObjective::new(features, self.labels, k, self.weight_decay)?.with_loss(self.loss);
+        let mut objective = SoftmaxObjective::new(features, self.labels, k, self.weight_decay)?
+            .with_loss(self.loss);
         let init = |r: &mut R| Softmax::<F>::init(d, k, r).to_theta();
         let (theta, report) = stage(
             index,
