@@ -14,7 +14,9 @@
 //!    - [`io`]: atomic writes (temporary file + rename), JSON / PNG output, regular-file reads;
 //! 1. [`kernels`] — numerical kernels
 //!    - [`kernels::real`]: the `Real` trait (f32 / f64) with its vectorized reductions;
-//!    - [`kernels::gemm`]: the packed AVX-512 f32 GEMM, C ← α·A·B + β·C;
+//!    - [`kernels::dispatch`]: which instruction set the kernels run on (`BIDIRNET_KERNELS`);
+//!    - [`kernels::gemm`]: the packed f32 GEMM (AVX-512, AVX2 or portable micro-kernels, the
+//!      same bits on each), C ← α·A·B + β·C;
 //!    - [`kernels::vmath`]: vectorized f32 exp and σ(x) = 1 / (1 + e⁻ˣ);
 //!    - [`kernels::eigen`]: symmetric eigen-decomposition (Jacobi), for ZCA whitening;
 //!    - [`kernels::linalg`]: GEMM dispatch, gathers, deterministic column sums;
@@ -36,6 +38,7 @@
 //! 4. [`data`] — data sets and file formats
 //!    - [`data::annotations`]: object boxes of real photos (COCO JSON, YOLO, Pascal VOC,
 //!      `scenes.json`);
+//!    - [`data::cifar`]: CIFAR-10's binary and pickle batches;
 //!    - [`data::dataset`]: the `Dataset` type, per-class splits, the image preprocessing;
 //!    - [`data::idx`]: IDX (MNIST) files;
 //!    - [`data::folder`]: image folders, one sub-folder per class;

@@ -130,7 +130,7 @@ fn train_config_on_batches_reports_test_accuracy_and_repeats_across_forms_and_th
     assert_eq!(r["test"]["per_class"].as_array().unwrap().len(), 3);
     for part in [
         "reading",
-        "features",
+        "patch features",
         "encoding train",
         "encoding test",
         "softmax",

@@ -37,8 +37,9 @@ pub struct TrainReport {
     /// The final evaluation on the test data: `after_finetune`, or `before_finetune` when
     /// nothing is fine-tuned (a head on fixed features).
     pub test: Option<EvalReport>,
-    /// Wall-clock seconds of each part of the run ("reading", "features" — learning the
-    /// filters —, "encoding train", "encoding test", each network stage, "total").
+    /// Wall-clock seconds of each part of the run: "reading", each stage ("patch features" —
+    /// learning the filters —, "autoencoder 1", …, "softmax", "fine-tuning"), "encoding
+    /// train", "encoding test" and "total".
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub seconds: BTreeMap<String, f64>,
     /// The process' peak resident memory (`VmHWM` of `/proc/self/status`), where known.
@@ -273,7 +274,6 @@ fn behind_features(
     let test_seconds = clock.elapsed().as_secs_f64();
     let mut trained = network(&ftrain, ftest.as_ref(), observer)?;
     let seconds = &mut trained.report.seconds;
-    seconds.insert("features".into(), learned.report.seconds);
     seconds.insert("encoding train".into(), learned.encoding_seconds);
     if test.is_some() {
         seconds.insert("encoding test".into(), test_seconds);

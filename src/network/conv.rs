@@ -347,8 +347,9 @@ impl ConvFeatures {
             of
         };
         let (cell_y, cell_x) = (cell_of(mh), cell_of(mw));
-        // Map rows per chunk: the chunk's responses (rows·mw × K f32) stay within ~256 KiB.
-        let rows = (65_536 / (mw * self.n_filters()).max(1)).clamp(1, mh);
+        // Map rows per chunk: the chunk's responses (rows·mw × K f32) stay within 8 MiB, so
+        // a small image is one GEMM call (small-m calls cost the GEMM's set-up many times).
+        let rows = ((1 << 21) / (mw * self.n_filters()).max(1)).clamp(1, mh);
         let mut encoded = vec![0.0f32; maps];
         for y0 in (0..mh).step_by(rows) {
             let ys = y0..(y0 + rows).min(mh);

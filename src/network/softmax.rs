@@ -23,9 +23,7 @@
 //! [`Softmax`] (its "probabilities" are then the softmax of SVM scores, uncalibrated).
 
 use crate::error::{Error, Result};
-use crate::kernels::linalg::{
-    column_sums, ensure_shape, gather_rows, gemm, thin_abt, thin_atb, THIN_MAX,
-};
+use crate::kernels::linalg::{column_sums, ensure_shape, gather_rows, gemm};
 use crate::kernels::real::Real;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::affine_transfer;
@@ -238,14 +236,9 @@ fn softmax_cost_grad<F: Real>(
 ) -> F {
     let th = layout.split(theta);
     let (w, b) = (th[0], th[1].row(0));
-    let thin = w.nrows() <= THIN_MAX;
     ensure_shape(z, (a.nrows(), w.nrows()));
-    // Z = A Wᵀ + b   (N, k); with few classes, one pass over A (no packed copy of it).
-    if thin {
-        thin_abt(a, w, z);
-    } else {
-        gemm(F::one(), a, w.t(), F::zero(), &mut z.view_mut());
-    }
+    // Z = A Wᵀ + b   (N, k)
+    gemm(F::one(), a, w.t(), F::zero(), &mut z.view_mut());
     z.axis_iter_mut(Axis(0)).for_each(|mut row| row += &b);
     let nll = match loss {
         HeadLoss::CrossEntropy => cross_entropy_delta(z, labels),
@@ -255,11 +248,7 @@ fn softmax_cost_grad<F: Real>(
     let mut g = layout.split_mut(grad);
     // ∂J/∂W = δᵀA + λW   (k, d);  ∂J/∂b = Σᵢ δᵢ
     g[0].assign(&w);
-    if thin {
-        thin_atb(z.view(), a, F::lit(lambda), &mut g[0]);
-    } else {
-        gemm(F::one(), z.t(), a, F::lit(lambda), &mut g[0]);
-    }
+    gemm(F::one(), z.t(), a, F::lit(lambda), &mut g[0]);
     g[1].row_mut(0).assign(&column_sums(z.view()));
     F::lit(cost)
 }

@@ -30,7 +30,7 @@
 //! "Determinism"): the same FMA chain, the same `α·acc` and `fma(β', c, t)`, under the same
 //! MXCSR DAZ/FTZ, so the two give the same bits.
 
-use super::{Micro, KC};
+use super::micro::{pack_vec, Micro, KC};
 use std::arch::x86_64::*;
 
 /// The AVX2 + FMA kernels (see the module header).
@@ -66,7 +66,7 @@ impl Micro for Avx2 {
         sp: isize,
         kc: usize,
     ) {
-        super::pack_vec(dst, width, src, w, st, sp, kc, pack_contig, pack_gather)
+        pack_vec(dst, width, src, w, st, sp, kc, pack_contig, pack_gather)
     }
 
     unsafe fn tile(
@@ -110,7 +110,7 @@ unsafe fn copy_run(dst: *mut f32, src: *const f32, cnt: usize) {
     }
 }
 
-/// The `st = 1` case of [`super::pack_vec`]: `dst[p·W + t] = src[t + p·sp]`, t < w.
+/// The `st = 1` case of [`pack_vec`]: `dst[p·W + t] = src[t + p·sp]`, t < w.
 #[target_feature(enable = "avx2,fma")]
 unsafe fn pack_contig(
     dst: *mut f32,
@@ -132,7 +132,7 @@ unsafe fn pack_contig(
     }
 }
 
-/// The `sp = 1` case of [`super::pack_vec`]: `dst[p·W + t] = src[t·st + p]`, t < w, by 8 × 8
+/// The `sp = 1` case of [`pack_vec`]: `dst[p·W + t] = src[t·st + p]`, t < w, by 8 × 8
 /// register transposes of 8-wide row loads (3.5× faster than 8-lane gathers on Zen 3, whose
 /// `vgatherdps` costs ~4 cycles per element); the p tail (kc mod 8) is scalar. The caller
 /// zero-filled the padding.

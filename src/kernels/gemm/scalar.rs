@@ -17,7 +17,7 @@
 //! largest subnormal in f32) is presumably not flushed by the hardware but is flushed here.
 //! An element of C must land within 2⁻²⁵ (relative) of 2⁻¹²⁶ for that; it is not handled.
 
-use super::Micro;
+use super::micro::Micro;
 
 /// The portable kernels (see the module header).
 pub(super) struct Scalar;
