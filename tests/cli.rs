@@ -98,7 +98,13 @@ fn poc_quick_writes_every_output_and_repeats_exactly() {
 }
 
 /// The fields of reports that are timings, the only ones allowed to differ between runs.
-const TIMING_FIELDS: [&str; 4] = ["seconds", "elapsed_ms", "time_ms", "time_ms_all"];
+const TIMING_FIELDS: [&str; 5] = [
+    "seconds",
+    "elapsed_ms",
+    "time_ms",
+    "time_ms_all",
+    "peak_memory_bytes",
+];
 
 /// `v` without its timing fields, at any depth.
 fn untimed(mut v: serde_json::Value) -> serde_json::Value {
