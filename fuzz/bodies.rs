@@ -35,7 +35,11 @@ pub fn cifar(data: &[u8]) -> bool {
     let Some((&flags, rest)) = data.split_first() else {
         return false;
     };
-    let origin = Path::new(if flags & 1 == 1 { "data_batch_1" } else { "data_batch_1.bin" });
+    let origin = Path::new(if flags & 1 == 1 {
+        "data_batch_1"
+    } else {
+        "data_batch_1.bin"
+    });
     bidirnet::data::cifar::parse_batch(rest, flags & 1 == 1, origin).is_ok()
 }
 
