@@ -10,6 +10,21 @@ fn bidirnet(args: &[&str]) -> std::process::Output {
         .expect("the binary runs")
 }
 
+/// `ok` with `BIDIRNET_KERNELS` set to `kernels`.
+fn bidirnet_env(args: &[&str], kernels: &str) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+        .args(args)
+        .env("BIDIRNET_KERNELS", kernels)
+        .output()
+        .expect("the binary runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
 fn ok(args: &[&str]) -> String {
     let out = bidirnet(args);
     assert!(
@@ -598,6 +613,14 @@ fn bench_reports_named_workloads_as_json() {
     assert!(s["final_loss"].as_f64().unwrap().is_finite());
     assert!(b["extract_1000_blocks"]["min_ms"].as_f64().unwrap() > 0.0);
     assert!(b.get("ae_loss_grad").is_none());
+    use bidirnet::kernels::dispatch::{KernelPath, ENV};
+    let ran = KernelPath::resolve(std::env::var(ENV).ok().as_deref()).0;
+    assert_eq!(b["kernels"], ran.name(), "the JSON names the path that ran");
+    let forced = bidirnet_env(
+        &["bench", "--only", "softmax_loss_grad", "--runs", "1"],
+        "scalar",
+    );
+    assert!(forced.contains("kernels: scalar"), "{forced}");
     let bad = bidirnet(&["bench", "--only", "nonsense"]);
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("ae_loss_grad"));

@@ -5,8 +5,11 @@ use super::Common;
 use anyhow::Result;
 use bidirnet::experiments::bench;
 use bidirnet::io::write_json;
+use bidirnet::kernels::dispatch;
 use bidirnet::kernels::precision::Precision;
 use clap::Args;
+use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -29,11 +32,26 @@ pub struct BenchArgs {
     common: Common,
 }
 
+/// `--json`'s object: the kernel path, then one [`bench::Timing`] per workload.
+#[derive(Serialize)]
+struct Report<'a> {
+    /// The f32 kernels' instruction-set path (`scalar`, `avx2` or `avx512`).
+    kernels: &'static str,
+    #[serde(flatten)]
+    workloads: &'a BTreeMap<String, bench::Timing>,
+}
+
 pub fn run(a: BenchArgs) -> Result<()> {
     a.common.apply_threads()?;
     if let Some(p) = &a.json {
         bidirnet::io::prepare_out_file(p, &[])?;
     }
+    let kernels = dispatch::selected().name();
+    println!(
+        "{:>20}: {kernels} (set {} to force one)",
+        "kernels",
+        dispatch::ENV
+    );
     let results = bench::run(
         &a.only,
         a.runs,
@@ -56,7 +74,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
         },
     )?;
     if let Some(p) = &a.json {
-        write_json(p, &results)?;
+        let report = Report {
+            kernels,
+            workloads: &results,
+        };
+        write_json(p, &report)?;
     }
     Ok(())
 }
