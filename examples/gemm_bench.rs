@@ -79,6 +79,7 @@ unsafe fn fma_loop_avx2(iters: usize) -> f64 {
 
 /// The `ldtilecfg` operand: palette 1, eight tiles of 16 rows × 64 bytes.
 #[repr(C, align(64))]
+#[cfg(target_arch = "x86_64")]
 struct TileConfig([u8; 64]);
 
 /// A register-only `tdpbf16ps` loop: six independent 16×16 accumulator tiles fed by two

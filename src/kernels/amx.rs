@@ -231,6 +231,8 @@ fn padded(m: &Mat, x: usize, p: usize) -> f32 {
 /// tile (blk, ch) at `blk · chunks + ch`.
 struct Packed {
     tiles: Vec<Tile>,
+    /// Read by the AMX work units only (x86_64).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     chunks: usize,
 }
 
@@ -574,6 +576,7 @@ thread_local! {
 }
 
 /// The 64-byte `ldtilecfg` operand: palette 1, eight tiles of 16 rows × 64 bytes.
+#[cfg(target_arch = "x86_64")]
 #[repr(C, align(64))]
 struct TileConfig {
     palette: u8,
@@ -583,6 +586,7 @@ struct TileConfig {
     rows: [u8; 16],
 }
 
+#[cfg(target_arch = "x86_64")]
 const TILE_CONFIG: TileConfig = {
     let mut cfg = TileConfig {
         palette: 1,
@@ -737,6 +741,7 @@ unsafe fn block_2x2(
 
 /// C[i0 + i, j0 + j] ← α·acc[i, j] + β·C (t = α·acc; c = fma(β, c, t); β = 0 does not read
 /// C) for the unit's valid rows × cols.
+#[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn store(
     c: Mat,
@@ -767,6 +772,7 @@ unsafe fn store(
 
 /// One contiguous row of [`store`] (the compiler vectorizes it; `mul_add` is a real FMA
 /// with the `fma` feature, and is correctly rounded either way).
+#[cfg(target_arch = "x86_64")]
 fn store_row(dst: &mut [f32], src: &[f32], alpha: f32, beta: f32) {
     if beta == 0.0 {
         dst.iter_mut().zip(src).for_each(|(d, &s)| *d = alpha * s);
@@ -879,6 +885,7 @@ mod tests {
         }
     }
 
+    #[cfg(target_arch = "x86_64")]
     #[test]
     fn vector_packing_rounds_like_the_scalar_definition() {
         if !amx_or_skip("vector_packing_rounds_like_the_scalar_definition") {

@@ -105,6 +105,8 @@ use std::cell::RefCell;
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+#[cfg(test)]
+mod golden;
 mod scalar;
 
 /// What the blocked driver needs from a path: its blocking, packing and micro-kernel.
@@ -159,8 +161,10 @@ trait Micro {
 const MR_MAX: usize = 12;
 
 /// The AVX-512 path (this file's micro-kernel and packing).
+#[cfg(target_arch = "x86_64")]
 struct Avx512;
 
+#[cfg(target_arch = "x86_64")]
 impl Micro for Avx512 {
     const MR: usize = MR;
     const NR: usize = NR;
@@ -211,6 +215,7 @@ pub const KC: usize = 384;
 /// Width of an AVX-512 packed B block: KC × NC f32 = 768 KiB, resident in L2 (2 MiB).
 pub const NC: usize = 512;
 /// How many k steps ahead the kernel prefetches its B micro-panel.
+#[cfg(target_arch = "x86_64")]
 const PF_B: usize = 16;
 /// Rows of a packed A block: bounds its buffer to MB × KC f32 = 4.5 MiB.
 pub const MB: usize = 3072;
@@ -584,10 +589,9 @@ impl NextPanel {
         }
     }
 
-    /// Prefetches the `q`-th share of the panel's cache lines.
+    /// Prefetches the `q`-th share of the panel's cache lines (a no-op off x86_64).
     #[inline(always)]
     unsafe fn prefetch_part(&self, q: usize) {
-        #[cfg(target_arch = "x86_64")]
         for line in q * self.per_tile..((q + 1) * self.per_tile).min(self.rows * self.lines_per_row)
         {
             let (t, l) = (line / self.lines_per_row, line % self.lines_per_row);
@@ -595,9 +599,18 @@ impl NextPanel {
             let p = (self.row0 as *const i8)
                 .wrapping_offset(t as isize * self.rs * 4)
                 .wrapping_add(64 * l);
-            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p);
+            prefetch_t0(p);
         }
     }
+}
+
+/// A hint to bring the cache line at `p` into L1 (`prefetcht0`); nothing off x86_64.
+#[inline(always)]
+unsafe fn prefetch_t0(p: *const i8) {
+    #[cfg(target_arch = "x86_64")]
+    std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p);
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
 }
 
 /// Packs B[pc..pc+kc, jc..jc+ncur] into ⌈ncur/NR⌉ micro-panels at `dst`, each kc × NR
@@ -730,6 +743,7 @@ pub fn sgemm_packed(
 
 /// [`Micro::pack`] for the vector paths, with their `contig` (st = 1) and `gather` (sp = 1)
 /// routines; other strides take scalar loops.
+#[cfg(target_arch = "x86_64")]
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn pack_vec(
@@ -826,16 +840,6 @@ unsafe fn pack_contig(
     }
 }
 
-#[cfg(not(target_arch = "x86_64"))]
-unsafe fn pack_contig(_: *mut f32, _: usize, _: *const f32, _: usize, _: isize, _: usize) {
-    unreachable!("packing is only dispatched on x86_64")
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-unsafe fn pack_gather(_: *mut f32, _: usize, _: *const f32, _: usize, _: isize, _: usize) {
-    unreachable!("packing is only dispatched on x86_64")
-}
-
 /// The MR × (16·NV) micro-kernel: C[0..m_eff, 0..n_eff] ← α·Ã·B̃ + β·C, with Ã the packed
 /// kc × MR A micro-panel and B̃ the packed kc × NR B micro-panel (both 64-byte aligned; with
 /// NV = 1 only the first 16 columns of B̃ are read). β = 0 does not read C.
@@ -930,23 +934,6 @@ unsafe fn kernel_avx512<const NV: usize>(
             }
         }
     }
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-#[allow(clippy::too_many_arguments)]
-unsafe fn kernel_avx512<const NV: usize>(
-    _: usize,
-    _: *const f32,
-    _: *const f32,
-    _: *mut f32,
-    _: isize,
-    _: isize,
-    _: usize,
-    _: usize,
-    _: f32,
-    _: f32,
-) {
-    unreachable!("the AVX-512 kernel is only dispatched on x86_64")
 }
 
 /// The plain reference: C ← α·A·B + β·C by a triple loop accumulated in f64 (β = 0 does not
@@ -1481,7 +1468,8 @@ mod tests {
         }
     }
 }
-#[cfg(test)]
+
+#[cfg(all(test, target_arch = "x86_64"))]
 mod kbench {
     use super::*;
     #[test]
