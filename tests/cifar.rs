@@ -34,7 +34,7 @@ fn images(labels: &[u8], seed: usize) -> Vec<u8> {
         for c in 0..3 {
             for p in 0..1024 {
                 let base = if c == l as usize { 170 } else { 60 };
-                let wave = ((p * (3 + i + seed) + c * 29) % 53) as usize;
+                let wave = (p * (3 + i + seed) + c * 29) % 53;
                 out.push((base + wave) as u8);
             }
         }

@@ -264,7 +264,7 @@ fn read_binary(path: &Path) -> Result<Batch> {
 
 /// A binary batch: whole 3073-byte records.
 fn parse_binary(bytes: &[u8], path: &Path) -> Result<Batch> {
-    if bytes.is_empty() || bytes.len() % RECORD_BYTES != 0 {
+    if bytes.is_empty() || !bytes.len().is_multiple_of(RECORD_BYTES) {
         return Err(Error::format(
             path,
             format!(
@@ -620,8 +620,6 @@ mod tests {
         assert!(e.contains("not a dict"), "{e}");
         let e = error_of("test_batch", b"garbage".to_vec());
         assert!(e.contains("not a readable pickle"), "{e}");
-        for e in [&e] {
-            assert_eq!(e.lines().count(), 1, "{e}");
-        }
+        assert_eq!(e.lines().count(), 1, "{e}");
     }
 }
