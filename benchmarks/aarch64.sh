@@ -5,7 +5,9 @@
 #
 # Needs: rustup target add aarch64-unknown-linux-gnu; apt-get install qemu-user
 # gcc-aarch64-linux-gnu libc6-dev-arm64-cross. Extra arguments go to the test binary, e.g.
-# `bash benchmarks/aarch64.sh --test-threads 1`.
+# `bash benchmarks/aarch64.sh --test-threads 1`. With MODELS=1 it also runs the quick poc,
+# office and conv runs of tests/golden.rs under qemu (about 2 minutes each on the 2-core
+# development machine) and compares their models with tests/golden/quick_models.sha256.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -21,3 +23,20 @@ echo "== cross build (release, $TARGET)"
 cargo build --release --target "$TARGET" --bin bidirnet
 echo "== kernel tests under qemu-aarch64"
 cargo test --release --target "$TARGET" --lib kernels:: -- "$@"
+
+[ "${MODELS:-0}" = 1 ] || exit 0
+BIN="target/$TARGET/release/bidirnet"
+OUT=$(mktemp -d)
+trap 'rm -rf "$OUT"' EXIT
+run() { # name, then the run's arguments
+    local name=$1; shift
+    echo "== $name under qemu-aarch64: bidirnet $*"
+    $CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER "$BIN" "$@" --quiet --out "$OUT/$name" >/dev/null
+}
+run poc poc --test 1 --quick
+run office office --quick
+run office_conv office --quick --features conv
+echo "== models against tests/golden/quick_models.sha256"
+(cd "$OUT" && find . -name model.safetensors | sed 's|^\./||' | sort | xargs sha256sum) > "$OUT/got.sha256"
+grep -v '^#' tests/golden/quick_models.sha256 | sort -k2 > "$OUT/want.sha256"
+sort -k2 "$OUT/got.sha256" | diff "$OUT/want.sha256" - && echo "same sha256s as the golden file"

@@ -137,7 +137,8 @@ fn fixed_products_have_the_committed_sha256_on_every_path() {
     if std::env::var_os("BIDIRNET_WRITE_GOLDEN").is_some() {
         let header = "# sha256 of fixed f32 GEMMs (src/kernels/gemm/golden.rs), the same on every path\n\
                       # and architecture. Regenerate: BIDIRNET_WRITE_GOLDEN=1 cargo test --release --lib kernels::gemm::golden\n";
-        std::fs::write(&path, format!("{header}{got}")).unwrap();
+        let arch = std::env::consts::ARCH;
+        std::fs::write(&path, format!("{header}# made on: {arch}\n{got}")).unwrap();
         return;
     }
     let want: String = std::fs::read_to_string(&path)
