@@ -758,14 +758,16 @@ fn the_remaining_input_sizes_are_refused_above_the_memory_limit() {
     ]);
     says(&e, &["--batch 1000000000000", "memory limit"]);
     // Convolutional features: the default 20 000 patches do not fit in 16 MiB, the tiny
-    // network does.
+    // network does; `train` refuses the features and the network together before either
+    // starts (the features' own check, inside the library, says "the convolutional
+    // features").
     let data = image_folder(dir.path());
     let mut args = train_args(s(&data), s(&out));
     let z = args.iter().position(|a| *a == "--size").unwrap();
     args[z + 1] = "16";
     args.extend_from_slice(&["--features", "conv", "--max-memory", "16M"]);
     let e = fails(&args);
-    says(&e, &["the convolutional features needs about", "16 MiB"]);
+    says(&e, &["training needs about", "16 MiB"]);
 }
 
 #[test]

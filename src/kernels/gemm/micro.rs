@@ -58,6 +58,7 @@ pub(super) trait Micro {
 
 /// [`Micro::pack`] for the vector paths, with their `contig` (st = 1) and `gather` (sp = 1)
 /// routines; other strides take scalar loops.
+#[cfg(target_arch = "x86_64")]
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(super) unsafe fn pack_vec(
