@@ -110,10 +110,10 @@ mod golden;
 mod micro;
 mod scalar;
 
-pub use micro::KC;
 #[cfg(target_arch = "x86_64")]
 use micro::pack_vec;
 use micro::Micro;
+pub use micro::KC;
 
 /// The largest `MR` of any path (sizes the work items' local A panel).
 const MR_MAX: usize = 12;
