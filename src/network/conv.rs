@@ -70,11 +70,13 @@ impl std::str::FromStr for Encoder {
     }
 }
 
-fn is_zero(v: &f64) -> bool {
+/// For `skip_serializing_if` (also of `training::features`).
+pub(crate) fn is_zero(v: &f64) -> bool {
     *v == 0.0
 }
 
-fn is_false(v: &bool) -> bool {
+/// For `skip_serializing_if` (also of `training::features`).
+pub(crate) fn is_false(v: &bool) -> bool {
     !*v
 }
 

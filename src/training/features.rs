@@ -17,7 +17,8 @@ use crate::kernels::eigen::symmetric_eigen;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::SparseAeParams;
 use crate::network::conv::{
-    normalize_contrast, standardize, ConvFeatures, ConvGeometry, ConvParts, Encoder, Pooling,
+    is_false, is_zero, normalize_contrast, standardize, ConvFeatures, ConvGeometry, ConvParts,
+    Encoder, Pooling,
 };
 use crate::optim::OptimizerConfig;
 use ndarray::{Array1, Array2, ArrayView2, Axis};
@@ -110,14 +111,6 @@ impl Default for FeaturesConfig {
             optimizer: OptimizerConfig::default(),
         }
     }
-}
-
-fn is_zero(v: &f64) -> bool {
-    *v == 0.0
-}
-
-fn is_false(v: &bool) -> bool {
-    !*v
 }
 
 impl FeaturesConfig {
