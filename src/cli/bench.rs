@@ -71,6 +71,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 "{name:>20}: median {:9.2} ms (min {:.2}, {} runs){gf}{fl}",
                 t.median_ms, t.min_ms, t.runs
             );
+            for (stage, seconds, evaluations) in &t.stages {
+                println!("{stage:>26}: {seconds:8.2} s, {evaluations} evaluations");
+            }
         },
     )?;
     if let Some(p) = &a.json {

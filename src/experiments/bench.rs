@@ -16,6 +16,7 @@ use crate::network::objective::Objective;
 use crate::network::softmax::{Softmax, SoftmaxObjective};
 use crate::network::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
 use crate::optim::{lbfgs, OptimizerConfig, OptimizerKind};
+use crate::training::report::StageReport;
 use crate::training::train::{finetune, pretrain, Silent, TrainConfig};
 use crate::vision::localize::{extract_blocks, random_blocks, LocalizerConfig, Resample};
 use anyhow::{bail, Result};
@@ -44,6 +45,9 @@ pub struct Timing {
     /// Objective evaluations of one run (the optimizer workloads).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub evaluations: Option<usize>,
+    /// The last run's stages (the `office` workload): name, seconds, evaluations.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub stages: Vec<(String, f64, usize)>,
 }
 
 fn time<T>(runs: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
@@ -83,6 +87,7 @@ fn timing(
         gflops: flops.map(|f| f / median_ms / 1e6),
         final_loss,
         evaluations: None,
+        stages: Vec::new(),
     }
 }
 
@@ -274,13 +279,29 @@ fn office(runs: usize, rng: &mut ChaCha8Rng, precision: Precision) -> Result<Tim
         ..TrainConfig::default()
     };
     let seed: u64 = rng.random();
-    let (med, min, loss) = time(runs, || -> Result<f64> {
+    let (med, min, stages) = time(runs, || -> Result<Vec<StageReport>> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (mut net, _) = pretrain(x.view(), &labels, K, &cfg, &mut rng, &mut Silent)?;
-        let report = finetune(&mut net, x.view(), &labels, &cfg, &mut rng, &mut Silent)?;
-        Ok(report.optimization.final_cost)
+        let (mut net, mut stages) = pretrain(x.view(), &labels, K, &cfg, &mut rng, &mut Silent)?;
+        stages.push(finetune(
+            &mut net,
+            x.view(),
+            &labels,
+            &cfg,
+            &mut rng,
+            &mut Silent,
+        )?);
+        Ok(stages)
     });
-    Ok(timing(med, min, runs, None, Some(loss?)))
+    let stages = stages?;
+    let loss = stages.last().map(|s| s.optimization.final_cost);
+    Ok(Timing {
+        evaluations: Some(stages.iter().map(|s| s.optimization.evaluations).sum()),
+        stages: stages
+            .iter()
+            .map(|s| (s.stage.clone(), s.seconds, s.optimization.evaluations))
+            .collect(),
+        ..timing(med, min, runs, None, loss)
+    })
 }
 
 type Workload = fn(usize, &mut ChaCha8Rng, Precision) -> Result<Timing>;

@@ -14,12 +14,16 @@
 //! ```text
 //! for ic in 0..m step MB                       (only for very tall A: bounds the A buffer)
 //!   for pc in 0..k step KC                     (k blocks, always in increasing order)
-//!     if n > NC: pack A[ic.., pc..] -> MR-row micro-panels, each kc × MR  (parallel)
-//!     for jc in 0..n step NC
-//!       pack B[pc.., jc..] -> NR-col micro-panels, each kc × NR  (parallel over panels)
+//!     if n ≤ NC (one jc block):
+//!       pack B[pc.., 0..n] -> NR-col micro-panels, each kc × NR  (parallel over panels)
 //!       parallel for (A micro-panel ir, chunk of B micro-panels):
-//!         if n ≤ NC: pack A micro-panel ir into a local kc × MR buffer (L1)
+//!         pack A micro-panel ir into a local kc × MR buffer (L1)
 //!         for jr in chunk:  micro-kernel  C[ir, jr] ← α·Ã(ir)·B̃(jr) + β'·C[ir, jr]
+//!     else:
+//!       pack A[ic.., pc..] -> MR-row micro-panels, each kc × MR  (parallel)
+//!       parallel for jc in 0..n step w  (w ≤ NC; a multiple of the thread count of blocks)
+//!         pack B[pc.., jc..jc+w] -> the worker's own buffer (L2)
+//!         for ir, for jr:  micro-kernel  C[ir, jr] ← α·Ã(ir)·B̃(jr) + β'·C[ir, jr]
 //! ```
 //!
 //! with β' = β for the first k block and 1 afterwards.
@@ -452,6 +456,19 @@ unsafe fn blocked_from<K: Micro>(alpha: f32, a: Mat, b_src: BSource, n: usize, b
                     let dst = abase.base().add(ir * mr * kc);
                     K::pack(dst, mr, a.at(ic + ir * mr, pc), rows, a.rs, a.cs, kc);
                 });
+                let panel = PackedPanelA {
+                    base: abase,
+                    panels: a_panels,
+                    rows: mcur,
+                    kc,
+                };
+                let width = balanced_width(n, nc_blk, threads, nr);
+                let cblock = Mat {
+                    ptr: c.at(ic, 0),
+                    ..c
+                };
+                column_blocks::<K>(alpha, panel, b_src, pc, n, width, beta_eff, cblock);
+                continue;
             }
             for jc in (0..n).step_by(nc_blk) {
                 let ncur = (n - jc).min(nc_blk);
@@ -509,6 +526,82 @@ unsafe fn blocked_from<K: Micro>(alpha: f32, a: Mat, b_src: BSource, n: usize, b
     }
     put_buf(&PACK_A, abuf);
     put_buf(&PACK_B, bbuf);
+}
+
+/// A packed A block: `panels` micro-panels of kc × MR for `rows` rows of A.
+#[derive(Clone, Copy)]
+struct PackedPanelA {
+    base: Mat,
+    panels: usize,
+    rows: usize,
+    kc: usize,
+}
+
+/// The width of the jc blocks that [`column_blocks`] shares among `threads`: at most `cap`,
+/// a multiple of `nr`, and as many blocks as a multiple of the thread count, so that every
+/// thread gets the same number (n = 2048 on 2 threads: 8 blocks of 256, not 7 of 304).
+fn balanced_width(n: usize, cap: usize, threads: usize, nr: usize) -> usize {
+    let blocks = n.div_ceil(cap).div_ceil(threads) * threads;
+    n.div_ceil(blocks).div_ceil(nr) * nr
+}
+
+/// One k block of the n > block case: the jc blocks of C (columns jc..jc+width) in parallel,
+/// each packing its own B block into its worker's buffer (L2) and sweeping every micro-panel
+/// of the packed A block against it. One fork-join per k block, against two per (k block, jc
+/// block) when the threads share each B block, and B is read by one core only. The bits are
+/// those of the shared-block loop: each tile's k order does not depend on the n blocking.
+#[allow(clippy::too_many_arguments)]
+unsafe fn column_blocks<K: Micro>(
+    alpha: f32,
+    a: PackedPanelA,
+    b_src: BSource,
+    pc: usize,
+    n: usize,
+    width: usize,
+    beta: f32,
+    c: Mat,
+) {
+    let (mr, nr, kc) = (K::MR, K::NR, a.kc);
+    (0..n.div_ceil(width)).into_par_iter().for_each(|jb| {
+        let _flush = K::SETS_MXCSR.then(FlushSubnormals::new);
+        let jc = jb * width;
+        let ncur = (n - jc).min(width);
+        let b_panels = ncur.div_ceil(nr);
+        let mut own = Vec::new();
+        let bblock = match b_src {
+            BSource::Strided(b) => {
+                own = take_buf(&PACK_B, b_panels * nr * kc);
+                let dst = own.as_mut_ptr() as *mut f32;
+                for jr in 0..b_panels {
+                    let cols = (ncur - jr * nr).min(nr);
+                    K::pack(
+                        dst.add(jr * nr * kc),
+                        nr,
+                        b.at(pc, jc + jr * nr),
+                        cols,
+                        b.cs,
+                        b.rs,
+                        kc,
+                    );
+                }
+                dst as *const f32
+            }
+            BSource::Packed(p) => p.block(pc, jc),
+        };
+        for ir in 0..a.panels {
+            let rows = (a.rows - ir * mr).min(mr);
+            let ap = a.base.base().add(ir * mr * kc) as *const f32;
+            for jr in 0..b_panels {
+                let cols = (ncur - jr * nr).min(nr);
+                let bp = bblock.add(jr * nr * kc);
+                let cp = c.at(ir * mr, jc + jr * nr);
+                K::tile(kc, ap, bp, cp, c.rs, c.cs, rows, cols, alpha, beta);
+            }
+        }
+        if matches!(b_src, BSource::Strided(_)) {
+            put_buf(&PACK_B, own);
+        }
+    });
 }
 
 /// The source of the A micro-panel a fused work item packs next (rows i0.., columns pc..pc+kc
