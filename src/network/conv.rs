@@ -264,11 +264,11 @@ impl ConvFeatures {
         out.axis_iter_mut(Axis(0))
             .into_par_iter()
             .zip(images.axis_iter(Axis(0)))
-            .for_each(|(mut o, img)| {
+            .for_each_init(Scratch::default, |scratch, (mut o, img)| {
                 let o = o
                     .as_slice_mut()
                     .expect("rows of a standard matrix are contiguous");
-                self.pool_image(img, o);
+                self.pool_image(img, o, scratch);
             });
     }
 
@@ -283,7 +283,8 @@ impl ConvFeatures {
     pub fn maps(&self, image: ArrayView1<f32>) -> Array2<f32> {
         let positions = self.geometry.map_size();
         let patches = im2col_rows(image, &self.geometry, 0..positions.0);
-        let mut z = self.responses(patches.view());
+        let mut z = Array2::zeros((patches.nrows(), self.n_filters()));
+        self.responses(patches.view(), z.view_mut());
         let mut maps = Array2::zeros((z.nrows(), self.n_maps()));
         for (mut zrow, mut mrow) in z.rows_mut().into_iter().zip(maps.rows_mut()) {
             let zrow = zrow.as_slice_mut().expect("contiguous");
@@ -292,26 +293,19 @@ impl ConvFeatures {
         maps
     }
 
-    /// W_f·x̂ of every patch (one a row): the raw product, its rank-one correction and the
-    /// scaling.  (patches, K)
-    fn responses(&self, patches: ArrayView2<f32>) -> Array2<f32> {
+    /// W_f·x̂ of every patch (one a row) into `z`: the raw product, its rank-one correction
+    /// and the scaling.  (patches, K)
+    fn responses(&self, patches: ArrayView2<f32>, mut z: ArrayViewMut2<f32>) {
         let g = &self.geometry;
-        let mut z = Array2::zeros((patches.nrows(), self.n_filters()));
-        gemm(1.0, patches, self.folded_t.view(), 0.0, &mut z.view_mut());
-        let d = g.patch_len() as f64;
+        gemm(1.0, patches, self.folded_t.view(), 0.0, &mut z);
         let r = self.ones_response.as_slice().expect("contiguous");
-        for (mut zrow, prow) in z.rows_mut().into_iter().zip(patches.rows()) {
-            let (m, scale) = contrast(prow, d, g.contrast_epsilon);
-            let (m, scale) = (m as f32, scale as f32);
+        let stats = contrasts(patches, g.contrast_epsilon);
+        for (mut zrow, &(m, scale)) in z.rows_mut().into_iter().zip(&stats) {
             let zrow = zrow
                 .as_slice_mut()
                 .expect("rows of a standard matrix are contiguous");
-            // z ← (z − m·r)·scale.
-            for (zk, &rk) in zrow.iter_mut().zip(r) {
-                *zk = (*zk - m * rk) * scale;
-            }
+            correct_response(zrow, r, m as f32, scale as f32);
         }
-        z
     }
 
     /// The encoder on one position's responses z (K) into its maps (K or 2K): σ(z + b_f), or
@@ -331,7 +325,7 @@ impl ConvFeatures {
     /// Sum, mean or max of each map over each of the g×g cells, into `out` (maps·g²),
     /// without keeping the maps: the positions are encoded a few map rows at a time and
     /// added to their cell, each cell's positions in increasing (y, x) order, in f64.
-    fn pool_image(&self, image: ArrayView1<f32>, out: &mut [f32]) {
+    fn pool_image(&self, image: ArrayView1<f32>, out: &mut [f32], scratch: &mut Scratch) {
         let g = &self.geometry;
         let (mh, mw) = g.map_size();
         let maps = self.n_maps();
@@ -355,8 +349,10 @@ impl ConvFeatures {
         let mut encoded = vec![0.0f32; maps];
         for y0 in (0..mh).step_by(rows) {
             let ys = y0..(y0 + rows).min(mh);
-            let patches = im2col_rows(image, g, ys.clone());
-            let mut z = self.responses(patches.view());
+            let Scratch { patches, z } = &mut *scratch;
+            let patches = im2col_rows_into(image, g, ys.clone(), patches);
+            let mut z = matrix_in(z, patches.nrows(), self.n_filters());
+            self.responses(patches, z.view_mut());
             for (i, mut zrow) in z.rows_mut().into_iter().enumerate() {
                 let (y, x) = (y0 + i / mw, i % mw);
                 self.encode(zrow.as_slice_mut().expect("contiguous"), &mut encoded);
@@ -433,9 +429,69 @@ fn contrast(patch: ArrayView1<f32>, d: f64, epsilon: f64) -> (f64, f64) {
     let (s, s2) = patch.iter().fold((0.0f64, 0.0f64), |(s, s2), &v| {
         (s + v as f64, s2 + (v as f64) * (v as f64))
     });
+    contrast_of_sums(s, s2, d, epsilon)
+}
+
+/// m and 1 / √(v + ε_c) from Σx and Σx² over d values.
+fn contrast_of_sums(s: f64, s2: f64, d: f64, epsilon: f64) -> (f64, f64) {
     let m = s / d;
     let var = (s2 / d - m * m).max(0.0);
     (m, 1.0 / (var + epsilon).sqrt())
+}
+
+/// [`contrast`] of every row of `patches`, four rows at a time: four independent f64 chains
+/// instead of one (the fold is latency-bound), each row's in the order of [`contrast`], so
+/// the same bits.
+fn contrasts(patches: ArrayView2<f32>, epsilon: f64) -> Vec<(f64, f64)> {
+    let d = patches.ncols();
+    let Some(all) = patches.as_slice() else {
+        let rows = patches.rows().into_iter();
+        return rows.map(|r| contrast(r, d as f64, epsilon)).collect();
+    };
+    let mut out = Vec::with_capacity(patches.nrows());
+    let mut quads = all.chunks_exact(4 * d);
+    for quad in quads.by_ref() {
+        let (r0, rest) = quad.split_at(d);
+        let (r1, rest) = rest.split_at(d);
+        let (r2, r3) = rest.split_at(d);
+        let (mut s, mut s2) = ([0.0f64; 4], [0.0f64; 4]);
+        for (((&a, &b), &c), &e) in r0.iter().zip(r1).zip(r2).zip(r3) {
+            for (i, v) in [a, b, c, e].into_iter().enumerate() {
+                let v = v as f64;
+                s[i] += v;
+                s2[i] += v * v;
+            }
+        }
+        out.extend((0..4).map(|i| contrast_of_sums(s[i], s2[i], d as f64, epsilon)));
+    }
+    let tail = quads.remainder().chunks_exact(d);
+    out.extend(tail.map(|r| contrast(ArrayView1::from(r), d as f64, epsilon)));
+    out
+}
+
+/// z ← (z − m·r)·scale: a position's responses corrected for its patch's contrast
+/// normalization (two roundings a term, no FMA, on every path).
+fn correct_response(z: &mut [f32], r: &[f32], m: f32, scale: f32) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::kernels::dispatch::selected() != crate::kernels::dispatch::KernelPath::Scalar {
+        // SAFETY: the AVX2 and AVX-512 paths run on CPUs with AVX2.
+        return unsafe { correct_response_avx2(z, r, m, scale) };
+    }
+    correct_response_portable(z, r, m, scale)
+}
+
+/// The portable loop, compiled for AVX2 (8 lanes; the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn correct_response_avx2(z: &mut [f32], r: &[f32], m: f32, scale: f32) {
+    correct_response_portable(z, r, m, scale)
+}
+
+#[inline(always)]
+fn correct_response_portable(z: &mut [f32], r: &[f32], m: f32, scale: f32) {
+    for (zk, &rk) in z.iter_mut().zip(r) {
+        *zk = (*zk - m * rk) * scale;
+    }
 }
 
 /// Contrast normalization of patches in place: each row x ← (x − m) / √(v + ε_c).
@@ -459,6 +515,17 @@ fn im2col_rows(
     g: &ConvGeometry,
     ys: std::ops::Range<usize>,
 ) -> Array2<f32> {
+    let mut out = Vec::new();
+    im2col_rows_into(image, g, ys, &mut out).to_owned()
+}
+
+/// [`im2col_rows`] into a reused buffer (grown, never shrunk).
+fn im2col_rows_into<'a>(
+    image: ArrayView1<f32>,
+    g: &ConvGeometry,
+    ys: std::ops::Range<usize>,
+    buf: &'a mut Vec<f32>,
+) -> ArrayView2<'a, f32> {
     let (_, mw) = g.map_size();
     let (p, c, w) = (g.patch_size, g.channels, g.image_width);
     let (len, line) = (g.patch_len(), p * c);
@@ -466,7 +533,10 @@ fn im2col_rows(
         .as_slice()
         .map_or_else(|| image.to_vec().into(), std::borrow::Cow::from);
     let positions = ys.len() * mw;
-    let mut out = vec![0.0f32; positions * len];
+    if buf.len() < positions * len {
+        buf.resize(positions * len, 0.0);
+    }
+    let out = &mut buf[..positions * len];
     // Plain slices: an ndarray slice per patch line costs more than copying its p·c values.
     for (pos, row) in out.chunks_exact_mut(len).enumerate() {
         let (y0, x0) = ((ys.start + pos / mw) * g.stride, (pos % mw) * g.stride);
@@ -475,7 +545,23 @@ fn im2col_rows(
             dst.copy_from_slice(&image[start..start + line]);
         }
     }
-    Array2::from_shape_vec((positions, len), out).expect("im2col: (positions, p²c)")
+    ArrayView2::from_shape((positions, len), out).expect("im2col: (positions, p²c)")
+}
+
+/// One worker's reused buffers for [`ConvFeatures::pool_image`]: the patches of a chunk of
+/// map rows and their responses (every element is written before it is read).
+#[derive(Default)]
+struct Scratch {
+    patches: Vec<f32>,
+    z: Vec<f32>,
+}
+
+/// A (rows, cols) view of the start of `buf`, grown to fit.
+fn matrix_in(buf: &mut Vec<f32>, rows: usize, cols: usize) -> ArrayViewMut2<'_, f32> {
+    if buf.len() < rows * cols {
+        buf.resize(rows * cols, 0.0);
+    }
+    ArrayViewMut2::from_shape((rows, cols), &mut buf[..rows * cols]).expect("(rows, cols)")
 }
 
 /// x ← (x − mean) / std, column by column (a zero std leaves the column at 0).
