@@ -82,6 +82,10 @@ pub fn run(a: EvalArgs) -> Result<()> {
         bidirnet::io::prepare_out_file(p, &[&a.model, &a.data])?;
     }
     let model = Model::<f32>::load(&a.model)?;
+    // A model on borrowed features: are they still those at the recorded path?
+    if let Some(line) = bidirnet::training::self_taught::check_recorded(&model.training) {
+        eprintln!("{line}");
+    }
     let data = load_for_model(&model, &a.data, a.labels.as_ref())?;
     let pred = model
         .network

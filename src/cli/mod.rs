@@ -5,6 +5,7 @@ mod bench;
 mod checkpoints;
 mod detector;
 mod eval;
+mod features_cmd;
 mod fuse;
 mod localize;
 mod office;
@@ -38,6 +39,8 @@ enum Command {
     Synth(synth_cmd::SynthArgs),
     /// Train a stacked sparse auto-encoder classifier (greedy layer-wise + fine-tuning).
     Train(train::TrainArgs),
+    /// Learn convolutional features without labels on many images, for --features-from.
+    Features(features_cmd::FeaturesArgs),
     /// Evaluate a saved model on labelled data: confusion matrix and per-class metrics.
     Eval(eval::EvalArgs),
     /// Run the thesis' proof of concept (section 4.1), data included.
@@ -67,6 +70,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Synth(a) => synth_cmd::run(a),
         Command::Train(a) => train::run(a),
+        Command::Features(a) => features_cmd::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Poc(a) => poc::run(a),
         Command::Bench(a) => bench::run(a),

@@ -11,6 +11,7 @@ use bidirnet::experiments::office::{self, table1_markdown, OfficeInputs};
 use bidirnet::experiments::{config_or, RunOptions};
 use bidirnet::kernels::precision::Precision;
 use bidirnet::training::features::FeatureKind;
+use bidirnet::training::self_taught::borrowed_config;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -44,6 +45,11 @@ pub struct OfficeArgs {
     /// (conv, with experiments/conv.toml's settings; default: the config's [features]).
     #[arg(long)]
     features: Option<FeatureKind>,
+    /// Borrow the classifier's convolutional features from a features directory
+    /// (`bidirnet features --out`) instead of learning them; the images are read in the
+    /// features' channels (RGB features need --data).
+    #[arg(long, value_name = "FEATURES_DIR")]
+    features_from: Option<PathBuf>,
     /// The localizer's detector's front end: the block's pixels (the thesis') or its
     /// convolutional features (conv, with the config's [detector.conv]; searched through
     /// integral images of the scene's feature maps). Default: the config's [detector] features.
@@ -80,6 +86,14 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
         if a.quick {
             exp.features = exp.features.quick();
         }
+    }
+    if let Some(dir) = &a.features_from {
+        if exp.features.is_dense() {
+            super::train::apply_features(FeatureKind::Conv, &mut exp.network, &mut exp.features)?;
+        }
+        let (borrowed, channels) = borrowed_config(dir)?;
+        exp.features = borrowed;
+        exp.data.color = channels == 3;
     }
     if let Some(kind) = a.detector_features {
         exp.detector.features = kind;

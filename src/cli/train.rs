@@ -16,6 +16,7 @@ use bidirnet::kernels::precision::Precision;
 use bidirnet::network::activation::Transfer;
 use bidirnet::optim::OptimizerKind;
 use bidirnet::training::features::{FeatureKind, FeaturesConfig};
+use bidirnet::training::self_taught::borrowed_config;
 use bidirnet::training::train::TrainConfig;
 use clap::Args;
 use std::path::PathBuf;
@@ -88,6 +89,11 @@ pub struct TrainArgs {
     /// The number of convolutional features (filters) K, instead of the config's.
     #[arg(long)]
     conv_features: Option<usize>,
+    /// Borrow the convolutional features of a features directory (`bidirnet features
+    /// --out`) instead of learning them: only their standardization and the network are
+    /// trained here. The images are read in the features' channels.
+    #[arg(long, value_name = "FEATURES_DIR")]
+    features_from: Option<PathBuf>,
     /// The arithmetic of the training's matrix products: f32, bf16 (inputs rounded to bf16,
     /// f32 sums) or bf16x3 (three bf16 products, ≈ 16 bits), on AMX; a machine without AMX
     /// runs f32 and says so [default: f32].
@@ -149,6 +155,18 @@ impl TrainArgs {
             size = s;
         }
         color |= self.color;
+        if let Some(dir) = &self.features_from {
+            if self.conv_features.is_some() {
+                anyhow::bail!("--conv-features: the borrowed features of --features-from decide K");
+            }
+            if features.is_dense() {
+                apply_features(FeatureKind::Conv, &mut cfg, &mut features)?;
+                self.override_network(&mut cfg);
+            }
+            let (borrowed, channels) = borrowed_config(dir)?;
+            features = borrowed;
+            color = channels == 3;
+        }
         cfg.validate()?;
         features.validate()?;
         Ok(Resolved {

@@ -30,6 +30,7 @@ pub mod poc;
 pub mod real_detector;
 pub mod reproduce;
 pub mod rooms;
+pub mod self_taught;
 pub mod trained;
 
 pub use crate::data::cifar::Split;

@@ -301,12 +301,15 @@ pub fn run(
         "office: loss per iteration",
         &fig.join("training_curves_office.png"),
     )?;
-    figures::weights(
-        &trained.model,
-        1,
-        100,
-        &fig.join("weights_office_layer1.png"),
-    )?;
+    // A head on the features alone (hidden_sizes = []) has no auto-encoder to draw.
+    if !trained.model.network.autoencoders.is_empty() {
+        figures::weights(
+            &trained.model,
+            1,
+            100,
+            &fig.join("weights_office_layer1.png"),
+        )?;
+    }
     if let Some(f) = &trained.model.features {
         figures::whitening(f, &test, 8, &fig.join("whitening_office.png"))?;
     }

@@ -12,6 +12,7 @@ use crate::figures::confusion_png;
 use crate::io::write_json;
 use crate::network::stack::StackedNetwork;
 use crate::training::features::{learn_conv_features, transform_with_progress, FeaturesConfig};
+use crate::training::self_taught::PatchFeatures;
 use crate::training::train::{
     evaluate, finetune_with, pretrain_with, Checkpointing, StageReport, TrainConfig,
 };
@@ -243,16 +244,22 @@ fn behind_features(
     let (h, w) = train
         .image_size
         .context("convolutional features need images (an image folder, not vectors)")?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(FEATURES_STREAM);
     let channels = train.channels();
-    let learned = learn_conv_features(
-        train.inputs.view(),
-        (h, w, channels),
-        features,
-        &mut rng,
-        observer,
-    )?;
+    let (learned, borrowed) = match &features.from {
+        Some(dir) => {
+            let b = PatchFeatures::load(dir)?;
+            let fitted = b.features.fit(train.inputs.view(), (h, w), observer)?;
+            (fitted, Some(b))
+        }
+        None => {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(FEATURES_STREAM);
+            let images = train.inputs.view();
+            let learned =
+                learn_conv_features(images, (h, w, channels), features, &mut rng, observer)?;
+            (learned, None)
+        }
+    };
     let conv = learned.features;
     let with_inputs = |d: &Dataset<f32>, inputs| Dataset {
         inputs,
@@ -280,14 +287,26 @@ fn behind_features(
     }
     trained.model.preprocessing =
         Preprocessing::image_with_channels(h, w, channels, crate::data::RESIZE_FILTER_NAME);
-    trained.model.training["features"] = serde_json::to_value(features)?;
+    match &borrowed {
+        Some(b) => {
+            let used = FeaturesConfig {
+                from: features.from.clone(),
+                ..b.features.meta.config.clone()
+            };
+            trained.model.training["features"] = serde_json::to_value(used)?;
+            trained.model.training["features_from"] = b.record();
+        }
+        None => trained.model.training["features"] = serde_json::to_value(features)?,
+    }
     trained.model.features = Some(conv);
-    trained.report.stages.insert(0, learned.report);
+    if let Some(report) = learned.report {
+        trained.report.stages.insert(0, report);
+    }
     Ok(trained)
 }
 
 /// The ChaCha stream the features' draws come from (the network's use stream 0).
-const FEATURES_STREAM: u64 = 0xF3A7;
+pub(crate) const FEATURES_STREAM: u64 = 0xF3A7;
 
 /// Filters drawn in `filters.png` (the first ones of a larger front end).
 const FILTERS_DRAWN: usize = 400;

@@ -85,6 +85,12 @@ pub struct FeaturesConfig {
     pub weight_decay: f64,
     /// Its optimizer.
     pub optimizer: OptimizerConfig,
+    /// A features directory (`bidirnet features --out`) to borrow the learned patch features
+    /// from instead of learning them (self-taught learning, [`super::self_taught`]): only the
+    /// standardization is fitted on the task's images, and the other fields are the
+    /// directory's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub from: Option<std::path::PathBuf>,
 }
 
 impl Default for FeaturesConfig {
@@ -109,6 +115,7 @@ impl Default for FeaturesConfig {
             sparsity_weight: 5.0,
             weight_decay: 3e-3,
             optimizer: OptimizerConfig::default(),
+            from: None,
         }
     }
 }
@@ -135,6 +142,9 @@ impl FeaturesConfig {
         }
         if self.features == 0 {
             return bad("features must be at least 1".into());
+        }
+        if self.from.is_some() && self.kind != FeatureKind::Conv {
+            return bad("from (borrowed features) needs kind = \"conv\"".into());
         }
         if self.patches < 2 {
             return bad(format!("patches must be at least 2, got {}", self.patches));
@@ -263,8 +273,8 @@ pub fn zca(x: ArrayView2<f32>, epsilon: f64) -> Result<(Array1<f32>, Array2<f32>
 #[derive(Debug)]
 pub struct LearnedFeatures {
     pub features: ConvFeatures,
-    /// The patch auto-encoder's stage report.
-    pub report: StageReport,
+    /// The patch auto-encoder's stage report (none for borrowed features).
+    pub report: Option<StageReport>,
     /// `features.transform(images)`, computed once while fitting the statistics.  (n, K·g²)
     pub train_features: Array2<f32>,
     /// Wall-clock time of encoding the training images.
@@ -280,6 +290,32 @@ pub fn learn_conv_features(
     rng: &mut impl Rng,
     observer: &mut dyn TrainObserver,
 ) -> Result<LearnedFeatures> {
+    let learned = learn_patches(images, (height, width, channels), cfg, rng, observer)?;
+    let mut fitted = fit_standardization(images, learned.geometry, learned.parts, observer)?;
+    fitted.report = Some(learned.report);
+    Ok(fitted)
+}
+
+/// What [`learn_patches`] learned: the whitening and the patch encoder (no statistics yet).
+#[derive(Debug)]
+pub struct LearnedPatches {
+    /// The transform's geometry for the images learned from.
+    pub geometry: ConvGeometry,
+    /// μ, W_zca, W and b; `feature_mean` and `feature_std` empty.
+    pub parts: ConvParts,
+    /// The patch auto-encoder's stage report.
+    pub report: StageReport,
+}
+
+/// The unsupervised half of [`learn_conv_features`]: random patches of `images`,
+/// contrast-normalized and ZCA-whitened, and the sparse auto-encoder trained on them.
+pub fn learn_patches(
+    images: ArrayView2<f32>,
+    (height, width, channels): (usize, usize, usize),
+    cfg: &FeaturesConfig,
+    rng: &mut impl Rng,
+    observer: &mut dyn TrainObserver,
+) -> Result<LearnedPatches> {
     cfg.validate()?;
     let g = cfg.geometry(height, width, channels)?;
     if images.ncols() != g.input_len() || images.nrows() == 0 {
@@ -306,15 +342,43 @@ pub fn learn_conv_features(
         rng,
         observer,
     )?;
-    let pooled_len = cfg.features * if cfg.split { 2 } else { 1 } * cfg.grid * cfg.grid;
     let parts = ConvParts {
         zca_mean,
         zca: zca_matrix,
         weights: ae.w1,
         bias: ae.b1,
-        feature_mean: Array1::zeros(pooled_len),
-        feature_std: Array1::ones(pooled_len),
+        feature_mean: Array1::zeros(0),
+        feature_std: Array1::zeros(0),
     };
+    Ok(LearnedPatches {
+        geometry: g,
+        parts,
+        report,
+    })
+}
+
+/// The transform of `parts` (their statistics ignored) on geometry `g`, with the mean and σ
+/// of each pooled feature over `images` ((n, h·w·c) of `g`'s size), and `images`
+/// transformed (no stage report: the caller's, if any).
+pub fn fit_standardization(
+    images: ArrayView2<f32>,
+    g: ConvGeometry,
+    mut parts: ConvParts,
+    observer: &mut dyn TrainObserver,
+) -> Result<LearnedFeatures> {
+    if images.ncols() != g.input_len() || images.nrows() == 0 {
+        return Err(Error::Shape(format!(
+            "{} images of {} values, expected at least one of {}×{}×{}",
+            images.nrows(),
+            images.ncols(),
+            g.image_height,
+            g.image_width,
+            g.channels
+        )));
+    }
+    let pooled_len = parts.weights.nrows() * g.maps_per_filter() * g.grid * g.grid;
+    parts.feature_mean = Array1::zeros(pooled_len);
+    parts.feature_std = Array1::ones(pooled_len);
     let unscaled = ConvFeatures::new(g.clone(), parts).map_err(Error::InvalidParameter)?;
     let clock = std::time::Instant::now();
     let mut pooled = pooled_with_progress(&unscaled, images, "encoding training images", observer)?;
@@ -327,7 +391,7 @@ pub fn learn_conv_features(
     let conv = ConvFeatures::new(g, parts).map_err(Error::InvalidParameter)?;
     Ok(LearnedFeatures {
         features: conv,
-        report,
+        report: None,
         train_features: pooled,
         encoding_seconds,
     })
@@ -463,7 +527,7 @@ mod tests {
         };
         let learned =
             learn_conv_features(images.view(), (10, 12, 3), &cfg, &mut rng, &mut Silent).unwrap();
-        assert_eq!(learned.report.stage, "patch features");
+        assert_eq!(learned.report.unwrap().stage, "patch features");
         let f = learned.features.transform(images.view());
         assert_eq!(f, learned.train_features);
         assert_eq!(f.dim(), (12, 6 * 2 * 2));

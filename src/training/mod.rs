@@ -9,4 +9,5 @@
 pub mod checkpoint;
 pub mod features;
 pub mod report;
+pub mod self_taught;
 pub mod train;

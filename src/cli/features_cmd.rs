@@ -1,0 +1,95 @@
+//! `bidirnet features`: convolutional features learned without labels on image folders or
+//! CIFAR-10 batches, written as a features directory for `--features-from` (the work:
+//! [`bidirnet::experiments::self_taught`]).
+
+use super::progress::Bars;
+use super::Common;
+use anyhow::Result;
+use bidirnet::experiments::config::TrainExperiment;
+use bidirnet::experiments::self_taught::{learn_features, FeaturesRun};
+use bidirnet::training::features::FeatureKind;
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct FeaturesArgs {
+    /// Images to learn from, labels ignored: image folders (one sub-folder per class) or
+    /// CIFAR-10 batches (a batch folder's data_batch_*, or a batch file); several allowed.
+    #[arg(long, num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
+    /// An experiment file whose [data] size and colour and [features] table are used
+    /// (default: the built-in experiments/cifar10.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Images are resized to size × size, instead of the config's.
+    #[arg(long)]
+    size: Option<usize>,
+    /// Learn gray (1-channel) features, for tasks read in gray, whatever the config says.
+    #[arg(long)]
+    gray: bool,
+    /// Learn from at most this many images, drawn with the seed from all of --data.
+    #[arg(long)]
+    max_images: Option<usize>,
+    /// The number of features (filters) K, instead of the config's.
+    #[arg(long)]
+    conv_features: Option<usize>,
+    /// Random patches the patch auto-encoder learns from, instead of the config's.
+    #[arg(long)]
+    patches: Option<usize>,
+    /// Small and fast (at most 32 features from 2000 patches, 25 iterations): smoke tests.
+    #[arg(long)]
+    quick: bool,
+    #[command(flatten)]
+    common: Common,
+    /// The features directory to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn run(a: FeaturesArgs) -> Result<()> {
+    a.common.apply_threads()?;
+    let exp = match &a.config {
+        Some(p) => bidirnet::experiments::config::read::<TrainExperiment>(p)?,
+        None => TrainExperiment::cifar10()?,
+    };
+    let mut features = exp.features.clone();
+    if features.kind != FeatureKind::Conv {
+        anyhow::bail!("the config's [features] must be kind = \"conv\" to learn features");
+    }
+    if let Some(k) = a.conv_features {
+        features.features = k;
+    }
+    if let Some(n) = a.patches {
+        features.patches = n;
+    }
+    if a.quick {
+        features = features.quick();
+    }
+    features.validate()?;
+    let inputs: Vec<&std::path::Path> = a.data.iter().map(|p| p.as_path()).collect();
+    bidirnet::io::prepare_out(&a.out, &inputs)?;
+    let run = FeaturesRun {
+        data: a.data.clone(),
+        size: a.size.unwrap_or(exp.data.size),
+        channels: if exp.data.color && !a.gray { 3 } else { 1 },
+        max_images: a.max_images,
+        features,
+        seed: a.common.seed_or(exp.seed),
+    };
+    let report = learn_features(&run, &a.out, &mut Bars::new(a.common.quiet, ""))?;
+    println!(
+        "{} features of {}×{}×{} patches learned from {} images in {:.0} s",
+        run.features.features,
+        run.features.patch_size,
+        run.features.patch_size,
+        run.channels,
+        report.source.images,
+        report.seconds["total"]
+    );
+    println!(
+        "features written to {} (sha256 {})",
+        a.out.display(),
+        report.sha256
+    );
+    Ok(())
+}

@@ -1,0 +1,210 @@
+//! Self-taught learning end to end (issue #25): `bidirnet features` learns features without
+//! labels on one data set, `train --features-from` and `office --features-from` borrow them
+//! for another, the model records where they came from, and `eval` checks it.
+
+use std::path::Path;
+use std::process::Command;
+
+fn bidirnet(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = bidirnet(args);
+    assert!(
+        out.status.success(),
+        "bidirnet {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn err(args: &[&str]) -> String {
+    let out = bidirnet(args);
+    assert!(!out.status.success(), "bidirnet {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn sha256(path: &Path) -> String {
+    bidirnet::training::self_taught::sha256_hex(&std::fs::read(path).unwrap())
+}
+
+/// Built-in office objects (gray 50×50 PNGs) in `dir`, `n` per class.
+fn office_images(dir: &Path, n: &str, seed: &str) {
+    ok(&[
+        "synth",
+        "--what",
+        "office",
+        "--train-per-class",
+        n,
+        "--seed",
+        seed,
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+}
+
+/// Gray features learned (quick) on office images of seed 7, in `dir/feats`.
+fn learn(dir: &Path) -> std::path::PathBuf {
+    let unlabelled = dir.join("unlabelled");
+    office_images(&unlabelled, "6", "7");
+    let feats = dir.join("feats");
+    let stdout = ok(&[
+        "features",
+        "--data",
+        unlabelled.to_str().unwrap(),
+        "--gray",
+        "--size",
+        "24",
+        "--quick",
+        "--quiet",
+        "--out",
+        feats.to_str().unwrap(),
+    ]);
+    assert!(stdout.contains("learned from 48 images"), "{stdout}");
+    feats
+}
+
+#[test]
+fn features_are_learned_saved_borrowed_recorded_and_checked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let feats = learn(tmp.path());
+    for f in [
+        "features.safetensors",
+        "features.json",
+        "filters.png",
+        "report.json",
+    ] {
+        assert!(feats.join(f).is_file(), "{f} missing");
+    }
+    let meta = json(&feats.join("features.json"));
+    assert_eq!(meta["format"], "bidirnet-features");
+    assert_eq!(meta["channels"], 1);
+    assert_eq!(meta["config"]["features"], 32);
+    assert_eq!(meta["source"]["images"], 48);
+    let report = json(&feats.join("report.json"));
+    let digest = sha256(&feats.join("features.safetensors"));
+    assert_eq!(report["sha256"], digest.as_str());
+
+    // A labelled task of another seed borrows them: only the network is trained.
+    let labelled = tmp.path().join("labelled");
+    office_images(&labelled, "5", "3");
+    let model = tmp.path().join("model");
+    let run = |out: &Path, threads: &str| {
+        ok(&[
+            "train",
+            "--data",
+            labelled.to_str().unwrap(),
+            "--size",
+            "24",
+            "--features-from",
+            feats.to_str().unwrap(),
+            "--hidden",
+            "8",
+            "--max-epochs",
+            "5",
+            "--finetune-epochs",
+            "5",
+            "--threads",
+            threads,
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    run(&model, "2");
+    let m = json(&model.join("model.json"));
+    let from = &m["training"]["features_from"];
+    assert_eq!(from["sha256"], digest.as_str());
+    assert!(Path::new(from["path"].as_str().unwrap()).is_absolute());
+    assert_eq!(m["training"]["features"]["features"], 32);
+    assert_eq!(m["features"]["image_height"], 24);
+    // No patch auto-encoder stage: the features were not learned again.
+    let stages = json(&model.join("report.json"))["stages"].clone();
+    assert!(stages
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|s| s["stage"] != "patch features"));
+    // The same model on one thread.
+    let one = tmp.path().join("one");
+    run(&one, "1");
+    assert_eq!(
+        sha256(&model.join("model.safetensors")),
+        sha256(&one.join("model.safetensors"))
+    );
+
+    // eval says whether the features at the recorded path are still those.
+    let data = labelled.to_str().unwrap();
+    let eval = |m: &Path| bidirnet(&["eval", "--model", m.to_str().unwrap(), "--data", data]);
+    let said = String::from_utf8_lossy(&eval(&model).stderr).into_owned();
+    assert!(said.contains("unchanged"), "{said}");
+    let mut bytes = std::fs::read(feats.join("features.safetensors")).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 1;
+    std::fs::write(feats.join("features.safetensors"), &bytes).unwrap();
+    let out = eval(&model);
+    assert!(out.status.success(), "the model carries its own copy");
+    let said = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        said.contains("changed since this model was trained"),
+        "{said}"
+    );
+}
+
+#[test]
+fn borrowed_features_that_do_not_fit_the_task_are_refused_in_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let feats = learn(tmp.path());
+    // A model directory is not a features directory.
+    let labelled = tmp.path().join("labelled");
+    office_images(&labelled, "3", "3");
+    let model = tmp.path().join("model");
+    let d = labelled.to_str().unwrap();
+    let common = [
+        "--size",
+        "24",
+        "--hidden",
+        "4",
+        "--max-epochs",
+        "2",
+        "--quiet",
+    ];
+    let mut args = vec!["train", "--data", d, "--out", model.to_str().unwrap()];
+    args.extend(common);
+    ok(&args);
+    let mut bad = vec!["train", "--data", d, "--out", "/nonexistent/x"];
+    bad.extend(["--features-from", model.to_str().unwrap()]);
+    let e = err(&bad);
+    assert!(e.contains("model directory"), "{e}");
+    // K is the borrowed features'.
+    let mut bad = vec![
+        "train",
+        "--data",
+        d,
+        "--out",
+        "/nonexistent/x",
+        "--conv-features",
+        "9",
+    ];
+    bad.extend(["--features-from", feats.to_str().unwrap()]);
+    let e = err(&bad);
+    assert!(e.contains("--conv-features"), "{e}");
+    // A truncated features file names itself.
+    let cut = tmp.path().join("cut");
+    std::fs::create_dir_all(&cut).unwrap();
+    let bytes = std::fs::read(feats.join("features.safetensors")).unwrap();
+    std::fs::write(cut.join("features.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
+    let mut bad = vec!["train", "--data", d, "--out", "/nonexistent/x"];
+    bad.extend(["--features-from", cut.to_str().unwrap()]);
+    let e = err(&bad);
+    assert!(e.contains("features.safetensors"), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+}
