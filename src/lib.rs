@@ -51,6 +51,8 @@
 //!    - [`training::report`]: what a stage reports;
 //!    - [`training::checkpoint`]: checkpoint files and resuming bit for bit;
 //!    - [`training::features`]: convolutional features learned on whitened patches;
+//!    - [`training::self_taught`]: those features learned once without labels, saved, and
+//!      borrowed by other tasks (self-taught learning);
 //!    - [`training::train`]: greedy layer-wise pre-training, softmax head, fine-tuning;
 //! 7. [`fusion`] — the bidirectional association
 //!    - [`fusion::bam`]: Kosko's BAM and the thesis' Algorithms 1 and 2;
@@ -71,6 +73,8 @@
 //!     - [`experiments::localizer`]: the localizer over scenes with ground truth, timed;
 //!     - [`experiments::annotated`]: the localizer on annotated photos, search rate and AP;
 //!     - [`experiments::rooms`]: places and objects on the IKEA rooms (Table 2);
+//!     - [`experiments::self_taught`]: `bidirnet features`, a features directory learned
+//!       without labels;
 //!     - [`experiments::reproduce`]: every experiment on the built-in data, `REPORT.md`;
 //!     - [`experiments::bench`]: the thesis' workloads timed.
 //!

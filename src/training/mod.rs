@@ -4,6 +4,7 @@
 //! - [`report`]: what a training stage reports (shared by training and checkpoints);
 //! - [`checkpoint`]: checkpoints of interrupted runs and resuming them exactly;
 //! - [`features`]: learning convolutional features (patches, ZCA, a linear-decoder SAE);
+//! - [`self_taught`]: features learned without labels, saved, and borrowed by other tasks;
 //! - [`train`]: `trainAutoencoder` → `stack` → `train`, with progress through an observer.
 
 pub mod checkpoint;
