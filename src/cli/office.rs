@@ -11,7 +11,6 @@ use bidirnet::experiments::office::{self, table1_markdown, OfficeInputs};
 use bidirnet::experiments::{config_or, RunOptions};
 use bidirnet::kernels::precision::Precision;
 use bidirnet::training::features::FeatureKind;
-use bidirnet::training::self_taught::borrowed_config;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -88,11 +87,7 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
         }
     }
     if let Some(dir) = &a.features_from {
-        if exp.features.is_dense() {
-            super::train::apply_features(FeatureKind::Conv, &mut exp.network, &mut exp.features)?;
-        }
-        let (borrowed, channels) = borrowed_config(dir)?;
-        exp.features = borrowed;
+        let channels = super::train::borrow_features(dir, &mut exp.network, &mut exp.features)?;
         exp.data.color = channels == 3;
     }
     if let Some(kind) = a.detector_features {

@@ -29,6 +29,10 @@ pub struct RoomsArgs {
     /// [scene.features]).
     #[arg(long)]
     features: Option<FeatureKind>,
+    /// Borrow the place classifier's convolutional features from a features directory
+    /// (`bidirnet features --out`); the photos are read in the features' channels.
+    #[arg(long, value_name = "FEATURES_DIR")]
+    features_from: Option<PathBuf>,
     /// Read the room photos of the place classifier in colour (RGB) instead of gray.
     #[arg(long)]
     color: bool,
@@ -48,6 +52,11 @@ fn load_experiment(a: &RoomsArgs) -> Result<RoomsExperiment> {
     exp.scene.color |= a.color;
     if a.quick {
         exp = exp.quick();
+    }
+    if let Some(dir) = &a.features_from {
+        let scene = &mut exp.scene;
+        let channels = super::train::borrow_features(dir, &mut scene.network, &mut scene.features)?;
+        scene.color = channels == 3;
     }
     if let Some(k) = a.folds {
         exp.folds = k;

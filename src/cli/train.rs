@@ -159,13 +159,11 @@ impl TrainArgs {
             if self.conv_features.is_some() {
                 anyhow::bail!("--conv-features: the borrowed features of --features-from decide K");
             }
-            if features.is_dense() {
-                apply_features(FeatureKind::Conv, &mut cfg, &mut features)?;
+            let dense = features.is_dense();
+            color = borrow_features(dir, &mut cfg, &mut features)? == 3;
+            if dense {
                 self.override_network(&mut cfg);
             }
-            let (borrowed, channels) = borrowed_config(dir)?;
-            features = borrowed;
-            color = channels == 3;
         }
         cfg.validate()?;
         features.validate()?;
@@ -321,6 +319,22 @@ fn check_training_memory(
     let network = cfg.memory_bytes(inputs, train.len(), train.n_classes());
     bidirnet::io::check_memory("training", front.saturating_add(network))?;
     Ok(())
+}
+
+/// Puts the features of the features directory `dir` in front of `network` (with
+/// experiments/conv.toml's decoder when the front end was dense); returns the channels the
+/// images must be read in.
+pub fn borrow_features(
+    dir: &std::path::Path,
+    network: &mut TrainConfig,
+    features: &mut FeaturesConfig,
+) -> Result<usize> {
+    if features.is_dense() {
+        apply_features(FeatureKind::Conv, network, features)?;
+    }
+    let (borrowed, channels) = borrowed_config(dir)?;
+    *features = borrowed;
+    Ok(channels)
 }
 
 /// Puts the front end `kind` names in front of `network`: dense (the pixels), or conv with
