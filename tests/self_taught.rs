@@ -160,6 +160,26 @@ fn features_are_learned_saved_borrowed_recorded_and_checked() {
 }
 
 #[test]
+fn office_borrows_features_for_its_classifier() {
+    let tmp = tempfile::tempdir().unwrap();
+    let feats = learn(tmp.path());
+    let out = tmp.path().join("office");
+    ok(&[
+        "office",
+        "--quick",
+        "--features-from",
+        feats.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let m = json(&out.join("model/model.json"));
+    let digest = sha256(&feats.join("features.safetensors"));
+    assert_eq!(m["training"]["features_from"]["sha256"], digest.as_str());
+    assert_eq!(m["features"]["channels"], 1);
+}
+
+#[test]
 fn borrowed_features_that_do_not_fit_the_task_are_refused_in_one_line() {
     let tmp = tempfile::tempdir().unwrap();
     let feats = learn(tmp.path());
