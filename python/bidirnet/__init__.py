@@ -11,10 +11,16 @@ Ctrl-C stops training).
   softmax head, fine-tuned (MATLAB ``trainAutoencoder`` -> ``stack`` -> ``train``);
 - :func:`load`: a model directory written by ``bidirnet train`` or by ``save``;
 - :func:`load_dataset`: data read as the CLI's ``--data`` / ``--labels`` read it.
+
+Every entry point that computes takes ``n_threads`` (the CLI's ``--threads``; None: the
+process's limit, :func:`thread_limit`, which threadpoolctl's ``threadpool_limits`` and the
+``OMP_NUM_THREADS`` that joblib, Dask and Ray set in their workers lower); results do not
+depend on it. Fusion, the BAM and the synthetic data run on one thread.
 """
 
-from . import _native, experiments, fusion, synth, vision
+from . import _native, _threads, experiments, fusion, synth, vision
 from ._estimators import SparseAutoencoder, StackedAutoencoderClassifier, load, load_dataset
+from ._threads import thread_limit
 from .vision import localize
 
 __version__ = _native.__version__
@@ -25,6 +31,7 @@ __all__ = [
     "load",
     "load_dataset",
     "localize",
+    "thread_limit",
     "experiments",
     "fusion",
     "synth",

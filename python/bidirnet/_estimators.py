@@ -12,7 +12,11 @@ dtype or layout is converted once; outputs are float32.
 from __future__ import annotations
 
 import json
+import numbers
 import os
+from collections import abc
+import tempfile
+import warnings
 from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
@@ -22,8 +26,13 @@ from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from . import _native
+from ._threads import check_n_threads
 
 _FLOATS = [np.float32, np.float64]
+
+#: The file beside a saved model that records the dtype and values of ``classes_`` (the
+#: model itself holds their text, as the CLI's models do).
+CLASSES_FILE = "classes.json"
 
 
 class _Atomic:
@@ -53,6 +62,30 @@ def _seed(random_state: Any) -> int:
             raise ValueError(f"random_state must be >= 0, got {random_state}")
         return int(random_state)
     return int(check_random_state(random_state).randint(0, np.iinfo(np.int32).max))
+
+
+def _count(name: str, value: Any, minimum: int) -> int:
+    """An integer hyper-parameter (a size, a number of epochs): an int >= ``minimum``, or a
+    ``ValueError`` naming it (not the ``OverflowError`` of a negative number in the library,
+    nor a silent ``int(2.5)``)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"invalid parameter: {name} must be an integer, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"invalid parameter: {name} must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def _hidden_sizes(hidden) -> list:
+    """``hidden_sizes`` as a list of ints >= 1: an int is one layer; a string is refused
+    (``"64"`` would otherwise be the layers 6 and 4)."""
+    if isinstance(hidden, numbers.Integral) and not isinstance(hidden, bool):
+        hidden = (hidden,)
+    if isinstance(hidden, (str, bytes)) or not isinstance(hidden, (abc.Sequence, np.ndarray)):
+        raise ValueError(
+            f"invalid parameter: hidden_sizes must be a tuple of ints such as (300, 300), "
+            f"got {hidden!r}"
+        )
+    return [_count("hidden_sizes", h, 1) for h in hidden]
 
 
 class SparseAutoencoder(TransformerMixin, BaseEstimator):
@@ -93,6 +126,11 @@ class SparseAutoencoder(TransformerMixin, BaseEstimator):
         Seed of the initial weights (and Adam's mini-batches); an int is the library's seed.
     verbose : bool, default False
         Print progress (at most once a second) while training.
+    n_threads : int or None, default None
+        Threads of ``fit``, ``transform`` and ``inverse_transform`` (CLI ``--threads``);
+        None: the process's limit (every core, unless ``RAYON_NUM_THREADS``,
+        ``OMP_NUM_THREADS`` or threadpoolctl's ``threadpool_limits`` lower it). The results do
+        not depend on it.
 
     Attributes
     ----------
@@ -103,6 +141,7 @@ class SparseAutoencoder(TransformerMixin, BaseEstimator):
     loss_curve_ : list of float — J after every iteration
     n_iter_ : int
     report_ : dict — the library's stage report (optimizer, stop reason, seconds)
+    n_threads_ : int — the threads the last ``fit`` ran on
     """
 
     def __init__(
@@ -116,6 +155,7 @@ class SparseAutoencoder(TransformerMixin, BaseEstimator):
         optimizer: str = "scg",
         random_state: Any = None,
         verbose: bool = False,
+        n_threads: Optional[int] = None,
     ):
         self.hidden_size = hidden_size
         self.sparsity_proportion = sparsity_proportion
@@ -126,6 +166,7 @@ class SparseAutoencoder(TransformerMixin, BaseEstimator):
         self.optimizer = optimizer
         self.random_state = random_state
         self.verbose = verbose
+        self.n_threads = n_threads
 
     def fit(self, X, y=None):
         """Trains on the rows of X (y is ignored). Returns self."""
@@ -134,18 +175,20 @@ class SparseAutoencoder(TransformerMixin, BaseEstimator):
 
     def _fit(self, X):
         X = validate_data(self, X, dtype=_FLOATS)
-        ae, report = _native.train_autoencoder(
+        ae, report, threads = _native.train_autoencoder(
             X,
-            int(self.hidden_size),
+            _count("hidden_size", self.hidden_size, 0),
             float(self.sparsity_proportion),
             float(self.sparsity_regularization),
             float(self.l2_weight_regularization),
             str(self.decoder_transfer_function),
             str(self.optimizer),
-            int(self.max_epochs),
+            _count("max_epochs", self.max_epochs, 0),
             _seed(self.random_state),
             bool(self.verbose),
+            n_threads=check_n_threads(self.n_threads),
         )
+        self.n_threads_ = threads
         self.encoder_weights_ = ae.w1
         self.encoder_biases_ = ae.b1
         self.decoder_weights_ = ae.w2
@@ -169,7 +212,7 @@ class SparseAutoencoder(TransformerMixin, BaseEstimator):
         r"""Encodes: :math:`H = \sigma(X W_1^\top + b_1)`, float32 (n, h)."""
         ae = self._autoencoder()
         X = validate_data(self, X, dtype=_FLOATS, reset=False)
-        return ae.encode(X)
+        return ae.encode(X, n_threads=check_n_threads(self.n_threads))
 
     def inverse_transform(self, H):
         r"""Decodes: :math:`\hat X = f(H W_2^\top + b_2)`, float32 (n, n_features_in_)."""
@@ -177,7 +220,7 @@ class SparseAutoencoder(TransformerMixin, BaseEstimator):
         from sklearn.utils import check_array
 
         H = check_array(H, dtype=_FLOATS)
-        return ae.decode(H)
+        return ae.decode(H, n_threads=check_n_threads(self.n_threads))
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -239,11 +282,17 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
     random_state : int, RandomState or None
         An int is the CLI's ``--seed`` (the CLI's default is 1).
     verbose : bool, default False
+    n_threads : int or None, default None
+        Threads of ``fit`` and of the predictions (CLI ``--threads``); None: the process's
+        limit (every core, unless ``RAYON_NUM_THREADS``, ``OMP_NUM_THREADS`` or
+        threadpoolctl's ``threadpool_limits`` lower it). The results do not depend on it.
 
     Attributes
     ----------
-    classes_ : ndarray — the class labels (sorted); after :func:`load`, the model's class names
+    classes_ : ndarray — the class labels (sorted), of y's dtype; after :func:`load`, as saved
+        (the model's class names, str, for a model the CLI wrote)
     n_features_in_ : int
+    n_threads_ : int — the threads the last ``fit`` ran on
     model_ : bidirnet._native.StackedModel — the trained network
     stages_ : list of dict — the library's report of every stage
     history_ : dict — stage name → loss after every iteration
@@ -267,6 +316,7 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         image_shape: Optional[Tuple[int, ...]] = None,
         random_state: Any = None,
         verbose: bool = False,
+        n_threads: Optional[int] = None,
     ):
         self.hidden_sizes = hidden_sizes
         self.sparsity_proportion = sparsity_proportion
@@ -282,6 +332,7 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         self.image_shape = image_shape
         self.random_state = random_state
         self.verbose = verbose
+        self.n_threads = n_threads
 
     def _front_end(self) -> Tuple[Optional[str], str]:
         """(features JSON or None for dense, the decoder the network gets)."""
@@ -297,19 +348,16 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         return features, self.decoder_transfer_function or decoder
 
     def _config_json(self, decoder: str) -> str:
-        hidden = self.hidden_sizes
-        if isinstance(hidden, (int, np.integer)):
-            hidden = (hidden,)
         return _native.train_config_json(
-            [int(h) for h in hidden],
+            _hidden_sizes(self.hidden_sizes),
             float(self.sparsity_proportion),
             float(self.sparsity_regularization),
             float(self.l2_weight_regularization),
             float(self.softmax_l2),
             str(decoder),
             str(self.optimizer),
-            int(self.max_epochs),
-            int(self.finetune_epochs),
+            _count("max_epochs", self.max_epochs, 0),
+            _count("finetune_epochs", self.finetune_epochs, 0),
         )
 
     def fit(self, X, y, validation_data=None):
@@ -336,7 +384,8 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
             except KeyError as e:
                 raise ValueError(f"validation_data: class {e} is not in y") from None
         shape = None if self.image_shape is None else tuple(int(s) for s in self.image_shape)
-        model, report = _native.train_classifier(
+        n_threads = check_n_threads(self.n_threads)
+        model, report, threads = _native.train_classifier(
             X,
             [int(c) for c in labels],
             names,
@@ -347,7 +396,9 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
             y_test=[int(c) for c in y_test],
             verbose=bool(self.verbose),
             features_json=features,
+            n_threads=n_threads,
         )
+        self.n_threads_ = threads
         self.classes_ = classes
         self._set_report(model, json.loads(report))
         return self
@@ -370,26 +421,30 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         """Class probabilities, float32 (n, len(classes_)), columns in the order of classes_."""
         check_is_fitted(self)
         X = validate_data(self, X, dtype=_FLOATS, reset=False)
-        return self.model_.predict_proba(X)
+        return self.model_.predict_proba(X, n_threads=check_n_threads(self.n_threads))
 
     def predict(self, X):
         """The most probable class of every row."""
         check_is_fitted(self)
         X = validate_data(self, X, dtype=_FLOATS, reset=False)
-        return self.classes_[self.model_.predict(X)]
+        return self.classes_[self.model_.predict(X, n_threads=check_n_threads(self.n_threads))]
 
     def hidden_features(self, X):
         """The last hidden features h_L(x), float32 (n, h_L). (Not named ``transform``: a
         classifier with ``transform`` would be taken for a transformer by scikit-learn.)"""
         check_is_fitted(self)
         X = validate_data(self, X, dtype=_FLOATS, reset=False)
-        return self.model_.features(X)
+        return self.model_.features(X, n_threads=check_n_threads(self.n_threads))
 
     def save(self, path: "os.PathLike[str] | str") -> None:
         """Writes a model directory (``model.safetensors``, ``model.json``) that
-        ``bidirnet eval --model DIR`` reads."""
+        ``bidirnet eval --model DIR`` reads, and ``classes.json``: the dtype and values of
+        ``classes_``, so that :func:`load` gives back integer labels as integers (the model
+        holds their text)."""
         check_is_fitted(self)
-        self.model_.save(os.fspath(path))
+        path = os.fspath(path)
+        self.model_.save(path)
+        _write_classes(path, self.classes_)
 
     def __getstate__(self):
         state = super().__getstate__()
@@ -405,11 +460,71 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         super().__setstate__(state)
 
 
+def _classes_record(classes: np.ndarray) -> Optional[dict]:
+    """``classes.json``'s content for ``classes_``, or None for labels JSON cannot hold
+    exactly (mixed objects, non-finite floats)."""
+    kind = classes.dtype.kind
+    values = classes.tolist()
+    if kind in "iub":
+        pass
+    elif kind == "f":
+        if not np.all(np.isfinite(classes)):
+            return None
+    elif kind in "UO":
+        if not all(isinstance(v, str) for v in values):
+            return None
+    else:
+        return None
+    return {"dtype": classes.dtype.str, "classes": values}
+
+
+def _write_classes(path: str, classes: np.ndarray) -> None:
+    """Writes ``path/classes.json`` atomically (a temporary file renamed), or removes an
+    earlier one when ``classes_`` cannot be recorded."""
+    target = os.path.join(path, CLASSES_FILE)
+    record = _classes_record(np.asarray(classes))
+    if record is None:
+        if os.path.exists(target):
+            os.remove(target)
+        return
+    fd, tmp = tempfile.mkstemp(dir=path, prefix=".classes.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(record, f)
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def _read_classes(path: str, names: Sequence[str]) -> np.ndarray:
+    """``classes_`` of a model directory: from ``classes.json`` when it holds the model's
+    class names (the text of its values), else the names themselves (a model written by the
+    CLI, or a ``classes.json`` that another run left: a warning says so)."""
+    target = os.path.join(path, CLASSES_FILE)
+    if not os.path.exists(target):
+        return np.array(names)
+    try:
+        with open(target) as f:
+            record = json.load(f)
+        classes = np.array(record["classes"], dtype=np.dtype(record["dtype"]))
+        if classes.ndim == 1 and [str(c) for c in classes] == list(names):
+            return classes
+        problem = "does not hold the model's class names"
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        problem = f"cannot be read ({e})"
+    warnings.warn(f"{target} {problem}: classes_ are the model's class names (str)")
+    return np.array(names)
+
+
 def load(path: "os.PathLike[str] | str") -> StackedAutoencoderClassifier:
     """A model directory (written by ``bidirnet train``, any experiment, or
     :meth:`StackedAutoencoderClassifier.save`) as a fitted classifier. Its hyper-parameters
-    come from the model's training record; ``classes_`` are the model's class names (str)."""
-    model = _native.StackedModel.load(os.fspath(path))
+    come from the model's training record; ``classes_`` are the labels as ``save`` recorded
+    them (integers stay integers), else the model's class names (str)."""
+    path = os.fspath(path)
+    model = _native.StackedModel.load(path)
     est = StackedAutoencoderClassifier()
     training = json.loads(model.training_json) if model.training_json else None
     if isinstance(training, dict) and isinstance(training.get("config"), dict):
@@ -436,20 +551,24 @@ def load(path: "os.PathLike[str] | str") -> StackedAutoencoderClassifier:
     kind, h, w, c = model.preprocessing
     if kind == "image" and h and w:
         est.set_params(image_shape=(h, w) if c == 1 else (h, w, c))
-    est.classes_ = np.array(model.class_names)
+    est.classes_ = _read_classes(path, model.class_names)
     est.n_features_in_ = model.input_size
     est._set_report(model, None)
     return est
 
 
-def load_dataset(path, labels=None, size: int = 50, color: bool = False):
+def load_dataset(path, labels=None, size: int = 50, color: bool = False, n_threads=None):
     """Data read as the CLI reads ``--data PATH --labels LABELS [--color]`` (an image folder,
     one sub-folder per class, resized to size × size, gray or with ``color`` RGB with the
     channels last; or IDX files): ``(X, y, class_names, image_shape)`` with X float32 (n, d)
     in [0, 1], y int64 indices into class_names, and image_shape (size, size) or, in colour,
-    (size, size, 3)."""
+    (size, size, 3). Read on ``n_threads`` threads (None: the process's limit)."""
     X, y, names, shape = _native.load_dataset(
-        os.fspath(path), None if labels is None else os.fspath(labels), int(size), bool(color)
+        os.fspath(path),
+        None if labels is None else os.fspath(labels),
+        _count("size", size, 1),
+        bool(color),
+        n_threads=check_n_threads(n_threads),
     )
     if shape is not None and color:
         shape = (shape[0], shape[1], 3)

@@ -10,6 +10,7 @@ from typing import Any, Dict, Optional
 import numpy as np
 
 from . import _native
+from ._threads import check_n_threads
 
 __all__ = ["localize"]
 
@@ -19,6 +20,7 @@ def localize(
     scene,
     input_side: Optional[int] = None,
     seed: int = 1,
+    n_threads: Optional[int] = None,
     **config: Any,
 ) -> Dict[str, Any]:
     """Looks for an object in ``scene``, a grayscale uint8 image (H, W), with a fitted
@@ -28,7 +30,8 @@ def localize(
     ``threshold`` in (0, 1], ``max_blocks``, ``min_block`` / ``max_block`` (fractions of the
     scene's smaller side), ``batch``, ``resample`` ("area" or "exact"), ``background``.
     Returns the detection: ``found``, ``block`` ({x, y, w, h}), ``class``, ``probability``,
-    ``blocks_tried``, ``elapsed_ms``, ``best``."""
+    ``blocks_tried``, ``elapsed_ms``, ``best``. Runs on ``n_threads`` threads (None: the
+    process's limit); the detection does not depend on it."""
     model = getattr(classifier, "model_", None)
     if model is None:
         raise ValueError("localize needs a fitted classifier")
@@ -40,4 +43,9 @@ def localize(
     scene = np.ascontiguousarray(scene)
     if scene.dtype != np.uint8 or scene.ndim != 2:
         raise ValueError(f"the scene must be a 2-D uint8 array, got {scene.dtype} {scene.shape}")
-    return json.loads(_native.localize(model, scene, int(input_side), json.dumps(config), int(seed)))
+    n_threads = check_n_threads(n_threads)
+    return json.loads(
+        _native.localize(
+            model, scene, int(input_side), json.dumps(config), int(seed), n_threads=n_threads
+        )
+    )

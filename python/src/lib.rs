@@ -29,9 +29,12 @@ use pyo3::types::{PyBytes, PyDict};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 mod rest;
+mod threads;
 
 // ---------------------------------------------------------------------------------------------
 // Errors
@@ -55,6 +58,17 @@ pub(crate) fn py_err(e: anyhow::Error, pending: Option<PyErr>) -> PyErr {
             PyOSError::new_err(msg)
         }
         _ => PyValueError::new_err(msg),
+    }
+}
+
+/// The outcome of work run by [`threads::run_interruptible`]: its value, or its error (for a
+/// stop, the exception Python raised). An exception raised while the work finished anyway
+/// is raised too: a Ctrl-C is never lost.
+pub(crate) fn finish<T>(result: anyhow::Result<T>, raised: Option<PyErr>) -> PyResult<T> {
+    match (result, raised) {
+        (Ok(_), Some(e)) => Err(e),
+        (Ok(v), None) => Ok(v),
+        (Err(e), raised) => Err(py_err(e, raised)),
     }
 }
 
@@ -94,35 +108,53 @@ pub(crate) fn matrix<'py>(x: &Bound<'py, PyAny>) -> PyResult<Matrix<'py>> {
         ));
     }
     if let Ok(a) = x.cast::<PyArray2<f64>>() {
-        return Ok(Matrix::Owned(a.readonly().as_array().mapv(|v| v as f32)));
+        let a = a.readonly();
+        let a = a.as_array();
+        check_f32_range(a)?;
+        return Ok(Matrix::Owned(a.mapv(|v| v as f32)));
     }
     Err(value_err(
         "expected a 2-D numpy array of float32 or float64",
     ))
 }
 
+/// Refuses a finite float64 value that float32 cannot hold (it would become ±inf, and the
+/// probabilities NaN): the library computes in float32.
+fn check_f32_range(a: ArrayView2<f64>) -> PyResult<()> {
+    let beyond = a
+        .indexed_iter()
+        .find(|(_, &v)| v.is_finite() && (v as f32).is_infinite());
+    match beyond {
+        None => Ok(()),
+        Some(((row, col), v)) => Err(value_err(format!(
+            "invalid input: the value {v:e} (row {row}, column {col}) is beyond float32's \
+             range (±{:e}); the library computes in float32",
+            f32::MAX
+        ))),
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Progress, Ctrl-C
 
 /// Progress for Python (printed through Python's `print`, so notebooks show it) and Ctrl-C:
-/// Python's signal handlers run at most every 100 ms, between two optimizer iterations.
+/// the thread that called waits for the work and runs Python's signal handlers every 100 ms
+/// ([`threads::run_interruptible`]); the observer stops the work, between two optimizer
+/// iterations, once they raised.
 pub(crate) struct PyObserver {
     verbose: bool,
     network: String,
-    last_check: Instant,
     last_print: Instant,
-    pub(crate) pending: Option<PyErr>,
+    pub(crate) stop: Arc<AtomicBool>,
 }
 
 impl PyObserver {
     pub(crate) fn new(verbose: bool) -> Self {
-        let now = Instant::now();
         Self {
             verbose,
             network: String::new(),
-            last_check: now,
-            last_print: now,
-            pending: None,
+            last_print: Instant::now(),
+            stop: Arc::new(AtomicBool::new(false)),
         }
     }
     fn say(&mut self, text: &str) {
@@ -166,18 +198,7 @@ impl TrainObserver for PyObserver {
         ));
     }
     fn interrupted(&mut self) -> bool {
-        if self.pending.is_some() {
-            return true;
-        }
-        if self.last_check.elapsed() < Duration::from_millis(100) {
-            return false;
-        }
-        self.last_check = Instant::now();
-        if let Err(e) = Python::attach(|py| py.check_signals()) {
-            self.pending = Some(e);
-            return true;
-        }
-        false
+        self.stop.load(Ordering::Relaxed)
     }
 }
 
@@ -243,6 +264,8 @@ fn train_config(
     finetune_epochs: usize,
 ) -> PyResult<TrainConfig> {
     let kind = optimizer(optimizer_name)?;
+    // The library would name its own key (`pretrain.max_iterations`).
+    check_epochs(max_epochs)?;
     let mut cfg = TrainConfig {
         hidden_sizes,
         sparsity_target: sparsity_proportion,
@@ -269,6 +292,16 @@ fn train_config(
     }
     cfg.validate().map_err(lib_err)?;
     Ok(cfg)
+}
+
+/// `max_epochs` of either estimator: a stage that must run cannot run 0 iterations.
+fn check_epochs(max_epochs: usize) -> PyResult<()> {
+    if max_epochs == 0 {
+        return Err(value_err(
+            "invalid parameter: max_epochs must be ≥ 1 (an untrained stage), got 0",
+        ));
+    }
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -337,28 +370,32 @@ impl Autoencoder {
     fn decoder(&self) -> &'static str {
         self.inner.decoder.name()
     }
-    /// H = σ(X W₁ᵀ + b₁).
+    /// H = σ(X W₁ᵀ + b₁), on `n_threads` threads (None: the process's limit).
+    #[pyo3(signature = (x, n_threads=None))]
     fn encode<'py>(
         &self,
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
+        n_threads: Option<usize>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let x = matrix(x)?;
         check_cols(x.view().ncols(), self.inner.visible_size())?;
         let v = x.view();
-        let h = py.detach(|| self.inner.encode(v));
+        let (h, _) = threads::run(py, n_threads, || self.inner.encode(v))?;
         Ok(h.into_pyarray(py))
     }
-    /// X̂ = f(H W₂ᵀ + b₂).
+    /// X̂ = f(H W₂ᵀ + b₂), on `n_threads` threads (None: the process's limit).
+    #[pyo3(signature = (h, n_threads=None))]
     fn decode<'py>(
         &self,
         py: Python<'py>,
         h: &Bound<'py, PyAny>,
+        n_threads: Option<usize>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let h = matrix(h)?;
         check_cols(h.view().ncols(), self.inner.hidden_size())?;
         let v = h.view();
-        let x = py.detach(|| self.inner.decode(v));
+        let (x, _) = threads::run(py, n_threads, || self.inner.decode(v))?;
         Ok(x.into_pyarray(py))
     }
 }
@@ -372,11 +409,12 @@ fn check_cols(got: usize, expected: usize) -> PyResult<()> {
     Ok(())
 }
 
-/// Trains one sparse auto-encoder on the rows of x (`bidirnet::training::train::train_autoencoder`);
-/// returns it with its stage report as JSON.
+/// Trains one sparse auto-encoder on the rows of x (`bidirnet::training::train::train_autoencoder`)
+/// on `n_threads` threads (None: the process's limit); returns it with its stage report as
+/// JSON and the number of threads it ran on.
 #[allow(clippy::too_many_arguments)]
 #[pyfunction]
-#[pyo3(signature = (x, hidden_size, sparsity_proportion, sparsity_regularization, l2_weight_regularization, decoder_transfer_function, optimizer_name, max_epochs, seed, verbose))]
+#[pyo3(signature = (x, hidden_size, sparsity_proportion, sparsity_regularization, l2_weight_regularization, decoder_transfer_function, optimizer_name, max_epochs, seed, verbose, n_threads=None))]
 fn train_autoencoder(
     py: Python<'_>,
     x: &Bound<'_, PyAny>,
@@ -389,7 +427,8 @@ fn train_autoencoder(
     max_epochs: usize,
     seed: u64,
     verbose: bool,
-) -> PyResult<(Autoencoder, String)> {
+    n_threads: Option<usize>,
+) -> PyResult<(Autoencoder, String, usize)> {
     let params = SparseAeParams {
         hidden_size,
         sparsity_target: sparsity_proportion,
@@ -398,6 +437,7 @@ fn train_autoencoder(
         decoder: transfer(decoder_transfer_function)?,
     };
     params.validate().map_err(lib_err)?;
+    check_epochs(max_epochs)?;
     let opt = OptimizerConfig {
         kind: optimizer(optimizer_name)?,
         max_iterations: max_epochs,
@@ -407,13 +447,14 @@ fn train_autoencoder(
     let x = matrix(x)?;
     let v = x.view();
     let mut obs = PyObserver::new(verbose);
-    let result = py.detach(|| {
+    let stop = obs.stop.clone();
+    let (result, threads, raised) = threads::run_interruptible(py, n_threads, &stop, || {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         lib_train_autoencoder(v, &params, &opt, "autoencoder", &mut rng, &mut obs)
-    });
-    let (ae, report) = result.map_err(|e| py_err(e.into(), obs.pending.take()))?;
+    })?;
+    let (ae, report) = finish(result.map_err(anyhow::Error::from), raised)?;
     let json = serde_json::to_string(&report).map_err(|e| value_err(e.to_string()))?;
-    Ok((Autoencoder { inner: ae }, json))
+    Ok((Autoencoder { inner: ae }, json, threads))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -427,17 +468,21 @@ struct StackedModel {
 
 impl StackedModel {
     /// `f` on the network's inputs for the raw rows `x` (checked against the model's raw input
-    /// length; through the model's features, if any), without the GIL.
+    /// length; through the model's features, if any), without the GIL, on `n_threads`.
     fn on_inputs<T: Send>(
         &self,
         py: Python<'_>,
         x: &Bound<'_, PyAny>,
+        n_threads: Option<usize>,
         f: impl FnOnce(&StackedNetwork<f32>, ArrayView2<f32>) -> T + Send,
     ) -> PyResult<T> {
         let x = matrix(x)?;
         check_cols(x.view().ncols(), self.inner.raw_input_len())?;
         let v = x.view();
-        Ok(py.detach(|| f(&self.inner.network, self.inner.inputs(v).view())))
+        let (out, _) = threads::run(py, n_threads, || {
+            f(&self.inner.network, self.inner.inputs(v).view())
+        })?;
+        Ok(out)
     }
 }
 
@@ -514,30 +559,36 @@ impl StackedModel {
         (s.w.clone().into_pyarray(py), s.b.clone().into_pyarray(py))
     }
     /// The class probabilities, one row per input: softmax(W h_L(x) + b).
+    #[pyo3(signature = (x, n_threads=None))]
     fn predict_proba<'py>(
         &self,
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
+        n_threads: Option<usize>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let p = self.on_inputs(py, x, |net, v| net.predict_proba(v))?;
+        let p = self.on_inputs(py, x, n_threads, |net, v| net.predict_proba(v))?;
         Ok(p.into_pyarray(py))
     }
     /// The class indices (into `class_names`) of the most probable classes.
+    #[pyo3(signature = (x, n_threads=None))]
     fn predict<'py>(
         &self,
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
+        n_threads: Option<usize>,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
-        let p = self.on_inputs(py, x, |net, v| net.predict(v))?;
+        let p = self.on_inputs(py, x, n_threads, |net, v| net.predict(v))?;
         Ok(Array1::from_iter(p.into_iter().map(|c| c as i64)).into_pyarray(py))
     }
     /// The last hidden features h_L(x).
+    #[pyo3(signature = (x, n_threads=None))]
     fn features<'py>(
         &self,
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
+        n_threads: Option<usize>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let f = self.on_inputs(py, x, |net, v| net.features(v))?;
+        let f = self.on_inputs(py, x, n_threads, |net, v| net.features(v))?;
         Ok(f.into_pyarray(py))
     }
 }
@@ -545,10 +596,11 @@ impl StackedModel {
 /// Trains a stacked network as `bidirnet train` does
 /// (`bidirnet::experiments::trained::train_and_evaluate`): greedy pre-training, softmax head,
 /// fine-tuning, evaluated on (x_test, y_test) before and after fine-tuning when given.
-/// Returns the model and `report.json`'s text.
+/// Runs on `n_threads` threads (None: the process's limit). Returns the model,
+/// `report.json`'s text and the number of threads it ran on.
 #[allow(clippy::too_many_arguments)]
 #[pyfunction]
-#[pyo3(signature = (x, labels, class_names, config_json, seed, image_shape=None, x_test=None, y_test=None, verbose=false, features_json=None))]
+#[pyo3(signature = (x, labels, class_names, config_json, seed, image_shape=None, x_test=None, y_test=None, verbose=false, features_json=None, n_threads=None))]
 fn train_classifier(
     py: Python<'_>,
     x: &Bound<'_, PyAny>,
@@ -561,7 +613,8 @@ fn train_classifier(
     y_test: Option<Vec<usize>>,
     verbose: bool,
     features_json: Option<&str>,
-) -> PyResult<(StackedModel, String)> {
+    n_threads: Option<usize>,
+) -> PyResult<(StackedModel, String, usize)> {
     let cfg: TrainConfig =
         serde_json::from_str(config_json).map_err(|e| value_err(format!("invalid config: {e}")))?;
     let features: FeaturesConfig = match features_json {
@@ -612,7 +665,8 @@ fn train_classifier(
     // The CLI's check (`bidirnet train`), on the labels `y`: one class is a ValueError.
     bidirnet::experiments::check_training_classes(&train, "y", &mut obs)
         .map_err(|e| py_err(e, None))?;
-    let result = py.detach(|| {
+    let stop = obs.stop.clone();
+    let (result, threads, raised) = threads::run_interruptible(py, n_threads, &stop, || {
         bidirnet::experiments::trained::train_and_evaluate_in_memory_with(
             &train,
             test.as_ref(),
@@ -621,14 +675,15 @@ fn train_classifier(
             seed,
             &mut obs,
         )
-    });
-    let trained = result.map_err(|e| py_err(e, obs.pending.take()))?;
+    })?;
+    let trained = finish(result, raised)?;
     let report = serde_json::to_string(&trained.report).map_err(|e| value_err(e.to_string()))?;
     Ok((
         StackedModel {
             inner: trained.model,
         },
         report,
+        threads,
     ))
 }
 
@@ -658,28 +713,28 @@ fn conv_features_json(overrides: &str) -> PyResult<(String, String)> {
 
 /// A labelled data set read as the CLI reads `--data` (an image folder or an IDX file, with
 /// `--labels`; `color` as `--color`): (X float32 (n, d), y int64, class names, image shape or
-/// None).
+/// None); read on `n_threads` threads (None: the process's limit).
 #[allow(clippy::type_complexity)]
 #[pyfunction]
-#[pyo3(signature = (path, labels=None, size=50, color=false))]
+#[pyo3(signature = (path, labels=None, size=50, color=false, n_threads=None))]
 fn load_dataset<'py>(
     py: Python<'py>,
     path: PathBuf,
     labels: Option<PathBuf>,
     size: usize,
     color: bool,
+    n_threads: Option<usize>,
 ) -> PyResult<(
     Bound<'py, PyArray2<f32>>,
     Bound<'py, PyArray1<i64>>,
     Vec<String>,
     Option<(usize, usize)>,
 )> {
-    let ds = py
-        .detach(|| {
-            let channels = if color { 3 } else { 1 };
-            bidirnet::experiments::load_dataset(&path, labels.as_deref(), size, channels)
-        })
-        .map_err(|e| py_err(e, None))?;
+    let (ds, _) = threads::run(py, n_threads, || {
+        let channels = if color { 3 } else { 1 };
+        bidirnet::experiments::load_dataset(&path, labels.as_deref(), size, channels)
+    })?;
+    let ds = ds.map_err(|e| py_err(e, None))?;
     let y = Array1::from_iter(ds.labels.iter().map(|&c| c as i64));
     Ok((
         ds.inputs.into_pyarray(py),
@@ -692,6 +747,7 @@ fn load_dataset<'py>(
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    threads::size_matmul_pool();
     m.add_class::<Autoencoder>()?;
     m.add_class::<StackedModel>()?;
     m.add_function(wrap_pyfunction!(train_autoencoder, m)?)?;
@@ -700,5 +756,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
     rest::register(m)?;
+    threads::register(m)?;
     Ok(())
 }

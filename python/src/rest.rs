@@ -4,7 +4,7 @@
 //! (`bidirnet::vision::localize`), the synthetic proof-of-concept data (the `synth` crate)
 //! and the experiments (`bidirnet::experiments`).
 
-use crate::{lib_err, py_err, value_err, PyObserver, StackedModel};
+use crate::{finish, lib_err, threads, value_err, PyObserver, StackedModel};
 use bidirnet::experiments::config::PocExperiment;
 use bidirnet::experiments::{poc, reproduce, RunOptions};
 use bidirnet::fusion::bam::{Association as LibAssociation, Bam as LibBam};
@@ -192,9 +192,9 @@ impl Bam {
 }
 
 /// The randomized block localizer (section 4.2) on a grayscale uint8 scene (H, W):
-/// the detection as JSON.
+/// the detection as JSON; on `n_threads` threads (None: the process's limit).
 #[pyfunction]
-#[pyo3(signature = (model, scene, input_side, config_json, seed))]
+#[pyo3(signature = (model, scene, input_side, config_json, seed, n_threads=None))]
 fn localize(
     py: Python<'_>,
     model: &StackedModel,
@@ -202,6 +202,7 @@ fn localize(
     input_side: usize,
     config_json: &str,
     seed: u64,
+    n_threads: Option<usize>,
 ) -> PyResult<String> {
     let cfg: LocalizerConfig = serde_json::from_str(config_json)
         .map_err(|e| value_err(format!("invalid localizer config: {e}")))?;
@@ -211,12 +212,11 @@ fn localize(
     let img = image::GrayImage::from_raw(w as u32, h as u32, raw)
         .ok_or_else(|| value_err("the scene must be a 2-D uint8 array"))?;
     let net = &model.inner.network;
-    let det = py
-        .detach(|| {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            lib_localize(net, &img, input_side, &cfg, &mut rng)
-        })
-        .map_err(lib_err)?;
+    let (det, _) = threads::run(py, n_threads, || {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        lib_localize(net, &img, input_side, &cfg, &mut rng)
+    })?;
+    let det = det.map_err(lib_err)?;
     serde_json::to_string(&det).map_err(|e| value_err(e.to_string()))
 }
 
@@ -257,9 +257,11 @@ fn poc_data<'py>(
 }
 
 /// Runs an experiment of the library ("poc" with test 1 or 2, or "reproduce") into `out`,
-/// as the CLI's sub-command does; returns its summary as JSON.
+/// as the CLI's sub-command does, on `n_threads` threads (None: the process's limit);
+/// returns its summary as JSON.
+#[allow(clippy::too_many_arguments)]
 #[pyfunction]
-#[pyo3(signature = (name, out, quick=false, seed=None, test=1, verbose=false))]
+#[pyo3(signature = (name, out, quick=false, seed=None, test=1, verbose=false, n_threads=None))]
 fn run_experiment(
     py: Python<'_>,
     name: &str,
@@ -268,32 +270,34 @@ fn run_experiment(
     seed: Option<u64>,
     test: u32,
     verbose: bool,
+    n_threads: Option<usize>,
 ) -> PyResult<String> {
+    if name != "poc" && name != "reproduce" {
+        return Err(value_err(format!(
+            "unknown experiment {name:?} (expected poc or reproduce)"
+        )));
+    }
     let mut obs = PyObserver::new(verbose);
-    let result: anyhow::Result<String> = match name {
-        "poc" => py.detach(|| {
-            let exp = PocExperiment::builtin(test)?;
-            let exp = if quick { exp.quick() } else { exp };
-            let opts = RunOptions {
-                seed: seed.unwrap_or(exp.seed),
-                quick,
-                out: out.clone(),
-                checkpoints: Default::default(),
-            };
-            let s = poc::run(&exp, &opts, &mut obs)?;
-            Ok(serde_json::to_string(&s)?)
-        }),
-        "reproduce" => py.detach(|| {
-            let r = reproduce::run(seed, quick, &out, &mut obs)?;
-            Ok(serde_json::to_string(&r)?)
-        }),
-        other => {
-            return Err(value_err(format!(
-                "unknown experiment {other:?} (expected poc or reproduce)"
-            )))
-        }
-    };
-    result.map_err(|e| py_err(e, obs.pending.take()))
+    let stop = obs.stop.clone();
+    let (result, _, raised) =
+        threads::run_interruptible(py, n_threads, &stop, || -> anyhow::Result<String> {
+            if name == "poc" {
+                let exp = PocExperiment::builtin(test)?;
+                let exp = if quick { exp.quick() } else { exp };
+                let opts = RunOptions {
+                    seed: seed.unwrap_or(exp.seed),
+                    quick,
+                    out: out.clone(),
+                    checkpoints: Default::default(),
+                };
+                let s = poc::run(&exp, &opts, &mut obs)?;
+                Ok(serde_json::to_string(&s)?)
+            } else {
+                let r = reproduce::run(seed, quick, &out, &mut obs)?;
+                Ok(serde_json::to_string(&r)?)
+            }
+        })?;
+    finish(result, raised)
 }
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -150,3 +150,112 @@ def test_load_dataset_errors(tmp_path):
     (tmp_path / "bad.idx").write_bytes(b"\x00\x00\x08\x03")
     with pytest.raises(OSError, match="bad.idx"):
         bidirnet.load_dataset(tmp_path / "bad.idx")
+
+
+# Issue #26, 7: the Python front end as a new user tries it.
+
+
+def test_a_string_of_hidden_sizes_is_refused(digits):
+    X, y = digits
+    with pytest.raises(ValueError, match="hidden_sizes must be a tuple of ints"):
+        bidirnet.StackedAutoencoderClassifier(**{**SMALL, "hidden_sizes": "64"}).fit(X[:50], y[:50])
+    # An int is one layer; a list or an array of ints is a stack.
+    clf = bidirnet.StackedAutoencoderClassifier(**{**SMALL, "hidden_sizes": np.array([12, 8])}).fit(X[:60], y[:60])
+    assert [a.w1.shape[0] for a in clf.model_.autoencoders] == [12, 8]
+
+
+@pytest.mark.parametrize("where", ["fit", "predict"])
+def test_float64_beyond_float32_is_refused(digits, where):
+    X, y = digits
+    X = X[:60].astype(np.float64)
+    huge = X.copy()
+    huge[3, 5] = 1e39  # finite in float64, +inf in float32
+    clf = bidirnet.StackedAutoencoderClassifier(**SMALL)
+    message = r"the value 1e39 \(row 3, column 5\) is beyond float32's range"
+    if where == "fit":
+        with pytest.raises(ValueError, match=message):
+            clf.fit(huge, y[:60])
+        with pytest.raises(ValueError, match=message):
+            bidirnet.SparseAutoencoder(hidden_size=3, max_epochs=3).fit(huge)
+    else:
+        clf.fit(X, y[:60])
+        for method in (clf.predict, clf.predict_proba, clf.hidden_features):
+            with pytest.raises(ValueError, match=message):
+                method(huge)
+        ae = bidirnet.SparseAutoencoder(hidden_size=3, max_epochs=3).fit(X)
+        with pytest.raises(ValueError, match=message):
+            ae.transform(huge)
+    # The largest float32 itself is legal.
+    edge = X.copy()
+    edge[0, 0] = float(np.finfo(np.float32).max)
+    if where == "predict":
+        assert np.all(np.isfinite(clf.predict_proba(edge)))
+
+
+@pytest.mark.parametrize(
+    "estimator, params, name",
+    [
+        ("clf", dict(hidden_sizes=(-3,)), "hidden_sizes"),
+        ("clf", dict(hidden_sizes=-3), "hidden_sizes"),
+        ("clf", dict(max_epochs=-1), "max_epochs"),
+        ("clf", dict(finetune_epochs=-1), "finetune_epochs"),
+        ("clf", dict(max_epochs=2.5), "max_epochs"),
+        ("ae", dict(hidden_size=-2), "hidden_size"),
+        ("ae", dict(max_epochs=-10), "max_epochs"),
+    ],
+)
+def test_negative_sizes_and_epochs_are_value_errors(digits, estimator, params, name):
+    X, y = digits
+    with pytest.raises(ValueError, match=f"invalid parameter: {name} must be"):
+        if estimator == "clf":
+            bidirnet.StackedAutoencoderClassifier(**{**SMALL, **params}).fit(X[:50], y[:50])
+        else:
+            bidirnet.SparseAutoencoder(**{"hidden_size": 3, "max_epochs": 3, **params}).fit(X[:50])
+
+
+def test_max_epochs_0_names_the_parameter(digits):
+    X, y = digits
+    for est, args in [
+        (bidirnet.StackedAutoencoderClassifier(**{**SMALL, "max_epochs": 0}), (X[:50], y[:50])),
+        (bidirnet.SparseAutoencoder(hidden_size=3, max_epochs=0), (X[:50],)),
+    ]:
+        with pytest.raises(ValueError, match=r"max_epochs must be ≥ 1") as e:
+            est.fit(*args)
+        assert "max_iterations" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "labels",
+    [
+        np.arange(4),  # int64
+        np.arange(4, dtype=np.uint8) + 250,
+        np.array([1.0, 2.0, 4.0, 8.0]),  # integral floats: classes, not a regression target
+        np.array([False, True]),
+        np.array(["cat", "dog", "eel", "fox"]),
+        np.array(["1", "2", "3", "4"]),  # strings that look like numbers stay strings
+    ],
+    ids=lambda a: a.dtype.name,
+)
+def test_save_and_load_keep_the_label_dtype(digits, tmp_path, labels):
+    X, y = digits
+    Xs, ys = X[y < 4][:120], labels[y[y < 4][:120] % len(labels)]
+    clf = bidirnet.StackedAutoencoderClassifier(**SMALL).fit(Xs, ys)
+    clf.save(tmp_path / "m")
+    loaded = bidirnet.load(tmp_path / "m")
+    assert loaded.classes_.dtype == clf.classes_.dtype
+    np.testing.assert_array_equal(loaded.classes_, clf.classes_)
+    pred = loaded.predict(Xs)
+    assert pred.dtype == clf.predict(Xs).dtype
+    np.testing.assert_array_equal(pred, clf.predict(Xs))
+    assert loaded.score(Xs, ys) == clf.score(Xs, ys)
+
+
+def test_a_classes_file_that_does_not_match_the_model_is_ignored(digits, tmp_path):
+    X, y = digits
+    clf = bidirnet.StackedAutoencoderClassifier(**SMALL).fit(X[:100], y[:100])
+    clf.save(tmp_path / "m")
+    other = bidirnet.StackedAutoencoderClassifier(**SMALL).fit(X[:100], y[:100] + 10)
+    other.model_.save(str(tmp_path / "m"))  # the model replaced, classes.json left as it was
+    with pytest.warns(UserWarning, match="does not hold the model's class names"):
+        loaded = bidirnet.load(tmp_path / "m")
+    assert loaded.classes_.tolist() == [str(c) for c in range(10, 20)]
