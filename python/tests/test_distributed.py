@@ -86,6 +86,9 @@ def test_ray_gives_the_loky_results_bit_for_bit(small, loky_results):
     register_ray()
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
+        # Ray starts its workers with OMP_NUM_THREADS = the task's CPUs, 1 by default.
+        limit = ray.remote(lambda: __import__("bidirnet").thread_limit())
+        assert ray.get(limit.remote()) == 1
         scores, best, model = _search(*small, "ray")
     finally:
         ray.shutdown()
