@@ -14,9 +14,9 @@ from __future__ import annotations
 import json
 import numbers
 import os
-from collections import abc
 import tempfile
 import warnings
+from collections import abc
 from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
