@@ -9,7 +9,7 @@
 #![allow(dead_code)]
 
 use bidirnet::data::annotations::{
-    parse_annotation_json, parse_voc, parse_yolo_labels, parse_yolo_yaml, Annotations,
+    check_images, parse_annotation_json, parse_voc, parse_yolo_labels, parse_yolo_yaml, Annotations,
 };
 use bidirnet::data::model_io::Model;
 use bidirnet::experiments::config::{parse, ConvExperiment, OfficeExperiment, PocExperiment};
@@ -114,7 +114,8 @@ const YOLO_IMAGE: (u32, u32) = (640, 480);
 /// (COCO, or the built-in `scenes.json` with a `scenes` list); 1: one Pascal VOC `.xml`;
 /// 2: a YOLO `data.yaml` and a label file, split as in [`idx`], the labels read with the
 /// yaml's names for a [`YOLO_IMAGE`] image. What a reader returns is then summarized as the
-/// localizer does (class names, aspect-ratio quantiles).
+/// localizer does (class names, aspect-ratio quantiles) and checked as `read_annotations`
+/// checks it (some image, none twice).
 pub fn annotations(data: &[u8]) -> bool {
     let Some((&format, rest)) = data.split_first() else {
         return false;
@@ -132,7 +133,7 @@ pub fn annotations(data: &[u8]) -> bool {
         return false;
     };
     let _ = (read.class_names(), read.aspect_quantiles(3));
-    true
+    check_images(&read).is_ok()
 }
 
 /// A YOLO `data.yaml` and one label file (the half of [`annotations`]), as one image.
@@ -294,6 +295,15 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
         ),
         (
             "annotations",
+            "yolo_flow",
+            join(
+                2,
+                YOLO_FLOW_SEED.as_bytes(),
+                b"1 0.5 0.5 0.5 0.5\n0 0.1 0.1 0.2 0.2\n",
+            ),
+        ),
+        (
+            "annotations",
             "yolo_list",
             join(2, YOLO_LIST_SEED.as_bytes(), b"1 0.5 0.5 0.25 1\n"),
         ),
@@ -361,3 +371,9 @@ const YOLO_LABELS_SEED: &str = "0 0.479492 0.688771 0.955609 0.5955\n\n2 0.5 0.5
 
 /// A `data.yaml` with `names` as an inline list.
 const YOLO_LIST_SEED: &str = "nc: 2\nnames: [\"chair\", tv]\nval: images/val\n";
+
+/// A `data.yaml` in YAML's flow style: `names` a map with a quoted comma, `val` a list, an
+/// anchor and its alias, a block scalar (Ultralytics' `download:` scripts).
+const YOLO_FLOW_SEED: &str = "path: .\nval: [images/a, images/b]\n\
+    names: {0: \"dining, table\", 1: chair}\nnc: 2\nsplits: &s [a, b]\nagain: *s\n\
+    download: |\n  echo one\n  echo two\n";

@@ -31,6 +31,19 @@ pub enum Error {
     Interrupted(String),
 }
 
+/// The most characters of a data line an error message quotes.
+pub const EXCERPT_CHARS: usize = 40;
+
+/// `text` quoted, cut to [`EXCERPT_CHARS`] characters (`…` marks the cut): what an error
+/// message shows of a line it cannot read, so that a data file never has a whole line of
+/// some other file printed.
+pub fn excerpt(text: &str) -> String {
+    let mut chars = text.chars();
+    let head: String = chars.by_ref().take(EXCERPT_CHARS).collect();
+    let cut = if chars.next().is_some() { "…" } else { "" };
+    format!("{head:?}{cut}")
+}
+
 /// `Result` with [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
 
@@ -58,5 +71,19 @@ impl Error {
             },
             other => other,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_excerpt_quotes_at_most_forty_characters() {
+        assert_eq!(excerpt("a b"), "\"a b\"");
+        let line = "root:x:0:0:root:/root:/bin/bash and then some more";
+        let e = excerpt(line);
+        assert_eq!(e, format!("{:?}…", &line[..EXCERPT_CHARS]));
+        assert_eq!(excerpt(&"é".repeat(50)).chars().count(), EXCERPT_CHARS + 3);
     }
 }

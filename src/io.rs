@@ -4,7 +4,7 @@
 //! (a FIFO would block the reader forever, a directory fails obscurely), [`read_text`] is
 //! the one reader of every text input (experiment files, CSV, JSON) with a size limit
 //! ([`MAX_TEXT_FILE`]), and [`inside`] resolves a file name read from data inside the
-//! folder it belongs to.
+//! folder it belongs to, symbolic links included ([`resolves_inside`]).
 
 use crate::error::{Error, Result};
 use std::io::Write;
@@ -175,7 +175,8 @@ pub fn read_text(path: &Path) -> Result<String> {
 
 /// `dir/name` for a file name `name` read from `origin` (a data file): a relative path of
 /// normal components only, so that it stays inside `dir` — an absolute path, `..`, or an
-/// empty name is refused, naming `origin` and the entry.
+/// empty name is refused, naming `origin` and the entry, and so is a path that leads out of
+/// `dir` through a symbolic link ([`resolves_inside`]).
 pub fn inside(dir: &Path, name: &str, origin: &Path) -> Result<PathBuf> {
     let rel = Path::new(name);
     let plain = !name.is_empty() && rel.components().all(|c| matches!(c, Component::Normal(_)));
@@ -183,12 +184,37 @@ pub fn inside(dir: &Path, name: &str, origin: &Path) -> Result<PathBuf> {
         return Err(Error::format(
             origin,
             format!(
-                "entry {name:?}: a file name must stay inside {} (no absolute path, no `..`)",
+                "entry {}: a file name must stay inside {} (no absolute path, no `..`)",
+                crate::error::excerpt(name),
                 dir.display()
             ),
         ));
     }
-    Ok(dir.join(rel))
+    let path = dir.join(rel);
+    resolves_inside(dir, &path)?;
+    Ok(path)
+}
+
+/// Refuses `path`, a file or folder of the data folder `root`, when it resolves (through
+/// symbolic links) outside `root`: a downloaded data set stays inside its folder, so that it
+/// cannot have a file elsewhere read (and quoted in an error message). A path that does not
+/// exist passes (its reader says so).
+pub fn resolves_inside(root: &Path, path: &Path) -> Result<()> {
+    let (Ok(base), Ok(real)) = (root.canonicalize(), path.canonicalize()) else {
+        return Ok(());
+    };
+    if real.starts_with(&base) {
+        return Ok(());
+    }
+    Err(Error::format(
+        path,
+        format!(
+            "a symbolic link out of the data folder {} (to {}); copy the file in, or give \
+             its own folder",
+            root.display(),
+            real.display()
+        ),
+    ))
 }
 
 /// Checks an output folder before any work: `dir` is created if absent, must be a folder one

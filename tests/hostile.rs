@@ -969,9 +969,10 @@ fn a_label_or_xml_file_that_is_a_fifo_or_a_device_is_refused_not_skipped() {
     );
     fs::remove_file(&label).unwrap();
     std::os::unix::fs::symlink("/dev/zero", &label).unwrap();
+    // A link out of the data set since issue #26.
     refused(
         &annotations_bench(dir.path(), &yaml, &[]),
-        &["a.txt", "not a regular file"],
+        &["a.txt", "a symbolic link out of the data folder"],
     );
     // Pascal VOC: one good file and one FIFO.
     let voc = dir.path().join("voc");
@@ -1035,7 +1036,7 @@ fn a_class_map_entry_that_renames_nothing_is_warned_about_once() {
     let o = annotations_bench(
         dir.path(),
         &coco,
-        &["--class-map", "chair=chair,couch=sofa"],
+        &["--class-map", "chair=chair,couch=chair"],
     );
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "{err}");
@@ -1057,4 +1058,398 @@ fn an_ap_threshold_outside_zero_one_is_refused_naming_its_flag() {
             &["--ap-threshold", "(0, 1]"],
         );
     }
+}
+
+// ---------- issue #26: annotation readers, legal inputs refused, nonsense accepted ----------
+
+/// A YOLO data set `dir/yolo` with `data.yaml` = `yaml` and, for each split folder of
+/// `splits`, an image `x.png` whose label file holds `label` (none when `None`).
+fn yolo_dir(dir: &Path, yaml: &str, splits: &[&str], label: Option<&str>) -> PathBuf {
+    let yolo = dir.join("yolo");
+    for split in splits {
+        fs::create_dir_all(yolo.join("images").join(split)).unwrap();
+        fs::create_dir_all(yolo.join("labels").join(split)).unwrap();
+        scene_png(&yolo.join("images").join(split).join("x.png"));
+        if let Some(l) = label {
+            fs::write(yolo.join("labels").join(split).join("x.txt"), l).unwrap();
+        }
+    }
+    fs::write(yolo.join("data.yaml"), yaml).unwrap();
+    yolo.join("data.yaml")
+}
+
+/// `localize-bench --annotations annotations --json`: the report, or the failure's stderr.
+fn bench_report(dir: &Path, annotations: &Path) -> Result<serde_json::Value, String> {
+    let json = dir.join("bench.json");
+    let o = annotations_bench(dir, annotations, &["--json", s(&json)]);
+    if !o.status.success() {
+        return Err(String::from_utf8_lossy(&o.stderr).into_owned());
+    }
+    Ok(serde_json::from_str(&fs::read_to_string(&json).unwrap()).unwrap())
+}
+
+/// Fails on the old binary: it split `names` at every comma (a quoted name with a comma
+/// became two classes, shifting every later id), refused a flow map and a `val:` list.
+#[test]
+fn yolo_names_are_yaml_so_quoted_commas_flow_maps_and_val_lists_keep_every_id() {
+    let label = Some("1 0.5 0.5 0.5 0.5\n");
+    for (yaml, splits) in [
+        (
+            "path: .\nval: images/val\nnames: ['dining, table', chair]  # a comment\n",
+            &["val"][..],
+        ),
+        (
+            "val: [images/a, images/b]\nnames: {0: \"dining, table\", 1: chair}\n",
+            &["a", "b"][..],
+        ),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let yaml_file = yolo_dir(dir.path(), yaml, splits, label);
+        let report = bench_report(dir.path(), &yaml_file).unwrap_or_else(|e| panic!("{yaml}: {e}"));
+        assert_eq!(report["images"], splits.len(), "{yaml}: {report}");
+        assert_eq!(report["searches"], splits.len(), "{yaml}: {report}");
+        for run in report["runs"].as_array().unwrap() {
+            assert_eq!(run["target"], "chair", "{yaml}");
+        }
+    }
+}
+
+/// Fails on the old binary: it dropped the empty YOLO name (so `chair` became class 1) and
+/// took an empty COCO name.
+#[test]
+fn empty_class_names_are_refused_not_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    for yaml in [
+        "val: images/val\nnames: [sofa, '', chair]\n",
+        "val: images/val\nnames:\n  0: sofa\n  1:\n  2: chair\n",
+    ] {
+        let yaml_file = yolo_dir(dir.path(), yaml, &["val"], Some("1 0.5 0.5 0.5 0.5\n"));
+        refused(
+            &annotations_bench(dir.path(), &yaml_file, &[]),
+            &["data.yaml", "class 1 has no name"],
+        );
+    }
+    let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": " "}]"#);
+    refused(
+        &annotations_bench(dir.path(), &coco, &[]),
+        &["c.json", "categories[0]", "empty class name"],
+    );
+}
+
+/// Fails on the old binary: it searched nothing and exited 0.
+#[test]
+fn a_yolo_data_set_without_any_label_file_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let yaml = yolo_dir(
+        dir.path(),
+        "val: images/val\nnames: [chair]\n",
+        &["val"],
+        None,
+    );
+    let o = annotations_bench(dir.path(), &yaml, &[]);
+    refused(&o, &["labels/val", "no label file for any of the 1 images"]);
+    // With labels but none of the model's classes: a warning, not a silent 0.
+    let dir = tempfile::tempdir().unwrap();
+    let yaml = yolo_dir(
+        dir.path(),
+        "val: images/val\nnames: [sofa]\n",
+        &["val"],
+        Some(""),
+    );
+    let o = annotations_bench(dir.path(), &yaml, &[]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{err}");
+    says(&err, &["warning: ", "data.yaml", "0 searches"]);
+}
+
+/// The folders of the IKEA data (`rooms --data`), empty; `room_scenes.json` is the test's.
+fn ikea_dir(dir: &Path) -> PathBuf {
+    let data = dir.join("ikea");
+    for d in ["room_scenes", "chair", "couch", "dining_table"] {
+        fs::create_dir_all(data.join(d)).unwrap();
+    }
+    data
+}
+
+fn rooms_args<'a>(data: &'a Path, out: &'a Path) -> Vec<&'a str> {
+    vec![
+        "rooms",
+        "--data",
+        s(data),
+        "--quick",
+        "--quiet",
+        "--out",
+        s(out),
+    ]
+}
+
+/// Fails on the old binary: it searched and scored the COCO image twice, and kept the last
+/// of two rooms of the same name.
+#[test]
+fn an_image_or_a_room_listed_twice_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let coco = dir.path().join("coco");
+    fs::create_dir_all(&coco).unwrap();
+    scene_png(&coco.join("a.png"));
+    let json = r#"{"images": [{"id": 1, "file_name": "a.png", "width": 64, "height": 64},
+                              {"id": 2, "file_name": "a.png", "width": 64, "height": 64}],
+                   "annotations": [{"image_id": 2, "category_id": 1, "bbox": [8, 8, 32, 32]}],
+                   "categories": [{"id": 1, "name": "chair"}]}"#;
+    fs::write(coco.join("c.json"), json).unwrap();
+    refused(
+        &annotations_bench(dir.path(), &coco.join("c.json"), &[]),
+        &["c.json", "a.png", "annotated twice (images 0 and 1"],
+    );
+    let one_box = r#"{"id": 9, "image_id": 1, "category_id": 1, "bbox": [8, 8, 32, 32]}"#;
+    let json = format!(
+        r#"{{"images": [{{"id": 1, "file_name": "a.png", "width": 64, "height": 64}}],
+            "annotations": [{one_box}, {one_box}],
+            "categories": [{{"id": 1, "name": "chair"}}]}}"#
+    );
+    fs::write(coco.join("c.json"), json).unwrap();
+    refused(
+        &annotations_bench(dir.path(), &coco.join("c.json"), &[]),
+        &["c.json", "annotations[1]", "id 9 given twice"],
+    );
+    // rooms: the IKEA layout with one room given twice.
+    let data = ikea_dir(dir.path());
+    fs::write(
+        data.join("room_scenes.json"),
+        r#"{"r1.jpg": {"place": "bedroom", "items": ["bed"]},
+            "r1.jpg": {"place": "kitchen", "items": []}}"#,
+    )
+    .unwrap();
+    let e = fails(&rooms_args(&data, &dir.path().join("o")));
+    says(&e, &["room_scenes.json", "\"r1.jpg\" is listed twice"]);
+    let e = config_fails("rooms", ROOMS, |t| {
+        t.replace(
+            "{ folder = \"couch\", object = \"sofa\" }",
+            "{ folder = \"chair\", object = \"sofa\" }",
+        )
+    });
+    says(
+        &e,
+        &[
+            "exp.toml",
+            "detector.products",
+            "share a folder or an object",
+        ],
+    );
+}
+
+/// Fails on the old binary: it warned about nothing and searched for no class (`sofa` is not
+/// the model's), and read `a==b` as renaming `a` to `=b`.
+#[test]
+fn class_map_targets_outside_the_model_and_malformed_entries_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": "couch"}]"#);
+    for (map, target) in [("couch=sofa", "sofa"), ("couch=background", "background")] {
+        refused(
+            &annotations_bench(dir.path(), &coco, &["--class-map", map]),
+            &[
+                "--class-map",
+                target,
+                "no object class of the model",
+                "chair",
+            ],
+        );
+    }
+    for bad in ["couch==chair", "couch=chair=sofa"] {
+        let o = annotations_bench(dir.path(), &coco, &["--class-map", bad]);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(!o.status.success(), "{bad}: {err}");
+        says(&err, &["is not NAME=NAME"]);
+    }
+    let ok = annotations_bench(dir.path(), &coco, &["--class-map", "couch=chair"]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+}
+
+/// Fails on the old binary: a label file linked to a file outside the data set had its
+/// first line printed in the error, and images and VOC files linked from outside were read.
+#[cfg(unix)]
+#[test]
+fn a_data_set_cannot_have_a_file_outside_its_folder_read_or_quoted() {
+    use std::os::unix::fs::symlink;
+    let dir = tempfile::tempdir().unwrap();
+    let secret = dir.path().join("secret.txt");
+    fs::write(&secret, "root:x:0:0:SECRET-LINE:/root:/bin/bash\n").unwrap();
+    let outside_png = dir.path().join("outside.png");
+    scene_png(&outside_png);
+    // YOLO: the label file a link to the secret.
+    let yaml = yolo_dir(
+        dir.path(),
+        "val: images/val\nnames: [chair]\n",
+        &["val"],
+        None,
+    );
+    let label = dir.path().join("yolo/labels/val/x.txt");
+    symlink(&secret, &label).unwrap();
+    let o = annotations_bench(dir.path(), &yaml, &[]);
+    refused(&o, &["x.txt", "a symbolic link out of the data folder"]);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("SECRET"));
+    // A long line it cannot read is quoted to 40 characters.
+    fs::remove_file(&label).unwrap();
+    let long = format!("0 0.5 0.5 {}", "9".repeat(30) + "TAIL-NOT-QUOTED");
+    fs::write(&label, &long).unwrap();
+    let o = annotations_bench(dir.path(), &yaml, &[]);
+    refused(&o, &["x.txt", "line 1", "expected `class cx cy w h`"]);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("TAIL"));
+    // The image a link out of the folder.
+    fs::write(&label, "0 0.5 0.5 0.5 0.5\n").unwrap();
+    let image = dir.path().join("yolo/images/val/x.png");
+    fs::remove_file(&image).unwrap();
+    symlink(&outside_png, &image).unwrap();
+    refused(
+        &annotations_bench(dir.path(), &yaml, &[]),
+        &["x.png", "a symbolic link out of the data folder"],
+    );
+    // COCO: the image a link out of the folder.
+    let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": "chair"}]"#);
+    let a = coco.parent().unwrap().join("a.png");
+    fs::remove_file(&a).unwrap();
+    symlink(&outside_png, &a).unwrap();
+    refused(
+        &annotations_bench(dir.path(), &coco, &[]),
+        &["a.png", "a symbolic link out of the data folder"],
+    );
+    // Pascal VOC: an .xml a link out of the folder.
+    let voc = dir.path().join("voc");
+    fs::create_dir_all(&voc).unwrap();
+    let xml = dir.path().join("elsewhere.xml");
+    fs::write(
+        &xml,
+        "<annotation><filename>secret.txt</filename></annotation>",
+    )
+    .unwrap();
+    symlink(&xml, voc.join("1.xml")).unwrap();
+    refused(
+        &annotations_bench(dir.path(), &voc, &["--images", s(dir.path())]),
+        &["1.xml", "a symbolic link out of the data folder"],
+    );
+    // rooms: the labels a link out of --data.
+    let data = ikea_dir(dir.path());
+    symlink(&secret, data.join("room_scenes.json")).unwrap();
+    let e = fails(&rooms_args(&data, &dir.path().join("o")));
+    says(
+        &e,
+        &["room_scenes.json", "a symbolic link out of the data folder"],
+    );
+    // An image folder that is itself a link is the data folder: read as usual.
+    fs::remove_file(&a).unwrap();
+    let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": "chair"}]"#);
+    let linked = dir.path().join("linked");
+    symlink(coco.parent().unwrap(), &linked).unwrap();
+    let ok = annotations_bench(dir.path(), &coco, &["--images", s(&linked)]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+}
+
+/// Fails on the old binary: it read the images linked from outside `--data` without a word.
+/// A folder of links is a common way to build a data set, so they are read, with a warning.
+#[cfg(unix)]
+#[test]
+fn images_linked_from_outside_the_data_folder_are_warned_about_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = image_folder(dir.path());
+    for i in 0..2 {
+        let outside = dir.path().join(format!("outside{i}.png"));
+        fs::copy(data.join("a/0.png"), &outside).unwrap();
+        let link = data.join(format!("b/link{i}.png"));
+        std::os::unix::fs::symlink(&outside, &link).unwrap();
+    }
+    let out = dir.path().join("model");
+    let o = run(&train_args(s(&data), s(&out)));
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{err}");
+    let warnings: Vec<&str> = err
+        .lines()
+        .filter(|l| l.contains("symbolic link"))
+        .collect();
+    assert_eq!(warnings.len(), 1, "{err}");
+    says(warnings[0], &["warning: ", "2 images", "link0.png"]);
+}
+
+/// Fails on the old binary: both wrote a data set without a class's images and exited 0.
+#[test]
+fn synth_refuses_zero_images_per_class_like_zero_scenes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    for (what, flag) in [
+        ("poc", "--train-per-class"),
+        ("poc", "--test-per-class"),
+        ("office", "--train-per-class"),
+    ] {
+        let e = fails(&["synth", "--what", what, flag, "0", "--out", s(&out)]);
+        says(&e, &[flag, "at least 1"]);
+    }
+    assert!(!out.exists());
+}
+
+const REAL_DETECTOR: &str = include_str!("../experiments/real_detector.toml");
+
+/// `text` with the value of `key` in the `[quick]` table set to `value`.
+fn with_quick(text: &str, key: &str, value: toml::Value) -> String {
+    let mut table: toml::Table = text.parse().unwrap();
+    table["quick"].as_table_mut().unwrap()[key] = value;
+    toml::to_string(&table).unwrap()
+}
+
+/// Fails on the old code: a `[quick]` size of 0 was refused only by what it fed (naming
+/// another key, `quick: data.train_per_class`), or not at all (`max_images`), and a
+/// `[class_map]` onto a class outside `classes` was taken.
+#[test]
+fn experiment_configs_refuse_zero_quick_sizes_and_class_maps_outside_their_classes() {
+    use bidirnet::experiments::config::{parse, OfficeExperiment, PocExperiment};
+    use bidirnet::experiments::real_detector::RealDetectorExperiment;
+    use bidirnet::experiments::rooms::RoomsExperiment;
+    type Parse = fn(&str) -> Result<(), String>;
+    fn check<T: bidirnet::experiments::config::Experiment>(t: &str) -> Result<(), String> {
+        parse::<T>(t, "exp.toml")
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+    let configs: [(&str, &str, Parse); 4] = [
+        ("poc", POC, check::<PocExperiment>),
+        ("office", OFFICE, check::<OfficeExperiment>),
+        ("rooms", ROOMS, check::<RoomsExperiment>),
+        (
+            "real_detector",
+            REAL_DETECTOR,
+            check::<RealDetectorExperiment>,
+        ),
+    ];
+    for (name, text, check) in configs {
+        check(text).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let quick: toml::Table = text.parse::<toml::Table>().unwrap()["quick"]
+            .as_table()
+            .unwrap()
+            .clone();
+        for (key, value) in quick {
+            let zero = match value {
+                toml::Value::Integer(_) => toml::Value::Integer(0),
+                toml::Value::Array(_) => toml::Value::Array(vec![toml::Value::Integer(0)]),
+                _ => continue,
+            };
+            let e = check(&with_quick(text, &key, zero)).expect_err(&format!("{name} {key}"));
+            assert!(
+                e.contains("exp.toml") && e.contains(&format!("quick.{key}")),
+                "{name} {key}: {e}"
+            );
+        }
+    }
+    let e = check::<RealDetectorExperiment>(
+        &REAL_DETECTOR.replace("sofa = \"couch\"", "sofa = \"settee\""),
+    )
+    .unwrap_err();
+    says(
+        &e,
+        &["exp.toml", "class_map.\"sofa\" = \"settee\"", "`classes`"],
+    );
 }

@@ -6,12 +6,13 @@ use super::Common;
 use anyhow::Result;
 use bidirnet::data::annotations::{read_annotations, ClassMap};
 use bidirnet::data::model_io::Model;
+use bidirnet::error::excerpt;
 use bidirnet::experiments::annotated::{
     annotated_summary, bench_annotations, write_annotated_bench, ApSettings,
 };
 use bidirnet::experiments::localizer::{
     any_input_side, background_class, background_warning, bench_scenes, bench_summary, class_index,
-    load_scene, model_localize, model_localize_all, write_bench,
+    load_scene, model_localize, model_localize_all, write_bench, BACKGROUND,
 };
 use bidirnet::io::{write_json, write_png};
 use bidirnet::vision::detect::{annotate_all, AllConfig};
@@ -373,6 +374,25 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     write_bench(&report, a.json.as_deref(), a.histogram.as_deref())
 }
 
+/// Refuses a `--class-map` that renames to a name the model has no class of (a typo, or the
+/// background): those boxes would be left out without a word.
+fn check_class_map_targets(map: &ClassMap, model: &Model<f32>, path: &Path) -> Result<()> {
+    let classes: Vec<String> = (model.class_names.iter())
+        .filter(|c| c.as_str() != BACKGROUND)
+        .cloned()
+        .collect();
+    let outside = map.targets_outside(&classes);
+    if !outside.is_empty() {
+        anyhow::bail!(
+            "--class-map: {} is no object class of the model {} (its classes: {})",
+            outside.join(", "),
+            path.display(),
+            classes.join(", ")
+        );
+    }
+    Ok(())
+}
+
 fn run_annotated_bench(
     a: &LocalizeBenchArgs,
     model: &Model<f32>,
@@ -382,6 +402,9 @@ fn run_annotated_bench(
         .annotations
         .as_deref()
         .expect("clap requires --scenes or --annotations");
+    if let Some(map) = &a.class_map {
+        check_class_map_targets(map, model, &a.model)?;
+    }
     let mut ann = read_annotations(path, a.images.as_deref())?;
     if let Some(map) = &a.class_map {
         let unused = map.unused(&ann.class_names());
@@ -423,6 +446,19 @@ fn run_annotated_bench(
     )?;
     if let Some(w) = background_warning(model, &a.model) {
         eprintln!("{w}");
+    }
+    if report.searches == 0 {
+        let names = ann.class_names();
+        let names = if names.is_empty() {
+            "none".to_string()
+        } else {
+            excerpt(&names.join(", "))
+        };
+        eprintln!(
+            "warning: {}: no box of the model's classes in any image (0 searches; classes              of the annotations: {})",
+            path.display(),
+            names
+        );
     }
     println!("{}", annotated_summary(&report));
     write_annotated_bench(&report, a.json.as_deref(), a.pr_curve.as_deref())?;

@@ -77,6 +77,15 @@ fn check_images_memory(images: usize, width: u32, height: u32) -> Result<()> {
 }
 
 pub fn run(a: SynthArgs) -> Result<()> {
+    // As `--scenes 0` is: a data set without images of a class is no data set.
+    for (flag, n) in [
+        ("--train-per-class", a.train_per_class),
+        ("--test-per-class", a.test_per_class),
+    ] {
+        if n == Some(0) {
+            anyhow::bail!("{flag} must be at least 1 (0 writes no image of any class)");
+        }
+    }
     bidirnet::io::prepare_out(&a.out, &[])?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
     let n = match a.what {

@@ -15,20 +15,27 @@
 //! positives nor count a detection on them as a false positive ([`crate::eval::detection`]).
 //!
 //! Every file name coming from the data goes through [`crate::io::inside`], so it stays
-//! inside the image folder. An image whose size the annotation does not give is measured from
-//! its header (no pixel decoded). A box reaching more than [`EDGE_TOLERANCE`] pixels past the
-//! image, a box of zero or negative size, an annotation of an unknown image and an unknown
-//! class id are one-line errors naming the file and the entry.
+//! inside the image folder, and every file a reader lists (images, YOLO labels, VOC `.xml`)
+//! through [`crate::io::resolves_inside`]: a symbolic link out of the data set's folder is
+//! refused, and an error quotes at most [`crate::error::EXCERPT_CHARS`] characters of a line,
+//! so a downloaded data set cannot have another file read or printed. An image whose size the
+//! annotation does not give is measured from its header (no pixel decoded). A box reaching
+//! more than [`EDGE_TOLERANCE`] pixels past the image, a box of zero or negative size, an
+//! annotation of an unknown image, an unknown class id, an empty class name (dropping it
+//! would shift every later id) and an image annotated twice are one-line errors naming the
+//! file and the entry. A `data.yaml` is YAML 1.2 ([`yaml_rust2`]), its size checked before it
+//! is loaded (nesting, aliases).
 //!
 //! Each file reader reads its text and hands it to a text parser ([`parse_annotation_json`],
 //! [`parse_coco`], [`parse_scenes`], [`parse_voc`], [`parse_yolo_yaml`],
 //! [`parse_yolo_labels`]): the fuzz target `annotations` feeds those.
 
-use crate::error::{Error, Result};
-use crate::io::{inside, read_text};
+use crate::error::{excerpt, Error, Result};
+use crate::io::{inside, read_text, resolves_inside};
 use serde_json::Value;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
+use yaml_rust2::{Yaml, YamlLoader};
 
 /// How far (pixels) a box may reach past the image border: COCO boxes are floats rounded
 /// to two decimals, so a box touching the border may end a hundredth of a pixel beyond it.
@@ -119,6 +126,42 @@ impl Annotations {
     }
 }
 
+/// A JSON object whose keys are entries (`room_scenes.json`: photo file → labels), in file
+/// order, each key once: serde_json keeps the last of two equal keys, which would drop an
+/// entry without a word.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UniqueEntries<V>(pub Vec<(String, V)>);
+
+impl<'de, V: serde::Deserialize<'de>> serde::Deserialize<'de> for UniqueEntries<V> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct Entries<V>(std::marker::PhantomData<V>);
+        impl<'de, V: serde::Deserialize<'de>> serde::de::Visitor<'de> for Entries<V> {
+            type Value = UniqueEntries<V>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an object")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> std::result::Result<Self::Value, A::Error> {
+                let mut seen = std::collections::HashSet::new();
+                let mut out = Vec::new();
+                while let Some((key, value)) = map.next_entry::<String, V>()? {
+                    if !seen.insert(key.clone()) {
+                        return Err(serde::de::Error::custom(format!(
+                            "{} is listed twice",
+                            excerpt(&key)
+                        )));
+                    }
+                    out.push((key, value));
+                }
+                Ok(UniqueEntries(out))
+            }
+        }
+        d.deserialize_map(Entries(std::marker::PhantomData))
+    }
+}
+
 /// Class synonyms, `annotation name → model name` (`--class-map couch=sofa,tv=monitor`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ClassMap(pub BTreeMap<String, String>);
@@ -132,6 +175,20 @@ impl ClassMap {
             .map(String::as_str)
             .collect()
     }
+
+    /// The names the map renames to that are none of `classes` (spaces and underscores
+    /// alike): their boxes would be left out as a class the model does not have.
+    pub fn targets_outside<'a>(&'a self, classes: &[String]) -> Vec<&'a str> {
+        let norm = |s: &str| s.replace(' ', "_");
+        let known: Vec<String> = classes.iter().map(|c| norm(c)).collect();
+        let mut out: Vec<&str> = (self.0.values())
+            .filter(|to| !known.contains(&norm(to)))
+            .map(String::as_str)
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
 }
 
 impl std::str::FromStr for ClassMap {
@@ -141,13 +198,19 @@ impl std::str::FromStr for ClassMap {
         for pair in s.split(',').filter(|p| !p.trim().is_empty()) {
             let (from, to) = pair
                 .split_once('=')
-                .ok_or_else(|| format!("class map entry {pair:?} is not NAME=NAME"))?;
+                .filter(|(_, to)| !to.contains('='))
+                .ok_or_else(|| {
+                    format!("class map entry {} is not NAME=NAME", excerpt(pair.trim()))
+                })?;
             let (from, to) = (from.trim(), to.trim());
             if from.is_empty() || to.is_empty() {
-                return Err(format!("class map entry {pair:?} has an empty name"));
+                return Err(format!(
+                    "class map entry {} has an empty name",
+                    excerpt(pair.trim())
+                ));
             }
             if map.insert(from.to_string(), to.to_string()).is_some() {
-                return Err(format!("class map names {from:?} twice"));
+                return Err(format!("class map names {} twice", excerpt(from)));
             }
         }
         Ok(ClassMap(map))
@@ -158,16 +221,36 @@ impl std::str::FromStr for ClassMap {
 /// `.yaml`/`.yml` file is YOLO, a `.json` file is the built-in `scenes.json` when it has a
 /// `scenes` list and COCO otherwise. `images` is the image folder; by default the folder of
 /// the annotation file (COCO, `scenes.json`), `JPEGImages/` beside a VOC folder (else the
-/// folder itself), and the `val:` split of a `data.yaml`. Annotations of no image are refused.
+/// folder itself), and the `val:` split of a `data.yaml`. Annotations of no image are refused,
+/// and so is an image annotated twice (it would be searched and scored twice).
 pub fn read_annotations(path: &Path, images: Option<&Path>) -> Result<Annotations> {
     let ann = read_by_kind(path, images)?;
+    check_images(&ann)?;
+    Ok(ann)
+}
+
+/// Refuses annotations of no image, and an image annotated twice (naming `ann.source`).
+pub fn check_images(ann: &Annotations) -> Result<()> {
+    let path = &ann.source;
     if ann.images.is_empty() {
         return Err(Error::format(
             path,
             "the annotations list no image (nothing to search or score)",
         ));
     }
-    Ok(ann)
+    let mut seen: HashMap<&Path, usize> = HashMap::with_capacity(ann.images.len());
+    for (k, img) in ann.images.iter().enumerate() {
+        if let Some(first) = seen.insert(&img.file, k) {
+            return Err(Error::format(
+                path,
+                format!(
+                    "the image {} is annotated twice (images {first} and {k} of the list)",
+                    img.file.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn read_by_kind(path: &Path, images: Option<&Path>) -> Result<Annotations> {
@@ -292,6 +375,10 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
                 format!("{entry}: needs an integer id and a name"),
             ));
         };
+        // Dropping an empty name would leave the category's boxes without a class.
+        if name.trim().is_empty() {
+            return Err(Error::format(path, format!("{entry}: an empty class name")));
+        }
         if categories.insert(id, name.to_string()).is_some() {
             return Err(Error::format(
                 path,
@@ -301,7 +388,10 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
         if let Some(first) = ids_by_name.insert(name.to_string(), id) {
             return Err(Error::format(
                 path,
-                format!("{entry}: class name {name:?} given twice (ids {first} and {id})"),
+                format!(
+                    "{entry}: class name {} given twice (ids {first} and {id})",
+                    excerpt(name)
+                ),
             ));
         }
     }
@@ -341,15 +431,25 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
             boxes: Vec::new(),
         });
     }
+    let mut box_ids = HashMap::new();
     for (i, a) in list("annotations")?.iter().enumerate() {
         let entry = format!("annotations[{i}]");
+        // A box listed twice would count as two objects.
+        if let Some(id) = a.get("id").and_then(Value::as_i64) {
+            if let Some(first) = box_ids.insert(id, i) {
+                return Err(Error::format(
+                    path,
+                    format!("{entry}: annotation id {id} given twice (annotations[{first}])"),
+                ));
+            }
+        }
         let image_id = a.get("image_id").and_then(Value::as_i64);
         let Some(&k) = image_id.and_then(|id| by_id.get(&id)) else {
             return Err(Error::format(
                 path,
                 format!(
                     "{entry}: unknown image id {}",
-                    a.get("image_id").unwrap_or(&Value::Null)
+                    excerpt(&a.get("image_id").unwrap_or(&Value::Null).to_string())
                 ),
             ));
         };
@@ -359,7 +459,7 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
                 path,
                 format!(
                     "{entry}: unknown category id {}",
-                    a.get("category_id").unwrap_or(&Value::Null)
+                    excerpt(&a.get("category_id").unwrap_or(&Value::Null).to_string())
                 ),
             ));
         };
@@ -397,180 +497,279 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
 // YOLO
 // ---------------------------------------------------------------------------------------------
 
-/// The few keys of a YOLO `data.yaml` that matter here: `path`, `val` and `names` (a list,
-/// inline `[a, b]` or block `- a`, or a map `0: a`).
+/// The keys of a YOLO `data.yaml` that matter here: `path`, `val` (a folder or a list of
+/// folders) and `names` (a list, or a map `0: a` of every index from 0). `nc`, when given,
+/// must count the names; the other keys (`train`, `download`, ...) are not read.
 #[derive(Debug, Default, PartialEq)]
 pub struct YoloData {
     pub path: Option<String>,
-    pub val: Option<String>,
+    pub val: Vec<String>,
     pub names: Vec<String>,
 }
 
-fn unquote(s: &str) -> String {
-    let s = s.trim();
-    let quoted = s.len() >= 2
-        && ((s.starts_with('"') && s.ends_with('"')) || (s.starts_with('\'') && s.ends_with('\'')));
-    if quoted {
-        s[1..s.len() - 1].to_string()
+/// The deepest nesting of lists and maps a `data.yaml` may have (its own is 2).
+const MAX_YAML_DEPTH: usize = 64;
+
+/// How many times its own length a `data.yaml` may grow by its aliases (`*a` repeats the
+/// node anchored `&a`): a few hundred bytes of nested aliases would otherwise expand to
+/// gigabytes ("billion laughs"). No text without aliases comes near: its nodes cost at most
+/// [`YAML_NODE_BYTES`] per two bytes.
+const MAX_YAML_GROWTH: u64 = 64;
+
+/// The bytes a node costs once loaded, besides its text.
+const YAML_NODE_BYTES: u64 = 64;
+
+fn yaml_error(origin: &Path, e: &yaml_rust2::ScanError) -> Error {
+    let m = e.marker();
+    // The parser's own words, except the one message that quotes the data (the key).
+    let info = if e.info().ends_with("duplicated key in mapping") {
+        "a key given twice in one map"
     } else {
-        s.to_string()
-    }
+        e.info()
+    };
+    Error::format(
+        origin,
+        format!(
+            "not valid YAML: {info} at line {}, column {}",
+            m.line(),
+            m.col() + 1
+        ),
+    )
 }
 
-/// Drops a `# comment` that is not inside quotes.
-fn strip_comment(line: &str) -> &str {
-    let mut quote = None;
-    for (i, c) in line.char_indices() {
-        match (quote, c) {
-            (None, '"' | '\'') => quote = Some(c),
-            (Some(q), c) if c == q => quote = None,
-            (None, '#') if i == 0 || line[..i].ends_with(char::is_whitespace) => return &line[..i],
-            _ => {}
-        }
-    }
-    line
-}
-
-/// Parses the subset of YAML a `data.yaml` uses (see [`YoloData`]).
-pub fn parse_yolo_yaml(text: &str, origin: &Path) -> Result<YoloData> {
-    let mut data = YoloData::default();
-    let mut in_names = false;
-    let mut mapped: BTreeMap<usize, String> = BTreeMap::new();
-    for (n, raw) in text.lines().enumerate() {
-        let line = strip_comment(raw).trim_end();
-        if line.trim().is_empty() {
-            continue;
-        }
-        let indented = line.starts_with(char::is_whitespace);
-        let item = line.trim();
-        if in_names && (indented || item.starts_with("- ")) {
-            if let Some(rest) = item.strip_prefix("- ") {
-                data.names.push(unquote(rest));
-            } else if let Some((k, v)) = item.split_once(':') {
-                let k: usize = k.trim().parse().map_err(|_| {
-                    Error::format(
+/// Walks the YAML events of `text` before it is loaded, refusing a nesting deeper than
+/// [`MAX_YAML_DEPTH`] and aliases that would grow it more than [`MAX_YAML_GROWTH`]-fold
+/// (each node counted at its full size, aliases expanded).
+fn check_yaml_size(text: &str, origin: &Path) -> Result<()> {
+    use yaml_rust2::parser::{Event, Parser};
+    let limit = MAX_YAML_GROWTH.saturating_mul(text.len() as u64) + (1 << 20);
+    let mut parser = Parser::new_from_str(text);
+    // Each open list or map: its anchor id (0: none) and its loaded bytes so far.
+    let mut open: Vec<(usize, u64)> = Vec::new();
+    let mut anchored: HashMap<usize, u64> = HashMap::new();
+    let mut total = 0u64;
+    loop {
+        let (event, mark) = parser.next_token().map_err(|e| yaml_error(origin, &e))?;
+        let (anchor, bytes) = match event {
+            Event::StreamEnd => break,
+            Event::SequenceStart(anchor, _) | Event::MappingStart(anchor, _) => {
+                if open.len() >= MAX_YAML_DEPTH {
+                    return Err(Error::format(
                         origin,
-                        format!("line {}: names key {k:?} is not a class index", n + 1),
-                    )
-                })?;
-                mapped.insert(k, unquote(v));
-            } else {
-                return Err(Error::format(
-                    origin,
-                    format!("line {}: cannot read {item:?} under names", n + 1),
-                ));
+                        format!(
+                            "line {}: lists and maps nested deeper than {MAX_YAML_DEPTH}",
+                            mark.line()
+                        ),
+                    ));
+                }
+                open.push((anchor, YAML_NODE_BYTES));
+                continue;
             }
-            continue;
-        }
-        in_names = false;
-        let Some((key, value)) = item.split_once(':') else {
-            continue;
+            Event::SequenceEnd | Event::MappingEnd => open.pop().unwrap_or_default(),
+            Event::Scalar(s, _, anchor, _) => (anchor, YAML_NODE_BYTES + s.len() as u64),
+            Event::Alias(id) => (0, anchored.get(&id).copied().unwrap_or(YAML_NODE_BYTES)),
+            _ => continue,
         };
-        let value = value.trim();
-        match key.trim() {
-            "path" => data.path = Some(unquote(value)),
-            "val" => data.val = Some(unquote(value)),
-            "names" if value.is_empty() => in_names = true,
-            "names" => {
-                let inner = value
-                    .strip_prefix('[')
-                    .and_then(|v| v.strip_suffix(']'))
-                    .ok_or_else(|| {
-                        Error::format(
-                            origin,
-                            format!("line {}: names must be a list or a map", n + 1),
-                        )
-                    })?;
-                data.names = inner
-                    .split(',')
-                    .map(unquote)
-                    .filter(|s| !s.is_empty())
-                    .collect();
-            }
-            _ => {}
+        if anchor > 0 {
+            anchored.insert(anchor, bytes);
         }
-    }
-    if !mapped.is_empty() {
-        for (i, (&k, v)) in mapped.iter().enumerate() {
-            if k != i {
-                return Err(Error::format(
-                    origin,
-                    format!("names: class {i} is missing (the map jumps to {k})"),
-                ));
-            }
-            data.names.push(v.clone());
-        }
-    }
-    if data.names.is_empty() {
-        return Err(Error::format(
-            origin,
-            "no class names (a `names:` list or map)",
-        ));
-    }
-    for (k, name) in data.names.iter().enumerate() {
-        if let Some(first) = data.names[..k].iter().position(|n| n == name) {
+        let whole = match open.last_mut() {
+            Some((_, b)) => b,
+            None => &mut total,
+        };
+        *whole = whole.saturating_add(bytes);
+        if *whole > limit {
             return Err(Error::format(
                 origin,
-                format!("names: class name {name:?} given twice (classes {first} and {k})"),
+                format!(
+                    "line {}: its aliases expand the file more than {MAX_YAML_GROWTH}-fold",
+                    mark.line()
+                ),
             ));
         }
     }
-    Ok(data)
+    crate::io::check_memory(&format!("{}: the YAML", origin.display()), total)
+}
+
+/// The text of a scalar (a name may be written as a number, `1: 7`); `None` for a list, a
+/// map, or an empty value.
+fn yaml_text(v: &Yaml) -> Option<String> {
+    match v {
+        Yaml::String(s) | Yaml::Real(s) => Some(s.clone()),
+        Yaml::Integer(i) => Some(i.to_string()),
+        Yaml::Boolean(b) => Some(b.to_string()),
+        _ => None,
+    }
+}
+
+/// The class names of `names:`: a list, or a map whose keys are every index from 0 once.
+fn yolo_names(names: &Yaml, origin: &Path) -> Result<Vec<String>> {
+    let bad = |m: String| Error::format(origin, format!("names: {m}"));
+    let entries: Vec<(usize, &Yaml)> = match names {
+        Yaml::Array(list) => list.iter().enumerate().collect(),
+        Yaml::Hash(map) => {
+            let mut v = Vec::with_capacity(map.len());
+            for (k, name) in map {
+                let index = k.as_i64().and_then(|i| usize::try_from(i).ok());
+                let Some(index) = index else {
+                    let key = yaml_text(k).unwrap_or_default();
+                    return Err(bad(format!("key {} is not a class index", excerpt(&key))));
+                };
+                v.push((index, name));
+            }
+            v.sort_by_key(|&(i, _)| i);
+            if let Some(k) = (0..v.len()).find(|&k| v[k].0 != k) {
+                return Err(bad(format!(
+                    "class {k} is missing (the map jumps to {})",
+                    v[k].0
+                )));
+            }
+            v
+        }
+        _ => return Err(bad("must be a list or a map of class names".into())),
+    };
+    let mut out: Vec<String> = Vec::with_capacity(entries.len());
+    for (k, name) in entries {
+        // Dropping an empty name would shift every later class id.
+        let Some(name) = yaml_text(name).filter(|n| !n.trim().is_empty()) else {
+            return Err(bad(format!(
+                "class {k} has no name (an empty name or a list)"
+            )));
+        };
+        if let Some(first) = out.iter().position(|n| *n == name) {
+            return Err(bad(format!(
+                "class name {} given twice (classes {first} and {k})",
+                excerpt(&name)
+            )));
+        }
+        out.push(name);
+    }
+    Ok(out)
+}
+
+/// Reads a `data.yaml` (YAML 1.2, [`yaml_rust2`]); see [`YoloData`].
+pub fn parse_yolo_yaml(text: &str, origin: &Path) -> Result<YoloData> {
+    check_yaml_size(text, origin)?;
+    let docs = YamlLoader::load_from_str(text).map_err(|e| yaml_error(origin, &e))?;
+    let top = match docs.as_slice() {
+        [Yaml::Hash(top)] => top,
+        [_] | [] => {
+            return Err(Error::format(
+                origin,
+                "not a map of keys (`path`, `val`, `names`)",
+            ))
+        }
+        more => {
+            return Err(Error::format(
+                origin,
+                format!("{} YAML documents; a data.yaml is one", more.len()),
+            ))
+        }
+    };
+    let key = |k: &str| top.get(&Yaml::String(k.into())).filter(|v| !v.is_null());
+    let folder = |v: &Yaml, k: &str| {
+        yaml_text(v).ok_or_else(|| Error::format(origin, format!("`{k}` must be a folder name")))
+    };
+    let path = key("path").map(|v| folder(v, "path")).transpose()?;
+    let val = match key("val") {
+        None => Vec::new(),
+        Some(Yaml::Array(list)) => list
+            .iter()
+            .map(|v| folder(v, "val"))
+            .collect::<Result<_>>()?,
+        Some(v) => vec![folder(v, "val")?],
+    };
+    let names = key("names")
+        .ok_or_else(|| Error::format(origin, "no class names (a `names:` list or map)"))?;
+    let names = yolo_names(names, origin)?;
+    if names.is_empty() {
+        return Err(Error::format(origin, "names: no class names"));
+    }
+    if let Some(nc) = key("nc") {
+        if nc.as_i64() != i64::try_from(names.len()).ok() {
+            return Err(Error::format(
+                origin,
+                format!(
+                    "nc is {}, but names lists {} classes",
+                    excerpt(&yaml_text(nc).unwrap_or_default()),
+                    names.len()
+                ),
+            ));
+        }
+    }
+    Ok(YoloData { path, val, names })
 }
 
 /// A YOLO data set: `data.yaml` with its `labels/` text files. `images` is the split's image
-/// folder (default: `path`/`val` of the yaml); its labels are in the folder of the same path
-/// with the last `images` component replaced by `labels`. An image without a label file is a
-/// negative.
+/// folder (default: `path`/`val` of the yaml, each folder of a `val` list in turn); its
+/// labels are in the folder of the same path with the last `images` component replaced by
+/// `labels`. An image without a label file is a negative, but a data set without any label
+/// file is refused (its labels are elsewhere). Images and labels that lead out of the data
+/// set's folder through a symbolic link are refused ([`resolves_inside`]).
 pub fn read_yolo(yaml: &Path, images: Option<&Path>) -> Result<Annotations> {
     let data = parse_yolo_yaml(&read_text(yaml)?, yaml)?;
-    let dir = match images {
-        Some(d) => d.to_path_buf(),
+    let dirs = match images {
+        Some(d) => vec![d.to_path_buf()],
+        None if data.val.is_empty() => {
+            return Err(Error::format(
+                yaml,
+                "no `val:` image folder; give the images with --images",
+            ))
+        }
         None => {
-            let val = data.val.as_deref().ok_or_else(|| {
-                Error::format(
-                    yaml,
-                    "no `val:` image folder; give the images with --images",
-                )
-            })?;
             let root = folder_inside(&parent(yaml), data.path.as_deref().unwrap_or("."), yaml)?;
-            folder_inside(&root, val, yaml)?
+            (data.val.iter())
+                .map(|val| folder_inside(&root, val, yaml))
+                .collect::<Result<_>>()?
         }
     };
-    let labels = labels_dir(&dir).ok_or_else(|| {
-        Error::format(
-            &dir,
-            "the image folder has no `images` component to swap for `labels`",
-        )
-    })?;
     let mut out = Vec::new();
-    for file in image_files(&dir)? {
-        let name = file
-            .file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned();
-        let (width, height) = image_size(&file)?;
-        let stem = file
-            .file_stem()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned();
-        let label = labels.join(format!("{stem}.txt"));
-        // Anything under the label's name is read (a FIFO or a device is refused there); only
-        // a missing label makes a negative.
-        let boxes = if label.symlink_metadata().is_ok() {
-            read_yolo_labels(&label, &data.names, (width, height))?
-        } else {
-            Vec::new()
-        };
-        out.push(AnnotatedImage {
-            name,
-            file,
-            width,
-            height,
-            boxes,
-        });
+    let mut labelled = 0;
+    for dir in &dirs {
+        let (labels, root) = labels_dir(dir).ok_or_else(|| {
+            Error::format(
+                dir,
+                "the image folder has no `images` component to swap for `labels`",
+            )
+        })?;
+        for file in image_files(dir)? {
+            resolves_inside(dir, &file)?;
+            let mut name = file.file_name().unwrap_or_default().to_os_string();
+            let (width, height) = image_size(&file)?;
+            let mut label = file.file_stem().unwrap_or_default().to_os_string();
+            label.push(".txt");
+            let label = labels.join(label);
+            // Anything under the label's name is read (a FIFO or a device is refused there);
+            // only a missing label makes a negative.
+            let boxes = if label.symlink_metadata().is_ok() {
+                resolves_inside(&root, &label)?;
+                labelled += 1;
+                read_yolo_labels(&label, &data.names, (width, height))?
+            } else {
+                Vec::new()
+            };
+            if dirs.len() > 1 {
+                name = dir.join(name).into_os_string();
+            }
+            out.push(AnnotatedImage {
+                name: name.to_string_lossy().into_owned(),
+                file,
+                width,
+                height,
+                boxes,
+            });
+        }
+    }
+    if labelled == 0 && !out.is_empty() {
+        let (labels, _) = labels_dir(&dirs[0]).unwrap_or_default();
+        return Err(Error::format(
+            &labels,
+            format!(
+                "no label file for any of the {} images (`<image name>.txt`); a data set \
+                 without labels would score nothing",
+                out.len()
+            ),
+        ));
     }
     Ok(Annotations {
         source: yaml.to_path_buf(),
@@ -591,19 +790,20 @@ fn folder_inside(dir: &Path, name: &str, origin: &Path) -> Result<PathBuf> {
     inside(dir, rest, origin)
 }
 
-/// `…/images/<split>` → `…/labels/<split>` (the last `images` component).
-fn labels_dir(images: &Path) -> Option<PathBuf> {
+/// `…/images/<split>` → `…/labels/<split>` (the last `images` component), and the folder
+/// above that component (the data set's, which the labels stay inside).
+fn labels_dir(images: &Path) -> Option<(PathBuf, PathBuf)> {
     let parts: Vec<_> = images.components().collect();
     let k = parts.iter().rposition(|c| c.as_os_str() == "images")?;
-    let mut out = PathBuf::new();
-    for (i, c) in parts.iter().enumerate() {
-        out.push(if i == k {
-            std::ffi::OsStr::new("labels")
-        } else {
-            c.as_os_str()
-        });
-    }
-    Some(out)
+    let root: PathBuf = parts[..k].iter().collect();
+    let mut labels = root.join("labels");
+    labels.extend(&parts[k + 1..]);
+    let root = if root.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        root
+    };
+    Some((labels, root))
 }
 
 /// The image files of a folder (by extension), sorted by name.
@@ -652,7 +852,10 @@ pub fn parse_yolo_labels(
         let (Some(nums), 5) = (nums, f.len()) else {
             return Err(Error::format(
                 path,
-                format!("{entry}: expected `class cx cy w h`, got {line:?}"),
+                format!(
+                    "{entry}: expected `class cx cy w h`, got {}",
+                    excerpt(line.trim())
+                ),
             ));
         };
         let class = f[0]
@@ -664,7 +867,7 @@ pub fn parse_yolo_labels(
                     path,
                     format!(
                         "{entry}: unknown class id {} (data.yaml names {})",
-                        f[0],
+                        excerpt(f[0]),
                         names.len()
                     ),
                 )
@@ -701,6 +904,7 @@ pub fn read_voc(dir: &Path, images: Option<&Path>) -> Result<Annotations> {
         let p = e.map_err(|e| Error::io(dir, e))?.path();
         // Not `is_file`: a FIFO or a device named `.xml` is refused when read, not skipped.
         if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) && !p.is_dir() {
+            resolves_inside(dir, &p)?;
             xmls.push(p);
         }
     }
@@ -872,7 +1076,7 @@ mod tests {
         let map = "path: .  # root\nval: images/val\nnames:\n  0: person\n  1: 'dining table'\n";
         let d = parse_yolo_yaml(map, o).unwrap();
         assert_eq!(d.names, ["person", "dining table"]);
-        assert_eq!(d.val.as_deref(), Some("images/val"));
+        assert_eq!(d.val, ["images/val"]);
         let block = "names:\n- chair\n- \"couch # not a comment\"\nnc: 2\n";
         assert_eq!(
             parse_yolo_yaml(block, o).unwrap().names,
@@ -882,6 +1086,73 @@ mod tests {
         assert_eq!(parse_yolo_yaml(inline, o).unwrap().names, ["chair", "tv"]);
         assert!(parse_yolo_yaml("names:\n  0: a\n  2: c\n", o).is_err());
         assert!(parse_yolo_yaml("val: x\n", o).is_err());
+    }
+
+    #[test]
+    fn yaml_names_keep_commas_and_flow_maps_and_val_may_be_a_list() {
+        let o = Path::new("data.yaml");
+        let quoted = "names: ['dining, table', \"a: b\", chair]\n";
+        assert_eq!(
+            parse_yolo_yaml(quoted, o).unwrap().names,
+            ["dining, table", "a: b", "chair"]
+        );
+        let flow = "names: {1: chair, 0: sofa}\nval: [images/a, images/b]\npath: d\n";
+        let d = parse_yolo_yaml(flow, o).unwrap();
+        assert_eq!(d.names, ["sofa", "chair"]);
+        assert_eq!(d.val, ["images/a", "images/b"]);
+        assert_eq!(d.path.as_deref(), Some("d"));
+        // A name written as a number or a word YAML reads otherwise is its text.
+        let odd = "names: [7, true, 1.5, null_sign]\n";
+        assert_eq!(
+            parse_yolo_yaml(odd, o).unwrap().names,
+            ["7", "true", "1.5", "null_sign"]
+        );
+    }
+
+    #[test]
+    fn yaml_empty_names_a_wrong_nc_and_expanding_aliases_are_refused() {
+        let o = Path::new("data.yaml");
+        let err = |text: &str| parse_yolo_yaml(text, o).unwrap_err().to_string();
+        for (text, says) in [
+            ("names: [sofa, '', chair]\n", "class 1 has no name"),
+            ("names: [sofa, , chair]\n", "not valid YAML: while parsing"),
+            ("names:\n  - sofa\n  -\n  - chair\n", "class 1 has no name"),
+            ("names: {0: sofa, 1: ' '}\n", "class 1 has no name"),
+            ("names: [sofa, [a, b]]\n", "class 1 has no name"),
+            ("names: {0: a, x: b}\n", "key \"x\" is not a class index"),
+            ("names: {0: a, 0: b}\n", "a key given twice in one map"),
+            ("nc: 3\nnames: [a, b]\n", "nc is \"3\", but names lists 2"),
+            ("names: a\n", "must be a list or a map"),
+            ("- a\n- b\n", "not a map of keys"),
+            ("names: [a]\n---\nnames: [b]\n", "2 YAML documents"),
+            ("names: [a\n", "not valid YAML"),
+        ] {
+            let e = err(text);
+            assert!(e.contains(says), "{text:?}: {e}");
+        }
+        // Nine levels of ten aliases each: 10⁹ names from 200 bytes ("billion laughs").
+        let mut laughs = String::from("a0: &a0 [x, x, x, x, x, x, x, x, x, x]\n");
+        for k in 1..9 {
+            let p = k - 1;
+            laughs += &format!("a{k}: &a{k} [{}]\n", vec![format!("*a{p}"); 10].join(", "));
+        }
+        laughs += "names: *a8\n";
+        assert!(
+            err(&laughs).contains("aliases expand the file"),
+            "{}",
+            err(&laughs)
+        );
+        // A few aliases are fine.
+        let few = "base: &n [sofa, chair]\nnames: *n\n";
+        assert_eq!(parse_yolo_yaml(few, o).unwrap().names, ["sofa", "chair"]);
+        let deep = format!("names: {}a{}\n", "[".repeat(200), "]".repeat(200));
+        assert!(err(&deep).contains("nested deeper than"), "{}", err(&deep));
+        let block = format!("names:\n{}a\n", "- ".repeat(5000));
+        assert!(
+            err(&block).contains("nested deeper than"),
+            "{}",
+            err(&block)
+        );
     }
 
     #[test]
@@ -895,13 +1166,37 @@ mod tests {
         assert!("couch".parse::<ClassMap>().is_err());
         assert!("a=b,a=c".parse::<ClassMap>().is_err());
         assert!("=b".parse::<ClassMap>().is_err());
+        for malformed in ["a==b", "a=b=c", "a=", "couch=sofa,=x"] {
+            assert!(malformed.parse::<ClassMap>().is_err(), "{malformed}");
+        }
+        let classes = ["dining_table".to_string(), "sofa".to_string()];
+        let m: ClassMap = "couch=sofa,table=dining table,tv=monitor,x=monitor"
+            .parse()
+            .unwrap();
+        assert_eq!(m.targets_outside(&classes), ["monitor"]);
+    }
+
+    #[test]
+    fn an_object_of_entries_refuses_a_key_given_twice() {
+        let ok: UniqueEntries<u32> = serde_json::from_str(r#"{"b": 1, "a": 2}"#).unwrap();
+        assert_eq!(ok.0, [("b".to_string(), 1), ("a".to_string(), 2)]);
+        let e = serde_json::from_str::<UniqueEntries<u32>>(r#"{"a": 1, "b": 2, "a": 3}"#);
+        assert!(e.unwrap_err().to_string().contains("\"a\" is listed twice"));
     }
 
     #[test]
     fn labels_folder_swaps_the_last_images_component() {
         assert_eq!(
             labels_dir(Path::new("d/images/val")),
-            Some(PathBuf::from("d/labels/val"))
+            Some((PathBuf::from("d/labels/val"), PathBuf::from("d")))
+        );
+        assert_eq!(
+            labels_dir(Path::new("images/images/x")),
+            Some((PathBuf::from("images/labels/x"), PathBuf::from("images")))
+        );
+        assert_eq!(
+            labels_dir(Path::new("images")),
+            Some((PathBuf::from("labels"), PathBuf::from(".")))
         );
         assert_eq!(labels_dir(Path::new("d/x")), None);
     }

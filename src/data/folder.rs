@@ -115,6 +115,7 @@ fn load_classes<F: Real>(
         }
         files.extend(images.into_iter().map(|p| (p, label)));
     }
+    warn_links_out(dir, files.iter().map(|(p, _)| p.as_path()));
     // The rows, decoded and then copied into the matrix: twice the data set.
     let n_features = size.saturating_mul(size).saturating_mul(channels);
     let values = (files.len() as u64).saturating_mul(n_features as u64);
@@ -146,6 +147,25 @@ fn load_classes<F: Real>(
     })
 }
 
+/// Warns once on stderr when images of `dir` are symbolic links that lead out of it: a
+/// folder of links is a common way to make a data set, so they are read, but the user hears
+/// that the data set is not all inside the folder given.
+fn warn_links_out<'a>(dir: &Path, files: impl Iterator<Item = &'a Path>) {
+    let Ok(base) = dir.canonicalize() else {
+        return;
+    };
+    let mut out = files.filter(|p| p.canonicalize().is_ok_and(|real| !real.starts_with(&base)));
+    if let Some(first) = out.next() {
+        eprintln!(
+            "warning: {}: {} images are symbolic links out of the folder (the first: {}); \
+             read all the same",
+            dir.display(),
+            1 + out.count(),
+            first.display()
+        );
+    }
+}
+
 fn is_hidden(name: &std::ffi::OsStr) -> bool {
     name.to_string_lossy().starts_with('.')
 }
@@ -175,8 +195,14 @@ fn list_class_folders(dir: &Path) -> Result<Vec<String>> {
     let mut classes = Vec::new();
     for (p, meta) in sorted_entries(dir)? {
         if meta.is_dir() {
-            let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
-            classes.push(name.unwrap_or_default());
+            // The class name is the folder's: one that is not UTF-8 cannot name a class.
+            let name = p.file_name().and_then(|n| n.to_str()).ok_or_else(|| {
+                Error::format(
+                    &p,
+                    "the class folder's name is not UTF-8 text (a class name is); rename it",
+                )
+            })?;
+            classes.push(name.to_string());
         }
     }
     if classes.is_empty() {
@@ -421,6 +447,22 @@ mod tests {
         fs::create_dir_all(root.join("empty")).unwrap();
         expect_error(&root, "empty");
         expect_error(&dir.path().join("missing"), "missing");
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_class_folder_whose_name_is_not_utf8_is_named_in_the_error() {
+        use std::os::unix::ffi::OsStrExt;
+        let dir = tempfile::tempdir().unwrap();
+        let odd = std::ffi::OsStr::from_bytes(b"caf\xe9");
+        for c in [std::ffi::OsStr::new("a"), odd] {
+            fs::create_dir_all(dir.path().join(c)).unwrap();
+            write_png_file(&dir.path().join(c).join("ok.png"), &GrayImage::new(3, 3));
+        }
+        let e = load_image_folder::<f32>(dir.path(), 4)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("caf\u{fffd}") && e.contains("not UTF-8"), "{e}");
     }
 
     /// A class folder with one good image and `name` holding `bytes`.

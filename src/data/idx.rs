@@ -1,4 +1,5 @@
-//! IDX files (the MNIST format, <http://yann.lecun.com/exdb/mnist/>), plain or gzip.
+//! IDX files (the MNIST format, <http://yann.lecun.com/exdb/mnist/>), plain or gzip (one
+//! member or several, as pigz and bgzip write them).
 //!
 //! Layout: bytes 0–1 are zero, byte 2 is the element type (`0x08` = u8, the only one
 //! supported), byte 3 the number of dimensions `d`, then `d` big-endian `u32` sizes, then the
@@ -146,7 +147,7 @@ fn read_idx_bytes(bytes: &[u8], name: &Path, want_dims: usize) -> Result<Idx> {
 
 fn read_idx<R: BufRead>(src: Source<R>, want_dims: usize, path: &Path) -> Result<Idx> {
     let mut r: Box<dyn Read + '_> = if src.gzip {
-        Box::new(flate2::bufread::GzDecoder::new(src.reader))
+        Box::new(flate2::bufread::MultiGzDecoder::new(src.reader))
     } else {
         Box::new(src.reader)
     };
@@ -332,6 +333,26 @@ mod tests {
             (d2.labels, d2.class_names),
             (vec![0; 3], vec!["0".to_string()])
         );
+    }
+
+    #[test]
+    fn multi_member_gzip_reads_every_member() {
+        // pigz and bgzip write one gzip member per block; the file is their concatenation.
+        let plain = three_images();
+        let members: Vec<u8> = [&plain[..5], &plain[5..17], &plain[17..]]
+            .iter()
+            .flat_map(|part| gzip(part))
+            .collect();
+        let one: Dataset<f32> = parse_idx(&plain, None).unwrap();
+        assert_eq!(parse_idx::<f32>(&members, None).unwrap(), one);
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("img.idx.gz");
+        std::fs::write(&file, &members).unwrap();
+        assert_eq!(load_idx::<f32>(&file, None).unwrap(), one);
+        // A member that is not gzip after the first is still refused.
+        let mut junk = members.clone();
+        junk.extend_from_slice(b"not gzip");
+        assert!(parse_idx::<f32>(&junk, None).is_err());
     }
 
     fn expect_error(bytes: &[u8], labels: Option<&[u8]>, needle: &str) {

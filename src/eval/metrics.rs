@@ -146,18 +146,25 @@ impl ConfusionMatrix {
         ratio(trace as f64, self.total() as f64)
     }
 
-    /// The one-vs-rest metrics of every class, in class order.
+    /// The one-vs-rest metrics of every class, in class order: one pass over the matrix for
+    /// `N`, the row sums `TP + FN` and the column sums `TP + FP`, so that thousands of
+    /// classes take time linear in the k² counts.
     pub fn per_class(&self) -> Vec<ClassMetrics> {
+        let n = self.total();
+        let mut predicted = vec![0u64; self.classes.len()]; // column sums Σ_i C[i][c]
+        for row in &self.counts {
+            predicted.iter_mut().zip(row).for_each(|(p, &x)| *p += x);
+        }
         (0..self.classes.len())
-            .map(|c| self.class_metrics(c))
+            .map(|c| self.class_metrics(c, n, self.counts[c].iter().sum(), predicted[c]))
             .collect()
     }
 
-    fn class_metrics(&self, c: usize) -> ClassMetrics {
-        let n = self.total();
+    /// Class `c`'s metrics, from `N` and its row (`actual`) and column (`predicted`) sums.
+    fn class_metrics(&self, c: usize, n: u64, actual: u64, predicted: u64) -> ClassMetrics {
         let tp = self.counts[c][c];
-        let fn_ = self.counts[c].iter().sum::<u64>() - tp;
-        let fp = self.counts.iter().map(|row| row[c]).sum::<u64>() - tp;
+        let fn_ = actual - tp;
+        let fp = predicted - tp;
         let tn = n - tp - fn_ - fp;
         let [tpf, tnf, fpf, fnf] = [tp, tn, fp, fn_].map(|x| x as f64);
         let precision = ratio(tpf, tpf + fpf);
@@ -447,5 +454,30 @@ mod tests {
             md.contains("75.00%") && md.contains("| A | 5 | 1 | 0 |"),
             "{md}"
         );
+    }
+
+    #[test]
+    fn per_class_metrics_of_thousands_of_classes_take_time_linear_in_the_matrix() {
+        // 3000 classes, 9·10⁶ counts: recomputing N for each class (as before issue #26)
+        // adds 2.7·10¹⁰ numbers, 30 s and more; one pass over the matrix takes milliseconds.
+        let k = 3000;
+        let counts: Vec<Vec<u64>> = (0..k)
+            .map(|t| {
+                (0..k)
+                    .map(|p| u64::from(t == p) + u64::from((t + 2 * p) % 7 == 0))
+                    .collect()
+            })
+            .collect();
+        let cm = ConfusionMatrix::from_counts(names(k), counts).unwrap();
+        let start = std::time::Instant::now();
+        let pc = cm.per_class();
+        let took = start.elapsed();
+        assert!(took < std::time::Duration::from_secs(5), "{took:?}");
+        // Class 5 against its row and column summed here.
+        let row: u64 = cm.counts()[5].iter().sum();
+        let col: u64 = cm.counts().iter().map(|r| r[5]).sum();
+        let m = &pc[5];
+        assert_eq!((m.tp + m.fn_, m.tp + m.fp), (row, col));
+        assert_eq!(m.tp + m.tn + m.fp + m.fn_, cm.total());
     }
 }

@@ -95,6 +95,20 @@ fn at_least_one(name: &str, v: usize) -> Result<()> {
     Ok(())
 }
 
+/// Refuses a `[quick]` size of 0 or a hidden layer of 0 units, naming its key (`quick.KEY`):
+/// `--quick` would otherwise run on nothing, or fail halfway.
+pub fn check_quick_sizes(sizes: &[(&str, usize)], hidden_sizes: &[usize]) -> Result<()> {
+    for &(key, v) in sizes {
+        at_least_one(&format!("quick.{key}"), v)?;
+    }
+    if hidden_sizes.contains(&0) {
+        return Err(Error::InvalidParameter(format!(
+            "quick.hidden_sizes must be ≥ 1 each, got {hidden_sizes:?}"
+        )));
+    }
+    Ok(())
+}
+
 /// `lo ≤ v ≤ hi` and finite.
 fn in_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
     if !(v.is_finite() && lo <= v && v <= hi) {
@@ -179,6 +193,15 @@ impl PocExperiment {
 
 impl Experiment for PocExperiment {
     fn validate(&self) -> Result<()> {
+        let q = &self.quick;
+        check_quick_sizes(
+            &[
+                ("train_per_class", q.train_per_class),
+                ("test_per_class", q.test_per_class),
+                ("max_iterations", q.max_iterations),
+            ],
+            &q.hidden_sizes,
+        )?;
         for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
             synth_ok(exp.data.validate())?;
             at_least_one(
@@ -744,6 +767,17 @@ impl OfficeExperiment {
 
 impl Experiment for OfficeExperiment {
     fn validate(&self) -> Result<()> {
+        let q = &self.quick;
+        check_quick_sizes(
+            &[
+                ("per_class", q.per_class),
+                ("test_per_class", q.test_per_class),
+                ("train_scenes", q.train_scenes),
+                ("test_scenes", q.test_scenes),
+                ("max_iterations", q.max_iterations),
+            ],
+            &q.hidden_sizes,
+        )?;
         for (name, exp) in [("", self.clone()), ("quick: ", self.clone().quick())] {
             synth_ok(exp.data.generator.validate())?;
             if exp.data.generator.per_class <= exp.test_per_class {

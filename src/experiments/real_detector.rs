@@ -27,13 +27,15 @@ use super::annotated::{
     annotated_summary, bench_annotations, write_annotated_bench, AnnotatedReport, ApSettings,
 };
 use super::checkpoints::{dirs, NetworkCheckpoints};
-use super::config::{parse, Experiment, MiningConfig};
+use super::config::{check_quick_sizes, parse, Experiment, MiningConfig};
 use super::detector::{detector_dataset, mining_rounds, BlockSampling, LabelledScene};
 use super::trained::{save_trained, train_and_evaluate_with};
 use super::{Observer, RunOptions};
-use crate::data::annotations::{read_annotations, AnnotatedImage, Annotations, ClassMap};
+use crate::data::annotations::{
+    read_annotations, AnnotatedImage, Annotations, ClassMap, UniqueEntries,
+};
 use crate::data::Dataset;
-use crate::error::Error;
+use crate::error::{excerpt, Error};
 use crate::io::{inside, write_json};
 use crate::network::activation::Transfer;
 use crate::training::features::FeaturesConfig;
@@ -183,6 +185,23 @@ impl Experiment for RealDetectorExperiment {
                 ));
             }
         }
+        for (from, to) in &self.class_map {
+            if !self.classes.iter().any(|c| norm(c) == norm(to)) {
+                return bad(format!(
+                    "class_map.{} = {} is not one of `classes`",
+                    excerpt(from),
+                    excerpt(to)
+                ));
+            }
+        }
+        let q = &self.quick;
+        check_quick_sizes(
+            &[
+                ("max_images", q.max_images),
+                ("max_iterations", q.max_iterations),
+            ],
+            &q.hidden_sizes,
+        )?;
         if self.input_side < 8 || self.input_side > 256 {
             return bad(format!(
                 "input_side must be 8 to 256, got {}",
@@ -375,17 +394,21 @@ fn negative_rooms(
 ) -> Result<Vec<GrayImage>> {
     let index = inside(root, &r.index, origin)?;
     let folder = inside(root, &r.folder, origin)?;
-    let json: serde_json::Value = serde_json::from_str(&crate::io::read_text(&index)?)
-        .map_err(|e| Error::format(&index, format!("not valid JSON: {e}")))?;
-    let rooms = json
-        .as_object()
-        .ok_or_else(|| Error::format(&index, "expected an object of rooms"))?;
+    let rooms: UniqueEntries<serde_json::Value> =
+        serde_json::from_str(&crate::io::read_text(&index)?).map_err(|e| {
+            Error::format(&index, format!("not an object of rooms, each once: {e}"))
+        })?;
+    // In the order of their names, as a data set's photos are.
+    let mut rooms = rooms.0;
+    rooms.sort_by(|a, b| a.0.cmp(&b.0));
     let mut out = vec![];
-    for (name, room) in rooms {
+    for (name, room) in &rooms {
         let items = room
             .get("items")
             .and_then(|v| v.as_array())
-            .ok_or_else(|| Error::format(&index, format!("room {name:?}: no `items` list")))?;
+            .ok_or_else(|| {
+                Error::format(&index, format!("room {}: no `items` list", excerpt(name)))
+            })?;
         let names = items.iter().filter_map(|v| v.as_str());
         if names
             .clone()

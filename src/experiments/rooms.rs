@@ -24,6 +24,7 @@ use super::checkpoints::NetworkCheckpoints;
 use super::detector::{detector_dataset, BlockSampling, LabelledScene};
 use super::trained::{train_and_evaluate, train_and_evaluate_with};
 use super::{Observer, RunOptions};
+use crate::data::annotations::UniqueEntries;
 use crate::data::{
     decode_image, image_to_input, load_image_folder_classes, preprocess_channels, Dataset,
 };
@@ -239,6 +240,20 @@ impl RoomsExperiment {
         if self.detector.products.is_empty() {
             bail!("[detector] needs at least one product folder");
         }
+        let products = &self.detector.products;
+        for (i, p) in products.iter().enumerate() {
+            if let Some(q) =
+                (products[..i].iter()).find(|q| q.folder == p.folder || q.object == p.object)
+            {
+                bail!(
+                    "detector.products: '{}' ({}) and '{}' ({}) share a folder or an object",
+                    q.folder,
+                    q.object,
+                    p.folder,
+                    p.object
+                );
+            }
+        }
         let names = [
             ("rooms_file", &self.rooms_file),
             ("rooms_folder", &self.rooms_folder),
@@ -272,6 +287,14 @@ impl RoomsExperiment {
 /// Parsing checks the full run and its `[quick]` variant, as for the other experiments.
 impl crate::experiments::config::Experiment for RoomsExperiment {
     fn validate(&self) -> crate::Result<()> {
+        let q = &self.quick;
+        crate::experiments::config::check_quick_sizes(
+            &[
+                ("max_iterations", q.max_iterations),
+                ("max_blocks", q.max_blocks),
+            ],
+            &q.hidden_sizes,
+        )?;
         self.check()
             .and_then(|()| self.clone().quick().check())
             .map_err(|e| crate::Error::InvalidParameter(format!("{e:#}")))
@@ -331,17 +354,26 @@ fn check_data(data: &Path, exp: &RoomsExperiment) -> Result<()> {
             missing.join(", ")
         );
     }
+    // Named by the config, they stay inside --data through symbolic links too.
+    let named = std::iter::once(&exp.rooms_file)
+        .chain(std::iter::once(&exp.rooms_folder))
+        .chain(exp.detector.products.iter().map(|p| &p.folder));
+    for name in named {
+        crate::io::resolves_inside(data, &data.join(name))?;
+    }
     Ok(())
 }
 
+/// The room labels by photo file; a photo listed twice is refused.
 fn read_labels(path: &Path) -> Result<BTreeMap<String, RoomLabel>> {
     let text = crate::io::read_text(path)?;
-    serde_json::from_str(&text).with_context(|| {
+    let entries: UniqueEntries<RoomLabel> = serde_json::from_str(&text).with_context(|| {
         format!(
             "{}: expected {{\"<photo file>\": {{\"place\": ..., \"items\": [...]}}, ...}}",
             path.display()
         )
-    })
+    })?;
+    Ok(entries.0.into_iter().collect())
 }
 
 /// The photo's two views: the place classifier's input (gray or RGB) and the localizer's

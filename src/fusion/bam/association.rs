@@ -399,7 +399,7 @@ impl TryFrom<AssociationFile> for Association {
         expect_len("m3", f.m3.len(), s)?;
         expect_len("scene_counts", f.scene_counts.len(), s)?;
         expect_len("object_counts", f.object_counts.len(), o)?;
-        Ok(Association {
+        let a = Association {
             m1: finite_matrix_of("m1", f.m1, (s, s))?,
             m2: finite_matrix_of("m2", f.m2, (s, o))?,
             m3: f.m3,
@@ -409,8 +409,70 @@ impl TryFrom<AssociationFile> for Association {
             object_names: f.object_names,
             scene_counts: f.scene_counts,
             object_counts: f.object_counts,
-        })
+        };
+        check_counts(&a)?;
+        check_matrices_follow_counts(&a)?;
+        Ok(a)
     }
+}
+
+/// The counts of Algorithm 1, lines 4–9, agree: an object occurs in at most every sample of
+/// a scene, and in as many samples in all as it co-occurs with the scenes.
+fn check_counts(a: &Association) -> std::result::Result<(), String> {
+    for ((s, o), &n) in a.cooccurrence.indexed_iter() {
+        if n > a.scene_counts[s] {
+            return Err(format!(
+                "cooccurrence[{s}][{o}] = {n} exceeds scene_counts[{s}] = {}",
+                a.scene_counts[s]
+            ));
+        }
+    }
+    for (o, column) in a.cooccurrence.columns().into_iter().enumerate() {
+        let total = column.iter().fold(0usize, |t, &n| t.saturating_add(n));
+        if total != a.object_counts[o] {
+            return Err(format!(
+                "object_counts[{o}] = {} but the object co-occurs {total} times",
+                a.object_counts[o]
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The stored `m1`, `m2`, `m3` and `m` are those Algorithm 1 computes from the stored counts
+/// (to 1e-9; JSON decimals need not round-trip to the last bit): a file whose matrices
+/// contradict its counts would fuse by numbers that no data gave.
+fn check_matrices_follow_counts(a: &Association) -> std::result::Result<(), String> {
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-9 * y.abs().max(1.0);
+    let differ = |name: &str, stored: &Array2<f64>, expected: &Array2<f64>| {
+        let at = (stored.indexed_iter()).find(|&(ix, &v)| !close(v, expected[ix]));
+        match at {
+            Some(((i, j), v)) => Err(format!(
+                "{name}[{i}][{j}] = {v} contradicts the counts (they give {})",
+                expected[[i, j]]
+            )),
+            None => Ok(()),
+        }
+    };
+    let m1 = scene_presence_matrix(&a.scene_counts);
+    differ("m1", &a.m1, &m1)?;
+    let m2 =
+        divide_by_object_commonness(&object_rates_given_scene(&a.cooccurrence, &a.scene_counts));
+    differ("m2", &a.m2, &m2)?;
+    // M = M1ᵀ·M2 with M1 diagonal (checked above): row s of M2 times M1(s, s).
+    let mut m = m2.clone();
+    for (mut row, presence) in m.rows_mut().into_iter().zip(m1.diag()) {
+        row *= *presence;
+    }
+    differ("m", &a.m, &m)?;
+    let m3 = nonzero_per_row(&m2);
+    if let Some(s) = (0..m3.len()).find(|&s| m3[s] != a.m3[s]) {
+        return Err(format!(
+            "m3[{s}] = {} contradicts the counts (they give {})",
+            a.m3[s], m3[s]
+        ));
+    }
+    Ok(())
 }
 
 fn rows_of<T: Clone>(m: &Array2<T>) -> Vec<Vec<T>> {
@@ -835,6 +897,38 @@ mod tests {
         assert_format_error_naming(&path, "m3 has length 2, expected 3");
         std::fs::write(&path, "{ not json").unwrap();
         assert_format_error_naming(&path, "");
+        // Matrices or counts that contradict one another (a hand-edited file).
+        for (edit, says) in [
+            (
+                (|v: &mut serde_json::Value| v["m"][0][0] = serde_json::json!(0.75))
+                    as fn(&mut serde_json::Value),
+                "m[0][0] = 0.75 contradicts the counts",
+            ),
+            (
+                |v| v["m2"][1][1] = serde_json::json!(0.1),
+                "m2[1][1] = 0.1 contradicts",
+            ),
+            (
+                |v| v["m3"][0] = serde_json::json!(9),
+                "m3[0] = 9 contradicts",
+            ),
+            (
+                |v| v["m1"][0][1] = serde_json::json!(1.0),
+                "m1[0][1] = 1 contradicts",
+            ),
+            (
+                |v| v["object_counts"][0] = serde_json::json!(7),
+                "object_counts[0] = 7",
+            ),
+            (
+                |v| v["cooccurrence"][0][0] = serde_json::json!(100),
+                "exceeds scene_counts[0]",
+            ),
+        ] {
+            toy().save_json(&path).unwrap();
+            rewrite(&path, edit);
+            assert_format_error_naming(&path, says);
+        }
         let missing = dir.path().join("missing.json");
         assert!(matches!(
             Association::load_json(&missing),
