@@ -632,7 +632,7 @@ fn config_negative_regularization() {
 #[test]
 fn config_zero_hidden_units_in_quick() {
     let e = poc_config_fails(|t| t.replace("hidden_sizes = [40, 40]", "hidden_sizes = [40, 0]"));
-    says(&e, "exp.toml", "quick: network");
+    says(&e, "exp.toml", "quick.hidden_sizes");
 }
 
 #[test]

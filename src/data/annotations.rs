@@ -279,6 +279,16 @@ fn parent(path: &Path) -> PathBuf {
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
+/// A short token of the data (a JSON value, a class id) as written, a long one cut as
+/// [`excerpt`] cuts it.
+fn shown(text: &str) -> String {
+    if text.chars().count() <= crate::error::EXCERPT_CHARS {
+        text.to_string()
+    } else {
+        excerpt(text)
+    }
+}
+
 fn parse_json(text: &str, path: &Path) -> Result<Value> {
     serde_json::from_str(text).map_err(|e| Error::format(path, format!("not valid JSON: {e}")))
 }
@@ -449,7 +459,7 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
                 path,
                 format!(
                     "{entry}: unknown image id {}",
-                    excerpt(&a.get("image_id").unwrap_or(&Value::Null).to_string())
+                    shown(&a.get("image_id").unwrap_or(&Value::Null).to_string())
                 ),
             ));
         };
@@ -459,7 +469,7 @@ fn coco_from_json(path: &Path, json: &Value, images: Option<&Path>) -> Result<An
                 path,
                 format!(
                     "{entry}: unknown category id {}",
-                    excerpt(&a.get("category_id").unwrap_or(&Value::Null).to_string())
+                    shown(&a.get("category_id").unwrap_or(&Value::Null).to_string())
                 ),
             ));
         };
@@ -867,7 +877,7 @@ pub fn parse_yolo_labels(
                     path,
                     format!(
                         "{entry}: unknown class id {} (data.yaml names {})",
-                        excerpt(f[0]),
+                        shown(f[0]),
                         names.len()
                     ),
                 )
