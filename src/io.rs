@@ -1,6 +1,8 @@
 //! Crash-safe file output: every file is written to a temporary file in the same directory and
 //! renamed into place, so that a run killed at any moment leaves the old file or the new one,
-//! never a torn one. On the input side, [`open_regular`] refuses what is not a regular file
+//! never a torn one. A node that is not a regular file is never replaced ([`output_target`]):
+//! a FIFO, a character device (`/dev/null`, a terminal) or a standard stream (`-`,
+//! `/dev/stdout`) is written into, anything else refused. On the input side, [`open_regular`] refuses what is not a regular file
 //! (a FIFO would block the reader forever, a directory fails obscurely), [`read_text`] is
 //! the one reader of every text input (experiment files, CSV, JSON) with a size limit
 //! ([`MAX_TEXT_FILE`]), and [`inside`] resolves a file name read from data inside the
@@ -101,29 +103,238 @@ pub fn try_zeroed<T: Clone + Default>(what: &str, n: usize) -> Result<Vec<T>> {
 /// The largest text input (experiment file, score CSV, JSON description) read: 256 MiB.
 pub const MAX_TEXT_FILE: u64 = 256 << 20;
 
-/// Writes `bytes` to `path` atomically (temporary file + fsync + rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
+/// Where the bytes of an output go: what the path names decides it, so that no node that is
+/// not a regular file is ever replaced.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum OutputTarget {
+    /// A regular file (or none yet), replaced atomically; symbolic links resolved, so that a
+    /// link to a file keeps pointing at it.
+    File(PathBuf),
+    /// A FIFO or a character device (a terminal, `/dev/null`): written into, never replaced.
+    Through(PathBuf),
+    /// `-`, `/dev/stdout`, `/dev/fd/1`, `/proc/self/fd/1`: the standard output.
+    Stdout,
+    /// `/dev/stderr`, `/dev/fd/2`, `/proc/self/fd/2`: the standard error.
+    Stderr,
+}
+
+/// The longest file name (one path component) that Linux and most file systems take
+/// (`NAME_MAX`).
+pub const NAME_MAX: usize = 255;
+
+/// What writing to `path` would do ([`OutputTarget`]), or why it is refused: a folder, a
+/// block device, a socket, or a regular file reached through an open descriptor
+/// (`/proc/self/fd/N`), whose replacement would not be the file the descriptor holds. A
+/// symbolic link to a file not there yet names that file.
+pub fn output_target(path: &Path) -> Result<OutputTarget> {
+    if let Some(std) = standard_stream(path) {
+        return Ok(std);
+    }
+    let node = match std::fs::symlink_metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Ok(OutputTarget::File(path.to_path_buf()))
+        }
+        Err(e) => return Err(Error::io(path, e)),
+        Ok(m) => m,
     };
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::format(path, "not a file name"))?
-        .to_string_lossy();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    let linked = node.file_type().is_symlink();
+    let meta = if linked {
+        match std::fs::metadata(path) {
+            // A link to a file not there yet: the file is created, the link kept.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Ok(OutputTarget::File(link_end(path)));
+            }
+            Err(e) => return Err(Error::io(path, e)),
+            Ok(m) => m,
+        }
+    } else {
+        node
+    };
+    let kind = meta.file_type();
+    if kind.is_dir() {
+        return Err(Error::format(path, "the output file is a folder"));
+    }
+    if kind.is_file() && !linked {
+        return Ok(OutputTarget::File(path.to_path_buf()));
+    }
+    if kind.is_file() {
+        if through_descriptor(path) {
+            return Err(Error::format(
+                path,
+                "names an open descriptor of a regular file; give the file's own path",
+            ));
+        }
+        let real = path.canonicalize().map_err(|e| Error::io(path, e))?;
+        return Ok(OutputTarget::File(real));
+    }
+    if is_fifo_or_terminal(&kind) {
+        return Ok(OutputTarget::Through(path.to_path_buf()));
+    }
+    Err(Error::format(
+        path,
+        "the output is neither a regular file, a FIFO nor a character device (a block device \
+         or a socket); not written",
+    ))
+}
+
+/// Where the chain of symbolic links from `path` ends (a path that does not exist yet),
+/// each link read relative to its own folder.
+fn link_end(path: &Path) -> PathBuf {
+    let mut hop = path.to_path_buf();
+    // 40: the kernel's own limit on the links of one lookup (MAXSYMLINKS).
+    for _ in 0..40 {
+        match std::fs::read_link(&hop) {
+            Ok(next) => hop = parent_or_dot(&hop).join(next),
+            Err(_) => break,
+        }
+    }
+    hop
+}
+
+/// The standard stream a path names by convention, if any.
+fn standard_stream(path: &Path) -> Option<OutputTarget> {
+    let text = path.to_str()?;
+    match text {
+        "-" | "/dev/stdout" | "/dev/fd/1" | "/proc/self/fd/1" => Some(OutputTarget::Stdout),
+        "/dev/stderr" | "/dev/fd/2" | "/proc/self/fd/2" => Some(OutputTarget::Stderr),
+        _ => None,
+    }
+}
+
+/// Whether the symbolic link `path`, or a link it leads through, lies in a folder of `/proc`
+/// (`/proc/self/fd/N`, `/dev/fd/N`): a link to an open descriptor rather than to a path.
+fn through_descriptor(path: &Path) -> bool {
+    let mut hop = path.to_path_buf();
+    // 40: the kernel's own limit on the links of one lookup (MAXSYMLINKS).
+    for _ in 0..40 {
+        let parent = parent_or_dot(&hop).to_path_buf();
+        if parent.canonicalize().is_ok_and(|d| d.starts_with("/proc")) {
+            return true;
+        }
+        match std::fs::read_link(&hop) {
+            Ok(next) => hop = parent.join(next),
+            Err(_) => return false,
+        }
+    }
+    false
+}
+
+#[cfg(unix)]
+fn is_fifo_or_terminal(kind: &std::fs::FileType) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    kind.is_fifo() || kind.is_char_device()
+}
+
+#[cfg(not(unix))]
+fn is_fifo_or_terminal(_: &std::fs::FileType) -> bool {
+    false
+}
+
+/// Writes `bytes` into the FIFO or character device `path` (see [`OutputTarget::Through`]).
+/// A FIFO is opened without waiting: one that nobody reads is an error, not a hang.
+fn write_through(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut file = open_through(path).map_err(|e| match no_reader(&e) {
+        true => Error::format(path, "a FIFO that nobody reads; not written"),
+        false => Error::io(path, e),
+    })?;
+    file.write_all(bytes)
+        .and_then(|()| file.flush())
+        .map_err(|e| Error::io(path, e))
+}
+
+#[cfg(unix)]
+fn open_through(path: &Path) -> std::io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    use std::os::unix::io::AsRawFd;
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)?;
+    // Blocking again for the writes: a reader slower than us is waited for.
+    let fd = file.as_raw_fd();
+    // SAFETY: fcntl on a descriptor this function owns, with integer arguments only.
+    let flags = unsafe { libc::fcntl(fd, libc::F_GETFL) };
+    if flags < 0 || unsafe { libc::fcntl(fd, libc::F_SETFL, flags & !libc::O_NONBLOCK) } < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(file)
+}
+
+/// Whether opening a FIFO failed for want of a reader (`ENXIO` of a non-blocking open).
+#[cfg(unix)]
+fn no_reader(e: &std::io::Error) -> bool {
+    e.raw_os_error() == Some(libc::ENXIO)
+}
+
+#[cfg(not(unix))]
+fn no_reader(_: &std::io::Error) -> bool {
+    false
+}
+
+#[cfg(not(unix))]
+fn open_through(path: &Path) -> std::io::Result<std::fs::File> {
+    std::fs::OpenOptions::new().write(true).open(path)
+}
+
+/// Writes `bytes` to `path`: a regular file atomically (temporary file + fsync + rename), a
+/// FIFO, a terminal or a standard stream by writing into it ([`output_target`]); nothing
+/// that is not a regular file is ever replaced.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    match output_target(path)? {
+        OutputTarget::File(file) => replace_file(&file, bytes).map_err(|e| Error::io(path, e)),
+        OutputTarget::Through(node) => write_through(&node, bytes),
+        OutputTarget::Stdout => {
+            let mut out = std::io::stdout().lock();
+            out.write_all(bytes)
+                .and_then(|()| out.flush())
+                .map_err(|e| Error::io(path, e))
+        }
+        OutputTarget::Stderr => std::io::stderr()
+            .lock()
+            .write_all(bytes)
+            .map_err(|e| Error::io(path, e)),
+    }
+}
+
+/// The atomic replacement of the regular file `path` by `bytes`; the temporary is removed on
+/// failure.
+fn replace_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = parent_or_dot(path);
+    std::fs::create_dir_all(dir)?;
+    let tmp = temp_path(path);
     let result = (|| -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
         std::fs::rename(&tmp, path)
     })();
-    if let Err(e) = result {
+    if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(path, e));
     }
-    Ok(())
+    result
+}
+
+/// `path`'s folder, `.` for a bare file name.
+fn parent_or_dot(path: &Path) -> &Path {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    }
+}
+
+/// `.<name>.tmp<pid>` beside `path`, hidden and distinct per process; `<name>` is cut so that
+/// the whole fits [`NAME_MAX`] whatever the length of the final name.
+fn temp_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let suffix = format!(".tmp{}", std::process::id());
+    let mut keep = NAME_MAX.saturating_sub(1 + suffix.len()).min(name.len());
+    while !name.is_char_boundary(keep) {
+        keep -= 1;
+    }
+    parent_or_dot(path).join(format!(".{}{suffix}", &name[..keep]))
 }
 
 /// Opens `path` for reading if it is a regular file (symlinks followed).
@@ -248,22 +459,27 @@ fn resolved(path: &Path) -> Result<PathBuf> {
     Err(Error::format(path, "cannot resolve the folder"))
 }
 
-/// Checks an output file before any work: `path` must not be a folder, nor one of the input
-/// files `inputs` (it would be overwritten), and its folder is checked as by [`prepare_out`]
-/// (created if absent, writable, outside the input folders).
+/// Checks an output file before any work: `path` must not be a folder, nor a node that
+/// cannot be written into ([`output_target`]), nor one of the input files `inputs` (it would
+/// be overwritten); a regular file's name must fit [`NAME_MAX`] and its folder is checked as
+/// by [`prepare_out`] (created if absent, writable, outside the input folders). A FIFO, a
+/// character device or a standard stream is written into: no folder is checked.
 pub fn prepare_out_file(path: &Path, inputs: &[&Path]) -> Result<()> {
-    if path.is_dir() {
-        return Err(Error::format(path, "the output file is a folder"));
+    if standard_stream(path).is_none() && path.file_name().is_none() {
+        return Err(match path.is_dir() {
+            true => Error::format(path, "the output file is a folder"),
+            false => Error::format(path, "the output file has no file name"),
+        });
     }
-    if path.file_name().is_none() {
-        return Err(Error::format(path, "the output file has no file name"));
+    if standard_stream(path).is_none() {
+        check_name_length(path)?;
     }
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
+    let OutputTarget::File(file) = output_target(path)? else {
+        return Ok(());
     };
-    prepare_out(dir, inputs)?;
-    let Ok(target) = path.canonicalize() else {
+    check_name_length(&file)?;
+    prepare_out(parent_or_dot(&file), inputs)?;
+    let Ok(target) = file.canonicalize() else {
         return Ok(()); // not there yet: no input can be it
     };
     for input in inputs.iter().filter(|p| p.is_file()) {
@@ -275,6 +491,81 @@ pub fn prepare_out_file(path: &Path, inputs: &[&Path]) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The longest path the kernel takes in one call (Linux's `PATH_MAX`, its final NUL counted).
+const PATH_MAX: usize = 4096;
+
+/// Refuses a file name longer than [`NAME_MAX`] bytes, or a path longer than `PATH_MAX`,
+/// before any work (the write would fail after it).
+pub fn check_name_length(path: &Path) -> Result<()> {
+    let name = path.file_name().map_or(0, |n| n.as_encoded_bytes().len());
+    if name > NAME_MAX {
+        return Err(Error::format(
+            path,
+            format!("the file name is {name} bytes long; file systems take at most {NAME_MAX}"),
+        ));
+    }
+    let whole = path.as_os_str().as_encoded_bytes().len();
+    if whole >= PATH_MAX {
+        return Err(Error::format(
+            path,
+            format!(
+                "the path is {whole} bytes long; the system takes at most {}",
+                PATH_MAX - 1
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `head` then `tail` as a file name of at most [`NAME_MAX`] bytes: the last path component of
+/// `head` (a name taken from the input, say) is cut at a character boundary where the whole
+/// would be longer, so that a long but legal input name never fails the write after the work.
+pub fn fitted_name(head: &str, tail: &str) -> String {
+    let start = head.rfind('/').map_or(0, |i| i + 1);
+    let room = NAME_MAX.saturating_sub(tail.len());
+    let mut end = head.len().min(start + room);
+    while !head.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}{tail}", &head[..end])
+}
+
+/// Refuses, before any work, two outputs of one command that name the same file or folder
+/// (after resolving symbolic links; `-` and `/dev/stdout` are the same): `outputs` are
+/// (option, path) pairs, and the error names both options.
+pub fn distinct_outputs(outputs: &[(&str, &Path)]) -> Result<()> {
+    let key = |p: &Path| match output_target(p) {
+        Ok(OutputTarget::Stdout) => PathBuf::from("/dev/stdout"),
+        Ok(OutputTarget::Stderr) => PathBuf::from("/dev/stderr"),
+        Ok(OutputTarget::File(f) | OutputTarget::Through(f)) => resolved(&f).unwrap_or(f),
+        Err(_) => resolved(p).unwrap_or_else(|_| p.to_path_buf()),
+    };
+    let keys: Vec<PathBuf> = outputs.iter().map(|(_, p)| key(p)).collect();
+    for (j, (flag, path)) in outputs.iter().enumerate() {
+        if let Some(i) = keys[..j].iter().position(|k| *k == keys[j]) {
+            return Err(Error::format(
+                path,
+                format!("{} and {flag} name the same output", outputs[i].0),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Removes the regular file (or symbolic link) `path` if there is one: a figure an earlier
+/// run wrote and this one does not, which would otherwise sit next to the new results.
+/// Any other node (a folder, a FIFO, a device) is left alone.
+pub fn remove_stale(path: &Path) -> Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.is_file() || m.file_type().is_symlink() => {
+            std::fs::remove_file(path).map_err(|e| Error::io(path, e))
+        }
+        Ok(_) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(Error::io(path, e)),
+    }
 }
 
 /// Serializes `value` as pretty JSON and writes it atomically.
@@ -311,6 +602,119 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    fn a_temporary_name_fits_name_max_whatever_the_final_name() {
+        let dir = tempfile::tempdir().unwrap();
+        // 255 bytes, the longest legal name: ".<name>.tmp<pid>" would be longer.
+        let long = dir.path().join(format!("{}.json", "é".repeat(125)));
+        assert_eq!(long.file_name().unwrap().len(), NAME_MAX);
+        let tmp = temp_path(&long);
+        assert!(
+            tmp.file_name().unwrap().len() <= NAME_MAX,
+            "{}",
+            tmp.display()
+        );
+        write_atomic(&long, b"x").unwrap();
+        assert_eq!(std::fs::read(&long).unwrap(), b"x");
+        let longer = dir.path().join(format!("{}.json", "a".repeat(NAME_MAX)));
+        let e = prepare_out_file(&longer, &[]).unwrap_err().to_string();
+        assert!(e.contains("file systems take at most 255"), "{e}");
+        // A name built from the input is cut to fit, at a character boundary.
+        let name = fitted_name(&format!("sub/{}", "é".repeat(200)), "_sofa.png");
+        let last = name.rsplit('/').next().unwrap();
+        assert!(
+            last.len() <= NAME_MAX && last.ends_with("_sofa.png"),
+            "{name}"
+        );
+        assert_eq!(fitted_name("a/b", ".png"), "a/b.png");
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn outputs_that_are_not_regular_files_are_written_into_or_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("f.json");
+        std::fs::write(&file, b"old").unwrap();
+        let link = dir.path().join("link.json");
+        std::os::unix::fs::symlink(&file, &link).unwrap();
+        let target = |p: &Path| output_target(p);
+        // Classified only (nothing written to the real devices).
+        assert_eq!(target(Path::new("-")).unwrap(), OutputTarget::Stdout);
+        assert_eq!(
+            target(Path::new("/dev/stdout")).unwrap(),
+            OutputTarget::Stdout
+        );
+        assert_eq!(
+            target(Path::new("/proc/self/fd/2")).unwrap(),
+            OutputTarget::Stderr
+        );
+        let null = Path::new("/dev/null");
+        assert_eq!(target(null).unwrap(), OutputTarget::Through(null.into()));
+        assert!(prepare_out_file(null, &[]).is_ok());
+        // A link to a file: the file is replaced, the link kept.
+        let real = file.canonicalize().unwrap();
+        assert_eq!(target(&link).unwrap(), OutputTarget::File(real));
+        write_atomic(&link, b"new").unwrap();
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert_eq!(std::fs::read(&file).unwrap(), b"new");
+        // A link to a file not there yet: the file is created, the link kept.
+        let dangling = dir.path().join("dangling");
+        std::os::unix::fs::symlink("new.json", &dangling).unwrap();
+        let new = dir.path().join("new.json");
+        assert_eq!(target(&dangling).unwrap(), OutputTarget::File(new.clone()));
+        write_atomic(&dangling, b"x").unwrap();
+        assert_eq!(std::fs::read(&new).unwrap(), b"x");
+        assert!(std::fs::symlink_metadata(&dangling)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        let e = target(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("is a folder"), "{e}");
+        // A regular file reached through a descriptor: its replacement would not be the file
+        // the descriptor holds.
+        let open = std::fs::File::open(&file).unwrap();
+        let fd = format!(
+            "/proc/self/fd/{}",
+            std::os::unix::io::AsRawFd::as_raw_fd(&open)
+        );
+        let e = target(Path::new(&fd)).unwrap_err().to_string();
+        assert!(e.contains("open descriptor"), "{e}");
+        // A stale figure is removed, a FIFO of the same name is not.
+        remove_stale(&file).unwrap();
+        assert!(!file.exists());
+        remove_stale(&file).unwrap();
+        let fifo = dir.path().join("fifo.png");
+        let name = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+        // SAFETY: mkfifo on a NUL-terminated path this test owns.
+        assert_eq!(unsafe { libc::mkfifo(name.as_ptr(), 0o600) }, 0);
+        remove_stale(&fifo).unwrap();
+        assert!(fifo.exists());
+        // Nobody reads it: an error, not a hang, and the FIFO stays.
+        let e = write_atomic(&fifo, b"x").unwrap_err().to_string();
+        assert!(e.contains("a FIFO that nobody reads"), "{e}");
+        use std::os::unix::fs::FileTypeExt;
+        assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
+    }
+
+    #[test]
+    fn two_outputs_naming_the_same_file_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = dir.path().join("a.png");
+        let b = dir.path().join("sub/../a.png");
+        assert!(distinct_outputs(&[("--json", &a), ("--png", &dir.path().join("b"))]).is_ok());
+        let e = distinct_outputs(&[("--json", &a), ("--png", &b)]).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("--json and --png name the same output"),
+            "{e}"
+        );
+        let (dash, stdout) = (Path::new("-"), Path::new("/dev/stdout"));
+        assert!(distinct_outputs(&[("--out", dash), ("--json", stdout)]).is_err());
     }
 
     #[test]

@@ -78,6 +78,11 @@ pub fn load_for_model(
 
 pub fn run(a: EvalArgs) -> Result<()> {
     apply_threads(a.threads.threads)?;
+    let outputs: Vec<(&str, &Path)> = [("--json", &a.json), ("--png", &a.png)]
+        .into_iter()
+        .filter_map(|(flag, p)| Some((flag, p.as_deref()?)))
+        .collect();
+    bidirnet::io::distinct_outputs(&outputs)?;
     for p in a.json.iter().chain(&a.png) {
         bidirnet::io::prepare_out_file(p, &[&a.model, &a.data])?;
     }

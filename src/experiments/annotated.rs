@@ -265,7 +265,7 @@ fn write_annotated(
         .file_stem()
         .unwrap_or_default()
         .to_string_lossy();
-    let path = dir.join(format!("{i:04}_{stem}.png"));
+    let path = dir.join(crate::io::fitted_name(&format!("{i:04}_{stem}"), ".png"));
     Ok(write_png(&path, &annotate_all(rgb, found, &boxes, names))?)
 }
 

@@ -55,8 +55,10 @@ pub fn write_poc(out: &Path, data: &PocData) -> Result<usize> {
     Ok(written)
 }
 
-/// Removes `path` if it exists (the completion marker of an earlier run).
+/// Removes `path` if it exists (the completion marker of an earlier run); a node that is not a
+/// regular file is refused, not removed.
 pub(crate) fn remove_if_present(path: &Path) -> Result<()> {
+    refuse_special(path)?;
     match std::fs::remove_file(path) {
         Ok(()) => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
@@ -106,6 +108,7 @@ pub(crate) fn write_png(path: &Path, img: &image::GrayImage) -> Result<()> {
 /// Writes `bytes` to a temporary file beside `path` and renames it into place, creating the
 /// parent directories. The temporary is removed on failure.
 fn write_atomic(path: &Path, bytes: &[u8], fsync: bool) -> Result<()> {
+    refuse_special(path)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).map_err(|e| SynthError::io(dir, e))?;
     let tmp = temp_name(path);
@@ -121,6 +124,18 @@ fn write_atomic(path: &Path, bytes: &[u8], fsync: bool) -> Result<()> {
         let _ = std::fs::remove_file(&tmp);
         SynthError::io(path, e)
     })
+}
+
+/// Refuses to replace `path` if it is there and not a regular file (a symbolic link, a FIFO,
+/// a device, a folder): such a node is never replaced by a data set's file.
+fn refuse_special(path: &Path) -> Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if !m.is_file() => Err(SynthError::io(
+            path,
+            std::io::Error::other("not a regular file; not replaced"),
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// `.<name>.tmp<pid>` in the same directory: hidden, and distinct per process so that two
