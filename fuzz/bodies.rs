@@ -232,6 +232,10 @@ fn format1(weights: &[u8], json: &str) -> (Vec<u8>, String) {
     let bare = safetensors::serialize(t.tensors(), &None).expect("valid seed");
     let mut meta: serde_json::Value = serde_json::from_str(json).expect("valid seed");
     meta["format_version"] = 1.into();
+    // Format 1 predates the description checksum (its text is rewritten here).
+    meta.as_object_mut()
+        .expect("an object")
+        .remove("description_checksum");
     meta["weights_checksum"] = format!("{:016x}", bidirnet::data::model_io::fnv1a64(&bare)).into();
     (bare, meta.to_string())
 }

@@ -7,6 +7,13 @@
 //!   names, preprocessing, bidirnet version, and a checksum of the tensors;
 //! - `model.json`: the same [`ModelMeta`], as a readable copy.
 //!
+//! **Checksums.** The description holds the FNV-1a 64 of the tensors' bytes and, last, that of
+//! its own text (`description_checksum`, computed with 16 zeros in its place), so one flipped
+//! bit anywhere in the file, a stride or a class name as much as a weight, is refused at load.
+//! A model saved before the description checksum existed has none, and loads as before. A
+//! weight that is not finite (NaN, ±∞, or an F64 beyond f32's range in an f32 network) is
+//! refused at load: every prediction would be NaN.
+//!
 //! **One authoritative file** (format 2). Each file is written atomically (temporary file +
 //! rename), weights first, and the loader reads only `model.safetensors`: a run killed
 //! between the two renames leaves the new weights file, complete and self-describing, next to
@@ -138,6 +145,10 @@ pub struct ModelMeta {
     /// FNV-1a 64, as 16 hex digits, of the tensors' bytes concatenated in the order of the
     /// module doc (format 2), or of the whole `model.safetensors` file (format 1).
     pub weights_checksum: String,
+    /// FNV-1a 64, as 16 hex digits, of this description's text with 16 zeros in its place
+    /// (the last field); absent in models saved before it, which load unchecked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description_checksum: Option<String>,
 }
 
 /// A network with its metadata.
@@ -183,10 +194,8 @@ impl<F: Real> Model<F> {
     /// weights file in errors.
     pub fn to_bytes(&self, path: &Path) -> Result<(Vec<u8>, String)> {
         let tensors = self.tensors();
-        let meta = self.meta(&format!("{:016x}", tensors_checksum(&tensors)));
-        let mut json = serde_json::to_string_pretty(&meta)
-            .map_err(|e| Error::format(path, format!("cannot serialize: {e}")))?;
-        json.push('\n');
+        let mut meta = self.meta(&format!("{:016x}", tensors_checksum(&tensors)));
+        let json = described(&mut meta, path)?;
         let header = HashMap::from([(META_KEY.to_string(), json.clone())]);
         Ok((serialize_tensors::<F>(&tensors, Some(header), path)?, json))
     }
@@ -303,6 +312,7 @@ impl<F: Real> Model<F> {
             training: self.training.clone(),
             features: self.features.as_ref().map(|f| f.geometry.clone()),
             weights_checksum: weights_checksum.to_string(),
+            description_checksum: None,
         }
     }
 
@@ -438,6 +448,52 @@ fn read_features(t: &SafeTensors, g: &ConvGeometry, path: &Path) -> Result<ConvF
     ConvFeatures::new(g.clone(), parts).map_err(|m| Error::format(path, format!("features: {m}")))
 }
 
+/// The description checksum's place while the checksum is computed.
+const UNSUMMED: &str = "0000000000000000";
+
+/// The end of a description's text (pretty JSON and a newline): its checksum, the last field.
+fn checksum_tail(hex: &str) -> String {
+    format!(",\n  \"description_checksum\": \"{hex}\"\n}}\n")
+}
+
+/// The text of `meta` (pretty JSON and a newline) with its description checksum: the FNV-1a
+/// 64 of the text with [`UNSUMMED`] in the checksum's place. With the tensors' checksum
+/// inside it, one flipped bit anywhere in the file is refused at load.
+fn described(meta: &mut ModelMeta, path: &Path) -> Result<String> {
+    meta.description_checksum = Some(UNSUMMED.into());
+    let mut json = serde_json::to_string_pretty(&meta)
+        .map_err(|e| Error::format(path, format!("cannot serialize: {e}")))?;
+    json.push('\n');
+    let unsummed = checksum_tail(UNSUMMED);
+    let head = json
+        .strip_suffix(&unsummed)
+        .ok_or_else(|| Error::format(path, "the description does not end with its checksum"))?;
+    let sum = format!("{:016x}", fnv1a64(json.as_bytes()));
+    let text = format!("{head}{}", checksum_tail(&sum));
+    meta.description_checksum = Some(sum);
+    Ok(text)
+}
+
+/// Checks a description's text against its `description_checksum`, if it has one (a model
+/// saved by an earlier version has not, and loads unchecked).
+fn check_description_checksum(text: &str, meta: &ModelMeta, path: &Path) -> Result<()> {
+    let Some(sum) = &meta.description_checksum else {
+        return Ok(());
+    };
+    let matches = text.strip_suffix(&checksum_tail(sum)).is_some_and(|head| {
+        let h = fnv1a64_update(FNV_OFFSET, head.as_bytes());
+        let h = fnv1a64_update(h, checksum_tail(UNSUMMED).as_bytes());
+        format!("{h:016x}") == *sum
+    });
+    if !matches {
+        return Err(Error::format(
+            path,
+            "the model description does not match its checksum (corrupt file)",
+        ));
+    }
+    Ok(())
+}
+
 /// The bytes of a weights file, refused before reading when the file and the network built
 /// from it (its values once more, as f32 or f64) exceed the memory limit; the read stops
 /// at the size announced (a file that grows meanwhile is refused).
@@ -544,6 +600,7 @@ pub fn parse_meta(text: &str, path: &Path) -> Result<ModelMeta> {
             ),
         ));
     }
+    check_description_checksum(text, &meta, path)?;
     Ok(meta)
 }
 
@@ -659,19 +716,34 @@ fn tensor_values<F: Real>(
         ));
     }
     let data = view.data();
-    match view.dtype() {
-        Dtype::F32 => Ok(data
+    let values: Vec<F> = match view.dtype() {
+        Dtype::F32 => data
             .chunks_exact(4)
             .map(|c| F::lit(f32::from_le_bytes(c.try_into().unwrap()) as f64))
-            .collect()),
-        Dtype::F64 => Ok(data
+            .collect(),
+        Dtype::F64 => data
             .chunks_exact(8)
             .map(|c| F::lit(f64::from_le_bytes(c.try_into().unwrap())))
-            .collect()),
-        other => Err(Error::format(
+            .collect(),
+        other => {
+            return Err(Error::format(
+                path,
+                format!("tensor '{name}' has dtype {other:?}, expected F32 or F64"),
+            ))
+        }
+    };
+    // Checked as the network will hold them: an F64 value beyond f32's range is infinite in
+    // an f32 network.
+    match values.iter().position(|v| !v.as_f64().is_finite()) {
+        Some(i) => Err(Error::format(
             path,
-            format!("tensor '{name}' has dtype {other:?}, expected F32 or F64"),
+            format!(
+                "tensor '{name}' holds a non-finite value ({}) at index {i}; every prediction \
+                 would be NaN",
+                values[i].as_f64()
+            ),
         )),
+        None => Ok(values),
     }
 }
 
@@ -903,6 +975,98 @@ mod tests {
         assert_eq!(
             std::fs::read_to_string(dir.path().join(META_FILE)).unwrap(),
             json
+        );
+    }
+
+    /// A 4×4 image model: preprocessing, class names and layer sizes all in the header.
+    fn image_model(rng: &mut ChaCha8Rng) -> Model<f32> {
+        let aes = vec![SparseAutoencoder::init(16, 3, Transfer::Logsig, rng)];
+        Model {
+            network: StackedNetwork::new(aes, Softmax::init(3, 2, rng)).unwrap(),
+            class_names: vec!["sofa".into(), "background".into()],
+            preprocessing: Preprocessing::image(4, 4, "catmull-rom"),
+            training: serde_json::json!({"seed": 1, "weight_decay": 0.0001}),
+            features: None,
+        }
+    }
+
+    #[test]
+    fn every_flipped_bit_of_the_header_is_refused() {
+        let m = image_model(&mut ChaCha8Rng::seed_from_u64(8));
+        let (good, json) = m.to_bytes(Path::new("m")).unwrap();
+        assert!(json.contains("\"description_checksum\": \""), "{json}");
+        assert_eq!(
+            Model::<f32>::from_safetensors(&good, Path::new("m")).unwrap(),
+            m
+        );
+        // The 8-byte header length, then the JSON header with the description in it.
+        let header_end = 8 + u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
+        let mut loaded = Vec::new();
+        for i in 0..header_end {
+            for bit in 0..8 {
+                let mut bad = good.clone();
+                bad[i] ^= 1 << bit;
+                if Model::<f32>::from_safetensors(&bad, Path::new("m")).is_ok() {
+                    loaded.push((
+                        i,
+                        bit,
+                        String::from_utf8_lossy(&good[i..i + 1]).into_owned(),
+                    ));
+                }
+            }
+        }
+        assert!(loaded.is_empty(), "flips that loaded: {loaded:?}");
+        // The message of a flip inside the description: the stride of the example, a class
+        // name here ("sofa" → "sofc").
+        // Quoted inside the header's JSON string: \"sofa\".
+        let at = good.windows(8).position(|w| w == br#"\"sofa\""#).unwrap() + 5;
+        let mut bad = good.clone();
+        bad[at] ^= 0x02;
+        let e = load_err(&bad);
+        assert!(e.contains("does not match its checksum"), "{e}");
+    }
+
+    #[test]
+    fn a_description_saved_before_its_checksum_still_loads() {
+        let m = image_model(&mut ChaCha8Rng::seed_from_u64(8));
+        // `crafted` writes the description without `description_checksum`, as bidirnet did.
+        let old = crafted(&m, |_| {}, Dtype::F32, DENSE_FORMAT_VERSION);
+        assert_eq!(
+            Model::<f32>::from_safetensors(&old, Path::new("m")).unwrap(),
+            m
+        );
+    }
+
+    #[test]
+    fn non_finite_weights_are_refused_at_load() {
+        let m = model(&mut ChaCha8Rng::seed_from_u64(4));
+        let nan_bias = |t: &mut Vec<NamedTensor>| {
+            let last = t.last_mut().unwrap();
+            last.2[4..8].copy_from_slice(&f32::NAN.to_le_bytes());
+        };
+        let e = load_err(&crafted(&m, nan_bias, Dtype::F32, FORMAT_VERSION));
+        assert!(
+            e.contains("'softmax.bias' holds a non-finite value (NaN) at index 1"),
+            "{e}"
+        );
+        // F64 weights beyond f32's range are infinite in an f32 network.
+        let huge = |t: &mut Vec<NamedTensor>| {
+            for (_, _, bytes) in t.iter_mut() {
+                let values: Vec<f32> = bytes
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+                    .collect();
+                *bytes = values
+                    .iter()
+                    .flat_map(|v| f64::from(*v).to_le_bytes())
+                    .collect();
+            }
+            t[0].2[..8].copy_from_slice(&1e300f64.to_le_bytes());
+        };
+        let e = load_err(&crafted(&m, huge, Dtype::F64, FORMAT_VERSION));
+        assert!(
+            e.contains("'encoder1.weight' holds a non-finite value (inf)"),
+            "{e}"
         );
     }
 
