@@ -42,11 +42,41 @@ pub struct FuseArgs {
     out: PathBuf,
 }
 
+/// Refuses, before the association is built, a fusion whose S scenes and O objects (the
+/// score files' columns) need more than the memory limit: the association
+/// ([`Association::memory_bytes`]), the three methods' S × S confusion matrices, and with
+/// `--save-association` its JSON text (at most 25 bytes a number, as pretty JSON writes
+/// an f64 and its indentation).
+fn check_fusion_memory(inputs: &FusionInputs, save: bool) -> Result<()> {
+    let (s, o) = (inputs.scene_names.len(), inputs.object_names.len());
+    let entries = Association::memory_bytes(s, o) / 8;
+    let confusions = (s as u64).saturating_mul(s as u64).saturating_mul(3 * 8);
+    let json = if save { entries.saturating_mul(25) } else { 0 };
+    let bytes = (entries.saturating_mul(8))
+        .saturating_add(confusions)
+        .saturating_add(json);
+    let what = format!("fusing {s} scenes with {o} objects");
+    bidirnet::io::check_memory(&what, bytes)?;
+    Ok(())
+}
+
+/// The files `fuse` writes into `--out`.
+const OUT_FILES: [&str; 3] = ["predictions.csv", "table2.json", "table2.md"];
+
 pub fn run(a: FuseArgs) -> Result<()> {
     if a.top_k == 0 {
         anyhow::bail!("--top-k must be at least 1");
     }
     bidirnet::io::prepare_out(&a.out, &[])?;
+    let written = OUT_FILES.map(|name| a.out.join(name));
+    let mut outputs: Vec<(&str, &std::path::Path)> =
+        written.iter().map(|p| ("--out", p.as_path())).collect();
+    outputs.extend(
+        a.save_association
+            .as_deref()
+            .map(|p| ("--save-association", p)),
+    );
+    bidirnet::io::distinct_outputs(&outputs)?;
     if let Some(p) = &a.save_association {
         let inputs = [&a.scene_scores, &a.object_scores, &a.labels];
         let given = a.train_labels.iter().chain(&a.association);
@@ -58,6 +88,7 @@ pub fn run(a: FuseArgs) -> Result<()> {
         bidirnet::io::prepare_out_file(p, &inputs)?;
     }
     let inputs = FusionInputs::read(&a.scene_scores, &a.object_scores, &a.labels)?;
+    check_fusion_memory(&inputs, a.save_association.is_some())?;
     let assoc = match (&a.train_labels, &a.association) {
         (Some(t), _) => inputs.build_association(t)?,
         (None, Some(m)) => {
@@ -73,13 +104,11 @@ pub fn run(a: FuseArgs) -> Result<()> {
     let outcome = evaluate(&inputs, &assoc, a.top_k)?;
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("{}: cannot create the folder", a.out.display()))?;
-    write_atomic(
-        &a.out.join("predictions.csv"),
-        outcome.predictions_csv().as_bytes(),
-    )?;
-    write_json(&a.out.join("table2.json"), &outcome.table2)?;
+    let [predictions, table2_json, table2_md] = &written;
+    write_atomic(predictions, outcome.predictions_csv().as_bytes())?;
+    write_json(table2_json, &outcome.table2)?;
     let md = outcome.table2.to_markdown();
-    write_atomic(&a.out.join("table2.md"), md.as_bytes())?;
+    write_atomic(table2_md, md.as_bytes())?;
     print!("{md}");
     println!("wrote {}", a.out.display());
     Ok(())

@@ -14,8 +14,10 @@ use bidirnet::experiments::localizer::{
     load_scene, model_localize, model_localize_all, write_bench,
 };
 use bidirnet::io::{write_json, write_png};
-use bidirnet::vision::detect::{annotate_all, AllConfig};
-use bidirnet::vision::localize::{annotate, BlockBox, Detection, LocalizerConfig, Resample};
+use bidirnet::vision::detect::{annotate_all, candidate_bytes, most_candidates, AllConfig};
+use bidirnet::vision::localize::{
+    annotate, product_bytes, BlockBox, Detection, LocalizerConfig, Resample,
+};
 use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -154,19 +156,37 @@ impl<'a> LocalizeReport<'a> {
     }
 }
 
-/// Refuses a `--batch` whose blocks and activations (`min(batch, max_blocks)` rows of the
-/// raw input and of every layer, f32, twice for the products' outputs) exceed the memory
-/// limit.
-fn check_batch_memory(model: &Model<f32>, cfg: &LocalizerConfig) -> Result<()> {
-    let rows = cfg.batch.min(cfg.max_blocks) as u64;
-    let widths = model.network.layer_sizes().iter().sum::<usize>() + model.raw_input_len();
-    let bytes = rows.saturating_mul(widths as u64).saturating_mul(2 * 4);
-    bidirnet::io::check_memory(&format!("--batch {}", cfg.batch), bytes)?;
+/// Refuses, before the scene is read, a `--batch` or a `--refine` whose blocks and
+/// activations (that many rows of the raw input and of every layer, f32, twice for the
+/// products' outputs) exceed the memory limit, and with `--all` a `--max-blocks` whose
+/// candidates (every block above the threshold is kept until the suppression) do.
+fn check_batch_memory(model: &Model<f32>, cfg: &LocalizerConfig, all: bool) -> Result<()> {
+    let layers = model.network.layer_sizes();
+    let bytes = product_bytes(&layers, model.raw_input_len(), cfg, 4);
+    let flag = match cfg.refine > cfg.batch.min(cfg.max_blocks) {
+        true => format!("--refine {}", cfg.refine),
+        false => format!("--batch {}", cfg.batch),
+    };
+    bidirnet::io::check_memory(&flag, bytes)?;
+    if all {
+        let classes = model.class_names.len();
+        let what = format!(
+            "--max-blocks {} with --all (up to {} boxes above the threshold kept)",
+            cfg.max_blocks,
+            most_candidates(cfg, classes)
+        );
+        bidirnet::io::check_memory(&what, candidate_bytes(cfg, classes))?;
+    }
     Ok(())
 }
 
 pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
+    let outputs: Vec<(&str, &Path)> = [("--out", &a.out), ("--json", &a.json)]
+        .into_iter()
+        .filter_map(|(flag, p)| Some((flag, p.as_deref()?)))
+        .collect();
+    bidirnet::io::distinct_outputs(&outputs)?;
     for p in a.out.iter().chain(&a.json) {
         bidirnet::io::prepare_out_file(p, &[&a.model, &a.image])?;
     }
@@ -177,8 +197,20 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
         .as_deref()
         .map(|t| class_index(&model, t))
         .transpose()?;
-    let cfg = a.localizer.config(target, background_class(&model))?;
-    check_batch_memory(&model, &cfg)?;
+    let background = background_class(&model);
+    if let (Some(t), Some(name)) = (target, &a.target) {
+        if Some(t) == background {
+            anyhow::bail!(
+                "--target {name}: the background class is never an answer; look for one of the \
+                 objects {:?}",
+                (model.class_names.iter())
+                    .filter(|c| *c != name)
+                    .collect::<Vec<_>>()
+            );
+        }
+    }
+    let cfg = a.localizer.config(target, background)?;
+    check_batch_memory(&model, &cfg, a.all)?;
     if a.all {
         return run_localize_all(&a, &model, side, &cfg);
     }
@@ -335,9 +367,27 @@ pub struct LocalizeBenchArgs {
 
 pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     a.common.apply_threads()?;
+    let outputs: Vec<(&str, &Path)> = [
+        ("--json", &a.json),
+        ("--histogram", &a.histogram),
+        ("--pr-curve", &a.pr_curve),
+        ("--annotated", &a.annotated),
+    ]
+    .into_iter()
+    .filter_map(|(flag, p)| Some((flag, p.as_deref()?)))
+    .collect();
+    bidirnet::io::distinct_outputs(&outputs)?;
     let model = Model::<f32>::load(&a.model)?;
     let base = a.localizer.config(None, None)?;
-    check_batch_memory(&model, &base)?;
+    check_batch_memory(&model, &base, false)?;
+    if a.annotations.is_some() {
+        // The AP pass keeps every box above --ap-threshold.
+        let ap = LocalizerConfig {
+            threshold: a.ap_threshold,
+            ..base.clone()
+        };
+        check_batch_memory(&model, &ap, true)?;
+    }
     let inputs: Vec<&std::path::Path> = [
         Some(a.model.as_path()),
         a.scenes.as_deref(),

@@ -153,6 +153,24 @@ pub struct Threads {
     pub threads: Option<usize>,
 }
 
+/// The most worker threads `--threads` takes: a pool larger than any machine's cores only
+/// waits on itself, and starting 100 000 threads takes minutes before failing.
+const MAX_THREADS: usize = 1024;
+/// The stack each worker thread reserves (Rust's default for spawned threads, which rayon
+/// keeps), counted against the memory limit: `ulimit -v` counts it too.
+const THREAD_STACK_BYTES: u64 = 2 << 20;
+
+/// Refuses a `--threads` above [`MAX_THREADS`], or whose stacks exceed the memory limit.
+fn check_thread_count(n: usize) -> Result<()> {
+    if n > MAX_THREADS {
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        bail!("--threads {n}: at most {MAX_THREADS} threads (this machine has {cores} cores)");
+    }
+    let stacks = (n as u64).saturating_mul(THREAD_STACK_BYTES);
+    bidirnet::io::check_memory(&format!("--threads {n} (the threads' stacks)"), stacks)?;
+    Ok(())
+}
+
 /// Sizes the thread pools (rayon, and the GEMM's through MATMUL_NUM_THREADS) to `threads`,
 /// or to every core.
 pub fn apply_threads(threads: Option<usize>) -> Result<()> {
@@ -165,6 +183,7 @@ pub fn apply_threads(threads: Option<usize>) -> Result<()> {
         if n == 0 {
             bail!("--threads must be at least 1");
         }
+        check_thread_count(n)?;
         // matrixmultiply reads this once, at its first threaded product.
         std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
         rayon::ThreadPoolBuilder::new()

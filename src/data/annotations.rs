@@ -196,7 +196,20 @@ fn parent(path: &Path) -> PathBuf {
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
+/// The bytes a JSON tree ([`Value`]) holds per byte of its text: measured 11 (1.18 GB peak
+/// for a COCO file of 107 MB, text included), rounded up.
+const JSON_TREE_PER_TEXT_BYTE: u64 = 12;
+
+/// The JSON tree of `text`, refused up front when it would exceed the memory limit.
 fn parse_json(text: &str, path: &Path) -> Result<Value> {
+    crate::io::check_memory(
+        &format!(
+            "{}: the JSON tree of {} MiB of text",
+            path.display(),
+            text.len().div_ceil(1 << 20)
+        ),
+        (text.len() as u64).saturating_mul(JSON_TREE_PER_TEXT_BYTE),
+    )?;
     serde_json::from_str(text).map_err(|e| Error::format(path, format!("not valid JSON: {e}")))
 }
 

@@ -256,19 +256,7 @@ pub fn decode_image(path: &Path) -> Result<image::DynamicImage> {
     if reader.format().is_none() {
         return Err(Error::format(path, "not an image file (unknown format)"));
     }
-    let upright = || -> image::ImageResult<image::DynamicImage> {
-        let mut decoder = reader.into_decoder()?;
-        // `ImageReader::decode`'s own check, which `into_decoder` leaves to the caller.
-        limits().reserve(decoder.total_bytes())?;
-        // An unreadable EXIF block leaves the pixels as stored.
-        let orientation = decoder
-            .orientation()
-            .unwrap_or(image::metadata::Orientation::NoTransforms);
-        let mut img = image::DynamicImage::from_decoder(decoder)?;
-        img.apply_orientation(orientation);
-        Ok(img)
-    };
-    upright().map_err(|e| match e {
+    let refused = |e: image::ImageError| match e {
         image::ImageError::Limits(_) => Error::format(
             path,
             format!(
@@ -277,7 +265,24 @@ pub fn decode_image(path: &Path) -> Result<image::DynamicImage> {
             ),
         ),
         e => Error::format(path, format!("cannot decode image: {e}")),
-    })
+    };
+    let mut decoder = reader.into_decoder().map_err(refused)?;
+    // `ImageReader::decode`'s own check, which `into_decoder` leaves to the caller.
+    limits().reserve(decoder.total_bytes()).map_err(refused)?;
+    // The pixels and the converted copy every reader makes (gray, RGB), under the memory
+    // limit as well as the decoder's.
+    let (w, h) = decoder.dimensions();
+    crate::io::check_memory(
+        &format!("{}: an image of {w} × {h} pixels", path.display()),
+        decoder.total_bytes().saturating_mul(2),
+    )?;
+    // An unreadable EXIF block leaves the pixels as stored.
+    let orientation = decoder
+        .orientation()
+        .unwrap_or(image::metadata::Orientation::NoTransforms);
+    let mut img = image::DynamicImage::from_decoder(decoder).map_err(refused)?;
+    img.apply_orientation(orientation);
+    Ok(img)
 }
 
 #[cfg(test)]

@@ -15,32 +15,54 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::Path;
 
-/// The model's square input side, checked.
-pub fn input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
-    if model.features.is_some() {
-        bail!(
-            "{}: the randomized block localizer takes dense models; this one has convolutional features",
-            path.display()
-        );
-    }
-    let n = model.network.input_size();
-    let side = (n as f64).sqrt().round() as usize;
-    if side * side != n {
-        bail!(
-            "{}: the model's input ({n} values) is not a square image",
-            path.display()
-        );
-    }
-    Ok(side)
-}
-
-/// The model's square input side for a dense model; for a model with convolutional features,
-/// the features' input side (searched through [`crate::vision::conv_blocks`]).
+/// The side S of the square gray images a model reads, from its own description (its
+/// preprocessing, and for a model with convolutional features their geometry), never guessed
+/// from the number of inputs: a model of vectors, of non-square or of colour images cannot be
+/// searched by the randomized block localizer and is refused, naming `path`. A dense model
+/// is searched by [`localize`], one with features through [`crate::vision::conv_blocks`].
 pub fn any_input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
-    match &model.features {
-        Some(f) => Ok(f.geometry.image_width),
-        None => input_side(model, path),
+    let p = &model.preprocessing;
+    let (h, w) = match (p.kind.as_str(), p.image_height, p.image_width) {
+        ("image", Some(h), Some(w)) => (h, w),
+        _ => bail!(
+            "{}: the model reads {:?} inputs, not images; the localizer searches images",
+            path.display(),
+            p.kind
+        ),
+    };
+    if h != w {
+        bail!(
+            "{}: the model reads {h} × {w} images; the localizer searches square blocks, so it \
+             takes models of square images",
+            path.display()
+        );
     }
+    if p.channels() != 1 {
+        bail!(
+            "{}: the model reads images of {} channels; the localizer searches gray scenes",
+            path.display(),
+            p.channels()
+        );
+    }
+    let (raw, what) = match &model.features {
+        Some(f) => (
+            (f.geometry.image_height, f.geometry.image_width),
+            "its features read",
+        ),
+        None => {
+            let n = model.network.input_size();
+            ((n / w.max(1), w), "its network reads")
+        }
+    };
+    if raw != (h, w) || model.raw_input_len() != h * w {
+        bail!(
+            "{}: the model's preprocessing gives {h} × {w} images, {what} {} × {}",
+            path.display(),
+            raw.0,
+            raw.1
+        );
+    }
+    Ok(w)
 }
 
 /// [`localize`] for a dense model, [`localize_conv`] for one with convolutional features.
@@ -222,10 +244,9 @@ pub fn bench_scenes(
             let truth = object_box(obj);
             let iou = det.block.as_ref().map_or(0.0, |b| b.iou(&truth));
             if let Some(dir) = annotated {
-                let name = format!(
-                    "{}_{}.png",
+                let name = crate::io::fitted_name(
                     entry.file.trim_end_matches(".png"),
-                    obj.class.name()
+                    &format!("_{}.png", obj.class.name()),
                 );
                 write_png(&dir.join(name), &annotate(&scene, &det, &model.class_names))?;
             }

@@ -33,7 +33,8 @@ use crate::network::conv::{cells, standardize, ConvFeatures, Pooling};
 use crate::network::stack::StackedNetwork;
 use crate::vision::detect::{search_all, AllConfig, AllDetections};
 use crate::vision::localize::{
-    area_resample, check_target, search, BlockBox, Detection, Integral, LocalizerConfig,
+    area_resample, check_product_memory, check_target, search, BlockBox, Detection, Integral,
+    LocalizerConfig,
 };
 use image::GrayImage;
 use ndarray::{Array1, Array2, ArrayView1};
@@ -65,7 +66,8 @@ fn check_conv(
             features.output_len()
         )));
     }
-    check_target(net, cfg)
+    check_target(net, cfg)?;
+    check_product_memory(net, net.input_size(), cfg)
 }
 
 /// The pyramid of a scene for a search under `cfg`: from the scale that brings the smallest
@@ -78,7 +80,46 @@ pub fn scene_pyramid<'a>(
     let (w, h) = scene.dimensions();
     let smallest = (cfg.min_block * f64::from(w.min(h))).ceil();
     let scales = pyramid_scales(w, h, features.geometry.image_width, smallest, PYRAMID_STEP);
+    crate::io::check_memory(
+        &format!(
+            "the feature pyramid of a {w} × {h} scene ({} levels)",
+            scales.len()
+        ),
+        pyramid_bytes(features, (w, h), &scales),
+    )?;
     FeaturePyramid::new(features, scene, &scales)
+}
+
+/// The bytes a scene's pyramid holds ([`FeaturePyramid::new`]): the scene's integral image
+/// (8 bytes a pixel), every level's integral images of its K maps (8 bytes a position and
+/// map), and while the largest level is computed, its pixels, patches (d values each),
+/// filter responses and maps, in f32.
+pub fn pyramid_bytes(features: &ConvFeatures, (w, h): (u32, u32), scales: &[f64]) -> u64 {
+    let g = &features.geometry;
+    let (p, stride) = (g.patch_size as u64, g.stride.max(1) as u64);
+    let k = features.n_maps() as u64;
+    let per_position = (g.patch_len() + features.n_filters()) as u64 + k;
+    let steps = |n: u64| if n < p { 0 } else { (n - p) / stride + 1 };
+    let scene = (u64::from(w) + 1)
+        .saturating_mul(u64::from(h) + 1)
+        .saturating_mul(8);
+    let (mut held, mut largest) = (0u64, 0u64);
+    for &scale in scales {
+        let (lw, lh) = level_size((w, h), scale);
+        let (rows, cols) = (steps(lh.into()), steps(lw.into()));
+        let table = (rows + 1).saturating_mul(cols + 1).saturating_mul(k);
+        held = held.saturating_add(table.saturating_mul(8));
+        let pixels = u64::from(lw).saturating_mul(lh.into());
+        let work = pixels.saturating_add(rows.saturating_mul(cols).saturating_mul(per_position));
+        largest = largest.max(work.saturating_mul(4));
+    }
+    scene.saturating_add(held).saturating_add(largest)
+}
+
+/// The size of the scene `(w, h)` resized by `scale` (at least one pixel a side).
+fn level_size((w, h): (u32, u32), scale: f64) -> (u32, u32) {
+    let side = |n: u32| ((f64::from(n) * scale).floor() as u32).max(1);
+    (side(w), side(h))
 }
 
 /// [`crate::vision::localize::localize`] for a model with convolutional features: the same
@@ -168,7 +209,7 @@ impl<'a> FeaturePyramid<'a> {
                 "integral-image block features need mean pooling (max pooling has no integral image)".into(),
             ));
         }
-        let integral = Integral::new(scene);
+        let integral = Integral::new(scene)?;
         let levels = scales
             .iter()
             .map(|&scale| level(features, scene, &integral, scale))
@@ -229,10 +270,7 @@ fn level(
     scale: f64,
 ) -> Result<Level> {
     let g = &features.geometry;
-    let (w, h) = (
-        ((f64::from(scene.width()) * scale).floor() as u32).max(1),
-        ((f64::from(scene.height()) * scale).floor() as u32).max(1),
-    );
+    let (w, h) = level_size(scene.dimensions(), scale);
     let mut geometry = g.clone();
     geometry.image_height = h as usize;
     geometry.image_width = w as usize;
@@ -245,10 +283,6 @@ fn level(
         Error::InvalidParameter(format!("pyramid level ×{scale:.3} ({w}×{h}): {e}"))
     })?;
     let (rows, cols) = at_level.geometry.map_size();
-    crate::io::check_memory(
-        "the feature maps' integral images",
-        ((rows + 1) * (cols + 1) * k * 8) as u64,
-    )?;
     // The localizer's `Area` resampling (a box filter from the scene's summed-area table),
     // as the detector's training crops are resized: O(1) per pixel of the level.
     let whole = BlockBox {

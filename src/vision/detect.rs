@@ -136,8 +136,24 @@ pub fn localize_all<F: Real>(
 ) -> Result<AllDetections> {
     let start = Instant::now();
     check_search(net, input_side, cfg)?;
-    let mut inputs = pixel_inputs(scene, input_side, cfg);
+    let mut inputs = pixel_inputs(scene, input_side, cfg)?;
     search_all(net, scene.dimensions(), cfg, all, &mut inputs, start, rng)
+}
+
+/// The most candidates a search of `localize_all` can keep: each of the `max_blocks` blocks
+/// gives one box per class reaching the threshold t, and probabilities summing to 1, at most
+/// ⌊1/t⌋ classes reach it (1 with a target).
+pub fn most_candidates(cfg: &LocalizerConfig, classes: usize) -> u64 {
+    let per_block = match cfg.target {
+        Some(_) => 1,
+        None => classes.min((1.0 / cfg.threshold).floor().max(1.0) as usize),
+    };
+    (cfg.max_blocks as u64).saturating_mul(per_block as u64)
+}
+
+/// The bytes of [`most_candidates`] boxes.
+pub fn candidate_bytes(cfg: &LocalizerConfig, classes: usize) -> u64 {
+    most_candidates(cfg, classes).saturating_mul(std::mem::size_of::<BoxScore>() as u64)
 }
 
 /// The search of [`localize_all`] over blocks whose inputs `inputs` computes.
@@ -151,6 +167,15 @@ pub(super) fn search_all<F: Real>(
     rng: &mut impl Rng,
 ) -> Result<AllDetections> {
     all.validate()?;
+    let classes = net.num_classes();
+    crate::io::check_memory(
+        &format!(
+            "keeping the blocks above the threshold (up to {} of {} blocks)",
+            most_candidates(cfg, classes),
+            cfg.max_blocks
+        ),
+        candidate_bytes(cfg, classes),
+    )?;
     let range = side_range(w, h, cfg)?;
     let mut candidates = Vec::new();
     let mut tried = 0;

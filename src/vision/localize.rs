@@ -190,6 +190,12 @@ impl LocalizerConfig {
         if self.max_blocks == 0 {
             return bad("localizer max_blocks must be ≥ 1".into());
         }
+        if self.target.is_some() && self.target == self.background {
+            return bad(format!(
+                "the target class {} is the background class, which is never an answer",
+                self.target.unwrap_or_default()
+            ));
+        }
         if let Some(r) = self
             .aspect_ratios
             .iter()
@@ -330,10 +336,12 @@ pub(super) struct Integral {
 }
 
 impl Integral {
-    pub(super) fn new(img: &GrayImage) -> Self {
+    /// The table of `img`, refused above the memory limit (8 bytes a pixel).
+    pub(super) fn new(img: &GrayImage) -> Result<Self> {
         let (w, h) = (img.width() as usize, img.height() as usize);
         let stride = w + 1;
-        let mut sum = vec![0u64; stride * (h + 1)];
+        let what = format!("the integral image of a {w} × {h} scene");
+        let mut sum: Vec<u64> = crate::io::try_zeroed(&what, stride * (h + 1))?;
         let raw = img.as_raw();
         for y in 0..h {
             let mut row = 0u64;
@@ -342,7 +350,7 @@ impl Integral {
                 sum[(y + 1) * stride + x + 1] = sum[y * stride + x + 1] + row;
             }
         }
-        Self { stride, sum }
+        Ok(Self { stride, sum })
     }
 
     /// Σ of pixels in columns `[x0, x1)`, rows `[y0, y1)`.
@@ -473,7 +481,9 @@ pub fn extract_blocks<F: Real>(
     resample: Resample,
 ) -> Result<Array2<F>> {
     check_blocks(scene, blocks, side)?;
-    let integral = (resample == Resample::Area).then(|| Integral::new(scene));
+    let integral = (resample == Resample::Area)
+        .then(|| Integral::new(scene))
+        .transpose()?;
     let mut out = vec![F::zero(); blocks.len() * side * side];
     fill(scene, integral.as_ref(), blocks, side, &mut out);
     to_matrix(out, blocks.len(), side)
@@ -494,7 +504,7 @@ pub fn localize<F: Real>(
 ) -> Result<Detection> {
     let start = Instant::now();
     check_search(net, input_side, cfg)?;
-    let mut inputs = pixel_inputs(scene, input_side, cfg);
+    let mut inputs = pixel_inputs(scene, input_side, cfg)?;
     search(net, scene.dimensions(), cfg, &mut inputs, start, rng)
 }
 
@@ -506,13 +516,15 @@ pub(super) fn pixel_inputs<'a, F: Real>(
     scene: &'a GrayImage,
     input_side: usize,
     cfg: &LocalizerConfig,
-) -> impl FnMut(&[BlockBox]) -> Result<Array2<F>> + 'a {
-    let integral = (cfg.resample == Resample::Area).then(|| Integral::new(scene));
-    move |blocks: &[BlockBox]| {
+) -> Result<impl FnMut(&[BlockBox]) -> Result<Array2<F>> + 'a> {
+    let integral = (cfg.resample == Resample::Area)
+        .then(|| Integral::new(scene))
+        .transpose()?;
+    Ok(move |blocks: &[BlockBox]| {
         let mut buf = vec![F::zero(); blocks.len() * input_side * input_side];
         fill(scene, integral.as_ref(), blocks, input_side, &mut buf);
         to_matrix(buf, blocks.len(), input_side)
-    }
+    })
 }
 
 /// The search of [`localize`] over blocks whose inputs `inputs` computes.
@@ -658,7 +670,7 @@ fn jittered(b: &BlockBox, w: u32, h: u32, rng: &mut impl Rng) -> BlockBox {
 }
 
 /// Checks a search's configuration against the network: a valid `cfg`, `S²` inputs, a
-/// target class the network has.
+/// target class the network has, products that fit the memory limit.
 pub(super) fn check_search<F: Real>(
     net: &StackedNetwork<F>,
     input_side: usize,
@@ -671,7 +683,33 @@ pub(super) fn check_search<F: Real>(
             net.input_size()
         )));
     }
-    check_target(net, cfg)
+    check_target(net, cfg)?;
+    check_product_memory(net, net.input_size(), cfg)
+}
+
+/// The bytes of the largest product of a search: its rows (a batch of `min(batch,
+/// max_blocks)` blocks, or the `refine` blocks around a hit) times the raw input of a block
+/// (`raw_len` values) and every layer's width, inputs and outputs (2×), in `F`.
+pub fn product_bytes(
+    layer_sizes: &[usize],
+    raw_len: usize,
+    cfg: &LocalizerConfig,
+    f: usize,
+) -> u64 {
+    let rows = cfg.batch.min(cfg.max_blocks).max(cfg.refine) as u64;
+    let widths = (layer_sizes.iter().sum::<usize>() as u64).saturating_add(raw_len as u64);
+    rows.saturating_mul(widths).saturating_mul(2 * f as u64)
+}
+
+/// Refuses a search whose largest product ([`product_bytes`]) exceeds the memory limit.
+pub(super) fn check_product_memory<F: Real>(
+    net: &StackedNetwork<F>,
+    raw_len: usize,
+    cfg: &LocalizerConfig,
+) -> Result<()> {
+    let rows = cfg.batch.min(cfg.max_blocks).max(cfg.refine);
+    let bytes = product_bytes(&net.layer_sizes(), raw_len, cfg, std::mem::size_of::<F>());
+    crate::io::check_memory(&format!("a localizer product of {rows} blocks"), bytes)
 }
 
 /// Checks that the target class, if any, is one of the network's.
@@ -1329,7 +1367,7 @@ mod tests {
         let blocks =
             random_blocks(640, 480, &cfg, 1000, &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
         let t = Instant::now();
-        let ii = Integral::new(&scene);
+        let ii = Integral::new(&scene).unwrap();
         println!(
             "integral image of 640x480: {:.2} ms",
             t.elapsed().as_secs_f64() * 1e3

@@ -53,6 +53,10 @@ impl Association {
         n_objects: usize,
     ) -> Result<Self> {
         check_label_inputs(scenes, objects, n_scenes, n_objects)?;
+        crate::io::check_memory(
+            &format!("the association of {n_scenes} scenes × {n_objects} objects"),
+            Self::memory_bytes(n_scenes, n_objects),
+        )?;
         let mut scene_counts = vec![0; n_scenes];
         let mut object_counts = vec![0; n_objects];
         let mut cooccurrence = Array2::zeros((n_scenes, n_objects));
@@ -64,6 +68,16 @@ impl Association {
             }
         }
         Ok(Self::from_counts(cooccurrence, scene_counts, object_counts))
+    }
+
+    /// The bytes Algorithm 1 holds for `s` scenes and `o` objects: n(s, o), P(o | s), M₂ and
+    /// M (s × o each) and M₁ (s × s), 8 bytes an entry.
+    pub fn memory_bytes(s: usize, o: usize) -> u64 {
+        let (s, o) = (s as u64, o as u64);
+        let rectangles = s.saturating_mul(o).saturating_mul(4);
+        rectangles
+            .saturating_add(s.saturating_mul(s))
+            .saturating_mul(8)
     }
 
     /// Algorithm 1 on samples with exactly one label on each side (the proof of concept:
