@@ -293,6 +293,8 @@ pub fn run(
                 &out.join(name),
                 &std::fs::read(&src).with_context(|| format!("{}", src.display()))?,
             )?;
+        } else {
+            crate::io::remove_stale(&out.join(name))?;
         }
     }
     let fig = &out.join("figures");
@@ -307,15 +309,20 @@ pub fn run(
         100,
         &fig.join("weights_office_layer1.png"),
     )?;
-    if let Some(f) = &trained.model.features {
-        figures::whitening(f, &test, 8, &fig.join("whitening_office.png"))?;
-    }
-    if trained.model.features.is_none() {
-        figures::reconstructions(
-            &trained.model,
-            &test,
-            &fig.join("reconstructions_office.png"),
-        )?;
+    // A model draws one of the two; the other, from an earlier run, is removed.
+    let (whitening, reconstructions) = (
+        fig.join("whitening_office.png"),
+        fig.join("reconstructions_office.png"),
+    );
+    match &trained.model.features {
+        Some(f) => {
+            figures::whitening(f, &test, 8, &whitening)?;
+            crate::io::remove_stale(&reconstructions)?;
+        }
+        None => {
+            figures::reconstructions(&trained.model, &test, &reconstructions)?;
+            crate::io::remove_stale(&whitening)?;
+        }
     }
     let localizer = if a.data.is_none() && a.localizer {
         let detector_seed: u64 = master.random();
@@ -328,6 +335,9 @@ pub fn run(
     } else {
         if a.localizer {
             obs.note("the localizer stage needs the built-in office classes; skipped for --data");
+        }
+        for stale in ["localizer.json", "localizer_histogram.png"] {
+            crate::io::remove_stale(&out.join(stale))?;
         }
         None
     };

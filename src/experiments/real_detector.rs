@@ -550,6 +550,18 @@ pub fn run(
         max_images,
         obs,
     )?;
+    // An earlier run of more validation sets wrote val_<i> files for i past this run's.
+    for i in val.len().. {
+        let (json, pr) = (
+            out.join(format!("val_{i}.json")),
+            out.join(format!("val_{i}_pr.png")),
+        );
+        if !json.exists() && !pr.exists() {
+            break;
+        }
+        crate::io::remove_stale(&json)?;
+        crate::io::remove_stale(&pr)?;
+    }
     let mut summaries = vec![];
     for (i, r) in val.iter().enumerate() {
         let json = out.join(format!("val_{i}.json"));

@@ -293,28 +293,31 @@ const FEATURES_STREAM: u64 = 0xF3A7;
 const FILTERS_DRAWN: usize = 400;
 
 /// Saves the model, `report.json`, the confusion matrices and, for a model with
-/// convolutional features, its filters (`filters.png`) into `out`.
+/// convolutional features, its filters (`filters.png`) into `out`; a figure of an earlier run
+/// that this one does not draw (no test set, no features) is removed, so that none sits
+/// next to the new model.
 pub fn save_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
     t.model.save(out)?;
     write_json(&out.join("report.json"), &t.report)?;
-    if let Some(f) = &t.model.features {
-        super::figures::conv_filters(f, FILTERS_DRAWN, &out.join("filters.png"))?;
+    let filters = out.join("filters.png");
+    match &t.model.features {
+        Some(f) => super::figures::conv_filters(f, FILTERS_DRAWN, &filters)?,
+        None => crate::io::remove_stale(&filters)?,
     }
     for (name, eval) in [
         ("before_finetune", &t.report.before_finetune),
         ("after_finetune", &t.report.after_finetune),
     ] {
-        if let Some(e) = eval {
-            let cm = crate::eval::metrics::ConfusionMatrix::from_counts(
-                e.classes.clone(),
-                e.confusion.clone(),
-            )?;
-            confusion_png(
-                &cm,
-                &format!("{title} ({})", name.replace('_', " ")),
-                &out.join(format!("confusion_{name}.png")),
-            )?;
-        }
+        let path = out.join(format!("confusion_{name}.png"));
+        let Some(e) = eval else {
+            crate::io::remove_stale(&path)?;
+            continue;
+        };
+        let cm = crate::eval::metrics::ConfusionMatrix::from_counts(
+            e.classes.clone(),
+            e.confusion.clone(),
+        )?;
+        confusion_png(&cm, &format!("{title} ({})", name.replace('_', " ")), &path)?;
     }
     Ok(())
 }
