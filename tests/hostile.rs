@@ -76,8 +76,33 @@ fn save_model(dir: &Path, name: &str, side: usize, classes: &[&str]) -> PathBuf 
         features: None,
     };
     let path = dir.join(name);
-    model.save(&path).unwrap();
+    save_for_bin(&model, &path);
     path
+}
+
+/// Saves `model` into `path` as the binary under test reads it: for an older build
+/// (`BIDIRNET_BIN`), without the description checksum it does not know, as it wrote models
+/// (the form this build still loads).
+fn save_for_bin(model: &Model<f32>, path: &Path) {
+    use bidirnet::data::model_io::{META_KEY, WEIGHTS_FILE};
+    model.save(path).unwrap();
+    if std::env::var_os("BIDIRNET_BIN").is_none() {
+        return;
+    }
+    let weights = path.join(WEIGHTS_FILE);
+    let bytes = fs::read(&weights).unwrap();
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let text = &header.metadata().as_ref().unwrap()[META_KEY];
+    let mut meta: serde_json::Value = serde_json::from_str(text).unwrap();
+    meta.as_object_mut().unwrap().remove("description_checksum");
+    let text = serde_json::to_string_pretty(&meta).unwrap() + "\n";
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let info = std::collections::HashMap::from([(META_KEY.to_string(), text)]);
+    fs::write(
+        &weights,
+        safetensors::serialize(st.tensors(), &Some(info)).unwrap(),
+    )
+    .unwrap();
 }
 
 /// A 64×64 scene PNG at `path`.
@@ -1057,4 +1082,526 @@ fn an_ap_threshold_outside_zero_one_is_refused_naming_its_flag() {
             &["--ap-threshold", "(0, 1]"],
         );
     }
+}
+
+// ---------- issue #26, round three: outputs, memory, models ----------
+
+/// Runs `cmd` as [`run`] does, killing it after 60 s.
+fn run_command(mut cmd: Command, what: &str) -> Output {
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the command runs");
+    let start = Instant::now();
+    while child.try_wait().expect("waitable").is_none() {
+        if start.elapsed() > Duration::from_secs(60) {
+            child.kill().expect("killable");
+            panic!("{what} hung");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().expect("output")
+}
+
+/// `bidirnet args` run in the folder `cwd`.
+fn run_in(cwd: &Path, args: &[&str]) -> Output {
+    let mut cmd = Command::new(bin());
+    cmd.args(args).current_dir(cwd);
+    run_command(cmd, &format!("bidirnet {args:?}"))
+}
+
+/// `bidirnet args` under `ulimit -v kib` (the address space the process may map).
+fn run_under_ulimit(kib: u64, args: &[&str]) -> Output {
+    let mut cmd = Command::new("sh");
+    cmd.arg("-c")
+        .arg(format!("ulimit -v {kib} && exec \"$0\" \"$@\""))
+        .arg(bin())
+        .args(args);
+    run_command(cmd, &format!("bidirnet {args:?} under ulimit -v {kib}"))
+}
+
+/// Expects `out` to be one `error:` line saying `what`, before any work (nothing on stdout).
+fn refused_up_front(out: &Output, what: &[&str]) {
+    refused(out, what);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
+    assert!(err.starts_with("error: "), "{err}");
+    assert!(
+        out.stdout.is_empty(),
+        "worked first: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
+
+/// The arguments of `localize` of `model` on `scene`, four blocks, with `extra`.
+fn localize_args<'a>(model: &'a Path, scene: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
+        "localize",
+        "--model",
+        s(model),
+        "--image",
+        s(scene),
+        "--max-blocks",
+        "4",
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    args
+}
+
+#[cfg(unix)]
+fn is_fifo(p: &Path) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    fs::metadata(p).is_ok_and(|m| m.file_type().is_fifo())
+}
+
+#[cfg(unix)]
+#[test]
+fn an_output_that_is_not_a_regular_file_is_written_into_never_replaced() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = save_model(dir.path(), "m", 16, &["sofa", "chair", "background"]);
+    let scene = dir.path().join("s.png");
+    scene_png(&scene);
+    let fifo = dir.path().join("out.json");
+    if !make_fifo(&fifo) {
+        eprintln!("skipped: no mkfifo");
+        return;
+    }
+    // Nobody reads the FIFO: an error, no hang, and the FIFO stays (directly or via a link).
+    let link = dir.path().join("link.json");
+    std::os::unix::fs::symlink(&fifo, &link).unwrap();
+    for out in [&fifo, &link] {
+        let o = run(&localize_args(&model, &scene, &["--json", s(out)]));
+        refused(&o, &["a FIFO that nobody reads"]);
+        assert!(is_fifo(&fifo), "the FIFO was replaced");
+        assert!(fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+    }
+    // With a reader, the JSON goes through the FIFO.
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || fs::read_to_string(fifo).unwrap())
+    };
+    std::thread::sleep(Duration::from_millis(100));
+    let o = run(&localize_args(&model, &scene, &["--json", s(&fifo)]));
+    if !o.status.success() {
+        // Releases the reader, which would wait for a writer forever.
+        drop(fs::OpenOptions::new().write(true).open(&fifo));
+    }
+    let read = reader.join().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(read.contains("\"blocks_tried\""), "{read}");
+    assert!(is_fifo(&fifo));
+    // `-` and /proc/self/fd/1 are the standard output: no file named "-" appears.
+    for stdout in ["-", "/proc/self/fd/1"] {
+        let o = run_in(
+            dir.path(),
+            &localize_args(&model, &scene, &["--json", stdout]),
+        );
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(text.contains("\"blocks_tried\""), "{stdout}: {text}");
+        assert!(!dir.path().join("-").exists());
+    }
+    // A character device (a copy of /dev/null's node, where root may make one).
+    let null = dir.path().join("null");
+    let made = Command::new("mknod")
+        .args([s(&null), "c", "1", "3"])
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|st| st.success());
+    if made {
+        let o = run(&localize_args(&model, &scene, &["--out", s(&null)]));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        use std::os::unix::fs::FileTypeExt;
+        let kind = fs::symlink_metadata(&null).unwrap().file_type();
+        assert!(kind.is_char_device(), "the device was replaced");
+    }
+}
+
+#[test]
+fn two_outputs_naming_the_same_file_are_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = save_model(dir.path(), "m", 16, &["sofa", "chair", "background"]);
+    let scene = dir.path().join("s.png");
+    scene_png(&scene);
+    let x = dir.path().join("x.png");
+    let o = run(&localize_args(
+        &model,
+        &scene,
+        &["--out", s(&x), "--json", s(&x)],
+    ));
+    refused_up_front(&o, &["x.png", "--out and --json name the same output"]);
+    #[cfg(unix)]
+    {
+        let link = dir.path().join("link.png");
+        std::os::unix::fs::symlink(&x, &link).unwrap();
+        let o = run(&localize_args(
+            &model,
+            &scene,
+            &["--out", s(&x), "--json", s(&link)],
+        ));
+        refused_up_front(&o, &["--out and --json name the same output"]);
+    }
+    let scenes = scenes_dir(dir.path(), "s.png");
+    let b = dir.path().join("b.out");
+    let o = bench(
+        dir.path(),
+        &scenes,
+        &["--json", s(&b), "--histogram", s(&b)],
+    );
+    refused_up_front(&o, &["--json and --histogram name the same output"]);
+    let data = image_folder(dir.path());
+    let m8 = save_model(dir.path(), "m8", 8, &["a", "b"]);
+    let e = fails(&[
+        "eval",
+        "--model",
+        s(&m8),
+        "--data",
+        s(&data),
+        "--json",
+        s(&x),
+        "--png",
+        s(&x),
+    ]);
+    says(&e, &["--json and --png name the same output"]);
+    // fuse: --save-association onto one of the files of --out.
+    let csv = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        fs::write(&p, text).unwrap();
+        p
+    };
+    let (sc, ob) = (
+        csv("S.csv", "id,a,b\n1,0.5,0.5\n"),
+        csv("O.csv", "id,x\n1,1\n"),
+    );
+    let (l, t) = (
+        csv("L.csv", "id,scene\n1,a\n"),
+        csv("T.csv", "id,scene,objects\n1,a,x\n"),
+    );
+    let out = dir.path().join("fused");
+    let e = fails(&[
+        "fuse",
+        "--scene-scores",
+        s(&sc),
+        "--object-scores",
+        s(&ob),
+        "--labels",
+        s(&l),
+        "--train-labels",
+        s(&t),
+        "--out",
+        s(&out),
+        "--save-association",
+        s(&out.join("table2.json")),
+    ]);
+    says(&e, &["--out and --save-association name the same output"]);
+}
+
+#[test]
+fn a_long_legal_output_name_is_written_and_a_longer_one_refused_up_front() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = save_model(dir.path(), "m", 16, &["sofa", "chair", "background"]);
+    let scene = dir.path().join("s.png");
+    scene_png(&scene);
+    // 255 bytes, the longest legal name: its temporary must fit too.
+    let longest = dir.path().join(format!("{}.json", "a".repeat(250)));
+    let o = run(&localize_args(&model, &scene, &["--json", s(&longest)]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(longest.is_file());
+    let longer = dir.path().join(format!("{}.json", "a".repeat(251)));
+    let o = run(&localize_args(&model, &scene, &["--json", s(&longer)]));
+    refused_up_front(&o, &["256 bytes long", "at most 255"]);
+    // An annotated scene named after a scene file of 254 bytes: cut to fit, not failed.
+    let file = format!("{}.png", "b".repeat(250));
+    let scenes = scenes_dir(dir.path(), &file);
+    scene_png(&scenes.join(&file));
+    let annotated = dir.path().join("annotated");
+    let o = bench(dir.path(), &scenes, &["--annotated", s(&annotated)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let names: Vec<String> = fs::read_dir(&annotated)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names.len(), 1, "{names:?}");
+    assert!(names[0].ends_with("_sofa.png") && names[0].len() <= 255);
+}
+
+#[test]
+fn training_into_an_earlier_run_removes_its_stale_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = image_folder(dir.path());
+    let out = dir.path().join("model");
+    let mut with_test = train_args(s(&data), s(&out));
+    with_test.extend_from_slice(&["--test", s(&data)]);
+    let o = run(&with_test);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let confusion = out.join("confusion_after_finetune.png");
+    assert!(confusion.is_file());
+    // The filters of an earlier run with convolutional features.
+    fs::write(out.join("filters.png"), b"stale").unwrap();
+    let o = run(&train_args(s(&data), s(&out)));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for stale in [
+        "confusion_before_finetune.png",
+        "confusion_after_finetune.png",
+        "filters.png",
+    ] {
+        assert!(
+            !out.join(stale).exists(),
+            "{stale} of the earlier run is left"
+        );
+    }
+    assert!(out.join("model.safetensors").is_file());
+}
+
+/// A gray PNG whose header announces `w` × `h` pixels, with almost no pixel data.
+fn png_header(path: &Path, w: u32, h: u32) {
+    let chunk = |kind: &[u8], data: &[u8]| {
+        let mut crc = flate2::Crc::new();
+        crc.update(kind);
+        crc.update(data);
+        let mut c = (data.len() as u32).to_be_bytes().to_vec();
+        c.extend_from_slice(kind);
+        c.extend_from_slice(data);
+        c.extend_from_slice(&crc.sum().to_be_bytes());
+        c
+    };
+    let mut ihdr = w.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]); // 8-bit gray
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(chunk(b"IHDR", &ihdr));
+    png.extend(chunk(b"IDAT", &[0x78, 0x9c, 0x03, 0x00]));
+    png.extend(chunk(b"IEND", &[]));
+    fs::write(path, png).unwrap();
+}
+
+#[test]
+fn memory_the_limit_did_not_see_is_refused_up_front() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = save_model(dir.path(), "m", 16, &["sofa", "chair", "background"]);
+    let scene = dir.path().join("s.png");
+    scene_png(&scene);
+    // A legal image of 16384² pixels: refused from its header, not decoded.
+    let big = dir.path().join("big.png");
+    png_header(&big, 16384, 16384);
+    let o = run(&localize_args(&model, &big, &["--max-memory", "64M"]));
+    refused_up_front(
+        &o,
+        &[
+            "big.png",
+            "an image of 16384 × 16384 pixels",
+            "memory limit of 64 MiB",
+        ],
+    );
+    // The blocks classified around a hit, and the candidates --all keeps.
+    let o = run(&localize_args(
+        &model,
+        &scene,
+        &["--refine", "1000000000000"],
+    ));
+    refused_up_front(&o, &["--refine 1000000000000 needs about", "memory limit"]);
+    let o = run(&[
+        "localize",
+        "--model",
+        s(&model),
+        "--image",
+        s(&scene),
+        "--all",
+        "--max-blocks",
+        "10000000000",
+        "--threshold",
+        "0.01",
+    ]);
+    refused_up_front(&o, &["--max-blocks 10000000000 with --all", "memory limit"]);
+    // Thread counts that cannot get stacks (100 000 threads take minutes to fail).
+    let o = run(&localize_args(&model, &scene, &["--threads", "100000"]));
+    refused_up_front(&o, &["--threads 100000", "at most 1024"]);
+    // The JSON tree of an annotation file, estimated from its text (≈ 1.4 MB here).
+    let annotations: Vec<String> = (0..20_000)
+        .map(|i| {
+            format!(r#"{{"id": {i}, "image_id": 1, "category_id": 1, "bbox": [8, 8, 32, 32]}}"#)
+        })
+        .collect();
+    let coco = coco_dir(dir.path(), r#"[{"id": 1, "name": "sofa"}]"#);
+    let text = fs::read_to_string(&coco).unwrap();
+    let many = text.replace(
+        r#"[{"image_id": 1, "category_id": 1, "bbox": [8, 8, 32, 32]}]"#,
+        &format!("[{}]", annotations.join(", ")),
+    );
+    assert_ne!(many, text);
+    fs::write(&coco, many).unwrap();
+    let o = annotations_bench(dir.path(), &coco, &["--max-memory", "1M"]);
+    refused_up_front(
+        &o,
+        &["c.json", "the JSON tree of 2 MiB of text", "memory limit"],
+    );
+}
+
+#[cfg(unix)]
+#[test]
+fn large_legal_inputs_under_ulimit_v_are_refused_not_aborted() {
+    const KIB: u64 = 400_000; // a memory limit of 3/4 of it, 292 MiB
+    let dir = tempfile::tempdir().unwrap();
+    let version = run_under_ulimit(KIB, &["--version"]);
+    if !version.status.success() {
+        eprintln!("skipped: no `ulimit -v` here");
+        return;
+    }
+    let check = |o: &Output, what: &[&str]| {
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!err.contains("memory allocation of"), "aborted: {err}");
+        refused_up_front(o, what);
+    };
+    // A legal 8000² scene (64 MB decoded): its integral image takes 512 MB.
+    let model = save_model(dir.path(), "m", 16, &["sofa", "chair", "background"]);
+    let scene = dir.path().join("wide.png");
+    GrayImage::from_pixel(8000, 8000, image::Luma([128]))
+        .save(&scene)
+        .unwrap();
+    let o = run_under_ulimit(KIB, &localize_args(&model, &scene, &[]));
+    check(
+        &o,
+        &["the integral image of a 8000 × 8000 scene", "memory limit"],
+    );
+    // Score files of 5000 scenes and 5000 objects: the association takes 1 GB.
+    let header = |p: &str| (0..5000).map(|i| format!(",{p}{i}")).collect::<String>();
+    let csv = |name: &str, text: String| {
+        let p = dir.path().join(name);
+        fs::write(&p, text).unwrap();
+        p
+    };
+    let row = ",0".repeat(5000);
+    let sc = csv("S.csv", format!("id{}\n1{row}\n", header("s")));
+    let ob = csv("O.csv", format!("id{}\n1{row}\n", header("o")));
+    let l = csv("L.csv", "id,scene\n1,s0\n".into());
+    let t = csv("T.csv", "id,scene,objects\n1,s0,o0\n".into());
+    let out = dir.path().join("fused");
+    let o = run_under_ulimit(
+        KIB,
+        &[
+            "fuse",
+            "--scene-scores",
+            s(&sc),
+            "--object-scores",
+            s(&ob),
+            "--labels",
+            s(&l),
+            "--train-labels",
+            s(&t),
+            "--out",
+            s(&out),
+        ],
+    );
+    check(
+        &o,
+        &["fusing 5000 scenes with 5000 objects", "memory limit"],
+    );
+}
+
+#[test]
+fn a_flipped_bit_in_a_model_description_is_refused_at_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = save_model(dir.path(), "m", 16, &["sofa", "chair", "background"]);
+    let scene = dir.path().join("s.png");
+    scene_png(&scene);
+    let weights = model.join("model.safetensors");
+    let mut bytes = fs::read(&weights).unwrap();
+    // "sofa" → "sofc" in the class names (quoted inside the header's JSON string): one bit,
+    // 0x61 ^ 0x02 = 0x63.
+    let at = bytes.windows(8).position(|w| w == br#"\"sofa\""#).unwrap() + 5;
+    bytes[at] ^= 0x02;
+    fs::write(&weights, bytes).unwrap();
+    let e = fails(&localize_args(&model, &scene, &[]));
+    says(&e, &["model.safetensors", "does not match its checksum"]);
+}
+
+#[test]
+fn non_finite_weights_are_refused_at_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut softmax = Softmax::init(3, 2, &mut rng);
+    softmax.b[1] = f32::NAN;
+    let model = Model {
+        network: StackedNetwork::new(
+            vec![SparseAutoencoder::<f32>::init(
+                64,
+                3,
+                Transfer::Logsig,
+                &mut rng,
+            )],
+            softmax,
+        )
+        .unwrap(),
+        class_names: vec!["a".into(), "b".into()],
+        preprocessing: Preprocessing::image(8, 8, "catmull-rom"),
+        training: serde_json::Value::Null,
+        features: None,
+    };
+    let path = dir.path().join("m");
+    save_for_bin(&model, &path);
+    let data = image_folder(dir.path());
+    let e = fails(&["eval", "--model", s(&path), "--data", s(&data)]);
+    says(
+        &e,
+        &[
+            "model.safetensors",
+            "'softmax.bias' holds a non-finite value (NaN)",
+        ],
+    );
+}
+
+/// A random model of 16 inputs, described by `preprocessing`.
+fn model_of(dir: &Path, name: &str, preprocessing: Preprocessing) -> PathBuf {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let model = Model {
+        network: StackedNetwork::new(
+            vec![SparseAutoencoder::<f32>::init(
+                16,
+                3,
+                Transfer::Logsig,
+                &mut rng,
+            )],
+            Softmax::init(3, 2, &mut rng),
+        )
+        .unwrap(),
+        class_names: vec!["sofa".into(), "background".into()],
+        preprocessing,
+        training: serde_json::Value::Null,
+        features: None,
+    };
+    let path = dir.join(name);
+    save_for_bin(&model, &path);
+    path
+}
+
+#[test]
+fn localize_searches_with_the_models_own_input_shape() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("s.png");
+    scene_png(&scene);
+    // 16 inputs: not 4 × 4 images unless the model says so.
+    let vector = model_of(dir.path(), "vector", Preprocessing::vector());
+    let e = fails(&localize_args(&vector, &scene, &[]));
+    says(&e, &["vector", "not images"]);
+    let wide = model_of(
+        dir.path(),
+        "wide",
+        Preprocessing::image(2, 8, "catmull-rom"),
+    );
+    let e = fails(&localize_args(&wide, &scene, &[]));
+    says(&e, &["wide", "2 × 8 images", "square"]);
+    let square = model_of(
+        dir.path(),
+        "square",
+        Preprocessing::image(4, 4, "catmull-rom"),
+    );
+    let o = run(&localize_args(&square, &scene, &[]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e = fails(&localize_args(&square, &scene, &["--target", "background"]));
+    says(&e, &["--target background", "never an answer"]);
 }
