@@ -293,6 +293,8 @@ pub fn run(
                 &out.join(name),
                 &std::fs::read(&src).with_context(|| format!("{}", src.display()))?,
             )?;
+        } else {
+            crate::io::remove_stale(&out.join(name))?;
         }
     }
     let fig = &out.join("figures");
@@ -302,23 +304,26 @@ pub fn run(
         &fig.join("training_curves_office.png"),
     )?;
     // A head on the features alone (hidden_sizes = []) has no auto-encoder to draw.
-    if !trained.model.network.autoencoders.is_empty() {
-        figures::weights(
-            &trained.model,
-            1,
-            100,
-            &fig.join("weights_office_layer1.png"),
-        )?;
+    let layer1 = fig.join("weights_office_layer1.png");
+    if trained.model.network.autoencoders.is_empty() {
+        crate::io::remove_stale(&layer1)?;
+    } else {
+        figures::weights(&trained.model, 1, 100, &layer1)?;
     }
-    if let Some(f) = &trained.model.features {
-        figures::whitening(f, &test, 8, &fig.join("whitening_office.png"))?;
-    }
-    if trained.model.features.is_none() {
-        figures::reconstructions(
-            &trained.model,
-            &test,
-            &fig.join("reconstructions_office.png"),
-        )?;
+    // A model draws one of the two; the other, from an earlier run, is removed.
+    let (whitening, reconstructions) = (
+        fig.join("whitening_office.png"),
+        fig.join("reconstructions_office.png"),
+    );
+    match &trained.model.features {
+        Some(f) => {
+            figures::whitening(f, &test, 8, &whitening)?;
+            crate::io::remove_stale(&reconstructions)?;
+        }
+        None => {
+            figures::reconstructions(&trained.model, &test, &reconstructions)?;
+            crate::io::remove_stale(&whitening)?;
+        }
     }
     let localizer = if a.data.is_none() && a.localizer {
         let detector_seed: u64 = master.random();
@@ -331,6 +336,9 @@ pub fn run(
     } else {
         if a.localizer {
             obs.note("the localizer stage needs the built-in office classes; skipped for --data");
+        }
+        for stale in ["localizer.json", "localizer_histogram.png"] {
+            crate::io::remove_stale(&out.join(stale))?;
         }
         None
     };
