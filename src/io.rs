@@ -360,20 +360,29 @@ pub fn read_regular(path: &Path) -> Result<Vec<u8>> {
     Ok(bytes)
 }
 
-/// Reads the regular file `path`, refusing one longer than `max` bytes (counted while
-/// reading, so that a file that grows, or a special file, cannot exhaust memory).
+/// Reads the regular file `path`, refusing one longer than `max` bytes (from its size before
+/// reading, and counted while reading, so that a file that grows, or a special file, cannot
+/// exhaust memory) or one whose bytes exceed the memory limit.
 pub fn read_limited(path: &Path, max: u64) -> Result<Vec<u8>> {
     use std::io::Read;
     let file = open_regular(path)?;
-    let mut bytes = Vec::new();
+    let too_long = || Error::format(path, format!("larger than the limit of {} MiB", max >> 20));
+    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    if len > max {
+        return Err(too_long());
+    }
+    // Room for the announced bytes at once (no doubling while reading), the limit checked.
+    let what = format!(
+        "{}: reading its {} MiB",
+        path.display(),
+        len.div_ceil(1 << 20)
+    );
+    let mut bytes = try_with_capacity(&what, len as usize + 1)?;
     file.take(max.saturating_add(1))
         .read_to_end(&mut bytes)
         .map_err(|e| Error::io(path, e))?;
     if bytes.len() as u64 > max {
-        return Err(Error::format(
-            path,
-            format!("larger than the limit of {} MiB", max >> 20),
-        ));
+        return Err(too_long());
     }
     Ok(bytes)
 }

@@ -523,11 +523,8 @@ fn localize_model_input_is_not_an_image() {
     let scene = dir.path().join("scene.png");
     fs::write(&scene, png(&GrayImage::new(64, 48))).unwrap();
     let e = fails(&["localize", "--model", s(&m), "--image", s(&scene)]);
-    says(
-        &e,
-        "m",
-        "the model's input (7 values) is not a square image",
-    );
+    // Its description says so (7 values are a vector's); the localizer never guesses a side.
+    says(&e, "m", "the model reads \"vector\" inputs, not images");
 }
 
 #[test]

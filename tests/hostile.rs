@@ -1421,7 +1421,7 @@ fn memory_the_limit_did_not_see_is_refused_up_front() {
     // Thread counts that cannot get stacks (100 000 threads take minutes to fail).
     let o = run(&localize_args(&model, &scene, &["--threads", "100000"]));
     refused_up_front(&o, &["--threads 100000", "at most 1024"]);
-    // The JSON tree of an annotation file, estimated from its text (≈ 1.4 MB here).
+    // The JSON tree of an annotation file, estimated from its text (≈ 1.5 MB here).
     let annotations: Vec<String> = (0..20_000)
         .map(|i| {
             format!(r#"{{"id": {i}, "image_id": 1, "category_id": 1, "bbox": [8, 8, 32, 32]}}"#)
@@ -1435,10 +1435,34 @@ fn memory_the_limit_did_not_see_is_refused_up_front() {
     );
     assert_ne!(many, text);
     fs::write(&coco, many).unwrap();
-    let o = annotations_bench(dir.path(), &coco, &["--max-memory", "1M"]);
+    // (Its 1.5 MB are read under a limit of 4 MiB; the estimate of its tree is 18 MB.)
+    let o = annotations_bench(dir.path(), &coco, &["--max-memory", "4M"]);
     refused_up_front(
         &o,
-        &["c.json", "the JSON tree of 2 MiB of text", "memory limit"],
+        &[
+            "c.json",
+            "the JSON tree of 2 MiB of text",
+            "memory limit of 4 MiB",
+        ],
+    );
+    // A text input under its own limit (256 MiB) but over the memory limit.
+    let cfg = dir.path().join("exp.toml");
+    fs::write(&cfg, "#".repeat(2 << 20)).unwrap();
+    let out = dir.path().join("o");
+    let o = run(&[
+        "poc",
+        "--config",
+        s(&cfg),
+        "--quick",
+        "--quiet",
+        "--out",
+        s(&out),
+        "--max-memory",
+        "1M",
+    ]);
+    refused_up_front(
+        &o,
+        &["exp.toml", "reading its 2 MiB", "memory limit of 1 MiB"],
     );
 }
 
