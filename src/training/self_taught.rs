@@ -218,7 +218,8 @@ impl PatchFeatures {
         let len = std::fs::metadata(&path)
             .map_err(|e| Error::io(&path, e))?
             .len();
-        crate::io::check_memory(&format!("{}: the features", path.display()), len * 2)?;
+        let bytes_needed = len.saturating_mul(2);
+        crate::io::check_memory(&format!("{}: the features", path.display()), bytes_needed)?;
         let bytes = crate::io::read_limited(&path, len)?;
         let features = Self::from_bytes(&bytes, &path)?;
         Ok(BorrowedFeatures {
@@ -340,24 +341,23 @@ impl BorrowedFeatures {
 }
 
 /// Whether the features a model records (`training.features_from`) are still those at their
-/// path: `Ok(None)` when the model borrowed none, `Ok(Some(message))` with what was found.
+/// path: `None` when the model borrowed none, else a line saying what was found.
 pub fn check_recorded(training: &serde_json::Value) -> Option<String> {
     let from = training.get("features_from")?;
     let path = from.get("path")?.as_str()?;
     let want = from.get("sha256")?.as_str()?;
     let file = Path::new(path).join(FEATURES_FILE);
+    let short: String = want.chars().take(12).collect();
     let message = match crate::io::read_regular(&file) {
         Ok(bytes) if sha256_hex(&bytes) == want => {
-            format!("features from {path} (sha256 {}…, unchanged)", &want[..12])
+            format!("features from {path} (sha256 {short}…, unchanged)")
         }
         Ok(_) => format!(
             "warning: the features at {path} changed since this model was trained \
-             (sha256 {}… recorded); the model carries its own copy",
-            &want[..12.min(want.len())]
+             (sha256 {short}… recorded); the model carries its own copy"
         ),
         Err(_) => format!(
-            "features from {path} (sha256 {}…; no longer there: the model carries its own copy)",
-            &want[..12.min(want.len())]
+            "features from {path} (sha256 {short}…; no longer there: the model carries its own copy)"
         ),
     };
     Some(message)
