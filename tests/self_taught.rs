@@ -228,3 +228,111 @@ fn borrowed_features_that_do_not_fit_the_task_are_refused_in_one_line() {
     assert!(e.contains("features.safetensors"), "{e}");
     assert_eq!(e.trim().lines().count(), 1, "{e}");
 }
+
+/// `--finetune-features N`: the filters are trained with the network (issue #25 item 2); the
+/// saved model carries the fine-tuned filters (eval on the test images gives the report's
+/// accuracy after fine-tuning), the run records it, and it is the same on 1 and 2 threads.
+#[test]
+fn finetuning_through_the_features_trains_the_filters() {
+    let tmp = tempfile::tempdir().unwrap();
+    let feats = learn(tmp.path());
+    let (labelled, test) = (tmp.path().join("labelled"), tmp.path().join("test"));
+    office_images(&labelled, "5", "3");
+    office_images(&test, "3", "4");
+    let run = |out: &Path, threads: &str| {
+        ok(&[
+            "train",
+            "--data",
+            labelled.to_str().unwrap(),
+            "--test",
+            test.to_str().unwrap(),
+            "--size",
+            "24",
+            "--features-from",
+            feats.to_str().unwrap(),
+            "--hidden",
+            "8",
+            "--max-epochs",
+            "5",
+            "--finetune-features",
+            "4",
+            "--threads",
+            threads,
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let model = tmp.path().join("model");
+    run(&model, "2");
+    let report = json(&model.join("report.json"));
+    let stages: Vec<String> = (report["stages"].as_array().unwrap().iter())
+        .map(|s| s["stage"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(
+        stages.last().unwrap(),
+        "fine-tuning through features",
+        "{stages:?}"
+    );
+    assert!(!stages.iter().any(|s| s == "fine-tuning"), "{stages:?}");
+    assert_eq!(report["config"]["finetune_features"], true);
+    let m = json(&model.join("model.json"));
+    assert_eq!(m["training"]["config"]["finetune_features"], true);
+    assert_eq!(m["training"]["config"]["finetune"]["max_iterations"], 4);
+
+    // The model's filters moved away from the borrowed ones.
+    let borrowed = bidirnet::training::self_taught::PatchFeatures::load(&feats).unwrap();
+    let loaded = bidirnet::data::model_io::Model::<f32>::load(&model).unwrap();
+    let tuned = loaded.features.as_ref().unwrap();
+    assert_eq!(tuned.parts.zca, borrowed.features.zca);
+    let moved = (tuned.parts.weights.iter().zip(&borrowed.features.weights))
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(moved > 1e-6, "the filters did not move ({moved})");
+
+    // eval of the saved model gives the accuracy the run reported after fine-tuning.
+    let eval_json = tmp.path().join("eval.json");
+    ok(&[
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--data",
+        test.to_str().unwrap(),
+        "--json",
+        eval_json.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        json(&eval_json)["accuracy"],
+        report["after_finetune"]["accuracy"]
+    );
+
+    let one = tmp.path().join("one");
+    run(&one, "1");
+    assert_eq!(
+        sha256(&model.join("model.safetensors")),
+        sha256(&one.join("model.safetensors"))
+    );
+
+    // Pixels have no filters to fine-tune.
+    let said = err(&[
+        "train",
+        "--data",
+        labelled.to_str().unwrap(),
+        "--size",
+        "24",
+        "--hidden",
+        "4",
+        "--max-epochs",
+        "2",
+        "--finetune-features",
+        "2",
+        "--quiet",
+        "--out",
+        tmp.path().join("dense").to_str().unwrap(),
+    ]);
+    assert!(
+        said.contains("finetune_features needs convolutional features"),
+        "{said}"
+    );
+    assert_eq!(said.trim().lines().count(), 1, "{said}");
+}

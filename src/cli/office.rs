@@ -49,6 +49,11 @@ pub struct OfficeArgs {
     /// features' channels (RGB features need --data).
     #[arg(long, value_name = "FEATURES_DIR")]
     features_from: Option<PathBuf>,
+    /// Fine-tune the convolutional filters together with the network, through the pooling,
+    /// for ITERATIONS iterations of the fine-tuning optimizer (instead of fine-tuning the
+    /// network alone); the features' standardization is kept.
+    #[arg(long, value_name = "ITERATIONS")]
+    finetune_features: Option<usize>,
     /// The localizer's detector's front end: the block's pixels (the thesis') or its
     /// convolutional features (conv, with the config's [detector.conv]; searched through
     /// integral images of the scene's feature maps). Default: the config's [detector] features.
@@ -90,6 +95,7 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
         let channels = super::train::borrow_features(dir, &mut exp.network, &mut exp.features)?;
         exp.data.color = channels == 3;
     }
+    super::train::through_features(&mut exp.network, a.finetune_features);
     if let Some(kind) = a.detector_features {
         exp.detector.features = kind;
         exp.detector.conv_front_end()?;

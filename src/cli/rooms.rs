@@ -33,6 +33,11 @@ pub struct RoomsArgs {
     /// (`bidirnet features --out`); the photos are read in the features' channels.
     #[arg(long, value_name = "FEATURES_DIR")]
     features_from: Option<PathBuf>,
+    /// Fine-tune the convolutional filters together with the network, through the pooling,
+    /// for ITERATIONS iterations of the fine-tuning optimizer (instead of fine-tuning the
+    /// network alone); the features' standardization is kept.
+    #[arg(long, value_name = "ITERATIONS")]
+    finetune_features: Option<usize>,
     /// Read the room photos of the place classifier in colour (RGB) instead of gray.
     #[arg(long)]
     color: bool,
@@ -58,6 +63,7 @@ fn load_experiment(a: &RoomsArgs) -> Result<RoomsExperiment> {
         let channels = super::train::borrow_features(dir, &mut scene.network, &mut scene.features)?;
         scene.color = channels == 3;
     }
+    super::train::through_features(&mut exp.scene.network, a.finetune_features);
     if let Some(k) = a.folds {
         exp.folds = k;
     }

@@ -73,8 +73,13 @@ pub struct TrainArgs {
     #[arg(long)]
     max_epochs: Option<usize>,
     /// Iterations of fine-tuning (0 = no fine-tuning) [default: 400].
-    #[arg(long)]
+    #[arg(long, conflicts_with = "finetune_features")]
     finetune_epochs: Option<usize>,
+    /// Fine-tune the convolutional filters together with the network, through the pooling,
+    /// for ITERATIONS iterations of the fine-tuning optimizer (instead of fine-tuning the
+    /// network alone); the features' standardization is kept.
+    #[arg(long, value_name = "ITERATIONS")]
+    finetune_features: Option<usize>,
     /// Images are resized to size × size [default: 50].
     #[arg(long)]
     size: Option<usize>,
@@ -165,6 +170,7 @@ impl TrainArgs {
                 self.override_network(&mut cfg);
             }
         }
+        through_features(&mut cfg, self.finetune_features);
         cfg.validate()?;
         features.validate()?;
         Ok(Resolved {
@@ -335,6 +341,15 @@ pub fn borrow_features(
     let (borrowed, channels) = borrowed_config(dir)?;
     *features = borrowed;
     Ok(channels)
+}
+
+/// `--finetune-features ITERATIONS`: fine-tuning, for that many iterations, trains the
+/// convolutional filters with the network.
+pub fn through_features(network: &mut TrainConfig, iterations: Option<usize>) {
+    if let Some(n) = iterations {
+        network.finetune_features = true;
+        network.finetune.max_iterations = n;
+    }
 }
 
 /// Puts the front end `kind` names in front of `network`: dense (the pixels), or conv with

@@ -10,7 +10,9 @@ use crate::data::Dataset;
 use crate::eval::metrics::EvalReport;
 use crate::figures::confusion_png;
 use crate::io::write_json;
+use crate::network::conv::ConvFeatures;
 use crate::network::stack::StackedNetwork;
+use crate::training::conv_finetune::{self, finetune_through_features};
 use crate::training::features::{learn_conv_features, transform_with_progress, FeaturesConfig};
 use crate::training::self_taught::PatchFeatures;
 use crate::training::train::{
@@ -201,10 +203,11 @@ pub fn train_and_evaluate_with(
     behind_features(
         train,
         test,
+        cfg,
         features,
         seed,
         observer,
-        |train, test, observer| train_and_evaluate(train, test, cfg, seed, observer, ck),
+        |train, test, cfg, observer| train_and_evaluate(train, test, cfg, seed, observer, ck),
     )
 }
 
@@ -221,25 +224,39 @@ pub fn train_and_evaluate_in_memory_with(
     behind_features(
         train,
         test,
+        cfg,
         features,
         seed,
         observer,
-        |train, test, observer| train_and_evaluate_in_memory(train, test, cfg, seed, observer),
+        |train, test, cfg, observer| train_and_evaluate_in_memory(train, test, cfg, seed, observer),
     )
 }
 
 /// Runs `network` (which trains the network on the data it is given) on the images
 /// themselves when `features` is dense, else on their convolutional features, learned here.
+/// With `network.finetune_features`, the network's own fine-tuning is replaced by one
+/// through the features ([`through_features`]).
 fn behind_features(
     train: &Dataset<f32>,
     test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
     features: &FeaturesConfig,
     seed: u64,
     observer: &mut dyn Observer,
-    network: impl FnOnce(&Dataset<f32>, Option<&Dataset<f32>>, &mut dyn Observer) -> Result<Trained>,
+    network: impl FnOnce(
+        &Dataset<f32>,
+        Option<&Dataset<f32>>,
+        &TrainConfig,
+        &mut dyn Observer,
+    ) -> Result<Trained>,
 ) -> Result<Trained> {
     if features.is_dense() {
-        return network(train, test, observer);
+        if cfg.finetune_features {
+            anyhow::bail!(
+                "network.finetune_features needs convolutional features ([features] kind = \"conv\")"
+            );
+        }
+        return network(train, test, cfg, observer);
     }
     let (h, w) = train
         .image_size
@@ -279,7 +296,12 @@ fn behind_features(
         None => None,
     };
     let test_seconds = clock.elapsed().as_secs_f64();
-    let mut trained = network(&ftrain, ftest.as_ref(), observer)?;
+    let through = cfg.finetune_features && cfg.finetune.max_iterations > 0;
+    let mut head_cfg = cfg.clone();
+    if through {
+        head_cfg.finetune.max_iterations = 0;
+    }
+    let mut trained = network(&ftrain, ftest.as_ref(), &head_cfg, observer)?;
     let seconds = &mut trained.report.seconds;
     seconds.insert("encoding train".into(), learned.encoding_seconds);
     if test.is_some() {
@@ -298,12 +320,69 @@ fn behind_features(
         }
         None => trained.model.training["features"] = serde_json::to_value(features)?,
     }
+    let conv = match through {
+        true => through_features(&mut trained, conv, train, test, cfg, seed, observer)?,
+        false => conv,
+    };
     trained.model.features = Some(conv);
     if let Some(report) = learned.report {
         trained.report.stages.insert(0, report);
     }
     Ok(trained)
 }
+
+/// Fine-tunes `conv` and the trained network together on the training images
+/// ([`finetune_through_features`]), then evaluates the result on `test` (`after_finetune`);
+/// the report and the model record `cfg`, whose fine-tuning this was.
+fn through_features(
+    trained: &mut Trained,
+    conv: ConvFeatures,
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    seed: u64,
+    observer: &mut dyn Observer,
+) -> Result<ConvFeatures> {
+    let network = &mut trained.model.network;
+    let params = network.finetune_layout().len();
+    let bytes = conv_finetune::memory_bytes(&conv, train.len(), params, cfg);
+    crate::io::check_memory("fine-tuning through the features", bytes)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(FINETUNE_FEATURES_STREAM);
+    let images = train.inputs.view();
+    let (tuned, stage) = finetune_through_features(
+        &conv,
+        network,
+        images,
+        &train.labels,
+        cfg,
+        &mut rng,
+        observer,
+    )?;
+    let report = &mut trained.report;
+    report
+        .seconds
+        .insert(conv_finetune::STAGE.into(), stage.seconds);
+    report.stages.push(stage);
+    if let Some(t) = test {
+        let f = transform_with_progress(&tuned, t.inputs.view(), "encoding test images", observer)?;
+        let encoded = Dataset {
+            inputs: f,
+            labels: t.labels.clone(),
+            class_names: t.class_names.clone(),
+            image_size: None,
+        };
+        let after = EvalReport::from(&evaluate(&trained.model.network, &encoded)?);
+        report.test = Some(after.clone());
+        report.after_finetune = Some(after);
+    }
+    report.config = cfg.clone();
+    trained.model.training["config"] = serde_json::to_value(cfg)?;
+    Ok(tuned)
+}
+
+/// The ChaCha stream of fine-tuning through the features (a mini-batch optimizer's draws).
+const FINETUNE_FEATURES_STREAM: u64 = 0xF3A8;
 
 /// The ChaCha stream the features' draws come from (the network's use stream 0).
 pub(crate) const FEATURES_STREAM: u64 = 0xF3A7;

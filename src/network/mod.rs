@@ -7,6 +7,7 @@
 //! - [`autoencoder`]: the sparse auto-encoder cost, J = reconstruction + (λ/2)‖W‖² + β Σ KL(ρ‖ρ̂);
 //! - [`softmax`]: the softmax head with cross-entropy and weight decay;
 //! - [`conv`]: convolutional features (patch encoder, whitening folded in, pooling);
+//! - [`conv_finetune`]: fine-tuning through the convolutional features (the filters with the network);
 //! - [`stack`]: the stacked network and its fine-tuning cost;
 //! - [`inference`]: repeated inference with the weights packed once;
 //! - [`gradcheck`]: the numerical gradient check (central differences).
@@ -14,6 +15,7 @@
 pub mod activation;
 pub mod autoencoder;
 pub mod conv;
+pub mod conv_finetune;
 pub mod gradcheck;
 pub mod inference;
 pub mod objective;

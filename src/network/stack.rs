@@ -186,6 +186,8 @@ pub struct FinetuneObjective<'a, F: Real> {
     deltas: Vec<Array2<F>>, // δ⁽¹⁾ … δ⁽ᴸ⁾
     batch: (Array2<F>, Vec<usize>),
     precision: Precision,
+    /// ∂J/∂X of the last evaluation, when asked for (see [`Self::with_input_delta`]).
+    input_delta: Option<Array2<F>>,
 }
 
 impl<'a, F: Real> FinetuneObjective<'a, F> {
@@ -220,7 +222,20 @@ impl<'a, F: Real> FinetuneObjective<'a, F> {
             deltas: Vec::new(),
             batch: (Array2::zeros((0, 0)), Vec::new()),
             precision: Precision::F32,
+            input_delta: None,
         })
+    }
+
+    /// The same objective, also computing ∂J/∂X = δ⁽¹⁾ W⁽¹⁾ (N, v) at every evaluation (for
+    /// a front end trained through the network: [`crate::network::conv_finetune`]).
+    pub fn with_input_delta(mut self) -> Self {
+        self.input_delta = Some(Array2::zeros((0, 0)));
+        self
+    }
+
+    /// ∂J/∂X of the last evaluation (with [`Self::with_input_delta`]).  (N, v)
+    pub fn input_delta(&self) -> Option<ArrayView2<'_, F>> {
+        self.input_delta.as_ref().map(|d| d.view())
     }
 
     /// The same objective with its matrix products in `precision` (f32 views only; see
@@ -291,6 +306,21 @@ impl<'a, F: Real> FinetuneObjective<'a, F> {
                 &mut g[2 * l],
             );
             g[2 * l + 1].row_mut(0).assign(&column_sums(delta.view()));
+            if l == 0 {
+                if let Some(mut dx) = self.input_delta.take() {
+                    ensure_shape(&mut dx, x.dim());
+                    let p = self.precision;
+                    gemm_at(
+                        p,
+                        F::one(),
+                        delta.view(),
+                        th[0],
+                        F::zero(),
+                        &mut dx.view_mut(),
+                    );
+                    self.input_delta = Some(dx);
+                }
+            }
             if l > 0 {
                 // δ⁽ˡ⁻¹⁾ = δ W⁽ˡ⁾ ⊙ a⁽ˡ⁻¹⁾(1 − a⁽ˡ⁻¹⁾)   (N, h_{l−1})
                 let mut below = std::mem::take(&mut self.deltas[l - 1]);

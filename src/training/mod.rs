@@ -3,11 +3,13 @@
 //!
 //! - [`report`]: what a training stage reports (shared by training and checkpoints);
 //! - [`checkpoint`]: checkpoints of interrupted runs and resuming them exactly;
+//! - [`conv_finetune`]: fine-tuning the convolutional filters with the network above them;
 //! - [`features`]: learning convolutional features (patches, ZCA, a linear-decoder SAE);
 //! - [`self_taught`]: features learned without labels, saved, and borrowed by other tasks;
 //! - [`train`]: `trainAutoencoder` → `stack` → `train`, with progress through an observer.
 
 pub mod checkpoint;
+pub mod conv_finetune;
 pub mod features;
 pub mod report;
 pub mod self_taught;

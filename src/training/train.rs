@@ -64,6 +64,13 @@ pub struct TrainConfig {
     pub softmax: OptimizerConfig,
     /// Optimizer of fine-tuning; `max_iterations = 0` skips fine-tuning.
     pub finetune: OptimizerConfig,
+    /// On convolutional features: fine-tuning also trains the patch filters, through the
+    /// pooling ([`crate::network::conv_finetune`]); the features' standardization stays.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub finetune_features: bool,
+    /// λ_f of that fine-tuning: (λ_f/2)‖W − W₀‖² keeps the filters near those it started from.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub finetune_filter_decay: f64,
     /// The arithmetic of the auto-encoders' and fine-tuning's matrix products (`f32`, `bf16`,
     /// `bf16x3`; see [`crate::kernels::precision`]); weights and element-wise work stay f32.
     /// Without AMX a bf16 run is an f32 run (said once on stderr).
@@ -92,6 +99,8 @@ impl Default for TrainConfig {
             pretrain: opt(400),
             softmax: opt(400),
             finetune: opt(400),
+            finetune_features: false,
+            finetune_filter_decay: 0.0,
             precision: Precision::F32,
         }
     }
@@ -160,6 +169,7 @@ impl TrainConfig {
                 "fine-tuning encoder weight decay",
                 self.finetune_encoder_weight_decay,
             ),
+            ("finetune_filter_decay", self.finetune_filter_decay),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::InvalidParameter(format!(
@@ -381,6 +391,11 @@ fn no_rng_state() -> Error {
     Error::InvalidParameter("checkpointing needs a ChaCha RNG whose state can be saved".into())
 }
 
+/// For `skip_serializing_if`.
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
 /// Fails unless a checkpoint's stage `index` is the one this run is at.
 fn check_stage(index: usize, name: &str, n: usize, saved: &str, saved_len: usize) -> Result<()> {
     if saved != name || saved_len != n {
@@ -394,7 +409,7 @@ fn check_stage(index: usize, name: &str, n: usize, saved: &str, saved_len: usize
 
 /// Runs one stage: from the checkpoint (finished, or continued) or from `init(rng)`.
 #[allow(clippy::too_many_arguments)]
-fn stage<F, O, R>(
+pub(crate) fn stage<F, O, R>(
     index: usize,
     name: &str,
     cfg: &OptimizerConfig,
