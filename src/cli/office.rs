@@ -49,6 +49,11 @@ pub struct OfficeArgs {
     /// features' channels (RGB features need --data).
     #[arg(long, value_name = "FEATURES_DIR")]
     features_from: Option<PathBuf>,
+    /// Pool the borrowed features of --features-from over a G × G grid of cells instead of
+    /// the features directory's grid (the filters are the same; more cells keep more of
+    /// where in the image each filter answered).
+    #[arg(long, value_name = "G", requires = "features_from")]
+    pool_grid: Option<usize>,
     /// Fine-tune the convolutional filters together with the network, through the pooling,
     /// for ITERATIONS iterations of the fine-tuning optimizer (instead of fine-tuning the
     /// network alone); the features' standardization is kept.
@@ -93,6 +98,7 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
     }
     if let Some(dir) = &a.features_from {
         let channels = super::train::borrow_features(dir, &mut exp.network, &mut exp.features)?;
+        exp.features.grid = a.pool_grid.unwrap_or(exp.features.grid);
         exp.data.color = channels == 3;
     }
     super::train::through_features(&mut exp.network, a.finetune_features);

@@ -33,6 +33,11 @@ pub struct RoomsArgs {
     /// (`bidirnet features --out`); the photos are read in the features' channels.
     #[arg(long, value_name = "FEATURES_DIR")]
     features_from: Option<PathBuf>,
+    /// Pool the borrowed features of --features-from over a G × G grid of cells instead of
+    /// the features directory's grid (the filters are the same; more cells keep more of
+    /// where in the image each filter answered).
+    #[arg(long, value_name = "G", requires = "features_from")]
+    pool_grid: Option<usize>,
     /// Fine-tune the convolutional filters together with the network, through the pooling,
     /// for ITERATIONS iterations of the fine-tuning optimizer (instead of fine-tuning the
     /// network alone); the features' standardization is kept.
@@ -61,6 +66,7 @@ fn load_experiment(a: &RoomsArgs) -> Result<RoomsExperiment> {
     if let Some(dir) = &a.features_from {
         let scene = &mut exp.scene;
         let channels = super::train::borrow_features(dir, &mut scene.network, &mut scene.features)?;
+        scene.features.grid = a.pool_grid.unwrap_or(scene.features.grid);
         scene.color = channels == 3;
     }
     super::train::through_features(&mut exp.scene.network, a.finetune_features);

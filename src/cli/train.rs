@@ -99,6 +99,11 @@ pub struct TrainArgs {
     /// trained here. The images are read in the features' channels.
     #[arg(long, value_name = "FEATURES_DIR")]
     features_from: Option<PathBuf>,
+    /// Pool the borrowed features of --features-from over a G × G grid of cells instead of
+    /// the features directory's grid (the filters are the same; more cells keep more of
+    /// where in the image each filter answered).
+    #[arg(long, value_name = "G", requires = "features_from")]
+    pool_grid: Option<usize>,
     /// The arithmetic of the training's matrix products: f32, bf16 (inputs rounded to bf16,
     /// f32 sums) or bf16x3 (three bf16 products, ≈ 16 bits), on AMX; a machine without AMX
     /// runs f32 and says so [default: f32].
@@ -166,6 +171,7 @@ impl TrainArgs {
             }
             let dense = features.is_dense();
             color = borrow_features(dir, &mut cfg, &mut features)? == 3;
+            features.grid = self.pool_grid.unwrap_or(features.grid);
             if dense {
                 self.override_network(&mut cfg);
             }

@@ -264,7 +264,9 @@ fn behind_features(
     let channels = train.channels();
     let (learned, borrowed) = match &features.from {
         Some(dir) => {
-            let b = PatchFeatures::load(dir)?;
+            let mut b = PatchFeatures::load(dir)?;
+            // The pooling grid is the task's to choose (`--pool-grid`); the rest is theirs.
+            b.features.meta.config.grid = features.grid;
             let fitted = b.features.fit(train.inputs.view(), (h, w), observer)?;
             (fitted, Some(b))
         }

@@ -684,12 +684,25 @@ mod tests {
         );
     }
 
+    /// Term by term: the cross-entropy alone, then with the filters' decay alone.
     #[test]
-    fn gradient_check_filter_decay_term() {
+    fn gradient_check_term_by_term() {
         let none = FinetuneDecay {
             softmax: 0.0,
             encoders: 0.0,
         };
+        check(
+            &case(Pooling::Mean, Encoder::Sigmoid, false),
+            &[4],
+            none,
+            0.0,
+        );
+        check(
+            &case(Pooling::Sum, Encoder::SoftThreshold, true),
+            &[],
+            none,
+            0.0,
+        );
         check(
             &case(Pooling::Mean, Encoder::Sigmoid, false),
             &[],
