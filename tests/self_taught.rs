@@ -336,3 +336,48 @@ fn finetuning_through_the_features_trains_the_filters() {
     );
     assert_eq!(said.trim().lines().count(), 1, "{said}");
 }
+
+/// `--pool-grid G`: the borrowed filters pooled over the task's grid; recorded; refused
+/// without `--features-from`.
+#[test]
+fn borrowed_features_take_the_tasks_pooling_grid() {
+    let tmp = tempfile::tempdir().unwrap();
+    let feats = learn(tmp.path());
+    let labelled = tmp.path().join("labelled");
+    office_images(&labelled, "3", "3");
+    let model = tmp.path().join("model");
+    let args = |extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = [
+            "train",
+            "--data",
+            labelled.to_str().unwrap(),
+            "--size",
+            "24",
+            "--hidden",
+            "4",
+            "--max-epochs",
+            "2",
+            "--finetune-epochs",
+            "0",
+            "--quiet",
+            "--out",
+            model.to_str().unwrap(),
+        ]
+        .map(String::from)
+        .to_vec();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let f = feats.to_str().unwrap();
+    let run = args(&["--features-from", f, "--pool-grid", "3"]);
+    ok(&run.iter().map(String::as_str).collect::<Vec<_>>());
+    let m = json(&model.join("model.json"));
+    assert_eq!(m["features"]["grid"], 3);
+    assert_eq!(m["training"]["features"]["pool_grid"], 3);
+    // 32 filters, soft threshold or not, on 3 × 3 cells.
+    let per_filter = m["features"]["split"].as_bool().unwrap_or(false) as u64 + 1;
+    assert_eq!(m["layer_sizes"][0].as_u64().unwrap(), 32 * per_filter * 9);
+    let alone = args(&["--pool-grid", "3"]);
+    let said = err(&alone.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(said.contains("--features-from"), "{said}");
+}

@@ -98,7 +98,7 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
     }
     if let Some(dir) = &a.features_from {
         let channels = super::train::borrow_features(dir, &mut exp.network, &mut exp.features)?;
-        exp.features.grid = a.pool_grid.unwrap_or(exp.features.grid);
+        exp.features.pool_grid = a.pool_grid;
         exp.data.color = channels == 3;
     }
     super::train::through_features(&mut exp.network, a.finetune_features);

@@ -66,7 +66,7 @@ fn load_experiment(a: &RoomsArgs) -> Result<RoomsExperiment> {
     if let Some(dir) = &a.features_from {
         let scene = &mut exp.scene;
         let channels = super::train::borrow_features(dir, &mut scene.network, &mut scene.features)?;
-        scene.features.grid = a.pool_grid.unwrap_or(scene.features.grid);
+        scene.features.pool_grid = a.pool_grid;
         scene.color = channels == 3;
     }
     super::train::through_features(&mut exp.scene.network, a.finetune_features);

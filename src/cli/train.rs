@@ -171,7 +171,7 @@ impl TrainArgs {
             }
             let dense = features.is_dense();
             color = borrow_features(dir, &mut cfg, &mut features)? == 3;
-            features.grid = self.pool_grid.unwrap_or(features.grid);
+            features.pool_grid = self.pool_grid;
             if dense {
                 self.override_network(&mut cfg);
             }

@@ -265,8 +265,9 @@ fn behind_features(
     let (learned, borrowed) = match &features.from {
         Some(dir) => {
             let mut b = PatchFeatures::load(dir)?;
-            // The pooling grid is the task's to choose (`--pool-grid`); the rest is theirs.
-            b.features.meta.config.grid = features.grid;
+            if let Some(g) = features.pool_grid {
+                b.features.meta.config.grid = g;
+            }
             let fitted = b.features.fit(train.inputs.view(), (h, w), observer)?;
             (fitted, Some(b))
         }
@@ -315,6 +316,7 @@ fn behind_features(
         Some(b) => {
             let used = FeaturesConfig {
                 from: features.from.clone(),
+                pool_grid: features.pool_grid,
                 ..b.features.meta.config.clone()
             };
             trained.model.training["features"] = serde_json::to_value(used)?;

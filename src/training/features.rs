@@ -91,6 +91,10 @@ pub struct FeaturesConfig {
     /// directory's.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub from: Option<std::path::PathBuf>,
+    /// With `from`: the task's pooling grid g instead of the directory's (the pooling is not
+    /// learned, so it is the task's to choose).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pool_grid: Option<usize>,
 }
 
 impl Default for FeaturesConfig {
@@ -116,6 +120,7 @@ impl Default for FeaturesConfig {
             weight_decay: 3e-3,
             optimizer: OptimizerConfig::default(),
             from: None,
+            pool_grid: None,
         }
     }
 }
@@ -145,6 +150,13 @@ impl FeaturesConfig {
         }
         if self.from.is_some() && self.kind != FeatureKind::Conv {
             return bad("from (borrowed features) needs kind = \"conv\"".into());
+        }
+        match self.pool_grid {
+            Some(_) if self.from.is_none() => {
+                return bad("pool_grid is for borrowed features (from); set grid instead".into())
+            }
+            Some(0) => return bad("pool_grid must be at least 1".into()),
+            _ => {}
         }
         if self.patches < 2 {
             return bad(format!("patches must be at least 2, got {}", self.patches));
@@ -204,7 +216,8 @@ impl FeaturesConfig {
         }
     }
 
-    /// The transform's geometry for images of `height` × `width` × `channels`.
+    /// The transform's geometry for images of `height` × `width` × `channels` (pooled over
+    /// `pool_grid` when it is set).
     pub fn geometry(&self, height: usize, width: usize, channels: usize) -> Result<ConvGeometry> {
         let g = ConvGeometry {
             image_height: height,
@@ -212,7 +225,7 @@ impl FeaturesConfig {
             channels,
             patch_size: self.patch_size,
             stride: self.stride,
-            grid: self.grid,
+            grid: self.pool_grid.unwrap_or(self.grid),
             pooling: self.pooling,
             contrast_epsilon: self.contrast_epsilon,
             encoder: self.encoder,
