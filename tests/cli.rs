@@ -518,6 +518,8 @@ fn reproduce_quick_fills_every_row_and_draws_every_figure() {
     );
     let r = json(&out.join("report.json"));
     assert_eq!(r["poc"].as_array().unwrap().len(), 2);
+    // --quick never takes the default CIFAR-10 folder, even where it is there.
+    assert!(r["self_taught"].is_null(), "{}", r["self_taught"]);
     // A rerun with the same seed gives the same numbers (timings aside).
     let again = dir.path().join("again");
     ok(&[

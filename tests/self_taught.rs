@@ -1,6 +1,7 @@
 //! Self-taught learning end to end (issue #25): `bidirnet features` learns features without
 //! labels on one data set, `train --features-from` and `office --features-from` borrow them
-//! for another, the model records where they came from, and `eval` checks it.
+//! for another, the model records where they came from, and `eval` and `localize-bench` check
+//! it; `reproduce --cifar` adds the self-taught row.
 
 use std::path::Path;
 use std::process::Command;
@@ -227,4 +228,230 @@ fn borrowed_features_that_do_not_fit_the_task_are_refused_in_one_line() {
     let e = err(&bad);
     assert!(e.contains("features.safetensors"), "{e}");
     assert_eq!(e.trim().lines().count(), 1, "{e}");
+}
+
+/// An experiment file whose `[features]` the localizer's integral images can pool (gray,
+/// mean pooling, σ encoder): experiments/cifar10.toml with those keys changed.
+fn mean_pooled_config(dir: &Path) -> std::path::PathBuf {
+    let text = include_str!("../experiments/cifar10.toml")
+        .replace("pooling = \"sum\"", "pooling = \"mean\"")
+        .replace("encoder = \"soft_threshold\"", "encoder = \"sigmoid\"")
+        .replace("threshold = 0.25\n", "")
+        .replace("split = true\n", "")
+        .replace("color = true", "color = false")
+        .replace("size = 32", "size = 24");
+    let path = dir.join("mean.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn localize_bench_checks_the_features_it_is_given_and_records_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = |p: &str| tmp.path().join(p);
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let config = mean_pooled_config(tmp.path());
+    office_images(&t("unlabelled"), "6", "7");
+    office_images(&t("labelled"), "5", "3");
+    let learn = |data: &str, out: &str| {
+        let c = s(&config);
+        ok(&[
+            "features",
+            "--data",
+            &s(&t(data)),
+            "--config",
+            &c,
+            "--quick",
+            "--quiet",
+            "--out",
+            &s(&t(out)),
+        ])
+    };
+    learn("unlabelled", "feats");
+    learn("labelled", "other");
+    let train = |extra: &[&str], out: &str| {
+        let mut args = vec!["train".to_string(), "--data".into(), s(&t("labelled"))];
+        for a in [
+            "--size",
+            "24",
+            "--hidden",
+            "8",
+            "--max-epochs",
+            "5",
+            "--finetune-epochs",
+            "5",
+        ] {
+            args.push(a.into());
+        }
+        args.extend(extra.iter().map(|a| a.to_string()));
+        args.extend(["--quiet".into(), "--out".into(), s(&t(out))]);
+        ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    };
+    train(&["--features-from", &s(&t("feats"))], "borrowed");
+    train(&["--features", "conv", "--conv-features", "4"], "own");
+    ok(&[
+        "synth",
+        "--what",
+        "scenes",
+        "--scenes",
+        "2",
+        "--seed",
+        "5",
+        "--out",
+        &s(&t("scenes")),
+    ]);
+    let bench = |model: &str, extra: &[&str], json: &str| {
+        let (m, sc, j) = (s(&t(model)), s(&t("scenes")), s(&t(json)));
+        let mut args = vec!["localize-bench", "--model", &m, "--scenes", &sc];
+        args.extend(["--max-blocks", "20", "--json", &j]);
+        args.extend(extra);
+        bidirnet(&args)
+    };
+    let digest = sha256(&t("feats").join("features.safetensors"));
+
+    // Checked against the directory given: the JSON says which features, and that they held.
+    let out = bench(
+        "borrowed",
+        &["--features-from", &s(&t("feats"))],
+        "checked.json",
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        said.contains("unchanged") && said.contains(&digest[..12]),
+        "{said}"
+    );
+    let f = json(&t("checked.json"))["features"].clone();
+    assert_eq!(f["sha256"], digest.as_str());
+    assert_eq!(f["checked"], true);
+    assert_eq!(f["at_recorded_path"], "unchanged");
+    assert!(f["path"].as_str().unwrap().ends_with("feats"), "{f}");
+
+    // Without the option the record alone is reported.
+    let out = bench("borrowed", &[], "recorded.json");
+    assert!(out.status.success());
+    let f = json(&t("recorded.json"))["features"].clone();
+    assert_eq!(
+        (f["sha256"].as_str(), f["checked"].as_bool()),
+        (Some(digest.as_str()), Some(false))
+    );
+    // A model without borrowed features writes the JSON it always wrote.
+    let out = bench("own", &[], "own.json");
+    assert!(out.status.success());
+    assert!(json(&t("own.json")).get("features").is_none());
+
+    // Other features, or a model that borrowed none: refused in one line, before any search.
+    for (model, dir, needle) in [
+        ("borrowed", "other", "trained on other features"),
+        ("own", "feats", "without borrowed features"),
+    ] {
+        let out = bench(
+            model,
+            &["--features-from", &s(&t(dir))],
+            &format!("{model}-{dir}.json"),
+        );
+        assert!(
+            !out.status.success(),
+            "{model} with {dir} should be refused"
+        );
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(e.contains(needle), "{e}");
+        assert_eq!(e.trim().lines().count(), 1, "{e}");
+        assert!(!t(&format!("{model}-{dir}.json")).exists());
+    }
+
+    // The features at the recorded path replaced: the bench still runs the model's own copy,
+    // and says so.
+    let mut bytes = std::fs::read(t("feats").join("features.safetensors")).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 1;
+    std::fs::write(t("feats").join("features.safetensors"), &bytes).unwrap();
+    let out = bench("borrowed", &[], "changed.json");
+    assert!(out.status.success());
+    assert_eq!(
+        json(&t("changed.json"))["features"]["at_recorded_path"],
+        "changed"
+    );
+    let e = String::from_utf8_lossy(
+        &bench("borrowed", &["--features-from", &s(&t("feats"))], "x.json").stderr,
+    )
+    .into_owned();
+    assert!(e.contains("trained on other features"), "{e}");
+}
+
+#[test]
+fn reproduce_with_a_cifar_folder_adds_the_self_taught_row_beside_the_others() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Stand-in photos (the row reads any image folder, labels ignored): 480 generated images.
+    let photos = tmp.path().join("photos");
+    office_images(&photos, "60", "9");
+    let out = tmp.path().join("results");
+    ok(&[
+        "reproduce",
+        "--quick",
+        "--cifar",
+        photos.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let r = json(&out.join("report.json"));
+    let st = &r["self_taught"];
+    assert_eq!(st["features"]["source"]["images"], 400);
+    assert_eq!(
+        st["features_config"]["features"],
+        r["office_conv_features"]["features"]
+    );
+    // The same split as the row without borrowed features, and the model records the features.
+    assert_eq!(
+        st["office"]["testing_images"],
+        r["office_conv"]["testing_images"]
+    );
+    assert_eq!(
+        st["office"]["training_images"],
+        r["office_conv"]["training_images"]
+    );
+    let feats = out.join("self_taught/features");
+    let m = json(&out.join("self_taught/model/model.json"));
+    assert_eq!(
+        m["training"]["features_from"]["sha256"],
+        sha256(&feats.join("features.safetensors")).as_str()
+    );
+    assert!(!out.join("self_taught/localizer.json").exists());
+    let report = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    let row = report
+        .lines()
+        .find(|l| l.contains("(self-taught, borrowed)"))
+        .unwrap_or_else(|| panic!("no self-taught row:\n{report}"));
+    let acc = st["office"]["accuracy_after_finetune"].as_f64().unwrap();
+    assert!(row.contains(&format!("{:.1}%", 100.0 * acc)), "{row}");
+    // The thesis' rows are still there.
+    assert!(report.contains("| pixels (the thesis') |"), "{report}");
+
+    // A --cifar folder that is not there is refused before any experiment runs.
+    let e = err(&[
+        "reproduce",
+        "--quick",
+        "--cifar",
+        "/nonexistent/cifar",
+        "--quiet",
+        "--out",
+        tmp.path().join("r2").to_str().unwrap(),
+    ]);
+    assert!(e.contains("--cifar /nonexistent/cifar"), "{e}");
+    assert!(!tmp.path().join("r2/poc1").exists());
+}
+
+#[test]
+fn reproduce_takes_the_default_cifar_folder_only_for_a_full_run() {
+    use bidirnet::experiments::reproduce::{cifar_folder, DEFAULT_CIFAR};
+    let given = Path::new("/somewhere/cifar");
+    assert_eq!(cifar_folder(Some(given), true).as_deref(), Some(given));
+    assert_eq!(cifar_folder(None, true), None);
+    let full = cifar_folder(None, false);
+    assert_eq!(full.is_some(), Path::new(DEFAULT_CIFAR).is_dir());
 }

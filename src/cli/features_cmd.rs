@@ -6,8 +6,7 @@ use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
 use bidirnet::experiments::config::TrainExperiment;
-use bidirnet::experiments::self_taught::{learn_features, FeaturesRun};
-use bidirnet::training::features::FeatureKind;
+use bidirnet::experiments::self_taught::{learn_features, FeaturesOptions, FeaturesRun};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -52,30 +51,18 @@ pub fn run(a: FeaturesArgs) -> Result<()> {
         Some(p) => bidirnet::experiments::config::read::<TrainExperiment>(p)?,
         None => TrainExperiment::cifar10()?,
     };
-    let mut features = exp.features.clone();
-    if features.kind != FeatureKind::Conv {
-        anyhow::bail!("the config's [features] must be kind = \"conv\" to learn features");
-    }
-    if let Some(k) = a.conv_features {
-        features.features = k;
-    }
-    if let Some(n) = a.patches {
-        features.patches = n;
-    }
-    if a.quick {
-        features = features.quick();
-    }
-    features.validate()?;
+    let options = FeaturesOptions {
+        size: a.size,
+        gray: a.gray,
+        max_images: a.max_images,
+        conv_features: a.conv_features,
+        patches: a.patches,
+        quick: a.quick,
+        seed: a.common.seed,
+    };
+    let run = FeaturesRun::resolve(&exp, a.data.clone(), &options)?;
     let inputs: Vec<&std::path::Path> = a.data.iter().map(|p| p.as_path()).collect();
     bidirnet::io::prepare_out(&a.out, &inputs)?;
-    let run = FeaturesRun {
-        data: a.data.clone(),
-        size: a.size.unwrap_or(exp.data.size),
-        channels: if exp.data.color && !a.gray { 3 } else { 1 },
-        max_images: a.max_images,
-        features,
-        seed: a.common.seed_or(exp.seed),
-    };
     let report = learn_features(&run, &a.out, &mut Bars::new(a.common.quiet, ""))?;
     println!(
         "{} features of {}×{}×{} patches learned from {} images in {:.0} s",

@@ -14,7 +14,9 @@ use bidirnet::experiments::localizer::{
     any_input_side, background_class, background_warning, bench_scenes, bench_summary, class_index,
     load_scene, model_localize, model_localize_all, write_bench, BACKGROUND,
 };
+use bidirnet::experiments::self_taught::{check_borrowed_from, features_used, FeaturesUsed};
 use bidirnet::io::{write_json, write_png};
+use bidirnet::training::self_taught::check_recorded;
 use bidirnet::vision::detect::{annotate_all, candidate_bytes, most_candidates, AllConfig};
 use bidirnet::vision::localize::{
     annotate, product_bytes, BlockBox, Detection, LocalizerConfig, Resample,
@@ -362,8 +364,34 @@ pub struct LocalizeBenchArgs {
     /// Keep the annotated scenes in this folder.
     #[arg(long)]
     annotated: Option<PathBuf>,
+    /// A features directory (`bidirnet features --out`): the model must have been trained on
+    /// its borrowed features (`train`/`office --features-from` it); a model on other features,
+    /// or on none borrowed, is refused before any search. The JSON records them.
+    #[arg(long, value_name = "FEATURES_DIR")]
+    features_from: Option<PathBuf>,
     #[command(flatten)]
     common: Common,
+}
+
+/// The borrowed features the model runs with: checked against `--features-from` when given
+/// (refused unless they are its), else from the model's record; says so on stderr as `eval`
+/// does.
+fn bench_features(a: &LocalizeBenchArgs, model: &Model<f32>) -> Result<Option<FeaturesUsed>> {
+    let used = match &a.features_from {
+        Some(dir) => Some(check_borrowed_from(model, &a.model, dir)?),
+        None => features_used(&model.training),
+    };
+    if let Some(line) = check_recorded(&model.training) {
+        eprintln!("{line}");
+    }
+    if let (Some(u), Some(dir)) = (&used, &a.features_from) {
+        let short: String = u.sha256.chars().take(12).collect();
+        eprintln!(
+            "--features-from {}: the model's features (sha256 {short}…)",
+            dir.display()
+        );
+    }
+    Ok(used)
 }
 
 pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
@@ -379,6 +407,7 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     .collect();
     bidirnet::io::distinct_outputs(&outputs)?;
     let model = Model::<f32>::load(&a.model)?;
+    let features = bench_features(&a, &model)?;
     let base = a.localizer.config(None, None)?;
     check_batch_memory(&model, &base, false)?;
     if a.annotations.is_some() {
@@ -402,7 +431,7 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
         bidirnet::io::prepare_out_file(p, &inputs)?;
     }
     let Some(scenes) = &a.scenes else {
-        return run_annotated_bench(&a, &model, &base);
+        return run_annotated_bench(&a, &model, &base, features);
     };
     if a.images.is_some() || a.class_map.is_some() || a.pr_curve.is_some() {
         anyhow::bail!("--images, --class-map and --pr-curve go with --annotations, not --scenes");
@@ -410,13 +439,14 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     if let Some(dir) = &a.annotated {
         bidirnet::io::prepare_out(dir, &[scenes])?;
     }
-    let report = bench_scenes(
+    let mut report = bench_scenes(
         &model,
         scenes,
         &base,
         a.common.seed_or(1),
         a.annotated.as_deref(),
     )?;
+    report.features = features;
     if let Some(w) = background_warning(&model, &a.model) {
         eprintln!("{w}");
     }
@@ -447,6 +477,7 @@ fn run_annotated_bench(
     a: &LocalizeBenchArgs,
     model: &Model<f32>,
     base: &LocalizerConfig,
+    features: Option<FeaturesUsed>,
 ) -> Result<()> {
     let path = a
         .annotations
@@ -486,7 +517,7 @@ fn run_annotated_bench(
             ..AllConfig::default()
         },
     };
-    let report = bench_annotations(
+    let mut report = bench_annotations(
         model,
         &ann,
         base,
@@ -494,6 +525,7 @@ fn run_annotated_bench(
         a.common.seed_or(1),
         a.annotated.as_deref(),
     )?;
+    report.features = features;
     if let Some(w) = background_warning(model, &a.model) {
         eprintln!("{w}");
     }

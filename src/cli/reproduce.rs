@@ -16,6 +16,15 @@ pub struct ReproduceArgs {
     /// Small data and few iterations (same code path): under a minute.
     #[arg(long)]
     quick: bool,
+    /// CIFAR-10's training photos (an image folder, one sub-folder per class, or a folder of
+    /// its batches) for the self-taught row: office_conv's features learned on them without
+    /// labels, then borrowed by the office classifier [default: ../shared/data/cifar10/train
+    /// when it is there, except with --quick].
+    #[arg(long, value_name = "DIR")]
+    cifar: Option<PathBuf>,
+    /// No self-taught row, even where the default CIFAR-10 folder is there.
+    #[arg(long, conflicts_with = "cifar")]
+    no_cifar: bool,
     #[command(flatten)]
     common: Common,
 }
@@ -23,7 +32,11 @@ pub struct ReproduceArgs {
 pub fn run(a: ReproduceArgs) -> Result<()> {
     a.common.apply_threads()?;
     let mut bars = Bars::new(a.common.quiet, "");
-    let r = reproduce::run(a.common.seed, a.quick, &a.out, &mut bars)?;
+    let cifar = match a.no_cifar {
+        true => None,
+        false => reproduce::cifar_folder(a.cifar.as_deref(), a.quick),
+    };
+    let r = reproduce::run_with_cifar(a.common.seed, a.quick, cifar.as_deref(), &a.out, &mut bars)?;
     println!("{}", report_markdown(&r));
     println!("report in {}", a.out.join("REPORT.md").display());
     Ok(())

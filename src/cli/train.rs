@@ -16,7 +16,6 @@ use bidirnet::kernels::precision::Precision;
 use bidirnet::network::activation::Transfer;
 use bidirnet::optim::OptimizerKind;
 use bidirnet::training::features::{FeatureKind, FeaturesConfig};
-use bidirnet::training::self_taught::borrowed_config;
 use bidirnet::training::train::TrainConfig;
 use clap::Args;
 use std::path::PathBuf;
@@ -323,18 +322,13 @@ fn check_training_memory(
 
 /// Puts the features of the features directory `dir` in front of `network` (with
 /// experiments/conv.toml's decoder when the front end was dense); returns the channels the
-/// images must be read in.
+/// images must be read in ([`bidirnet::experiments::self_taught::borrow_features`]).
 pub fn borrow_features(
     dir: &std::path::Path,
     network: &mut TrainConfig,
     features: &mut FeaturesConfig,
 ) -> Result<usize> {
-    if features.is_dense() {
-        apply_features(FeatureKind::Conv, network, features)?;
-    }
-    let (borrowed, channels) = borrowed_config(dir)?;
-    *features = borrowed;
-    Ok(channels)
+    bidirnet::experiments::self_taught::borrow_features(dir, network, features)
 }
 
 /// Puts the front end `kind` names in front of `network`: dense (the pixels), or conv with

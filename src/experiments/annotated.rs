@@ -100,6 +100,10 @@ pub struct AnnotatedReport {
     pub all_time_ms: Option<Spread>,
     pub config: LocalizerConfig,
     pub ap: ApSettings,
+    /// The borrowed features the model ran with (`localize-bench` sets it; absent for a model
+    /// without borrowed features).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub features: Option<super::self_taught::FeaturesUsed>,
     pub runs: Vec<Search>,
     /// Each class' PR curve `(recall, precision)`, for the figure (not in the JSON: a point
     /// per detection).
@@ -325,6 +329,7 @@ fn report(
             ..base.clone()
         },
         ap: ap.clone(),
+        features: None,
         runs,
         curves,
     }

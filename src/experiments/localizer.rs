@@ -202,6 +202,10 @@ pub struct BenchReport {
     pub blocks_tried: Option<Spread>,
     pub thesis_seconds_per_object: SecondsRange,
     pub config: LocalizerConfig,
+    /// The borrowed features the model ran with (`localize-bench` sets it; absent for a model
+    /// without borrowed features).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub features: Option<super::self_taught::FeaturesUsed>,
     pub runs: Vec<BenchRun>,
 }
 
@@ -278,6 +282,7 @@ pub fn bench_scenes(
             background,
             ..base.clone()
         },
+        features: None,
         runs,
     })
 }

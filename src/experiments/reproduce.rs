@@ -1,7 +1,8 @@
 //! Every experiment of `experiments/` on the built-in data — proof of
 //! concept Tests 1 and 2, the office classifier (Table 1) and the localizer timing, and the
 //! office classifier and the localizer's detector again on convolutional features (beyond
-//! the thesis) — and a
+//! the thesis), and when CIFAR-10's photos are at hand a self-taught row (the same features
+//! learned on them without labels and borrowed) — and a
 //! `REPORT.md` that puts each of the thesis' results beside ours, with the figures to look at
 //! first, and the same as one self-contained page, `REPORT.html`.
 
@@ -11,13 +12,28 @@ use super::office::{
     table1_markdown, OfficeExperiment, OfficeInputs, Table1, THESIS_AFTER, THESIS_BEFORE,
 };
 use super::poc::{PocExperiment, PocSummary};
+use super::self_taught::SelfTaughtRow;
 use super::{office, poc, Observer, RunOptions};
 use crate::io::{write_atomic, write_json};
 use crate::training::features::FeaturesConfig;
 use anyhow::Result;
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// Where `reproduce` looks for CIFAR-10's training photos when no folder is named: as
+/// `rooms`' default `--data`, relative to the working directory (the repository's root).
+pub const DEFAULT_CIFAR: &str = "../shared/data/cifar10/train";
+
+/// The CIFAR-10 folder of the self-taught row: `given`, else [`DEFAULT_CIFAR`] when it is
+/// there and the run is not `quick` (a quick run stays a smoke test of the built-in data).
+pub fn cifar_folder(given: Option<&Path>, quick: bool) -> Option<PathBuf> {
+    match given {
+        Some(p) => Some(p.to_path_buf()),
+        None if !quick && Path::new(DEFAULT_CIFAR).is_dir() => Some(DEFAULT_CIFAR.into()),
+        None => None,
+    }
+}
 
 /// How long one experiment took.
 #[derive(Serialize)]
@@ -46,6 +62,10 @@ pub struct Reproduction {
     /// "conv"`, office.toml's `[detector.conv]`), in the `office_conv/` run: a row beside the
     /// thesis' dense detector.
     pub localizer_conv: Option<BenchReport>,
+    /// The office classifier on `office_conv`'s features learned without labels on CIFAR-10
+    /// photos and borrowed (`self_taught/`): a row beside `office_conv`, the same run
+    /// without borrowed features. `null` without a CIFAR-10 folder.
+    pub self_taught: Option<SelfTaughtRow>,
     pub stages: Vec<StageTime>,
 }
 
@@ -173,7 +193,7 @@ fn conv_markdown(r: &Reproduction) -> String {
          | front end | before fine-tuning | after fine-tuning | training / test images |\n\
          |---|---|---|---|\n\
          | pixels (the thesis') | {} | {} | {} / {} |\n\
-         | convolutional features | {} | {} | {} / {} |\n",
+         | convolutional features | {} | {} | {} / {} |\n{}",
         f.patch_size,
         f.patch_size,
         f.features,
@@ -187,7 +207,41 @@ fn conv_markdown(r: &Reproduction) -> String {
         pct(c.accuracy_before_finetune),
         pct(c.accuracy_after_finetune),
         c.training_images,
-        c.testing_images
+        c.testing_images,
+        self_taught_markdown(r)
+    )
+}
+
+/// The self-taught row under the convolutional one (the same run, its features borrowed
+/// from CIFAR-10), and what it was; without CIFAR-10, how to get it.
+fn self_taught_markdown(r: &Reproduction) -> String {
+    let Some(st) = &r.self_taught else {
+        return "\nA self-taught row (the same features learned without labels on CIFAR-10 \
+                photos, then borrowed) joins this table when CIFAR-10's training photos are at \
+                hand: `bidirnet reproduce --cifar DIR` (by default `../shared/data/cifar10/train` \
+                when it is there, except with `--quick`).\n"
+            .into();
+    };
+    let t = &st.office;
+    let seconds = st.features.seconds.get("total").copied().unwrap_or(0.0);
+    format!(
+        "| convolutional features learned on CIFAR-10 photos without labels (self-taught, borrowed) | {} | {} | {} / {} |\n\n\
+         Self-taught (Raina et al., ICML 2007): the {} features of the row above learned without \
+         labels on {} CIFAR-10 photos of `{}` ({}×{} gray, {:.0} s; sha256 {}…), then borrowed \
+         (`office --features-from`): only the classifier is trained here, and the features' \
+         standardization fitted on the office images; results in `self_taught/`, the features \
+         in `self_taught/features/`.\n",
+        pct(t.accuracy_before_finetune),
+        pct(t.accuracy_after_finetune),
+        t.training_images,
+        t.testing_images,
+        st.features_config.features,
+        st.features.source.images,
+        st.cifar,
+        st.features.source.image_height,
+        st.features.source.image_width,
+        seconds,
+        st.features.sha256.chars().take(12).collect::<String>()
     )
 }
 
@@ -298,14 +352,36 @@ pub fn report_html(markdown: &str, out: &Path) -> String {
 /// Runs every experiment on the built-in data into `out` (`poc1/`, `poc2/`, `office/`,
 /// `office_conv/`) and
 /// writes `report.json` and `REPORT.md`. `seed` replaces every experiment's own seed when
-/// given; `quick` runs their `[quick]` variants.
+/// given; `quick` runs their `[quick]` variants. No self-taught row: [`run_with_cifar`].
 pub fn run(
     seed: Option<u64>,
     quick: bool,
     out: &Path,
     obs: &mut dyn Observer,
 ) -> Result<Reproduction> {
-    crate::io::prepare_out(out, &[])?;
+    run_with_cifar(seed, quick, None, out, obs)
+}
+
+/// [`run`], and with `cifar` (CIFAR-10's training photos: an image folder or a batch
+/// folder) the self-taught row in `self_taught/` ([`super::self_taught::office_row`]).
+pub fn run_with_cifar(
+    seed: Option<u64>,
+    quick: bool,
+    cifar: Option<&Path>,
+    out: &Path,
+    obs: &mut dyn Observer,
+) -> Result<Reproduction> {
+    if let Some(c) = cifar {
+        if !c.exists() {
+            anyhow::bail!(
+                "--cifar {}: no such folder (CIFAR-10's training photos: an image folder or a \
+                 folder of its batches)",
+                c.display()
+            );
+        }
+    }
+    let inputs: Vec<&Path> = cifar.into_iter().collect();
+    crate::io::prepare_out(out, &inputs)?;
     // Every results folder of the run, checked before the first experiment starts.
     for dir in [
         out.to_path_buf(),
@@ -313,6 +389,7 @@ pub fn run(
         out.join("poc2"),
         out.join("office"),
         out.join("office_conv"),
+        out.join("self_taught"),
     ] {
         super::check_run_mode(&dir, quick)?;
     }
@@ -370,6 +447,22 @@ pub fn run(
         stage: "office classifier + localizer, convolutional features".into(),
         seconds: start.elapsed().as_secs_f64(),
     });
+    let self_taught = match cifar {
+        Some(c) => {
+            let start = Instant::now();
+            let opts = RunOptions {
+                out: out.join("self_taught"),
+                ..opts
+            };
+            let row = super::self_taught::office_row(c, &exp, &opts, obs)?;
+            stages.push(StageTime {
+                stage: "self-taught: features learned on CIFAR-10, office classifier".into(),
+                seconds: start.elapsed().as_secs_f64(),
+            });
+            Some(row)
+        }
+        None => None,
+    };
     let r = Reproduction {
         bidirnet_version: env!("CARGO_PKG_VERSION").into(),
         seed: seed.unwrap_or(1),
@@ -382,6 +475,7 @@ pub fn run(
         office_conv_features: exp.features,
         localizer: office.localizer,
         localizer_conv: office_conv.localizer,
+        self_taught,
         stages,
     };
     write_json(&out.join("report.json"), &r)?;

@@ -130,3 +130,249 @@ fn read_images(run: &FeaturesRun) -> Result<Array2<f32>> {
     }
     Ok(all)
 }
+
+/// What `bidirnet features` (and Python's `learn_features`) take beside the images: every
+/// field overrides the experiment file's (`None`, `false`: the file's).
+#[derive(Clone, Debug, Default)]
+pub struct FeaturesOptions {
+    /// Images resized to size × size, instead of the file's `[data] size`.
+    pub size: Option<usize>,
+    /// Gray (1-channel) features whatever the file's `[data] color`.
+    pub gray: bool,
+    pub max_images: Option<usize>,
+    /// K, instead of the file's `[features] features`.
+    pub conv_features: Option<usize>,
+    /// Random patches, instead of the file's `[features] patches`.
+    pub patches: Option<usize>,
+    /// [`FeaturesConfig::quick`] applied last.
+    pub quick: bool,
+    /// The seed, instead of the file's.
+    pub seed: Option<u64>,
+}
+
+impl FeaturesRun {
+    /// The run of `bidirnet features --data <data> [--config …]`: the `[data]` size and colour
+    /// and the `[features]` table of `exp` (the CLI's default: `experiments/cifar10.toml`),
+    /// with `o` on top, checked.
+    pub fn resolve(
+        exp: &crate::experiments::config::TrainExperiment,
+        data: Vec<PathBuf>,
+        o: &FeaturesOptions,
+    ) -> Result<Self> {
+        let mut features = exp.features.clone();
+        if features.kind != crate::training::features::FeatureKind::Conv {
+            bail!("the config's [features] must be kind = \"conv\" to learn features");
+        }
+        if let Some(k) = o.conv_features {
+            features.features = k;
+        }
+        if let Some(n) = o.patches {
+            features.patches = n;
+        }
+        if o.quick {
+            features = features.quick();
+        }
+        features.validate()?;
+        let size = o.size.unwrap_or(exp.data.size);
+        if size == 0 {
+            bail!("size must be at least 1");
+        }
+        Ok(FeaturesRun {
+            data,
+            size,
+            channels: if exp.data.color && !o.gray { 3 } else { 1 },
+            max_images: o.max_images,
+            features,
+            seed: o.seed.unwrap_or(exp.seed),
+        })
+    }
+}
+
+/// Puts the features of the features directory `dir` in front of `network`, as
+/// `--features-from` does on `train`, `office` and `rooms`: a dense front end first becomes
+/// `experiments/conv.toml`'s (its linear decoder for the network's auto-encoders), then the
+/// features are the borrowed ones (`from` = `dir`). Returns the channels the task's images
+/// must be read in.
+pub fn borrow_features(
+    dir: &Path,
+    network: &mut crate::training::train::TrainConfig,
+    features: &mut FeaturesConfig,
+) -> Result<usize> {
+    if features.is_dense() {
+        crate::experiments::config::ConvExperiment::builtin()?.apply(network, features);
+    }
+    let (borrowed, channels) = crate::training::self_taught::borrowed_config(dir)?;
+    *features = borrowed;
+    Ok(channels)
+}
+
+/// Which borrowed features a model ran with (a report's `features` entry): the features
+/// directory, their sha256, and what is at the path the model recorded now.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FeaturesUsed {
+    /// The features directory: the one given (`--features-from`), else the one recorded.
+    pub path: String,
+    /// sha256 of the model's features (`training.features_from.sha256`).
+    pub sha256: String,
+    /// The path the model recorded (`training.features_from.path`).
+    pub recorded_path: String,
+    /// What `recorded_path` holds now: "unchanged" (those features), "changed" (others) or
+    /// "missing" (no features file there); the model carries its own copy either way.
+    pub at_recorded_path: String,
+    /// Whether they were checked against a directory given (`--features-from`).
+    pub checked: bool,
+}
+
+/// The borrowed features a model's `training` record names, with what is at their recorded
+/// path now: `None` when the model borrowed none.
+pub fn features_used(training: &serde_json::Value) -> Option<FeaturesUsed> {
+    let from = training.get("features_from")?;
+    let path = from.get("path")?.as_str()?.to_string();
+    let sha256 = from.get("sha256")?.as_str()?.to_string();
+    let file = Path::new(&path).join(crate::training::self_taught::FEATURES_FILE);
+    let at = match crate::io::read_regular(&file) {
+        Ok(bytes) if crate::training::self_taught::sha256_hex(&bytes) == sha256 => "unchanged",
+        Ok(_) => "changed",
+        Err(_) => "missing",
+    };
+    Some(FeaturesUsed {
+        recorded_path: path.clone(),
+        path,
+        sha256,
+        at_recorded_path: at.into(),
+        checked: false,
+    })
+}
+
+/// Checks that `model` (read from `model_path`) was trained on the borrowed features of the
+/// features directory `dir` — its record names their sha256 and the filters and whitening it
+/// carries are theirs — and says which features it runs with; a model trained without
+/// borrowed features, or on others, is refused in one line naming both.
+pub fn check_borrowed_from(
+    model: &crate::data::model_io::Model<f32>,
+    model_path: &Path,
+    dir: &Path,
+) -> Result<FeaturesUsed> {
+    let given = PatchFeatures::load(dir)?;
+    let short = |s: &str| s.chars().take(12).collect::<String>();
+    let flag = format!("--features-from {}", dir.display());
+    let Some(mut used) = features_used(&model.training) else {
+        let own = match &model.features {
+            Some(_) => "its convolutional features were learned with it",
+            None => "it reads the pixels",
+        };
+        bail!(
+            "{flag}: the model {} was trained without borrowed features ({own}); only a model \
+             trained with --features-from can be checked against a features directory",
+            model_path.display()
+        );
+    };
+    if used.sha256 != given.sha256 {
+        bail!(
+            "{flag}: the model {} was trained on other features (sha256 {}… from {}), not on \
+             these (sha256 {}…)",
+            model_path.display(),
+            short(&used.sha256),
+            used.recorded_path,
+            short(&given.sha256)
+        );
+    }
+    let f = &given.features;
+    let same = model.features.as_ref().is_some_and(|m| {
+        let p = &m.parts;
+        p.zca_mean == f.zca_mean && p.zca == f.zca && p.weights == f.weights && p.bias == f.bias
+    });
+    if !same {
+        bail!(
+            "{flag}: the model {} records these features (sha256 {}…) but the filters it \
+             carries are not theirs: the model was altered",
+            model_path.display(),
+            short(&given.sha256)
+        );
+    }
+    used.path = given.path.display().to_string();
+    used.checked = true;
+    Ok(used)
+}
+
+/// CIFAR-10 photos the self-taught row of `reproduce` learns its features from (drawn with
+/// the seed from the whole folder), and their size: CIFAR-10's own 32 × 32, read in gray as
+/// the built-in office objects are drawn.
+pub const ROW_IMAGES: usize = 10_000;
+/// … and with `--quick` (a smoke test of the same code path).
+pub const ROW_IMAGES_QUICK: usize = 400;
+pub const ROW_SIZE: usize = 32;
+
+/// The self-taught row of `reproduce`: features learned without labels on CIFAR-10 photos,
+/// borrowed by the office classifier (Table 1's task, on its built-in images).
+#[derive(Clone, Debug, Serialize)]
+pub struct SelfTaughtRow {
+    /// The CIFAR-10 folder, as given.
+    pub cifar: String,
+    /// The features learned there (`self_taught/features/report.json`).
+    pub features: FeaturesReport,
+    /// Their `[features]`: the office run's own (`experiments/conv.toml`'s).
+    pub features_config: FeaturesConfig,
+    /// The office classifier on them (`self_taught/table1.json`).
+    pub office: super::office::Table1,
+}
+
+/// The self-taught row: the `[features]` of `exp` (an office experiment with convolutional
+/// features, the `office_conv` run of `reproduce`) learned without labels on
+/// [`ROW_IMAGES`] photos of `cifar` (an image folder or CIFAR-10 batches) into
+/// `opts.out/features/`, then borrowed by the same office run (same data, split, network
+/// and seed; only the classifier is trained, its features' standardization fitted) into
+/// `opts.out`, without the localizer. Its figures stand next to `exp`'s own run: the same
+/// run without borrowed features.
+pub fn office_row(
+    cifar: &Path,
+    exp: &super::office::OfficeExperiment,
+    opts: &super::RunOptions,
+    obs: &mut dyn Observer,
+) -> Result<SelfTaughtRow> {
+    if exp.features.is_dense() {
+        bail!("the self-taught row borrows convolutional features: give the office run conv ones");
+    }
+    let run = FeaturesRun {
+        data: vec![cifar.to_path_buf()],
+        size: ROW_SIZE,
+        channels: exp.data.channels(),
+        max_images: Some(if opts.quick {
+            ROW_IMAGES_QUICK
+        } else {
+            ROW_IMAGES
+        }),
+        features: FeaturesConfig {
+            from: None,
+            ..exp.features.clone()
+        },
+        seed: opts.seed,
+    };
+    let dir = opts.out.join("features");
+    crate::io::prepare_out(&dir, &[cifar])?;
+    obs.network("self-taught:");
+    obs.note(&format!(
+        "{} features learned without labels on {} photos of {}",
+        run.features.features,
+        run.max_images.unwrap_or(0),
+        cifar.display()
+    ));
+    let features = learn_features(&run, &dir, obs)?;
+    let mut borrowed = exp.clone();
+    let channels = borrow_features(&dir, &mut borrowed.network, &mut borrowed.features)?;
+    debug_assert_eq!(channels, exp.data.channels());
+    let inputs = super::office::OfficeInputs {
+        data: None,
+        test: None,
+        classes: Vec::new(),
+        size: 50,
+        localizer: false,
+    };
+    let office = super::office::run(&borrowed, &inputs, opts, obs)?;
+    Ok(SelfTaughtRow {
+        cifar: cifar.display().to_string(),
+        features,
+        features_config: run.features,
+        office: office.table,
+    })
+}
