@@ -10,7 +10,9 @@ Ctrl-C stops training).
 - :class:`StackedAutoencoderClassifier`: greedy layer-wise stacked auto-encoders under a
   softmax head, fine-tuned (MATLAB ``trainAutoencoder`` -> ``stack`` -> ``train``);
 - :func:`load`: a model directory written by ``bidirnet train`` or by ``save``;
-- :func:`load_dataset`: data read as the CLI's ``--data`` / ``--labels`` read it.
+- :func:`load_dataset`: data read as the CLI's ``--data`` / ``--labels`` read it;
+- :func:`learn_features`: convolutional features learned without labels (``bidirnet
+  features``), for the classifier's ``features_from=``.
 
 Every entry point that computes takes ``n_threads`` (the CLI's ``--threads``; None: the
 process's limit, :func:`thread_limit`, which threadpoolctl's ``threadpool_limits`` and the
@@ -19,7 +21,13 @@ depend on it. Fusion, the BAM and the synthetic data run on one thread.
 """
 
 from . import _native, _threads, experiments, fusion, synth, vision
-from ._estimators import SparseAutoencoder, StackedAutoencoderClassifier, load, load_dataset
+from ._estimators import (
+    SparseAutoencoder,
+    StackedAutoencoderClassifier,
+    learn_features,
+    load,
+    load_dataset,
+)
 from ._threads import thread_limit
 from .vision import localize
 
@@ -30,6 +38,7 @@ __all__ = [
     "StackedAutoencoderClassifier",
     "load",
     "load_dataset",
+    "learn_features",
     "localize",
     "thread_limit",
     "experiments",

@@ -274,6 +274,15 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         (``patch_size``, ``stride``, ``features``, ``grid``, ``pooling``, ``zca_epsilon``,
         ``contrast_epsilon``, ``patches``, ``sparsity_target``, ``sparsity_weight``,
         ``weight_decay``, ``optimizer``).
+    features_from : str, path or None
+        A features directory (``bidirnet features --out``, :func:`bidirnet.learn_features`):
+        the CLI's ``train --features-from``. Its convolutional features (whitening, filters,
+        encoder, pooling) are borrowed instead of learned: ``fit`` fits only their
+        standardization on X and trains the network on top (with experiments/conv.toml's
+        "purelin" decoder unless ``decoder_transfer_function`` is given). Needs
+        ``image_shape`` with the features' channels; ``conv_params`` must be None (the
+        features decide). The fitted model records the directory and the sha256 of its
+        features (``features_from_``; ``bidirnet eval`` checks them).
     image_shape : (int, int) or (int, int, int) or None
         When the rows are images of this (height, width) or (height, width, channels) —
         RGB rows hold the channels last, as ``load_dataset(..., color=True)`` gives —
@@ -298,6 +307,8 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
     history_ : dict — stage name → loss after every iteration
     accuracy_before_finetune_, accuracy_after_finetune_ : float or None — accuracy on
         ``validation_data`` (given to ``fit``), else on the training data
+    features_from_ : dict or None — ``{"path", "sha256"}`` of the borrowed features the model
+        was trained on (its ``training.features_from``), None when it borrowed none
     """
 
     def __init__(
@@ -313,6 +324,7 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         finetune_epochs: int = 400,
         features: str = "dense",
         conv_params: Optional[dict] = None,
+        features_from: "Optional[os.PathLike[str] | str]" = None,
         image_shape: Optional[Tuple[int, ...]] = None,
         random_state: Any = None,
         verbose: bool = False,
@@ -329,6 +341,7 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         self.finetune_epochs = finetune_epochs
         self.features = features
         self.conv_params = conv_params
+        self.features_from = features_from
         self.image_shape = image_shape
         self.random_state = random_state
         self.verbose = verbose
@@ -336,6 +349,8 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
 
     def _front_end(self) -> Tuple[Optional[str], str]:
         """(features JSON or None for dense, the decoder the network gets)."""
+        if self.features_from is not None:
+            return self._borrowed_front_end()
         if self.features == "dense":
             if self.conv_params is not None:
                 raise ValueError("conv_params is for features='conv'")
@@ -345,6 +360,29 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         if self.image_shape is None:
             raise ValueError("features='conv' needs image_shape=(height, width[, channels])")
         features, decoder = _native.conv_features_json(json.dumps(self.conv_params or {}))
+        return features, self.decoder_transfer_function or decoder
+
+    def _borrowed_front_end(self) -> Tuple[str, str]:
+        """The front end of ``features_from`` (``train --features-from``), checked against
+        ``image_shape``."""
+        if self.features not in ("dense", "conv"):
+            raise ValueError(f"features={self.features!r}: expected 'dense' or 'conv'")
+        if self.conv_params is not None:
+            raise ValueError(
+                "conv_params: the borrowed features of features_from decide the front end "
+                "(as --conv-features with --features-from on the CLI)"
+            )
+        if self.image_shape is None:
+            raise ValueError("features_from needs image_shape=(height, width[, channels])")
+        features, decoder, channels = _native.borrowed_features_json(os.fspath(self.features_from))
+        shape = tuple(int(s) for s in self.image_shape)
+        have = shape[2] if len(shape) == 3 else 1
+        if have != channels:
+            raise ValueError(
+                f"features_from={os.fspath(self.features_from)!r}: the features are for "
+                f"{channels}-channel images, image_shape {shape} has {have} "
+                f"(load_dataset(..., color={channels == 3}))"
+            )
         return features, self.decoder_transfer_function or decoder
 
     def _config_json(self, decoder: str) -> str:
@@ -416,6 +454,7 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
 
         self.accuracy_before_finetune_ = acc("before_finetune")
         self.accuracy_after_finetune_ = acc("after_finetune")
+        self.features_from_ = _recorded_features(model)
 
     def predict_proba(self, X):
         """Class probabilities, float32 (n, len(classes_)), columns in the order of classes_."""
@@ -458,6 +497,14 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
             state = dict(state)
             state["model_"] = _native.StackedModel.from_bytes(state["model_"])
         super().__setstate__(state)
+
+
+def _recorded_features(model) -> Optional[dict]:
+    """The model's ``training.features_from`` (``{"path", "sha256"}``), or None."""
+    training = json.loads(model.training_json) if model.training_json else None
+    if isinstance(training, dict) and isinstance(training.get("features_from"), dict):
+        return dict(training["features_from"])
+    return None
 
 
 def _classes_record(classes: np.ndarray) -> Optional[dict]:
@@ -522,7 +569,8 @@ def load(path: "os.PathLike[str] | str") -> StackedAutoencoderClassifier:
     """A model directory (written by ``bidirnet train``, any experiment, or
     :meth:`StackedAutoencoderClassifier.save`) as a fitted classifier. Its hyper-parameters
     come from the model's training record; ``classes_`` are the labels as ``save`` recorded
-    them (integers stay integers), else the model's class names (str)."""
+    them (integers stay integers), else the model's class names (str). A model trained on
+    borrowed features gets ``features_from`` = the directory it recorded."""
     path = os.fspath(path)
     model = _native.StackedModel.load(path)
     est = StackedAutoencoderClassifier()
@@ -543,7 +591,11 @@ def load(path: "os.PathLike[str] | str") -> StackedAutoencoderClassifier:
         if "seed" in training:
             params["random_state"] = int(training["seed"])
         f = training.get("features")
-        if model.has_conv_features and isinstance(f, dict):
+        borrowed = training.get("features_from")
+        if model.has_conv_features and isinstance(borrowed, dict) and "path" in borrowed:
+            # The features were borrowed: refitting borrows them again from where they were.
+            params.update(features="conv", conv_params=None, features_from=borrowed["path"])
+        elif model.has_conv_features and isinstance(f, dict):
             defaults = json.loads(_native.conv_features_json("{}")[0])
             changed = {k: v for k, v in f.items() if k != "kind" and defaults.get(k) != v}
             params.update(features="conv", conv_params=changed or None)
@@ -573,3 +625,51 @@ def load_dataset(path, labels=None, size: int = 50, color: bool = False, n_threa
     if shape is not None and color:
         shape = (shape[0], shape[1], 3)
     return X, y, names, shape
+
+
+def learn_features(
+    data,
+    out: "os.PathLike[str] | str",
+    config: "Optional[os.PathLike[str] | str]" = None,
+    size: Optional[int] = None,
+    gray: bool = False,
+    max_images: Optional[int] = None,
+    conv_features: Optional[int] = None,
+    patches: Optional[int] = None,
+    quick: bool = False,
+    seed: Optional[int] = None,
+    verbose: bool = False,
+    n_threads: Optional[int] = None,
+) -> dict:
+    """Learns convolutional features without labels and writes a features directory ``out``
+    for ``features_from=`` (and the CLI's ``--features-from``): ``bidirnet features --data
+    DATA.. --out OUT`` (library: ``experiments::self_taught::learn_features``), self-taught
+    learning (Raina et al., ICML 2007).
+
+    ``data`` is a path or a list of paths: image folders (labels, i.e. sub-folders, ignored)
+    or CIFAR-10 batch folders. The images are read at the ``[data]`` size and colour of the
+    experiment file ``config`` (default: the built-in experiments/cifar10.toml: 32 × 32 RGB,
+    6 × 6 × 3 patches, 1600 filters, soft threshold with the polarity split, 2 × 2 sum
+    pooling), its ``[features]`` learned; the other arguments override it as the CLI's options
+    do (``size``, ``gray``: 1-channel features, ``max_images``: that many drawn with the
+    seed, ``conv_features``: K, ``patches``, ``quick``: at most 32 features from 2000
+    patches in 25 iterations, ``seed``: None is the file's). Ctrl-C stops it with
+    ``KeyboardInterrupt``. Returns the directory's ``report.json`` (``sha256``, ``source``,
+    ``stage``, ``seconds``)."""
+    paths = [data] if isinstance(data, (str, bytes, os.PathLike)) else list(data)
+    opt = lambda name, v, m: None if v is None else _count(name, v, m)  # noqa: E731
+    report = _native.learn_features(
+        [os.fspath(p) for p in paths],
+        os.fspath(out),
+        config=None if config is None else os.fspath(config),
+        size=opt("size", size, 1),
+        gray=bool(gray),
+        max_images=opt("max_images", max_images, 1),
+        conv_features=opt("conv_features", conv_features, 1),
+        patches=opt("patches", patches, 1),
+        quick=bool(quick),
+        seed=opt("seed", seed, 0),
+        verbose=bool(verbose),
+        n_threads=check_n_threads(n_threads),
+    )
+    return json.loads(report)

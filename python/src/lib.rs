@@ -711,6 +711,75 @@ fn conv_features_json(overrides: &str) -> PyResult<(String, String)> {
     Ok((json, decoder.as_str().unwrap_or("purelin").to_string()))
 }
 
+/// The front end of a features directory (`bidirnet features --out`, [`learn_features`]), as
+/// `--features-from` gives it (`bidirnet::experiments::self_taught::borrow_features`): its
+/// `[features]` as JSON, the decoder the network's auto-encoders get over a front end that was
+/// dense (experiments/conv.toml's), and the channels the images must have.
+#[pyfunction]
+fn borrowed_features_json(path: PathBuf) -> PyResult<(String, String, usize)> {
+    let mut network = TrainConfig::default();
+    let mut features = FeaturesConfig::default();
+    let channels =
+        bidirnet::experiments::self_taught::borrow_features(&path, &mut network, &mut features)
+            .map_err(|e| py_err(e, None))?;
+    let json = serde_json::to_string(&features).map_err(|e| value_err(e.to_string()))?;
+    Ok((json, network.decoder.name().to_string(), channels))
+}
+
+/// `bidirnet features --data DATA.. [--config FILE] [--size S] [--gray] [--max-images N]
+/// [--conv-features K] [--patches N] [--quick] [--seed S] --out OUT`: patch features learned
+/// without labels (`bidirnet::experiments::self_taught::learn_features`), written as a
+/// features directory; on `n_threads` threads (None: the process's limit). Returns its
+/// `report.json` as text.
+#[allow(clippy::too_many_arguments)]
+#[pyfunction]
+#[pyo3(signature = (data, out, config=None, size=None, gray=false, max_images=None, conv_features=None, patches=None, quick=false, seed=None, verbose=false, n_threads=None))]
+fn learn_features(
+    py: Python<'_>,
+    data: Vec<PathBuf>,
+    out: PathBuf,
+    config: Option<PathBuf>,
+    size: Option<usize>,
+    gray: bool,
+    max_images: Option<usize>,
+    conv_features: Option<usize>,
+    patches: Option<usize>,
+    quick: bool,
+    seed: Option<u64>,
+    verbose: bool,
+    n_threads: Option<usize>,
+) -> PyResult<String> {
+    use bidirnet::experiments::config::TrainExperiment;
+    use bidirnet::experiments::self_taught::{self as st, FeaturesOptions, FeaturesRun};
+    let options = FeaturesOptions {
+        size,
+        gray,
+        max_images,
+        conv_features,
+        patches,
+        quick,
+        seed,
+    };
+    let mut obs = PyObserver::new(verbose);
+    let stop = obs.stop.clone();
+    let (result, _, raised) =
+        threads::run_interruptible(py, n_threads, &stop, || -> anyhow::Result<String> {
+            let exp = match &config {
+                Some(p) => bidirnet::experiments::config::read::<TrainExperiment>(p)?,
+                None => TrainExperiment::cifar10()?,
+            };
+            let run = FeaturesRun::resolve(&exp, data.clone(), &options)?;
+            if run.data.is_empty() {
+                anyhow::bail!("data: give at least one image folder or CIFAR-10 batch folder");
+            }
+            let inputs: Vec<&Path> = run.data.iter().map(|p| p.as_path()).collect();
+            bidirnet::io::prepare_out(&out, &inputs)?;
+            let report = st::learn_features(&run, &out, &mut obs)?;
+            Ok(serde_json::to_string(&report)?)
+        })?;
+    finish(result, raised)
+}
+
 /// A labelled data set read as the CLI reads `--data` (an image folder or an IDX file, with
 /// `--labels`; `color` as `--color`): (X float32 (n, d), y int64, class names, image shape or
 /// None); read on `n_threads` threads (None: the process's limit).
@@ -755,6 +824,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_classifier, m)?)?;
     m.add_function(wrap_pyfunction!(train_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
+    m.add_function(wrap_pyfunction!(borrowed_features_json, m)?)?;
+    m.add_function(wrap_pyfunction!(learn_features, m)?)?;
     rest::register(m)?;
     threads::register(m)?;
     Ok(())

@@ -5,7 +5,9 @@
 //! and the experiments (`bidirnet::experiments`).
 
 use crate::{finish, lib_err, threads, value_err, PyObserver, StackedModel};
-use bidirnet::experiments::config::PocExperiment;
+use bidirnet::experiments::config::{OfficeExperiment, PocExperiment};
+use bidirnet::experiments::office::{self, OfficeInputs};
+use bidirnet::experiments::self_taught::borrow_features;
 use bidirnet::experiments::{poc, reproduce, RunOptions};
 use bidirnet::fusion::bam::{Association as LibAssociation, Bam as LibBam};
 use bidirnet::vision::localize::{localize as lib_localize, LocalizerConfig};
@@ -256,12 +258,14 @@ fn poc_data<'py>(
     Ok(out)
 }
 
-/// Runs an experiment of the library ("poc" with test 1 or 2, or "reproduce") into `out`,
-/// as the CLI's sub-command does, on `n_threads` threads (None: the process's limit);
-/// returns its summary as JSON.
+/// Runs an experiment of the library ("poc" with test 1 or 2; "office" on the built-in
+/// objects, its classifier on the borrowed features of `features_from` when given; or
+/// "reproduce", its self-taught row on `cifar`, by default the CLI's) into `out`, as the
+/// CLI's sub-command does, on `n_threads` threads (None: the process's limit); returns its
+/// summary as JSON.
 #[allow(clippy::too_many_arguments)]
 #[pyfunction]
-#[pyo3(signature = (name, out, quick=false, seed=None, test=1, verbose=false, n_threads=None))]
+#[pyo3(signature = (name, out, quick=false, seed=None, test=1, verbose=false, n_threads=None, features_from=None, cifar=None, no_cifar=false))]
 fn run_experiment(
     py: Python<'_>,
     name: &str,
@@ -271,30 +275,83 @@ fn run_experiment(
     test: u32,
     verbose: bool,
     n_threads: Option<usize>,
+    features_from: Option<PathBuf>,
+    cifar: Option<PathBuf>,
+    no_cifar: bool,
 ) -> PyResult<String> {
-    if name != "poc" && name != "reproduce" {
+    if !["poc", "office", "reproduce"].contains(&name) {
         return Err(value_err(format!(
-            "unknown experiment {name:?} (expected poc or reproduce)"
+            "unknown experiment {name:?} (expected poc, office or reproduce)"
+        )));
+    }
+    if features_from.is_some() && name != "office" {
+        return Err(value_err(format!(
+            "features_from: {name} does not borrow features (office does, as `bidirnet office \
+             --features-from`; reproduce's self-taught row learns its own: cifar=)"
+        )));
+    }
+    if (cifar.is_some() || no_cifar) && name != "reproduce" {
+        return Err(value_err(format!(
+            "cifar: only reproduce has a self-taught row, not {name}"
         )));
     }
     let mut obs = PyObserver::new(verbose);
     let stop = obs.stop.clone();
     let (result, _, raised) =
         threads::run_interruptible(py, n_threads, &stop, || -> anyhow::Result<String> {
-            if name == "poc" {
-                let exp = PocExperiment::builtin(test)?;
-                let exp = if quick { exp.quick() } else { exp };
-                let opts = RunOptions {
-                    seed: seed.unwrap_or(exp.seed),
-                    quick,
-                    out: out.clone(),
-                    checkpoints: Default::default(),
-                };
-                let s = poc::run(&exp, &opts, &mut obs)?;
-                Ok(serde_json::to_string(&s)?)
-            } else {
-                let r = reproduce::run(seed, quick, &out, &mut obs)?;
-                Ok(serde_json::to_string(&r)?)
+            match name {
+                "poc" => {
+                    let exp = PocExperiment::builtin(test)?;
+                    let exp = if quick { exp.quick() } else { exp };
+                    let opts = RunOptions {
+                        seed: seed.unwrap_or(exp.seed),
+                        quick,
+                        out: out.clone(),
+                        checkpoints: Default::default(),
+                    };
+                    let s = poc::run(&exp, &opts, &mut obs)?;
+                    Ok(serde_json::to_string(&s)?)
+                }
+                "office" => {
+                    let mut exp = OfficeExperiment::builtin()?;
+                    if quick {
+                        exp = exp.quick();
+                    }
+                    if let Some(dir) = &features_from {
+                        let channels = borrow_features(dir, &mut exp.network, &mut exp.features)?;
+                        exp.data.color = channels == 3;
+                    }
+                    bidirnet::io::prepare_out(&out, &[])?;
+                    let opts = RunOptions {
+                        seed: seed.unwrap_or(exp.seed),
+                        quick,
+                        out: out.clone(),
+                        checkpoints: Default::default(),
+                    };
+                    let inputs = OfficeInputs {
+                        data: None,
+                        test: None,
+                        classes: Vec::new(),
+                        size: 50,
+                        localizer: true,
+                    };
+                    let s = office::run(&exp, &inputs, &opts, &mut obs)?;
+                    let summary = serde_json::json!({
+                        "table1": s.table,
+                        "localizer": s.localizer,
+                        "seconds": s.seconds,
+                    });
+                    Ok(summary.to_string())
+                }
+                _ => {
+                    let cifar = match no_cifar {
+                        true => None,
+                        false => reproduce::cifar_folder(cifar.as_deref(), quick),
+                    };
+                    let r =
+                        reproduce::run_with_cifar(seed, quick, cifar.as_deref(), &out, &mut obs)?;
+                    Ok(serde_json::to_string(&r)?)
+                }
             }
         })?;
     finish(result, raised)

@@ -39,3 +39,38 @@ def write_idx(path, images_u8, labels=None):
             f.write(np.asarray(labels, dtype=np.uint8).tobytes())
         return str(path) + ".labels"
     return None
+
+
+def write_png_gray(path, pixels_u8):
+    """A gray 8-bit PNG (no dependency): pixels (h, w) u8."""
+    import zlib
+
+    h, w = pixels_u8.shape
+    raw = b"".join(b"\x00" + np.ascontiguousarray(row, dtype=np.uint8).tobytes() for row in pixels_u8)
+
+    def chunk(kind, data):
+        body = kind + data
+        return struct.pack(">I", len(data)) + body + struct.pack(">I", zlib.crc32(body) & 0xFFFFFFFF)
+
+    header = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+def image_folder(root, per_class, side=16, seed=0):
+    """An image folder (one sub-folder per class) of gray PNGs: class "bars" holds vertical
+    stripes, class "rings" concentric rings, each with its own phase and noise."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:side, 0:side].astype(np.float64)
+    for name in ("bars", "rings"):
+        d = pathlib.Path(root) / name
+        d.mkdir(parents=True, exist_ok=True)
+        for i in range(per_class):
+            phase = rng.uniform(0, 2 * np.pi)
+            if name == "bars":
+                v = np.sin(xx * rng.uniform(0.6, 1.2) + phase)
+            else:
+                v = np.sin(np.hypot(yy - side / 2, xx - side / 2) * rng.uniform(0.6, 1.2) + phase)
+            v = 0.5 + 0.4 * v + rng.normal(0, 0.05, v.shape)
+            write_png_gray(d / f"{i:03d}.png", np.clip(v * 255, 0, 255).astype(np.uint8))
+    return str(root)
