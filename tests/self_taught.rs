@@ -228,6 +228,20 @@ fn borrowed_features_that_do_not_fit_the_task_are_refused_in_one_line() {
     let e = err(&bad);
     assert!(e.contains("features.safetensors"), "{e}");
     assert_eq!(e.trim().lines().count(), 1, "{e}");
+    // A --data folder that is not there (the default features are in colour) says so.
+    let out = tmp.path().join("f");
+    let e = err(&[
+        "features",
+        "--data",
+        "/nonexistent/photos",
+        "--quick",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("/nonexistent/photos") && e.contains("No such file"),
+        "{e}"
+    );
 }
 
 /// An experiment file whose `[features]` the localizer's integral images can pool (gray,

@@ -243,7 +243,9 @@ pub fn load_dataset_split(
         }
         load_image_folder_channels(path, None, size, channels)?
     } else {
-        if channels != 1 {
+        // A path that is not there is reported as such (by the IDX reader), not as an IDX
+        // file read in colour.
+        if channels != 1 && path.exists() {
             bail!(
                 "{}: colour is for image folders; IDX images are gray",
                 path.display()

@@ -12,11 +12,10 @@ use super::office::{
     table1_markdown, OfficeExperiment, OfficeInputs, Table1, THESIS_AFTER, THESIS_BEFORE,
 };
 use super::poc::{PocExperiment, PocSummary};
-use super::self_taught::SelfTaughtRow;
 use super::{office, poc, Observer, RunOptions};
 use crate::io::{write_atomic, write_json};
 use crate::training::features::FeaturesConfig;
-use anyhow::Result;
+use anyhow::{bail, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -363,7 +362,7 @@ pub fn run(
 }
 
 /// [`run`], and with `cifar` (CIFAR-10's training photos: an image folder or a batch
-/// folder) the self-taught row in `self_taught/` ([`super::self_taught::office_row`]).
+/// folder) the self-taught row in `self_taught/` ([`self_taught_row`]).
 pub fn run_with_cifar(
     seed: Option<u64>,
     quick: bool,
@@ -454,7 +453,7 @@ pub fn run_with_cifar(
                 out: out.join("self_taught"),
                 ..opts
             };
-            let row = super::self_taught::office_row(c, &exp, &opts, obs)?;
+            let row = self_taught_row(c, &exp, &opts, obs)?;
             stages.push(StageTime {
                 stage: "self-taught: features learned on CIFAR-10, office classifier".into(),
                 seconds: start.elapsed().as_secs_f64(),
@@ -483,4 +482,87 @@ pub fn run_with_cifar(
     write_atomic(&out.join("REPORT.md"), md.as_bytes())?;
     write_atomic(&out.join("REPORT.html"), report_html(&md, out).as_bytes())?;
     Ok(r)
+}
+
+/// CIFAR-10 photos the self-taught row of `reproduce` learns its features from (drawn with
+/// the seed from the whole folder), and their size: CIFAR-10's own 32 × 32, read in gray as
+/// the built-in office objects are drawn.
+pub const ROW_IMAGES: usize = 10_000;
+/// … and with `--quick` (a smoke test of the same code path).
+pub const ROW_IMAGES_QUICK: usize = 400;
+pub const ROW_SIZE: usize = 32;
+
+/// The self-taught row of `reproduce`: features learned without labels on CIFAR-10 photos,
+/// borrowed by the office classifier (Table 1's task, on its built-in images).
+#[derive(Clone, Debug, Serialize)]
+pub struct SelfTaughtRow {
+    /// The CIFAR-10 folder, as given.
+    pub cifar: String,
+    /// The features learned there (`self_taught/features/report.json`).
+    pub features: super::self_taught::FeaturesReport,
+    /// Their `[features]`: the office run's own (`experiments/conv.toml`'s).
+    pub features_config: FeaturesConfig,
+    /// The office classifier on them (`self_taught/table1.json`).
+    pub office: office::Table1,
+}
+
+/// The self-taught row: the `[features]` of `exp` (an office experiment with convolutional
+/// features, the `office_conv` run of `reproduce`) learned without labels on
+/// [`ROW_IMAGES`] photos of `cifar` (an image folder or CIFAR-10 batches) into
+/// `opts.out/features/`, then borrowed by the same office run (same data, split, network
+/// and seed; only the classifier is trained, its features' standardization fitted) into
+/// `opts.out`, without the localizer. Its figures stand next to `exp`'s own run: the same
+/// run without borrowed features.
+pub fn self_taught_row(
+    cifar: &Path,
+    exp: &office::OfficeExperiment,
+    opts: &RunOptions,
+    obs: &mut dyn Observer,
+) -> Result<SelfTaughtRow> {
+    if exp.features.is_dense() {
+        bail!("the self-taught row borrows convolutional features: give the office run conv ones");
+    }
+    let run = super::self_taught::FeaturesRun {
+        data: vec![cifar.to_path_buf()],
+        size: ROW_SIZE,
+        channels: exp.data.channels(),
+        max_images: Some(if opts.quick {
+            ROW_IMAGES_QUICK
+        } else {
+            ROW_IMAGES
+        }),
+        features: FeaturesConfig {
+            from: None,
+            ..exp.features.clone()
+        },
+        seed: opts.seed,
+    };
+    let dir = opts.out.join("features");
+    crate::io::prepare_out(&dir, &[cifar])?;
+    obs.network("self-taught:");
+    obs.note(&format!(
+        "{} features learned without labels on {} photos of {}",
+        run.features.features,
+        run.max_images.unwrap_or(0),
+        cifar.display()
+    ));
+    let features = super::self_taught::learn_features(&run, &dir, obs)?;
+    let mut borrowed = exp.clone();
+    let channels =
+        super::self_taught::borrow_features(&dir, &mut borrowed.network, &mut borrowed.features)?;
+    debug_assert_eq!(channels, exp.data.channels());
+    let inputs = office::OfficeInputs {
+        data: None,
+        test: None,
+        classes: Vec::new(),
+        size: 50,
+        localizer: false,
+    };
+    let office = office::run(&borrowed, &inputs, opts, obs)?;
+    Ok(SelfTaughtRow {
+        cifar: cifar.display().to_string(),
+        features,
+        features_config: run.features,
+        office: office.table,
+    })
 }
