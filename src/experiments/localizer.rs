@@ -17,7 +17,7 @@ use std::path::Path;
 
 /// The side S of the square gray images a model reads, from its own description (its
 /// preprocessing, and for a model with convolutional features their geometry), never guessed
-/// from the number of inputs: a model of vectors, of non-square or of colour images cannot be
+/// from the number of inputs: a model of vectors, of non-square images or of colour pixels cannot be
 /// searched by the randomized block localizer and is refused, naming `path`. A dense model
 /// is searched by [`localize`], one with features through [`crate::vision::conv_blocks`].
 pub fn any_input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
@@ -37,9 +37,13 @@ pub fn any_input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
             path.display()
         );
     }
-    if p.channels() != 1 {
+    // A model of RGB convolutional features reads the gray scene as R = G = B
+    // (crate::vision::conv_blocks); a dense one would need colour blocks.
+    let colour_conv = p.channels() == 3 && model.features.is_some();
+    if p.channels() != 1 && !colour_conv {
         bail!(
-            "{}: the model reads images of {} channels; the localizer searches gray scenes",
+            "{}: the model reads images of {} channels; the localizer searches gray scenes \
+             (with pixels: RGB models of convolutional features read them as R = G = B)",
             path.display(),
             p.channels()
         );
@@ -54,7 +58,7 @@ pub fn any_input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
             ((n / w.max(1), w), "its network reads")
         }
     };
-    if raw != (h, w) || model.raw_input_len() != h * w {
+    if raw != (h, w) || model.raw_input_len() != h * w * p.channels() {
         bail!(
             "{}: the model's preprocessing gives {h} × {w} images, {what} {} × {}",
             path.display(),

@@ -25,8 +25,19 @@
 //! reads the scene at the nearest pyramid scale instead: the same patches up to the residual
 //! scale factor (at most the pyramid step, `√2` by default, halved to `2^{1/4}` on average) and
 //! the rounding of the block's edges to the stride; a non-square block's cells are read as
-//! rectangles where the training pipeline stretches the crop. Only mean pooling has this
-//! property (max pooling has no integral image).
+//! rectangles where the training pipeline stretches the crop. Only mean and sum pooling have
+//! this property (max pooling has no integral image).
+//!
+//! **Sum pooling** (Coates et al.'s quadrant sums, the CIFAR-10 features): the `S×S` crop's
+//! cell `(c_y, c_x)` holds a fixed number `n_c` of positions (`cells` of its `(S − p)/s + 1`
+//! positions a side), so its sum is `n_c` times its mean; a block is read as `n_c` times the
+//! mean over its own cell, the sum the training crop would give (exact for an aligned `S×S`
+//! block, as the mean is).
+//!
+//! **Colour models on gray scenes.** A model of 3-channel (RGB) features searches the gray
+//! scene as a colour image with R = G = B: each level's gray pixel is given to all three
+//! channels (channels last), as the detector's training blocks are
+//! ([`gray_rows_as_channels`]).
 
 use crate::error::{Error, Result};
 use crate::network::conv::{cells, standardize, ConvFeatures, Pooling};
@@ -198,15 +209,15 @@ impl<'a> FeaturePyramid<'a> {
     /// Computes the maps of `scene` at every scale of `scales`, for a gray model.
     pub fn new(features: &'a ConvFeatures, scene: &GrayImage, scales: &[f64]) -> Result<Self> {
         let g = &features.geometry;
-        if g.channels != 1 {
+        if g.channels != 1 && g.channels != 3 {
             return Err(Error::InvalidParameter(format!(
-                "integral-image block features take gray models; this one has {} channels",
+                "integral-image block features take gray or RGB models; this one has {} channels",
                 g.channels
             )));
         }
-        if g.pooling != Pooling::Mean {
+        if g.pooling == Pooling::Max {
             return Err(Error::InvalidParameter(
-                "integral-image block features need mean pooling (max pooling has no integral image)".into(),
+                "integral-image block features need mean or sum pooling (max pooling has no integral image)".into(),
             ));
         }
         let integral = Integral::new(scene)?;
@@ -293,6 +304,7 @@ fn level(
     };
     let mut pixels = vec![0.0f32; (w * h) as usize];
     area_resample(integral, &whole, (w as usize, h as usize), &mut pixels);
+    let pixels = gray_as_channels(&pixels, g.channels); // (h, w, channels)
     let maps = at_level.maps(ArrayView1::from(&pixels[..])); // (rows·cols, K)
     Ok(Level {
         scale,
@@ -300,6 +312,45 @@ fn level(
         cols,
         integral: integral_images(&maps, rows, cols),
     })
+}
+
+/// Gray pixels as an image of `channels` channels (channels last, each channel the gray
+/// value): a gray scene as a colour model reads it.
+fn gray_as_channels(gray: &[f32], channels: usize) -> Vec<f32> {
+    if channels == 1 {
+        return gray.to_vec();
+    }
+    gray.iter()
+        .flat_map(|&v| std::iter::repeat_n(v, channels))
+        .collect()
+}
+
+/// Gray image rows `(n, S²)` as rows of `channels` channels `(n, S²·channels)`, channels
+/// last (R = G = B): the detector's training blocks for a colour model that searches gray
+/// scenes.
+pub fn gray_rows_as_channels(rows: ndarray::ArrayView2<f32>, channels: usize) -> Array2<f32> {
+    let mut out = Array2::zeros((rows.nrows(), rows.ncols() * channels));
+    for (mut o, r) in out.rows_mut().into_iter().zip(rows.rows()) {
+        for (j, &v) in r.iter().enumerate() {
+            o.slice_mut(ndarray::s![j * channels..(j + 1) * channels])
+                .fill(v);
+        }
+    }
+    out
+}
+
+/// `n_c`, the positions of each cell of the `S×S` crop (row-major over the g×g cells): what
+/// a cell's mean is multiplied by under sum pooling.
+fn crop_cell_counts(features: &ConvFeatures) -> Vec<f64> {
+    let g = &features.geometry;
+    let (rows, cols) = g.map_size();
+    let mut counts = Vec::with_capacity(g.grid * g.grid);
+    for ys in cells(rows, g.grid) {
+        for xs in cells(cols, g.grid) {
+            counts.push((ys.len() * xs.len()) as f64);
+        }
+    }
+    counts
 }
 
 /// `I_k(i, j)` for every map, interleaved by feature.  ((rows+1)·(cols+1)·K)
@@ -341,7 +392,8 @@ fn positions(
     (lo.min(count), hi.min(count))
 }
 
-/// Mean of each map over each of the block's g×g cells.
+/// Mean of each map over each of the block's g×g cells (times the crop's `n_c` under sum
+/// pooling).
 fn pool_block(l: &Level, features: &ConvFeatures, b: &BlockBox) -> Result<Vec<f32>> {
     let g = &features.geometry;
     let (p, s, grid, k) = (g.patch_size, g.stride, g.grid, features.n_maps());
@@ -355,11 +407,15 @@ fn pool_block(l: &Level, features: &ConvFeatures, b: &BlockBox) -> Result<Vec<f3
     }
     let stride = (l.cols + 1) * k;
     let at = |i: usize, j: usize| &l.integral[i * stride + j * k..][..k];
+    let weights = match g.pooling {
+        Pooling::Sum => crop_cell_counts(features),
+        _ => vec![1.0; grid * grid],
+    };
     let mut out = vec![0.0f32; k * grid * grid];
     for (cy, ys) in cells(i1 - i0, grid).enumerate() {
         for (cx, xs) in cells(j1 - j0, grid).enumerate() {
             let (ya, yb, xa, xb) = (i0 + ys.start, i0 + ys.end, j0 + xs.start, j0 + xs.end);
-            let n = ((yb - ya) * (xb - xa)) as f64;
+            let n = ((yb - ya) * (xb - xa)) as f64 / weights[cy * grid + cx];
             let (d, c, bb, a) = (at(yb, xb), at(ya, xb), at(yb, xa), at(ya, xa));
             let cell = &mut out[(cy * grid + cx) * k..][..k];
             for f in 0..k {
@@ -438,6 +494,65 @@ mod tests {
         // Standardized = (pooled − 0.5) / 0.2.
         let st = pyramid.block_features(&blocks[..1]).unwrap();
         assert!((st[[0, 0]] - (got[[0, 0]] - 0.5) / 0.2).abs() < 1e-5);
+    }
+
+    #[test]
+    fn an_rgb_sum_pooled_model_reads_the_gray_crop_given_to_each_channel() {
+        // The CIFAR-10 kind of front end: 3 channels, sum pooling, the soft threshold with the
+        // polarity split; 24×24 input, 4×4 patches at stride 2 (11 positions a side, cells of
+        // 5 and 6).
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let (d, k, grid) = (4 * 4 * 3, 4, 2);
+        let geometry = ConvGeometry {
+            channels: 3,
+            pooling: Pooling::Sum,
+            encoder: crate::network::conv::Encoder::SoftThreshold,
+            threshold: 0.1,
+            split: true,
+            ..features(1).geometry
+        };
+        let maps = 2 * k;
+        let parts = ConvParts {
+            zca_mean: Array1::zeros(d),
+            zca: Array2::eye(d),
+            weights: Array2::from_shape_fn((k, d), |_| rng.random_range(-1.0..1.0)),
+            bias: Array1::from_shape_fn(k, |_| rng.random_range(-0.5..0.5)),
+            feature_mean: Array1::zeros(maps * grid * grid),
+            feature_std: Array1::ones(maps * grid * grid),
+        };
+        let f = ConvFeatures::new(geometry, parts).unwrap();
+        let scene = scene(12);
+        let pyramid = FeaturePyramid::new(&f, &scene, &[1.0]).unwrap();
+        let blocks = [(0, 0), (12, 6), (72, 46)].map(|(x, y)| BlockBox { x, y, w: 24, h: 24 });
+        let got = pyramid.pooled(&blocks).unwrap();
+        let gray: Vec<f32> = (blocks.iter())
+            .flat_map(|b| {
+                let crop = image::imageops::crop_imm(&scene, b.x, b.y, 24, 24).to_image();
+                crop.into_raw().into_iter().map(|v| f32::from(v) / 255.0)
+            })
+            .collect();
+        let gray = Array2::from_shape_vec((3, 576), gray).unwrap();
+        let rgb = gray_rows_as_channels(gray.view(), 3);
+        assert_eq!(rgb.ncols(), 576 * 3);
+        assert_eq!(
+            rgb.row(0).iter().take(3).collect::<Vec<_>>(),
+            vec![&gray[[0, 0]]; 3]
+        );
+        let direct = f.pooled(rgb.view());
+        let err = (&got - &direct)
+            .mapv(f32::abs)
+            .fold(0.0f32, |a, &v| a.max(v));
+        let scale = direct.iter().fold(0.0f32, |a, &v| a.max(v.abs()));
+        // Sums of up to 36 positions: the f32 rounding of the maps, relative to the largest.
+        assert!(
+            scale > 0.1 && err < 1e-5 * scale.max(1.0),
+            "max |integral − direct| = {err}"
+        );
+        // Max pooling is still refused.
+        let mut g = f.geometry.clone();
+        g.pooling = Pooling::Max;
+        let max = ConvFeatures::new(g, f.parts.clone()).unwrap();
+        assert!(FeaturePyramid::new(&max, &scene, &[1.0]).is_err());
     }
 
     #[test]
