@@ -7,6 +7,7 @@
 //! - [`self_taught`]: features learned without labels, saved, and borrowed by other tasks;
 //! - [`train`]: `trainAutoencoder` → `stack` → `train`, with progress through an observer.
 
+pub mod calibration;
 pub mod checkpoint;
 pub mod features;
 pub mod report;
