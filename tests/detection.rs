@@ -624,3 +624,173 @@ fn detector_quick_on_the_real_photos_when_present() {
         "the built-in config reads conv features"
     );
 }
+
+/// [`TINY_DETECTOR`] with the issue #25 options: `[augment]`, more background from the
+/// photo without boxes (c.png), and the rooms' mining switch absent (no rooms here).
+fn tiny_detector_with(extra_data: &str, tables: &str) -> String {
+    TINY_DETECTOR
+        .replace("[data]\n", &format!("[data]\n{extra_data}"))
+        .replace("[choose]", &format!("{tables}\n[choose]"))
+}
+
+fn run_detector(
+    config: &Path,
+    data: &Path,
+    out: &Path,
+    more: &[&std::ffi::OsStr],
+) -> serde_json::Value {
+    let o = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+        .args(["detector", "--quiet", "--config"])
+        .arg(config)
+        .arg("--data")
+        .arg(data)
+        .arg("--out")
+        .arg(out)
+        .args(more)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn detector_augments_positives_and_takes_more_background_from_photos_without_boxes() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let data = d.join("data");
+    write_data_sets(&data);
+    let plain = d.join("plain.toml");
+    std::fs::write(&plain, TINY_DETECTOR).unwrap();
+    let base = run_detector(&plain, &data, &d.join("plain"), &[]);
+    let more = d.join("more.toml");
+    std::fs::write(
+        &more,
+        tiny_detector_with(
+            "background_per_negative_photo = 7\n",
+            "[augment]\nflips = true\ncrops = 2\ncrop_fraction = 0.2\n",
+        ),
+    )
+    .unwrap();
+    let r = run_detector(&more, &data, &d.join("more"), &[]);
+    // 3 boxes × 6 crops, each with its mirror image and 2 crops: 18 × 4.
+    assert_eq!(base["training_images"]["light"], 18);
+    assert_eq!(r["training_images"]["light"], 72);
+    // c.png holds no box: 7 more background blocks from it (a photo without boxes always
+    // has room for them), the rest drawn as before.
+    assert_eq!(r["negative_photos"], 1);
+    let bg = |v: &serde_json::Value| v["training_images"]["background"].as_u64().unwrap();
+    assert_eq!(bg(&r), bg(&base) + 7);
+    // A bad crop fraction is refused before any work, naming the key.
+    let bad = d.join("bad.toml");
+    std::fs::write(
+        &bad,
+        tiny_detector_with(
+            "",
+            "[augment]\nflips = true\ncrops = 1\ncrop_fraction = 1.5\n",
+        ),
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+        .args(["detector", "--quiet", "--config"])
+        .arg(&bad)
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(d.join("bad"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("crop_fraction"), "{stderr}");
+}
+
+#[test]
+fn detector_on_borrowed_rgb_sum_pooled_features_is_calibrated_and_records_them() {
+    use bidirnet::training::features::{FeatureKind, FeaturesConfig};
+    use bidirnet::training::self_taught::{sha256_hex, PatchFeatures, FEATURES_FILE};
+    use rand::{Rng, SeedableRng};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let data = d.join("data");
+    write_data_sets(&data);
+    // A features directory of the CIFAR-10 kind, small: RGB 4×4 patches at stride 2, 6
+    // filters, the soft threshold with the polarity split, 2×2 sum pooling.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let images = Array2::from_shape_simple_fn((20, 8 * 8 * 3), || rng.random_range(0.0f32..1.0));
+    let cfg = FeaturesConfig {
+        kind: FeatureKind::Conv,
+        patch_size: 4,
+        stride: 2,
+        features: 6,
+        grid: 2,
+        pooling: bidirnet::network::conv::Pooling::Sum,
+        encoder: bidirnet::network::conv::Encoder::SoftThreshold,
+        threshold: 0.25,
+        split: true,
+        patches: 400,
+        ..FeaturesConfig::default()
+    };
+    let (features, _) = PatchFeatures::learn(
+        images.view(),
+        (8, 8, 3),
+        &cfg,
+        (vec!["random".into()], 5),
+        &mut rng,
+        &mut bidirnet::training::train::Silent,
+    )
+    .unwrap();
+    let feats = d.join("feats");
+    features.save(&feats).unwrap();
+    let sha = sha256_hex(&std::fs::read(feats.join(FEATURES_FILE)).unwrap());
+    let config = d.join("borrowed.toml");
+    let head = "[borrowed_network]\nhidden_sizes = []\nsparsity_target = 0.1\n\
+                sparsity_weight = 1.0\nweight_decay = 0.001\ndecoder = \"purelin\"\n\
+                softmax_weight_decay = 1e-3\nfinetune_encoder_weight_decay = 0.0\n\
+                [borrowed_network.pretrain]\nkind = \"lbfgs\"\nmax_iterations = 1\n\
+                [borrowed_network.softmax]\nkind = \"lbfgs\"\nmax_iterations = 30\n\
+                [borrowed_network.finetune]\nkind = \"lbfgs\"\nmax_iterations = 0\n\
+                [calibration]\nphotos = 0.34\nl2 = 0.01\nmax_iterations = 20\n";
+    // 16-pixel blocks: 7 patch positions a side (8 would leave some blocks of the pyramid's
+    // coarsest reading fewer than 2×2).
+    let text = tiny_detector_with("", head).replace("input_side = 8", "input_side = 16");
+    std::fs::write(&config, text).unwrap();
+    let out = d.join("det");
+    let r = run_detector(
+        &config,
+        &data,
+        &out,
+        &["--features-from".as_ref(), feats.as_os_str()],
+    );
+    // One of the 3 photos held out for the calibration, which is fitted on its blocks.
+    assert_eq!(r["train_photos"], 2);
+    assert_eq!(r["calibration_photos"], 1);
+    let c = &r["calibration"];
+    assert_eq!(c["scale"].as_array().unwrap().len(), 2, "{c}");
+    assert!(c["nll_after"].as_f64().unwrap() <= c["nll_before"].as_f64().unwrap() + 1e-9);
+    assert_eq!(r["features_from"]["sha256"], sha.as_str());
+    // The model reads the borrowed RGB, sum-pooled features and records where they came
+    // from; the validation photos were searched through its feature pyramid.
+    let model = Model::<f32>::load(&out.join("model")).unwrap();
+    let f = model.features.as_ref().unwrap();
+    assert_eq!(f.geometry.channels, 3);
+    assert_eq!(f.geometry.pooling, bidirnet::network::conv::Pooling::Sum);
+    assert_eq!(f.parts.weights, features.weights);
+    assert_eq!(model.network.layer_sizes(), vec![6 * 2 * 4, 2]);
+    assert_eq!(model.training["features_from"]["sha256"], sha.as_str());
+    assert!(model.training["calibration"]["scale"].is_array());
+    let val: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("val_0.json")).unwrap()).unwrap();
+    assert_eq!(val["images"], 3);
+    // The same run again gives the same model bytes (every draw from the seed).
+    let again = d.join("again");
+    run_detector(
+        &config,
+        &data,
+        &again,
+        &["--features-from".as_ref(), feats.as_os_str()],
+    );
+    assert_eq!(
+        std::fs::read(out.join("model/model.safetensors")).unwrap(),
+        std::fs::read(again.join("model/model.safetensors")).unwrap()
+    );
+}

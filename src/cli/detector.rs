@@ -26,6 +26,11 @@ pub struct DetectorArgs {
     /// Default: the config's [features].
     #[arg(long)]
     features: Option<FeatureKind>,
+    /// Borrow the convolutional features of a features directory (`bidirnet features --out`)
+    /// instead of learning them on the blocks (the config's [features] from): only their
+    /// standardization is fitted here, and the network is the config's [borrowed_network].
+    #[arg(long, value_name = "FEATURES_DIR", conflicts_with = "features")]
+    features_from: Option<PathBuf>,
     /// A few photos and iterations (same code path), for smoke tests.
     #[arg(long)]
     quick: bool,
@@ -51,6 +56,9 @@ fn load_experiment(a: &DetectorArgs) -> Result<RealDetectorExperiment> {
             exp.features = conv.features;
         }
         _ => {}
+    }
+    if let Some(dir) = &a.features_from {
+        exp.borrow_features(dir)?;
     }
     Ok(if a.quick { exp.quick() } else { exp })
 }

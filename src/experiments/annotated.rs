@@ -187,35 +187,9 @@ pub fn bench_annotations(
     for (i, img) in ann.images.iter().enumerate() {
         let (gray, rgb) = load(img, annotated.is_some())?;
         let truth = truths(model, img, background);
-        let classes: BTreeSet<usize> = truth
-            .iter()
-            .filter(|t| !t.ignore)
-            .map(|t| t.class)
-            .collect();
-        for &c in &classes {
-            let cfg = LocalizerConfig {
-                target: Some(c),
-                background,
-                ..base.clone()
-            };
-            let det = model_localize(model, &gray, side, &cfg, &mut search_rng(seed, i, c as u64))?;
-            let iou = det.block.map_or(0.0, |b| {
-                (truth.iter().filter(|t| t.class == c && !t.ignore))
-                    .map(|t| t.rect.iou(&rect_of(&b)))
-                    .fold(0.0, f64::max)
-            });
-            runs.push(Search {
-                image: img.name.clone(),
-                target: model.class_names[c].clone(),
-                objects: truth.iter().filter(|t| t.class == c && !t.ignore).count(),
-                found: det.found,
-                block: det.block,
-                correct: det.found && iou >= 0.5,
-                iou,
-                blocks_tried: det.blocks_tried,
-                elapsed_ms: det.elapsed_ms,
-            });
-        }
+        runs.extend(image_searches(
+            model, img, i, &gray, &truth, base, side, background, seed,
+        )?);
         let all = model_localize_all(
             model,
             &gray,
@@ -243,6 +217,77 @@ pub fn bench_annotations(
         scores,
         all_times,
     ))
+}
+
+/// The thesis' searches of image `i` (one per class of the model present in it).
+#[allow(clippy::too_many_arguments)]
+fn image_searches(
+    model: &Model<f32>,
+    img: &AnnotatedImage,
+    i: usize,
+    gray: &image::GrayImage,
+    truth: &[TruthBox],
+    base: &LocalizerConfig,
+    side: usize,
+    background: Option<usize>,
+    seed: u64,
+) -> Result<Vec<Search>> {
+    let classes: BTreeSet<usize> = truth
+        .iter()
+        .filter(|t| !t.ignore)
+        .map(|t| t.class)
+        .collect();
+    let mut runs = vec![];
+    for &c in &classes {
+        let cfg = LocalizerConfig {
+            target: Some(c),
+            background,
+            ..base.clone()
+        };
+        let det = model_localize(model, gray, side, &cfg, &mut search_rng(seed, i, c as u64))?;
+        let iou = det.block.map_or(0.0, |b| {
+            (truth.iter().filter(|t| t.class == c && !t.ignore))
+                .map(|t| t.rect.iou(&rect_of(&b)))
+                .fold(0.0, f64::max)
+        });
+        runs.push(Search {
+            image: img.name.clone(),
+            target: model.class_names[c].clone(),
+            objects: truth.iter().filter(|t| t.class == c && !t.ignore).count(),
+            found: det.found,
+            block: det.block,
+            correct: det.found && iou >= 0.5,
+            iou,
+            blocks_tried: det.blocks_tried,
+            elapsed_ms: det.elapsed_ms,
+        });
+    }
+    Ok(runs)
+}
+
+/// The thesis' searches of [`bench_annotations`] alone (the same searches, the same
+/// answers for the same seed), without the AP pass: the photos holding none of the model's
+/// classes are not even read. For choosing a threshold.
+pub fn annotated_searches(
+    model: &Model<f32>,
+    ann: &Annotations,
+    base: &LocalizerConfig,
+    seed: u64,
+) -> Result<Vec<Search>> {
+    let side = any_input_side(model, &ann.source)?;
+    let background = background_class(model);
+    let mut runs = vec![];
+    for (i, img) in ann.images.iter().enumerate() {
+        let truth = truths(model, img, background);
+        if truth.iter().all(|t| t.ignore) {
+            continue;
+        }
+        let (gray, _) = load(img, false)?;
+        runs.extend(image_searches(
+            model, img, i, &gray, &truth, base, side, background, seed,
+        )?);
+    }
+    Ok(runs)
 }
 
 fn write_annotated(

@@ -201,9 +201,10 @@ pub fn detector_dataset(
 ///   that object's class is below `cfg.threshold` (missed positives), labelled with it,
 ///
 /// the `cfg.per_scene` most confident mistakes of each kind are returned, as rows of
-/// `side×side` inputs with their labels. `background` is the background class; the scenes'
-/// blocks are drawn from `rng` scene after scene. A detector with convolutional features
-/// classifies the blocks' features (the rows returned stay pixels).
+/// `side×side` inputs (in the detector's channels: a gray block given to each channel for an
+/// RGB model) with their labels and the network's inputs for them. `background` is the
+/// background class; the scenes' blocks are drawn from `rng` scene after scene. A detector
+/// with convolutional features classifies the blocks' features.
 pub fn mine_hard_blocks(
     detector: &Model<f32>,
     scenes: &[LabelledScene],
@@ -212,15 +213,22 @@ pub fn mine_hard_blocks(
     side: usize,
     background: usize,
     rng: &mut impl Rng,
-) -> Result<(Vec<f32>, Vec<usize>)> {
+) -> Result<MinedBlocks> {
+    let channels = detector.preprocessing.channels();
     let (mut rows, mut labels) = (Vec::new(), Vec::new());
+    let mut encoded: Vec<f32> = Vec::new();
+    let width = detector.network.input_size();
     for scene in scenes {
         let (w, h) = scene.image.dimensions();
         let blocks = random_blocks(w, h, localizer, cfg.blocks_per_scene, rng)?;
-        let x = extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?;
-        let p = detector
-            .network
-            .predict_proba(detector.inputs(x.view()).view());
+        let gray = extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?;
+        let x = if channels == 1 {
+            gray
+        } else {
+            crate::vision::conv_blocks::gray_rows_as_channels(gray.view(), channels)
+        };
+        let inputs = detector.inputs(x.view());
+        let p = detector.network.predict_proba(inputs.view());
         let (mut negatives, mut positives) = (Vec::new(), Vec::new());
         for (i, (b, pi)) in blocks.iter().zip(p.axis_iter(Axis(0))).enumerate() {
             let best = scene
@@ -255,17 +263,34 @@ pub fn mine_hard_blocks(
             found.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             for &(_, i, label) in found.iter().take(cfg.per_scene) {
                 rows.extend(x.row(i).iter().copied());
+                encoded.extend(inputs.row(i).iter().copied());
                 labels.push(label);
             }
         }
     }
-    Ok((rows, labels))
+    let n = labels.len();
+    Ok(MinedBlocks {
+        rows: Array2::from_shape_vec((n, side * side * channels), rows)?,
+        inputs: Array2::from_shape_vec((n, width), encoded)?,
+        labels,
+    })
+}
+
+/// What [`mine_hard_blocks`] found.
+pub struct MinedBlocks {
+    /// The blocks as the detector's raw inputs.  (n, S²·channels)
+    pub rows: Array2<f32>,
+    /// The network's inputs for them (the rows themselves, or their features).  (n, inputs)
+    pub inputs: Array2<f32>,
+    pub labels: Vec<usize>,
 }
 
 /// `m.rounds` rounds of hard examples ([`mine_hard_blocks`] on `scenes`), each added to
-/// `data` (pixel rows, as [`detector_dataset`] gives them) and followed by `m.iterations` of
-/// fine-tuning of `trained`'s network (otherwise as `network`) on all of `data`; draws from
-/// `rng`. Returns the number of blocks mined.
+/// `data` (raw rows in the detector's channels, as it was trained on) and followed by
+/// `m.iterations` of fine-tuning of `trained`'s network (otherwise as `network`) on all of
+/// `data`; draws from `rng`. The network's inputs for `data` are computed once and the mined
+/// blocks' appended (the features are fixed while the network is fine-tuned, and each row's
+/// features depend on that row only). Returns the number of blocks mined.
 #[allow(clippy::too_many_arguments)]
 pub fn mining_rounds(
     trained: &mut super::trained::Trained,
@@ -282,9 +307,10 @@ pub fn mining_rounds(
     let (side, _) = data.image_size.context("the detector's rows are images")?;
     let background = data.n_classes() - 1;
     let mut total = 0;
+    let mut inputs: Option<Array2<f32>> = None;
     for round in 1..=m.rounds {
-        let (rows, labels) =
-            mine_hard_blocks(&trained.model, scenes, localizer, m, side, background, rng)?;
+        let mined = mine_hard_blocks(&trained.model, scenes, localizer, m, side, background, rng)?;
+        let labels = mined.labels;
         let negatives = labels.iter().filter(|&&l| l == background).count();
         obs.note(&format!(
             "detector: mining round {round}: {negatives} false positives and {} missed \
@@ -293,10 +319,13 @@ pub fn mining_rounds(
             data.len()
         ));
         total += labels.len();
-        let mined = Array2::from_shape_vec((labels.len(), side * side), rows)?;
-        data.inputs.append(Axis(0), mined.view())?;
+        let inputs = match &mut inputs {
+            Some(x) => x,
+            None => inputs.insert(trained.model.inputs(data.inputs.view()).into_owned()),
+        };
+        inputs.append(Axis(0), mined.inputs.view())?;
+        data.inputs.append(Axis(0), mined.rows.view())?;
         data.labels.extend(labels);
-        let inputs = trained.model.inputs(data.inputs.view()).into_owned();
         let report = crate::training::train::finetune(
             &mut trained.model.network,
             inputs.view(),
@@ -378,7 +407,7 @@ mod tests {
             training: serde_json::json!({}),
             features: None,
         };
-        let (rows, labels) = mine_hard_blocks(
+        let mined = mine_hard_blocks(
             &model,
             &[scene],
             &localizer,
@@ -388,6 +417,11 @@ mod tests {
             &mut ChaCha8Rng::seed_from_u64(seed),
         )
         .unwrap();
+        let (rows, labels) = (mined.rows.iter().copied().collect::<Vec<_>>(), mined.labels);
+        assert_eq!(
+            mined.inputs, mined.rows,
+            "a dense detector's inputs are its rows"
+        );
         let blocks = random_blocks(
             100,
             100,

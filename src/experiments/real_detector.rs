@@ -24,7 +24,8 @@
 //! Every path of `[data]` is relative to `--data` and stays inside it ([`crate::io::inside`]).
 
 use super::annotated::{
-    annotated_summary, bench_annotations, write_annotated_bench, AnnotatedReport, ApSettings,
+    annotated_searches, annotated_summary, bench_annotations, write_annotated_bench,
+    AnnotatedReport, ApSettings,
 };
 use super::checkpoints::{dirs, NetworkCheckpoints};
 use super::config::{check_quick_sizes, parse, Experiment, MiningConfig};
@@ -38,9 +39,10 @@ use crate::data::Dataset;
 use crate::error::{excerpt, Error};
 use crate::io::{inside, write_json};
 use crate::network::activation::Transfer;
+use crate::training::calibration::{calibrate, Calibration};
 use crate::training::features::FeaturesConfig;
 use crate::training::train::TrainConfig;
-use crate::vision::localize::{BlockBox, LocalizerConfig};
+use crate::vision::localize::{extract_blocks, BlockBox, LocalizerConfig, Resample};
 use anyhow::{bail, Context, Result};
 use image::GrayImage;
 use ndarray::{Array2, Axis};
@@ -83,12 +85,53 @@ pub struct RealDetectorExperiment {
     /// The front end (`[features]`, as in office.toml; dense by default).
     #[serde(default, skip_serializing_if = "FeaturesConfig::is_dense")]
     pub features: FeaturesConfig,
+    /// The network when the features are borrowed (`[features] from`, `--features-from`):
+    /// the K·g² pooled features of a large borrowed front end (12 800 for the CIFAR-10 one)
+    /// call for a smaller network than `[network]`, a softmax head by default. Absent:
+    /// `[network]`.
+    #[serde(default)]
+    pub borrowed_network: Option<TrainConfig>,
     /// The search (its `threshold` is replaced by the one chosen on `[data] val`).
     pub localizer: LocalizerConfig,
     #[serde(default)]
     pub mining: Option<MiningConfig>,
+    /// More views of each positive (absent: none).
+    #[serde(default)]
+    pub augment: Option<Augmentation>,
+    /// Calibrated probabilities (absent: the network's own).
+    #[serde(default)]
+    pub calibration: Option<CalibrationConfig>,
     pub choose: Choose,
     pub quick: RealQuick,
+}
+
+/// `[augment]`: more training views of every positive image (product photo, box crop),
+/// each labelled as the image.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Augmentation {
+    /// Add the mirror image (left–right) of every positive.
+    pub flips: bool,
+    /// Add this many random square crops of every positive, each resized back to
+    /// `input_side` (the localizer's area filter).
+    pub crops: usize,
+    /// A crop's side is `(1 − u·crop_fraction)·input_side`, u uniform in [0, 1], at a
+    /// uniform position inside the image.
+    pub crop_fraction: f64,
+}
+
+/// `[calibration]`: per-class temperature scaling ([`crate::training::calibration`]) fitted
+/// on the blocks of a share of the training photos that the detector is not trained on (the
+/// validation photos stay for choosing the threshold).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationConfig {
+    /// The share of the annotated training photos held out for it (drawn with the seed).
+    pub photos: f64,
+    /// λ, the weight of ‖t‖² + ‖β‖² (keeps a small calibration set from over-fitting).
+    pub l2: f64,
+    /// L-BFGS iterations.
+    pub max_iterations: usize,
 }
 
 /// Where the photos come from (paths relative to `--data`).
@@ -106,6 +149,11 @@ pub struct RealData {
     pub train: Vec<AnnotationSource>,
     /// Annotated photos for choosing the threshold (and reported).
     pub val: Vec<AnnotationSource>,
+    /// More random background blocks from each training photo that holds no box of the
+    /// classes (the annotations list every object, so all of such a photo is background),
+    /// besides `[sampling] background_per_scene`.
+    #[serde(default)]
+    pub background_per_negative_photo: usize,
 }
 
 /// An annotation file and its image folder (absent: the reader's default).
@@ -127,6 +175,10 @@ pub struct RoomNegatives {
     pub exclude: Vec<String>,
     /// Random blocks cut from each such room.
     pub blocks_per_room: usize,
+    /// The `[mining]` rounds search these rooms too (every high-scoring block of a room
+    /// without the objects is a false positive).
+    #[serde(default)]
+    pub mine: bool,
 }
 
 /// `[choose]`: the search thresholds tried on the validation photos.
@@ -158,7 +210,18 @@ impl RealDetectorExperiment {
         for o in self.network.stages_mut() {
             o.max_iterations = self.quick.max_iterations;
         }
-        self.features = self.features.quick();
+        if let Some(b) = &mut self.borrowed_network {
+            for o in b.stages_mut() {
+                o.max_iterations = o.max_iterations.min(self.quick.max_iterations);
+            }
+        }
+        if let Some(c) = &mut self.calibration {
+            c.max_iterations = c.max_iterations.min(self.quick.max_iterations);
+        }
+        if self.features.from.is_none() {
+            // Borrowed features are the directory's, whatever the mode.
+            self.features = self.features.quick();
+        }
         if let Some(m) = &mut self.mining {
             m.iterations = m.iterations.min(self.quick.max_iterations);
         }
@@ -168,6 +231,27 @@ impl RealDetectorExperiment {
     /// The class map as [`Annotations::rename_classes`] takes it.
     fn class_map(&self) -> ClassMap {
         ClassMap(self.class_map.clone())
+    }
+
+    /// Borrows the features of the features directory `dir` (`--features-from`): `[features]`
+    /// becomes the directory's, with `from = dir`.
+    pub fn borrow_features(&mut self, dir: &Path) -> crate::Result<()> {
+        let (cfg, _) = crate::training::self_taught::borrowed_config(dir)?;
+        self.features = cfg;
+        Ok(())
+    }
+
+    /// The network trained: `[borrowed_network]` when the features are borrowed and it is
+    /// given, else `[network]`; with `decoder`.
+    pub fn trained_network(&self) -> TrainConfig {
+        let mut network = match (&self.features.from, &self.borrowed_network) {
+            (Some(_), Some(b)) => b.clone(),
+            _ => self.network.clone(),
+        };
+        if let Some(d) = self.decoder {
+            network.decoder = d;
+        }
+        network
     }
 }
 
@@ -255,6 +339,29 @@ impl Experiment for RealDetectorExperiment {
         if let Some(m) = &self.mining {
             m.validate()?;
         }
+        if let Some(b) = &self.borrowed_network {
+            b.validate()
+                .map_err(|e| Error::InvalidParameter(format!("borrowed_network: {e}")))?;
+        }
+        if let Some(a) = &self.augment {
+            if !(0.0..0.9).contains(&a.crop_fraction) || a.crops > 64 {
+                return bad(format!(
+                    "augment: crop_fraction must be in [0, 0.9) and crops at most 64, got {} and {}",
+                    a.crop_fraction, a.crops
+                ));
+            }
+        }
+        if let Some(c) = &self.calibration {
+            if !(c.photos > 0.0 && c.photos < 1.0) || !(c.l2.is_finite() && c.l2 >= 0.0) {
+                return bad(format!(
+                    "calibration: photos must be in (0, 1) and l2 finite and >= 0, got {} and {}",
+                    c.photos, c.l2
+                ));
+            }
+            if c.max_iterations == 0 {
+                return bad("calibration.max_iterations must be at least 1".into());
+            }
+        }
         self.localizer.validate()
     }
 }
@@ -272,7 +379,17 @@ pub struct RealDetectorReport {
     pub training_images: BTreeMap<String, usize>,
     pub train_photos: usize,
     pub negative_rooms: usize,
+    /// Training photos without a box of the classes (`background_per_negative_photo`).
+    pub negative_photos: usize,
+    /// Training photos held out for the calibration.
+    pub calibration_photos: usize,
     pub mined: usize,
+    /// The calibration fitted on their blocks.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<Calibration>,
+    /// Where borrowed features came from (`{path, sha256}`, as the model records).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub features_from: Option<serde_json::Value>,
     /// The localizer's block shapes (width / height), from the training boxes.
     pub aspect_ratios: Vec<f64>,
     /// Each threshold tried and its search rate over every validation search.
@@ -483,6 +600,17 @@ pub fn run(
     obs: &mut dyn Observer,
 ) -> Result<RealDetectorSummary> {
     let start = Instant::now();
+    // `[features] from` in a config: the other `[features]` fields become the directory's.
+    let borrowed;
+    let exp = match &exp.features.from {
+        Some(dir) => {
+            let mut e = exp.clone();
+            e.borrow_features(dir)?;
+            borrowed = e;
+            &borrowed
+        }
+        None => exp,
+    };
     let out = opts.out.as_path();
     let model_dirs = dirs(out, &["model"]);
     opts.checkpoints.check(&model_dirs)?;
@@ -495,6 +623,8 @@ pub fn run(
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let (crop_seed, train_seed, mine_seed, bench_seed): (u64, u64, u64, u64) =
         (rng.random(), rng.random(), rng.random(), rng.random());
+    // Drawn after the others, so that a run without these options draws as before.
+    let (augment_seed, calibration_seed): (u64, u64) = (rng.random(), rng.random());
 
     let train: Vec<Photos> = (exp.data.train.iter())
         .map(|s| read_source(data, s, exp, max_images, config_origin))
@@ -509,27 +639,39 @@ pub fn run(
     };
     let mut localizer = exp.localizer.clone();
     localizer.aspect_ratios = aspect_ratios(&train, exp);
-    let scenes: Vec<LabelledScene> = (train.iter())
+    let all_scenes: Vec<LabelledScene> = (train.iter())
         .flat_map(|p| p.annotations.images.iter().zip(&p.gray))
         .map(|(img, g)| labelled(img, g, &exp.classes, exp.min_object_side))
         .collect();
-    let (data_set, counts) = training_set(exp, &objects, &scenes, &rooms, &localizer, crop_seed)?;
+    let (scenes, calibration_scenes) = split_for_calibration(all_scenes, exp, calibration_seed);
+    let (mut data_set, counts) =
+        training_set(exp, &objects, &scenes, &rooms, &localizer, crop_seed)?;
+    if let Some(a) = &exp.augment {
+        augment_positives(&mut data_set, a, augment_seed)?;
+    }
+    let counts = if exp.augment.is_some() {
+        class_counts(&data_set)
+    } else {
+        counts
+    };
     super::check_training_classes(
         &data_set,
         &format!("{}: the detector's training set", config_origin.display()),
         obs,
     )?;
+    let negative_photos = scenes.iter().filter(|s| is_negative(s)).count();
     obs.note(&format!(
-        "detector: {} training images from {} photos, {} product photos and {} rooms",
+        "detector: {} training images from {} photos ({negative_photos} without the objects), \
+         {} product photos and {} rooms; {} photos held out for the calibration",
         data_set.len(),
         scenes.len(),
         objects.len(),
-        rooms.len()
+        rooms.len(),
+        calibration_scenes.len()
     ));
-    let mut network = exp.network.clone();
-    if let Some(d) = exp.decoder {
-        network.decoder = d;
-    }
+    let channels = features_channels(&exp.features)?;
+    let mut data_set = with_channels(data_set, channels);
+    let network = exp.trained_network();
     let ck = NetworkCheckpoints {
         args: &opts.checkpoints,
         dir: Some(model_dirs[0].clone()),
@@ -548,11 +690,16 @@ pub fn run(
     let mined = match &exp.mining {
         Some(m) => {
             let mut rng = ChaCha8Rng::seed_from_u64(mine_seed);
-            let mut data = data_set;
+            let room_scenes = match &exp.data.rooms {
+                Some(r) if r.mine => empty_scenes(&rooms),
+                _ => vec![],
+            };
+            let mut mining_scenes: Vec<LabelledScene> = scenes.iter().map(same_scene).collect();
+            mining_scenes.extend(room_scenes);
             mining_rounds(
                 &mut trained,
-                &mut data,
-                &scenes,
+                &mut data_set,
+                &mining_scenes,
                 &localizer,
                 m,
                 &network,
@@ -561,6 +708,30 @@ pub fn run(
             )?
         }
         None => 0,
+    };
+    let calibration = match &exp.calibration {
+        Some(c) => {
+            let fitted = calibrate_detector(
+                &mut trained.model,
+                exp,
+                c,
+                &calibration_scenes,
+                &localizer,
+                calibration_seed,
+            )?;
+            obs.note(&format!(
+                "detector: calibrated on {} blocks of {} photos: NLL {:.3} → {:.3}, ECE {:.3} → {:.3}",
+                fitted.examples,
+                calibration_scenes.len(),
+                fitted.nll_before,
+                fitted.nll_after,
+                fitted.ece_before,
+                fitted.ece_after
+            ));
+            trained.model.training["calibration"] = serde_json::to_value(&fitted)?;
+            Some(fitted)
+        }
+        None => None,
     };
     save_trained(&trained, &model_dirs[0], "detector")?;
     let (thresholds, chosen, val) = choose_and_report(
@@ -604,7 +775,11 @@ pub fn run(
         training_images: counts,
         train_photos: scenes.len(),
         negative_rooms: rooms.len(),
+        negative_photos,
+        calibration_photos: calibration_scenes.len(),
         mined,
+        calibration,
+        features_from: trained.model.training.get("features_from").cloned(),
         aspect_ratios: localizer.aspect_ratios.clone(),
         thresholds,
         chosen_threshold: chosen,
@@ -693,11 +868,200 @@ fn training_set(
         set.inputs.append(Axis(0), extra.inputs.view())?;
         set.labels.extend(extra.labels);
     }
+    let extra_per_photo = exp.data.background_per_negative_photo;
+    if extra_per_photo > 0 {
+        let negatives: Vec<LabelledScene> = (scenes.iter())
+            .filter(|s| is_negative(s))
+            .map(same_scene)
+            .collect();
+        let negative_sampling = BlockSampling {
+            background_per_scene: extra_per_photo,
+            ..exp.sampling.clone()
+        };
+        let extra = detector_dataset(
+            objects,
+            false,
+            &negatives,
+            &negative_sampling,
+            localizer,
+            side,
+            &mut rng,
+        )?;
+        set.inputs.append(Axis(0), extra.inputs.view())?;
+        set.labels.extend(extra.labels);
+    }
+    let counts = class_counts(&set);
+    Ok((set, counts))
+}
+
+/// A photo holding no box of the classes, not even one to keep clear of.
+fn is_negative(scene: &LabelledScene) -> bool {
+    scene.objects.is_empty() && scene.avoid.is_empty()
+}
+
+/// A copy of the scene's description (the image borrowed).
+fn same_scene<'a>(s: &LabelledScene<'a>) -> LabelledScene<'a> {
+    LabelledScene {
+        image: s.image,
+        objects: s.objects.clone(),
+        avoid: s.avoid.clone(),
+    }
+}
+
+/// The rooms as scenes without objects.
+fn empty_scenes(rooms: &[GrayImage]) -> Vec<LabelledScene<'_>> {
+    (rooms.iter())
+        .map(|image| LabelledScene {
+            image,
+            objects: vec![],
+            avoid: vec![],
+        })
+        .collect()
+}
+
+/// The training photos, and the `[calibration] photos` share of them drawn with `seed` and
+/// held out (in their order; none without `[calibration]`).
+fn split_for_calibration<'a>(
+    scenes: Vec<LabelledScene<'a>>,
+    exp: &RealDetectorExperiment,
+    seed: u64,
+) -> (Vec<LabelledScene<'a>>, Vec<LabelledScene<'a>>) {
+    let Some(c) = &exp.calibration else {
+        return (scenes, vec![]);
+    };
+    let n = scenes.len();
+    let held = ((c.photos * n as f64).round() as usize).min(n.saturating_sub(1));
+    let mut order: Vec<usize> = (0..n).collect();
+    rand::seq::SliceRandom::shuffle(&mut order[..], &mut ChaCha8Rng::seed_from_u64(seed));
+    let mut out = vec![false; n];
+    for &i in &order[..held] {
+        out[i] = true;
+    }
+    let (mut kept, mut calibration) = (vec![], vec![]);
+    for (s, o) in scenes.into_iter().zip(out) {
+        if o {
+            calibration.push(s);
+        } else {
+            kept.push(s);
+        }
+    }
+    (kept, calibration)
+}
+
+/// The channels the detector's images are read in: the borrowed features' (a gray block
+/// given to each, [`crate::vision::conv_blocks`]), else gray.
+fn features_channels(features: &FeaturesConfig) -> Result<usize> {
+    Ok(match &features.from {
+        Some(dir) => crate::training::self_taught::borrowed_config(dir)?.1,
+        None => 1,
+    })
+}
+
+/// The gray `data` with each pixel given to `channels` channels (channels last).
+fn with_channels(data: Dataset<f32>, channels: usize) -> Dataset<f32> {
+    if channels == 1 {
+        return data;
+    }
+    Dataset {
+        inputs: crate::vision::conv_blocks::gray_rows_as_channels(data.inputs.view(), channels),
+        ..data
+    }
+}
+
+fn class_counts(set: &Dataset<f32>) -> BTreeMap<String, usize> {
     let mut counts = BTreeMap::new();
     for &l in &set.labels {
         *counts.entry(set.class_names[l].clone()).or_insert(0) += 1;
     }
-    Ok((set, counts))
+    counts
+}
+
+/// Appends the `[augment]` views of every positive (every row not of the last class,
+/// background) of the gray `side×side` `set`: its mirror image, then `a.crops` random
+/// crops, image after image; draws from `seed`.
+fn augment_positives(set: &mut Dataset<f32>, a: &Augmentation, seed: u64) -> Result<()> {
+    let (side, _) = set.image_size.context("the detector's rows are images")?;
+    let background = set.n_classes() - 1;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut rows, mut labels) = (Vec::new(), Vec::new());
+    for (row, &label) in set.inputs.rows().into_iter().zip(&set.labels) {
+        if label == background {
+            continue;
+        }
+        let pixels = row
+            .iter()
+            .map(|&v| (v * 255.0).round().clamp(0.0, 255.0) as u8);
+        let img = GrayImage::from_vec(side as u32, side as u32, pixels.collect())
+            .context("a positive's row")?;
+        if a.flips {
+            let flipped = image::imageops::flip_horizontal(&img);
+            rows.extend(flipped.as_raw().iter().map(|&v| f32::from(v) / 255.0));
+            labels.push(label);
+        }
+        let blocks: Vec<BlockBox> = (0..a.crops)
+            .map(|_| random_crop(side as u32, a.crop_fraction, &mut rng))
+            .collect();
+        let crops = extract_blocks::<f32>(&img, &blocks, side, Resample::Area)?;
+        rows.extend(crops.iter().copied());
+        labels.extend(std::iter::repeat_n(label, blocks.len()));
+    }
+    let extra = Array2::from_shape_vec((labels.len(), side * side), rows)?;
+    set.inputs.append(Axis(0), extra.view())?;
+    set.labels.extend(labels);
+    Ok(())
+}
+
+/// A square of side `(1 − u·fraction)·side` (u uniform in [0, 1], at least 1 pixel) at a
+/// uniform position inside the `side×side` image.
+fn random_crop(side: u32, fraction: f64, rng: &mut impl Rng) -> BlockBox {
+    let u: f64 = rng.random_range(0.0..=1.0);
+    let c = ((1.0 - u * fraction) * f64::from(side)).round().max(1.0) as u32;
+    let c = c.min(side);
+    BlockBox {
+        x: rng.random_range(0..=side - c),
+        y: rng.random_range(0..=side - c),
+        w: c,
+        h: c,
+    }
+}
+
+/// Fits `[calibration]` on the blocks of the held-out photos (cut as the training blocks
+/// are, `[sampling]`, without augmentation) and folds it into the model's head.
+fn calibrate_detector(
+    model: &mut crate::data::model_io::Model<f32>,
+    exp: &RealDetectorExperiment,
+    c: &CalibrationConfig,
+    scenes: &[LabelledScene],
+    localizer: &LocalizerConfig,
+    seed: u64,
+) -> Result<Calibration> {
+    if scenes.is_empty() {
+        bail!("calibration: no training photo held out (too few photos for `photos`)");
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xCA11);
+    let no_objects = empty_objects(exp);
+    let set = detector_dataset(
+        &no_objects,
+        false,
+        scenes,
+        &exp.sampling,
+        localizer,
+        exp.input_side,
+        &mut rng,
+    )?;
+    let set = with_channels(set, model.preprocessing.channels());
+    let inputs = model.inputs(set.inputs.view()).into_owned();
+    let optimizer = crate::optim::OptimizerConfig {
+        max_iterations: c.max_iterations,
+        ..Default::default()
+    };
+    Ok(calibrate(
+        &mut model.network,
+        inputs.view(),
+        &set.labels,
+        c.l2,
+        &optimizer,
+    )?)
 }
 
 /// Benches the detector on every validation source at each threshold of `[choose]`, keeps
@@ -719,23 +1083,22 @@ fn choose_and_report(
         .collect::<Result<_>>()?;
     let mut thresholds: Vec<f64> = exp.choose.thresholds.clone();
     thresholds.sort_by(|a, b| b.total_cmp(a));
-    // (search rate, threshold, reports) of the best threshold so far.
-    let mut best: Option<(f64, f64, Vec<AnnotatedReport>)> = None;
+    // (search rate, threshold) of the best threshold so far. Only the searches depend on the
+    // threshold (the AP pass keeps every box from its own), so they alone are run for each.
+    let mut best: Option<(f64, f64)> = None;
     let mut rates = vec![];
     for &t in &thresholds {
         let cfg = LocalizerConfig {
             threshold: t,
             ..localizer.clone()
         };
-        let reports = (val.iter())
-            .map(|a| bench_annotations(model, a, &cfg, &ApSettings::default(), seed, None))
+        let runs = (val.iter())
+            .map(|a| annotated_searches(model, a, &cfg, seed))
             .collect::<Result<Vec<_>>>()
-            .context("benching the detector on the validation photos")?;
-        let searches: usize = reports.iter().map(|r| r.searches).sum();
-        let correct: f64 = (reports.iter())
-            .map(|r| r.search_rate.unwrap_or(0.0) * r.searches as f64)
-            .sum();
-        let rate = (searches > 0).then(|| correct / searches as f64);
+            .context("searching the validation photos")?;
+        let searches: usize = runs.iter().map(Vec::len).sum();
+        let correct = runs.iter().flatten().filter(|r| r.correct).count();
+        let rate = (searches > 0).then(|| correct as f64 / searches as f64);
         obs.note(&format!(
             "detector: threshold {t}: search rate {} over {searches} validation searches",
             rate.map_or("n/a".into(), |r| format!("{:.1}%", 100.0 * r))
@@ -746,10 +1109,18 @@ fn choose_and_report(
             search_rate: rate,
         });
         let r = rate.unwrap_or(0.0);
-        if best.as_ref().is_none_or(|(b, _, _)| r > *b) {
-            best = Some((r, t, reports));
+        if best.as_ref().is_none_or(|(b, _)| r > *b) {
+            best = Some((r, t));
         }
     }
-    let (_, chosen, reports) = best.expect("at least one threshold");
+    let (_, chosen) = best.expect("at least one threshold");
+    let cfg = LocalizerConfig {
+        threshold: chosen,
+        ..localizer.clone()
+    };
+    let reports = (val.iter())
+        .map(|a| bench_annotations(model, a, &cfg, &ApSettings::default(), seed, None))
+        .collect::<Result<Vec<_>>>()
+        .context("benching the detector on the validation photos")?;
     Ok((rates, chosen, reports))
 }
