@@ -352,7 +352,7 @@ impl Experiment for RealDetectorExperiment {
             }
         }
         if let Some(c) = &self.calibration {
-            if !(c.photos > 0.0 && c.photos < 1.0) || !(c.l2.is_finite() && c.l2 >= 0.0) {
+            if !(c.photos > 0.0 && c.photos < 1.0 && c.l2.is_finite() && c.l2 >= 0.0) {
                 return bad(format!(
                     "calibration: photos must be in (0, 1) and l2 finite and >= 0, got {} and {}",
                     c.photos, c.l2
