@@ -614,8 +614,10 @@ fn detector_quick_on_the_real_photos_when_present() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    // Two training and two validation sources of 6 photos each (--quick), 6 rooms.
-    assert_eq!(report["train_photos"], 12);
+    // Two training and two validation sources of 6 photos each (--quick), 6 rooms; 20% of
+    // the 12 training photos held out for the calibration.
+    assert_eq!(report["train_photos"], 10);
+    assert_eq!(report["calibration_photos"], 2);
     assert_eq!(report["negative_rooms"], 6);
     assert_eq!(report["val"].as_array().unwrap().len(), 2);
     let model = Model::<f32>::load(&out.join("model")).unwrap();
