@@ -13,7 +13,17 @@
 //!   `max_background_iou`, and random blocks of the room photos whose item lists name none of
 //!   `[data.rooms] exclude` (the IKEA rooms without a seat or a table);
 //! - `[mining]` rounds of hard examples ([`super::detector::mine_hard_blocks`]: false positives
-//!   clear of every box, missed positives on them), each followed by more fine-tuning.
+//!   clear of every box, missed positives on them), each followed by more fine-tuning; with
+//!   `[data.rooms] mine`, the negative rooms are searched too;
+//! - `[augment]`: each positive also mirrored and as random crops;
+//!   `[data] background_per_negative_photo`: more background from the photos without boxes;
+//! - `[calibration]`: per-class temperature scaling ([`crate::training::calibration`]) fitted
+//!   on the blocks of a held-out share of the training photos and folded into the head.
+//!
+//! With `[features] from` (`--features-from`) the front end is a borrowed features directory
+//! (issue #25, self-taught learning): its geometry is kept, its standardization fitted on the
+//! blocks, `[borrowed_network]` trained on them; an RGB directory reads gray blocks and
+//! scenes as R = G = B ([`crate::vision::conv_blocks`]).
 //!
 //! The blocks' shapes follow the training boxes: `aspect_ratios` quantiles of their
 //! width / height ratios (Annotations::aspect_quantiles) become the localizer's. The
