@@ -478,8 +478,9 @@ fn colour_models_train_save_load_and_evaluate_the_same() {
         img.pixels().any(|p| p[0] != p[1] || p[1] != p[2]),
         "colour filters drawn in gray"
     );
-    // IDX data cannot be read in colour.
-    let err =
-        bidirnet::experiments::load_dataset(&dir.path().join("x.idx"), None, 12, 3).unwrap_err();
+    // IDX data cannot be read in colour (an existing file: a missing one is named as such).
+    let idx = dir.path().join("x.idx");
+    std::fs::write(&idx, [0u8, 0, 8, 3, 0, 0, 0, 0]).unwrap();
+    let err = bidirnet::experiments::load_dataset(&idx, None, 12, 3).unwrap_err();
     assert!(err.to_string().contains("IDX images are gray"), "{err}");
 }
