@@ -178,6 +178,30 @@ fn office_borrows_features_for_its_classifier() {
     let digest = sha256(&feats.join("features.safetensors"));
     assert_eq!(m["training"]["features_from"]["sha256"], digest.as_str());
     assert_eq!(m["features"]["channels"], 1);
+
+    // The committed experiment: a head on the borrowed features, fine-tuned through them.
+    let tuned = tmp.path().join("office_borrowed");
+    ok(&[
+        "office",
+        "--quick",
+        "--config",
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/experiments/office_borrowed.toml"
+        ),
+        "--features-from",
+        feats.to_str().unwrap(),
+        "--pool-grid",
+        "3",
+        "--quiet",
+        "--out",
+        tuned.to_str().unwrap(),
+    ]);
+    let m = json(&tuned.join("model/model.json"));
+    assert_eq!(m["features"]["grid"], 3);
+    assert_eq!(m["training"]["config"]["finetune_features"], true);
+    let table = std::fs::read_to_string(tuned.join("table1.md")).unwrap();
+    assert!(table.contains("after fine-tuning"), "{table}");
 }
 
 #[test]

@@ -436,7 +436,13 @@ fn run_detector(
         data.len()
     ));
     obs.network("detector:");
-    let mut network = exp.network.clone();
+    // The classifier's network settings, less fine-tuning through its features (the
+    // detector's front end is its own).
+    let mut network = crate::training::train::TrainConfig {
+        finetune_features: false,
+        finetune_filter_decay: 0.0,
+        ..exp.network.clone()
+    };
     if let Some(hidden) = &cfg.hidden_sizes {
         network.hidden_sizes = hidden.clone();
     }
