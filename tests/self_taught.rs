@@ -179,7 +179,8 @@ fn office_borrows_features_for_its_classifier() {
     assert_eq!(m["training"]["features_from"]["sha256"], digest.as_str());
     assert_eq!(m["features"]["channels"], 1);
 
-    // The committed experiment: a head on the borrowed features, fine-tuned through them.
+    // The committed experiment: a head on the borrowed features and the mirror images, here
+    // fine-tuned through the features as `--finetune-features` asks.
     let tuned = tmp.path().join("office_borrowed");
     ok(&[
         "office",
@@ -193,6 +194,8 @@ fn office_borrows_features_for_its_classifier() {
         feats.to_str().unwrap(),
         "--pool-grid",
         "3",
+        "--finetune-features",
+        "3",
         "--quiet",
         "--out",
         tuned.to_str().unwrap(),
@@ -200,8 +203,57 @@ fn office_borrows_features_for_its_classifier() {
     let m = json(&tuned.join("model/model.json"));
     assert_eq!(m["features"]["grid"], 3);
     assert_eq!(m["training"]["config"]["finetune_features"], true);
+    let report = json(&tuned.join("model/report.json"));
+    assert_eq!(report["config"]["finetune"]["max_iterations"], 3);
+    let table = json(&tuned.join("table1.json"));
+    assert_eq!(
+        report["train_examples"],
+        2 * table["training_images"].as_u64().unwrap()
+    );
     let table = std::fs::read_to_string(tuned.join("table1.md")).unwrap();
     assert!(table.contains("after fine-tuning"), "{table}");
+}
+
+/// `office --flips`: the classifier trains on each photo and its mirror image, Table 1
+/// counts the photos, the resolved config records it, and the test images stay as they are.
+#[test]
+fn office_trains_on_mirror_images_with_flips() {
+    let tmp = tempfile::tempdir().unwrap();
+    let feats = learn(tmp.path());
+    let photos = tmp.path().join("photos");
+    office_images(&photos, "5", "3");
+    let run = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let mut args = vec![
+            "office",
+            "--data",
+            photos.to_str().unwrap(),
+            "--test-per-class",
+            "2",
+            "--quick",
+            "--features-from",
+            feats.to_str().unwrap(),
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        ok(&args);
+        out
+    };
+    let (plain, flipped) = (run("plain", &[]), run("flipped", &["--flips"]));
+    let photos_per_run = 8 * 3;
+    for out in [&plain, &flipped] {
+        let table = json(&out.join("table1.json"));
+        assert_eq!(table["training_images"], photos_per_run);
+        assert_eq!(table["testing_images"], 8 * 2);
+    }
+    let examples = |out: &Path| json(&out.join("model/report.json"))["train_examples"].clone();
+    assert_eq!(examples(&plain), photos_per_run);
+    assert_eq!(examples(&flipped), 2 * photos_per_run);
+    let resolved = |out: &Path| std::fs::read_to_string(out.join("config.resolved.toml")).unwrap();
+    assert!(resolved(&flipped).contains("flips = true"));
+    assert!(!resolved(&plain).contains("flips"));
 }
 
 #[test]

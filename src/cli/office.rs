@@ -40,6 +40,10 @@ pub struct OfficeArgs {
     /// Read the --data images in colour (RGB) instead of gray (the config's [data] color).
     #[arg(long)]
     color: bool,
+    /// Train on each training image and its mirror image (the config's [data] flips; the
+    /// test images are not flipped).
+    #[arg(long)]
+    flips: bool,
     /// The classifier's front end: the pixels (dense, the thesis') or convolutional features
     /// (conv, with experiments/conv.toml's settings; default: the config's [features]).
     #[arg(long)]
@@ -87,6 +91,7 @@ fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
         exp.test_per_class = n;
     }
     exp.data.color |= a.color;
+    exp.data.flips |= a.flips;
     if let Some(p) = a.precision {
         exp.network.precision = p;
     }

@@ -65,6 +65,38 @@ impl<F: Real> Dataset<F> {
         }
     }
 
+    /// The examples followed by their mirror images (each row of pixels reversed, the channels
+    /// of a pixel kept in order), with the same labels: the horizontal-flip augmentation of a
+    /// small training set.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] if the rows are not images.
+    pub fn with_mirror_images(&self) -> Result<Self> {
+        let (h, w) = self.image_size.ok_or_else(|| {
+            Error::InvalidParameter("mirror images need images, not feature vectors".into())
+        })?;
+        let c = self.channels();
+        let mut mirrored = Array2::zeros(self.inputs.raw_dim());
+        for (src, mut dst) in self.inputs.rows().into_iter().zip(mirrored.rows_mut()) {
+            for y in 0..h {
+                for x in 0..w {
+                    let (from, to) = ((y * w + x) * c, (y * w + w - 1 - x) * c);
+                    for k in 0..c {
+                        dst[to + k] = src[from + k];
+                    }
+                }
+            }
+        }
+        let inputs = ndarray::concatenate(Axis(0), &[self.inputs.view(), mirrored.view()])
+            .map_err(|e| Error::Shape(e.to_string()))?;
+        Ok(Dataset {
+            inputs,
+            labels: [self.labels.as_slice(), self.labels.as_slice()].concat(),
+            class_names: self.class_names.clone(),
+            image_size: self.image_size,
+        })
+    }
+
     /// How many examples each class has (indexed by label).
     pub fn class_counts(&self) -> Vec<usize> {
         let mut counts = vec![0; self.n_classes()];
@@ -284,6 +316,41 @@ mod tests {
         assert_eq!(s.labels, vec![1, 0]);
         assert_eq!(s.inputs, array![[2.0, 2.1], [0.0, 0.1]]);
         assert!(s.validate().is_ok());
+    }
+
+    #[test]
+    fn mirror_images_reverse_each_row_of_pixels_and_keep_the_channels() {
+        // 2x3 RGB: pixel (y, x) holds (10y + x, 100 + 10y + x, 200 + 10y + x).
+        let pixel = |y: usize, x: usize| {
+            let v = (10 * y + x) as f64;
+            [v, 100.0 + v, 200.0 + v]
+        };
+        let row: Vec<f64> = (0..2)
+            .flat_map(|y| (0..3).flat_map(move |x| pixel(y, x)))
+            .collect();
+        let d = Dataset {
+            inputs: Array2::from_shape_vec((1, 18), row.clone()).unwrap(),
+            labels: vec![1],
+            class_names: vec!["a".into(), "b".into()],
+            image_size: Some((2, 3)),
+        };
+        let m = d.with_mirror_images().unwrap();
+        assert_eq!((m.len(), m.labels.clone()), (2, vec![1, 1]));
+        assert_eq!(m.inputs.row(0).to_vec(), row);
+        let expected: Vec<f64> = (0..2)
+            .flat_map(|y| (0..3).rev().flat_map(move |x| pixel(y, x)))
+            .collect();
+        assert_eq!(m.inputs.row(1).to_vec(), expected);
+        let twice = m.subset(&[1]).with_mirror_images().unwrap();
+        assert_eq!(twice.inputs.row(1).to_vec(), row);
+        let vectors = Dataset {
+            image_size: None,
+            ..tiny()
+        };
+        assert!(matches!(
+            vectors.with_mirror_images(),
+            Err(Error::InvalidParameter(_))
+        ));
     }
 
     #[test]

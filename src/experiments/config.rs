@@ -257,6 +257,9 @@ pub struct OfficeExperiment {
 pub struct OfficeData {
     pub generator: synth::OfficeConfig,
     pub color: bool,
+    /// Each training image also as its mirror image (`flips = true`; the test images stay
+    /// as they are): twice the training set of a small photo folder.
+    pub flips: bool,
 }
 
 impl OfficeData {
@@ -273,14 +276,19 @@ impl OfficeData {
 impl TryFrom<toml::Table> for OfficeData {
     type Error = String;
     fn try_from(mut table: toml::Table) -> std::result::Result<Self, String> {
-        let color = match table.remove("color") {
-            None => false,
-            Some(toml::Value::Boolean(b)) => b,
-            Some(v) => return Err(format!("data.color must be true or false, not {v}")),
+        let mut flag = |key: &str| match table.remove(key) {
+            None => Ok(false),
+            Some(toml::Value::Boolean(b)) => Ok(b),
+            Some(v) => Err(format!("data.{key} must be true or false, not {v}")),
         };
+        let (color, flips) = (flag("color")?, flag("flips")?);
         let generator = synth::OfficeConfig::deserialize(toml::Value::Table(table))
             .map_err(|e| format!("data: {}", e.message()))?;
-        Ok(Self { generator, color })
+        Ok(Self {
+            generator,
+            color,
+            flips,
+        })
     }
 }
 
@@ -291,8 +299,10 @@ impl From<OfficeData> for toml::Table {
             _ => toml::Table::new(),
         };
         // Written only when set, so that a gray run's resolved config is as before.
-        if d.color {
-            table.insert("color".into(), toml::Value::Boolean(true));
+        for (key, set) in [("color", d.color), ("flips", d.flips)] {
+            if set {
+                table.insert(key.into(), toml::Value::Boolean(true));
+            }
         }
         table
     }
@@ -706,15 +716,16 @@ impl OfficeExperiment {
         let classes = synth::OfficeClass::ALL.len();
         let side = self.data.generator.size as usize;
         let images = self.data.generator.per_class.saturating_mul(classes);
+        let copies = 1 + self.data.flips as usize; // with their mirror images
         let train = self
             .data
             .generator
             .per_class
             .saturating_sub(self.test_per_class)
-            * classes;
+            .saturating_mul(classes * copies);
         let data = (images as u64)
             .saturating_mul(side.saturating_pow(2) as u64)
-            .saturating_mul(2 * 4);
+            .saturating_mul(2 * 4 * copies as u64);
         let net = self.network.memory_bytes(side * side, train, classes);
         let resolved = self.detector.resolved();
         let d = resolved.as_ref().unwrap_or(&self.detector);

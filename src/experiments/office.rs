@@ -230,13 +230,26 @@ pub fn run(
     };
     super::check_training_classes(&train, &origin, obs)?;
     warn_if_few_training_images(&train, &test, obs);
-    figures::samples(&train, 6, &out.join("figure12_samples.png"))?; // Figure 12
+    // The classifier trains on the mirror images too; Table 1 and the detector see the photos.
+    let photos = train;
+    let mirrored = exp
+        .data
+        .flips
+        .then(|| photos.with_mirror_images())
+        .transpose()?;
+    let train = mirrored.as_ref().unwrap_or(&photos);
+    figures::samples(&photos, 6, &out.join("figure12_samples.png"))?; // Figure 12
     obs.network("office:");
     obs.note(&format!(
-        "{}: {} classes, {} training and {} test images from {origin}",
+        "{}: {} classes, {} training{} and {} test images from {origin}",
         exp.name,
         train.n_classes(),
-        train.len(),
+        photos.len(),
+        if mirrored.is_some() {
+            " (and their mirror images)"
+        } else {
+            ""
+        },
         test.len()
     ));
     let ck = NetworkCheckpoints {
@@ -246,7 +259,7 @@ pub fn run(
     };
     let features = &exp.features;
     let trained = train_and_evaluate_with(
-        &train,
+        train,
         Some(&test),
         &exp.network,
         features,
@@ -270,12 +283,12 @@ pub fn run(
         data: origin,
         seed,
         quick,
-        rows: table1(&train, &test, &before, &after),
+        rows: table1(&photos, &test, &before, &after),
         accuracy_before_finetune: before.accuracy,
         accuracy_after_finetune: after.accuracy,
         thesis_accuracy_before_finetune: THESIS_BEFORE,
         thesis_accuracy_after_finetune: THESIS_AFTER,
-        training_images: train.len(),
+        training_images: photos.len(),
         testing_images: test.len(),
         before_finetune: before,
         after_finetune: after,
@@ -332,7 +345,7 @@ pub fn run(
             dir: Some(model_dirs[1].clone()),
             network: "detector".into(),
         };
-        Some(run_detector(exp, &train, detector_seed, out, obs, &ck)?)
+        Some(run_detector(exp, &photos, detector_seed, out, obs, &ck)?)
     } else {
         if a.localizer {
             obs.note("the localizer stage needs the built-in office classes; skipped for --data");
