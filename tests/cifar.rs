@@ -2,29 +2,9 @@
 //! pickle, three classes, a few images each): the command of issue #23 end to end, small.
 
 use bidirnet::data::cifar::{write, IMAGE_BYTES};
+mod common;
+use common::{bidirnet, json, ok};
 use std::path::Path;
-use std::process::Command;
-
-fn bidirnet(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_bidirnet"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = bidirnet(args);
-    assert!(
-        out.status.success(),
-        "bidirnet {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
 
 /// `n` planar images of `label`: class 0 reddish, 1 greenish, 2 bluish, with a per-image
 /// pattern so that no two are equal.

@@ -1,14 +1,9 @@
 //! End-to-end tests of the `bidirnet` binary on small built-in data.
 
+mod common;
+use common::{bidirnet, json, ok};
 use std::path::Path;
 use std::process::Command;
-
-fn bidirnet(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_bidirnet"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
 
 /// `ok` with `BIDIRNET_KERNELS` set to `kernels`.
 fn bidirnet_env(args: &[&str], kernels: &str) -> String {
@@ -23,20 +18,6 @@ fn bidirnet_env(args: &[&str], kernels: &str) -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = bidirnet(args);
-    assert!(
-        out.status.success(),
-        "bidirnet {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 fn assert_png(path: &Path) {

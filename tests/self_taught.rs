@@ -3,35 +3,9 @@
 //! for another, the model records where they came from, and `eval` and `localize-bench` check
 //! it; `reproduce --cifar` adds the self-taught row.
 
+mod common;
+use common::{bidirnet, err, json, ok};
 use std::path::Path;
-use std::process::Command;
-
-fn bidirnet(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_bidirnet"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = bidirnet(args);
-    assert!(
-        out.status.success(),
-        "bidirnet {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn err(args: &[&str]) -> String {
-    let out = bidirnet(args);
-    assert!(!out.status.success(), "bidirnet {args:?} should fail");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
 
 fn sha256(path: &Path) -> String {
     bidirnet::training::self_taught::sha256_hex(&std::fs::read(path).unwrap())

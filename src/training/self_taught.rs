@@ -154,15 +154,20 @@ impl PatchFeatures {
             )));
         }
         let g = self.meta.config.geometry(height, width, c)?;
-        let parts = ConvParts {
+        let parts = self.parts(Array1::zeros(0), Array1::zeros(0));
+        super::features::fit_standardization(images, g, parts, observer)
+    }
+
+    /// The whitening and the filters, with the pooled features' standardization given.
+    fn parts(&self, feature_mean: Array1<f32>, feature_std: Array1<f32>) -> ConvParts {
+        ConvParts {
             zca_mean: self.zca_mean.clone(),
             zca: self.zca.clone(),
             weights: self.weights.clone(),
             bias: self.bias.clone(),
-            feature_mean: Array1::zeros(0),
-            feature_std: Array1::zeros(0),
-        };
-        super::features::fit_standardization(images, g, parts, observer)
+            feature_mean,
+            feature_std,
+        }
     }
 
     /// The bytes of [`FEATURES_FILE`] and the text of [`FEATURES_META_FILE`].
@@ -306,14 +311,7 @@ impl PatchFeatures {
         };
         let g = cfg.geometry(p, p, self.meta.channels)?;
         let pooled = self.n_filters() * g.maps_per_filter();
-        let parts = ConvParts {
-            zca_mean: self.zca_mean.clone(),
-            zca: self.zca.clone(),
-            weights: self.weights.clone(),
-            bias: self.bias.clone(),
-            feature_mean: Array1::zeros(pooled),
-            feature_std: Array1::ones(pooled),
-        };
+        let parts = self.parts(Array1::zeros(pooled), Array1::ones(pooled));
         ConvFeatures::new(g, parts).map_err(Error::InvalidParameter)
     }
 }
