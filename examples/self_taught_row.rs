@@ -52,13 +52,7 @@ fn main() -> Result<()> {
         None => exp.seed,
     };
     bidirnet::io::prepare_out(&out, &[&cifar])?;
-    let inputs = OfficeInputs {
-        data: None,
-        test: None,
-        classes: Vec::new(),
-        size: 50,
-        localizer: false,
-    };
+    let inputs = OfficeInputs::builtin(false);
     let opts = RunOptions {
         quick,
         ..RunOptions::new(seed, out.join("office_conv"))

@@ -152,13 +152,7 @@ fn a_run_stopped_after_k_checkpoints_is_an_interrupted_error_and_resumes() {
 fn office_through_the_library_gives_table1_and_the_localizer() {
     let dir = tempfile::tempdir().unwrap();
     let exp = OfficeExperiment::builtin().unwrap().quick();
-    let inputs = OfficeInputs {
-        data: None,
-        test: None,
-        classes: Vec::new(),
-        size: 50,
-        localizer: true,
-    };
+    let inputs = OfficeInputs::builtin(true);
     let opts = RunOptions {
         quick: true,
         ..RunOptions::new(exp.seed, dir.path())

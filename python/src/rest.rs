@@ -328,13 +328,7 @@ fn run_experiment(
                         out: out.clone(),
                         checkpoints: Default::default(),
                     };
-                    let inputs = OfficeInputs {
-                        data: None,
-                        test: None,
-                        classes: Vec::new(),
-                        size: 50,
-                        localizer: true,
-                    };
+                    let inputs = OfficeInputs::builtin(true);
                     let s = office::run(&exp, &inputs, &opts, &mut obs)?;
                     let summary = serde_json::json!({
                         "table1": s.table,

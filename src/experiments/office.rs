@@ -160,6 +160,19 @@ pub struct OfficeInputs {
     pub localizer: bool,
 }
 
+impl OfficeInputs {
+    /// The built-in procedural objects at 50×50, with the localizer or without it.
+    pub fn builtin(localizer: bool) -> Self {
+        Self {
+            data: None,
+            test: None,
+            classes: Vec::new(),
+            size: 50,
+            localizer,
+        }
+    }
+}
+
 /// What one office run produced.
 pub struct OfficeSummary {
     pub table: Table1,

@@ -654,16 +654,11 @@ pub fn run(
         .map(|(img, g)| labelled(img, g, &exp.classes, exp.min_object_side))
         .collect();
     let (scenes, calibration_scenes) = split_for_calibration(all_scenes, exp, calibration_seed);
-    let (mut data_set, counts) =
-        training_set(exp, &objects, &scenes, &rooms, &localizer, crop_seed)?;
+    let mut data_set = training_set(exp, &objects, &scenes, &rooms, &localizer, crop_seed)?;
     if let Some(a) = &exp.augment {
         augment_positives(&mut data_set, a, augment_seed)?;
     }
-    let counts = if exp.augment.is_some() {
-        class_counts(&data_set)
-    } else {
-        counts
-    };
+    let counts = class_counts(&data_set);
     super::check_training_classes(
         &data_set,
         &format!("{}: the detector's training set", config_origin.display()),
@@ -840,8 +835,7 @@ fn aspect_ratios(train: &[Photos], exp: &RealDetectorExperiment) -> Vec<f64> {
     ann.aspect_quantiles(exp.aspect_ratios)
 }
 
-/// The blocks of the photos and the rooms, and the product photos, with their counts by
-/// class name.
+/// The blocks of the photos and the rooms, and the product photos.
 fn training_set(
     exp: &RealDetectorExperiment,
     objects: &Dataset<f32>,
@@ -849,34 +843,29 @@ fn training_set(
     rooms: &[GrayImage],
     localizer: &LocalizerConfig,
     seed: u64,
-) -> Result<(Dataset<f32>, BTreeMap<String, usize>)> {
+) -> Result<Dataset<f32>> {
     let sampling = exp.sampling.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let side = exp.input_side;
     let mut set = detector_dataset(objects, true, scenes, &sampling, localizer, side, &mut rng)?;
+    // More background blocks (no product photos) of `extra` scenes, appended to the set.
+    let append_background = |set: &mut Dataset<f32>,
+                             extra: &[LabelledScene],
+                             sampling: &BlockSampling,
+                             rng: &mut ChaCha8Rng|
+     -> Result<()> {
+        let more = detector_dataset(objects, false, extra, sampling, localizer, side, rng)?;
+        set.inputs.append(Axis(0), more.inputs.view())?;
+        set.labels.extend(more.labels);
+        Ok(())
+    };
     if let Some(r) = &exp.data.rooms {
-        let room_scenes: Vec<LabelledScene> = (rooms.iter())
-            .map(|image| LabelledScene {
-                image,
-                objects: vec![],
-                avoid: vec![],
-            })
-            .collect();
+        let room_scenes = empty_scenes(rooms);
         let room_sampling = BlockSampling {
             background_per_scene: r.blocks_per_room,
             ..sampling
         };
-        let extra = detector_dataset(
-            objects,
-            false,
-            &room_scenes,
-            &room_sampling,
-            localizer,
-            side,
-            &mut rng,
-        )?;
-        set.inputs.append(Axis(0), extra.inputs.view())?;
-        set.labels.extend(extra.labels);
+        append_background(&mut set, &room_scenes, &room_sampling, &mut rng)?;
     }
     let extra_per_photo = exp.data.background_per_negative_photo;
     if extra_per_photo > 0 {
@@ -888,20 +877,9 @@ fn training_set(
             background_per_scene: extra_per_photo,
             ..exp.sampling.clone()
         };
-        let extra = detector_dataset(
-            objects,
-            false,
-            &negatives,
-            &negative_sampling,
-            localizer,
-            side,
-            &mut rng,
-        )?;
-        set.inputs.append(Axis(0), extra.inputs.view())?;
-        set.labels.extend(extra.labels);
+        append_background(&mut set, &negatives, &negative_sampling, &mut rng)?;
     }
-    let counts = class_counts(&set);
-    Ok((set, counts))
+    Ok(set)
 }
 
 /// A photo holding no box of the classes, not even one to keep clear of.

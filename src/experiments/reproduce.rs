@@ -415,13 +415,7 @@ pub fn run_with_cifar(
     if quick {
         exp = exp.quick();
     }
-    let inputs = OfficeInputs {
-        data: None,
-        test: None,
-        classes: Vec::new(),
-        size: 50,
-        localizer: true,
-    };
+    let inputs = OfficeInputs::builtin(true);
     let opts = RunOptions {
         quick,
         ..RunOptions::new(seed.unwrap_or(exp.seed), out.join("office"))
@@ -551,13 +545,7 @@ pub fn self_taught_row(
     let channels =
         super::self_taught::borrow_features(&dir, &mut borrowed.network, &mut borrowed.features)?;
     debug_assert_eq!(channels, exp.data.channels());
-    let inputs = office::OfficeInputs {
-        data: None,
-        test: None,
-        classes: Vec::new(),
-        size: 50,
-        localizer: false,
-    };
+    let inputs = office::OfficeInputs::builtin(false);
     let office = office::run(&borrowed, &inputs, opts, obs)?;
     Ok(SelfTaughtRow {
         cifar: cifar.display().to_string(),
