@@ -283,6 +283,14 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         ``image_shape`` with the features' channels; ``conv_params`` must be None (the
         features decide). The fitted model records the directory and the sha256 of its
         features (``features_from_``; ``bidirnet eval`` checks them).
+    pool_grid : int or None
+        With ``features_from``: pool the borrowed filters over a g×g grid of cells instead of
+        the features directory's grid (CLI ``--pool-grid``).
+    finetune_features : int or None
+        Fine-tune the convolutional filters together with the network, through the pooling,
+        for this many iterations of the fine-tuning optimizer, instead of ``finetune_epochs``
+        of the network alone (CLI ``--finetune-features``); needs ``features="conv"`` or
+        ``features_from``.
     image_shape : (int, int) or (int, int, int) or None
         When the rows are images of this (height, width) or (height, width, channels) —
         RGB rows hold the channels last, as ``load_dataset(..., color=True)`` gives —
@@ -325,6 +333,8 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         features: str = "dense",
         conv_params: Optional[dict] = None,
         features_from: "Optional[os.PathLike[str] | str]" = None,
+        pool_grid: Optional[int] = None,
+        finetune_features: Optional[int] = None,
         image_shape: Optional[Tuple[int, ...]] = None,
         random_state: Any = None,
         verbose: bool = False,
@@ -342,48 +352,42 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
         self.features = features
         self.conv_params = conv_params
         self.features_from = features_from
+        self.pool_grid = pool_grid
+        self.finetune_features = finetune_features
         self.image_shape = image_shape
         self.random_state = random_state
         self.verbose = verbose
         self.n_threads = n_threads
 
-    def _front_end(self) -> Tuple[Optional[str], str]:
-        """(features JSON or None for dense, the decoder the network gets)."""
-        if self.features_from is not None:
-            return self._borrowed_front_end()
-        if self.features == "dense":
-            if self.conv_params is not None:
-                raise ValueError("conv_params is for features='conv'")
-            return None, self.decoder_transfer_function or "logsig"
-        if self.features != "conv":
-            raise ValueError(f"features={self.features!r}: expected 'dense' or 'conv'")
-        if self.image_shape is None:
-            raise ValueError("features='conv' needs image_shape=(height, width[, channels])")
-        features, decoder = _native.conv_features_json(json.dumps(self.conv_params or {}))
-        return features, self.decoder_transfer_function or decoder
-
-    def _borrowed_front_end(self) -> Tuple[str, str]:
-        """The front end of ``features_from`` (``train --features-from``), checked against
-        ``image_shape``."""
+    def _front_end(self) -> Tuple[str, Optional[str]]:
+        """The front end's fields as the library's ``FrontEnd`` takes them (JSON; the CLI's
+        ``--features``, ``--features-from``, ``--pool-grid``, ``--finetune-features``), and
+        ``conv_params`` as JSON; the library resolves them (``bidirnet::experiments::front_end``)."""
         if self.features not in ("dense", "conv"):
             raise ValueError(f"features={self.features!r}: expected 'dense' or 'conv'")
+        borrowed = self.features_from is not None
         if self.conv_params is not None:
-            raise ValueError(
-                "conv_params: the borrowed features of features_from decide the front end "
-                "(as --conv-features with --features-from on the CLI)"
-            )
-        if self.image_shape is None:
-            raise ValueError("features_from needs image_shape=(height, width[, channels])")
-        features, decoder, channels = _native.borrowed_features_json(os.fspath(self.features_from))
-        shape = tuple(int(s) for s in self.image_shape)
-        have = shape[2] if len(shape) == 3 else 1
-        if have != channels:
-            raise ValueError(
-                f"features_from={os.fspath(self.features_from)!r}: the features are for "
-                f"{channels}-channel images, image_shape {shape} has {have} "
-                f"(load_dataset(..., color={channels == 3}))"
-            )
-        return features, self.decoder_transfer_function or decoder
+            if borrowed:
+                raise ValueError(
+                    "conv_params: the borrowed features of features_from decide the front end "
+                    "(as --conv-features with --features-from on the CLI)"
+                )
+            if self.features == "dense":
+                raise ValueError("conv_params is for features='conv'")
+        if self.image_shape is None and (borrowed or self.features == "conv"):
+            which = "features_from" if borrowed else "features='conv'"
+            raise ValueError(f"{which} needs image_shape=(height, width[, channels])")
+        front_end = {
+            # features="dense" is the default: beside features_from it chooses nothing.
+            "kind": None if borrowed and self.features == "dense" else self.features,
+            "features_from": os.fspath(self.features_from) if borrowed else None,
+            "pool_grid": None if self.pool_grid is None else _count("pool_grid", self.pool_grid, 1),
+            "finetune_features": None
+            if self.finetune_features is None
+            else _count("finetune_features", self.finetune_features, 0),
+        }
+        params = None if self.conv_params is None else json.dumps(self.conv_params)
+        return json.dumps(front_end), params
 
     def _config_json(self, decoder: str) -> str:
         return _native.train_config_json(
@@ -407,8 +411,8 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
     def _fit(self, X, y, validation_data):
         X, y = validate_data(self, X, y, dtype=_FLOATS)
         check_classification_targets(y)
-        features, decoder = self._front_end()
-        config = self._config_json(decoder)
+        front_end, conv_params = self._front_end()
+        config = self._config_json(self.decoder_transfer_function or "logsig")
         classes, labels = np.unique(y, return_inverse=True)
         names = [str(c) for c in classes]
         if validation_data is None:
@@ -433,7 +437,9 @@ class StackedAutoencoderClassifier(ClassifierMixin, BaseEstimator):
             x_test=x_test,
             y_test=[int(c) for c in y_test],
             verbose=bool(self.verbose),
-            features_json=features,
+            front_end_json=front_end,
+            conv_params_json=conv_params,
+            decoder=self.decoder_transfer_function,
             n_threads=n_threads,
         )
         self.n_threads_ = threads
@@ -588,6 +594,8 @@ def load(path: "os.PathLike[str] | str") -> StackedAutoencoderClassifier:
             max_epochs=c["pretrain"]["max_iterations"],
             finetune_epochs=c["finetune"]["max_iterations"],
         )
+        if c.get("finetune_features"):
+            params["finetune_features"] = c["finetune"]["max_iterations"]
         if "seed" in training:
             params["random_state"] = int(training["seed"])
         f = training.get("features")
@@ -595,6 +603,8 @@ def load(path: "os.PathLike[str] | str") -> StackedAutoencoderClassifier:
         if model.has_conv_features and isinstance(borrowed, dict) and "path" in borrowed:
             # The features were borrowed: refitting borrows them again from where they were.
             params.update(features="conv", conv_params=None, features_from=borrowed["path"])
+            if isinstance(f, dict) and f.get("pool_grid") is not None:
+                params["pool_grid"] = int(f["pool_grid"])
         elif model.has_conv_features and isinstance(f, dict):
             defaults = json.loads(_native.conv_features_json("{}")[0])
             changed = {k: v for k, v in f.items() if k != "kind" and defaults.get(k) != v}

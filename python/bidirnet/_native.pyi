@@ -1,4 +1,4 @@
-"""Type stubs of the PyO3 module bidirnet._native (python/src/lib.rs, python/src/rest.rs)."""
+"""Type stubs of the PyO3 module bidirnet._native (python/src/lib.rs, python/src/fusion.rs, python/src/experiments.rs)."""
 
 from typing import List, Optional, Sequence, Tuple
 
@@ -84,11 +84,12 @@ def train_classifier(
     x_test: Optional[npt.NDArray[np.floating]] = None,
     y_test: Optional[Sequence[int]] = None,
     verbose: bool = False,
-    features_json: Optional[str] = None,
+    front_end_json: Optional[str] = None,
+    conv_params_json: Optional[str] = None,
+    decoder: Optional[str] = None,
     n_threads: Optional[int] = None,
 ) -> Tuple[StackedModel, str, int]: ...
 def conv_features_json(overrides: str) -> Tuple[str, str]: ...
-def borrowed_features_json(path: str) -> Tuple[str, str, int]: ...
 def learn_features(
     data: Sequence[str],
     out: str,

@@ -8,7 +8,7 @@
 
 use bidirnet::data::model_io::Model;
 use bidirnet::data::Dataset;
-use bidirnet::experiments::config::ConvExperiment;
+use bidirnet::experiments::front_end::{ConvExperiment, FrontEnd, Prepared};
 use bidirnet::experiments::Observer;
 use bidirnet::network::activation::Transfer;
 use bidirnet::network::autoencoder::{SparseAeParams, SparseAutoencoder};
@@ -33,7 +33,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-mod rest;
+mod experiments;
+mod fusion;
 mod threads;
 
 // ---------------------------------------------------------------------------------------------
@@ -600,7 +601,7 @@ impl StackedModel {
 /// `report.json`'s text and the number of threads it ran on.
 #[allow(clippy::too_many_arguments)]
 #[pyfunction]
-#[pyo3(signature = (x, labels, class_names, config_json, seed, image_shape=None, x_test=None, y_test=None, verbose=false, features_json=None, n_threads=None))]
+#[pyo3(signature = (x, labels, class_names, config_json, seed, image_shape=None, x_test=None, y_test=None, verbose=false, front_end_json=None, conv_params_json=None, decoder=None, n_threads=None))]
 fn train_classifier(
     py: Python<'_>,
     x: &Bound<'_, PyAny>,
@@ -612,16 +613,40 @@ fn train_classifier(
     x_test: Option<&Bound<'_, PyAny>>,
     y_test: Option<Vec<usize>>,
     verbose: bool,
-    features_json: Option<&str>,
+    front_end_json: Option<&str>,
+    conv_params_json: Option<&str>,
+    decoder: Option<&str>,
     n_threads: Option<usize>,
 ) -> PyResult<(StackedModel, String, usize)> {
-    let cfg: TrainConfig =
+    let mut cfg: TrainConfig =
         serde_json::from_str(config_json).map_err(|e| value_err(format!("invalid config: {e}")))?;
-    let features: FeaturesConfig = match features_json {
-        Some(j) => serde_json::from_str(j)
-            .map_err(|e| value_err(format!("invalid features config: {e}")))?,
-        None => FeaturesConfig::default(),
+    let front_end: FrontEnd = match front_end_json {
+        Some(j) => {
+            serde_json::from_str(j).map_err(|e| value_err(format!("invalid front end: {e}")))?
+        }
+        None => FrontEnd::default(),
     };
+    let mut features = FeaturesConfig::default();
+    let applied = front_end
+        .apply_to_network(&mut cfg, &mut features)
+        .map_err(|e| py_err(e.into(), None))?;
+    if let Some(params) = conv_params_json {
+        features = with_conv_params(features, params)?;
+    }
+    if let Some(d) = decoder {
+        cfg.decoder = d.parse().map_err(value_err)?;
+    }
+    if let (Some(c), Some(shape)) = (applied.channels, image_shape.as_deref()) {
+        let have = if shape.len() == 3 { shape[2] } else { 1 };
+        if have != c {
+            return Err(value_err(format!(
+                "features_from={:?}: the features are for {c}-channel images, image_shape \
+                 {shape:?} has {have} (load_dataset(..., color={}))",
+                front_end.features_from.unwrap_or_default().display().to_string(),
+                if c == 3 { "True" } else { "False" }
+            )));
+        }
+    }
     let image = match image_shape.as_deref() {
         None => None,
         Some(&[h, w]) | Some(&[h, w, 1]) | Some(&[h, w, 3]) => Some((h, w)),
@@ -667,6 +692,7 @@ fn train_classifier(
         .map_err(|e| py_err(e, None))?;
     let stop = obs.stop.clone();
     let (result, threads, raised) = threads::run_interruptible(py, n_threads, &stop, || {
+        let features = Prepared::load(&features)?;
         bidirnet::experiments::trained::train_and_evaluate_in_memory_with(
             &train,
             test.as_ref(),
@@ -692,7 +718,18 @@ fn train_classifier(
 #[pyfunction]
 fn conv_features_json(overrides: &str) -> PyResult<(String, String)> {
     let conv = ConvExperiment::builtin().map_err(lib_err)?;
-    let mut table = serde_json::to_value(&conv.features).map_err(|e| value_err(e.to_string()))?;
+    let features = with_conv_params(conv.features, overrides)?;
+    let json = serde_json::to_string(&features).map_err(|e| value_err(e.to_string()))?;
+    Ok((json, conv.decoder.name().to_string()))
+}
+
+/// The conv front end `features` with `overrides` (a JSON object of its `[features]` keys,
+/// the estimator's `conv_params`) applied and checked.
+fn with_conv_params(features: FeaturesConfig, overrides: &str) -> PyResult<FeaturesConfig> {
+    if features.is_dense() || features.from.is_some() {
+        return Err(value_err("conv_params is for features='conv' without features_from"));
+    }
+    let mut table = serde_json::to_value(&features).map_err(|e| value_err(e.to_string()))?;
     let given: serde_json::Map<String, serde_json::Value> = serde_json::from_str(overrides)
         .map_err(|e| value_err(format!("conv_params must be a dict: {e}")))?;
     for (key, value) in given {
@@ -706,24 +743,7 @@ fn conv_features_json(overrides: &str) -> PyResult<(String, String)> {
     features
         .validate()
         .map_err(|e| value_err(format!("conv_params: {e}")))?;
-    let json = serde_json::to_string(&features).map_err(|e| value_err(e.to_string()))?;
-    let decoder = serde_json::to_value(conv.decoder).map_err(|e| value_err(e.to_string()))?;
-    Ok((json, decoder.as_str().unwrap_or("purelin").to_string()))
-}
-
-/// The front end of a features directory (`bidirnet features --out`, [`learn_features`]), as
-/// `--features-from` gives it (`bidirnet::experiments::self_taught::borrow_features`): its
-/// `[features]` as JSON, the decoder the network's auto-encoders get over a front end that was
-/// dense (experiments/conv.toml's), and the channels the images must have.
-#[pyfunction]
-fn borrowed_features_json(path: PathBuf) -> PyResult<(String, String, usize)> {
-    let mut network = TrainConfig::default();
-    let mut features = FeaturesConfig::default();
-    let channels =
-        bidirnet::experiments::self_taught::borrow_features(&path, &mut network, &mut features)
-            .map_err(|e| py_err(e, None))?;
-    let json = serde_json::to_string(&features).map_err(|e| value_err(e.to_string()))?;
-    Ok((json, network.decoder.name().to_string(), channels))
+    Ok(features)
 }
 
 /// `bidirnet features --data DATA.. [--config FILE] [--size S] [--gray] [--max-images N]
@@ -824,9 +844,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_classifier, m)?)?;
     m.add_function(wrap_pyfunction!(train_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
-    m.add_function(wrap_pyfunction!(borrowed_features_json, m)?)?;
     m.add_function(wrap_pyfunction!(learn_features, m)?)?;
-    rest::register(m)?;
+    fusion::register(m)?;
+    experiments::register(m)?;
     threads::register(m)?;
     Ok(())
 }

@@ -3,12 +3,10 @@
 
 use super::checkpoints::CheckpointArgs;
 use super::progress::Bars;
-use super::Common;
+use super::{Common, FrontEndArgs};
 use anyhow::Result;
-use bidirnet::experiments::config::ConvExperiment;
 use bidirnet::experiments::real_detector::{self, RealDetectorExperiment};
 use bidirnet::experiments::{config_or, RunOptions};
-use bidirnet::training::features::{FeatureKind, FeaturesConfig};
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -21,16 +19,10 @@ pub struct DetectorArgs {
     /// the one holding ikea/ and real-boxes/).
     #[arg(long)]
     data: PathBuf,
-    /// The front end: the blocks' pixels (dense, the thesis') or convolutional features
-    /// (conv: the config's [features] when it is conv, else experiments/conv.toml's).
-    /// Default: the config's [features].
-    #[arg(long)]
-    features: Option<FeatureKind>,
-    /// Borrow the convolutional features of a features directory (`bidirnet features --out`)
-    /// instead of learning them on the blocks (the config's [features] from): only their
-    /// standardization is fitted here, and the network is the config's [borrowed_network].
-    #[arg(long, value_name = "FEATURES_DIR", conflicts_with = "features")]
-    features_from: Option<PathBuf>,
+    /// The detector's front end (default: the config's [features]; with --features-from
+    /// its network is the config's [borrowed_network]).
+    #[command(flatten)]
+    front_end: FrontEndArgs,
     /// A few photos and iterations (same code path), for smoke tests.
     #[arg(long)]
     quick: bool,
@@ -45,22 +37,11 @@ pub struct DetectorArgs {
 
 fn load_experiment(a: &DetectorArgs) -> Result<RealDetectorExperiment> {
     let mut exp = config_or(a.config.as_deref(), RealDetectorExperiment::builtin)?;
-    match a.features {
-        Some(FeatureKind::Dense) => {
-            exp.features = FeaturesConfig::default();
-            exp.decoder = None;
-        }
-        Some(FeatureKind::Conv) if exp.features.is_dense() => {
-            let conv = ConvExperiment::builtin()?;
-            exp.decoder = Some(conv.decoder);
-            exp.features = conv.features;
-        }
-        _ => {}
+    if a.quick {
+        exp = exp.quick();
     }
-    if let Some(dir) = &a.features_from {
-        exp.borrow_features(dir)?;
-    }
-    Ok(if a.quick { exp.quick() } else { exp })
+    exp.apply_front_end(&a.front_end.front_end(), a.quick)?;
+    Ok(exp)
 }
 
 pub fn run(a: DetectorArgs) -> Result<()> {

@@ -1,6 +1,6 @@
 //! `bidirnet eval`: a saved model on labelled data — confusion matrix, per-class table, JSON.
 
-use super::{apply_threads, Threads};
+use super::Resources;
 use anyhow::{bail, Result};
 use bidirnet::data::model_io::Model;
 use bidirnet::data::Dataset;
@@ -28,7 +28,7 @@ pub struct EvalArgs {
     #[arg(long)]
     png: Option<PathBuf>,
     #[command(flatten)]
-    threads: Threads,
+    resources: Resources,
 }
 
 /// Re-labels `data` with the model's class indices (matching class names).
@@ -77,7 +77,7 @@ pub fn load_for_model(
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
-    apply_threads(a.threads.threads)?;
+    a.resources.apply()?;
     let outputs: Vec<(&str, &Path)> = [("--json", &a.json), ("--png", &a.png)]
         .into_iter()
         .filter_map(|(flag, p)| Some((flag, p.as_deref()?)))

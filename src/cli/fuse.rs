@@ -40,6 +40,8 @@ pub struct FuseArgs {
     /// Output folder: predictions.csv, table2.json, table2.md.
     #[arg(long)]
     out: PathBuf,
+    #[command(flatten)]
+    resources: super::Resources,
 }
 
 /// Refuses, before the association is built, a fusion whose S scenes and O objects (the
@@ -64,6 +66,7 @@ fn check_fusion_memory(inputs: &FusionInputs, save: bool) -> Result<()> {
 const OUT_FILES: [&str; 3] = ["predictions.csv", "table2.json", "table2.md"];
 
 pub fn run(a: FuseArgs) -> Result<()> {
+    a.resources.apply()?;
     if a.top_k == 0 {
         anyhow::bail!("--top-k must be at least 1");
     }

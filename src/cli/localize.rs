@@ -1,31 +1,17 @@
 //! `bidirnet localize` and `bidirnet localize-bench`: the thesis' randomized block localizer
 //! (section 4.2, Figure 14) on one scene, and its timing over a folder of scenes with ground
-//! truth (the thesis: 1 to 13 s per object).
+//! truth (the thesis: 1 to 13 s per object); the work is [`bidirnet::experiments::search`].
 
+use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
-use bidirnet::data::annotations::{read_annotations, ClassMap};
-use bidirnet::data::model_io::Model;
-use bidirnet::error::excerpt;
-use bidirnet::experiments::annotated::{
-    annotated_summary, bench_annotations, write_annotated_bench, ApSettings,
-};
-use bidirnet::experiments::localizer::{
-    any_input_side, background_class, background_warning, bench_scenes, bench_summary, class_index,
-    load_scene, model_localize, model_localize_all, write_bench, BACKGROUND,
-};
-use bidirnet::experiments::self_taught::{check_borrowed_from, features_used, FeaturesUsed};
-use bidirnet::io::{write_json, write_png};
-use bidirnet::training::self_taught::check_recorded;
-use bidirnet::vision::detect::{annotate_all, candidate_bytes, most_candidates, AllConfig};
-use bidirnet::vision::localize::{
-    annotate, product_bytes, BlockBox, Detection, LocalizerConfig, Resample,
-};
+use bidirnet::data::annotations::ClassMap;
+use bidirnet::experiments::annotated::ApSettings;
+use bidirnet::experiments::search::{self, Bench, GroundTruth, PhotoSearch};
+use bidirnet::vision::detect::AllConfig;
+use bidirnet::vision::localize::{LocalizerConfig, Resample};
 use clap::Args;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Localizer options shared by both commands.
 #[derive(Args, Debug, Clone)]
@@ -63,22 +49,21 @@ pub struct LocalizerArgs {
 }
 
 impl LocalizerArgs {
-    fn config(&self, target: Option<usize>, background: Option<usize>) -> Result<LocalizerConfig> {
-        let cfg = LocalizerConfig {
-            target,
+    /// The search these options set (its target and background are the model's).
+    fn config(&self) -> LocalizerConfig {
+        LocalizerConfig {
+            target: None,
             threshold: self.threshold,
             max_blocks: self.max_blocks,
             min_block: self.min_block,
             max_block: self.max_block,
             batch: self.batch,
             resample: self.resample,
-            background,
+            background: None,
             aspect_ratios: self.aspect_ratios.clone(),
             refine: self.refine,
             refine_vote: self.refine_vote,
-        };
-        cfg.validate()?;
-        Ok(cfg)
+        }
     }
 }
 
@@ -112,216 +97,24 @@ pub struct LocalizeArgs {
     common: Common,
 }
 
-/// What `localize --json` writes: the detection, with class names beside class indices.
-#[derive(Serialize)]
-struct LocalizeReport<'a> {
-    image: String,
-    target: Option<&'a str>,
-    class_name: Option<&'a str>,
-    found: bool,
-    block: Option<BlockBox>,
-    class: Option<usize>,
-    probability: f64,
-    blocks_tried: usize,
-    elapsed_ms: f64,
-    best: Option<BestBlock<'a>>,
-}
-
-/// The most probable block a search saw ([`Detection::best`]), with named fields.
-#[derive(Serialize)]
-struct BestBlock<'a> {
-    block: BlockBox,
-    class: usize,
-    class_name: &'a str,
-    probability: f64,
-}
-
-impl<'a> LocalizeReport<'a> {
-    fn new(image: &Path, target: Option<&'a str>, det: &Detection, names: &'a [String]) -> Self {
-        let name = |c: usize| names.get(c).map_or("", String::as_str);
-        LocalizeReport {
-            image: image.display().to_string(),
-            target,
-            class_name: det.class.map(name),
-            found: det.found,
-            block: det.block,
-            class: det.class,
-            probability: det.probability,
-            blocks_tried: det.blocks_tried,
-            elapsed_ms: det.elapsed_ms,
-            best: det.best.map(|(block, class, probability)| BestBlock {
-                block,
-                class,
-                class_name: name(class),
-                probability,
-            }),
-        }
-    }
-}
-
-/// Refuses, before the scene is read, a `--batch` or a `--refine` whose blocks and
-/// activations (that many rows of the raw input and of every layer, f32, twice for the
-/// products' outputs) exceed the memory limit, and with `--all` a `--max-blocks` whose
-/// candidates (every block above the threshold is kept until the suppression) do.
-fn check_batch_memory(model: &Model<f32>, cfg: &LocalizerConfig, all: bool) -> Result<()> {
-    let layers = model.network.layer_sizes();
-    let bytes = product_bytes(&layers, model.raw_input_len(), cfg, 4);
-    let flag = match cfg.refine > cfg.batch.min(cfg.max_blocks) {
-        true => format!("--refine {}", cfg.refine),
-        false => format!("--batch {}", cfg.batch),
-    };
-    bidirnet::io::check_memory(&flag, bytes)?;
-    if all {
-        let classes = model.class_names.len();
-        let what = format!(
-            "--max-blocks {} with --all (up to {} boxes above the threshold kept)",
-            cfg.max_blocks,
-            most_candidates(cfg, classes)
-        );
-        bidirnet::io::check_memory(&what, candidate_bytes(cfg, classes))?;
-    }
-    Ok(())
-}
-
 pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
-    let outputs: Vec<(&str, &Path)> = [("--out", &a.out), ("--json", &a.json)]
-        .into_iter()
-        .filter_map(|(flag, p)| Some((flag, p.as_deref()?)))
-        .collect();
-    bidirnet::io::distinct_outputs(&outputs)?;
-    for p in a.out.iter().chain(&a.json) {
-        bidirnet::io::prepare_out_file(p, &[&a.model, &a.image])?;
-    }
-    let model = Model::<f32>::load(&a.model)?;
-    let side = any_input_side(&model, &a.model)?;
-    let target = a
-        .target
-        .as_deref()
-        .map(|t| class_index(&model, t))
-        .transpose()?;
-    let background = background_class(&model);
-    if let (Some(t), Some(name)) = (target, &a.target) {
-        if Some(t) == background {
-            anyhow::bail!(
-                "--target {name}: the background class is never an answer; look for one of the \
-                 objects {:?}",
-                (model.class_names.iter())
-                    .filter(|c| *c != name)
-                    .collect::<Vec<_>>()
-            );
-        }
-    }
-    let cfg = a.localizer.config(target, background)?;
-    check_batch_memory(&model, &cfg, a.all)?;
-    if a.all {
-        return run_localize_all(&a, &model, side, &cfg);
-    }
-    let scene = load_scene(&a.image)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
-    let det = model_localize(&model, &scene, side, &cfg, &mut rng)?;
-    // Once the search has run: an error before it stays the one line on stderr.
-    if let Some(w) = background_warning(&model, &a.model) {
-        eprintln!("{w}");
-    }
-    let class_name = det.class.map(|c| model.class_names[c].as_str());
-    match (&det.block, class_name) {
-        (Some(b), Some(c)) => println!(
-            "found {c} (p = {:.3}) at x={} y={} w={} h={} after {} blocks in {:.1} ms",
-            det.probability, b.x, b.y, b.w, b.h, det.blocks_tried, det.elapsed_ms
-        ),
-        _ => println!(
-            "not found after {} blocks in {:.1} ms",
-            det.blocks_tried, det.elapsed_ms
-        ),
-    }
-    if let Some(p) = &a.out {
-        write_png(p, &annotate(&scene, &det, &model.class_names))?;
-    }
-    if let Some(p) = &a.json {
-        let report = LocalizeReport::new(&a.image, a.target.as_deref(), &det, &model.class_names);
-        write_json(p, &report)?;
-    }
-    Ok(())
-}
-
-/// What `localize --all --json` writes.
-#[derive(Serialize)]
-struct AllReport<'a> {
-    image: String,
-    objects: Vec<NamedBox<'a>>,
-    candidates: usize,
-    blocks_tried: usize,
-    elapsed_ms: f64,
-}
-
-#[derive(Serialize)]
-struct NamedBox<'a> {
-    block: BlockBox,
-    class: usize,
-    class_name: &'a str,
-    probability: f64,
-}
-
-fn run_localize_all(
-    a: &LocalizeArgs,
-    model: &Model<f32>,
-    side: usize,
-    cfg: &LocalizerConfig,
-) -> Result<()> {
     let all = AllConfig {
         nms_iou: a.nms_iou,
         ..AllConfig::default()
     };
-    let decoded = bidirnet::data::decode_image(&a.image)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(a.common.seed_or(1));
-    let found = model_localize_all(model, &decoded.to_luma8(), side, cfg, &all, &mut rng)?;
-    if let Some(w) = background_warning(model, &a.model) {
-        eprintln!("{w}");
-    }
-    let names = &model.class_names;
-    println!(
-        "{} objects ({} blocks above the threshold) in {} blocks, {:.1} ms",
-        found.boxes.len(),
-        found.candidates,
-        found.blocks_tried,
-        found.elapsed_ms
-    );
-    const SHOWN: usize = 20;
-    if found.boxes.len() > SHOWN {
-        println!("  (the best {SHOWN}; --json lists them all)");
-    }
-    for b in found.boxes.iter().take(SHOWN) {
-        let k = &b.block;
-        println!(
-            "  {} p = {:.3} at x={} y={} w={} h={}",
-            names[b.class], b.score, k.x, k.y, k.w, k.h
-        );
-    }
-    if let Some(p) = &a.out {
-        write_png(
-            p,
-            &annotate_all(&decoded.to_rgb8(), &found.boxes, &[], names),
-        )?;
-    }
-    if let Some(p) = &a.json {
-        let objects = (found.boxes.iter())
-            .map(|b| NamedBox {
-                block: b.block,
-                class: b.class,
-                class_name: &names[b.class],
-                probability: b.score,
-            })
-            .collect();
-        let report = AllReport {
-            image: a.image.display().to_string(),
-            objects,
-            candidates: found.candidates,
-            blocks_tried: found.blocks_tried,
-            elapsed_ms: found.elapsed_ms,
-        };
-        write_json(p, &report)?;
-    }
+    let photo = PhotoSearch {
+        model: a.model,
+        image: a.image,
+        target: a.target,
+        localizer: a.localizer.config(),
+        all: a.all.then_some(all),
+        seed: a.common.seed_or(1),
+        out: a.out,
+        json: a.json,
+    };
+    let text = search::localize_photo(&photo, &mut Bars::new(a.common.quiet, ""))?;
+    println!("{text}");
     Ok(())
 }
 
@@ -373,182 +166,43 @@ pub struct LocalizeBenchArgs {
     common: Common,
 }
 
-/// The borrowed features the model runs with: checked against `--features-from` when given
-/// (refused unless they are its), else from the model's record; says so on stderr as `eval`
-/// does.
-fn bench_features(a: &LocalizeBenchArgs, model: &Model<f32>) -> Result<Option<FeaturesUsed>> {
-    let used = match &a.features_from {
-        Some(dir) => Some(check_borrowed_from(model, &a.model, dir)?),
-        None => features_used(&model.training),
-    };
-    if let Some(line) = check_recorded(&model.training) {
-        eprintln!("{line}");
-    }
-    if let (Some(u), Some(dir)) = (&used, &a.features_from) {
-        let short: String = u.sha256.chars().take(12).collect();
-        eprintln!(
-            "--features-from {}: the model's features (sha256 {short}…)",
-            dir.display()
-        );
-    }
-    Ok(used)
-}
-
 pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
     a.common.apply_threads()?;
-    let outputs: Vec<(&str, &Path)> = [
-        ("--json", &a.json),
-        ("--histogram", &a.histogram),
-        ("--pr-curve", &a.pr_curve),
-        ("--annotated", &a.annotated),
-    ]
-    .into_iter()
-    .filter_map(|(flag, p)| Some((flag, p.as_deref()?)))
-    .collect();
-    bidirnet::io::distinct_outputs(&outputs)?;
-    let model = Model::<f32>::load(&a.model)?;
-    let features = bench_features(&a, &model)?;
-    let base = a.localizer.config(None, None)?;
-    check_batch_memory(&model, &base, false)?;
-    if a.annotations.is_some() {
-        // The AP pass keeps every box above --ap-threshold.
-        let ap = LocalizerConfig {
-            threshold: a.ap_threshold,
-            ..base.clone()
-        };
-        check_batch_memory(&model, &ap, true)?;
-    }
-    let inputs: Vec<&std::path::Path> = [
-        Some(a.model.as_path()),
-        a.scenes.as_deref(),
-        a.annotations.as_deref(),
-        a.images.as_deref(),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
-    for p in a.json.iter().chain(&a.histogram).chain(&a.pr_curve) {
-        bidirnet::io::prepare_out_file(p, &inputs)?;
-    }
-    let Some(scenes) = &a.scenes else {
-        return run_annotated_bench(&a, &model, &base, features);
-    };
-    if a.images.is_some() || a.class_map.is_some() || a.pr_curve.is_some() {
-        anyhow::bail!("--images, --class-map and --pr-curve go with --annotations, not --scenes");
-    }
-    if let Some(dir) = &a.annotated {
-        bidirnet::io::prepare_out(dir, &[scenes])?;
-    }
-    let mut report = bench_scenes(
-        &model,
-        scenes,
-        &base,
-        a.common.seed_or(1),
-        a.annotated.as_deref(),
-    )?;
-    report.features = features;
-    if let Some(w) = background_warning(&model, &a.model) {
-        eprintln!("{w}");
-    }
-    println!("{}", bench_summary(&report));
-    write_bench(&report, a.json.as_deref(), a.histogram.as_deref())
-}
-
-/// Refuses a `--class-map` that renames to a name the model has no class of (a typo, or the
-/// background): those boxes would be left out without a word.
-fn check_class_map_targets(map: &ClassMap, model: &Model<f32>, path: &Path) -> Result<()> {
-    let classes: Vec<String> = (model.class_names.iter())
-        .filter(|c| c.as_str() != BACKGROUND)
-        .cloned()
-        .collect();
-    let outside = map.targets_outside(&classes);
-    if !outside.is_empty() {
-        anyhow::bail!(
-            "--class-map: {} is no object class of the model {} (its classes: {})",
-            outside.join(", "),
-            path.display(),
-            classes.join(", ")
-        );
-    }
-    Ok(())
-}
-
-fn run_annotated_bench(
-    a: &LocalizeBenchArgs,
-    model: &Model<f32>,
-    base: &LocalizerConfig,
-    features: Option<FeaturesUsed>,
-) -> Result<()> {
-    let path = a
-        .annotations
-        .as_deref()
-        .expect("clap requires --scenes or --annotations");
-    if let Some(map) = &a.class_map {
-        check_class_map_targets(map, model, &a.model)?;
-    }
-    let mut ann = read_annotations(path, a.images.as_deref())?;
-    if let Some(map) = &a.class_map {
-        let unused = map.unused(&ann.class_names());
-        if !unused.is_empty() {
-            eprintln!(
-                "warning: --class-map: {} names no class of {}",
-                unused.join(", "),
-                path.display()
-            );
+    let truth = match (a.scenes, a.annotations) {
+        (Some(scenes), None) => {
+            if a.images.is_some() || a.class_map.is_some() || a.pr_curve.is_some() {
+                anyhow::bail!(
+                    "--images, --class-map and --pr-curve go with --annotations, not --scenes"
+                );
+            }
+            GroundTruth::Scenes(scenes)
         }
-        ann.rename_classes(map);
-    }
-    // The image folders are known once the annotations are read (COCO's default is the
-    // file's folder): no output goes inside them.
-    let folders = ann.image_folders();
-    let mut inputs = vec![path];
-    inputs.extend(a.images.as_deref());
-    inputs.extend(folders.iter().map(PathBuf::as_path));
-    for p in a.json.iter().chain(&a.histogram).chain(&a.pr_curve) {
-        bidirnet::io::prepare_out_file(p, &inputs)?;
-    }
-    if let Some(dir) = &a.annotated {
-        bidirnet::io::prepare_out(dir, &inputs)?;
-    }
-    let ap = ApSettings {
-        threshold: a.ap_threshold,
-        all: AllConfig {
-            nms_iou: a.nms_iou,
-            ..AllConfig::default()
+        (_, Some(path)) => GroundTruth::Annotations {
+            path,
+            images: a.images,
+            class_map: a.class_map,
+            ap: ApSettings {
+                threshold: a.ap_threshold,
+                all: AllConfig {
+                    nms_iou: a.nms_iou,
+                    ..AllConfig::default()
+                },
+            },
         },
+        (None, None) => unreachable!("clap requires --scenes or --annotations"),
     };
-    let mut report = bench_annotations(
-        model,
-        &ann,
-        base,
-        &ap,
-        a.common.seed_or(1),
-        a.annotated.as_deref(),
-    )?;
-    report.features = features;
-    if let Some(w) = background_warning(model, &a.model) {
-        eprintln!("{w}");
-    }
-    if report.searches == 0 {
-        let names = ann.class_names();
-        let names = if names.is_empty() {
-            "none".to_string()
-        } else {
-            excerpt(&names.join(", "))
-        };
-        eprintln!(
-            "warning: {}: no box of the model's classes in any image (0 searches; classes              of the annotations: {})",
-            path.display(),
-            names
-        );
-    }
-    println!("{}", annotated_summary(&report));
-    write_annotated_bench(&report, a.json.as_deref(), a.pr_curve.as_deref())?;
-    if let Some(p) = &a.histogram {
-        let times: Vec<f64> = report.runs.iter().map(|r| r.elapsed_ms).collect();
-        let title = format!("localizer: time of every search ({})", report.searches);
-        let caption = "Counts every search of the search rate, found or not.";
-        bidirnet::figures::histogram_png(&times, 20, &title, "milliseconds", caption, p)?;
-    }
+    let bench = Bench {
+        model: a.model,
+        truth,
+        localizer: a.localizer.config(),
+        seed: a.common.seed_or(1),
+        features_from: a.features_from,
+        json: a.json,
+        histogram: a.histogram,
+        pr_curve: a.pr_curve,
+        annotated: a.annotated,
+    };
+    let summary = search::bench(&bench, &mut Bars::new(a.common.quiet, ""))?;
+    println!("{summary}");
     Ok(())
 }

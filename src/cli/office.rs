@@ -3,7 +3,7 @@
 
 use super::checkpoints::CheckpointArgs;
 use super::progress::Bars;
-use super::Common;
+use super::{Common, FrontEndArgs};
 use anyhow::Result;
 use bidirnet::experiments::config::{DetectorFeatures, OfficeExperiment};
 use bidirnet::experiments::localizer::bench_summary;
@@ -44,30 +44,13 @@ pub struct OfficeArgs {
     /// test images are not flipped).
     #[arg(long)]
     flips: bool,
-    /// The classifier's front end: the pixels (dense, the thesis') or convolutional features
-    /// (conv, with experiments/conv.toml's settings; default: the config's [features]).
-    #[arg(long)]
-    features: Option<FeatureKind>,
-    /// Borrow the classifier's convolutional features from a features directory
-    /// (`bidirnet features --out`) instead of learning them; the images are read in the
-    /// features' channels (RGB features need --data).
-    #[arg(long, value_name = "FEATURES_DIR")]
-    features_from: Option<PathBuf>,
-    /// Pool the borrowed features of --features-from over a G × G grid of cells instead of
-    /// the features directory's grid (the filters are the same; more cells keep more of
-    /// where in the image each filter answered).
-    #[arg(long, value_name = "G", requires = "features_from")]
-    pool_grid: Option<usize>,
-    /// Fine-tune the convolutional filters together with the network, through the pooling,
-    /// for ITERATIONS iterations of the fine-tuning optimizer (instead of fine-tuning the
-    /// network alone); the features' standardization is kept.
-    #[arg(long, value_name = "ITERATIONS")]
-    finetune_features: Option<usize>,
-    /// The localizer's detector's front end: the block's pixels (the thesis') or its
+    #[command(flatten)]
+    front_end: FrontEndArgs,
+    /// The localizer's detector's front end: the block's pixels (dense, the thesis') or its
     /// convolutional features (conv, with the config's [detector.conv]; searched through
     /// integral images of the scene's feature maps). Default: the config's [detector] features.
-    #[arg(long, value_name = "pixels|conv")]
-    detector_features: Option<DetectorFeatures>,
+    #[arg(long)]
+    detector_features: Option<FeatureKind>,
     /// The arithmetic of the training's matrix products: f32 (default), bf16 (inputs
     /// rounded to bf16, f32 sums) or bf16x3 (three bf16 products, ≈ 16 bits), on AMX; a
     /// machine without AMX runs f32 and says so. Overrides the config's `precision`.
@@ -84,31 +67,20 @@ pub struct OfficeArgs {
 
 fn load_experiment(a: &OfficeArgs) -> Result<OfficeExperiment> {
     let mut exp = config_or(a.config.as_deref(), OfficeExperiment::builtin)?;
+    exp.data.color |= a.color;
+    exp.data.flips |= a.flips;
+    if let Some(p) = a.precision {
+        exp.network.precision = p;
+    }
     if a.quick {
         exp = exp.quick();
     }
     if let Some(n) = a.test_per_class {
         exp.test_per_class = n;
     }
-    exp.data.color |= a.color;
-    exp.data.flips |= a.flips;
-    if let Some(p) = a.precision {
-        exp.network.precision = p;
-    }
-    if let Some(kind) = a.features {
-        super::train::apply_features(kind, &mut exp.network, &mut exp.features)?;
-        if a.quick {
-            exp.features = exp.features.quick();
-        }
-    }
-    if let Some(dir) = &a.features_from {
-        let channels = super::train::borrow_features(dir, &mut exp.network, &mut exp.features)?;
-        exp.features.pool_grid = a.pool_grid;
-        exp.data.color = channels == 3;
-    }
-    super::train::through_features(&mut exp.network, a.finetune_features);
+    exp.apply_front_end(&a.front_end.front_end(), a.quick)?;
     if let Some(kind) = a.detector_features {
-        exp.detector.features = kind;
+        exp.detector.features = DetectorFeatures::from(kind);
         exp.detector.conv_front_end()?;
     }
     Ok(exp)

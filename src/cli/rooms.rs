@@ -2,11 +2,10 @@
 //! chapter 5); the experiment is [`bidirnet::experiments::rooms`].
 
 use super::progress::Bars;
-use super::Common;
+use super::{Common, FrontEndArgs};
 use anyhow::Result;
 use bidirnet::experiments::rooms::{self, table2_markdown, RoomsExperiment};
 use bidirnet::experiments::{config_or, RunOptions};
-use bidirnet::training::features::FeatureKind;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -24,25 +23,9 @@ pub struct RoomsArgs {
     /// Tiny networks and searches (same code path), for smoke tests.
     #[arg(long)]
     quick: bool,
-    /// The place classifier's front end: the pixels (dense, the thesis') or convolutional
-    /// features (conv, with experiments/conv.toml's settings; default: the config's
-    /// [scene.features]).
-    #[arg(long)]
-    features: Option<FeatureKind>,
-    /// Borrow the place classifier's convolutional features from a features directory
-    /// (`bidirnet features --out`); the photos are read in the features' channels.
-    #[arg(long, value_name = "FEATURES_DIR")]
-    features_from: Option<PathBuf>,
-    /// Pool the borrowed features of --features-from over a G × G grid of cells instead of
-    /// the features directory's grid (the filters are the same; more cells keep more of
-    /// where in the image each filter answered).
-    #[arg(long, value_name = "G", requires = "features_from")]
-    pool_grid: Option<usize>,
-    /// Fine-tune the convolutional filters together with the network, through the pooling,
-    /// for ITERATIONS iterations of the fine-tuning optimizer (instead of fine-tuning the
-    /// network alone); the features' standardization is kept.
-    #[arg(long, value_name = "ITERATIONS")]
-    finetune_features: Option<usize>,
+    /// The place classifier's front end (default: the config's [scene.features]).
+    #[command(flatten)]
+    front_end: FrontEndArgs,
     /// Read the room photos of the place classifier in colour (RGB) instead of gray.
     #[arg(long)]
     color: bool,
@@ -55,21 +38,11 @@ pub struct RoomsArgs {
 
 fn load_experiment(a: &RoomsArgs) -> Result<RoomsExperiment> {
     let mut exp = config_or(a.config.as_deref(), RoomsExperiment::builtin)?;
-    if let Some(kind) = a.features {
-        let scene = &mut exp.scene;
-        super::train::apply_features(kind, &mut scene.network, &mut scene.features)?;
-    }
     exp.scene.color |= a.color;
     if a.quick {
         exp = exp.quick();
     }
-    if let Some(dir) = &a.features_from {
-        let scene = &mut exp.scene;
-        let channels = super::train::borrow_features(dir, &mut scene.network, &mut scene.features)?;
-        scene.features.pool_grid = a.pool_grid;
-        scene.color = channels == 3;
-    }
-    super::train::through_features(&mut exp.scene.network, a.finetune_features);
+    exp.apply_front_end(&a.front_end.front_end(), a.quick)?;
     if let Some(k) = a.folds {
         exp.folds = k;
     }

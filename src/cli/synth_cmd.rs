@@ -28,6 +28,8 @@ pub struct SynthArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
+    #[command(flatten)]
+    resources: super::Resources,
     /// Seed of every random draw.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -77,6 +79,7 @@ fn check_images_memory(images: usize, width: u32, height: u32) -> Result<()> {
 }
 
 pub fn run(a: SynthArgs) -> Result<()> {
+    a.resources.apply()?;
     // As `--scenes 0` is: a data set without images of a class is no data set.
     for (flag, n) in [
         ("--train-per-class", a.train_per_class),

@@ -28,6 +28,8 @@ enum VizCommand {
         /// The PNG to write.
         #[arg(long)]
         out: PathBuf,
+        #[command(flatten)]
+        resources: super::Resources,
     },
 }
 
@@ -38,7 +40,9 @@ pub fn run(a: VizArgs) -> Result<()> {
             layer,
             max_units,
             out,
+            resources,
         } => {
+            resources.apply()?;
             bidirnet::io::prepare_out_file(&out, &[&model])?;
             let m = Model::<f32>::load(&model)?;
             figures::weights(&m, layer, max_units, &out)?;

@@ -7,7 +7,8 @@
 //! the file before any work starts, never a panic halfway through a run.
 
 use crate::error::{Error, Result};
-use crate::training::features::FeaturesConfig;
+use crate::experiments::front_end::FrontEnd;
+use crate::training::features::{FeatureKind, FeaturesConfig};
 use crate::training::train::TrainConfig;
 use crate::vision::localize::LocalizerConfig;
 use serde::de::DeserializeOwned;
@@ -18,7 +19,6 @@ use std::path::Path;
 const TEST1: &str = include_str!("../../experiments/poc_test1.toml");
 const TEST2: &str = include_str!("../../experiments/poc_test2.toml");
 const OFFICE: &str = include_str!("../../experiments/office.toml");
-const CONV: &str = include_str!("../../experiments/conv.toml");
 const CIFAR10: &str = include_str!("../../experiments/cifar10.toml");
 
 /// A config that can check its own ranges.
@@ -308,42 +308,6 @@ impl From<OfficeData> for toml::Table {
     }
 }
 
-/// `experiments/conv.toml`: the convolutional front end's defaults (`--features conv`).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ConvExperiment {
-    pub name: String,
-    pub reproduces: String,
-    /// The decoder of the network's auto-encoders on top of the features: the pooled
-    /// features are standardized (unbounded), which a sigmoid decoder cannot reconstruct.
-    pub decoder: crate::network::activation::Transfer,
-    pub features: FeaturesConfig,
-}
-
-impl ConvExperiment {
-    /// The built-in `experiments/conv.toml`.
-    pub fn builtin() -> Result<Self> {
-        parse(CONV, "experiments/conv.toml")
-    }
-
-    /// Puts these features in front of `network`, whose auto-encoders get [`Self::decoder`].
-    pub fn apply(&self, network: &mut TrainConfig, features: &mut FeaturesConfig) {
-        network.decoder = self.decoder;
-        *features = self.features.clone();
-    }
-}
-
-impl Experiment for ConvExperiment {
-    fn validate(&self) -> Result<()> {
-        if self.features.is_dense() {
-            return Err(Error::InvalidParameter(
-                "features.kind must be \"conv\" in a conv experiment".into(),
-            ));
-        }
-        self.features.validate()
-    }
-}
-
 /// An experiment file for `bidirnet train --config` (`experiments/cifar10.toml`): how the
 /// images are read, the front end and the network on top; the data sets come from the
 /// command line, whose options override the file's.
@@ -368,6 +332,17 @@ pub struct TrainData {
     pub size: usize,
     /// Read in colour (RGB, channels last) instead of gray.
     pub color: bool,
+}
+
+impl TrainData {
+    /// 3 when the images are read in colour, else 1.
+    pub fn channels(&self) -> usize {
+        if self.color {
+            3
+        } else {
+            1
+        }
+    }
 }
 
 impl TrainExperiment {
@@ -444,20 +419,21 @@ pub struct DetectorConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum DetectorFeatures {
-    /// The block's pixels, resized to the input side (the thesis).
+    /// The block's pixels, resized to the input side (the thesis; `"dense"` says the same,
+    /// as `--detector-features dense`).
     #[default]
+    #[serde(alias = "dense")]
     Pixels,
     /// The block's pooled convolutional features ([`crate::vision::conv_blocks`]).
     Conv,
 }
 
-impl std::str::FromStr for DetectorFeatures {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "pixels" => Ok(Self::Pixels),
-            "conv" => Ok(Self::Conv),
-            _ => Err(format!("unknown detector features '{s}' (pixels or conv)")),
+impl From<FeatureKind> for DetectorFeatures {
+    /// The front end of the same name (`--detector-features dense|conv`).
+    fn from(kind: FeatureKind) -> Self {
+        match kind {
+            FeatureKind::Dense => Self::Pixels,
+            FeatureKind::Conv => Self::Conv,
         }
     }
 }
@@ -536,6 +512,20 @@ impl OfficeExperiment {
     /// The built-in `experiments/office.toml`.
     pub fn builtin() -> Result<Self> {
         parse(OFFICE, "experiments/office.toml")
+    }
+
+    /// The classifier's front end set by `front_end` (after [`Self::quick`] when `quick`:
+    /// features it puts in place are shrunk the same way); borrowed features decide the
+    /// images' channels.
+    pub fn apply_front_end(&mut self, front_end: &FrontEnd, quick: bool) -> Result<()> {
+        let applied = front_end.apply_to_network(&mut self.network, &mut self.features)?;
+        if let Some(c) = applied.channels {
+            self.data.color = c == 3;
+        }
+        if quick {
+            self.features = self.features.clone().quick();
+        }
+        Ok(())
     }
     /// Applies the `[quick]` overrides.
     pub fn quick(mut self) -> Self {
@@ -830,7 +820,7 @@ mod tests {
         let poc = PocExperiment::builtin(2).unwrap().memory_bytes();
         eprintln!("memory estimates: office {office} B, poc test 2 {poc} B");
         assert!(office < 1 << 30 && poc < 1 << 30, "{office} {poc}");
-        let conv = ConvExperiment::builtin().unwrap();
+        let conv = crate::experiments::front_end::ConvExperiment::builtin().unwrap();
         assert_eq!((conv.features.patch_size, conv.features.features), (8, 400));
     }
 

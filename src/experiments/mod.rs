@@ -24,12 +24,14 @@ pub mod checkpoints;
 pub mod config;
 pub mod detector;
 pub mod figures;
+pub mod front_end;
 pub mod localizer;
 pub mod office;
 pub mod poc;
 pub mod real_detector;
 pub mod reproduce;
 pub mod rooms;
+pub mod search;
 pub mod self_taught;
 pub mod trained;
 

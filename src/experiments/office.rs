@@ -5,6 +5,7 @@
 use super::checkpoints::{dirs, NetworkCheckpoints};
 use super::detector::{detector_dataset, mining_rounds, BlockSampling, LabelledScene};
 use super::localizer::{bench_scenes, object_box, write_bench, BenchReport};
+use super::front_end::Prepared;
 use super::trained::{save_trained, train_and_evaluate_with};
 use super::{check_compatible, figures, load_dataset, Observer, RunOptions};
 use crate::data::{split_per_class, Dataset};
@@ -270,12 +271,12 @@ pub fn run(
         dir: Some(model_dirs[0].clone()),
         network: "office".into(),
     };
-    let features = &exp.features;
+    let features = Prepared::load(&exp.features)?;
     let trained = train_and_evaluate_with(
         train,
         Some(&test),
         &exp.network,
-        features,
+        &features,
         train_seed,
         obs,
         &ck,
@@ -481,6 +482,7 @@ fn run_detector(
         network.decoder = conv.decoder;
         features = conv.features.clone();
     }
+    let features = Prepared::load(&features)?;
     let mut trained =
         train_and_evaluate_with(&data, None, &network, &features, train_seed, obs, ck)?;
     if let (Some(m), Some(scenes)) = (&cfg.mining, &train_scenes) {

@@ -40,6 +40,7 @@ use super::annotated::{
 use super::checkpoints::{dirs, NetworkCheckpoints};
 use super::config::{check_quick_sizes, parse, Experiment, MiningConfig};
 use super::detector::{detector_dataset, mining_rounds, BlockSampling, LabelledScene};
+use super::front_end::{borrowed_config, FrontEnd, Prepared};
 use super::trained::{save_trained, train_and_evaluate_with};
 use super::{Observer, RunOptions};
 use crate::data::annotations::{
@@ -246,8 +247,26 @@ impl RealDetectorExperiment {
     /// Borrows the features of the features directory `dir` (`--features-from`): `[features]`
     /// becomes the directory's, with `from = dir`.
     pub fn borrow_features(&mut self, dir: &Path) -> crate::Result<()> {
-        let (cfg, _) = crate::training::self_taught::borrowed_config(dir)?;
-        self.features = cfg;
+        let pool_grid = self.features.pool_grid;
+        self.features = FeaturesConfig {
+            pool_grid,
+            ..borrowed_config(dir)?.0
+        };
+        Ok(())
+    }
+
+    /// The front end set by `front_end` (after [`Self::quick`] when `quick`: features it puts
+    /// in place are shrunk the same way); fine-tuning through the features applies to both
+    /// networks.
+    pub fn apply_front_end(&mut self, front_end: &FrontEnd, quick: bool) -> crate::Result<()> {
+        front_end.apply(&mut self.features, &mut self.decoder)?;
+        front_end.finetune(&mut self.network);
+        if let Some(b) = &mut self.borrowed_network {
+            front_end.finetune(b);
+        }
+        if quick {
+            self.features = self.features.clone().quick();
+        }
         Ok(())
     }
 
@@ -674,7 +693,8 @@ pub fn run(
         rooms.len(),
         calibration_scenes.len()
     ));
-    let channels = features_channels(&exp.features)?;
+    let features = Prepared::load(&exp.features)?;
+    let channels = features.borrowed_channels().unwrap_or(1);
     let mut data_set = with_channels(data_set, channels);
     let network = exp.trained_network();
     let ck = NetworkCheckpoints {
@@ -687,7 +707,7 @@ pub fn run(
         &data_set,
         None,
         &network,
-        &exp.features,
+        &features,
         train_seed,
         obs,
         &ck,
@@ -934,15 +954,6 @@ fn split_for_calibration<'a>(
         }
     }
     (kept, calibration)
-}
-
-/// The channels the detector's images are read in: the borrowed features' (a gray block
-/// given to each, [`crate::vision::conv_blocks`]), else gray.
-fn features_channels(features: &FeaturesConfig) -> Result<usize> {
-    Ok(match &features.from {
-        Some(dir) => crate::training::self_taught::borrowed_config(dir)?.1,
-        None => 1,
-    })
 }
 
 /// The gray `data` with each pixel given to `channels` channels (channels last).

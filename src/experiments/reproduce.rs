@@ -6,7 +6,8 @@
 //! `REPORT.md` that puts each of the thesis' results beside ours, with the figures to look at
 //! first, and the same as one self-contained page, `REPORT.html`.
 
-use super::config::{ConvExperiment, DetectorFeatures};
+use super::config::DetectorFeatures;
+use super::front_end::{ConvExperiment, FrontEnd};
 use super::localizer::BenchReport;
 use super::office::{
     table1_markdown, OfficeExperiment, OfficeInputs, Table1, THESIS_AFTER, THESIS_BEFORE,
@@ -542,9 +543,12 @@ pub fn self_taught_row(
     ));
     let features = super::self_taught::learn_features(&run, &dir, obs)?;
     let mut borrowed = exp.clone();
-    let channels =
-        super::self_taught::borrow_features(&dir, &mut borrowed.network, &mut borrowed.features)?;
-    debug_assert_eq!(channels, exp.data.channels());
+    let front_end = FrontEnd {
+        features_from: Some(dir.clone()),
+        ..FrontEnd::default()
+    };
+    let applied = front_end.apply_to_network(&mut borrowed.network, &mut borrowed.features)?;
+    debug_assert_eq!(applied.channels, Some(exp.data.channels()));
     let inputs = office::OfficeInputs::builtin(false);
     let office = office::run(&borrowed, &inputs, opts, obs)?;
     Ok(SelfTaughtRow {

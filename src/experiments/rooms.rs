@@ -22,6 +22,7 @@ mod mapping;
 
 use super::checkpoints::NetworkCheckpoints;
 use super::detector::{detector_dataset, BlockSampling, LabelledScene};
+use super::front_end::{FrontEnd, Prepared};
 use super::trained::{train_and_evaluate, train_and_evaluate_with};
 use super::{Observer, RunOptions};
 use crate::data::annotations::UniqueEntries;
@@ -169,6 +170,21 @@ pub struct RoomsQuick {
 impl RoomsExperiment {
     pub fn builtin() -> crate::Result<Self> {
         crate::experiments::config::parse(ROOMS, "experiments/rooms.toml")
+    }
+
+    /// The place classifier's front end set by `front_end` (after [`Self::quick`] when
+    /// `quick`: features it puts in place are shrunk the same way); borrowed features decide
+    /// the photos' channels.
+    pub fn apply_front_end(&mut self, front_end: &FrontEnd, quick: bool) -> Result<()> {
+        let scene = &mut self.scene;
+        let applied = front_end.apply_to_network(&mut scene.network, &mut scene.features)?;
+        if let Some(c) = applied.channels {
+            scene.color = c == 3;
+        }
+        if quick && !scene.features.is_dense() {
+            scene.features = scene.features.clone().quick();
+        }
+        Ok(())
     }
 
     /// Both networks shrunk to `[quick]`'s sizes and iterations, shorter searches.
@@ -685,6 +701,8 @@ pub struct FoldReport {
 /// Everything a fold needs besides its index.
 struct FoldContext<'a> {
     exp: &'a RoomsExperiment,
+    /// The place classifier's front end, read once for every fold.
+    scene_features: &'a Prepared,
     rooms: &'a [Room],
     products: &'a Dataset<f32>,
     detectable: &'a [usize],
@@ -726,7 +744,7 @@ fn run_fold(
         &train_set,
         Some(&test_set),
         &exp.scene.network,
-        &exp.scene.features,
+        ctx.scene_features,
         seeds[0],
         obs,
         &NetworkCheckpoints::none("places"),
@@ -959,8 +977,10 @@ pub fn run(
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let places: Vec<usize> = set.rooms.iter().map(|r| r.place).collect();
     let fold_of = stratified_folds(&places, exp.places.len(), exp.folds, &mut master)?;
+    let scene_features = Prepared::load(&exp.scene.features)?;
     let ctx = FoldContext {
         exp,
+        scene_features: &scene_features,
         rooms: &set.rooms,
         products: &products,
         detectable: &detectable,

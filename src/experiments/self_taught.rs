@@ -188,24 +188,6 @@ impl FeaturesRun {
     }
 }
 
-/// Puts the features of the features directory `dir` in front of `network`, as
-/// `--features-from` does on `train`, `office` and `rooms`: a dense front end first becomes
-/// `experiments/conv.toml`'s (its linear decoder for the network's auto-encoders), then the
-/// features are the borrowed ones (`from` = `dir`). Returns the channels the task's images
-/// must be read in.
-pub fn borrow_features(
-    dir: &Path,
-    network: &mut crate::training::train::TrainConfig,
-    features: &mut FeaturesConfig,
-) -> Result<usize> {
-    if features.is_dense() {
-        crate::experiments::config::ConvExperiment::builtin()?.apply(network, features);
-    }
-    let (borrowed, channels) = crate::training::self_taught::borrowed_config(dir)?;
-    *features = borrowed;
-    Ok(channels)
-}
-
 /// Which borrowed features a model ran with (a report's `features` entry): the features
 /// directory, their sha256, and what is at the path the model recorded now.
 #[derive(Clone, Debug, PartialEq, Serialize)]

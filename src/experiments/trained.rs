@@ -3,8 +3,12 @@
 //! model directory with `report.json` and its confusion matrices (`bidirnet train`, and every
 //! network of `poc`, `office` and `rooms`).
 
-use super::checkpoints::{NetworkCheckpoints, CHECKPOINT_FILE};
-use super::Observer;
+use super::checkpoints::{CheckpointOptions, NetworkCheckpoints, CHECKPOINT_FILE};
+use super::config::TrainExperiment;
+use super::front_end::FrontEnd;
+use super::{
+    check_compatible, check_training_classes, load_dataset, load_dataset_split, Observer, Split,
+};
 use crate::data::model_io::{Model, Preprocessing};
 use crate::data::Dataset;
 use crate::eval::metrics::EvalReport;
@@ -13,8 +17,8 @@ use crate::io::write_json;
 use crate::network::conv::ConvFeatures;
 use crate::network::stack::StackedNetwork;
 use crate::training::conv_finetune::{self, finetune_through_features};
+use super::front_end::Prepared;
 use crate::training::features::{learn_conv_features, transform_with_progress, FeaturesConfig};
-use crate::training::self_taught::PatchFeatures;
 use crate::training::train::{
     evaluate, finetune_with, pretrain_with, Checkpointing, StageReport, TrainConfig,
 };
@@ -23,7 +27,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// What `report.json` holds.
 #[derive(Serialize)]
@@ -195,7 +199,7 @@ pub fn train_and_evaluate_with(
     train: &Dataset<f32>,
     test: Option<&Dataset<f32>>,
     cfg: &TrainConfig,
-    features: &FeaturesConfig,
+    features: &Prepared,
     seed: u64,
     observer: &mut dyn Observer,
     ck: &NetworkCheckpoints,
@@ -217,7 +221,7 @@ pub fn train_and_evaluate_in_memory_with(
     train: &Dataset<f32>,
     test: Option<&Dataset<f32>>,
     cfg: &TrainConfig,
-    features: &FeaturesConfig,
+    features: &Prepared,
     seed: u64,
     observer: &mut dyn Observer,
 ) -> Result<Trained> {
@@ -240,7 +244,7 @@ fn behind_features(
     train: &Dataset<f32>,
     test: Option<&Dataset<f32>>,
     cfg: &TrainConfig,
-    features: &FeaturesConfig,
+    features: &Prepared,
     seed: u64,
     observer: &mut dyn Observer,
     network: impl FnOnce(
@@ -250,6 +254,7 @@ fn behind_features(
         &mut dyn Observer,
     ) -> Result<Trained>,
 ) -> Result<Trained> {
+    let (borrowed, features) = (features.borrowed.as_deref(), &features.config);
     if features.is_dense() {
         if cfg.finetune_features {
             anyhow::bail!(
@@ -262,14 +267,16 @@ fn behind_features(
         .image_size
         .context("convolutional features need images (an image folder, not vectors)")?;
     let channels = train.channels();
-    let (learned, borrowed) = match &features.from {
-        Some(dir) => {
-            let mut b = PatchFeatures::load(dir)?;
+    let learned = match borrowed {
+        Some(b) => {
+            let mut patches = b.features.clone();
             if let Some(g) = features.pool_grid {
-                b.features.meta.config.grid = g;
+                patches.meta.config.grid = g;
             }
-            let fitted = b.features.fit(train.inputs.view(), (h, w), observer)?;
-            (fitted, Some(b))
+            patches.fit(train.inputs.view(), (h, w), observer)?
+        }
+        None if features.from.is_some() => {
+            anyhow::bail!("the borrowed features of {:?} were not read", features.from)
         }
         None => {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -277,7 +284,7 @@ fn behind_features(
             let images = train.inputs.view();
             let learned =
                 learn_conv_features(images, (h, w, channels), features, &mut rng, observer)?;
-            (learned, None)
+            learned
         }
     };
     let conv = learned.features;
@@ -312,7 +319,7 @@ fn behind_features(
     }
     trained.model.preprocessing =
         Preprocessing::image_with_channels(h, w, channels, crate::data::RESIZE_FILTER_NAME);
-    match &borrowed {
+    match borrowed {
         Some(b) => {
             let used = FeaturesConfig {
                 from: features.from.clone(),
@@ -432,7 +439,7 @@ pub fn train_and_save(
     train: &Dataset<f32>,
     test: Option<&Dataset<f32>>,
     cfg: &TrainConfig,
-    features: &FeaturesConfig,
+    features: &Prepared,
     seed: u64,
     reading_seconds: f64,
     observer: &mut dyn Observer,
@@ -471,4 +478,163 @@ pub fn train_and_save(
     save_trained(&trained, &dir, "test").with_context(|| format!("saving {}", dir.display()))?;
     ck.args.finish(&dirs)?;
     Ok(trained)
+}
+
+/// What `bidirnet train` trains: the network, its front end, the image size and channels,
+/// the seed.
+#[derive(Clone, Debug)]
+pub struct TrainSetup {
+    pub network: TrainConfig,
+    pub features: FeaturesConfig,
+    /// Images are resized to size × size.
+    pub size: usize,
+    /// 1 (gray) or 3 (RGB, channels last).
+    pub channels: usize,
+    pub seed: u64,
+}
+
+impl TrainSetup {
+    /// An experiment file's settings (`train --config`), or without one the thesis' network
+    /// on 50 × 50 gray pixels, seed 1.
+    pub fn new(file: Option<&TrainExperiment>) -> TrainSetup {
+        match file {
+            Some(f) => TrainSetup {
+                network: f.network.clone(),
+                features: f.features.clone(),
+                size: f.data.size,
+                channels: f.data.channels(),
+                seed: f.seed,
+            },
+            None => TrainSetup {
+                network: TrainConfig::default(),
+                features: FeaturesConfig::default(),
+                size: 50,
+                channels: 1,
+                seed: 1,
+            },
+        }
+    }
+
+    /// `front_end` over the setup's own; the images are read in the borrowed features'
+    /// channels when it borrows some.
+    pub fn apply_front_end(&mut self, front_end: &FrontEnd) -> Result<()> {
+        let applied = front_end.apply_to_network(&mut self.network, &mut self.features)?;
+        if let Some(c) = applied.channels {
+            self.channels = c;
+        }
+        Ok(())
+    }
+
+    /// Every range checked.
+    pub fn validate(&self) -> Result<()> {
+        self.network.validate()?;
+        self.features.validate()?;
+        Ok(())
+    }
+}
+
+/// Where `bidirnet train` reads its data and writes its model.
+#[derive(Clone, Debug)]
+pub struct TrainFiles {
+    /// An image folder, an IDX images file, or CIFAR-10 batches.
+    pub data: PathBuf,
+    /// The IDX labels of `data`.
+    pub labels: Option<PathBuf>,
+    /// Train on this many images of each class of `data`, drawn with the seed.
+    pub train_per_class: Option<usize>,
+    pub test: Option<PathBuf>,
+    pub test_labels: Option<PathBuf>,
+    /// The model directory.
+    pub out: PathBuf,
+}
+
+/// `bidirnet train`: reads the data, refuses a run above the memory limit before it starts,
+/// trains behind the front end (reading borrowed features once), evaluates on the test data
+/// and saves the model directory `files.out` with its report.
+pub fn run(
+    setup: &TrainSetup,
+    files: &TrainFiles,
+    checkpoints: &CheckpointOptions,
+    observer: &mut dyn Observer,
+) -> Result<Trained> {
+    setup.validate()?;
+    let inputs: Vec<&Path> = [Some(&files.data), files.test.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
+    crate::io::prepare_out(&files.out, &inputs)?;
+    let clock = std::time::Instant::now();
+    let (train, test) = read_train_test(setup, files)?;
+    let reading = clock.elapsed().as_secs_f64();
+    check_training_memory(&train, test.as_ref(), &setup.network, &setup.features)?;
+    check_training_classes(&train, &files.data.display().to_string(), observer)?;
+    let features = Prepared::load(&setup.features)?;
+    let ck = NetworkCheckpoints {
+        args: checkpoints,
+        dir: Some(files.out.clone()),
+        network: "model".into(),
+    };
+    let (cfg, seed) = (&setup.network, setup.seed);
+    train_and_save(&train, test.as_ref(), cfg, &features, seed, reading, observer, &ck)
+}
+
+/// The training data (drawn per class when asked) and the test data, checked compatible.
+fn read_train_test(
+    setup: &TrainSetup,
+    files: &TrainFiles,
+) -> Result<(Dataset<f32>, Option<Dataset<f32>>)> {
+    let (size, channels) = (setup.size, setup.channels);
+    let mut train = load_dataset(&files.data, files.labels.as_deref(), size, channels)?;
+    if let Some(n) = files.train_per_class {
+        train = draw_per_class(&train, n, setup.seed).map_err(|e| {
+            anyhow::anyhow!("{}: --train-per-class {n}: {e}", files.data.display())
+        })?;
+    }
+    let test = match &files.test {
+        Some(p) => {
+            let labels = files.test_labels.as_deref();
+            let t = load_dataset_split(p, labels, size, channels, Split::Test)?;
+            check_compatible(&train, &t, p)?;
+            Some(t)
+        }
+        None => None,
+    };
+    Ok((train, test))
+}
+
+/// `n` examples of each class of `data`, drawn by a ChaCha stream of `seed` of their own (so
+/// the network's draws stay those of a run on the whole folder); `n` must be below every
+/// class' count.
+fn draw_per_class(data: &Dataset<f32>, n: usize, seed: u64) -> crate::Result<Dataset<f32>> {
+    if n == 0 {
+        return Err(crate::Error::InvalidParameter("must be at least 1".into()));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(0x5_0B5E7);
+    let (_, drawn) = crate::data::split_per_class(data, n, &mut rng)?;
+    Ok(drawn)
+}
+
+/// Refuses a run whose features and network would need more than the memory limit, before
+/// any of it starts: the front end's estimate for the training and test images, and the
+/// network's on the features it learns from.
+fn check_training_memory(
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    features: &FeaturesConfig,
+) -> Result<()> {
+    let images = train.len() + test.map_or(0, |t| t.len());
+    let (front, inputs) = match (features.is_dense(), train.image_size) {
+        (false, Some((h, w))) => {
+            let g = features.geometry(h, w, train.channels())?;
+            let maps = features.features * g.maps_per_filter();
+            (features.memory_bytes(images, &g), maps * g.grid * g.grid)
+        }
+        _ => (0, train.n_features()),
+    };
+    let network = cfg.memory_bytes(inputs, train.len(), train.n_classes());
+    crate::io::check_memory("training", front.saturating_add(network))?;
+    Ok(())
 }

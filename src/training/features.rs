@@ -131,8 +131,12 @@ impl FeaturesConfig {
         self.kind == FeatureKind::Dense
     }
 
-    /// The `--quick` variant: at most 32 features learned from 2000 patches in 25 iterations.
+    /// The `--quick` variant: at most 32 features learned from 2000 patches in 25 iterations;
+    /// borrowed features (`from`) are the directory's, whatever the mode.
     pub fn quick(mut self) -> Self {
+        if self.from.is_some() {
+            return self;
+        }
         self.features = self.features.min(32);
         self.patches = self.patches.min(2000);
         self.optimizer.max_iterations = self.optimizer.max_iterations.min(25);

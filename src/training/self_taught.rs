@@ -213,13 +213,7 @@ impl PatchFeatures {
     /// Reads a features directory written by [`PatchFeatures::save`], checking every shape.
     pub fn load(dir: &Path) -> Result<BorrowedFeatures> {
         let path = dir.join(FEATURES_FILE);
-        if !path.exists() && dir.join("model.safetensors").exists() {
-            return Err(Error::format(
-                dir,
-                "this is a model directory; --features-from takes the directory \
-                 `bidirnet features --out` wrote",
-            ));
-        }
+        not_a_model_directory(dir, &path)?;
         let len = std::fs::metadata(&path)
             .map_err(|e| Error::io(&path, e))?
             .len();
@@ -234,35 +228,42 @@ impl PatchFeatures {
         })
     }
 
+    /// The description of the features directory `dir` from the header of its tensors file
+    /// alone (a few kB whatever K): what resolving a task's front end needs, before the run
+    /// reads the tensors ([`Self::load`]).
+    pub fn read_meta(dir: &Path) -> Result<FeaturesMeta> {
+        use std::io::Read;
+        let path = dir.join(FEATURES_FILE);
+        not_a_model_directory(dir, &path)?;
+        let bad = |m: String| Error::format(&path, m);
+        let mut file = crate::io::open_regular(&path)?;
+        let mut len = [0u8; 8];
+        file.read_exact(&mut len)
+            .map_err(|_| bad("not a valid safetensors file: shorter than its header".into()))?;
+        let n = u64::from_le_bytes(len);
+        if n > MAX_HEADER_BYTES {
+            return Err(bad(format!(
+                "not a valid safetensors file: a header of {n} bytes (at most {MAX_HEADER_BYTES})"
+            )));
+        }
+        let mut header = Vec::new();
+        (&mut file).take(n).read_to_end(&mut header).map_err(|e| Error::io(&path, e))?;
+        if header.len() as u64 != n {
+            return Err(bad("not a valid safetensors file: its header is cut short".into()));
+        }
+        let value: serde_json::Value = serde_json::from_slice(&header)
+            .map_err(|e| bad(format!("not a valid safetensors file: {e}")))?;
+        let text = value.get("__metadata__").and_then(|m| m.get(META_KEY));
+        parse_meta(text.and_then(|t| t.as_str()), &path)
+    }
+
     /// Features from the bytes of a [`FEATURES_FILE`]; `path` names it in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
         let bad = |m: String| Error::format(path, m);
         let (_, header) = SafeTensors::read_metadata(bytes)
             .map_err(|e| bad(format!("not a valid safetensors file: {e}")))?;
-        let text = header
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get(META_KEY))
-            .ok_or_else(|| bad("not a features file (no bidirnet_features header)".into()))?;
-        let value: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| bad(format!("invalid description: {e}")))?;
-        if let Some(v) = value.get("format_version").and_then(|v| v.as_u64()) {
-            if v > FEATURES_FORMAT_VERSION as u64 {
-                return Err(bad(format!(
-                    "features format {v} is newer than this bidirnet reads \
-                     ({FEATURES_FORMAT_VERSION}); upgrade bidirnet"
-                )));
-            }
-        }
-        let meta: FeaturesMeta =
-            serde_json::from_value(value).map_err(|e| bad(format!("invalid description: {e}")))?;
-        if meta.format != "bidirnet-features" {
-            return Err(bad(format!(
-                "format is '{}', not bidirnet-features",
-                meta.format
-            )));
-        }
-        meta.config.validate()?;
+        let text = header.metadata().as_ref().and_then(|m| m.get(META_KEY));
+        let meta = parse_meta(text.map(String::as_str), path)?;
         let tensors = SafeTensors::deserialize(bytes)
             .map_err(|e| bad(format!("not a valid safetensors file: {e}")))?;
         let d = meta.config.patch_size * meta.config.patch_size * meta.channels;
@@ -316,16 +317,46 @@ impl PatchFeatures {
     }
 }
 
-/// The `[features]` of a task that borrows the features of `dir`: theirs, with `from` =
-/// `dir`, and the channels the task's images must be read in.
-pub fn borrowed_config(dir: &Path) -> Result<(FeaturesConfig, usize)> {
-    let meta = PatchFeatures::load(dir)?.features.meta;
-    let cfg = FeaturesConfig {
-        kind: super::features::FeatureKind::Conv,
-        from: Some(dir.to_path_buf()),
-        ..meta.config
-    };
-    Ok((cfg, meta.channels))
+/// The most bytes a features file's JSON header may hold (safetensors' own limit).
+const MAX_HEADER_BYTES: u64 = 100 << 20;
+
+/// Refuses a model directory given where a features directory is expected.
+fn not_a_model_directory(dir: &Path, features_file: &Path) -> Result<()> {
+    if !features_file.exists() && dir.join("model.safetensors").exists() {
+        return Err(Error::format(
+            dir,
+            "this is a model directory; --features-from takes the directory \
+             `bidirnet features --out` wrote",
+        ));
+    }
+    Ok(())
+}
+
+/// The description `text` (the header's `bidirnet_features` entry) of the features file
+/// `path`, checked: its format, its version and its `[features]` ranges.
+fn parse_meta(text: Option<&str>, path: &Path) -> Result<FeaturesMeta> {
+    let bad = |m: String| Error::format(path, m);
+    let text = text.ok_or_else(|| bad("not a features file (no bidirnet_features header)".into()))?;
+    let value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| bad(format!("invalid description: {e}")))?;
+    if let Some(v) = value.get("format_version").and_then(|v| v.as_u64()) {
+        if v > FEATURES_FORMAT_VERSION as u64 {
+            return Err(bad(format!(
+                "features format {v} is newer than this bidirnet reads \
+                 ({FEATURES_FORMAT_VERSION}); upgrade bidirnet"
+            )));
+        }
+    }
+    let meta: FeaturesMeta =
+        serde_json::from_value(value).map_err(|e| bad(format!("invalid description: {e}")))?;
+    if meta.format != "bidirnet-features" {
+        return Err(bad(format!(
+            "format is '{}', not bidirnet-features",
+            meta.format
+        )));
+    }
+    meta.config.validate()?;
+    Ok(meta)
 }
 
 impl BorrowedFeatures {
