@@ -3,123 +3,24 @@
 //! huge allocation. (Score CSVs for `fuse` — NaN, wrong column count — are covered in
 //! `tests/fuse.rs`, `bad_inputs_are_one_line_errors_naming_file_and_line`.)
 
-use bidirnet::data::model_io::{Model, Preprocessing, META_KEY, WEIGHTS_FILE};
-use bidirnet::network::activation::Transfer;
-use bidirnet::network::autoencoder::SparseAutoencoder;
-use bidirnet::network::softmax::Softmax;
-use bidirnet::network::stack::StackedNetwork;
+mod common;
+use bidirnet::data::model_io::{Preprocessing, META_KEY, WEIGHTS_FILE};
+use common::fixtures::{folder, gzip, idx, jpeg, png, png_header_only};
+use common::models::{save_model, save_random_model};
+use common::{command, config_fails, fails, s, says};
 use image::{GrayImage, Luma};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use std::collections::HashMap;
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
-
-/// Runs `bidirnet args`, expects failure, and returns its one-line stderr.
-fn fails(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
-        .args(args)
-        .output()
-        .expect("the binary runs");
-    let err = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert_eq!(out.status.code(), Some(1), "bidirnet {args:?}: {err}");
-    assert!(
-        !err.contains("panicked"),
-        "bidirnet {args:?} panicked: {err}"
-    );
-    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
-    assert!(err.starts_with("error: "), "{err}");
-    err
-}
-
-/// Asserts that `err` names `file` and says `what`.
-fn says(err: &str, file: &str, what: &str) {
-    assert!(
-        err.contains(file) && err.contains(what),
-        "`{}` should name `{file}` and say `{what}`",
-        err.trim()
-    );
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("UTF-8 temp path")
-}
-
-/// A model for 50×50 images (2500 → 3 → classes a, b), saved in `dir/name`.
-fn save_model(dir: &Path, name: &str, inputs: usize) -> PathBuf {
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let ae = SparseAutoencoder::<f32>::init(inputs, 3, Transfer::Logsig, &mut rng);
-    let model = Model {
-        network: StackedNetwork::new(vec![ae], Softmax::init(3, 2, &mut rng)).unwrap(),
-        class_names: vec!["a".into(), "b".into()],
-        // A square input is an image's, anything else a vector (a model's description
-        // must agree with its network).
-        preprocessing: match (1..=inputs).find(|s| s * s == inputs) {
-            Some(side) => Preprocessing::image(side, side, "catmull-rom"),
-            None => Preprocessing::vector(),
-        },
-        training: serde_json::Value::Null,
-        features: None,
-    };
-    let path = dir.join(name);
-    model.save(&path).unwrap();
-    path
-}
-
-fn png(img: &GrayImage) -> Vec<u8> {
-    let mut out = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
-        .unwrap();
-    out
-}
-
-fn jpeg(img: &GrayImage) -> Vec<u8> {
-    let mut out = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut out),
-        image::ImageFormat::Jpeg,
-    )
-    .unwrap();
-    out
-}
-
-/// An image folder with classes a and b, one good 8×8 PNG each, plus `extra` files in b.
-fn folder(dir: &Path, extra: &[(&str, &[u8])]) -> PathBuf {
-    let root = dir.join("images");
-    for c in ["a", "b"] {
-        fs::create_dir_all(root.join(c)).unwrap();
-        fs::write(root.join(c).join("ok.png"), png(&GrayImage::new(8, 8))).unwrap();
-    }
-    for (name, bytes) in extra {
-        fs::write(root.join("b").join(name), bytes).unwrap();
-    }
-    root
-}
 
 /// `eval` of a good model on the image folder `data`.
 fn eval_fails(dir: &Path, data: &Path) -> String {
-    let model = save_model(dir, "model", 2500);
+    let model = save_model(dir, "model", 50, &["a", "b"]);
     fails(&["eval", "--model", s(&model), "--data", s(data)])
 }
 
 // ---------- IDX ----------
-
-fn idx(ty: u8, dims: &[u32], data: &[u8]) -> Vec<u8> {
-    let mut out = vec![0, 0, ty, dims.len() as u8];
-    for d in dims {
-        out.extend_from_slice(&d.to_be_bytes());
-    }
-    out.extend_from_slice(data);
-    out
-}
-
-fn gzip(bytes: &[u8]) -> Vec<u8> {
-    use std::io::Write;
-    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
-    e.write_all(bytes).unwrap();
-    e.finish().unwrap()
-}
 
 /// `train` on IDX `images` (and `labels`): data errors come before any training.
 fn train_idx_fails(images: &[u8], labels: Option<&[u8]>, gz: bool) -> String {
@@ -153,8 +54,7 @@ fn idx_wrong_magic() {
     b[0] = b'P';
     says(
         &train_idx_fails(&b, None, false),
-        "images.idx",
-        "not an IDX file",
+        &["images.idx", "not an IDX file"],
     );
 }
 
@@ -163,8 +63,7 @@ fn idx_wrong_type_code() {
     let b = idx(0x0D, &[2, 2, 2], &[0; 32]);
     says(
         &train_idx_fails(&b, None, false),
-        "images.idx",
-        "0x0d (f32) is not supported",
+        &["images.idx", "0x0d (f32) is not supported"],
     );
 }
 
@@ -173,15 +72,17 @@ fn idx_truncated_data() {
     let b = two_images();
     says(
         &train_idx_fails(&b[..b.len() - 3], None, false),
-        "images.idx",
-        "truncated",
+        &["images.idx", "truncated"],
     );
 }
 
 #[test]
 fn idx_dimensions_overflow() {
     let b = idx(8, &[u32::MAX, u32::MAX, u32::MAX], &[]);
-    says(&train_idx_fails(&b, None, false), "images.idx", "overflow");
+    says(
+        &train_idx_fails(&b, None, false),
+        &["images.idx", "overflow"],
+    );
 }
 
 #[test]
@@ -190,8 +91,7 @@ fn idx_dimensions_exceed_the_file() {
     let b = idx(8, &[60_000, 28, 28], &[0; 8]);
     says(
         &train_idx_fails(&b, None, false),
-        "images.idx",
-        "the file holds 8",
+        &["images.idx", "the file holds 8"],
     );
 }
 
@@ -201,8 +101,7 @@ fn idx_gzip_header_claims_more_than_the_stream_can_hold() {
     let b = gzip(&idx(8, &[4000, 1000, 1000], &[0; 16]));
     says(
         &train_idx_fails(&b, None, true),
-        "images.idx.gz",
-        "more than this gzip file can hold",
+        &["images.idx.gz", "more than this gzip file can hold"],
     );
 }
 
@@ -210,7 +109,7 @@ fn idx_gzip_header_claims_more_than_the_stream_can_hold() {
 fn idx_gzip_truncated_stream() {
     let b = gzip(&two_images());
     let e = train_idx_fails(&b[..b.len() - 12], None, true);
-    says(&e, "images.idx.gz", "truncated gzip stream");
+    says(&e, &["images.idx.gz", "truncated gzip stream"]);
 }
 
 #[test]
@@ -218,8 +117,7 @@ fn idx_label_count_differs_from_images() {
     let labels = idx(8, &[3], &[0, 1, 1]);
     says(
         &train_idx_fails(&two_images(), Some(&labels), false),
-        "labels.idx",
-        "3 labels for 2 images",
+        &["labels.idx", "3 labels for 2 images"],
     );
 }
 
@@ -233,8 +131,7 @@ fn folder_without_class_folders() {
     fs::write(root.join("x.png"), png(&GrayImage::new(4, 4))).unwrap();
     says(
         &eval_fails(dir.path(), &root),
-        "flat",
-        "no class sub-folder",
+        &["flat", "no class sub-folder"],
     );
 }
 
@@ -243,7 +140,10 @@ fn folder_with_an_empty_class() {
     let dir = tempfile::tempdir().unwrap();
     let root = folder(dir.path(), &[]);
     fs::create_dir_all(root.join("c")).unwrap();
-    says(&eval_fails(dir.path(), &root), "images/c", "no image file");
+    says(
+        &eval_fails(dir.path(), &root),
+        &["images/c", "no image file"],
+    );
 }
 
 #[test]
@@ -253,8 +153,7 @@ fn folder_with_a_single_class() {
     fs::remove_dir_all(root.join("b")).unwrap();
     says(
         &eval_fails(dir.path(), &root),
-        "images",
-        "found 1 class folder(s)",
+        &["images", "found 1 class folder(s)"],
     );
 }
 
@@ -268,8 +167,7 @@ fn folder_with_a_corrupt_jpeg() {
     let root = folder(dir.path(), &[("cut.jpg", &bad)]);
     says(
         &eval_fails(dir.path(), &root),
-        "cut.jpg",
-        "cannot decode image",
+        &["cut.jpg", "cannot decode image"],
     );
 }
 
@@ -280,8 +178,7 @@ fn folder_with_a_truncated_png() {
     let root = folder(dir.path(), &[("cut.png", &good[..good.len() / 2])]);
     says(
         &eval_fails(dir.path(), &root),
-        "cut.png",
-        "cannot decode image",
+        &["cut.png", "cannot decode image"],
     );
 }
 
@@ -291,30 +188,8 @@ fn folder_with_a_non_image_file() {
     let root = folder(dir.path(), &[("notes.txt", b"hello")]);
     says(
         &eval_fails(dir.path(), &root),
-        "notes.txt",
-        "not an image file",
+        &["notes.txt", "not an image file"],
     );
-}
-
-/// A PNG header (signature, IHDR, IEND) claiming `w×h` 8-bit gray, with valid CRCs.
-fn png_header_only(w: u32, h: u32) -> Vec<u8> {
-    let mut out = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
-    let chunk = |out: &mut Vec<u8>, kind: &[u8], data: &[u8]| {
-        out.extend_from_slice(&(data.len() as u32).to_be_bytes());
-        let mut crc = flate2::Crc::new();
-        crc.update(kind);
-        crc.update(data);
-        out.extend_from_slice(kind);
-        out.extend_from_slice(data);
-        out.extend_from_slice(&crc.sum().to_be_bytes());
-    };
-    let mut ihdr = Vec::new();
-    ihdr.extend_from_slice(&w.to_be_bytes());
-    ihdr.extend_from_slice(&h.to_be_bytes());
-    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]);
-    chunk(&mut out, b"IHDR", &ihdr);
-    chunk(&mut out, b"IEND", &[]);
-    out
 }
 
 #[test]
@@ -326,8 +201,10 @@ fn folder_with_a_20000_pixel_image_is_refused_from_its_header() {
     );
     says(
         &eval_fails(dir.path(), &root),
-        "huge.png",
-        "exceeds limit (at most 16384 pixels a side and 512 MiB)",
+        &[
+            "huge.png",
+            "exceeds limit (at most 16384 pixels a side and 512 MiB)",
+        ],
     );
 }
 
@@ -339,8 +216,8 @@ fn folder_of_1x1_images_is_fine() {
         fs::create_dir_all(root.join(c)).unwrap();
         fs::write(root.join(c).join("dot.png"), png(&GrayImage::new(1, 1))).unwrap();
     }
-    let model = save_model(dir.path(), "model", 2500);
-    let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+    let model = save_model(dir.path(), "model", 50, &["a", "b"]);
+    let out = command()
         .args(["eval", "--model", s(&model), "--data", s(&root)])
         .output()
         .unwrap();
@@ -358,7 +235,7 @@ fn folder_with_a_symlink_loop() {
     let dir = tempfile::tempdir().unwrap();
     let root = folder(dir.path(), &[]);
     std::os::unix::fs::symlink("loop", root.join("b/loop")).unwrap();
-    says(&eval_fails(dir.path(), &root), "loop", "symbolic links");
+    says(&eval_fails(dir.path(), &root), &["loop", "symbolic links"]);
 }
 
 #[cfg(unix)]
@@ -379,10 +256,10 @@ fn a_fifo_is_refused_not_waited_on() {
         s(&dir.path().join("o")),
         "--quiet",
     ]);
-    says(&e, "images.idx", "not a regular file");
-    let m = save_model(dir.path(), "m", 2500);
+    says(&e, &["images.idx", "not a regular file"]);
+    let m = save_model(dir.path(), "m", 50, &["a", "b"]);
     let e = fails(&["localize", "--model", s(&m), "--image", s(&fifo)]);
-    says(&e, "images.idx", "not a regular file");
+    says(&e, &["images.idx", "not a regular file"]);
 }
 
 // ---------- model directories ----------
@@ -396,22 +273,24 @@ fn eval_model_fails(model: &Path) -> String {
 #[test]
 fn model_without_weights_file() {
     let dir = tempfile::tempdir().unwrap();
-    let m = save_model(dir.path(), "m", 2500);
+    let m = save_model(dir.path(), "m", 50, &["a", "b"]);
     fs::remove_file(m.join(WEIGHTS_FILE)).unwrap();
-    says(&eval_model_fails(&m), "model.safetensors", "No such file");
+    says(
+        &eval_model_fails(&m),
+        &["model.safetensors", "No such file"],
+    );
 }
 
 #[test]
 fn model_with_truncated_weights() {
     let dir = tempfile::tempdir().unwrap();
-    let m = save_model(dir.path(), "m", 2500);
+    let m = save_model(dir.path(), "m", 50, &["a", "b"]);
     let w = m.join(WEIGHTS_FILE);
     let bytes = fs::read(&w).unwrap();
     fs::write(&w, &bytes[..bytes.len() - 100]).unwrap();
     says(
         &eval_model_fails(&m),
-        "model.safetensors",
-        "not a valid safetensors file",
+        &["model.safetensors", "not a valid safetensors file"],
     );
 }
 
@@ -443,7 +322,7 @@ fn rewrite(
 #[test]
 fn model_tensor_with_wrong_shape() {
     let dir = tempfile::tempdir().unwrap();
-    let m = save_model(dir.path(), "m", 2500);
+    let m = save_model(dir.path(), "m", 50, &["a", "b"]);
     // softmax.weight (2, 3) stored as (3, 2): the same bytes, so only the shape check sees it.
     rewrite(
         &m,
@@ -459,27 +338,28 @@ fn model_tensor_with_wrong_shape() {
     );
     says(
         &eval_model_fails(&m),
-        "model.safetensors",
-        "'softmax.weight' has shape [3, 2], expected [2, 3]",
+        &[
+            "model.safetensors",
+            "'softmax.weight' has shape [3, 2], expected [2, 3]",
+        ],
     );
 }
 
 #[test]
 fn model_tensor_with_wrong_dtype() {
     let dir = tempfile::tempdir().unwrap();
-    let m = save_model(dir.path(), "m", 2500);
+    let m = save_model(dir.path(), "m", 50, &["a", "b"]);
     rewrite(&m, |_, shape| (safetensors::Dtype::I32, shape), |t| t);
     says(
         &eval_model_fails(&m),
-        "model.safetensors",
-        "dtype I32, expected F32 or F64",
+        &["model.safetensors", "dtype I32, expected F32 or F64"],
     );
 }
 
 #[test]
 fn model_from_a_newer_format_version() {
     let dir = tempfile::tempdir().unwrap();
-    let m = save_model(dir.path(), "m", 2500);
+    let m = save_model(dir.path(), "m", 50, &["a", "b"]);
     rewrite(
         &m,
         |_, shape| (safetensors::Dtype::F32, shape),
@@ -487,15 +367,14 @@ fn model_from_a_newer_format_version() {
     );
     says(
         &eval_model_fails(&m),
-        "model.safetensors",
-        "format version 9 is newer",
+        &["model.safetensors", "format version 9 is newer"],
     );
 }
 
 #[test]
 fn eval_model_input_differs_from_the_data() {
     let dir = tempfile::tempdir().unwrap();
-    let m = save_model(dir.path(), "m", 2500);
+    let m = save_model(dir.path(), "m", 50, &["a", "b"]);
     let img = dir.path().join("images.idx");
     fs::write(&img, two_images()).unwrap();
     let lab = dir.path().join("labels.idx");
@@ -511,69 +390,55 @@ fn eval_model_input_differs_from_the_data() {
     ]);
     says(
         &e,
-        "images.idx",
-        "inputs have 4 values but the model expects 2500",
+        &[
+            "images.idx",
+            "inputs have 4 values but the model expects 2500",
+        ],
     );
 }
 
 #[test]
 fn localize_model_input_is_not_an_image() {
     let dir = tempfile::tempdir().unwrap();
-    let m = save_model(dir.path(), "m", 7);
+    let m = save_random_model(dir.path(), "m", 7, &["a", "b"], Preprocessing::vector());
     let scene = dir.path().join("scene.png");
     fs::write(&scene, png(&GrayImage::new(64, 48))).unwrap();
     let e = fails(&["localize", "--model", s(&m), "--image", s(&scene)]);
     // Its description says so (7 values are a vector's); the localizer never guesses a side.
-    says(&e, "m", "the model reads \"vector\" inputs, not images");
+    says(&e, &["m", "the model reads \"vector\" inputs, not images"]);
 }
 
 #[test]
 fn localize_scene_of_20000_pixels_is_refused_from_its_header() {
     let dir = tempfile::tempdir().unwrap();
-    let m = save_model(dir.path(), "m", 2500);
+    let m = save_model(dir.path(), "m", 50, &["a", "b"]);
     let scene = dir.path().join("scene.png");
     fs::write(&scene, png_header_only(20_000, 20_000)).unwrap();
     let e = fails(&["localize", "--model", s(&m), "--image", s(&scene)]);
-    says(&e, "scene.png", "at most 16384 pixels a side");
+    says(&e, &["scene.png", "at most 16384 pixels a side"]);
 }
 
 #[test]
 fn an_io_error_is_printed_once() {
     let dir = tempfile::tempdir().unwrap();
     let e = eval_model_fails(&dir.path().join("absent"));
-    says(&e, "absent/model.safetensors", "No such file");
+    says(&e, &["absent/model.safetensors", "No such file"]);
     assert_eq!(e.matches("No such file").count(), 1, "{e}");
 }
 
 #[test]
 fn localize_scene_is_not_an_image() {
     let dir = tempfile::tempdir().unwrap();
-    let m = save_model(dir.path(), "m", 2500);
+    let m = save_model(dir.path(), "m", 50, &["a", "b"]);
     let scene = dir.path().join("scene.png");
     fs::write(&scene, b"not a picture").unwrap();
     let e = fails(&["localize", "--model", s(&m), "--image", s(&scene)]);
-    says(&e, "scene.png", "image");
+    says(&e, &["scene.png", "image"]);
 }
 
 // ---------- configs and options ----------
 
-/// Runs `command --config FILE --quick` on `text` edited by `edit`; the command must fail.
-fn config_fails(command: &str, file: &str, text: &str, edit: impl Fn(String) -> String) -> String {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join(file);
-    fs::write(&cfg, edit(text.to_string())).unwrap();
-    fails(&[
-        command,
-        "--config",
-        s(&cfg),
-        "--quick",
-        "--quiet",
-        "--out",
-        s(&dir.path().join("o")),
-    ])
-}
-
-fn poc_config_fails(edit: impl Fn(String) -> String) -> String {
+fn poc_config_fails(edit: impl Fn(&str) -> String) -> String {
     config_fails(
         "poc",
         "exp.toml",
@@ -582,7 +447,7 @@ fn poc_config_fails(edit: impl Fn(String) -> String) -> String {
     )
 }
 
-fn office_config_fails(edit: impl Fn(String) -> String) -> String {
+fn office_config_fails(edit: impl Fn(&str) -> String) -> String {
     config_fails(
         "office",
         "office.toml",
@@ -594,7 +459,7 @@ fn office_config_fails(edit: impl Fn(String) -> String) -> String {
 #[test]
 fn config_unknown_key() {
     let e = poc_config_fails(|t| t.replace("[fusion]", "[fusion]\ntop_kk = 2"));
-    says(&e, "exp.toml", "unknown field `top_kk`");
+    says(&e, &["exp.toml", "unknown field `top_kk`"]);
 }
 
 #[test]
@@ -605,13 +470,13 @@ fn config_unknown_key_in_the_localizer_table() {
             "[detector.localizer]\nthreshhold = 0.5",
         )
     });
-    says(&e, "office.toml", "unknown field `threshhold`");
+    says(&e, &["office.toml", "unknown field `threshhold`"]);
 }
 
 #[test]
 fn config_sparsity_proportion_outside_0_1() {
     let e = poc_config_fails(|t| t.replace("[network]", "[network]\nsparsity_target = 1.0"));
-    says(&e, "exp.toml", "sparsity");
+    says(&e, &["exp.toml", "sparsity"]);
 }
 
 #[test]
@@ -621,15 +486,14 @@ fn config_negative_regularization() {
     });
     says(
         &e,
-        "exp.toml",
-        "softmax weight decay must be finite and ≥ 0",
+        &["exp.toml", "softmax weight decay must be finite and ≥ 0"],
     );
 }
 
 #[test]
 fn config_zero_hidden_units_in_quick() {
     let e = poc_config_fails(|t| t.replace("hidden_sizes = [40, 40]", "hidden_sizes = [40, 0]"));
-    says(&e, "exp.toml", "quick.hidden_sizes");
+    says(&e, &["exp.toml", "quick.hidden_sizes"]);
 }
 
 #[test]
@@ -638,8 +502,7 @@ fn config_negative_crop_jitter() {
     let e = office_config_fails(|t| t.replace("crop_jitter = 0.08", "crop_jitter = -0.1"));
     says(
         &e,
-        "office.toml",
-        "detector.crop_jitter must be in [0, 0.9]",
+        &["office.toml", "detector.crop_jitter must be in [0, 0.9]"],
     );
 }
 
@@ -656,8 +519,7 @@ fn config_mining_ranges() {
     });
     says(
         &e,
-        "office.toml",
-        "detector.mining.threshold must be in [0, 1]",
+        &["office.toml", "detector.mining.threshold must be in [0, 1]"],
     );
     let e = office_config_fails(|t| {
         t.replace(
@@ -667,15 +529,17 @@ fn config_mining_ranges() {
     });
     says(
         &e,
-        "office.toml",
-        "detector.mining.min_positive_iou must be in [0.3, 1]",
+        &[
+            "office.toml",
+            "detector.mining.min_positive_iou must be in [0.3, 1]",
+        ],
     );
 }
 
 #[test]
 fn config_top_k_out_of_range() {
     let e = poc_config_fails(|t| t.replace("top_k = 3", "top_k = 0"));
-    says(&e, "exp.toml", "fusion.top_k must be in 1..=9");
+    says(&e, &["exp.toml", "fusion.top_k must be in 1..=9"]);
 }
 
 #[test]
@@ -684,23 +548,19 @@ fn cli_out_of_range_hyper_parameters() {
         |option: &str| fails(&["train", "--data", "nowhere", "--out", "nowhere-out", option]);
     says(
         &train("--sparsity-proportion=0"),
-        "sparsity proportion",
-        "(0, 1), got 0",
+        &["sparsity proportion", "(0, 1), got 0"],
     );
     says(
         &train("--sparsity-proportion=1.5"),
-        "sparsity proportion",
-        "got 1.5",
+        &["sparsity proportion", "got 1.5"],
     );
     says(
         &train("--l2-weight-regularization=-1"),
-        "L2 weight regularization",
-        "got -1",
+        &["L2 weight regularization", "got -1"],
     );
     says(
         &train("--sparsity-regularization=-2"),
-        "sparsity regularization",
-        "got -2",
+        &["sparsity regularization", "got -2"],
     );
-    says(&train("--hidden=0"), "hidden size", "at least 1");
+    says(&train("--hidden=0"), &["hidden size", "at least 1"]);
 }
