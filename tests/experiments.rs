@@ -2,6 +2,7 @@
 //! than the CLI would: progress arrives through an observer, the typed report comes back, and
 //! the files are the CLI's, byte for byte.
 
+mod common;
 use bidirnet::experiments::checkpoints::CheckpointOptions;
 use bidirnet::experiments::config::{OfficeExperiment, PocExperiment};
 use bidirnet::experiments::office::OfficeInputs;
@@ -11,6 +12,8 @@ use bidirnet::kernels::precision::Precision;
 use bidirnet::optim::Progress;
 use bidirnet::training::train::{StageReport, TrainObserver};
 use bidirnet::Error;
+use common::fixtures::{colour_folder, office_folder};
+use common::ok;
 use std::path::Path;
 
 /// Records what a run reports.
@@ -39,18 +42,6 @@ impl Observer for Recorder {
     fn note(&mut self, text: &str) {
         self.notes.push(text.to_string());
     }
-}
-
-fn bidirnet(args: &[&str]) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bidirnet"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
 }
 
 fn same_bytes(a: &Path, b: &Path, files: &[&str]) {
@@ -85,7 +76,7 @@ fn poc_through_the_library_reports_progress_and_writes_the_clis_files() {
         "{:?}",
         rec.notes
     );
-    bidirnet(&["poc", "--quick", "--quiet", "--out", cli.to_str().unwrap()]);
+    ok(&["poc", "--quick", "--quiet", "--out", cli.to_str().unwrap()]);
     same_bytes(
         &lib,
         &cli,
@@ -247,24 +238,6 @@ fn bench_names_its_workloads_and_refuses_unknown_ones() {
     assert!(err.to_string().contains("unknown workload 'nope'"), "{err}");
 }
 
-/// Small image data of 3 office classes (24×24 gray), as an image folder.
-fn office_folder(dir: &Path, per_class: usize, seed: u64) -> bidirnet::data::Dataset<f32> {
-    let cfg = synth::OfficeConfig {
-        per_class,
-        size: 24,
-        ..Default::default()
-    };
-    let objects = synth::generate_office_seeded(&cfg, seed).unwrap();
-    synth::write_office(dir, &cfg, Some(seed), &objects).unwrap();
-    let classes: Vec<String> = ["sink", "stairs", "printer"].map(String::from).to_vec();
-    for c in synth::OfficeClass::ALL.iter().map(|c| c.name()) {
-        if !classes.iter().any(|k| k == c) {
-            std::fs::remove_dir_all(dir.join(c)).unwrap();
-        }
-    }
-    bidirnet::data::load_image_folder_classes(dir, &classes, 24).unwrap()
-}
-
 /// Convolutional features (5×5 patches, stride 2, 12 features) under an 8-unit network, each
 /// stage a few iterations: small enough for a test.
 fn tiny_conv() -> (
@@ -329,7 +302,7 @@ fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
     assert_eq!(p(&loaded), p(&t.model));
     // The CLI's eval reads the same model and finds the report's accuracy.
     let json = dir.path().join("eval.json");
-    bidirnet(&[
+    ok(&[
         "eval",
         "--model",
         model_dir.to_str().unwrap(),
@@ -341,24 +314,6 @@ fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
     let e: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let want = t.report.after_finetune.as_ref().unwrap().accuracy;
     assert_eq!(e["accuracy"].as_f64().unwrap(), want);
-}
-
-/// The office folder of [`office_folder`] recoloured: each class's gray images tinted with
-/// its own colour (so that colour carries the class as well as shape), written as RGB PNGs.
-fn colour_folder(dir: &Path, per_class: usize, seed: u64) {
-    office_folder(dir, per_class, seed);
-    let tints = [[1.0, 0.3, 0.2], [0.2, 0.9, 0.3], [0.3, 0.4, 1.0]];
-    for (class, tint) in ["sink", "stairs", "printer"].iter().zip(tints) {
-        for entry in std::fs::read_dir(dir.join(class)).unwrap() {
-            let path = entry.unwrap().path();
-            let gray = image::open(&path).unwrap().to_luma8();
-            let rgb = image::RgbImage::from_fn(gray.width(), gray.height(), |x, y| {
-                let g = f32::from(gray.get_pixel(x, y)[0]);
-                image::Rgb(tint.map(|t| (g * t).round() as u8))
-            });
-            rgb.save(&path).unwrap();
-        }
-    }
 }
 
 #[test]
@@ -418,7 +373,7 @@ fn colour_models_train_save_load_and_evaluate_the_same() {
     // The CLI's eval reads the folder in colour because the model says so.
     let json = dir.path().join("eval.json");
     let path = |p: &Path| p.to_str().unwrap().to_string();
-    bidirnet(&[
+    ok(&[
         "eval",
         "--model",
         &path(&model_dir),
@@ -434,7 +389,7 @@ fn colour_models_train_save_load_and_evaluate_the_same() {
     );
     // A dense colour model from the CLI: 3·S² inputs, and its filters drawn in colour.
     let dense = dir.path().join("dense");
-    bidirnet(&[
+    ok(&[
         "train",
         "--data",
         &path(&train_dir),
@@ -459,7 +414,7 @@ fn colour_models_train_save_load_and_evaluate_the_same() {
         (12 * 12 * 3, 3)
     );
     let png = dir.path().join("w.png");
-    bidirnet(&[
+    ok(&[
         "viz",
         "weights",
         "--model",

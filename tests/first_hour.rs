@@ -2,30 +2,12 @@
 //! in the figures, `eval`'s output, the hint for a folder of train/test splits, and the
 //! named fields of `localize --json`'s `best`.
 
+mod common;
 use bidirnet::eval::metrics::ConfusionMatrix;
 use bidirnet::figures::confusion_canvas;
 use bidirnet::figures::text::has_glyphs;
-use image::{GrayImage, Luma};
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn bidirnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bidirnet"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = bidirnet(args);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "bidirnet {args:?}: {err}");
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("UTF-8 temp path")
-}
+use common::fixtures::named_image_folder;
+use common::{bidirnet, ok, s};
 
 /// A 3-class matrix whose class names are `names`.
 fn matrix(names: [&str; 3]) -> ConfusionMatrix {
@@ -53,24 +35,6 @@ fn confusion_matrix_draws_non_ascii_names_whole() {
     assert_ne!(asked.img, fig.img);
 }
 
-/// `root/<class>/<k>.png` for the classes `names`: dark images for the first class, bright
-/// for the others (3 each, 8×8).
-fn image_folder(root: &Path, names: &[&str]) {
-    for (c, name) in names.iter().enumerate() {
-        let dir = root.join(name);
-        std::fs::create_dir_all(&dir).unwrap();
-        for k in 0..3u8 {
-            let v = if c == 0 {
-                20 + k
-            } else {
-                200 + 20 * c as u8 + k
-            };
-            let img = GrayImage::from_pixel(8, 8, Luma([v]));
-            img.save(dir.join(format!("{k}.png"))).unwrap();
-        }
-    }
-}
-
 #[test]
 fn eval_prints_the_accuracy_once_and_has_no_seed() {
     let dir = tempfile::tempdir().unwrap();
@@ -79,7 +43,7 @@ fn eval_prints_the_accuracy_once_and_has_no_seed() {
         dir.path().join("model"),
         dir.path().join("cm.png"),
     );
-    image_folder(&data, &["größe", "стул"]);
+    named_image_folder(&data, &["größe", "стул"]);
     let train = [
         "train",
         "--data",
@@ -132,7 +96,7 @@ fn eval_prints_the_accuracy_once_and_has_no_seed() {
 fn a_folder_of_train_test_splits_gets_a_hint() {
     let (dir, outside) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     for split in ["train", "test"] {
-        image_folder(&dir.path().join(split), &["a", "b"]);
+        named_image_folder(&dir.path().join(split), &["a", "b"]);
     }
     // The model folder outside the data (an output inside it is refused first).
     let out = bidirnet(&[

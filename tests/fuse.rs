@@ -1,14 +1,9 @@
 //! End-to-end tests of `bidirnet fuse` through the binary, on a case worked out by hand.
 
+mod common;
+use common::bidirnet;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn bidirnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bidirnet"))
-        .args(args)
-        .output()
-        .expect("cannot run bidirnet")
-}
+use std::process::Output;
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
