@@ -1,13 +1,12 @@
 //! End-to-end tests of the `bidirnet` binary on small built-in data.
 
 mod common;
-use common::{bidirnet, json, ok};
+use common::{bidirnet, command, json, ok};
 use std::path::Path;
-use std::process::Command;
 
 /// `ok` with `BIDIRNET_KERNELS` set to `kernels`.
 fn bidirnet_env(args: &[&str], kernels: &str) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+    let out = command()
         .args(args)
         .env("BIDIRNET_KERNELS", kernels)
         .output()

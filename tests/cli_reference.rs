@@ -3,17 +3,14 @@
 //! exactly the options its `--help` shows (`--help` and `--version` aside). A command or an
 //! option added, renamed or removed without updating the README fails here.
 
+mod common;
+use common::command;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
-use std::process::Command;
 
 /// The `--help` text of `bidirnet <path…>`.
 fn help(path: &[String]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
-        .args(path)
-        .arg("--help")
-        .output()
-        .unwrap();
+    let out = command().args(path).arg("--help").output().unwrap();
     assert!(out.status.success(), "bidirnet {path:?} --help failed");
     String::from_utf8(out.stdout).unwrap()
 }

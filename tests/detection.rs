@@ -2,6 +2,7 @@
 //! AP@0.5 of `localize-bench --annotations`, on tiny scenes made here with a hand-made
 //! "bright square" detector, and (when present) the real photos of ../shared/data/real-boxes.
 
+mod common;
 use bidirnet::data::annotations::{read_annotations, Annotations, ClassMap, LabeledBox};
 use bidirnet::data::model_io::{Model, Preprocessing};
 use bidirnet::experiments::annotated::{bench_annotations, ApSettings};
@@ -10,10 +11,10 @@ use bidirnet::network::autoencoder::SparseAutoencoder;
 use bidirnet::network::softmax::Softmax;
 use bidirnet::network::stack::StackedNetwork;
 use bidirnet::vision::localize::LocalizerConfig;
+use common::command;
 use image::{GrayImage, Luma};
 use ndarray::{array, Array1, Array2};
 use std::path::Path;
-use std::process::Command;
 
 const SIDE: usize = 8;
 
@@ -255,7 +256,7 @@ fn bad_annotations_are_one_line_errors_naming_file_and_entry() {
 #[test]
 fn the_built_in_scenes_json_stays_readable() {
     let dir = tempfile::tempdir().unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+    let out = command()
         .args(["synth", "--what", "scenes", "--scenes", "3", "--out"])
         .arg(dir.path())
         .output()
@@ -342,10 +343,7 @@ fn cli_localize_all_and_bench_on_annotations() {
     let model = d.join("model");
     bright_model().save(&model).unwrap();
     let run = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
-            .args(args)
-            .output()
-            .unwrap();
+        let out = command().args(args).output().unwrap();
         (
             out.status.code(),
             String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -545,7 +543,7 @@ fn detector_trains_on_annotated_photos_and_chooses_its_threshold_on_others() {
     std::fs::write(&config, TINY_DETECTOR).unwrap();
     let out = d.join("det");
     let run = |config: &Path| {
-        Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+        command()
             .args(["detector", "--quiet", "--config"])
             .arg(config)
             .arg("--data")
@@ -604,7 +602,7 @@ fn detector_quick_on_the_real_photos_when_present() {
     }
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("det");
-    let o = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+    let o = command()
         .args(["detector", "--quick", "--quiet", "--data"])
         .arg(&root)
         .arg("--out")
@@ -641,7 +639,7 @@ fn run_detector(
     out: &Path,
     more: &[&std::ffi::OsStr],
 ) -> serde_json::Value {
-    let o = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+    let o = command()
         .args(["detector", "--quiet", "--config"])
         .arg(config)
         .arg("--data")
@@ -692,7 +690,7 @@ fn detector_augments_positives_and_takes_more_background_from_photos_without_box
         ),
     )
     .unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_bidirnet"))
+    let o = command()
         .args(["detector", "--quiet", "--config"])
         .arg(&bad)
         .arg("--data")

@@ -8,11 +8,12 @@
 //! `BIDIRNET_WRITE_GOLDEN=1 cargo test --release --test golden` and commit the file with the
 //! CPU it was made on in its header.
 
+mod common;
 use bidirnet::kernels::dispatch::{KernelPath, ENV};
+use common::command;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 /// The committed golden values: `<sha256>  <run>/<model file>` per line, `#` comments.
 const GOLDEN: &str = "tests/golden/quick_models.sha256";
@@ -26,7 +27,7 @@ const RUNS: [(&str, &[&str]); 3] = [
 
 /// Runs `bidirnet` with `args --quiet --out out` on `path` (`None`: the default path).
 fn run(args: &[&str], out: &Path, path: Option<KernelPath>) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_bidirnet"));
+    let mut cmd = command();
     cmd.args(args).arg("--quiet").arg("--out").arg(out);
     match path {
         Some(p) => cmd.env(ENV, p.name()),
