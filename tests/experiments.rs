@@ -4,7 +4,9 @@
 
 mod common;
 use bidirnet::experiments::checkpoints::CheckpointOptions;
-use bidirnet::experiments::config::{OfficeExperiment, PocExperiment};
+use bidirnet::experiments::office::OfficeExperiment;
+use bidirnet::experiments::poc::PocExperiment;
+use bidirnet::experiments::front_end::Prepared;
 use bidirnet::experiments::office::OfficeInputs;
 use bidirnet::experiments::rooms::RoomsExperiment;
 use bidirnet::experiments::{bench, office, poc, reproduce, rooms, Observer, RunOptions};
@@ -285,6 +287,7 @@ fn a_conv_model_trains_saves_loads_and_evaluates_the_same() {
     };
     let model_dir = ck.dir.clone().unwrap();
     let mut rec = Recorder::default();
+    let features = Prepared::load(&features).unwrap();
     let t =
         train_and_evaluate_with(&train, Some(&test), &cfg, &features, 7, &mut rec, &ck).unwrap();
     assert_eq!(t.report.stages[0].stage, "patch features");
@@ -340,6 +343,7 @@ fn colour_models_train_save_load_and_evaluate_the_same() {
         dir: Some(model_dir.clone()),
         network: "model".into(),
     };
+    let features = Prepared::load(&features).unwrap();
     let t = train_and_evaluate_with(
         &train,
         Some(&test),

@@ -3,7 +3,8 @@
 //! `synth` crate) and whole experiments (`bidirnet::experiments`), each as the CLI runs it.
 
 use crate::{finish, lib_err, threads, value_err, PyObserver, StackedModel};
-use bidirnet::experiments::config::{OfficeExperiment, PocExperiment};
+use bidirnet::experiments::office::OfficeExperiment;
+use bidirnet::experiments::poc::PocExperiment;
 use bidirnet::experiments::front_end::FrontEnd;
 use bidirnet::experiments::office::{self, OfficeInputs};
 use bidirnet::experiments::{poc, reproduce, RunOptions};

@@ -769,7 +769,7 @@ fn learn_features(
     verbose: bool,
     n_threads: Option<usize>,
 ) -> PyResult<String> {
-    use bidirnet::experiments::config::TrainExperiment;
+    use bidirnet::experiments::trained::TrainExperiment;
     use bidirnet::experiments::self_taught::{self as st, FeaturesOptions, FeaturesRun};
     let options = FeaturesOptions {
         size,

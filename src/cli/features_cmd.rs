@@ -5,7 +5,7 @@
 use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
-use bidirnet::experiments::config::TrainExperiment;
+use bidirnet::experiments::trained::TrainExperiment;
 use bidirnet::experiments::self_taught::{learn_features, FeaturesOptions, FeaturesRun};
 use clap::Args;
 use std::path::PathBuf;

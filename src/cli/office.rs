@@ -5,7 +5,7 @@ use super::checkpoints::CheckpointArgs;
 use super::progress::Bars;
 use super::{Common, FrontEndArgs};
 use anyhow::Result;
-use bidirnet::experiments::config::{DetectorFeatures, OfficeExperiment};
+use bidirnet::experiments::office::{DetectorFeatures, OfficeExperiment};
 use bidirnet::experiments::localizer::bench_summary;
 use bidirnet::experiments::office::{self, table1_markdown, OfficeInputs};
 use bidirnet::experiments::{config_or, RunOptions};

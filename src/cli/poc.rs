@@ -5,7 +5,7 @@ use super::checkpoints::CheckpointArgs;
 use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
-use bidirnet::experiments::config::PocExperiment;
+use bidirnet::experiments::poc::PocExperiment;
 use bidirnet::experiments::{config_or, poc, RunOptions};
 use bidirnet::kernels::precision::Precision;
 use clap::Args;

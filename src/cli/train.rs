@@ -5,7 +5,7 @@ use super::checkpoints::CheckpointArgs;
 use super::progress::Bars;
 use super::{Common, FrontEndArgs};
 use anyhow::Result;
-use bidirnet::experiments::config::TrainExperiment;
+use bidirnet::experiments::trained::TrainExperiment;
 use bidirnet::experiments::trained::{self, TrainFiles, TrainSetup};
 use bidirnet::kernels::precision::Precision;
 use bidirnet::network::activation::Transfer;

@@ -14,14 +14,15 @@
 //!    object stays below `max_background_iou`, labelled background. A scene without objects
 //!    (a room known to hold none of the classes) gives background blocks only.
 
+use crate::experiments::config::{at_least_one, in_range};
 use crate::data::model_io::Model;
 use crate::data::Dataset;
-use crate::experiments::config::MiningConfig;
 use crate::vision::localize::{extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample};
 use anyhow::{Context, Result};
 use image::GrayImage;
 use ndarray::{Array2, Axis};
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 /// A training scene and the boxes and classes of the objects it holds.
 pub struct LabelledScene<'a> {
@@ -494,5 +495,57 @@ mod tests {
             vec![2; 3],
             "clear blocks called class 1, nothing else"
         );
+    }
+}
+
+/// Hard-example mining ("bootstrapping": K.-K. Sung, T. Poggio, *Example-based learning for
+/// view-based human face detection*, IEEE PAMI 20(1), 1998; N. Dalal, B. Triggs, *Histograms
+/// of oriented gradients for human detection*, CVPR 2005): the trained detector runs over
+/// the training scenes, and the blocks it gets wrong join its training set before it is
+/// fine-tuned again.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MiningConfig {
+    /// Mining rounds, each followed by `iterations` of fine-tuning.
+    pub rounds: usize,
+    /// Localizer blocks classified per training scene and round.
+    pub blocks_per_scene: usize,
+    /// A block with IoU below `max_negative_iou` with every object that the detector gives
+    /// an object class at least this probability is a false positive.
+    pub threshold: f64,
+    pub max_negative_iou: f64,
+    /// A block with IoU at least `min_positive_iou` with an object whose probability for
+    /// that object's class is below `threshold` is a missed positive.
+    pub min_positive_iou: f64,
+    /// At most this many false positives and this many missed positives per scene and
+    /// round (the most confident mistakes first).
+    pub per_scene: usize,
+    /// Fine-tuning iterations after each round.
+    pub iterations: usize,
+}
+
+pub(crate) fn yes() -> bool {
+    true
+}
+
+impl MiningConfig {
+    /// Checks every range.
+    pub fn validate(&self) -> crate::Result<()> {
+        at_least_one("detector.mining.blocks_per_scene", self.blocks_per_scene)?;
+        at_least_one("detector.mining.per_scene", self.per_scene)?;
+        at_least_one("detector.mining.iterations", self.iterations)?;
+        in_range("detector.mining.threshold", self.threshold, 0.0, 1.0)?;
+        in_range(
+            "detector.mining.max_negative_iou",
+            self.max_negative_iou,
+            0.0,
+            1.0,
+        )?;
+        in_range(
+            "detector.mining.min_positive_iou",
+            self.min_positive_iou,
+            self.max_negative_iou,
+            1.0,
+        )
     }
 }

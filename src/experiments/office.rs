@@ -10,7 +10,6 @@ use super::trained::{save_trained, train_and_evaluate_with};
 use super::{check_compatible, figures, load_dataset, Observer, RunOptions};
 use crate::data::{split_per_class, Dataset};
 use crate::eval::metrics::EvalReport;
-pub use crate::experiments::config::{DetectorConfig, OfficeExperiment};
 use crate::io::{write_atomic, write_json};
 use anyhow::{bail, Context, Result};
 use ndarray::Array2;
@@ -19,6 +18,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+mod config;
+pub use config::{DetectorConfig, DetectorConv, DetectorFeatures, OfficeData, OfficeExperiment, OfficeQuick};
 
 /// The thesis' overall test accuracies (section 4.2).
 pub const THESIS_BEFORE: f64 = 0.715;

@@ -7,7 +7,6 @@ use super::trained::{save_trained, train_and_evaluate, Trained};
 use super::{figures, Observer, RunOptions};
 use crate::data::Dataset;
 use crate::eval::metrics::{ConfusionMatrix, EvalReport};
-pub use crate::experiments::config::PocExperiment;
 use crate::figures::confusion_png;
 use crate::fusion::bam::Association;
 use crate::io::write_json;
@@ -18,6 +17,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
+
+mod config;
+pub use config::{FusionConfig, PocExperiment, QuickOverrides};
 
 /// The accuracies of one run, as written to `summary.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]

@@ -38,7 +38,8 @@ use super::annotated::{
     AnnotatedReport, ApSettings,
 };
 use super::checkpoints::{dirs, NetworkCheckpoints};
-use super::config::{check_quick_sizes, parse, Experiment, MiningConfig};
+use super::config::{check_quick_sizes, parse, Experiment};
+use super::detector::MiningConfig;
 use super::detector::{detector_dataset, mining_rounds, BlockSampling, LabelledScene};
 use super::front_end::{borrowed_config, FrontEnd, Prepared};
 use super::trained::{save_trained, train_and_evaluate_with};

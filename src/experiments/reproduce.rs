@@ -6,7 +6,7 @@
 //! `REPORT.md` that puts each of the thesis' results beside ours, with the figures to look at
 //! first, and the same as one self-contained page, `REPORT.html`.
 
-use super::config::DetectorFeatures;
+use super::office::DetectorFeatures;
 use super::front_end::{ConvExperiment, FrontEnd};
 use super::localizer::BenchReport;
 use super::office::{

@@ -155,7 +155,7 @@ impl FeaturesRun {
     /// and the `[features]` table of `exp` (the CLI's default: `experiments/cifar10.toml`),
     /// with `o` on top, checked.
     pub fn resolve(
-        exp: &crate::experiments::config::TrainExperiment,
+        exp: &crate::experiments::trained::TrainExperiment,
         data: Vec<PathBuf>,
         o: &FeaturesOptions,
     ) -> Result<Self> {

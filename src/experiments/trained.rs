@@ -4,7 +4,7 @@
 //! network of `poc`, `office` and `rooms`).
 
 use super::checkpoints::{CheckpointOptions, NetworkCheckpoints, CHECKPOINT_FILE};
-use super::config::TrainExperiment;
+use super::config::{at_least_one, parse, Experiment};
 use super::front_end::FrontEnd;
 use super::{
     check_compatible, check_training_classes, load_dataset, load_dataset_split, Observer, Split,
@@ -25,7 +25,7 @@ use crate::training::train::{
 use anyhow::{Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -637,4 +637,58 @@ fn check_training_memory(
     let network = cfg.memory_bytes(inputs, train.len(), train.n_classes());
     crate::io::check_memory("training", front.saturating_add(network))?;
     Ok(())
+}
+
+const CIFAR10: &str = include_str!("../../experiments/cifar10.toml");
+
+/// An experiment file for `bidirnet train --config` (`experiments/cifar10.toml`): how the
+/// images are read, the front end and the network on top; the data sets come from the
+/// command line, whose options override the file's.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainExperiment {
+    pub name: String,
+    pub reproduces: String,
+    /// The seed when `--seed` is not given.
+    pub seed: u64,
+    pub data: TrainData,
+    #[serde(default, skip_serializing_if = "FeaturesConfig::is_dense")]
+    pub features: FeaturesConfig,
+    pub network: TrainConfig,
+}
+
+/// The `[data]` table of a training experiment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainData {
+    /// Images are resized to `size × size` (CIFAR-10: 32, its own size).
+    pub size: usize,
+    /// Read in colour (RGB, channels last) instead of gray.
+    pub color: bool,
+}
+
+impl TrainData {
+    /// 3 when the images are read in colour, else 1.
+    pub fn channels(&self) -> usize {
+        if self.color {
+            3
+        } else {
+            1
+        }
+    }
+}
+
+impl TrainExperiment {
+    /// The built-in `experiments/cifar10.toml`.
+    pub fn cifar10() -> crate::Result<Self> {
+        parse(CIFAR10, "experiments/cifar10.toml")
+    }
+}
+
+impl Experiment for TrainExperiment {
+    fn validate(&self) -> crate::Result<()> {
+        at_least_one("data.size", self.data.size)?;
+        self.features.validate()?;
+        self.network.validate()
+    }
 }

@@ -110,7 +110,9 @@ fn with_quick(text: &str, key: &str, value: toml::Value) -> String {
 /// `[class_map]` onto a class outside `classes` was taken.
 #[test]
 fn experiment_configs_refuse_zero_quick_sizes_and_class_maps_outside_their_classes() {
-    use bidirnet::experiments::config::{parse, OfficeExperiment, PocExperiment};
+    use bidirnet::experiments::config::parse;
+    use bidirnet::experiments::office::OfficeExperiment;
+    use bidirnet::experiments::poc::PocExperiment;
     use bidirnet::experiments::real_detector::RealDetectorExperiment;
     use bidirnet::experiments::rooms::RoomsExperiment;
     type Parse = fn(&str) -> Result<(), String>;
