@@ -22,6 +22,8 @@
 //!    - an array: the marker sits in the first cell of a table row, and the row's other
 //!      cells are compared with the array's elements in turn by the rules above (`null`
 //!      skips a cell).
+//!
+//!    Markers in code blocks and code spans are examples, not markers.
 
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
@@ -449,8 +451,15 @@ fn check_figures(page: &Path, text: &str, base: &Path) -> Vec<String> {
     let mut files: BTreeMap<PathBuf, Result<Value, String>> = BTreeMap::new();
     let dir = page.parent().unwrap();
     let mut marked = 0;
+    let mut fenced = false;
     for (n, line) in text.lines().enumerate() {
         let here = format!("{}:{}", page.display(), n + 1);
+        if line.trim_start().starts_with("```") {
+            fenced = !fenced;
+        }
+        if fenced {
+            continue;
+        }
         let mut rest = line;
         let mut offset = 0;
         while let Some(start) = rest.find("<!--") {
@@ -461,6 +470,10 @@ fn check_figures(page: &Path, text: &str, base: &Path) -> Vec<String> {
             let at = offset + start;
             offset += start + len + 3;
             rest = &rest[start + len + 3..];
+            // in a code span: an example, not a marker
+            if line[..at].matches('`').count() % 2 == 1 {
+                continue;
+            }
             if let Some(decl) = comment.strip_prefix("results:") {
                 let decl = decl.trim();
                 match decl.split_once('=') {
@@ -693,4 +706,6 @@ fn figures_are_checked_as_meant() {
     }
     let bad = good.replace("results/r.json -->", "results/none.json -->");
     assert!(!check(&bad).is_empty());
+    // examples in code are not checked
+    assert!(check("`1%<!-- r: x.json#/a -->`\n```\n2%<!-- r: x.json#/a -->\n```\n").is_empty());
 }
