@@ -373,3 +373,68 @@ fn synth_modules_have_no_cycle() {
         panic!("import cycle in synth: {}", show(&c));
     }
 }
+
+/// The files of `src/cli/` that every sub-command may use: the dispatcher (`mod.rs`, which
+/// re-exports the shared options), what they share, progress bars and checkpoint options.
+const CLI_SHARED: &[&str] = &["common", "progress", "checkpoints"];
+
+/// Module → modules it imports, among the files of `src/cli/`.
+fn cli_graph(src: &Path) -> BTreeMap<Module, BTreeSet<Module>> {
+    let mut files = Vec::new();
+    rust_files(&src.join("cli"), &mut files);
+    let files: Vec<(Module, PathBuf)> = files.into_iter().map(|f| (module_of(src, &f), f)).collect();
+    let modules: BTreeSet<Module> = files.iter().map(|(m, _)| m.clone()).collect();
+    let mut edges = BTreeMap::new();
+    for (m, f) in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        let children: BTreeSet<String> = modules
+            .iter()
+            .filter(|c| c.len() == m.len() + 1 && c.starts_with(m))
+            .map(|c| c[m.len()].clone())
+            .collect();
+        let targets = named_paths(&text, m, &children)
+            .iter()
+            .filter_map(|p| resolve(p, &modules))
+            .filter(|t| t != m)
+            .collect();
+        edges.insert(m.clone(), targets);
+    }
+    edges
+}
+
+/// The sub-command files that `g` shows importing another sub-command's file.
+fn cross_command_imports(g: &BTreeMap<Module, BTreeSet<Module>>) -> Vec<String> {
+    let is_command = |m: &Module| m.len() == 2 && !CLI_SHARED.contains(&m[1].as_str());
+    g.iter()
+        .filter(|(m, _)| is_command(m))
+        .flat_map(|(m, ts)| ts.iter().filter(|t| is_command(t)).map(move |t| (m, t)))
+        .map(|(m, t)| format!("{} -> {}", m.join("::"), t.join("::")))
+        .collect()
+}
+
+#[test]
+fn no_sub_command_file_imports_another() {
+    let g = cli_graph(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"));
+    assert!(g.len() > 10, "only {} cli files found", g.len());
+    let cross = cross_command_imports(&g);
+    assert!(cross.is_empty(), "sub-command files importing another's: {cross:#?}");
+}
+
+#[test]
+fn the_cli_check_sees_a_sub_command_importing_another() {
+    let a: Module = vec!["cli".into(), "office".into()];
+    let b: Module = vec!["cli".into(), "train".into()];
+    let shared: Module = vec!["cli".into(), "common".into()];
+    let g = BTreeMap::from([
+        (a.clone(), BTreeSet::from([shared.clone(), b.clone()])),
+        (b.clone(), BTreeSet::from([shared])),
+    ]);
+    assert_eq!(cross_command_imports(&g), ["cli::office -> cli::train"]);
+    let text = "use super::train::apply_features; fn f() { super::Common::x(); }";
+    let modules = BTreeSet::from([vec!["cli".to_string()], a.clone(), b.clone()]);
+    let found: BTreeSet<Module> = named_paths(text, &a, &BTreeSet::new())
+        .iter()
+        .filter_map(|p| resolve(p, &modules))
+        .collect();
+    assert!(found.contains(&b), "{found:?}");
+}

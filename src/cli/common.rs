@@ -92,7 +92,7 @@ impl Resources {
 pub struct FrontEndArgs {
     /// The front end: the pixels (dense, the thesis') or convolutional features learned on
     /// whitened patches (conv, with the settings of experiments/conv.toml); a kind the
-    /// experiment already has keeps its own settings [default: the config's, or dense].
+    /// experiment already has keeps its own settings (default: the config's, else dense).
     #[arg(long)]
     pub features: Option<FeatureKind>,
     /// The number of convolutional features (filters) K, instead of the config's.
