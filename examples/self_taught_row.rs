@@ -7,7 +7,7 @@
 //! `cargo run --release --example self_taught_row -- CIFAR_DIR OUT [SEED] [--quick]`
 
 use anyhow::{bail, Result};
-use bidirnet::experiments::config::ConvExperiment;
+use bidirnet::experiments::front_end::ConvExperiment;
 use bidirnet::experiments::office::{self, OfficeExperiment, OfficeInputs};
 use bidirnet::experiments::reproduce::self_taught_row;
 use bidirnet::experiments::{Observer, RunOptions};

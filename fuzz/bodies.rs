@@ -12,7 +12,10 @@ use bidirnet::data::annotations::{
     check_images, parse_annotation_json, parse_voc, parse_yolo_labels, parse_yolo_yaml, Annotations,
 };
 use bidirnet::data::model_io::Model;
-use bidirnet::experiments::config::{parse, ConvExperiment, OfficeExperiment, PocExperiment};
+use bidirnet::experiments::config::parse;
+use bidirnet::experiments::front_end::ConvExperiment;
+use bidirnet::experiments::office::OfficeExperiment;
+use bidirnet::experiments::poc::PocExperiment;
 use bidirnet::experiments::rooms::RoomsExperiment;
 use bidirnet::fusion::scores::{parse_training_labels, FusionInputs, LabelTable, ScoreTable};
 use std::path::Path;

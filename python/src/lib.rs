@@ -770,7 +770,7 @@ fn learn_features(
     n_threads: Option<usize>,
 ) -> PyResult<String> {
     use bidirnet::experiments::trained::TrainExperiment;
-    use bidirnet::experiments::self_taught::{self as st, FeaturesOptions, FeaturesRun};
+    use bidirnet::experiments::self_taught::{self as st, FeaturesOptions};
     let options = FeaturesOptions {
         size,
         gray,
@@ -788,13 +788,7 @@ fn learn_features(
                 Some(p) => bidirnet::experiments::config::read::<TrainExperiment>(p)?,
                 None => TrainExperiment::cifar10()?,
             };
-            let run = FeaturesRun::resolve(&exp, data.clone(), &options)?;
-            if run.data.is_empty() {
-                anyhow::bail!("data: give at least one image folder or CIFAR-10 batch folder");
-            }
-            let inputs: Vec<&Path> = run.data.iter().map(|p| p.as_path()).collect();
-            bidirnet::io::prepare_out(&out, &inputs)?;
-            let report = st::learn_features(&run, &out, &mut obs)?;
+            let (_, report) = st::run(&exp, data.clone(), &options, &out, &mut obs)?;
             Ok(serde_json::to_string(&report)?)
         })?;
     finish(result, raised)

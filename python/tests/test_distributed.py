@@ -1,4 +1,4 @@
-"""Searches on Dask and Ray (the README's "Searches on many cores and many machines"): the
+"""Searches on Dask and Ray (docs/src/guides/python.md, "Searches on many cores and many machines"): the
 same results as joblib's loky workers, bit for bit, and no process left behind. Skipped
 where dask.distributed (or ray) is not installed; python/requirements-test.txt installs
 dask."""

@@ -6,7 +6,7 @@ use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
 use bidirnet::experiments::trained::TrainExperiment;
-use bidirnet::experiments::self_taught::{learn_features, FeaturesOptions, FeaturesRun};
+use bidirnet::experiments::self_taught::{self, FeaturesOptions};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -60,10 +60,8 @@ pub fn run(a: FeaturesArgs) -> Result<()> {
         quick: a.quick,
         seed: a.common.seed,
     };
-    let run = FeaturesRun::resolve(&exp, a.data.clone(), &options)?;
-    let inputs: Vec<&std::path::Path> = a.data.iter().map(|p| p.as_path()).collect();
-    bidirnet::io::prepare_out(&a.out, &inputs)?;
-    let report = learn_features(&run, &a.out, &mut Bars::new(a.common.quiet, ""))?;
+    let mut bars = Bars::new(a.common.quiet, "");
+    let (run, report) = self_taught::run(&exp, a.data, &options, &a.out, &mut bars)?;
     println!(
         "{} features of {}×{}×{} patches learned from {} images in {:.0} s",
         run.features.features,

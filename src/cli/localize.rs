@@ -131,7 +131,8 @@ pub struct LocalizeBenchArgs {
     /// scenes.json; reports the search rate and per-class AP@0.5.
     #[arg(long)]
     annotations: Option<PathBuf>,
-    /// The image folder of --annotations (default: see the README).
+    /// The image folder of --annotations (default: the folder of a COCO or scenes file,
+    /// JPEGImages/ beside a VOC folder, or the val: split of a data.yaml).
     #[arg(long)]
     images: Option<PathBuf>,
     /// Class synonyms of --annotations, annotation name = model name: couch=sofa,tv=monitor.

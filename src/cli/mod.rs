@@ -56,7 +56,8 @@ enum Command {
     LocalizeBench(localize::LocalizeBenchArgs),
     /// Train the localizer's detector on real annotated photos and score it on held-out ones.
     Detector(detector::DetectorArgs),
-    /// Run every experiment of experiments/ on the built-in data and write REPORT.md.
+    /// Run the thesis' experiments on the built-in data (proof of concept, office objects and
+    /// the localizer, on pixels and conv features, and a self-taught row) and write REPORT.md.
     Reproduce(reproduce::ReproduceArgs),
     /// Figures of a saved model (learned features).
     Viz(viz::VizArgs),

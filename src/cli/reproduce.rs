@@ -13,7 +13,7 @@ pub struct ReproduceArgs {
     /// Output folder.
     #[arg(long, default_value = "results")]
     out: PathBuf,
-    /// Small data and few iterations (same code path): under a minute.
+    /// Small data and few iterations (same code path): a smoke test of seconds.
     #[arg(long)]
     quick: bool,
     /// CIFAR-10's training photos (an image folder, one sub-folder per class, or a folder of

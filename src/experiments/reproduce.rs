@@ -172,7 +172,7 @@ pub fn report_markdown(r: &Reproduction) -> String {
     s += &figures_markdown(r);
     s += "\n## Not run here\n\nThe thesis' Table 2 (places helped by objects, chapter 5) needs \
           real room photos: `bidirnet rooms --data ../shared/data/ikea --out results/rooms` runs \
-          it on the IKEA rooms (see the README's \"IKEA rooms\"); `reproduce` uses built-in \
+          it on the IKEA rooms (docs/src/experiments/rooms.md); `reproduce` uses built-in \
           data only.\n";
     s += "\n## Time per stage\n\n| stage | seconds |\n|---|---|\n";
     for t in &r.stages {

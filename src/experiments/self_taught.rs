@@ -6,6 +6,7 @@
 //! size and colour; their labels are ignored. With `max_images`, that many are drawn from all
 //! of them with the seed.
 
+use super::trained::TrainExperiment;
 use super::{load_dataset, Observer};
 use crate::experiments::figures::conv_filters;
 use crate::io::write_json;
@@ -49,6 +50,23 @@ pub struct FeaturesReport {
 /// The ChaCha stream of the draw of `max_images` (the features' own draws use
 /// `trained`'s features stream, as a training run's do).
 const DRAW_STREAM: u64 = 0xD7A3;
+
+/// `bidirnet features`: the run of `exp` (the CLI's default: `experiments/cifar10.toml`) on
+/// `data` with `options` on top, checked; `out` prepared (never inside an input), then the
+/// features learned and written there ([`learn_features`]). Returns the run and its report.
+pub fn run(
+    exp: &TrainExperiment,
+    data: Vec<PathBuf>,
+    options: &FeaturesOptions,
+    out: &Path,
+    observer: &mut dyn Observer,
+) -> Result<(FeaturesRun, FeaturesReport)> {
+    let run = FeaturesRun::resolve(exp, data, options)?;
+    let inputs: Vec<&Path> = run.data.iter().map(PathBuf::as_path).collect();
+    crate::io::prepare_out(out, &inputs)?;
+    let report = learn_features(&run, out, observer)?;
+    Ok((run, report))
+}
 
 /// Learns the features of `run` and writes the features directory `out` (with `filters.png`
 /// and `report.json`).
@@ -155,10 +173,13 @@ impl FeaturesRun {
     /// and the `[features]` table of `exp` (the CLI's default: `experiments/cifar10.toml`),
     /// with `o` on top, checked.
     pub fn resolve(
-        exp: &crate::experiments::trained::TrainExperiment,
+        exp: &TrainExperiment,
         data: Vec<PathBuf>,
         o: &FeaturesOptions,
     ) -> Result<Self> {
+        if data.is_empty() {
+            bail!("--data: give at least one image folder or CIFAR-10 batch folder");
+        }
         let mut features = exp.features.clone();
         if features.kind != crate::training::features::FeatureKind::Conv {
             bail!("the config's [features] must be kind = \"conv\" to learn features");
