@@ -116,6 +116,30 @@ def test_features_from_gives_the_cli_s_model_bytes(tmp_path, feats, labelled, cl
     assert "unchanged" in e.stderr
 
 
+def test_the_front_end_fields_are_the_cli_s(tmp_path, feats, labelled, cli):
+    """pool_grid and finetune_features are --pool-grid and --finetune-features: the same model
+    bytes as the CLI's, and a loaded model carries them back into get_params."""
+    out, _ = feats
+    folder, (X, y, names, shape) = labelled
+    subprocess.run(
+        [cli, "train", "--data", folder, "--size", str(SIDE), "--features-from", out,
+         "--pool-grid", "3", "--finetune-features", "3", "--hidden", "6", "--max-epochs", "6",
+         "--seed", "5", "--quiet", "--out", str(tmp_path / "cli_model")],
+        check=True, capture_output=True,
+    )
+    clf = _clf(out, pool_grid=3, finetune_features=3).fit(X, np.array(names)[y])
+    clf.save(tmp_path / "py_model")
+    cli_bytes = (tmp_path / "cli_model" / "model.safetensors").read_bytes()
+    assert (tmp_path / "py_model" / "model.safetensors").read_bytes() == cli_bytes
+    plain = _clf(out).fit(X, np.array(names)[y])
+    plain.save(tmp_path / "plain")
+    assert (tmp_path / "plain" / "model.safetensors").read_bytes() != cli_bytes
+    back = bidirnet.load(tmp_path / "py_model").get_params()
+    assert (back["pool_grid"], back["finetune_features"]) == (3, 3)
+    with pytest.raises(ValueError, match="pool-grid"):
+        bidirnet.StackedAutoencoderClassifier(pool_grid=3).fit(X, y)
+
+
 def test_features_from_refuses_what_does_not_fit(tmp_path, feats, labelled):
     out, _ = feats
     _, (X, y, names, shape) = labelled
