@@ -63,7 +63,10 @@
 //!    [`vision::conv_blocks`], block features from integral images of conv feature maps;
 //! 10. [`experiments`] — the experiments, each from a validated config, with progress through
 //!     an [`experiments::Observer`] and a typed report it also writes
-//!     - [`experiments::config`]: the experiment files of `experiments/`;
+//!     - [`experiments::config`]: the one reader of the experiment files of `experiments/`
+//!       and their shared range checks (each experiment owns its schema);
+//!     - [`experiments::front_end`]: the front end (dense, conv or borrowed features, pool
+//!       grid, fine-tuning through them) resolved once for every task;
 //!     - [`experiments::checkpoints`]: `--checkpoint-every` / `--resume` on disk;
 //!     - [`experiments::trained`]: train, evaluate and save one stacked network;
 //!     - [`experiments::figures`]: the figures every run writes;
@@ -72,6 +75,9 @@
 //!     - [`experiments::detector`]: the localizer's detector data;
 //!     - [`experiments::localizer`]: the localizer over scenes with ground truth, timed;
 //!     - [`experiments::annotated`]: the localizer on annotated photos, search rate and AP;
+//!     - [`experiments::search`]: `bidirnet localize` and `localize-bench`;
+//!     - [`experiments::evaluate`]: `bidirnet eval`, a saved model on labelled data;
+//!     - [`experiments::real_detector`]: the detector trained on real annotated photos;
 //!     - [`experiments::rooms`]: places and objects on the IKEA rooms (Table 2);
 //!     - [`experiments::self_taught`]: `bidirnet features`, a features directory learned
 //!       without labels;

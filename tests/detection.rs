@@ -186,7 +186,7 @@ fn bad_annotations_are_one_line_errors_naming_file_and_entry() {
     let cases = [
         (
             r#""bbox":[90,40,48,44]"#,
-            r#""bbox":[150,40,48,44]"#,
+            r#""bbox":[170,40,48,44]"#,
             "outside the 160×120 image",
         ),
         (

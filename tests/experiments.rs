@@ -4,10 +4,10 @@
 
 mod common;
 use bidirnet::experiments::checkpoints::CheckpointOptions;
-use bidirnet::experiments::office::OfficeExperiment;
-use bidirnet::experiments::poc::PocExperiment;
 use bidirnet::experiments::front_end::Prepared;
+use bidirnet::experiments::office::OfficeExperiment;
 use bidirnet::experiments::office::OfficeInputs;
+use bidirnet::experiments::poc::PocExperiment;
 use bidirnet::experiments::rooms::RoomsExperiment;
 use bidirnet::experiments::{bench, office, poc, reproduce, rooms, Observer, RunOptions};
 use bidirnet::kernels::precision::Precision;

@@ -382,7 +382,8 @@ const CLI_SHARED: &[&str] = &["common", "progress", "checkpoints"];
 fn cli_graph(src: &Path) -> BTreeMap<Module, BTreeSet<Module>> {
     let mut files = Vec::new();
     rust_files(&src.join("cli"), &mut files);
-    let files: Vec<(Module, PathBuf)> = files.into_iter().map(|f| (module_of(src, &f), f)).collect();
+    let files: Vec<(Module, PathBuf)> =
+        files.into_iter().map(|f| (module_of(src, &f), f)).collect();
     let modules: BTreeSet<Module> = files.iter().map(|(m, _)| m.clone()).collect();
     let mut edges = BTreeMap::new();
     for (m, f) in &files {
@@ -417,7 +418,10 @@ fn no_sub_command_file_imports_another() {
     let g = cli_graph(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"));
     assert!(g.len() > 10, "only {} cli files found", g.len());
     let cross = cross_command_imports(&g);
-    assert!(cross.is_empty(), "sub-command files importing another's: {cross:#?}");
+    assert!(
+        cross.is_empty(),
+        "sub-command files importing another's: {cross:#?}"
+    );
 }
 
 #[test]

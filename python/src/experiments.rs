@@ -3,10 +3,10 @@
 //! `synth` crate) and whole experiments (`bidirnet::experiments`), each as the CLI runs it.
 
 use crate::{finish, lib_err, threads, value_err, PyObserver, StackedModel};
-use bidirnet::experiments::office::OfficeExperiment;
-use bidirnet::experiments::poc::PocExperiment;
 use bidirnet::experiments::front_end::FrontEnd;
+use bidirnet::experiments::office::OfficeExperiment;
 use bidirnet::experiments::office::{self, OfficeInputs};
+use bidirnet::experiments::poc::PocExperiment;
 use bidirnet::experiments::{poc, reproduce, RunOptions};
 use bidirnet::vision::localize::{localize as lib_localize, LocalizerConfig};
 use ndarray::{Array1, Array3};

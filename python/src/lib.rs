@@ -642,7 +642,11 @@ fn train_classifier(
             return Err(value_err(format!(
                 "features_from={:?}: the features are for {c}-channel images, image_shape \
                  {shape:?} has {have} (load_dataset(..., color={}))",
-                front_end.features_from.unwrap_or_default().display().to_string(),
+                front_end
+                    .features_from
+                    .unwrap_or_default()
+                    .display()
+                    .to_string(),
                 if c == 3 { "True" } else { "False" }
             )));
         }
@@ -727,7 +731,9 @@ fn conv_features_json(overrides: &str) -> PyResult<(String, String)> {
 /// the estimator's `conv_params`) applied and checked.
 fn with_conv_params(features: FeaturesConfig, overrides: &str) -> PyResult<FeaturesConfig> {
     if features.is_dense() || features.from.is_some() {
-        return Err(value_err("conv_params is for features='conv' without features_from"));
+        return Err(value_err(
+            "conv_params is for features='conv' without features_from",
+        ));
     }
     let mut table = serde_json::to_value(&features).map_err(|e| value_err(e.to_string()))?;
     let given: serde_json::Map<String, serde_json::Value> = serde_json::from_str(overrides)
@@ -769,8 +775,8 @@ fn learn_features(
     verbose: bool,
     n_threads: Option<usize>,
 ) -> PyResult<String> {
-    use bidirnet::experiments::trained::TrainExperiment;
     use bidirnet::experiments::self_taught::{self as st, FeaturesOptions};
+    use bidirnet::experiments::trained::TrainExperiment;
     let options = FeaturesOptions {
         size,
         gray,

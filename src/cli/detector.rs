@@ -23,6 +23,10 @@ pub struct DetectorArgs {
     /// its network is the config's [borrowed_network]).
     #[command(flatten)]
     front_end: FrontEndArgs,
+    /// Test photos, scored once at the threshold chosen on the validation photos: a Pascal
+    /// VOC set (its test split when ImageSets/Main/test.txt is there) or any annotation file.
+    #[arg(long)]
+    test: Option<PathBuf>,
     /// A few photos and iterations (same code path), for smoke tests.
     #[arg(long)]
     quick: bool,
@@ -47,31 +51,30 @@ fn load_experiment(a: &DetectorArgs) -> Result<RealDetectorExperiment> {
 pub fn run(a: DetectorArgs) -> Result<()> {
     a.common.apply_threads()?;
     let exp = load_experiment(&a)?;
-    bidirnet::io::prepare_out(&a.out, &[a.data.as_path()])?;
+    let inputs: Vec<&Path> = [Some(a.data.as_path()), a.test.as_deref()]
+        .into_iter()
+        .flatten()
+        .collect();
+    bidirnet::io::prepare_out(&a.out, &inputs)?;
     let opts = RunOptions {
         seed: a.common.seed_or(exp.seed),
         quick: a.quick,
         out: a.out.clone(),
         checkpoints: a.checkpoints.options(),
     };
-    let origin = a
-        .config
-        .clone()
-        .unwrap_or_else(|| Path::new("experiments/real_detector.toml").into());
-    let summary = real_detector::run(
-        &exp,
-        &a.data,
-        &origin,
-        &opts,
-        &mut Bars::new(a.common.quiet, ""),
-    )?;
+    let default_origin = Path::new("experiments/real_detector.toml");
+    let origin = a.config.as_deref().unwrap_or(default_origin);
+    let mut bars = Bars::new(a.common.quiet, "");
+    let summary = real_detector::run(&exp, &a.data, a.test.as_deref(), origin, &opts, &mut bars)?;
     let r = &summary.report;
     println!(
         "threshold {} (chosen on the validation photos)",
         r.chosen_threshold
     );
-    for v in &r.val {
-        println!("{}: {}", v.annotations, v.summary);
+    for (name, summary) in (r.val.iter().map(|v| (&v.annotations, &v.summary)))
+        .chain(r.test.iter().map(|t| (&t.annotations, &t.summary)))
+    {
+        println!("{name}: {summary}");
     }
     println!("results in {} ({:.0} s)", a.out.display(), r.seconds);
     Ok(())

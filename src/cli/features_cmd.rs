@@ -5,8 +5,8 @@
 use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
-use bidirnet::experiments::trained::TrainExperiment;
 use bidirnet::experiments::self_taught::{self, FeaturesOptions};
+use bidirnet::experiments::trained::TrainExperiment;
 use clap::Args;
 use std::path::PathBuf;
 

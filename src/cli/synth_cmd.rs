@@ -3,9 +3,9 @@
 //! office objects, or office scenes with ground-truth boxes.
 
 use anyhow::{Context, Result};
+use bidirnet::experiments::config_or as experiment_or;
 use bidirnet::experiments::office::OfficeExperiment;
 use bidirnet::experiments::poc::PocExperiment;
-use bidirnet::experiments::config_or as experiment_or;
 use clap::{Args, ValueEnum};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

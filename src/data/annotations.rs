@@ -20,7 +20,8 @@
 //! refused, and an error quotes at most [`crate::error::EXCERPT_CHARS`] characters of a line,
 //! so a downloaded data set cannot have another file read or printed. An image whose size the
 //! annotation does not give is measured from its header (no pixel decoded). A box reaching
-//! more than [`EDGE_TOLERANCE`] pixels past the image, a box of zero or negative size, an
+//! with no part inside the image (one crossing the border is clipped to it, as published
+//! VOC sets need), a box of zero or negative size, an
 //! annotation of an unknown image, an unknown class id, an empty class name (dropping it
 //! would shift every later id) and an image annotated twice are one-line errors naming the
 //! file and the entry. A `data.yaml` is YAML 1.2 ([`yaml_rust2`]), its size checked before it
@@ -331,7 +332,7 @@ pub fn image_size(file: &Path) -> Result<(u32, u32)> {
         .map_err(|e| Error::format(file, format!("cannot read the image size: {e}")))
 }
 
-/// Checks a box against its image: positive size, inside up to [`EDGE_TOLERANCE`]; the box
+/// Checks a box against its image: positive size, some part inside (beyond [`EDGE_TOLERANCE`]); the box
 /// is then clipped to the image.
 fn checked_box(
     mut b: LabeledBox,
@@ -347,8 +348,10 @@ fn checked_box(
             format!("{entry}: box of size {} × {} (must be positive)", b.w, b.h),
         ));
     }
+    // A box crossing the border (as published data sets have) is clipped to the image; one
+    // with no part inside it is refused.
     let t = EDGE_TOLERANCE;
-    if b.x < -t || b.y < -t || b.x + b.w > iw + t || b.y + b.h > ih + t {
+    if b.x + b.w <= t || b.y + b.h <= t || b.x >= iw - t || b.y >= ih - t {
         return Err(Error::format(
             origin,
             format!(
@@ -916,12 +919,85 @@ pub fn parse_yolo_labels(
 /// A folder of Pascal VOC `.xml` files (one per image, sorted by name). `images`: the image
 /// folder (default `JPEGImages/` beside the folder when it exists, else the folder itself).
 pub fn read_voc(dir: &Path, images: Option<&Path>) -> Result<Annotations> {
+    read_voc_split(dir, images, None)
+}
+
+/// [`read_voc`] of the images a split lists (`ImageSets/Main/<split>.txt` beside the folder,
+/// one image id a line, as VOC and the sets made like it ship them), or of every `.xml`.
+/// A VOC set's root (holding `Annotations/`) stands for its `Annotations/` folder.
+pub fn read_voc_split(
+    dir: &Path,
+    images: Option<&Path>,
+    split: Option<&str>,
+) -> Result<Annotations> {
+    let dir = match dir.join("Annotations") {
+        a if a.is_dir() => a,
+        _ => dir.to_path_buf(),
+    };
+    let dir = dir.as_path();
     let beside = parent(dir).join("JPEGImages");
     let image_dir = match images {
         Some(d) => d.to_path_buf(),
         None if beside.is_dir() => beside,
         None => dir.to_path_buf(),
     };
+    let xmls = match split {
+        Some(name) => split_files(dir, name)?,
+        None => voc_files(dir)?,
+    };
+    let images = xmls
+        .iter()
+        .map(|x| read_voc_file(x, &image_dir))
+        .collect::<Result<_>>()?;
+    let ann = Annotations {
+        source: dir.to_path_buf(),
+        images,
+    };
+    check_images(&ann)?;
+    Ok(ann)
+}
+
+/// The `.xml` files of the image ids that `ImageSets/Main/<split>.txt` (beside `dir`) lists,
+/// in its order; an id without its file is an error naming the list and the id.
+fn split_files(dir: &Path, split: &str) -> Result<Vec<PathBuf>> {
+    let bad_name = split.is_empty() || split.contains(['/', '\\']) || split.starts_with('.');
+    if bad_name {
+        return Err(Error::format(
+            dir,
+            format!("split {} is no split name", excerpt(split)),
+        ));
+    }
+    let list = parent(dir)
+        .join("ImageSets")
+        .join("Main")
+        .join(format!("{split}.txt"));
+    let text = read_text(&list)?;
+    let mut files = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        // VOC's per-class lists add a flag after the id (`000005 -1`): the id is the first word.
+        let Some(id) = line.split_whitespace().next() else {
+            continue;
+        };
+        let xml = inside(dir, &format!("{id}.xml"), &list)?;
+        if !xml.exists() {
+            return Err(Error::format(
+                &list,
+                format!(
+                    "line {}: no annotation {} for image id {}",
+                    i + 1,
+                    xml.display(),
+                    excerpt(id)
+                ),
+            ));
+        }
+        resolves_inside(dir, &xml)?;
+        files.push(xml);
+    }
+    Ok(files)
+}
+
+/// Every `.xml` file of `dir`, sorted by name.
+fn voc_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut xmls = Vec::new();
     for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
         let p = e.map_err(|e| Error::io(dir, e))?.path();
@@ -938,14 +1014,7 @@ pub fn read_voc(dir: &Path, images: Option<&Path>) -> Result<Annotations> {
         ));
     }
     xmls.sort();
-    let images = xmls
-        .iter()
-        .map(|x| read_voc_file(x, &image_dir))
-        .collect::<Result<_>>()?;
-    Ok(Annotations {
-        source: dir.to_path_buf(),
-        images,
-    })
+    Ok(xmls)
 }
 
 fn child<'a>(node: roxmltree::Node<'a, 'a>, tag: &str) -> Option<roxmltree::Node<'a, 'a>> {

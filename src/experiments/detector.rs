@@ -14,9 +14,9 @@
 //!    object stays below `max_background_iou`, labelled background. A scene without objects
 //!    (a room known to hold none of the classes) gives background blocks only.
 
-use crate::experiments::config::{at_least_one, in_range};
 use crate::data::model_io::Model;
 use crate::data::Dataset;
+use crate::experiments::config::{at_least_one, in_range};
 use crate::vision::localize::{extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample};
 use anyhow::{Context, Result};
 use image::GrayImage;

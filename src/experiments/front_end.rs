@@ -320,7 +320,10 @@ mod tests {
                 "--pool-grid",
             ),
         ] {
-            let e = fe.apply(&mut features, &mut decoder).unwrap_err().to_string();
+            let e = fe
+                .apply(&mut features, &mut decoder)
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(says), "{e}");
         }
     }

@@ -23,6 +23,7 @@ pub mod bench;
 pub mod checkpoints;
 pub mod config;
 pub mod detector;
+pub mod evaluate;
 pub mod figures;
 pub mod front_end;
 pub mod localizer;

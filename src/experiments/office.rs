@@ -4,8 +4,8 @@
 
 use super::checkpoints::{dirs, NetworkCheckpoints};
 use super::detector::{detector_dataset, mining_rounds, BlockSampling, LabelledScene};
-use super::localizer::{bench_scenes, object_box, write_bench, BenchReport};
 use super::front_end::Prepared;
+use super::localizer::{bench_scenes, object_box, write_bench, BenchReport};
 use super::trained::{save_trained, train_and_evaluate_with};
 use super::{check_compatible, figures, load_dataset, Observer, RunOptions};
 use crate::data::{split_per_class, Dataset};
@@ -20,7 +20,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 mod config;
-pub use config::{DetectorConfig, DetectorConv, DetectorFeatures, OfficeData, OfficeExperiment, OfficeQuick};
+pub use config::{
+    DetectorConfig, DetectorConv, DetectorFeatures, OfficeData, OfficeExperiment, OfficeQuick,
+};
 
 /// The thesis' overall test accuracies (section 4.2).
 pub const THESIS_BEFORE: f64 = 0.715;

@@ -45,7 +45,7 @@ use super::front_end::{borrowed_config, FrontEnd, Prepared};
 use super::trained::{save_trained, train_and_evaluate_with};
 use super::{Observer, RunOptions};
 use crate::data::annotations::{
-    read_annotations, AnnotatedImage, Annotations, ClassMap, UniqueEntries,
+    read_annotations, read_voc_split, AnnotatedImage, Annotations, ClassMap, UniqueEntries,
 };
 use crate::data::Dataset;
 use crate::error::{excerpt, Error};
@@ -175,6 +175,10 @@ pub struct AnnotationSource {
     pub annotations: String,
     #[serde(default)]
     pub images: Option<String>,
+    /// A Pascal VOC split: only the images `ImageSets/Main/<split>.txt` lists (beside the
+    /// `annotations` folder, or inside a VOC set's root).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split: Option<String>,
 }
 
 /// Room photos with item lists (`room_scenes.json` of the IKEA data: `{"file": {"items":
@@ -427,7 +431,27 @@ pub struct RealDetectorReport {
     pub chosen_threshold: f64,
     /// One line per validation source at the chosen threshold.
     pub val: Vec<ValSummary>,
+    /// The test photos (`--test`), scored once at the chosen threshold.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub test: Option<TestSummary>,
     pub seconds: f64,
+}
+
+/// What `report.json` says of the test photos (`detector --test`): VOC AP@0.5 per class
+/// (difficult objects ignored), its mean and the search rate; the whole report is
+/// `test.json`, its precision-recall curves `test_pr.png`.
+#[derive(Serialize)]
+pub struct TestSummary {
+    pub annotations: String,
+    pub images: usize,
+    /// mAP@0.5: the mean AP of the classes with ground truth.
+    pub map: Option<f64>,
+    /// AP@0.5 of each detector class (`null` without ground truth).
+    pub ap: BTreeMap<String, Option<f64>>,
+    pub search_rate: Option<f64>,
+    /// Median milliseconds of finding every object of one photo (the AP pass).
+    pub median_ms_per_photo: Option<f64>,
+    pub summary: String,
 }
 
 #[derive(Serialize)]
@@ -467,7 +491,10 @@ fn read_source(
         Some(i) => Some(inside(root, i, origin)?),
         None => None,
     };
-    let mut annotations = read_annotations(&ann_path, images.as_deref())?;
+    let mut annotations = match &src.split {
+        Some(split) => read_voc_split(&ann_path, images.as_deref(), Some(split))?,
+        None => read_annotations(&ann_path, images.as_deref())?,
+    };
     annotations.rename_classes(&exp.class_map());
     if let Some(n) = max_images {
         annotations.images.truncate(n);
@@ -625,6 +652,7 @@ pub struct RealDetectorSummary {
 pub fn run(
     exp: &RealDetectorExperiment,
     data: &Path,
+    test: Option<&Path>,
     config_origin: &Path,
     opts: &RunOptions,
     obs: &mut dyn Observer,
@@ -704,15 +732,8 @@ pub fn run(
         network: "detector".into(),
     };
     obs.network("detector:");
-    let mut trained = train_and_evaluate_with(
-        &data_set,
-        None,
-        &network,
-        &features,
-        train_seed,
-        obs,
-        &ck,
-    )?;
+    let mut trained =
+        train_and_evaluate_with(&data_set, None, &network, &features, train_seed, obs, &ck)?;
     let mined = match &exp.mining {
         Some(m) => {
             let mut rng = ChaCha8Rng::seed_from_u64(mine_seed);
@@ -796,7 +817,25 @@ pub fn run(
             summary: annotated_summary(r),
         });
     }
+    let test = match test {
+        Some(path) => Some(score_test(
+            exp,
+            path,
+            &trained.model,
+            &localizer,
+            chosen,
+            bench_seed,
+            out,
+        )?),
+        None => {
+            // No test photos this time: an earlier run's scores are not this model's.
+            crate::io::remove_stale(&out.join("test.json"))?;
+            crate::io::remove_stale(&out.join("test_pr.png"))?;
+            None
+        }
+    };
     let report = RealDetectorReport {
+        test,
         classes: exp.classes.clone(),
         training_images: counts,
         train_photos: scenes.len(),
@@ -815,6 +854,62 @@ pub fn run(
     write_json(&out.join("report.json"), &report)?;
     opts.checkpoints.finish(&model_dirs)?;
     Ok(RealDetectorSummary { report, val })
+}
+
+/// Scores `model` on the test photos `path` (a VOC set or annotation folder: its `test` split
+/// when `ImageSets/Main/test.txt` is there, else every image; or any annotation file
+/// `localize-bench` reads) at the chosen threshold; writes `test.json` and `test_pr.png`.
+fn score_test(
+    exp: &RealDetectorExperiment,
+    path: &Path,
+    model: &crate::data::model_io::Model<f32>,
+    localizer: &LocalizerConfig,
+    threshold: f64,
+    seed: u64,
+    out: &Path,
+) -> Result<TestSummary> {
+    let voc = path.join("Annotations");
+    let lists = match voc.is_dir() {
+        true => path.join("ImageSets/Main/test.txt"),
+        false => path
+            .parent()
+            .unwrap_or(path)
+            .join("ImageSets/Main/test.txt"),
+    };
+    let mut ann = match (
+        path.is_dir() && !path.join(synth::SCENES_FILE).exists(),
+        lists.is_file(),
+    ) {
+        (true, true) => read_voc_split(path, None, Some("test"))?,
+        _ => read_annotations(path, None)?,
+    };
+    ann.rename_classes(&exp.class_map());
+    let cfg = LocalizerConfig {
+        threshold,
+        ..localizer.clone()
+    };
+    let r = bench_annotations(model, &ann, &cfg, &ApSettings::default(), seed, None)
+        .context("scoring the detector on the test photos")?;
+    write_annotated_bench(
+        &r,
+        Some(&out.join("test.json")),
+        Some(&out.join("test_pr.png")),
+    )?;
+    let ap = (exp.classes.iter())
+        .map(|c| {
+            let found = r.per_class.iter().find(|p| norm(&p.class) == norm(c));
+            (c.clone(), found.and_then(|p| p.ap50))
+        })
+        .collect();
+    Ok(TestSummary {
+        annotations: path.display().to_string(),
+        images: r.images,
+        map: r.mean_ap50,
+        ap,
+        search_rate: r.search_rate,
+        median_ms_per_photo: r.all_time_ms.as_ref().map(|s| s.median),
+        summary: annotated_summary(&r),
+    })
 }
 
 /// Refuses, before any work, a `[data]` path that would leave `data`.

@@ -6,9 +6,9 @@
 //! `REPORT.md` that puts each of the thesis' results beside ours, with the figures to look at
 //! first, and the same as one self-contained page, `REPORT.html`.
 
-use super::office::DetectorFeatures;
 use super::front_end::{ConvExperiment, FrontEnd};
 use super::localizer::BenchReport;
+use super::office::DetectorFeatures;
 use super::office::{
     table1_markdown, OfficeExperiment, OfficeInputs, Table1, THESIS_AFTER, THESIS_BEFORE,
 };

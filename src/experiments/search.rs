@@ -9,8 +9,8 @@
 
 use super::annotated::{annotated_summary, bench_annotations, write_annotated_bench, ApSettings};
 use super::localizer::{
-    any_input_side, background_class, background_warning, bench_scenes, bench_summary,
-    class_index, load_scene, model_localize, model_localize_all, write_bench, BACKGROUND,
+    any_input_side, background_class, background_warning, bench_scenes, bench_summary, class_index,
+    load_scene, model_localize, model_localize_all, write_bench, BACKGROUND,
 };
 use super::self_taught::{check_borrowed_from, features_used, FeaturesUsed};
 use super::Observer;
@@ -193,8 +193,7 @@ pub fn localize_photo(s: &PhotoSearch, obs: &mut dyn Observer) -> Result<String>
         write_png(p, &annotate(&scene, &det, &model.class_names))?;
     }
     if let Some(p) = &s.json {
-        let report =
-            LocalizeReport::new(&s.image, s.target.as_deref(), &det, &model.class_names);
+        let report = LocalizeReport::new(&s.image, s.target.as_deref(), &det, &model.class_names);
         write_json(p, &report)?;
     }
     Ok(line)
@@ -232,10 +231,17 @@ fn localize_every_object(
     for b in found.boxes.iter().take(SHOWN) {
         let k = &b.block;
         let (name, p) = (&names[b.class], b.score);
-        let _ = write!(text, "\n  {name} p = {p:.3} at x={} y={} w={} h={}", k.x, k.y, k.w, k.h);
+        let _ = write!(
+            text,
+            "\n  {name} p = {p:.3} at x={} y={} w={} h={}",
+            k.x, k.y, k.w, k.h
+        );
     }
     if let Some(p) = &s.out {
-        write_png(p, &annotate_all(&decoded.to_rgb8(), &found.boxes, &[], names))?;
+        write_png(
+            p,
+            &annotate_all(&decoded.to_rgb8(), &found.boxes, &[], names),
+        )?;
     }
     if let Some(p) = &s.json {
         let objects = (found.boxes.iter())
@@ -296,7 +302,11 @@ pub struct Bench {
 
 /// The borrowed features the model runs with: checked against `features_from` when given
 /// (refused unless they are its), else from the model's record; says so as `eval` does.
-fn bench_features(b: &Bench, model: &Model<f32>, obs: &mut dyn Observer) -> Result<Option<FeaturesUsed>> {
+fn bench_features(
+    b: &Bench,
+    model: &Model<f32>,
+    obs: &mut dyn Observer,
+) -> Result<Option<FeaturesUsed>> {
     let used = match &b.features_from {
         Some(dir) => Some(check_borrowed_from(model, &b.model, dir)?),
         None => features_used(&model.training),
@@ -339,7 +349,9 @@ pub fn bench(b: &Bench, obs: &mut dyn Observer) -> Result<String> {
     let mut inputs: Vec<&Path> = vec![b.model.as_path()];
     match &b.truth {
         GroundTruth::Scenes(dir) => inputs.push(dir),
-        GroundTruth::Annotations { path, images, ap, .. } => {
+        GroundTruth::Annotations {
+            path, images, ap, ..
+        } => {
             // The AP pass keeps every box above its threshold.
             let cfg = LocalizerConfig {
                 threshold: ap.threshold,

@@ -172,11 +172,7 @@ impl FeaturesRun {
     /// The run of `bidirnet features --data <data> [--config …]`: the `[data]` size and colour
     /// and the `[features]` table of `exp` (the CLI's default: `experiments/cifar10.toml`),
     /// with `o` on top, checked.
-    pub fn resolve(
-        exp: &TrainExperiment,
-        data: Vec<PathBuf>,
-        o: &FeaturesOptions,
-    ) -> Result<Self> {
+    pub fn resolve(exp: &TrainExperiment, data: Vec<PathBuf>, o: &FeaturesOptions) -> Result<Self> {
         if data.is_empty() {
             bail!("--data: give at least one image folder or CIFAR-10 batch folder");
         }

@@ -6,6 +6,7 @@
 use super::checkpoints::{CheckpointOptions, NetworkCheckpoints, CHECKPOINT_FILE};
 use super::config::{at_least_one, parse, Experiment};
 use super::front_end::FrontEnd;
+use super::front_end::Prepared;
 use super::{
     check_compatible, check_training_classes, load_dataset, load_dataset_split, Observer, Split,
 };
@@ -17,7 +18,6 @@ use crate::io::write_json;
 use crate::network::conv::ConvFeatures;
 use crate::network::stack::StackedNetwork;
 use crate::training::conv_finetune::{self, finetune_through_features};
-use super::front_end::Prepared;
 use crate::training::features::{learn_conv_features, transform_with_progress, FeaturesConfig};
 use crate::training::train::{
     evaluate, finetune_with, pretrain_with, Checkpointing, StageReport, TrainConfig,
@@ -576,7 +576,16 @@ pub fn run(
         network: "model".into(),
     };
     let (cfg, seed) = (&setup.network, setup.seed);
-    train_and_save(&train, test.as_ref(), cfg, &features, seed, reading, observer, &ck)
+    train_and_save(
+        &train,
+        test.as_ref(),
+        cfg,
+        &features,
+        seed,
+        reading,
+        observer,
+        &ck,
+    )
 }
 
 /// The training data (drawn per class when asked) and the test data, checked compatible.
@@ -587,9 +596,8 @@ fn read_train_test(
     let (size, channels) = (setup.size, setup.channels);
     let mut train = load_dataset(&files.data, files.labels.as_deref(), size, channels)?;
     if let Some(n) = files.train_per_class {
-        train = draw_per_class(&train, n, setup.seed).map_err(|e| {
-            anyhow::anyhow!("{}: --train-per-class {n}: {e}", files.data.display())
-        })?;
+        train = draw_per_class(&train, n, setup.seed)
+            .map_err(|e| anyhow::anyhow!("{}: --train-per-class {n}: {e}", files.data.display()))?;
     }
     let test = match &files.test {
         Some(p) => {

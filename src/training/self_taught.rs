@@ -247,9 +247,14 @@ impl PatchFeatures {
             )));
         }
         let mut header = Vec::new();
-        (&mut file).take(n).read_to_end(&mut header).map_err(|e| Error::io(&path, e))?;
+        (&mut file)
+            .take(n)
+            .read_to_end(&mut header)
+            .map_err(|e| Error::io(&path, e))?;
         if header.len() as u64 != n {
-            return Err(bad("not a valid safetensors file: its header is cut short".into()));
+            return Err(bad(
+                "not a valid safetensors file: its header is cut short".into()
+            ));
         }
         let value: serde_json::Value = serde_json::from_slice(&header)
             .map_err(|e| bad(format!("not a valid safetensors file: {e}")))?;
@@ -336,7 +341,8 @@ fn not_a_model_directory(dir: &Path, features_file: &Path) -> Result<()> {
 /// `path`, checked: its format, its version and its `[features]` ranges.
 fn parse_meta(text: Option<&str>, path: &Path) -> Result<FeaturesMeta> {
     let bad = |m: String| Error::format(path, m);
-    let text = text.ok_or_else(|| bad("not a features file (no bidirnet_features header)".into()))?;
+    let text =
+        text.ok_or_else(|| bad("not a features file (no bidirnet_features header)".into()))?;
     let value: serde_json::Value =
         serde_json::from_str(text).map_err(|e| bad(format!("invalid description: {e}")))?;
     if let Some(v) = value.get("format_version").and_then(|v| v.as_u64()) {

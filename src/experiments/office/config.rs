@@ -3,7 +3,9 @@
 //! (`[detector]`, with its conv front end `[detector.conv]`).
 
 use crate::error::{Error, Result};
-use crate::experiments::config::{at_least_one, check_quick_sizes, in_range, parse, synth_ok, Experiment};
+use crate::experiments::config::{
+    at_least_one, check_quick_sizes, in_range, parse, synth_ok, Experiment,
+};
 use crate::experiments::detector::{yes, MiningConfig};
 use crate::experiments::front_end::FrontEnd;
 use crate::training::features::{FeatureKind, FeaturesConfig};
