@@ -230,7 +230,12 @@ fn bad_annotations_are_one_line_errors_naming_file_and_entry() {
         e.contains("a.txt") && e.contains("line 1") && e.contains("unknown class id 3"),
         "{e}"
     );
+    // A box crossing the border is clipped to the image; one wholly outside it is refused.
     std::fs::write(&label, "0 0.95 0.5 0.2 0.1\n").unwrap();
+    let clipped = read_annotations(&d.join("data.yaml"), None).unwrap();
+    let b = &clipped.images[0].boxes[0];
+    assert_eq!((b.x, b.x + b.w), (136.0, 160.0), "{b:?}");
+    std::fs::write(&label, "0 1.2 0.5 0.2 0.1\n").unwrap();
     let e = read_annotations(&d.join("data.yaml"), None)
         .unwrap_err()
         .to_string();
@@ -793,4 +798,89 @@ fn detector_on_borrowed_rgb_sum_pooled_features_is_calibrated_and_records_them()
         std::fs::read(out.join("model/model.safetensors")).unwrap(),
         std::fs::read(again.join("model/model.safetensors")).unwrap()
     );
+}
+
+/// The photos of [`write_data_sets`] as a Pascal VOC set is shipped: `Annotations/`,
+/// `JPEGImages/` and the split lists of `ImageSets/Main/` (`val.txt` in the per-class form,
+/// an id and a flag a line).
+fn write_voc_set(data: &Path) -> std::path::PathBuf {
+    let set = data.join("vocset");
+    for sub in ["Annotations", "JPEGImages", "ImageSets/Main"] {
+        std::fs::create_dir_all(set.join(sub)).unwrap();
+    }
+    for id in ["a", "b", "c"] {
+        let xml = std::fs::read_to_string(data.join(format!("voc/{id}.xml"))).unwrap();
+        // Odd whitespace around the class name, as published sets have.
+        let xml = xml.replace("<name>light</name>", "<name>\n\t light </name>");
+        std::fs::write(set.join(format!("Annotations/{id}.xml")), xml).unwrap();
+        let png = format!("{id}.png");
+        std::fs::copy(data.join("images/val").join(&png), set.join("JPEGImages").join(&png)).unwrap();
+    }
+    let lists = [("train", "a\nb\n"), ("val", "b  1\nc -1\n"), ("test", "a\n")];
+    for (split, ids) in lists {
+        std::fs::write(set.join(format!("ImageSets/Main/{split}.txt")), ids).unwrap();
+    }
+    set
+}
+
+#[test]
+fn voc_split_lists_pick_their_photos_and_border_boxes_are_clipped() {
+    use bidirnet::data::annotations::read_voc_split;
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    write_data_sets(&data);
+    let set = write_voc_set(&data);
+    let names = |a: &Annotations| a.images.iter().map(|i| i.name.clone()).collect::<Vec<_>>();
+    // The set's root stands for its Annotations/ folder; a split keeps its list's order.
+    let val = read_voc_split(&set, None, Some("val")).unwrap();
+    assert_eq!(names(&val), ["b.png", "c.png"]);
+    assert_eq!(val.images[0].boxes[0].class, "light");
+    assert_eq!(names(&read_voc_split(&set, None, None).unwrap()).len(), 3);
+    std::fs::write(set.join("ImageSets/Main/bad.txt"), "a\nzz9\n").unwrap();
+    let e = read_voc_split(&set, None, Some("bad")).unwrap_err().to_string();
+    assert!(e.contains("bad.txt") && e.contains("line 2") && e.contains("zz9"), "{e}");
+    let e = read_voc_split(&set, None, Some("../x")).unwrap_err().to_string();
+    assert!(e.contains("no split name"), "{e}");
+    // a.png is 160 wide: a box reaching x = 200 is clipped to the image, not refused.
+    let a = set.join("Annotations/a.xml");
+    let xml = std::fs::read_to_string(&a).unwrap();
+    std::fs::write(&a, xml.replace("<xmax>138</xmax>", "<xmax>200</xmax>")).unwrap();
+    let train = read_voc_split(&set, None, Some("train")).unwrap();
+    let b = &train.images[0].boxes[0];
+    assert_eq!((b.x, b.x + b.w), (90.0, 160.0), "{b:?}");
+}
+
+#[test]
+fn detector_trains_on_voc_splits_and_scores_the_test_photos() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let data = d.join("data");
+    write_data_sets(&data);
+    let set = write_voc_set(&data);
+    let config = d.join("voc.toml");
+    let text = TINY_DETECTOR
+        .replace(
+            "annotations = \"coco.json\"\nimages = \"images/val\"",
+            "annotations = \"vocset\"\nsplit = \"train\"",
+        )
+        .replace(
+            "annotations = \"data.yaml\"",
+            "annotations = \"vocset/Annotations\"\nsplit = \"val\"",
+        );
+    std::fs::write(&config, text).unwrap();
+    let out = d.join("det");
+    let r = run_detector(&config, &data, &out, &["--test".as_ref(), set.as_os_str()]);
+    assert_eq!(r["train_photos"], 2, "{r}");
+    let test = &r["test"];
+    // The test split alone (a.png, one box), scored at the chosen threshold.
+    assert_eq!(test["images"], 1, "{r}");
+    assert!(test["map"].is_number(), "{r}");
+    assert!(test["ap"]["light"].is_number(), "{r}");
+    assert!(out.join("test.json").is_file() && out.join("test_pr.png").is_file());
+    let whole: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("test.json")).unwrap()).unwrap();
+    assert_eq!(whole["mean_ap50"], test["map"]);
+    // A run without --test leaves no earlier test scores beside its model.
+    let r = run_detector(&config, &data, &out, &[]);
+    assert!(r.get("test").is_none() && !out.join("test.json").exists(), "{r}");
 }
