@@ -160,7 +160,12 @@ pub struct RealData {
     /// Annotated training photos.
     pub train: Vec<AnnotationSource>,
     /// Annotated photos for choosing the threshold (and reported).
+    #[serde(default)]
     pub val: Vec<AnnotationSource>,
+    /// Instead of `val`: this share of the training photos, drawn with the seed, held out of
+    /// training to choose the threshold on (a set shipped with a training split only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_share: Option<f64>,
     /// More random background blocks from each training photo that holds no box of the
     /// classes (the annotations list every object, so all of such a photo is background),
     /// besides `[sampling] background_per_scene`.
@@ -320,14 +325,24 @@ impl Experiment for RealDetectorExperiment {
             ],
             &q.hidden_sizes,
         )?;
+        match (self.data.val.is_empty(), self.data.val_share) {
+            (true, None) => {
+                return bad("data: give [[data.val]] photos or a val_share of the training ones".into())
+            }
+            (false, Some(_)) => return bad("data.val_share and [[data.val]] exclude each other".into()),
+            (_, Some(s)) if !(s > 0.0 && s < 1.0) => {
+                return bad(format!("data.val_share must lie in (0, 1), got {s}"))
+            }
+            _ => {}
+        }
         if self.input_side < 8 || self.input_side > 256 {
             return bad(format!(
                 "input_side must be 8 to 256, got {}",
                 self.input_side
             ));
         }
-        if self.data.train.is_empty() || self.data.val.is_empty() {
-            return bad("data.train and data.val must name at least one annotation file".into());
+        if self.data.train.is_empty() {
+            return bad("data.train must name at least one annotation file".into());
         }
         if self.choose.thresholds.is_empty()
             || self
@@ -683,10 +698,22 @@ pub fn run(
         (rng.random(), rng.random(), rng.random(), rng.random());
     // Drawn after the others, so that a run without these options draws as before.
     let (augment_seed, calibration_seed): (u64, u64) = (rng.random(), rng.random());
+    let val_seed: u64 = rng.random();
 
     let train: Vec<Photos> = (exp.data.train.iter())
         .map(|s| read_source(data, s, exp, max_images, config_origin))
         .collect::<Result<_>>()?;
+    let (train, val_photos) = match exp.data.val_share {
+        Some(share) => {
+            let (kept, held) = hold_out(train, share, val_seed);
+            (kept, vec![held])
+        }
+        None => {
+            let val = (exp.data.val.iter())
+                .map(|s| read_source(data, s, exp, max_images, config_origin));
+            (train, val.map(|p| p.map(|p| p.annotations)).collect::<Result<_>>()?)
+        }
+    };
     let rooms = match &exp.data.rooms {
         Some(r) => negative_rooms(data, r, max_images, config_origin)?,
         None => vec![],
@@ -781,16 +808,8 @@ pub fn run(
         None => None,
     };
     save_trained(&trained, &model_dirs[0], "detector")?;
-    let (thresholds, chosen, val) = choose_and_report(
-        exp,
-        data,
-        config_origin,
-        &trained.model,
-        &localizer,
-        bench_seed,
-        max_images,
-        obs,
-    )?;
+    let (thresholds, chosen, val) =
+        choose_and_report(exp, &val_photos, &trained.model, &localizer, bench_seed, obs)?;
     // An earlier run of more validation sets wrote val_<i> files for i past this run's.
     for i in val.len().. {
         let (json, pr) = (
@@ -1023,6 +1042,45 @@ fn empty_scenes(rooms: &[GrayImage]) -> Vec<LabelledScene<'_>> {
         .collect()
 }
 
+/// The training photos less a `share` of them drawn with `seed` (at least one, never all),
+/// and those held out, as one annotation set (`[data] val_share`).
+fn hold_out(train: Vec<Photos>, share: f64, seed: u64) -> (Vec<Photos>, Annotations) {
+    let n: usize = train.iter().map(|p| p.gray.len()).sum();
+    let held = ((share * n as f64).round() as usize).clamp(1, n.saturating_sub(1).max(1));
+    let mut order: Vec<usize> = (0..n).collect();
+    rand::seq::SliceRandom::shuffle(&mut order[..], &mut ChaCha8Rng::seed_from_u64(seed));
+    let mut out = vec![false; n];
+    for &i in &order[..held] {
+        out[i] = true;
+    }
+    let source = train.first().map(|p| p.annotations.source.clone()).unwrap_or_default();
+    let mut val = Annotations {
+        source,
+        images: vec![],
+    };
+    let mut flags = out.into_iter();
+    let kept = (train.into_iter())
+        .map(|p| {
+            let (mut images, mut gray) = (vec![], vec![]);
+            for (img, g) in p.annotations.images.into_iter().zip(p.gray) {
+                match flags.next() == Some(true) {
+                    true => val.images.push(img),
+                    false => {
+                        images.push(img);
+                        gray.push(g);
+                    }
+                }
+            }
+            let annotations = Annotations {
+                images,
+                ..p.annotations
+            };
+            Photos { annotations, gray }
+        })
+        .collect();
+    (kept, val)
+}
+
 /// The training photos, and the `[calibration] photos` share of them drawn with `seed` and
 /// held out (in their order; none without `[calibration]`).
 fn split_for_calibration<'a>(
@@ -1165,17 +1223,12 @@ fn calibrate_detector(
 #[allow(clippy::too_many_arguments)]
 fn choose_and_report(
     exp: &RealDetectorExperiment,
-    data: &Path,
-    origin: &Path,
+    val: &[Annotations],
     model: &crate::data::model_io::Model<f32>,
     localizer: &LocalizerConfig,
     seed: u64,
-    max_images: Option<usize>,
     obs: &mut dyn Observer,
 ) -> Result<(Vec<ThresholdRate>, f64, Vec<AnnotatedReport>)> {
-    let val: Vec<Annotations> = (exp.data.val.iter())
-        .map(|s| read_source(data, s, exp, max_images, origin).map(|p| p.annotations))
-        .collect::<Result<_>>()?;
     let mut thresholds: Vec<f64> = exp.choose.thresholds.clone();
     thresholds.sort_by(|a, b| b.total_cmp(a));
     // (search rate, threshold) of the best threshold so far. Only the searches depend on the
