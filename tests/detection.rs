@@ -883,4 +883,37 @@ fn detector_trains_on_voc_splits_and_scores_the_test_photos() {
     // A run without --test leaves no earlier test scores beside its model.
     let r = run_detector(&config, &data, &out, &[]);
     assert!(r.get("test").is_none() && !out.join("test.json").exists(), "{r}");
+
+    // A set with a training split only: half of it (one photo) chooses the threshold.
+    let text = std::fs::read_to_string(&config).unwrap();
+    let held = text.replace(
+        "[[data.val]]\nannotations = \"vocset/Annotations\"\nsplit = \"val\"\n",
+        "",
+    );
+    let held = held.replace("[data]\n", "[data]\nval_share = 0.5\n");
+    assert_ne!(held, text);
+    std::fs::write(&config, &held).unwrap();
+    let r = run_detector(&config, &data, &d.join("held"), &[]);
+    assert_eq!(r["train_photos"], 1, "{r}");
+    let val: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("held/val_0.json")).unwrap()).unwrap();
+    assert_eq!(val["images"], 1, "{val}");
+    // Both, or neither, is refused before any work.
+    for (text, says) in [
+        (held.replace("val_share = 0.5", "val_share = 1.5"), "val_share must lie in (0, 1)"),
+        (held.replace("val_share = 0.5\n", ""), "val_share of the training ones"),
+    ] {
+        std::fs::write(&config, text).unwrap();
+        let o = command()
+            .args(["detector", "--quiet", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(d.join("refused"))
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(says), "{e}");
+    }
 }
