@@ -10,6 +10,7 @@
 //! patches W_zca·(x − μ) have covariance U·diag(λ/(λ + ε))·Uᵀ: the identity on the directions
 //! whose variance is well above ε, shrunk on those below it.
 
+use super::dictionary::{random_patches, spherical_kmeans, Dictionary, KMEANS_BLOCK};
 use super::report::StageReport;
 use super::train::{train_autoencoder, TrainObserver};
 use crate::error::{Error, Result};
@@ -25,6 +26,13 @@ use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+/// The k-means' default iterations (Coates & Ng's OMP-1 code runs 10).
+pub const DICTIONARY_ITERATIONS: usize = 10;
+
+fn is_default_dictionary_iterations(n: &usize) -> bool {
+    *n == DICTIONARY_ITERATIONS
+}
 
 /// Which front end turns an image into the network's input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -77,7 +85,15 @@ pub struct FeaturesConfig {
     /// The soft threshold's polarity split (2K maps).
     #[serde(skip_serializing_if = "is_false")]
     pub split: bool,
-    /// Random patches the auto-encoder learns from.
+    /// Where the K filters come from: the sparse auto-encoder (the default), spherical
+    /// k-means (OMP-1) or random patches, all on the whitened patches
+    /// ([`super::dictionary`]).
+    #[serde(skip_serializing_if = "Dictionary::is_sparse_ae")]
+    pub dictionary: Dictionary,
+    /// The k-means' iterations (at most: it stops when no assignment changes).
+    #[serde(skip_serializing_if = "is_default_dictionary_iterations")]
+    pub dictionary_iterations: usize,
+    /// Random patches the dictionary learns from.
     pub patches: usize,
     /// The patch auto-encoder: ρ, β, λ (its decoder is always `purelin`).
     pub sparsity_target: f64,
@@ -114,6 +130,8 @@ impl Default for FeaturesConfig {
             encoder: Encoder::Sigmoid,
             threshold: 0.0,
             split: false,
+            dictionary: Dictionary::SparseAe,
+            dictionary_iterations: DICTIONARY_ITERATIONS,
             patches: 20_000,
             sparsity_target: 0.035,
             sparsity_weight: 5.0,
@@ -162,6 +180,17 @@ impl FeaturesConfig {
             Some(0) => return bad("pool_grid must be at least 1".into()),
             _ => {}
         }
+        if self.dictionary_iterations == 0 {
+            return bad("dictionary_iterations must be at least 1".into());
+        }
+        if !self.dictionary.is_sparse_ae() && self.patches < self.features {
+            return bad(format!(
+                "patches ({}) must be at least features ({}) for the {} dictionary",
+                self.patches,
+                self.features,
+                self.dictionary.name()
+            ));
+        }
         if self.patches < 2 {
             return bad(format!("patches must be at least 2, got {}", self.patches));
         }
@@ -187,9 +216,17 @@ impl FeaturesConfig {
         let k = self.features as u64;
         let (mh, mw) = g.map_size();
         let positions = (mh as u64).saturating_mul(mw as u64);
-        let patches = (self.patches as u64)
-            .saturating_mul(d.saturating_add(k))
-            .saturating_mul(3);
+        let patches = match self.dictionary {
+            // Raw, whitened and the auto-encoder's activations.
+            Dictionary::SparseAe => (self.patches as u64)
+                .saturating_mul(d.saturating_add(k))
+                .saturating_mul(3),
+            // Raw and whitened f32, the whitening's two f64 copies, one block of S.
+            _ => (self.patches as u64)
+                .saturating_mul(d)
+                .saturating_mul(6)
+                .saturating_add(k.saturating_mul(KMEANS_BLOCK as u64 + 4 * d)),
+        };
         let zca = d.saturating_mul(d).saturating_mul(4);
         let history = 2 * self.optimizer.lbfgs_history as u64 + 6;
         let theta = k
@@ -351,19 +388,12 @@ pub fn learn_patches(
     let (zca_mean, zca_matrix) = zca(patches.view(), cfg.zca_epsilon)?;
     let white = (&patches - &zca_mean).dot(&zca_matrix.t());
     drop(patches);
-    let (ae, report) = train_autoencoder(
-        white.view(),
-        &cfg.patch_params(),
-        &cfg.optimizer,
-        "patch features",
-        rng,
-        observer,
-    )?;
+    let (weights, bias, report) = learn_dictionary(white.view(), cfg, rng, observer)?;
     let parts = ConvParts {
         zca_mean,
         zca: zca_matrix,
-        weights: ae.w1,
-        bias: ae.b1,
+        weights,
+        bias,
         feature_mean: Array1::zeros(0),
         feature_std: Array1::zeros(0),
     };
@@ -372,6 +402,52 @@ pub fn learn_patches(
         parts,
         report,
     })
+}
+
+/// The K filters W (K, p²c) and biases b (K) that `cfg.dictionary` learns on the whitened
+/// patches `white` (N, p²c): the sparse auto-encoder's encoder, or a k-means or random-patch
+/// dictionary D with b = 0 (the soft threshold ignores b and scales W to unit norm anyway;
+/// D's rows already are). Random patches learn nothing: their report has no iterations.
+fn learn_dictionary(
+    white: ArrayView2<f32>,
+    cfg: &FeaturesConfig,
+    rng: &mut impl Rng,
+    observer: &mut dyn TrainObserver,
+) -> Result<(Array2<f32>, Array1<f32>, StageReport)> {
+    let k = cfg.features;
+    let (d, report) = match cfg.dictionary {
+        Dictionary::SparseAe => {
+            let (ae, report) = train_autoencoder(
+                white,
+                &cfg.patch_params(),
+                &cfg.optimizer,
+                "patch features",
+                rng,
+                observer,
+            )?;
+            return Ok((ae.w1, ae.b1, report));
+        }
+        Dictionary::Kmeans => spherical_kmeans(white, k, cfg.dictionary_iterations, rng, observer)?,
+        Dictionary::RandomPatches => {
+            let clock = std::time::Instant::now();
+            let d = random_patches(white, k, rng)?;
+            let report = StageReport {
+                stage: "patch features".into(),
+                optimizer: "random patches".into(),
+                optimization: crate::optim::OptimReport {
+                    iterations: 0,
+                    evaluations: 0,
+                    initial_cost: 0.0,
+                    final_cost: 0.0,
+                    stop: crate::optim::StopReason::MaxIterations,
+                    history: Vec::new(),
+                },
+                seconds: clock.elapsed().as_secs_f64(),
+            };
+            (d, report)
+        }
+    };
+    Ok((d, Array1::zeros(k), report))
 }
 
 /// The transform of `parts` (their statistics ignored) on geometry `g`, with the mean and σ
@@ -563,5 +639,63 @@ mod tests {
         };
         let err = learn_conv_features(images.view(), (10, 12, 3), &wide, &mut rng, &mut Silent);
         assert!(err.unwrap_err().to_string().contains("exceeds"));
+    }
+    #[test]
+    fn kmeans_and_random_dictionaries_feed_the_same_soft_threshold_encoder() {
+        // Images the size of one patch: one position, one pooling cell, so each pooled
+        // value is the encoder on that patch, max(0, ±d·x̃ − α) with x̃ = W_zca(x̂ − μ).
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let images =
+            Array2::from_shape_simple_fn((40, 4 * 4 * 3), || rng.random_range(0.0f32..1.0));
+        for dictionary in [Dictionary::Kmeans, Dictionary::RandomPatches] {
+            let cfg = FeaturesConfig {
+                kind: FeatureKind::Conv,
+                patch_size: 4,
+                features: 5,
+                grid: 1,
+                pooling: Pooling::Sum,
+                encoder: Encoder::SoftThreshold,
+                threshold: 0.25,
+                split: true,
+                patches: 200,
+                dictionary,
+                ..FeaturesConfig::default()
+            };
+            let learned =
+                learn_conv_features(images.view(), (4, 4, 3), &cfg, &mut rng, &mut Silent).unwrap();
+            let parts = &learned.features.parts;
+            assert_eq!(parts.bias, Array1::<f32>::zeros(5));
+            for row in parts.weights.rows() {
+                assert!(
+                    (row.dot(&row) - 1.0).abs() < 1e-5,
+                    "{dictionary:?}: unit atoms"
+                );
+            }
+            let pooled = learned.features.pooled(images.view());
+            let mut x = images.clone();
+            normalize_contrast(&mut x, cfg.contrast_epsilon);
+            let white = (&x - &parts.zca_mean).dot(&parts.zca.t());
+            let s = white.dot(&parts.weights.t()); // (40, K)
+            for i in 0..40 {
+                for k in 0..5 {
+                    let want = [(s[[i, k]] - 0.25).max(0.0), (-s[[i, k]] - 0.25).max(0.0)];
+                    let got = [pooled[[i, k]], pooled[[i, 5 + k]]];
+                    for (g, w) in got.iter().zip(want) {
+                        assert!((g - w).abs() < 1e-4, "{dictionary:?} [{i},{k}]: {g} vs {w}");
+                    }
+                }
+            }
+        }
+        // The default (the sparse auto-encoder) writes neither new key, so the configs
+        // recorded in earlier models and features directories are unchanged.
+        let json = serde_json::to_string(&FeaturesConfig::default()).unwrap();
+        assert!(!json.contains("dictionary"), "{json}");
+        let km: FeaturesConfig =
+            toml::from_str("dictionary = \"kmeans\"\ndictionary_iterations = 3").unwrap();
+        assert_eq!(
+            (km.dictionary, km.dictionary_iterations),
+            (Dictionary::Kmeans, 3)
+        );
+        assert!(toml::from_str::<FeaturesConfig>("dictionary = \"omp\"").is_err());
     }
 }
