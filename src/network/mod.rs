@@ -9,6 +9,7 @@
 //! - [`conv`]: convolutional features (patch encoder, whitening folded in, pooling);
 //! - [`conv_finetune`]: fine-tuning through the convolutional features (the filters with the network);
 //! - [`stack`]: the stacked network and its fine-tuning cost;
+//! - [`svm`]: one-vs-all L2-SVM heads by dual coordinate descent (liblinear's solver);
 //! - [`inference`]: repeated inference with the weights packed once;
 //! - [`gradcheck`]: the numerical gradient check (central differences).
 
@@ -22,3 +23,4 @@ pub mod objective;
 pub mod params;
 pub mod softmax;
 pub mod stack;
+pub mod svm;

@@ -23,6 +23,7 @@ use crate::kernels::precision::Precision;
 use crate::kernels::real::Real;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
+use crate::network::objective::Objective;
 use crate::network::softmax::{HeadLoss, Softmax, SoftmaxObjective};
 use crate::network::stack::{FinetuneDecay, FinetuneObjective, StackedNetwork};
 use crate::optim::{minimize_resumable, OptimState, OptimizerConfig, Progress, Snapshot};
@@ -56,6 +57,13 @@ pub struct TrainConfig {
     /// one-vs-all squared hinge (L2-SVM); fine-tuning always uses the cross-entropy.
     #[serde(skip_serializing_if = "HeadLoss::is_cross_entropy")]
     pub head_loss: HeadLoss,
+    /// How the head's own training is solved: by the `softmax` optimizer on the primal (the
+    /// default), or, for `head_loss = "squared_hinge"`, by dual coordinate descent
+    /// ([`crate::network::svm`]: `softmax.max_iterations` epochs at most, each class stopping
+    /// when its projected gradient's ‖·‖∞ is at most `softmax.grad_tol`; the bias is decayed
+    /// with the weights, as liblinear's).
+    #[serde(skip_serializing_if = "HeadSolver::is_optimizer")]
+    pub head_solver: HeadSolver,
     /// λ on the encoder weights during fine-tuning (UFLDL: 0).
     pub finetune_encoder_weight_decay: f64,
     /// Optimizer of each auto-encoder.
@@ -95,6 +103,7 @@ impl Default for TrainConfig {
             decoder: Transfer::Logsig,
             softmax_weight_decay: 1e-4,
             head_loss: HeadLoss::CrossEntropy,
+            head_solver: HeadSolver::Optimizer,
             finetune_encoder_weight_decay: 0.0,
             pretrain: opt(400),
             softmax: opt(400),
@@ -177,9 +186,39 @@ impl TrainConfig {
                 )));
             }
         }
+        if self.head_solver == HeadSolver::DualCd {
+            if self.head_loss != HeadLoss::SquaredHinge {
+                return Err(Error::InvalidParameter(
+                    "head_solver = \"dual_cd\" needs head_loss = \"squared_hinge\"".into(),
+                ));
+            }
+            if self.softmax_weight_decay <= 0.0 {
+                return Err(Error::InvalidParameter(
+                    "head_solver = \"dual_cd\" needs softmax_weight_decay > 0".into(),
+                ));
+            }
+        }
         self.pretrain.validate()?;
         self.softmax.validate()?;
         self.finetune.validate()
+    }
+}
+
+/// How the head is trained (`[network] head_solver`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadSolver {
+    /// The `softmax` optimizer (L-BFGS, SCG or Adam) on the primal cost.
+    #[default]
+    Optimizer,
+    /// One-vs-all L2-SVMs by dual coordinate descent (Hsieh et al., ICML 2008).
+    DualCd,
+}
+
+impl HeadSolver {
+    /// The default (for `skip_serializing_if`).
+    pub fn is_optimizer(&self) -> bool {
+        *self == HeadSolver::Optimizer
     }
 }
 
@@ -542,6 +581,7 @@ pub fn train_softmax<F: Real>(
         classes,
         weight_decay,
         loss: HeadLoss::CrossEntropy,
+        solver: HeadSolver::Optimizer,
         optimizer,
     };
     head.run(
@@ -559,6 +599,7 @@ struct SoftmaxStage<'a> {
     classes: usize,
     weight_decay: f64,
     loss: HeadLoss,
+    solver: HeadSolver,
     optimizer: &'a OptimizerConfig,
 }
 
@@ -572,6 +613,9 @@ impl SoftmaxStage<'_> {
         ck: &mut Checkpointing<'_, F>,
     ) -> Result<(Softmax<F>, StageReport)> {
         let (d, k) = (features.ncols(), self.classes);
+        if self.solver == HeadSolver::DualCd {
+            return self.run_dual_cd(index, features, rng, observer, ck);
+        }
         let mut objective = SoftmaxObjective::new(features, self.labels, k, self.weight_decay)?
             .with_loss(self.loss);
         let init = |r: &mut R| Softmax::<F>::init(d, k, r).to_theta();
@@ -586,6 +630,86 @@ impl SoftmaxStage<'_> {
             ck,
         )?;
         Ok((Softmax::from_theta(&theta, d, k), report))
+    }
+
+    /// The head as one-vs-all L2-SVMs by dual coordinate descent
+    /// ([`crate::network::svm::dual_cd`]), checkpointed at its end like an optimizer's stage
+    /// (an interrupted one is repeated). The report's history is the dual bound after each
+    /// epoch; its final cost is the primal Σ_c J_c at the solution (the head's squared-hinge
+    /// cost plus (λ/2)‖b‖²), its initial cost that at w̄ = 0 (one per class).
+    fn run_dual_cd<F: Real, R: ResumableRng>(
+        &self,
+        index: usize,
+        features: ArrayView2<F>,
+        rng: &mut R,
+        observer: &mut dyn TrainObserver,
+        ck: &mut Checkpointing<'_, F>,
+    ) -> Result<(Softmax<F>, StageReport)> {
+        const NAME: &str = "softmax";
+        let (d, k, lambda) = (features.ncols(), self.classes, self.weight_decay);
+        if let Begin::Done(done) = ck.begin(index, NAME, d * k + k, rng)? {
+            return Ok((Softmax::from_theta(&done.theta, d, k), done.report));
+        }
+        let max_epochs = self.optimizer.max_iterations;
+        observer.stage_start(NAME, max_epochs);
+        let start = Instant::now();
+        let mut stopped = None;
+        let solution = crate::network::svm::dual_cd(
+            features,
+            self.labels,
+            k,
+            (lambda, max_epochs, self.optimizer.grad_tol),
+            rng,
+            &mut |epoch, bound, pg| {
+                let p = Progress {
+                    iteration: epoch,
+                    max_iterations: max_epochs,
+                    evaluations: epoch,
+                    cost: bound,
+                    grad_norm: pg,
+                };
+                observer.iteration(NAME, &p);
+                if observer.interrupted() {
+                    stopped = Some(epoch);
+                }
+                stopped.is_none()
+            },
+        )?;
+        if let Some(epoch) = stopped {
+            return Err(Error::Interrupted(format!(
+                "{NAME}: interrupted at epoch {epoch}"
+            )));
+        }
+        let head = Softmax {
+            w: solution.w.slice(ndarray::s![.., ..d]).mapv(|v| F::lit(v)),
+            b: solution.w.column(d).mapv(|v| F::lit(v)),
+        };
+        let theta = head.to_theta();
+        let mut primal = SoftmaxObjective::new(features, self.labels, k, lambda)?
+            .with_loss(HeadLoss::SquaredHinge);
+        let mut grad = vec![F::zero(); theta.len()];
+        let bias_decay = 0.5 * lambda * head.b.iter().map(|b| b.as_f64().powi(2)).sum::<f64>();
+        let final_cost = primal.cost_grad(&theta, &mut grad).as_f64() + bias_decay;
+        let epochs = solution.epochs.iter().copied().max().unwrap_or(0);
+        let report = StageReport {
+            stage: NAME.to_string(),
+            optimizer: "dual_cd".to_string(),
+            optimization: crate::optim::OptimReport {
+                iterations: epochs,
+                evaluations: epochs,
+                initial_cost: k as f64,
+                final_cost,
+                stop: match solution.epochs.iter().any(|&e| e == max_epochs) {
+                    true => crate::optim::StopReason::MaxIterations,
+                    false => crate::optim::StopReason::GradientTolerance,
+                },
+                history: solution.dual_bound,
+            },
+            seconds: start.elapsed().as_secs_f64(),
+        };
+        ck.end(&theta, &report, rng.save_state())?;
+        observer.stage_end(NAME, &report);
+        Ok((head, report))
     }
 }
 
@@ -647,6 +771,7 @@ pub fn pretrain_with<F: Real, R: ResumableRng>(
         classes,
         weight_decay: cfg.softmax_weight_decay,
         loss: cfg.head_loss,
+        solver: cfg.head_solver,
         optimizer: &cfg.softmax,
     };
     let index = cfg.hidden_sizes.len();

@@ -1,0 +1,502 @@
+//! One-vs-all L2-loss linear SVMs solved by dual coordinate descent (Hsieh, Chang, Lin,
+//! Keerthi & Sundararajan, "A Dual Coordinate Descent Method for Large-scale Linear SVM",
+//! ICML 2008, Algorithm 1 with the L2 loss; liblinear's `-s 1` solver, without shrinking).
+//!
+//! The head's squared-hinge cost ([`super::softmax`]), class by class, with the bias as one
+//! more feature x̄ = [x, 1] decayed with the weights (liblinear's `-B 1`), tᵢ = ±1:
+//!
+//! ```text
+//! J_c(w̄) = (1/N) Σᵢ max(0, 1 − tᵢ w̄·x̄ᵢ)² + (λ/2)‖w̄‖²  =  λ·P(w̄),
+//! P(w̄)   = ½‖w̄‖² + C Σᵢ max(0, 1 − tᵢ w̄·x̄ᵢ)²,            C = 1/(λN)
+//! D(α)   = ½‖Σᵢ αᵢ tᵢ x̄ᵢ‖² + Σᵢ αᵢ²/(4C) − Σᵢ αᵢ,  α ≥ 0;  w̄(α) = Σᵢ αᵢ tᵢ x̄ᵢ,
+//! ```
+//!
+//! and min P = −min D. One coordinate step on αᵢ, with Q̄ᵢᵢ = ‖x̄ᵢ‖² + 1/(2C):
+//!
+//! ```text
+//! G = tᵢ w̄·x̄ᵢ − 1 + αᵢ/(2C);   PG = min(G, 0) if αᵢ = 0, else G
+//! αᵢ ← max(αᵢ − G/Q̄ᵢᵢ, 0);     w̄ ← w̄ + Δαᵢ tᵢ x̄ᵢ
+//! ```
+//!
+//! Each epoch visits the examples in a fresh permutation drawn from the RNG passed in, the
+//! same for every class; a class stops once an epoch's max |PG| is at most the tolerance.
+//! Each pass reads an example once for a block of classes (one dot product and one update
+//! per class), the blocks run in parallel, and every class' arithmetic is its own, in the
+//! permutation's order: the bits do not depend on the thread count. w̄ and α are kept in
+//! f64 (the features may be f32).
+
+use crate::error::{Error, Result};
+use crate::kernels::dispatch::KernelPath;
+use crate::kernels::real::Real;
+use crate::network::objective::{BatchObjective, Objective};
+use crate::network::softmax::check_labels;
+use ndarray::{Array1, Array2, ArrayView2};
+use rand::seq::SliceRandom;
+use rand::Rng;
+use rayon::prelude::*;
+
+/// The primal P(w̄)·λ = J_c of one class (the module header), θ = [w (d), b], on f64
+/// features: what the dual solver minimizes, for gradient checks and direct solves.
+pub struct SvmPrimal<'a> {
+    /// (N, d)
+    pub features: ArrayView2<'a, f64>,
+    /// tᵢ = ±1.
+    pub targets: &'a [f64],
+    /// λ.
+    pub weight_decay: f64,
+    /// The loss term alone (λ = 0 also drops the L2 term: for checks term by term).
+    pub with_loss: bool,
+}
+
+impl Objective<f64> for SvmPrimal<'_> {
+    fn num_params(&self) -> usize {
+        self.features.ncols() + 1
+    }
+    fn cost_grad(&mut self, theta: &[f64], grad: &mut [f64]) -> f64 {
+        let all: Vec<usize> = (0..self.features.nrows()).collect();
+        self.cost_grad_batch(theta, grad, &all)
+    }
+}
+
+impl BatchObjective<f64> for SvmPrimal<'_> {
+    fn num_examples(&self) -> usize {
+        self.features.nrows()
+    }
+    fn cost_grad_batch(&mut self, theta: &[f64], grad: &mut [f64], rows: &[usize]) -> f64 {
+        let (d, n) = (self.features.ncols(), rows.len() as f64);
+        let (w, b) = (&theta[..d], theta[d]);
+        // ∂/∂θ of (λ/2)‖θ‖² is λθ.
+        let mut cost = 0.5 * self.weight_decay * theta.iter().map(|v| v * v).sum::<f64>();
+        grad.iter_mut()
+            .zip(theta)
+            .for_each(|(g, t)| *g = self.weight_decay * t);
+        if !self.with_loss {
+            return cost;
+        }
+        // (1/N) Σ ξᵢ², ξᵢ = max(0, 1 − tᵢ(w·xᵢ + b));  ∂/∂θ = −(2/N) Σ ξᵢ tᵢ x̄ᵢ.
+        for &i in rows {
+            let (x, t) = (self.features.row(i), self.targets[i]);
+            let z = x.iter().zip(w).map(|(a, b)| a * b).sum::<f64>() + b;
+            let xi = (1.0 - t * z).max(0.0);
+            cost += xi * xi / n;
+            let s = -2.0 * xi * t / n;
+            grad[..d].iter_mut().zip(x).for_each(|(g, a)| *g += s * a);
+            grad[d] += s;
+        }
+        cost
+    }
+}
+
+/// What [`dual_cd`] solved: every class' w̄ and α, and how it went.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DualCdSolution {
+    /// Row c: w̄_c = [w_c, b_c].  (classes, d + 1)
+    pub w: Array2<f64>,
+    /// Row c: α of class c.  (classes, N)
+    pub alpha: Array2<f64>,
+    /// The epochs each class ran.
+    pub epochs: Vec<usize>,
+    /// After each epoch: Σ_c λ·(−D_c(α_c)), a lower bound of min Σ_c J_c that rises to it.
+    pub dual_bound: Vec<f64>,
+    /// After each epoch: the largest max |PG| of the classes still running.
+    pub max_projected_gradient: Vec<f64>,
+}
+
+/// The state of one class.
+struct ClassState {
+    target_class: usize,
+    w: Vec<f64>,
+    alpha: Vec<f64>,
+    running: bool,
+    epochs: usize,
+    max_pg: f64,
+}
+
+/// Solves the one-vs-all L2-SVMs of `labels` (classes 0..`classes`) on `features` (N, d)
+/// with weight decay λ > 0: at most `max_epochs` epochs, a class stopping when its max |PG|
+/// is at most `tolerance` (liblinear's ε, 0.1 by default there). `each_epoch(epoch, bound,
+/// max |PG|)` returns `false` to stop (an interrupt).
+pub fn dual_cd<F: Real>(
+    features: ArrayView2<F>,
+    labels: &[usize],
+    classes: usize,
+    (weight_decay, max_epochs, tolerance): (f64, usize, f64),
+    rng: &mut impl Rng,
+    each_epoch: &mut dyn FnMut(usize, f64, f64) -> bool,
+) -> Result<DualCdSolution> {
+    check_labels(features.nrows(), labels, classes)?;
+    if !(weight_decay.is_finite() && weight_decay > 0.0) {
+        return Err(Error::InvalidParameter(format!(
+            "the dual solver needs a softmax weight decay λ > 0, got {weight_decay}"
+        )));
+    }
+    if !features.is_standard_layout() {
+        return Err(Error::Shape("dual_cd needs row-major features".into()));
+    }
+    let (n, d) = features.dim();
+    let c = 1.0 / (weight_decay * n as f64);
+    let diag = 1.0 / (2.0 * c);
+    // Q̄ᵢᵢ = ‖xᵢ‖² + 1 (the bias feature) + 1/(2C)
+    let q: Vec<f64> = features
+        .rows()
+        .into_iter()
+        .map(|x| {
+            let x = x.as_slice().expect("row-major");
+            x.iter().map(|v| v.as_f64() * v.as_f64()).sum::<f64>() + 1.0 + diag
+        })
+        .collect();
+    let mut states: Vec<ClassState> = (0..classes)
+        .map(|k| ClassState {
+            target_class: k,
+            w: vec![0.0; d + 1],
+            alpha: vec![0.0; n],
+            running: true,
+            epochs: 0,
+            max_pg: 0.0,
+        })
+        .collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    let block = classes.div_ceil(rayon::current_num_threads().max(1)).max(1);
+    let (mut bound, mut max_pgs) = (Vec::new(), Vec::new());
+    for epoch in 1..=max_epochs {
+        order.shuffle(rng);
+        states.par_chunks_mut(block).for_each(|chunk| {
+            for s in chunk.iter_mut().filter(|s| s.running) {
+                s.max_pg = 0.0;
+            }
+            for &i in &order {
+                let x = features.row(i);
+                let x = x.as_slice().expect("row-major");
+                for s in chunk.iter_mut().filter(|s| s.running) {
+                    let t = if labels[i] == s.target_class {
+                        1.0
+                    } else {
+                        -1.0
+                    };
+                    let (w, bias) = s.w.split_at_mut(d);
+                    let a = s.alpha[i];
+                    let g = t * (dot_mixed(x, w) + bias[0]) - 1.0 + a * diag;
+                    let pg = if a == 0.0 { g.min(0.0) } else { g };
+                    s.max_pg = s.max_pg.max(pg.abs());
+                    if pg != 0.0 {
+                        let new = (a - g / q[i]).max(0.0);
+                        let step = (new - a) * t;
+                        s.alpha[i] = new;
+                        axpy_mixed(w, step, x);
+                        bias[0] += step;
+                    }
+                }
+            }
+            for s in chunk.iter_mut().filter(|s| s.running) {
+                s.epochs = epoch;
+                s.running = s.max_pg > tolerance;
+            }
+        });
+        let b: f64 = states
+            .iter()
+            .map(|s| -weight_decay * dual_objective(&s.w, &s.alpha, c))
+            .sum();
+        let pg = states
+            .iter()
+            .filter(|s| s.epochs == epoch)
+            .map(|s| s.max_pg)
+            .fold(0.0, f64::max);
+        bound.push(b);
+        max_pgs.push(pg);
+        if !each_epoch(epoch, b, pg) || states.iter().all(|s| !s.running) {
+            break;
+        }
+    }
+    let mut w = Array2::zeros((classes, d + 1));
+    let mut alpha = Array2::zeros((classes, n));
+    for (k, s) in states.iter().enumerate() {
+        w.row_mut(k).assign(&Array1::from(s.w.clone()));
+        alpha.row_mut(k).assign(&Array1::from(s.alpha.clone()));
+    }
+    Ok(DualCdSolution {
+        w,
+        alpha,
+        epochs: states.iter().map(|s| s.epochs).collect(),
+        dual_bound: bound,
+        max_projected_gradient: max_pgs,
+    })
+}
+
+/// D(α) = ½‖w̄‖² + Σ αᵢ²/(4C) − Σ αᵢ, with w̄ = w̄(α) as the solver keeps it.
+pub fn dual_objective(w: &[f64], alpha: &[f64], c: f64) -> f64 {
+    0.5 * w.iter().map(|v| v * v).sum::<f64>()
+        + alpha.iter().map(|a| a * a).sum::<f64>() / (4.0 * c)
+        - alpha.iter().sum::<f64>()
+}
+
+/// Σ xᵢ·wᵢ in f64 (x in F), in 8 interleaved lanes combined pairwise, on the selected kernel
+/// path (the same operations on each, so the same bits).
+fn dot_mixed<F: Real>(x: &[F], w: &[f64]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    match crate::kernels::dispatch::selected() {
+        // SAFETY: the selected path is one the CPU runs.
+        KernelPath::Avx512 | KernelPath::Avx2 => return unsafe { dot_mixed_avx2(x, w) },
+        KernelPath::Scalar => {}
+    }
+    dot_mixed_lanes(x, w)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn dot_mixed_avx2<F: Real>(x: &[F], w: &[f64]) -> f64 {
+    dot_mixed_lanes(x, w)
+}
+
+#[inline(always)]
+fn dot_mixed_lanes<F: Real>(x: &[F], w: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (xa, wa) = (x.chunks_exact(8), w.chunks_exact(8));
+    let tail: f64 = xa
+        .remainder()
+        .iter()
+        .zip(wa.remainder())
+        .map(|(a, b)| a.as_f64() * b)
+        .sum();
+    for (a, b) in xa.zip(wa) {
+        for l in 0..8 {
+            acc[l] += a[l].as_f64() * b[l];
+        }
+    }
+    ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7])) + tail
+}
+
+/// w ← w + s·x (x in F), element by element (no reduction: the same bits on every path).
+fn axpy_mixed<F: Real>(w: &mut [f64], s: f64, x: &[F]) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::kernels::dispatch::selected() != KernelPath::Scalar {
+        // SAFETY: the selected path is one the CPU runs (AVX2 or wider).
+        return unsafe { axpy_mixed_avx2(w, s, x) };
+    }
+    axpy_mixed_plain(w, s, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn axpy_mixed_avx2<F: Real>(w: &mut [f64], s: f64, x: &[F]) {
+    axpy_mixed_plain(w, s, x)
+}
+
+#[inline(always)]
+fn axpy_mixed_plain<F: Real>(w: &mut [f64], s: f64, x: &[F]) {
+    w.iter_mut().zip(x).for_each(|(w, &x)| *w += s * x.as_f64());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::gradcheck::check_gradient;
+    use crate::network::softmax::{HeadLoss, SoftmaxObjective};
+    use crate::optim::{minimize, OptimizerConfig};
+    use ndarray::array;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Three overlapping classes in 5 dimensions (so that no SVM separates its class).
+    fn problem(n: usize, rng: &mut ChaCha8Rng) -> (Array2<f64>, Vec<usize>) {
+        let labels: Vec<usize> = (0..n).map(|i| (i * 7) % 3).collect();
+        let x = Array2::from_shape_fn((n, 5), |(i, j)| {
+            let centre = if j == labels[i] { 1.0 } else { 0.0 };
+            centre + rng.random_range(-1.0..1.0)
+        });
+        (x, labels)
+    }
+
+    fn targets(labels: &[usize], class: usize) -> Vec<f64> {
+        labels
+            .iter()
+            .map(|&y| if y == class { 1.0 } else { -1.0 })
+            .collect()
+    }
+
+    fn solve(x: ArrayView2<f64>, labels: &[usize], lambda: f64, tol: f64) -> DualCdSolution {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        dual_cd(
+            x,
+            labels,
+            3,
+            (lambda, 10_000, tol),
+            &mut rng,
+            &mut |_, _, _| true,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn primal_gradient_check_term_by_term() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let (x, labels) = problem(15, &mut rng);
+        let t = targets(&labels, 1);
+        // Weights large enough that some margins are met (ξ = 0) and others not.
+        let theta: Vec<f64> = (0..6).map(|_| rng.random_range(-1.0..1.0)).collect();
+        for (lambda, with_loss) in [(0.0, true), (0.3, false), (0.3, true)] {
+            let mut p = SvmPrimal {
+                features: x.view(),
+                targets: &t,
+                weight_decay: lambda,
+                with_loss,
+            };
+            let e = check_gradient(&mut p, &theta, 1e-5).relative_error;
+            assert!(e < 1e-6, "λ = {lambda}, loss {with_loss}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_primal_summed_over_classes_is_the_heads_squared_hinge_cost() {
+        // Σ_c J_c = the head's cost (1/N) Σᵢ Σ_c ξᵢc² + (λ/2)‖W‖², plus (λ/2)‖b‖².
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        let (x, labels) = problem(12, &mut rng);
+        let (w, b) = (
+            Array2::from_shape_simple_fn((3, 5), || rng.random_range(-1.0..1.0)),
+            array![0.3, -0.2, 0.1],
+        );
+        let lambda = 0.05;
+        let sum: f64 = (0..3)
+            .map(|c| {
+                let t = targets(&labels, c);
+                let mut theta = w.row(c).to_vec();
+                theta.push(b[c]);
+                let mut p = SvmPrimal {
+                    features: x.view(),
+                    targets: &t,
+                    weight_decay: lambda,
+                    with_loss: true,
+                };
+                p.cost_grad(&theta, &mut vec![0.0; 6])
+            })
+            .sum();
+        let theta: Vec<f64> = w.iter().chain(b.iter()).copied().collect();
+        let mut head = SoftmaxObjective::new(x.view(), &labels, 3, lambda)
+            .unwrap()
+            .with_loss(HeadLoss::SquaredHinge);
+        let j = head.cost_grad(&theta, &mut vec![0.0; theta.len()]);
+        assert!((sum - (j + 0.5 * lambda * b.dot(&b))).abs() < 1e-12);
+    }
+
+    #[test]
+    fn known_answer_of_two_symmetric_points() {
+        // x̄ = [1, 1] (t = +1) and [−1, 1] (t = −1), one class against the other: by symmetry
+        // b = 0, and P = ½w² + 2C(1 − w)² is least at w = 4C/(1 + 4C). With λ = 1, N = 2:
+        // C = 1/2, w = 2/3.
+        let x = array![[1.0f64], [-1.0]];
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let s = dual_cd(
+            x.view(),
+            &[0, 1],
+            2,
+            (1.0, 1000, 1e-12),
+            &mut rng,
+            &mut |_, _, _| true,
+        )
+        .unwrap();
+        assert!(
+            (s.w[[0, 0]] - 2.0 / 3.0).abs() < 1e-10 && s.w[[0, 1]].abs() < 1e-10,
+            "{}",
+            s.w
+        );
+        assert!((s.w[[1, 0]] + 2.0 / 3.0).abs() < 1e-10, "{}", s.w);
+    }
+
+    #[test]
+    fn dual_solution_closes_the_gap_and_agrees_with_a_primal_solve() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let (x, labels) = problem(60, &mut rng);
+        let lambda = 0.02;
+        let s = solve(x.view(), &labels, lambda, 1e-10);
+        let c = 1.0 / (lambda * 60.0);
+        let lbfgs = OptimizerConfig {
+            max_iterations: 2000,
+            grad_tol: 1e-12,
+            rel_tol: 0.0,
+            ..OptimizerConfig::default()
+        };
+        for k in 0..3 {
+            let t = targets(&labels, k);
+            let mut p = SvmPrimal {
+                features: x.view(),
+                targets: &t,
+                weight_decay: lambda,
+                with_loss: true,
+            };
+            let w = s.w.row(k).to_vec();
+            // The primal at w̄(α) equals λ·(−D(α)) at the optimum: the duality gap closes.
+            let primal = p.cost_grad(&w, &mut vec![0.0; 6]);
+            let dual = -lambda * dual_objective(&w, &s.alpha.row(k).to_vec(), c);
+            assert!(
+                (primal - dual).abs() < 1e-9 * primal,
+                "class {k}: P = {primal}, −D = {dual}"
+            );
+            // w̄ = Σ αᵢ tᵢ x̄ᵢ holds (the solver's w̄ is the dual's).
+            let mut from_alpha = vec![0.0; 6];
+            for i in 0..60 {
+                let a = s.alpha[[k, i]] * t[i];
+                x.row(i)
+                    .iter()
+                    .enumerate()
+                    .for_each(|(j, v)| from_alpha[j] += a * v);
+                from_alpha[5] += a;
+            }
+            assert!(from_alpha
+                .iter()
+                .zip(&w)
+                .all(|(a, b)| (a - b).abs() < 1e-10));
+            // A direct primal solve (L-BFGS, f64) finds the same w̄.
+            let mut direct = vec![0.0; 6];
+            let mut seed = ChaCha8Rng::seed_from_u64(0);
+            minimize(&lbfgs, &mut p, &mut direct, &mut seed, &mut |_| {}).unwrap();
+            let diff = direct
+                .iter()
+                .zip(&w)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(diff < 1e-6, "class {k}: {direct:?} vs {w:?}");
+        }
+        // The dual bound rises epoch by epoch (each step minimizes D along one coordinate).
+        assert!(s.dual_bound.windows(2).all(|w| w[1] >= w[0] - 1e-12));
+    }
+
+    #[test]
+    fn the_same_bits_at_any_thread_count_and_stopping_by_tolerance() {
+        let mut rng = ChaCha8Rng::seed_from_u64(24);
+        let (x, labels) = problem(200, &mut rng);
+        let x32 = x.mapv(|v| v as f32);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut r = ChaCha8Rng::seed_from_u64(4);
+                dual_cd(
+                    x32.view(),
+                    &labels,
+                    3,
+                    (1e-2, 50, 0.05),
+                    &mut r,
+                    &mut |_, _, _| true,
+                )
+                .unwrap()
+            })
+        };
+        let one = run(1);
+        for t in [2, 3] {
+            assert_eq!(run(t), one, "{t} threads");
+        }
+        // The tolerance stopped every class before the 50 epochs, each at its own epoch.
+        assert!(one.epochs.iter().all(|&e| e < 50), "{:?}", one.epochs);
+        assert!(*one.max_projected_gradient.last().unwrap() <= 0.05);
+        let err = dual_cd(
+            x32.view(),
+            &labels,
+            3,
+            (0.0, 5, 0.1),
+            &mut rng,
+            &mut |_, _, _| true,
+        );
+        assert!(err.unwrap_err().to_string().contains("λ > 0"));
+    }
+}
