@@ -19,7 +19,8 @@
 //! ```
 //!
 //! Each epoch visits the examples in a fresh permutation drawn from the RNG passed in, the
-//! same for every class; a class stops once an epoch's max |PG| is at most the tolerance.
+//! same for every class; a class stops once an epoch's max |PG| is at most `grad_tol`, or
+//! once the epoch lowered D by at most `rel_tol`·max(1, |D|) (what [`DualCdStop`] says).
 //! Each pass reads an example once for a block of classes (one dot product and one update
 //! per class), the blocks run in parallel, and every class' arithmetic is its own, in the
 //! permutation's order: the bits do not depend on the thread count. w̄ and α are kept in
@@ -102,6 +103,16 @@ pub struct DualCdSolution {
     pub max_projected_gradient: Vec<f64>,
 }
 
+/// When [`dual_cd`] stops: after `max_epochs` epochs, or, class by class, once an epoch's
+/// max |PG| ≤ `grad_tol` (liblinear's ε, 0.1 there, on the range of PG) or its decrease of
+/// D ≤ `rel_tol`·max(1, |D|).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DualCdStop {
+    pub max_epochs: usize,
+    pub grad_tol: f64,
+    pub rel_tol: f64,
+}
+
 /// The state of one class.
 struct ClassState {
     target_class: usize,
@@ -110,17 +121,19 @@ struct ClassState {
     running: bool,
     epochs: usize,
     max_pg: f64,
+    /// D(α) after the last epoch.
+    dual: f64,
 }
 
 /// Solves the one-vs-all L2-SVMs of `labels` (classes 0..`classes`) on `features` (N, d)
-/// with weight decay λ > 0: at most `max_epochs` epochs, a class stopping when its max |PG|
-/// is at most `tolerance` (liblinear's ε, 0.1 by default there). `each_epoch(epoch, bound,
-/// max |PG|)` returns `false` to stop (an interrupt).
+/// with weight decay λ > 0, until `stop`. `each_epoch(epoch, bound, max |PG|)` returns
+/// `false` to stop (an interrupt).
 pub fn dual_cd<F: Real>(
     features: ArrayView2<F>,
     labels: &[usize],
     classes: usize,
-    (weight_decay, max_epochs, tolerance): (f64, usize, f64),
+    weight_decay: f64,
+    stop: DualCdStop,
     rng: &mut impl Rng,
     each_epoch: &mut dyn FnMut(usize, f64, f64) -> bool,
 ) -> Result<DualCdSolution> {
@@ -153,12 +166,13 @@ pub fn dual_cd<F: Real>(
             running: true,
             epochs: 0,
             max_pg: 0.0,
+            dual: 0.0,
         })
         .collect();
     let mut order: Vec<usize> = (0..n).collect();
     let block = classes.div_ceil(rayon::current_num_threads().max(1)).max(1);
     let (mut bound, mut max_pgs) = (Vec::new(), Vec::new());
-    for epoch in 1..=max_epochs {
+    for epoch in 1..=stop.max_epochs {
         order.shuffle(rng);
         states.par_chunks_mut(block).for_each(|chunk| {
             for s in chunk.iter_mut().filter(|s| s.running) {
@@ -188,14 +202,15 @@ pub fn dual_cd<F: Real>(
                 }
             }
             for s in chunk.iter_mut().filter(|s| s.running) {
+                let dual = dual_objective(&s.w, &s.alpha, c);
+                let decrease = s.dual - dual;
                 s.epochs = epoch;
-                s.running = s.max_pg > tolerance;
+                s.running = s.max_pg > stop.grad_tol
+                    && (epoch == 1 || decrease > stop.rel_tol * dual.abs().max(1.0));
+                s.dual = dual;
             }
         });
-        let b: f64 = states
-            .iter()
-            .map(|s| -weight_decay * dual_objective(&s.w, &s.alpha, c))
-            .sum();
+        let b: f64 = states.iter().map(|s| -weight_decay * s.dual).sum();
         let pg = states
             .iter()
             .filter(|s| s.epochs == epoch)
@@ -319,7 +334,12 @@ mod tests {
             x,
             labels,
             3,
-            (lambda, 10_000, tol),
+            lambda,
+            DualCdStop {
+                max_epochs: 10_000,
+                grad_tol: tol,
+                rel_tol: 0.0,
+            },
             &mut rng,
             &mut |_, _, _| true,
         )
@@ -388,7 +408,12 @@ mod tests {
             x.view(),
             &[0, 1],
             2,
-            (1.0, 1000, 1e-12),
+            1.0,
+            DualCdStop {
+                max_epochs: 1000,
+                grad_tol: 1e-12,
+                rel_tol: 0.0,
+            },
             &mut rng,
             &mut |_, _, _| true,
         )
@@ -475,7 +500,12 @@ mod tests {
                     x32.view(),
                     &labels,
                     3,
-                    (1e-2, 50, 0.05),
+                    1e-2,
+                    DualCdStop {
+                        max_epochs: 50,
+                        grad_tol: 0.05,
+                        rel_tol: 0.0,
+                    },
                     &mut r,
                     &mut |_, _, _| true,
                 )
@@ -493,7 +523,12 @@ mod tests {
             x32.view(),
             &labels,
             3,
-            (0.0, 5, 0.1),
+            0.0,
+            DualCdStop {
+                max_epochs: 5,
+                grad_tol: 0.1,
+                rel_tol: 0.0,
+            },
             &mut rng,
             &mut |_, _, _| true,
         );

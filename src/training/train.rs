@@ -60,8 +60,9 @@ pub struct TrainConfig {
     /// How the head's own training is solved: by the `softmax` optimizer on the primal (the
     /// default), or, for `head_loss = "squared_hinge"`, by dual coordinate descent
     /// ([`crate::network::svm`]: `softmax.max_iterations` epochs at most, each class stopping
-    /// when its projected gradient's ‖·‖∞ is at most `softmax.grad_tol`; the bias is decayed
-    /// with the weights, as liblinear's).
+    /// when its projected gradient's ‖·‖∞ is at most `softmax.grad_tol` or an epoch lowers
+    /// its dual by at most `softmax.rel_tol`·max(1, |D|); the bias is decayed with the
+    /// weights, as liblinear's).
     #[serde(skip_serializing_if = "HeadSolver::is_optimizer")]
     pub head_solver: HeadSolver,
     /// λ on the encoder weights during fine-tuning (UFLDL: 0).
@@ -658,7 +659,12 @@ impl SoftmaxStage<'_> {
             features,
             self.labels,
             k,
-            (lambda, max_epochs, self.optimizer.grad_tol),
+            lambda,
+            crate::network::svm::DualCdStop {
+                max_epochs,
+                grad_tol: self.optimizer.grad_tol,
+                rel_tol: self.optimizer.rel_tol,
+            },
             rng,
             &mut |epoch, bound, pg| {
                 let p = Progress {
