@@ -1,7 +1,8 @@
-//! Bits that hold across machines (issue #24): the quick runs of `poc`, `office` and
-//! `office --features conv` train the same models on every kernel path this CPU runs
-//! (`BIDIRNET_KERNELS=scalar` and the default, widest path), and those models have the
-//! sha256s committed in `tests/golden/quick_models.sha256`, so a CPU whose results differ
+//! Bits that hold across machines (issue #24): the quick runs of `poc`, `office`,
+//! `office --features conv` and `office` on k-means and random-patch filters
+//! (`tests/golden/office_{kmeans,random}.toml`) train the same models on every kernel path
+//! this CPU runs (`BIDIRNET_KERNELS=scalar` and the default, widest path), and those models
+//! have the sha256s committed in `tests/golden/quick_models.sha256`, so a CPU whose results differ
 //! fails here.
 //!
 //! To regenerate the golden file (after a change meant to alter the models), run
@@ -19,11 +20,31 @@ use std::path::{Path, PathBuf};
 const GOLDEN: &str = "tests/golden/quick_models.sha256";
 
 /// Each quick run: its name in the golden file, and its arguments before `--out`.
-const RUNS: [(&str, &[&str]); 3] = [
+const RUNS: [(&str, &[&str]); 5] = [
     ("poc", &["poc", "--test", "1", "--quick"]),
     ("office", &["office", "--quick"]),
     ("office_conv", &["office", "--quick", "--features", "conv"]),
+    // The other dictionaries and the dual coordinate descent head (issue #32).
+    (
+        "office_kmeans",
+        &["office", "--quick", "--config", OFFICE_KMEANS],
+    ),
+    (
+        "office_random",
+        &["office", "--quick", "--config", OFFICE_RANDOM],
+    ),
 ];
+
+/// k-means filters, the soft threshold, L2-SVMs by dual coordinate descent.
+const OFFICE_KMEANS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/golden/office_kmeans.toml"
+);
+/// Random-patch filters, the sigmoid, the softmax by L-BFGS.
+const OFFICE_RANDOM: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/golden/office_random.toml"
+);
 
 /// Runs `bidirnet` with `args --quiet --out out` on `path` (`None`: the default path).
 fn run(args: &[&str], out: &Path, path: Option<KernelPath>) {
