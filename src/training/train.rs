@@ -705,7 +705,7 @@ impl SoftmaxStage<'_> {
                 evaluations: epochs,
                 initial_cost: k as f64,
                 final_cost,
-                stop: match solution.epochs.iter().any(|&e| e == max_epochs) {
+                stop: match solution.epochs.contains(&max_epochs) {
                     true => crate::optim::StopReason::MaxIterations,
                     false => crate::optim::StopReason::GradientTolerance,
                 },
