@@ -814,9 +814,17 @@ fn write_voc_set(data: &Path) -> std::path::PathBuf {
         let xml = xml.replace("<name>light</name>", "<name>\n\t light </name>");
         std::fs::write(set.join(format!("Annotations/{id}.xml")), xml).unwrap();
         let png = format!("{id}.png");
-        std::fs::copy(data.join("images/val").join(&png), set.join("JPEGImages").join(&png)).unwrap();
+        std::fs::copy(
+            data.join("images/val").join(&png),
+            set.join("JPEGImages").join(&png),
+        )
+        .unwrap();
     }
-    let lists = [("train", "a\nb\n"), ("val", "b  1\nc -1\n"), ("test", "a\n")];
+    let lists = [
+        ("train", "a\nb\n"),
+        ("val", "b  1\nc -1\n"),
+        ("test", "a\n"),
+    ];
     for (split, ids) in lists {
         std::fs::write(set.join(format!("ImageSets/Main/{split}.txt")), ids).unwrap();
     }
@@ -837,9 +845,16 @@ fn voc_split_lists_pick_their_photos_and_border_boxes_are_clipped() {
     assert_eq!(val.images[0].boxes[0].class, "light");
     assert_eq!(names(&read_voc_split(&set, None, None).unwrap()).len(), 3);
     std::fs::write(set.join("ImageSets/Main/bad.txt"), "a\nzz9\n").unwrap();
-    let e = read_voc_split(&set, None, Some("bad")).unwrap_err().to_string();
-    assert!(e.contains("bad.txt") && e.contains("line 2") && e.contains("zz9"), "{e}");
-    let e = read_voc_split(&set, None, Some("../x")).unwrap_err().to_string();
+    let e = read_voc_split(&set, None, Some("bad"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("bad.txt") && e.contains("line 2") && e.contains("zz9"),
+        "{e}"
+    );
+    let e = read_voc_split(&set, None, Some("../x"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("no split name"), "{e}");
     // a.png is 160 wide: a box reaching x = 200 is clipped to the image, not refused.
     let a = set.join("Annotations/a.xml");
@@ -882,7 +897,10 @@ fn detector_trains_on_voc_splits_and_scores_the_test_photos() {
     assert_eq!(whole["mean_ap50"], test["map"]);
     // A run without --test leaves no earlier test scores beside its model.
     let r = run_detector(&config, &data, &out, &[]);
-    assert!(r.get("test").is_none() && !out.join("test.json").exists(), "{r}");
+    assert!(
+        r.get("test").is_none() && !out.join("test.json").exists(),
+        "{r}"
+    );
 
     // A set with a training split only: half of it (one photo) chooses the threshold.
     let text = std::fs::read_to_string(&config).unwrap();
@@ -900,8 +918,14 @@ fn detector_trains_on_voc_splits_and_scores_the_test_photos() {
     assert_eq!(val["images"], 1, "{val}");
     // Both, or neither, is refused before any work.
     for (text, says) in [
-        (held.replace("val_share = 0.5", "val_share = 1.5"), "val_share must lie in (0, 1)"),
-        (held.replace("val_share = 0.5\n", ""), "val_share of the training ones"),
+        (
+            held.replace("val_share = 0.5", "val_share = 1.5"),
+            "val_share must lie in (0, 1)",
+        ),
+        (
+            held.replace("val_share = 0.5\n", ""),
+            "val_share of the training ones",
+        ),
     ] {
         std::fs::write(&config, text).unwrap();
         let o = command()

@@ -327,9 +327,13 @@ impl Experiment for RealDetectorExperiment {
         )?;
         match (self.data.val.is_empty(), self.data.val_share) {
             (true, None) => {
-                return bad("data: give [[data.val]] photos or a val_share of the training ones".into())
+                return bad(
+                    "data: give [[data.val]] photos or a val_share of the training ones".into(),
+                )
             }
-            (false, Some(_)) => return bad("data.val_share and [[data.val]] exclude each other".into()),
+            (false, Some(_)) => {
+                return bad("data.val_share and [[data.val]] exclude each other".into())
+            }
             (_, Some(s)) if !(s > 0.0 && s < 1.0) => {
                 return bad(format!("data.val_share must lie in (0, 1), got {s}"))
             }
@@ -709,9 +713,13 @@ pub fn run(
             (kept, vec![held])
         }
         None => {
-            let val = (exp.data.val.iter())
-                .map(|s| read_source(data, s, exp, max_images, config_origin));
-            (train, val.map(|p| p.map(|p| p.annotations)).collect::<Result<_>>()?)
+            let val =
+                (exp.data.val.iter()).map(|s| read_source(data, s, exp, max_images, config_origin));
+            (
+                train,
+                val.map(|p| p.map(|p| p.annotations))
+                    .collect::<Result<_>>()?,
+            )
         }
     };
     let rooms = match &exp.data.rooms {
@@ -808,8 +816,14 @@ pub fn run(
         None => None,
     };
     save_trained(&trained, &model_dirs[0], "detector")?;
-    let (thresholds, chosen, val) =
-        choose_and_report(exp, &val_photos, &trained.model, &localizer, bench_seed, obs)?;
+    let (thresholds, chosen, val) = choose_and_report(
+        exp,
+        &val_photos,
+        &trained.model,
+        &localizer,
+        bench_seed,
+        obs,
+    )?;
     // An earlier run of more validation sets wrote val_<i> files for i past this run's.
     for i in val.len().. {
         let (json, pr) = (
@@ -1053,7 +1067,10 @@ fn hold_out(train: Vec<Photos>, share: f64, seed: u64) -> (Vec<Photos>, Annotati
     for &i in &order[..held] {
         out[i] = true;
     }
-    let source = train.first().map(|p| p.annotations.source.clone()).unwrap_or_default();
+    let source = train
+        .first()
+        .map(|p| p.annotations.source.clone())
+        .unwrap_or_default();
     let mut val = Annotations {
         source,
         images: vec![],

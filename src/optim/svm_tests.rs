@@ -2,14 +2,14 @@
 //! two-point answer, and the dual solution against a direct primal solve by this layer's
 //! L-BFGS (here, one layer above the solver, so that the network layer imports no optimizer).
 
-use crate::network::svm::*;
-use crate::network::objective::Objective;
-use ndarray::{Array2, ArrayView2};
-use rand::Rng;
 use crate::network::gradcheck::check_gradient;
+use crate::network::objective::Objective;
 use crate::network::softmax::{HeadLoss, SoftmaxObjective};
+use crate::network::svm::*;
 use crate::optim::{minimize, OptimizerConfig};
 use ndarray::array;
+use ndarray::{Array2, ArrayView2};
+use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
