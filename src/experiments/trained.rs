@@ -282,9 +282,7 @@ fn behind_features(
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(FEATURES_STREAM);
             let images = train.inputs.view();
-            let learned =
-                learn_conv_features(images, (h, w, channels), features, &mut rng, observer)?;
-            learned
+            learn_conv_features(images, (h, w, channels), features, &mut rng, observer)?
         }
     };
     let conv = learned.features;

@@ -88,7 +88,7 @@ fn the_primal_summed_over_classes_is_the_heads_squared_hinge_cost() {
                 weight_decay: lambda,
                 with_loss: true,
             };
-            p.cost_grad(&theta, &mut vec![0.0; 6])
+            p.cost_grad(&theta, &mut [0.0; 6])
         })
         .sum();
     let theta: Vec<f64> = w.iter().chain(b.iter()).copied().collect();
@@ -151,16 +151,16 @@ fn dual_solution_closes_the_gap_and_agrees_with_a_primal_solve() {
         };
         let w = s.w.row(k).to_vec();
         // The primal at w̄(α) equals λ·(−D(α)) at the optimum: the duality gap closes.
-        let primal = p.cost_grad(&w, &mut vec![0.0; 6]);
+        let primal = p.cost_grad(&w, &mut [0.0; 6]);
         let dual = -lambda * dual_objective(&w, &s.alpha.row(k).to_vec(), c);
         assert!(
             (primal - dual).abs() < 1e-9 * primal,
             "class {k}: P = {primal}, −D = {dual}"
         );
         // w̄ = Σ αᵢ tᵢ x̄ᵢ holds (the solver's w̄ is the dual's).
-        let mut from_alpha = vec![0.0; 6];
-        for i in 0..60 {
-            let a = s.alpha[[k, i]] * t[i];
+        let mut from_alpha = [0.0; 6];
+        for (i, &ti) in t.iter().enumerate() {
+            let a = s.alpha[[k, i]] * ti;
             x.row(i)
                 .iter()
                 .enumerate()
