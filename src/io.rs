@@ -80,6 +80,89 @@ pub fn check_memory(what: &str, bytes: u64) -> Result<()> {
     )))
 }
 
+/// One running account of the memory a command holds, charged by each stage before it
+/// allocates, so that what several stages (five batches, the decoded objects of a pickle, the
+/// rows built from them) hold together is checked against the [`memory_limit`], not each
+/// alone. A stage that frees what it held gives it back ([`MemoryAccount::release`]).
+#[derive(Debug)]
+pub struct MemoryAccount {
+    limit: u64,
+    held: std::sync::atomic::AtomicU64,
+}
+
+impl Default for MemoryAccount {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl MemoryAccount {
+    /// An empty account under the [`memory_limit`].
+    pub fn new() -> Self {
+        Self {
+            limit: memory_limit(),
+            held: std::sync::atomic::AtomicU64::new(0),
+        }
+    }
+
+    /// An empty account under a limit of `bytes` (tests; a library caller's own budget).
+    pub fn with_limit(bytes: u64) -> Self {
+        Self {
+            limit: bytes,
+            held: std::sync::atomic::AtomicU64::new(0),
+        }
+    }
+
+    /// What the stages hold now, in bytes.
+    pub fn held(&self) -> u64 {
+        self.held.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// What is left under the limit, in bytes.
+    pub fn left(&self) -> u64 {
+        self.limit.saturating_sub(self.held())
+    }
+
+    /// Charges `bytes` for `what`, or refuses them when the account would pass the limit.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `what`, its need, what is held already and the limit.
+    pub fn charge(&self, what: &str, bytes: u64) -> Result<()> {
+        use std::sync::atomic::Ordering::Relaxed;
+        let held = self.held();
+        if held.saturating_add(bytes) > self.limit {
+            let already = match held {
+                0 => String::new(),
+                h => format!(" beside the {} MiB held already", h.div_ceil(1 << 20)),
+            };
+            return Err(Error::InvalidParameter(format!(
+                "{what} needs about {} MiB{already}, more than the memory limit of {} MiB \
+                 (--max-memory raises it)",
+                bytes.div_ceil(1 << 20),
+                self.limit >> 20
+            )));
+        }
+        self.held.fetch_add(bytes, Relaxed);
+        Ok(())
+    }
+
+    /// Gives back `bytes` charged earlier.
+    pub fn release(&self, bytes: u64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let _ = self
+            .held
+            .fetch_update(Relaxed, Relaxed, |h| Some(h.saturating_sub(bytes)));
+    }
+
+    /// An empty vector with room for `n` elements, charged to the account and reserved
+    /// fallibly (see [`try_with_capacity`]).
+    pub fn vec<T>(&self, what: &str, n: usize) -> Result<Vec<T>> {
+        let bytes = (n as u64).saturating_mul(std::mem::size_of::<T>() as u64);
+        self.charge(what, bytes)?;
+        try_with_capacity(what, n)
+    }
+}
+
 /// An empty vector with room for `n` elements, for a size read from input:
 /// [`check_memory`]ed, then reserved fallibly (an allocation failure is an error, not an
 /// abort).

@@ -43,6 +43,7 @@
 //!    - [`data::idx`]: IDX (MNIST) files;
 //!    - [`data::folder`]: image folders, one sub-folder per class;
 //!    - [`data::model_io`]: model directories (safetensors + JSON description);
+//!    - [`data::pickle`]: a bounded reader of Python pickles (CIFAR-10's Python batches);
 //! 5. [`eval`] — evaluation
 //!    - [`eval::metrics`]: the confusion matrix and the thesis' Appendix A rates;
 //!    - [`eval::folds`]: stratified K-fold cross-validation;

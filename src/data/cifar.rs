@@ -8,19 +8,23 @@
 //! - the Python pickle batches (`cifar-10-batches-py/`): `data_batch_1` … `data_batch_5` and
 //!   `test_batch`, each a pickled dict whose `data` is a numpy uint8 array (10000 × 3072, the
 //!   same planar layout) and whose `labels` is a list of ints, and `batches.meta`, whose
-//!   `label_names` lists the classes. The pickles are read by `serde-pickle`; a numpy array
-//!   arrives as the state of its `BUILD` opcode, `(version, shape, dtype, fortran, bytes)`.
+//!   `label_names` lists the classes. The pickles are read by the bounded decoder of
+//!   [`crate::data::pickle`]; a numpy array is recognised in the calls that rebuild it
+//!   (protocols 0 to 5), and only a `uint8` one is read.
 //!
 //! Every image becomes a row like an image folder's ([`crate::data::dataset::preprocess_channels`]:
 //! resized to `size × size` when that is not 32, RGB channels last or gray, values in [0, 1]),
 //! so a model trained on the JPEG folder reads the batches and the other way round.
 
 use crate::data::dataset::preprocess_channels;
+use crate::data::pickle::{self, Obj, Pickle};
 use crate::data::Dataset;
+use crate::error::excerpt;
 use crate::error::{Error, Result};
+use crate::io::MemoryAccount;
 use ndarray::Array2;
 use rayon::prelude::*;
-use serde_pickle::{HashableValue, Value};
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 /// Side of a CIFAR image.
@@ -44,6 +48,8 @@ pub const CLASSES: [&str; 10] = [
 ];
 /// The largest batch file read (a real one is 30 MiB).
 const MAX_BATCH_BYTES: u64 = 1 << 30;
+/// The largest meta file read (a real one is 158 bytes).
+const MAX_META_BYTES: u64 = 1 << 20;
 
 /// Which half of a batch folder a path stands for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -98,6 +104,7 @@ pub fn is_cifar(path: &Path) -> bool {
 }
 
 /// One batch: its labels and its planar images (n × 3072 bytes).
+#[derive(Debug)]
 struct Batch {
     labels: Vec<usize>,
     images: Vec<u8>,
@@ -106,21 +113,23 @@ struct Batch {
 /// Reads the CIFAR-10 batches of `path` (a batch file, or a batch folder and `split`) into
 /// rows of `size × size × channels` values in [0, 1].
 ///
+/// Every stage charges one [`MemoryAccount`] before it allocates: each batch file while it
+/// is read and decoded, the images kept from all batches, then the rows, so that five large
+/// batches are checked together against the memory limit.
+///
 /// # Errors
 /// [`Error::Format`] naming the file (and the record) of a malformed batch, a missing batch
 /// of a batch folder, or a label outside the classes; [`Error::InvalidParameter`] above the
 /// memory limit.
 pub fn load_cifar(path: &Path, split: Split, size: usize, channels: usize) -> Result<Dataset<f32>> {
-    let (format, files) = batch_files(path, split)
-        .ok_or_else(|| Error::format(path, "not a CIFAR-10 batch file or folder of batches"))?;
+    let (format, files) =
+        batch_files(path, split).ok_or_else(|| not_a_batch_folder(path, split))?;
     let classes = class_names(path, format)?;
+    let account = MemoryAccount::new();
     let mut labels = Vec::new();
-    let mut images = Vec::new();
+    let mut images: Vec<u8> = Vec::new();
     for file in &files {
-        let batch = match format {
-            Format::Binary => read_binary(file)?,
-            Format::Pickle => read_pickle(file)?,
-        };
+        let batch = read_batch(file, format, &account)?;
         if let Some((i, &l)) = batch
             .labels
             .iter()
@@ -136,9 +145,54 @@ pub fn load_cifar(path: &Path, split: Split, size: usize, channels: usize) -> Re
             ));
         }
         labels.extend(batch.labels);
-        images.extend(batch.images);
+        if images.is_empty() {
+            images = batch.images;
+        } else {
+            images.try_reserve_exact(batch.images.len()).map_err(|_| {
+                Error::InvalidParameter(format!(
+                    "{}: cannot allocate {} MiB for its images",
+                    file.display(),
+                    (images.len() + batch.images.len()) >> 20
+                ))
+            })?;
+            images.extend_from_slice(&batch.images);
+        }
     }
-    to_dataset(path, &labels, &images, classes, size, channels)
+    to_dataset(path, &labels, &images, classes, size, channels, &account)
+}
+
+/// Why `path` is no batch folder: the missing file named when it is a folder.
+fn not_a_batch_folder(path: &Path, split: Split) -> Error {
+    if !path.is_dir() {
+        return Error::format(path, "not a CIFAR-10 batch file or folder of batches");
+    }
+    let (want, other) = match split {
+        Split::Train => ("data_batch_1.bin (or data_batch_1)", "test_batch"),
+        Split::Test => ("test_batch.bin (or test_batch)", "data_batch_1"),
+    };
+    Error::format(
+        path,
+        format!("a CIFAR-10 batch folder needs {want} here, and there is only {other}"),
+    )
+}
+
+/// One batch file, its bytes and what decoding them builds charged to `account` while they
+/// are held, its images charged after.
+fn read_batch(file: &Path, format: Format, account: &MemoryAccount) -> Result<Batch> {
+    let len = std::fs::metadata(file).map_or(0, |m| m.len());
+    let what = format!(
+        "{}: reading its {} MiB",
+        file.display(),
+        len.div_ceil(1 << 20)
+    );
+    account.charge(&what, len)?;
+    let bytes = crate::io::read_limited(file, MAX_BATCH_BYTES);
+    let batch = bytes.and_then(|b| match format {
+        Format::Binary => parse_binary(&b, file, account),
+        Format::Pickle => parse_pickle(&b, file, account),
+    });
+    account.release(len);
+    batch
 }
 
 /// The rows of the planar images, preprocessed as an image folder's.
@@ -149,6 +203,7 @@ fn to_dataset(
     class_names: Vec<String>,
     size: usize,
     channels: usize,
+    account: &MemoryAccount,
 ) -> Result<Dataset<f32>> {
     if size == 0 || !(channels == 1 || channels == 3) {
         return Err(Error::InvalidParameter(format!(
@@ -157,16 +212,14 @@ fn to_dataset(
     }
     let n = labels.len();
     let len = size * size * channels;
-    crate::io::check_memory(
-        &format!(
-            "{}: {n} images of {size} × {size} × {channels}",
-            path.display()
-        ),
-        (n as u64).saturating_mul(len as u64).saturating_mul(4),
-    )?;
-    let what = format!("{}: the data set", path.display());
-    let mut inputs = Array2::from_shape_vec((n, len), crate::io::try_zeroed(&what, n * len)?)
-        .map_err(|e| Error::format(path, e.to_string()))?;
+    let what = format!(
+        "{}: {n} images of {size} × {size} × {channels}",
+        path.display()
+    );
+    let mut rows: Vec<f32> = account.vec(&what, n.saturating_mul(len))?;
+    rows.resize(n * len, 0.0);
+    let mut inputs =
+        Array2::from_shape_vec((n, len), rows).map_err(|e| Error::format(path, e.to_string()))?;
     inputs
         .as_slice_mut()
         .expect("a new matrix is contiguous")
@@ -249,21 +302,17 @@ fn check_class_names(names: &[String], dir: &Path) -> Result<()> {
 /// Parses the bytes of one batch (`pickle`: the Python form, else the binary one) into its
 /// labels and planar images (3072 bytes each); `origin` is named in errors.
 pub fn parse_batch(bytes: &[u8], pickle: bool, origin: &Path) -> Result<(Vec<usize>, Vec<u8>)> {
+    let account = MemoryAccount::new();
     let batch = if pickle {
-        parse_pickle(bytes, origin)?
+        parse_pickle(bytes, origin, &account)?
     } else {
-        parse_binary(bytes, origin)?
+        parse_binary(bytes, origin, &account)?
     };
     Ok((batch.labels, batch.images))
 }
 
-/// A binary batch file.
-fn read_binary(path: &Path) -> Result<Batch> {
-    parse_binary(&crate::io::read_limited(path, MAX_BATCH_BYTES)?, path)
-}
-
 /// A binary batch: whole 3073-byte records.
-fn parse_binary(bytes: &[u8], path: &Path) -> Result<Batch> {
+fn parse_binary(bytes: &[u8], path: &Path, account: &MemoryAccount) -> Result<Batch> {
     if bytes.is_empty() || !bytes.len().is_multiple_of(RECORD_BYTES) {
         return Err(Error::format(
             path,
@@ -275,8 +324,10 @@ fn parse_binary(bytes: &[u8], path: &Path) -> Result<Batch> {
             ),
         ));
     }
-    let mut labels = Vec::with_capacity(bytes.len() / RECORD_BYTES);
-    let mut images = Vec::with_capacity(bytes.len() / RECORD_BYTES * IMAGE_BYTES);
+    let n = bytes.len() / RECORD_BYTES;
+    let what = format!("{}: its {n} images", path.display());
+    let mut labels = account.vec(&what, n)?;
+    let mut images = account.vec(&what, n * IMAGE_BYTES)?;
     for record in bytes.chunks_exact(RECORD_BYTES) {
         labels.push(record[0] as usize);
         images.extend_from_slice(&record[1..]);
@@ -284,61 +335,57 @@ fn parse_binary(bytes: &[u8], path: &Path) -> Result<Batch> {
     Ok(Batch { labels, images })
 }
 
-/// Parses a pickle file into a value (numpy arrays as their `BUILD` state).
-fn read_pickle_value(path: &Path) -> Result<Value> {
-    pickle_value(&crate::io::read_limited(path, MAX_BATCH_BYTES)?, path)
-}
-
-/// Parses pickle bytes into a value.
-fn pickle_value(bytes: &[u8], path: &Path) -> Result<Value> {
-    let options = serde_pickle::DeOptions::new()
-        .replace_unresolved_globals()
-        .keep_restore_state();
-    serde_pickle::value_from_slice(bytes, options)
-        .map_err(|e| Error::format(path, format!("not a readable pickle: {e}")))
-}
-
-/// The entry `key` of a pickled dict (keys may be bytes or str, as Python 2 and 3 write them).
-fn dict_entry<'a>(dict: &'a Value, key: &str) -> Option<&'a Value> {
-    let Value::Dict(entries) = dict else {
-        return None;
-    };
-    entries.iter().find_map(|(k, v)| match k {
-        HashableValue::Bytes(b) if b == key.as_bytes() => Some(v),
-        HashableValue::String(s) if s == key => Some(v),
-        _ => None,
-    })
-}
-
-/// A pickle batch file.
-fn read_pickle(path: &Path) -> Result<Batch> {
-    parse_pickle(&crate::io::read_limited(path, MAX_BATCH_BYTES)?, path)
+/// Decodes pickle bytes ([`pickle::parse`]) within what `account` has left; what the
+/// objects hold is charged until the caller is done with them ([`MemoryAccount::release`]).
+fn pickle_value<'a>(bytes: &'a [u8], path: &Path, account: &MemoryAccount) -> Result<Pickle<'a>> {
+    let value = pickle::parse(bytes, account.left())
+        .map_err(|e| Error::format(path, format!("not a readable pickle: {e}")))?;
+    account.charge(
+        &format!("{}: its objects", path.display()),
+        value.bytes_used,
+    )?;
+    Ok(value)
 }
 
 /// A pickle batch: `labels` and the `data` array.
-fn parse_pickle(bytes: &[u8], path: &Path) -> Result<Batch> {
-    let value = pickle_value(bytes, path)?;
+fn parse_pickle(bytes: &[u8], path: &Path, account: &MemoryAccount) -> Result<Batch> {
+    let value = pickle_value(bytes, path, account)?;
+    let batch = batch_of(&value, path, account);
+    account.release(value.bytes_used);
+    batch
+}
+
+/// The labels and images of a decoded batch.
+fn batch_of(pk: &Pickle, path: &Path, account: &MemoryAccount) -> Result<Batch> {
     let bad = |m: String| Error::format(path, m);
-    if !matches!(value, Value::Dict(_)) {
-        return Err(bad("the pickle is not a dict (a CIFAR batch is one)".into()));
+    let root = pk.root();
+    if !matches!(pk.get(root), Obj::Dict(_)) {
+        return Err(bad(format!(
+            "the pickle is {}, not a dict (a CIFAR batch is one)",
+            pk.kind(root)
+        )));
     }
-    let labels = dict_entry(&value, "labels").ok_or_else(|| bad("no 'labels' entry".into()))?;
-    let Value::List(labels) = labels else {
-        return Err(bad("'labels' is not a list".into()));
+    let labels = pk
+        .dict_entry(root, "labels")
+        .ok_or_else(|| bad("no 'labels' entry".into()))?;
+    let Some(labels) = pk.items(labels) else {
+        return Err(bad(format!("'labels' is {}, not a list", pk.kind(labels))));
     };
     let labels = labels
         .iter()
         .enumerate()
-        .map(|(i, l)| match l {
-            Value::I64(v) if (0..256).contains(v) => Ok(*v as usize),
-            other => Err(bad(format!(
+        .map(|(i, &l)| match pk.get(l) {
+            Obj::Int(v) if (0..256).contains(v) => Ok(*v as usize),
+            _ => Err(bad(format!(
                 "record {i}: label {} is not an int in 0..256",
-                short(other)
+                pk.kind(l)
             ))),
         })
         .collect::<Result<Vec<_>>>()?;
-    let data = dict_entry(&value, "data").ok_or_else(|| bad("no 'data' entry".into()))?;
-    let (shape, images) = numpy_u8(data).map_err(bad)?;
+    let data = pk
+        .dict_entry(root, "data")
+        .ok_or_else(|| bad("no 'data' entry".into()))?;
+    let (shape, images) = numpy_u8(pk, data).map_err(bad)?;
     if shape != [labels.len(), IMAGE_BYTES] {
         return Err(bad(format!(
             "'data' has shape {shape:?}, expected [{}, {IMAGE_BYTES}] (one row of 3 × 32 × 32 \
@@ -346,44 +393,61 @@ fn parse_pickle(bytes: &[u8], path: &Path) -> Result<Batch> {
             labels.len()
         )));
     }
+    let mut out = account.vec(&format!("{}: its images", path.display()), images.len())?;
+    out.extend_from_slice(&images);
     Ok(Batch {
         labels,
-        images: images.to_vec(),
+        images: out,
     })
 }
 
-/// At most a few characters of a value, for an error message.
-fn short(v: &Value) -> String {
-    let s = format!("{v:?}");
-    match s.char_indices().nth(24) {
-        Some((i, _)) => format!("{}…", &s[..i]),
-        None => s,
+/// The shape and bytes of a C-ordered uint8 numpy array, as numpy pickles one:
+/// `numpy.core.multiarray._reconstruct(ndarray, (0,), b'b')` then `BUILD` with the state
+/// `(version, shape, dtype, is_fortran, bytes)` (protocols 0 to 4), or, from protocol 5,
+/// `numpy.core.numeric._frombuffer(buffer, dtype, shape, order)` (numpy ≥ 2 says
+/// `numpy._core`). The dtype must be `uint8` (`|u1`) itself.
+fn numpy_u8<'p>(
+    pk: &'p Pickle,
+    v: pickle::Id,
+) -> std::result::Result<(Vec<usize>, Cow<'p, [u8]>), String> {
+    let not = |what: String| format!("'data' is not a numpy uint8 array ({what})");
+    let Some((module, name, args, state)) = pk.call(v) else {
+        return Err(not(format!("it is {}", pk.kind(v))));
+    };
+    let numpy =
+        |m: &str, sub: &str| m == format!("numpy.core.{sub}") || m == format!("numpy._core.{sub}");
+    let (shape, dtype, fortran, bytes) = if numpy(module, "multiarray") && name == "_reconstruct" {
+        let Some(state) = state.and_then(|s| pk.items(s)) else {
+            return Err(not("an array without its state".into()));
+        };
+        let &[_, shape, dtype, fortran, bytes] = state else {
+            return Err(not("an array state of 5 items with its bytes last".into()));
+        };
+        let fortran = matches!(pk.get(fortran), Obj::Bool(true) | Obj::Int(1));
+        (shape, dtype, fortran, bytes)
+    } else if numpy(module, "numeric") && name == "_frombuffer" {
+        let Some(&[bytes, dtype, shape, order]) = pk.items(args) else {
+            return Err(not("_frombuffer without its 4 arguments".into()));
+        };
+        (shape, dtype, pk.text(order) == Some(b"F"), bytes)
+    } else {
+        return Err(not(format!("it is {}", pk.kind(v))));
+    };
+    check_u8_dtype(pk, dtype).map_err(|d| not(format!("its dtype is {d}")))?;
+    if fortran {
+        return Err(not("Fortran order".into()));
     }
-}
-
-/// The shape and bytes of a C-ordered uint8 numpy array, from its `BUILD` state
-/// `(version, shape, dtype, is_fortran, bytes)`.
-fn numpy_u8(v: &Value) -> std::result::Result<(Vec<usize>, &[u8]), String> {
-    let not = |what: &str| format!("'data' is not a numpy uint8 array ({what})");
-    let Value::Tuple(state) = v else {
-        return Err(not("no array state"));
-    };
-    let [_, Value::Tuple(shape), dtype, fortran, Value::Bytes(bytes)] = &state[..] else {
-        return Err(not("an array state of 5 items with its bytes last"));
-    };
-    let shape = shape
+    let shape = pk
+        .items(shape)
+        .ok_or_else(|| not("no shape tuple".into()))?
         .iter()
-        .map(|d| match d {
-            Value::I64(n) if *n >= 0 => Ok(*n as usize),
-            _ => Err(not("a shape of non-negative ints")),
+        .map(|&d| match pk.get(d) {
+            Obj::Int(n) if *n >= 0 => Ok(*n as usize),
+            _ => Err(not("a shape of non-negative ints".into())),
         })
         .collect::<std::result::Result<Vec<_>, _>>()?;
-    if matches!(fortran, Value::Bool(true)) {
-        return Err(not("Fortran order"));
-    }
-    if !is_u8_dtype(dtype) {
-        return Err(not("another dtype"));
-    }
+    let bytes =
+        array_bytes(pk, bytes).ok_or_else(|| not(format!("its data is {}", pk.kind(bytes))))?;
     let count = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
     if count != Some(bytes.len()) {
         return Err(format!(
@@ -395,44 +459,105 @@ fn numpy_u8(v: &Value) -> std::result::Result<(Vec<usize>, &[u8]), String> {
     Ok((shape, bytes))
 }
 
-/// Whether a dtype's pickled form is numpy's `u1` (the reduce arguments `('u1', 0, 1)`, or
-/// their state once built).
-fn is_u8_dtype(v: &Value) -> bool {
-    let is_u1 = |x: &Value| match x {
-        Value::String(s) => s == "u1",
-        Value::Bytes(b) => b == b"u1",
-        _ => false,
-    };
-    match v {
-        Value::Tuple(items) => {
-            items.first().is_some_and(is_u1)
-                // The dtype's own BUILD state: (3, '|', None, None, None, -1, -1, 0); the
-                // byte order '|' says "not applicable", which only 1-byte types have.
-                || items.get(1).is_some_and(|b| matches!(b, Value::String(s) if s == "|")
-                    || matches!(b, Value::Bytes(s) if s == b"|"))
+/// The bytes of an array: bytes (or a bytearray), or Python 3's protocol-2 form of bytes,
+/// `_codecs.encode(text, 'latin1')`.
+fn array_bytes<'p>(pk: &'p Pickle, id: pickle::Id) -> Option<Cow<'p, [u8]>> {
+    match pk.get(id) {
+        Obj::Bytes(b) => Some(Cow::Borrowed(b)),
+        _ => {
+            let (m, n, args, _) = pk.call(id)?;
+            let &[text, codec] = pk.items(args)? else {
+                return None;
+            };
+            let latin1 = matches!(pk.text(codec), Some(b"latin1" | b"latin-1"));
+            let Obj::Str(s) = pk.get(text) else {
+                return None;
+            };
+            if (m, n) != ("_codecs", "encode") || !latin1 {
+                return None;
+            }
+            s.chars()
+                .map(|c| u8::try_from(c as u32).ok())
+                .collect::<Option<Vec<u8>>>()
+                .map(Cow::Owned)
         }
-        _ => false,
     }
+}
+
+/// numpy's name of a dtype code (`'i1'` is `int8`), for the message that refuses it.
+fn dtype_name(code: &[u8]) -> String {
+    let known = [
+        ("b1", "bool"),
+        ("i1", "int8"),
+        ("u2", "uint16"),
+        ("i2", "int16"),
+        ("u4", "uint32"),
+        ("i4", "int32"),
+        ("u8", "uint64"),
+        ("i8", "int64"),
+        ("f2", "float16"),
+        ("f4", "float32"),
+        ("f8", "float64"),
+    ];
+    match known.iter().find(|(c, _)| c.as_bytes() == code) {
+        Some((c, name)) => format!("{name} ('{c}')"),
+        None => excerpt(&String::from_utf8_lossy(code)),
+    }
+}
+
+/// Checks that a pickled dtype is numpy's plain `uint8`: `numpy.dtype('u1', …)`, its state
+/// (when built) with byte order `|` and no sub-array, names or fields; `Err` names the dtype.
+fn check_u8_dtype(pk: &Pickle, v: pickle::Id) -> std::result::Result<(), String> {
+    let Some((module, name, args, state)) = pk.call(v) else {
+        return Err(pk.kind(v));
+    };
+    if module != "numpy" || name != "dtype" {
+        return Err(pk.kind(v));
+    }
+    let code = pk
+        .items(args)
+        .and_then(|a| a.first())
+        .and_then(|&c| pk.text(c))
+        .ok_or_else(|| "a dtype without its code".to_string())?;
+    if code != b"u1" {
+        return Err(dtype_name(code));
+    }
+    if let Some(state) = state {
+        let plain = pk.items(state).is_some_and(|s| {
+            s.len() >= 5
+                && pk.text(s[1]) == Some(b"|")
+                && s[2..5].iter().all(|&x| matches!(pk.get(x), Obj::None))
+        });
+        if !plain {
+            return Err("uint8 with a byte order, sub-array or fields".into());
+        }
+    }
+    Ok(())
 }
 
 /// The `label_names` of a pickled `batches.meta`.
 fn pickle_label_names(path: &Path) -> Result<Vec<String>> {
-    let value = read_pickle_value(path)?;
-    let names = dict_entry(&value, "label_names")
+    let account = MemoryAccount::new();
+    let bytes = crate::io::read_limited(path, MAX_META_BYTES)?;
+    let pk = pickle_value(&bytes, path, &account)?;
+    let names = pk
+        .dict_entry(pk.root(), "label_names")
         .ok_or_else(|| Error::format(path, "no 'label_names' entry"))?;
-    let Value::List(names) = names else {
-        return Err(Error::format(path, "'label_names' is not a list"));
+    let Some(names) = pk.items(names) else {
+        return Err(Error::format(
+            path,
+            format!("'label_names' is {}, not a list", pk.kind(names)),
+        ));
     };
     names
         .iter()
         .enumerate()
-        .map(|(i, n)| match n {
-            Value::String(s) => Ok(s.clone()),
-            Value::Bytes(b) => String::from_utf8(b.clone())
+        .map(|(i, &n)| match pk.text(n) {
+            Some(b) => String::from_utf8(b.to_vec())
                 .map_err(|_| Error::format(path, format!("label name {i} is not UTF-8"))),
-            other => Err(Error::format(
+            None => Err(Error::format(
                 path,
-                format!("label name {i} is not a string: {}", short(other)),
+                format!("label name {i} is {}, not a string", pk.kind(n)),
             )),
         })
         .collect()
@@ -492,6 +617,55 @@ pub mod write {
         p.extend([b't', b'b']); // array BUILD
         p.extend([b'u', b'.']);
         p
+    }
+
+    /// A pickle of the same batch as Python 3's `pickle.dumps(batch, protocol=5)` writes it
+    /// (`pickle.HIGHEST_PROTOCOL`), the array's dtype given by its code (`"u1"`: uint8): a
+    /// frame, memo entries by `MEMOIZE`, globals by `STACK_GLOBAL`, the array through
+    /// `numpy.core.numeric._frombuffer(bytearray, dtype, shape, 'C')`.
+    pub fn pickle5(labels: &[u8], images: &[u8], dtype: &str) -> Vec<u8> {
+        let mut p = vec![b'}', 0x94, b'('];
+        let text = |p: &mut Vec<u8>, s: &str| {
+            p.push(0x8c);
+            p.push(s.len() as u8);
+            p.extend_from_slice(s.as_bytes());
+            p.push(0x94);
+        };
+        text(&mut p, "labels");
+        p.extend([b']', 0x94, b'(']);
+        for &l in labels {
+            p.extend([b'K', l]);
+        }
+        p.push(b'e');
+        text(&mut p, "data");
+        text(&mut p, "numpy.core.numeric");
+        text(&mut p, "_frombuffer");
+        p.extend([0x93, 0x94, b'(', 0x96]);
+        p.extend((images.len() as u64).to_le_bytes());
+        p.extend_from_slice(images);
+        p.push(0x94);
+        text(&mut p, "numpy");
+        text(&mut p, "dtype");
+        p.extend([0x93, 0x94]);
+        text(&mut p, dtype);
+        p.extend([0x89, 0x88, 0x87, 0x94, b'R', 0x94, b'(', b'K', 3]);
+        text(&mut p, "|");
+        p.extend([b'N', b'N', b'N', b'J']);
+        p.extend((-1i32).to_le_bytes());
+        p.push(b'J');
+        p.extend((-1i32).to_le_bytes());
+        p.extend([b'K', 0, b't', 0x94, b'b']); // dtype BUILD
+        p.push(b'M');
+        p.extend((labels.len() as u16).to_le_bytes());
+        p.push(b'M');
+        p.extend((IMAGE_BYTES as u16).to_le_bytes());
+        p.extend([0x86, 0x94]);
+        text(&mut p, "C");
+        p.extend([b't', 0x94, b'R', 0x94, b'u', b'.']);
+        let mut out = vec![0x80, 5, 0x95];
+        out.extend((p.len() as u64 - 1).to_le_bytes());
+        out.extend(p);
+        out
     }
 
     /// A pickled `batches.meta` with `label_names`.
@@ -598,6 +772,62 @@ mod tests {
         load_cifar(&dir.path().join(name), Split::Test, 32, 3)
             .unwrap_err()
             .to_string()
+    }
+
+    #[test]
+    fn protocol_5_batches_are_read_and_only_uint8_ones() {
+        let (labels, imgs) = (vec![3u8, 0], images(2));
+        let bin = folder(&[("test_batch.bin", write::binary(&labels, &imgs))]);
+        let p5 = folder(&[("test_batch", write::pickle5(&labels, &imgs, "u1"))]);
+        let a = load_cifar(bin.path(), Split::Test, 32, 3).unwrap();
+        let b = load_cifar(p5.path(), Split::Test, 32, 3).unwrap();
+        assert_eq!((a.labels, a.inputs), (b.labels, b.inputs));
+        for (code, name) in [("i1", "int8 ('i1')"), ("b1", "bool ('b1')")] {
+            let e = error_of("test_batch", write::pickle5(&labels, &imgs, code));
+            assert!(e.contains(&format!("its dtype is {name}")), "{e}");
+        }
+        // The protocol-2 form with int8's code and the byte order '|' of every 1-byte type.
+        let mut p2 = write::pickle(&labels, &imgs);
+        let at = p2.windows(4).position(|w| w == b"U\x02u1").unwrap();
+        p2[at + 2..at + 4].copy_from_slice(b"i1");
+        let e = error_of("test_batch", p2);
+        assert!(e.contains("its dtype is int8"), "{e}");
+        // numpy's out-of-band buffers (protocol 5 with a buffer_callback).
+        let e = error_of("test_batch", b"\x80\x05}\x94\x97.".to_vec());
+        assert!(
+            e.contains("out-of-band buffer") && e.contains("test_batch"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn batches_are_charged_together_against_the_memory_limit() {
+        // Two batches of 100 images each (a bit over 300 kB each): each alone fits an
+        // account of 1 MB, both with their rows (100 × 1024 × 4 bytes each) do not.
+        let imgs = images(100);
+        let labels = vec![1u8; 100];
+        let account = MemoryAccount::with_limit(1 << 20);
+        let dir = folder(&[("test_batch", write::pickle(&labels, &imgs))]);
+        let file = dir.path().join("test_batch");
+        let one = read_batch(&file, Format::Pickle, &account).unwrap();
+        let two = read_batch(&file, Format::Pickle, &account).unwrap();
+        let mut both = one.images;
+        both.extend(two.images);
+        let e = to_dataset(dir.path(), &[1; 200], &both, vec![], 32, 1, &account)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("beside the 1 MiB held already"), "{e}");
+        let e = read_batch(&file, Format::Pickle, &account).err().unwrap();
+        assert!(e.to_string().contains("memory limit"), "{e}");
+    }
+
+    #[test]
+    fn a_folder_without_its_test_batch_names_the_missing_file() {
+        let dir = folder(&[("data_batch_1.bin", write::binary(&[1], &images(1)))]);
+        let e = load_cifar(dir.path(), Split::Test, 32, 3)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("needs test_batch.bin"), "{e}");
     }
 
     #[test]

@@ -19,6 +19,7 @@ pub mod dataset;
 pub mod folder;
 pub mod idx;
 pub mod model_io;
+pub mod pickle;
 
 pub use dataset::{
     image_to_input, preprocess_channels, preprocess_dynamic, rgb_image_to_input, split_per_class,

@@ -105,3 +105,69 @@ fn synth_refuses_zero_images_per_class_like_zero_scenes() {
     }
     assert!(!out.exists());
 }
+
+/// A pickled batch `{'labels': [0, 1, …], 'data': <n uint8 images>}` (protocol 2), with
+/// `extra` spliced in as further dict entries (opcodes pushing a key and a value).
+fn pickle_batch(n: usize, images: usize, extra: &[u8]) -> Vec<u8> {
+    let labels: Vec<u8> = (0..n).map(|i| (i % 2) as u8).collect();
+    let mut p = bidirnet::data::cifar::write::pickle(&labels, &vec![7u8; images * 3072]);
+    let end = p.len() - 2; // before SETITEMS, STOP
+    p.splice(end..end, extra.iter().copied());
+    p
+}
+
+/// Fails on the old binary: the memo bomb aborted under `ulimit -v` (each of its 4000
+/// references to a 1 MB string was copied: 4 GB), the deep lists overflowed the stack, the
+/// 5 MB literal took minutes, the bad literal was echoed whole, and the int8 and protocol-5
+/// batches were read as uint8 or refused with a wrong message.
+#[test]
+fn pickles_that_cost_more_than_their_size_are_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("m");
+    let batch = |name: &str, bytes: Vec<u8>| {
+        let p = dir.path().join(name).join("test_batch");
+        fs::create_dir_all(p.parent().unwrap()).unwrap();
+        fs::write(&p, bytes).unwrap();
+        p
+    };
+    // 4000 references to a 1 MB string, then a shape that does not match its bytes.
+    let mut memo = b"U\x09filenames](B".to_vec();
+    memo.extend((1u32 << 20).to_le_bytes());
+    memo.extend(vec![b'x'; 1 << 20]);
+    memo.extend(b"q\x00");
+    for _ in 0..3999 {
+        memo.extend(b"h\x00");
+    }
+    memo.push(b'e');
+    let p = batch("memo", pickle_batch(2, 1, &memo));
+    let o = crate::common::run_under_ulimit(400_000, &train_args(s(&p), s(&out)));
+    crate::common::refused_up_front(&o, &["test_batch", "'data' holds 3072 bytes"]);
+    // Lists nested 10 000 deep.
+    let deep = [&b"U\x04deep"[..], &[b']'; 10_000], &[b'a'; 9_999]].concat();
+    let e = fails(&train_args(
+        s(&batch("deep", pickle_batch(2, 2, &deep))),
+        s(&out),
+    ));
+    says(&e, &["test_batch", "nested more than 64 deep"]);
+    // A decimal LONG of 5 million digits, a bad INT literal of 2 MB.
+    for (name, op, fill) in [("long", b'L', b'9'), ("junk", b'I', b'x')] {
+        let mut lit = vec![b'U', 1, b'n', op];
+        lit.extend(vec![fill; 5 << 20]);
+        lit.extend(b"\n");
+        let e = fails(&train_args(
+            s(&batch(name, pickle_batch(2, 2, &lit))),
+            s(&out),
+        ));
+        says(&e, &["test_batch", "longer than 302 characters"]);
+        assert!(e.len() < 400, "{} bytes: {}", e.len(), &e[..400]);
+    }
+    // int8 data in numpy's own form; a protocol-5 batch (pickle.HIGHEST_PROTOCOL) is read.
+    let labels: Vec<u8> = (0..8).map(|i| (i % 2) as u8).collect();
+    let imgs: Vec<u8> = (0..8 * 3072).map(|i| (i * 7 % 251) as u8).collect();
+    let int8 = bidirnet::data::cifar::write::pickle5(&labels, &imgs, "i1");
+    let e = fails(&train_args(s(&batch("int8", int8)), s(&out)));
+    says(&e, &["test_batch", "its dtype is int8"]);
+    let p5 = bidirnet::data::cifar::write::pickle5(&labels, &imgs, "u1");
+    let o = run(&train_args(s(&batch("p5", p5)), s(&out)));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
