@@ -24,13 +24,14 @@ use std::path::Path;
 pub type Body = fn(&[u8]) -> bool;
 
 /// The readers under test, by target name.
-pub const TARGETS: [(&str, Body); 6] = [
+pub const TARGETS: [(&str, Body); 7] = [
     ("idx", idx),
     ("model", model),
     ("experiment", experiment),
     ("csv", csv),
     ("annotations", annotations),
     ("cifar", cifar),
+    ("cifar_archive", cifar_archive),
 ];
 
 /// A CIFAR-10 batch: byte 0 even, the rest is a binary batch; odd, a pickled one.
@@ -44,6 +45,21 @@ pub fn cifar(data: &[u8]) -> bool {
         "data_batch_1.bin"
     });
     bidirnet::data::cifar::parse_batch(rest, flags & 1 == 1, origin).is_ok()
+}
+
+/// A CIFAR-10 archive (a tar, gzipped or not) after a flag byte: even reads its training
+/// batches, odd its test batch (gray, 32 × 32).
+pub fn cifar_archive(data: &[u8]) -> bool {
+    let Some((&flags, rest)) = data.split_first() else {
+        return false;
+    };
+    let split = if flags & 1 == 1 {
+        bidirnet::data::cifar::Split::Test
+    } else {
+        bidirnet::data::cifar::Split::Train
+    };
+    let origin = Path::new("cifar-10-binary.tar.gz");
+    bidirnet::data::cifar_archive::read_archive(rest, origin, split, 32, 1).is_ok()
 }
 
 /// IDX images (and labels): byte 0 chooses whether labels follow, bytes 1–2 (little-endian)
@@ -246,6 +262,20 @@ fn format1(weights: &[u8], json: &str) -> (Vec<u8>, String) {
 
 /// Valid inputs of every target, by target name: (file name, bytes).
 /// Two records of a batch, binary or pickled, behind the format byte of [`cifar`].
+/// An archive of a meta file and a test batch of two images (gzipped when `gz`), read as
+/// its test split.
+fn cifar_archive_seed(gz: bool) -> Vec<u8> {
+    use bidirnet::data::cifar::{write, IMAGE_BYTES};
+    let images: Vec<u8> = (0..2 * IMAGE_BYTES).map(|i| (i % 241) as u8).collect();
+    let members = [
+        ("batches.meta.txt", b"cat\ndog\n".to_vec()),
+        ("test_batch.bin", write::binary(&[1, 0], &images)),
+    ];
+    let mut out = vec![1];
+    out.extend(bidirnet::data::cifar_archive::write::archive(&members, gz));
+    out
+}
+
 fn cifar_seed(pickle: bool) -> Vec<u8> {
     use bidirnet::data::cifar::{write, IMAGE_BYTES};
     let images: Vec<u8> = (0..2 * IMAGE_BYTES).map(|i| (i % 251) as u8).collect();
@@ -292,6 +322,8 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
         ("csv", "fuse_trio", csv_trio()),
         ("cifar", "binary", cifar_seed(false)),
         ("cifar", "pickle", cifar_seed(true)),
+        ("cifar_archive", "binary.tar.gz", cifar_archive_seed(true)),
+        ("cifar_archive", "binary.tar", cifar_archive_seed(false)),
         ("annotations", "coco.json", tagged(0, COCO_SEED)),
         ("annotations", "scenes.json", tagged(0, SCENES_SEED)),
         ("annotations", "voc.xml", tagged(1, VOC_SEED)),

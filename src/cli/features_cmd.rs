@@ -13,7 +13,8 @@ use std::path::PathBuf;
 #[derive(Args, Debug)]
 pub struct FeaturesArgs {
     /// Images to learn from, labels ignored: image folders (one sub-folder per class) or
-    /// CIFAR-10 batches (a batch folder's data_batch_*, or a batch file); several allowed.
+    /// CIFAR-10 batches (a batch folder's or .tar.gz archive's data_batch_*, or a batch
+    /// file); several allowed.
     #[arg(long, num_args = 1.., required = true)]
     data: Vec<PathBuf>,
     /// An experiment file whose [data] size and colour and [features] table are used

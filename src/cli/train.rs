@@ -21,7 +21,8 @@ pub struct TrainArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Training data: an image folder (one sub-folder per class), an IDX images file, or
-    /// CIFAR-10 batches (a folder of binary or pickle batches: its data_batch_*).
+    /// CIFAR-10 batches (a folder of binary or pickle batches, or the authors' .tar.gz: its
+    /// data_batch_*).
     #[arg(long)]
     data: PathBuf,
     /// IDX labels file for --data.
@@ -31,7 +32,8 @@ pub struct TrainArgs {
     /// run on a subset of a large folder).
     #[arg(long)]
     train_per_class: Option<usize>,
-    /// Test data (same kinds as --data; of a CIFAR-10 batch folder, its test_batch).
+    /// Test data (same kinds as --data; of a CIFAR-10 batch folder or archive, its
+    /// test_batch).
     #[arg(long)]
     test: Option<PathBuf>,
     /// IDX labels file for --test.
@@ -75,6 +77,10 @@ pub struct TrainArgs {
     /// Read image folders in colour (RGB, channels last) instead of gray.
     #[arg(long)]
     color: bool,
+    /// Train on each training image and its mirror image (the config's [data] flips; the
+    /// test images are not flipped).
+    #[arg(long)]
+    flips: bool,
     #[command(flatten)]
     front_end: FrontEndArgs,
     /// The arithmetic of the training's matrix products: f32, bf16 (inputs rounded to bf16,
@@ -109,6 +115,7 @@ impl TrainArgs {
         if let Some(s) = self.size {
             setup.size = s;
         }
+        setup.flips |= self.flips;
         setup.seed = self.common.seed_or(setup.seed);
         setup.validate()?;
         Ok(setup)

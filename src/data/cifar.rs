@@ -47,9 +47,9 @@ pub const CLASSES: [&str; 10] = [
     "truck",
 ];
 /// The largest batch file read (a real one is 30 MiB).
-const MAX_BATCH_BYTES: u64 = 1 << 30;
+pub(crate) const MAX_BATCH_BYTES: u64 = 1 << 30;
 /// The largest meta file read (a real one is 158 bytes).
-const MAX_META_BYTES: u64 = 1 << 20;
+pub(crate) const MAX_META_BYTES: u64 = 1 << 20;
 
 /// Which half of a batch folder a path stands for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -130,35 +130,40 @@ pub fn load_cifar(path: &Path, split: Split, size: usize, channels: usize) -> Re
     let mut images: Vec<u8> = Vec::new();
     for file in &files {
         let batch = read_batch(file, format, &account)?;
-        if let Some((i, &l)) = batch
-            .labels
-            .iter()
-            .enumerate()
-            .find(|(_, &l)| l >= classes.len())
-        {
-            return Err(Error::format(
-                file,
-                format!(
-                    "record {i}: label {l}, but there are {} classes",
-                    classes.len()
-                ),
-            ));
-        }
+        check_labels(&batch.labels, classes.len(), file)?;
         labels.extend(batch.labels);
-        if images.is_empty() {
-            images = batch.images;
-        } else {
-            images.try_reserve_exact(batch.images.len()).map_err(|_| {
-                Error::InvalidParameter(format!(
-                    "{}: cannot allocate {} MiB for its images",
-                    file.display(),
-                    (images.len() + batch.images.len()) >> 20
-                ))
-            })?;
-            images.extend_from_slice(&batch.images);
-        }
+        append_images(&mut images, batch.images, file)?;
     }
     to_dataset(path, &labels, &images, classes, size, channels, &account)
+}
+
+/// Every label of a batch names one of `n_classes` classes.
+pub(crate) fn check_labels(labels: &[usize], n_classes: usize, file: &Path) -> Result<()> {
+    match labels.iter().enumerate().find(|(_, &l)| l >= n_classes) {
+        Some((i, &l)) => Err(Error::format(
+            file,
+            format!("record {i}: label {l}, but there are {n_classes} classes"),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Appends one batch's images to those of the batches before, refusing what cannot be
+/// allocated instead of aborting.
+pub(crate) fn append_images(images: &mut Vec<u8>, batch: Vec<u8>, file: &Path) -> Result<()> {
+    if images.is_empty() {
+        *images = batch;
+        return Ok(());
+    }
+    images.try_reserve_exact(batch.len()).map_err(|_| {
+        Error::InvalidParameter(format!(
+            "{}: cannot allocate {} MiB for its images",
+            file.display(),
+            (images.len() + batch.len()) >> 20
+        ))
+    })?;
+    images.extend_from_slice(&batch);
+    Ok(())
 }
 
 /// Why `path` is no batch folder: the missing file named when it is a folder.
@@ -196,7 +201,7 @@ fn read_batch(file: &Path, format: Format, account: &MemoryAccount) -> Result<Ba
 }
 
 /// The rows of the planar images, preprocessed as an image folder's.
-fn to_dataset(
+pub(crate) fn to_dataset(
     path: &Path,
     labels: &[usize],
     images: &[u8],
@@ -252,33 +257,43 @@ fn class_names(path: &Path, format: Format) -> Result<Vec<String>> {
     } else {
         path
     };
-    let names = match format {
-        Format::Binary => {
-            let meta = dir.join("batches.meta.txt");
-            if !meta.is_file() {
-                return Ok(CLASSES.iter().map(|s| s.to_string()).collect());
-            }
-            let text = crate::io::read_text(&meta)?;
-            text.lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty())
-                .map(String::from)
-                .collect::<Vec<_>>()
-        }
-        Format::Pickle => {
-            let meta = dir.join("batches.meta");
-            if !meta.is_file() {
-                return Ok(CLASSES.iter().map(|s| s.to_string()).collect());
-            }
-            pickle_label_names(&meta)?
-        }
-    };
+    let pickle = format == Format::Pickle;
+    let meta = dir.join(meta_name(pickle));
+    if !meta.is_file() {
+        return Ok(CLASSES.iter().map(|s| s.to_string()).collect());
+    }
+    let bytes = crate::io::read_limited(&meta, MAX_META_BYTES)?;
+    let names = parse_label_names(&bytes, pickle, &meta)?;
     check_class_names(&names, dir)?;
     Ok(names)
 }
 
+/// The meta file's name: `batches.meta` beside pickles, `batches.meta.txt` beside binaries.
+pub(crate) fn meta_name(pickle: bool) -> &'static str {
+    if pickle {
+        "batches.meta"
+    } else {
+        "batches.meta.txt"
+    }
+}
+
+/// The class names of a meta file's bytes: one a line (binary form) or the `label_names` of
+/// the pickled dict; `origin` is named in errors.
+pub(crate) fn parse_label_names(bytes: &[u8], pickle: bool, origin: &Path) -> Result<Vec<String>> {
+    if pickle {
+        return pickle_label_names(bytes, origin);
+    }
+    let text = std::str::from_utf8(bytes).map_err(|_| Error::format(origin, "not UTF-8 text"))?;
+    Ok(text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(String::from)
+        .collect())
+}
+
 /// At least two classes, none empty, none twice.
-fn check_class_names(names: &[String], dir: &Path) -> Result<()> {
+pub(crate) fn check_class_names(names: &[String], dir: &Path) -> Result<()> {
     if names.len() < 2 || names.len() > 256 {
         return Err(Error::format(
             dir,
@@ -302,11 +317,20 @@ fn check_class_names(names: &[String], dir: &Path) -> Result<()> {
 /// Parses the bytes of one batch (`pickle`: the Python form, else the binary one) into its
 /// labels and planar images (3072 bytes each); `origin` is named in errors.
 pub fn parse_batch(bytes: &[u8], pickle: bool, origin: &Path) -> Result<(Vec<usize>, Vec<u8>)> {
-    let account = MemoryAccount::new();
+    parse_batch_in(bytes, pickle, origin, &MemoryAccount::new())
+}
+
+/// [`parse_batch`], charging what it builds to `account`.
+pub(crate) fn parse_batch_in(
+    bytes: &[u8],
+    pickle: bool,
+    origin: &Path,
+    account: &MemoryAccount,
+) -> Result<(Vec<usize>, Vec<u8>)> {
     let batch = if pickle {
-        parse_pickle(bytes, origin, &account)?
+        parse_pickle(bytes, origin, account)?
     } else {
-        parse_binary(bytes, origin, &account)?
+        parse_binary(bytes, origin, account)?
     };
     Ok((batch.labels, batch.images))
 }
@@ -536,10 +560,9 @@ fn check_u8_dtype(pk: &Pickle, v: pickle::Id) -> std::result::Result<(), String>
 }
 
 /// The `label_names` of a pickled `batches.meta`.
-fn pickle_label_names(path: &Path) -> Result<Vec<String>> {
+fn pickle_label_names(bytes: &[u8], path: &Path) -> Result<Vec<String>> {
     let account = MemoryAccount::new();
-    let bytes = crate::io::read_limited(path, MAX_META_BYTES)?;
-    let pk = pickle_value(&bytes, path, &account)?;
+    let pk = pickle_value(bytes, path, &account)?;
     let names = pk
         .dict_entry(pk.root(), "label_names")
         .ok_or_else(|| Error::format(path, "no 'label_names' entry"))?;

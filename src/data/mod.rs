@@ -5,7 +5,8 @@
 //!   object and scene data sets (Section 4, Table 1) are organised;
 //! - **IDX** files ([`load_idx`]), the MNIST format used by the UFLDL exercises the thesis'
 //!   sparse auto-encoder follows;
-//! - **CIFAR-10 batches** ([`cifar::load_cifar`]), binary or pickled.
+//! - **CIFAR-10 batches** ([`cifar::load_cifar`]), binary or pickled, in a folder or in the
+//!   `.tar.gz` archives their authors ship ([`cifar_archive::load_archive`]).
 //!
 //! Every image goes through the single preprocessing [`image_to_input`]: grayscale, resize to
 //! `S×S`, scale to `[0, 1]`, flatten **row-major** (`pixel (y, x)` is feature `y·S + x`).
@@ -15,6 +16,7 @@
 
 pub mod annotations;
 pub mod cifar;
+pub mod cifar_archive;
 pub mod dataset;
 pub mod folder;
 pub mod idx;

@@ -218,9 +218,9 @@ pub fn load_dataset(
     load_dataset_split(path, labels, size, channels, Split::Train)
 }
 
-/// [`load_dataset`] for one half of a CIFAR-10 batch folder: `data_batch_*` for
-/// [`Split::Train`] (`--data`), `test_batch` for [`Split::Test`] (`--test`); an image folder,
-/// an IDX file or a single batch file is read whole either way.
+/// [`load_dataset`] for one half of a CIFAR-10 batch folder or archive (`.tar.gz`):
+/// `data_batch_*` for [`Split::Train`] (`--data`), `test_batch` for [`Split::Test`]
+/// (`--test`); an image folder, an IDX file or a single batch file is read whole either way.
 pub fn load_dataset_split(
     path: &Path,
     labels: Option<&Path>,
@@ -228,6 +228,16 @@ pub fn load_dataset_split(
     channels: usize,
     split: Split,
 ) -> Result<Dataset<f32>> {
+    if crate::data::cifar_archive::is_archive(path) {
+        if labels.is_some() {
+            bail!(
+                "{}: --labels is for IDX files, not CIFAR-10 archives",
+                path.display()
+            );
+        }
+        let ds = crate::data::cifar_archive::load_archive(path, split, size, channels)?;
+        return Ok(ds);
+    }
     if crate::data::cifar::is_cifar(path) {
         if labels.is_some() {
             bail!(

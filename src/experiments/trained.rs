@@ -488,6 +488,8 @@ pub struct TrainSetup {
     pub size: usize,
     /// 1 (gray) or 3 (RGB, channels last).
     pub channels: usize,
+    /// Each training image also as its mirror image (the test images stay as they are).
+    pub flips: bool,
     pub seed: u64,
 }
 
@@ -501,6 +503,7 @@ impl TrainSetup {
                 features: f.features.clone(),
                 size: f.data.size,
                 channels: f.data.channels(),
+                flips: f.data.flips,
                 seed: f.seed,
             },
             None => TrainSetup {
@@ -508,6 +511,7 @@ impl TrainSetup {
                 features: FeaturesConfig::default(),
                 size: 50,
                 channels: 1,
+                flips: false,
                 seed: 1,
             },
         }
@@ -597,6 +601,12 @@ fn read_train_test(
         train = draw_per_class(&train, n, setup.seed)
             .map_err(|e| anyhow::anyhow!("{}: --train-per-class {n}: {e}", files.data.display()))?;
     }
+    if setup.flips {
+        // Mirror images after the draw, so that a photo and its mirror train together.
+        train = train
+            .with_mirror_images()
+            .map_err(|e| anyhow::anyhow!("{}: flips: {e}", files.data.display()))?;
+    }
     let test = match &files.test {
         Some(p) => {
             let labels = files.test_labels.as_deref();
@@ -671,6 +681,10 @@ pub struct TrainData {
     pub size: usize,
     /// Read in colour (RGB, channels last) instead of gray.
     pub color: bool,
+    /// Each training image also as its mirror image (left and right swapped; Coates & Ng
+    /// 2011 and Krizhevsky et al. 2012 train on both); the test images stay as they are.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub flips: bool,
 }
 
 impl TrainData {
