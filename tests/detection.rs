@@ -941,3 +941,73 @@ fn detector_trains_on_voc_splits_and_scores_the_test_photos() {
         assert!(!o.status.success() && e.contains(says), "{e}");
     }
 }
+
+#[test]
+fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let data = d.join("data");
+    write_data_sets(&data);
+    let config = d.join("grid.toml");
+    let grid = "[grid]\nsizes = 2\naspects = 1\nstride = 0.5\n";
+    std::fs::write(&config, tiny_detector_with("", grid)).unwrap();
+    let out = d.join("det");
+    let r = run_detector(&config, &data, &out, &[]);
+    // One class ("light") and the background: 2 sizes × 1 aspect for "light", none for it.
+    let shapes = r["grid"]["shapes"].as_array().unwrap();
+    assert_eq!(shapes.len(), 2, "{r}");
+    assert!(!shapes[0].as_array().unwrap().is_empty(), "{r}");
+    assert!(shapes[1].as_array().unwrap().is_empty(), "{r}");
+    assert_eq!(r["grid"]["stride"], 0.5);
+    let model = Model::<f32>::load(&out.join("model")).unwrap();
+    assert_eq!(model.training["grid"], r["grid"]);
+    // The AP pass searched the grid: every photo's blocks are the grid's, not max_blocks.
+    let val: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("val_0.json")).unwrap()).unwrap();
+    assert_eq!(val["config"]["grid"], r["grid"], "{val}");
+    // localize-bench on the model's grid at another stride; a model without a grid refused.
+    let json = d.join("bench.json");
+    let bench = |model: &Path| {
+        command()
+            .args(["localize-bench", "--quiet", "--grid-stride", "0.25", "--model"])
+            .arg(model)
+            .arg("--annotations")
+            .arg(data.join("data.yaml"))
+            .arg("--json")
+            .arg(&json)
+            .output()
+            .unwrap()
+    };
+    let o = bench(&out.join("model"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(b["config"]["grid"]["stride"], 0.25);
+    assert_eq!(b["config"]["grid"]["shapes"], r["grid"]["shapes"]);
+    let plain = d.join("plain.toml");
+    std::fs::write(&plain, TINY_DETECTOR).unwrap();
+    run_detector(&plain, &data, &d.join("plain"), &[]);
+    let o = bench(&d.join("plain/model"));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("no grid"), "{e}");
+    // Out-of-range keys are refused before any work, naming the table.
+    for bad in ["sizes = 0", "sizes = 9", "stride = 0.0", "stride = 1.5"] {
+        let key = bad.split(' ').next().unwrap();
+        let text = grid
+            .lines()
+            .map(|l| if l.starts_with(key) { bad } else { l })
+            .collect::<Vec<_>>()
+            .join("\n");
+        std::fs::write(&config, tiny_detector_with("", &text)).unwrap();
+        let o = command()
+            .args(["detector", "--quiet", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(d.join("refused"))
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains("grid: sizes"), "{bad}: {e}");
+    }
+}

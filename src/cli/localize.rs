@@ -9,6 +9,7 @@ use bidirnet::data::annotations::ClassMap;
 use bidirnet::experiments::annotated::ApSettings;
 use bidirnet::experiments::search::{self, Bench, GroundTruth, PhotoSearch};
 use bidirnet::vision::detect::AllConfig;
+use bidirnet::vision::grid::GridSearch;
 use bidirnet::vision::localize::{LocalizerConfig, Resample};
 use clap::Args;
 use std::path::PathBuf;
@@ -46,6 +47,10 @@ pub struct LocalizerArgs {
     /// threshold (box voting) instead of the most probable one.
     #[arg(long, requires = "refine")]
     refine_vote: bool,
+    /// Every object (--all, the AP pass) on the model's dense grid of per-class block shapes
+    /// (a `detector` model with [grid]), blocks this fraction of their side apart.
+    #[arg(long, value_name = "FRACTION")]
+    grid_stride: Option<f64>,
 }
 
 impl LocalizerArgs {
@@ -63,6 +68,10 @@ impl LocalizerArgs {
             aspect_ratios: self.aspect_ratios.clone(),
             refine: self.refine,
             refine_vote: self.refine_vote,
+            grid: (self.grid_stride).map(|stride| GridSearch {
+                shapes: vec![],
+                stride,
+            }),
         }
     }
 }

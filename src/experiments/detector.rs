@@ -10,14 +10,15 @@
 //! 2. `near_misses_per_object` blocks around every object (centre shifted by up to
 //!    `near_miss_offset` of its side, side scaled by `near_miss_scale`) whose IoU with every
 //!    object stays below `max_background_iou`, labelled background;
-//! 3. `background_per_scene` random localizer blocks ([`random_blocks`]) whose IoU with every
+//! 3. `background_per_scene` random localizer blocks ([`sample_blocks`]: blocks of the grid
+//!    for a grid search) whose IoU with every
 //!    object stays below `max_background_iou`, labelled background. A scene without objects
 //!    (a room known to hold none of the classes) gives background blocks only.
 
 use crate::data::model_io::Model;
 use crate::data::Dataset;
 use crate::experiments::config::{at_least_one, in_range};
-use crate::vision::localize::{extract_blocks, random_blocks, BlockBox, LocalizerConfig, Resample};
+use crate::vision::localize::{extract_blocks, sample_blocks, BlockBox, LocalizerConfig, Resample};
 use anyhow::{Context, Result};
 use image::GrayImage;
 use ndarray::{Array2, Axis};
@@ -119,7 +120,9 @@ fn scene_blocks(
     let (mut found, mut tries) = (0, 0);
     while found < s.background_per_scene && tries < 100 * s.background_per_scene.max(1) {
         tries += 1;
-        let b = random_blocks(w, h, localizer, 1, rng)?[0];
+        let Some(&b) = sample_blocks(w, h, localizer, 1, rng)?.first() else {
+            break;
+        };
         if clear(&b) {
             blocks.push(b);
             labels.push(background);
@@ -221,7 +224,7 @@ pub fn mine_hard_blocks(
     let width = detector.network.input_size();
     for scene in scenes {
         let (w, h) = scene.image.dimensions();
-        let blocks = random_blocks(w, h, localizer, cfg.blocks_per_scene, rng)?;
+        let blocks = sample_blocks(w, h, localizer, cfg.blocks_per_scene, rng)?;
         let gray = extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?;
         let x = if channels == 1 {
             gray
@@ -344,6 +347,7 @@ pub fn mining_rounds(
 mod tests {
     use super::*;
     use crate::network::activation::Transfer;
+    use crate::vision::localize::random_blocks;
     use crate::network::autoencoder::SparseAutoencoder;
     use crate::network::softmax::Softmax;
     use ndarray::{Array1, Array2};

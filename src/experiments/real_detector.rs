@@ -31,6 +31,9 @@
 //! `[choose] thresholds`, ties to the higher threshold), and the reports at the chosen
 //! threshold are written per validation source.
 //!
+//! With `[grid]` ([`GridConfig`]) the every-object search runs on a dense grid of block shapes
+//! per class, read from the training boxes ([`crate::vision::grid`]).
+//!
 //! Every path of `[data]` is relative to `--data` and stays inside it ([`crate::io::inside`]).
 
 use super::annotated::{
@@ -54,6 +57,7 @@ use crate::network::activation::Transfer;
 use crate::training::calibration::{calibrate, Calibration};
 use crate::training::features::FeaturesConfig;
 use crate::training::train::TrainConfig;
+use crate::vision::grid::{class_shapes, GridSearch};
 use crate::vision::localize::{extract_blocks, BlockBox, LocalizerConfig, Resample};
 use anyhow::{bail, Context, Result};
 use image::GrayImage;
@@ -113,6 +117,9 @@ pub struct RealDetectorExperiment {
     /// Calibrated probabilities (absent: the network's own).
     #[serde(default)]
     pub calibration: Option<CalibrationConfig>,
+    /// Every object on a dense grid of each class' block shapes (absent: random blocks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid: Option<GridConfig>,
     pub choose: Choose,
     pub quick: RealQuick,
 }
@@ -130,6 +137,37 @@ pub struct Augmentation {
     /// A crop's side is `(1 − u·crop_fraction)·input_side`, u uniform in [0, 1], at a
     /// uniform position inside the image.
     pub crop_fraction: f64,
+}
+
+/// `[grid]`: the every-object search (the AP pass) on a dense grid of block shapes per class
+/// ([`crate::vision::grid`]), the shapes read from the class' training boxes (those that are
+/// positives); the background and mined blocks of the training photos are drawn from the
+/// same grid. The thesis' single-target searches keep their random blocks.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridConfig {
+    /// Quantiles of the boxes' sizes `√(w·h)` per class, 1 to 8.
+    pub sizes: usize,
+    /// Quantiles of the boxes' aspects `w / h` per class, 1 to 8.
+    pub aspects: usize,
+    /// The step between blocks as a fraction of the block's side, in (0, 1].
+    pub stride: f64,
+}
+
+impl GridConfig {
+    fn validate(&self) -> crate::Result<()> {
+        let ok = (1..=8).contains(&self.sizes)
+            && (1..=8).contains(&self.aspects)
+            && self.stride > 0.0
+            && self.stride <= 1.0;
+        if !ok {
+            return Err(Error::InvalidParameter(format!(
+                "grid: sizes and aspects must be 1 to 8 and stride in (0, 1], got {}, {} and {}",
+                self.sizes, self.aspects, self.stride
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// `[calibration]`: per-class temperature scaling ([`crate::training::calibration`]) fitted
@@ -404,6 +442,9 @@ impl Experiment for RealDetectorExperiment {
                 ));
             }
         }
+        if let Some(g) = &self.grid {
+            g.validate()?;
+        }
         if let Some(c) = &self.calibration {
             if !(c.photos > 0.0 && c.photos < 1.0 && c.l2.is_finite() && c.l2 >= 0.0) {
                 return bad(format!(
@@ -445,6 +486,9 @@ pub struct RealDetectorReport {
     pub features_from: Option<serde_json::Value>,
     /// The localizer's block shapes (width / height), from the training boxes.
     pub aspect_ratios: Vec<f64>,
+    /// The grid of the every-object search (`[grid]`), its shapes per class.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub grid: Option<GridSearch>,
     /// Each threshold tried and its search rate over every validation search.
     pub thresholds: Vec<ThresholdRate>,
     pub chosen_threshold: f64,
@@ -736,6 +780,7 @@ pub fn run(
         .flat_map(|p| p.annotations.images.iter().zip(&p.gray))
         .map(|(img, g)| labelled(img, g, &exp.classes, exp.min_object_side))
         .collect();
+    localizer.grid = exp.grid.as_ref().map(|g| grid_of(g, &all_scenes, exp.classes.len()));
     let (scenes, calibration_scenes) = split_for_calibration(all_scenes, exp, calibration_seed);
     let mut data_set = training_set(exp, &objects, &scenes, &rooms, &localizer, crop_seed)?;
     if let Some(a) = &exp.augment {
@@ -815,6 +860,9 @@ pub fn run(
         }
         None => None,
     };
+    if let Some(g) = &localizer.grid {
+        trained.model.training["grid"] = serde_json::to_value(g)?;
+    }
     save_trained(&trained, &model_dirs[0], "detector")?;
     let (thresholds, chosen, val) = choose_and_report(
         exp,
@@ -879,6 +927,7 @@ pub fn run(
         calibration,
         features_from: trained.model.training.get("features_from").cloned(),
         aspect_ratios: localizer.aspect_ratios.clone(),
+        grid: localizer.grid.clone(),
         thresholds,
         chosen_threshold: chosen,
         val: summaries,
@@ -982,6 +1031,21 @@ fn aspect_ratios(train: &[Photos], exp: &RealDetectorExperiment) -> Vec<f64> {
         images,
     };
     ann.aspect_quantiles(exp.aspect_ratios)
+}
+
+/// The grid of `g` over the positives of `scenes`: each class' shapes from its boxes, none for
+/// the background (class `classes`).
+fn grid_of(g: &GridConfig, scenes: &[LabelledScene], classes: usize) -> GridSearch {
+    let mut boxes: Vec<Vec<(f64, f64)>> = vec![vec![]; classes + 1];
+    for (b, c) in scenes.iter().flat_map(|s| &s.objects) {
+        boxes[*c].push((f64::from(b.w), f64::from(b.h)));
+    }
+    GridSearch {
+        shapes: (boxes.iter())
+            .map(|b| class_shapes(b, g.sizes, g.aspects))
+            .collect(),
+        stride: g.stride,
+    }
 }
 
 /// The blocks of the photos and the rooms, and the product photos.

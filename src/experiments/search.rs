@@ -19,6 +19,7 @@ use crate::data::model_io::Model;
 use crate::error::excerpt;
 use crate::io::{write_json, write_png};
 use crate::training::self_taught::check_recorded;
+use crate::vision::grid::GridSearch;
 use crate::vision::detect::{annotate_all, candidate_bytes, most_candidates, AllConfig};
 use crate::vision::localize::{annotate, product_bytes, BlockBox, Detection, LocalizerConfig};
 use anyhow::{bail, Result};
@@ -148,6 +149,21 @@ fn target_class(model: &Model<f32>, target: Option<&str>) -> Result<Option<usize
     Ok(Some(t))
 }
 
+/// The grid of `cfg` (`--grid-stride`) with the model's block shapes (`training.grid` of a
+/// `detector` model with `[grid]`; refused for another model); `None` without one.
+fn model_grid(model: &Model<f32>, cfg: &LocalizerConfig) -> Result<Option<GridSearch>> {
+    let Some(g) = &cfg.grid else {
+        return Ok(None);
+    };
+    let Some(recorded) = model.training.get("grid") else {
+        bail!("--grid-stride: the model has no grid (train it with `detector` and a [grid] table)");
+    };
+    let mut grid: GridSearch = serde_json::from_value(recorded.clone())
+        .map_err(|e| anyhow::anyhow!("the model's grid: {e}"))?;
+    grid.stride = g.stride;
+    Ok(Some(grid))
+}
+
 /// `bidirnet localize`: searches one photo and writes the annotated photo and the JSON
 /// asked for; returns what the command prints.
 pub fn localize_photo(s: &PhotoSearch, obs: &mut dyn Observer) -> Result<String> {
@@ -164,6 +180,7 @@ pub fn localize_photo(s: &PhotoSearch, obs: &mut dyn Observer) -> Result<String>
     let cfg = LocalizerConfig {
         target: target_class(&model, s.target.as_deref())?,
         background: background_class(&model),
+        grid: model_grid(&model, &s.localizer)?,
         ..s.localizer.clone()
     };
     cfg.validate()?;
@@ -342,6 +359,7 @@ pub fn bench(b: &Bench, obs: &mut dyn Observer) -> Result<String> {
     let base = LocalizerConfig {
         target: None,
         background: None,
+        grid: model_grid(&model, &b.localizer)?,
         ..b.localizer.clone()
     };
     base.validate()?;

@@ -101,6 +101,46 @@ pub fn scene_pyramid<'a>(
     FeaturePyramid::new(features, scene, &scales)
 }
 
+/// The ratio below which two grid shapes' scales share a pyramid level: `2^{1/4}`, half the
+/// default [`PYRAMID_STEP`] in log scale.
+pub const GRID_LEVEL_RATIO: f64 = 1.189_207_115_002_721;
+
+/// The pyramid of a scene for a grid search: the scales `S/side` that bring each grid shape
+/// of side `√(w·h)` to the input side `S`, in decreasing order, a scale dropped when it lies
+/// within [`GRID_LEVEL_RATIO`] of the last one kept (a block is read at the nearest level).
+pub fn grid_pyramid<'a>(
+    features: &'a ConvFeatures,
+    scene: &GrayImage,
+    sides: &[f64],
+) -> Result<FeaturePyramid<'a>> {
+    let (w, h) = scene.dimensions();
+    let scales = grid_scales(features.geometry.image_width, sides);
+    crate::io::check_memory(
+        &format!(
+            "the feature pyramid of a {w} × {h} scene ({} levels)",
+            scales.len()
+        ),
+        pyramid_bytes(features, (w, h), &scales),
+    )?;
+    FeaturePyramid::new(features, scene, &scales)
+}
+
+/// The scales of [`grid_pyramid`] for an input side `input_side`.
+pub fn grid_scales(input_side: usize, sides: &[f64]) -> Vec<f64> {
+    let mut all: Vec<f64> = (sides.iter())
+        .filter(|s| **s > 0.0)
+        .map(|s| input_side as f64 / s)
+        .collect();
+    all.sort_by(|a, b| b.total_cmp(a));
+    let mut kept: Vec<f64> = vec![];
+    for s in all {
+        if kept.last().is_none_or(|&k| k / s >= GRID_LEVEL_RATIO) {
+            kept.push(s);
+        }
+    }
+    kept
+}
+
 /// The bytes a scene's pyramid holds ([`FeaturePyramid::new`]): the scene's integral image
 /// (8 bytes a pixel), every level's integral images of its K maps (8 bytes a position and
 /// map), and while the largest level is computed, its pixels, patches (d values each),
@@ -161,7 +201,10 @@ pub fn localize_all_conv(
 ) -> Result<AllDetections> {
     let start = Instant::now();
     check_conv(net, features, cfg)?;
-    let pyramid = scene_pyramid(features, scene, cfg)?;
+    let pyramid = match &cfg.grid {
+        Some(g) => grid_pyramid(features, scene, &g.sides())?,
+        None => scene_pyramid(features, scene, cfg)?,
+    };
     let mut inputs = |b: &[BlockBox]| pyramid.block_features(b);
     search_all(net, scene.dimensions(), cfg, all, &mut inputs, start, rng)
 }
@@ -466,6 +509,17 @@ mod tests {
     fn scene(seed: u64) -> GrayImage {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         GrayImage::from_fn(97, 70, |_, _| Luma([rng.random::<u8>()]))
+    }
+
+    #[test]
+    fn grid_scales_bring_each_shape_to_the_input_side_one_level_per_band() {
+        // S = 32: sides 16 → 2, 32 → 1, 60 → 0.533 and 64 → 0.5, within 2^¼ of each other
+        // (0.533/0.5 = 1.07): one level, the larger scale's; the zero side is left out.
+        let s = grid_scales(32, &[32.0, 64.0, 60.0, 16.0, 0.0]);
+        assert_eq!(s.len(), 3);
+        assert!((s[0] - 2.0).abs() < 1e-12 && (s[1] - 1.0).abs() < 1e-12);
+        assert!((s[2] - 32.0 / 60.0).abs() < 1e-12);
+        assert!(grid_scales(32, &[]).is_empty());
     }
 
     #[test]

@@ -6,6 +6,9 @@
 //! kept exceeds `nms_iou`. The kept boxes, in decreasing score, are cut to `max_detections`
 //! (COCO's evaluators read at most 100 per image).
 //!
+//! With a grid ([`LocalizerConfig::grid`], [`crate::vision::grid`]) the blocks are those of
+//! the grid instead, each scored for the class of its shape alone, and `max_blocks` is unused.
+//!
 //! Reference: the greedy NMS of P. Felzenszwalb et al., *Object Detection with
 //! Discriminatively Trained Part-Based Models*, TPAMI 2010 (as in R-CNN and every evaluator
 //! since).
@@ -14,6 +17,7 @@ use super::localize::{
     check_search, draw_block, label_at, pixel_inputs, side_range, BlockBox, BlockInputs,
     LocalizerConfig,
 };
+use super::grid::GridSearch;
 use crate::error::{Error, Result};
 use crate::eval::detection::{Rect, ScoredBox};
 use crate::figures::text::Canvas;
@@ -167,6 +171,9 @@ pub(super) fn search_all<F: Real>(
     rng: &mut impl Rng,
 ) -> Result<AllDetections> {
     all.validate()?;
+    if let Some(grid) = &cfg.grid {
+        return search_grid(net, (w, h), cfg, grid, all, inputs, start);
+    }
     let classes = net.num_classes();
     crate::io::check_memory(
         &format!(
@@ -205,6 +212,42 @@ pub(super) fn search_all<F: Real>(
         boxes,
         candidates: count,
         blocks_tried: tried,
+        elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// [`search_all`] over the blocks of `grid` ([`crate::vision::grid`]), each scored for the
+/// class of its shape only (never the target's other classes nor the background).
+fn search_grid<F: Real>(
+    net: &StackedNetwork<F>,
+    (w, h): (u32, u32),
+    cfg: &LocalizerConfig,
+    grid: &GridSearch,
+    all: &AllConfig,
+    inputs: &mut BlockInputs<'_, F>,
+    start: Instant,
+) -> Result<AllDetections> {
+    let blocks = grid.blocks(w, h);
+    let bytes = (blocks.len() as u64).saturating_mul(std::mem::size_of::<BoxScore>() as u64);
+    crate::io::check_memory(&format!("the {} blocks of the grid", blocks.len()), bytes)?;
+    let classes = net.num_classes();
+    let wanted = |c: usize| c < classes && cfg.target.is_none_or(|t| t == c) && cfg.background != Some(c);
+    let mut candidates = Vec::new();
+    for chunk in blocks.chunks(cfg.batch) {
+        let boxes: Vec<BlockBox> = chunk.iter().map(|(b, _)| *b).collect();
+        let p = net.predict_proba(inputs(&boxes)?.view());
+        for (row, &(block, class)) in p.axis_iter(Axis(0)).zip(chunk) {
+            let score = row.get(class).map_or(0.0, |v| v.as_f64());
+            if wanted(class) && score >= cfg.threshold {
+                candidates.push(BoxScore { block, class, score });
+            }
+        }
+    }
+    let count = candidates.len();
+    Ok(AllDetections {
+        boxes: non_maximum_suppression(candidates, all.nms_iou, all.max_detections),
+        candidates: count,
+        blocks_tried: blocks.len(),
         elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
     })
 }

@@ -137,6 +137,11 @@ pub struct LocalizerConfig {
     /// instead of the most probable one; its probability is theirs, averaged.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub refine_vote: bool,
+    /// The every-object search ([`crate::vision::detect::localize_all`]) and the training
+    /// blocks of a detector on a dense grid of per-class block shapes
+    /// ([`crate::vision::grid`]) instead of random blocks; `None`: random blocks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid: Option<crate::vision::grid::GridSearch>,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -157,6 +162,7 @@ impl Default for LocalizerConfig {
             aspect_ratios: Vec::new(),
             refine: 0,
             refine_vote: false,
+            grid: None,
         }
     }
 }
@@ -203,7 +209,10 @@ impl LocalizerConfig {
         {
             return bad(format!("block aspect ratios must be positive, got {r}"));
         }
-        Ok(())
+        match &self.grid {
+            Some(g) => g.validate(),
+            None => Ok(()),
+        }
     }
 }
 
@@ -327,6 +336,21 @@ pub fn random_blocks(
     Ok((0..n)
         .map(|_| draw_block(width, height, range, &cfg.aspect_ratios, rng))
         .collect())
+}
+
+/// `n` blocks of a `width×height` scene drawn as a detector's training blocks: from the grid
+/// when `cfg` has one ([`crate::vision::grid::GridSearch::sample`]), else [`random_blocks`].
+pub fn sample_blocks(
+    width: u32,
+    height: u32,
+    cfg: &LocalizerConfig,
+    n: usize,
+    rng: &mut impl Rng,
+) -> Result<Vec<BlockBox>> {
+    match &cfg.grid {
+        Some(g) => Ok(g.sample(width, height, n, rng)),
+        None => random_blocks(width, height, cfg, n, rng),
+    }
 }
 
 /// A summed-area table: `sum[(y·(W+1) + x)]` = Σ of pixels above-left of `(x, y)`.
