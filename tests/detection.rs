@@ -949,7 +949,7 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
     let data = d.join("data");
     write_data_sets(&data);
     let config = d.join("grid.toml");
-    let grid = "[grid]\nsizes = 2\naspects = 1\nstride = 0.5\n";
+    let grid = "[grid]\nsizes = 2\naspects = 1\nstride = 0.5\nnms_iou = 0.3\n";
     std::fs::write(&config, tiny_detector_with("", grid)).unwrap();
     let out = d.join("det");
     let r = run_detector(&config, &data, &out, &[]);
@@ -965,6 +965,7 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
     let val: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("val_0.json")).unwrap()).unwrap();
     assert_eq!(val["config"]["grid"], r["grid"], "{val}");
+    assert_eq!(val["ap"]["all"]["nms_iou"], 0.3, "{val}");
     // localize-bench on the model's grid at another stride; a model without a grid refused.
     let json = d.join("bench.json");
     let bench = |model: &Path| {
@@ -990,7 +991,7 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("no grid"), "{e}");
     // Out-of-range keys are refused before any work, naming the table.
-    for bad in ["sizes = 0", "sizes = 9", "stride = 0.0", "stride = 1.5"] {
+    for bad in ["sizes = 0", "sizes = 9", "stride = 0.0", "stride = 1.5", "nms_iou = 2.0"] {
         let key = bad.split(' ').next().unwrap();
         let text = grid
             .lines()

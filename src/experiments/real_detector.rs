@@ -152,6 +152,11 @@ pub struct GridConfig {
     pub aspects: usize,
     /// The step between blocks as a fraction of the block's side, in (0, 1].
     pub stride: f64,
+    /// The NMS IoU of the every-object search (the AP pass), in [0, 1]; absent: 0.5, as
+    /// without a grid. Neighbouring grid blocks of a large object overlap by less than
+    /// 0.5 and would each stay.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nms_iou: Option<f64>,
 }
 
 impl GridConfig {
@@ -159,14 +164,27 @@ impl GridConfig {
         let ok = (1..=8).contains(&self.sizes)
             && (1..=8).contains(&self.aspects)
             && self.stride > 0.0
-            && self.stride <= 1.0;
+            && self.stride <= 1.0
+            && self.nms_iou.is_none_or(|v| (0.0..=1.0).contains(&v));
         if !ok {
             return Err(Error::InvalidParameter(format!(
-                "grid: sizes and aspects must be 1 to 8 and stride in (0, 1], got {}, {} and {}",
-                self.sizes, self.aspects, self.stride
+                "grid: sizes and aspects must be 1 to 8, stride in (0, 1] and nms_iou in [0, 1], \
+                 got {}, {}, {} and {:?}",
+                self.sizes, self.aspects, self.stride, self.nms_iou
             )));
         }
         Ok(())
+    }
+}
+
+impl RealDetectorExperiment {
+    /// The AP pass' settings: the defaults, with `[grid] nms_iou` when given.
+    fn ap_settings(&self) -> ApSettings {
+        let mut ap = ApSettings::default();
+        if let Some(v) = self.grid.as_ref().and_then(|g| g.nms_iou) {
+            ap.all.nms_iou = v;
+        }
+        ap
     }
 }
 
@@ -970,7 +988,7 @@ fn score_test(
         threshold,
         ..localizer.clone()
     };
-    let r = bench_annotations(model, &ann, &cfg, &ApSettings::default(), seed, None)
+    let r = bench_annotations(model, &ann, &cfg, &exp.ap_settings(), seed, None)
         .context("scoring the detector on the test photos")?;
     write_annotated_bench(
         &r,
@@ -1348,7 +1366,7 @@ fn choose_and_report(
         ..localizer.clone()
     };
     let reports = (val.iter())
-        .map(|a| bench_annotations(model, a, &cfg, &ApSettings::default(), seed, None))
+        .map(|a| bench_annotations(model, a, &cfg, &exp.ap_settings(), seed, None))
         .collect::<Result<Vec<_>>>()
         .context("benching the detector on the validation photos")?;
     Ok((rates, chosen, reports))

@@ -50,6 +50,7 @@ use crate::vision::localize::{
 use image::GrayImage;
 use ndarray::{Array1, Array2, ArrayView1};
 use rand::Rng;
+use rayon::prelude::*;
 use std::time::Instant;
 
 /// The ratio of two neighbouring pyramid scales.
@@ -298,13 +299,17 @@ impl<'a> FeaturePyramid<'a> {
     /// [`ConvFeatures::pooled`]: cell row, cell column, feature).  (blocks, K·g²)
     pub fn pooled(&self, blocks: &[BlockBox]) -> Result<Array2<f32>> {
         let len = self.features.output_len();
-        let mut out = Array2::zeros((blocks.len(), len));
-        for (mut row, b) in out.rows_mut().into_iter().zip(blocks) {
-            let l = self.level_for(b);
-            let v = pool_block(l, self.features, b)?;
-            row.assign(&ArrayView1::from(&v[..]));
-        }
-        Ok(out)
+        let mut out = vec![0.0f32; blocks.len() * len];
+        // Each row depends on its block alone: the same bits on every thread count.
+        out.par_chunks_mut(len.max(1))
+            .zip(blocks.par_iter())
+            .try_for_each(|(row, b)| -> Result<()> {
+                let v = pool_block(self.level_for(b), self.features, b)?;
+                row.copy_from_slice(&v);
+                Ok(())
+            })?;
+        Array2::from_shape_vec((blocks.len(), len), out)
+            .map_err(|e| Error::Shape(format!("pooled block features: {e}")))
     }
 
     /// The standardized features of each block: the network's inputs.  (blocks, K·g²)

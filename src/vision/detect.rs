@@ -216,6 +216,10 @@ pub(super) fn search_all<F: Real>(
     })
 }
 
+/// The fewest blocks of a grid classified per matrix product (a grid holds thousands of
+/// blocks; one product of many rows costs less than many of few).
+const GRID_BATCH: usize = 1024;
+
 /// [`search_all`] over the blocks of `grid` ([`crate::vision::grid`]), each scored for the
 /// class of its shape only (never the target's other classes nor the background).
 fn search_grid<F: Real>(
@@ -233,7 +237,7 @@ fn search_grid<F: Real>(
     let classes = net.num_classes();
     let wanted = |c: usize| c < classes && cfg.target.is_none_or(|t| t == c) && cfg.background != Some(c);
     let mut candidates = Vec::new();
-    for chunk in blocks.chunks(cfg.batch) {
+    for chunk in blocks.chunks(cfg.batch.max(GRID_BATCH)) {
         let boxes: Vec<BlockBox> = chunk.iter().map(|(b, _)| *b).collect();
         let p = net.predict_proba(inputs(&boxes)?.view());
         for (row, &(block, class)) in p.axis_iter(Axis(0)).zip(chunk) {
