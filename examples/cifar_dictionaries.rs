@@ -6,7 +6,10 @@
 //! choosing photos, and the chosen head scored once on the reporting photos.
 //!
 //! `cargo run --release --example cifar_dictionaries -- TRAIN CHOOSE REPORT OUT.json
-//!  [--ks 100,400,1600] [--dictionaries sparse_ae,kmeans,random_patches]`
+//!  [--ks 100,400,1600] [--dictionaries sparse_ae,kmeans,random_patches]
+//!  [--lambdas 3e-3,1e-2,3e-2,1e-1] [--flips]`
+//!
+//! `--flips` trains on each training photo and its mirror image (`[data] flips`).
 //!
 //! TRAIN, CHOOSE and REPORT are image folders (one sub-folder per class) with no photo in
 //! common. The sparse auto-encoder learns from `cifar10.toml`'s 50 000 patches (200 L-BFGS
@@ -26,7 +29,7 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// The heads' λ grid (the softmax weight decay; C = 1/(λN)).
+/// The heads' default λ grid (the softmax weight decay; C = 1/(λN)).
 const LAMBDAS: [f64; 4] = [3e-3, 1e-2, 3e-2, 1e-1];
 
 /// Stage lines on stderr.
@@ -77,11 +80,16 @@ fn main() -> Result<()> {
     )?;
     let epochs = list(&args, "--epochs", vec![100], |s| Ok(s.parse()?))?[0];
     let rel_tol = list(&args, "--rel-tol", vec![1e-3], |s| Ok(s.parse()?))?[0];
+    let lambdas = list(&args, "--lambdas", LAMBDAS.to_vec(), |s| Ok(s.parse()?))?;
+    let flips = args.iter().any(|a| a == "--flips");
     let exp = TrainExperiment::cifar10()?;
     let (size, channels) = (exp.data.size, exp.data.channels());
     let clock = Instant::now();
     let read = |p: &PathBuf| load_dataset(p, None, size, channels);
-    let (t, v, r) = (read(&train)?, read(&choose)?, read(&report)?);
+    let (mut t, v, r) = (read(&train)?, read(&choose)?, read(&report)?);
+    if flips {
+        t = t.with_mirror_images()?;
+    }
     eprintln!(
         "read {} / {} / {} photos in {:.1} s",
         t.len(),
@@ -100,7 +108,8 @@ fn main() -> Result<()> {
                 "train_photos": t.len(),
                 "choosing_photos": v.len(),
                 "reporting_photos": r.len(),
-                "lambdas": LAMBDAS,
+                "lambdas": lambdas,
+                "flips": flips,
                 "head": format!("one-vs-all L2-SVMs, dual coordinate descent, at most {epochs} epochs, grad_tol 0.1, rel_tol {rel_tol}"),
                 "finished": done,
                 "seconds": clock.elapsed().as_secs_f64(),
@@ -150,7 +159,7 @@ fn main() -> Result<()> {
             };
             let mut heads = Vec::new();
             let mut best: Option<(f64, f64, bidirnet::network::stack::StackedNetwork<f32>)> = None;
-            for &lambda in &LAMBDAS {
+            for &lambda in &lambdas {
                 let mut net_cfg = exp.network.clone();
                 net_cfg.head_loss = HeadLoss::SquaredHinge;
                 net_cfg.head_solver = HeadSolver::DualCd;

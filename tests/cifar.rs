@@ -207,3 +207,68 @@ fn a_malformed_batch_is_one_line_naming_the_file_and_the_record() {
     );
     assert!(!tmp.path().join("o").join("model.json").exists());
 }
+
+#[test]
+fn flips_double_the_training_photos_from_the_flag_or_the_config_and_archives_read_as_folders() {
+    use bidirnet::data::cifar_archive::write::archive;
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("bin");
+    batches(&data, false);
+    // The same batches as the authors ship them: one .tar.gz.
+    let members: Vec<(String, Vec<u8>)> = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap())
+        .map(|e| {
+            (
+                e.file_name().into_string().unwrap(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    let members: Vec<(&str, Vec<u8>)> = members.iter().map(|(n, b)| (&n[..], b.clone())).collect();
+    let tgz = tmp.path().join("cifar-10-binary.tar.gz");
+    std::fs::write(&tgz, archive(&members, true)).unwrap();
+    let cfg = tiny_config(tmp.path());
+    let with_flips_key = tmp.path().join("flips.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    assert!(text.contains("[data]\n"));
+    std::fs::write(
+        &with_flips_key,
+        text.replace("[data]\n", "[data]\nflips = true\n"),
+    )
+    .unwrap();
+    let run = |cfg: &Path, data: &Path, out: &str, extra: &[&str]| {
+        let out = tmp.path().join(out);
+        let (c, d) = (cfg.to_str().unwrap(), data.to_str().unwrap());
+        let mut args = vec!["train", "--config", c, "--data", d, "--test", d];
+        args.extend([
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--train-per-class",
+            "4",
+        ]);
+        args.extend(extra);
+        ok(&args);
+        out
+    };
+    let plain = run(&cfg, &data, "plain", &[]);
+    let flag = run(&cfg, &data, "flag", &["--flips"]);
+    let key = run(&with_flips_key, &data, "key", &[]);
+    let packed = run(&cfg, &tgz, "packed", &["--flips"]);
+    assert_eq!(json(&plain.join("report.json"))["train_examples"], 12);
+    assert_eq!(json(&flag.join("report.json"))["train_examples"], 24);
+    assert_eq!(json(&packed.join("report.json"))["test_examples"], 6);
+    let weights = |d: &Path| std::fs::read(d.join("model.safetensors")).unwrap();
+    assert_ne!(weights(&plain), weights(&flag), "--flips changed nothing");
+    assert_eq!(
+        weights(&flag),
+        weights(&key),
+        "[data] flips and --flips differ"
+    );
+    assert_eq!(
+        weights(&flag),
+        weights(&packed),
+        "the archive and its folder differ"
+    );
+}

@@ -970,7 +970,13 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
     let json = d.join("bench.json");
     let bench = |model: &Path| {
         command()
-            .args(["localize-bench", "--quiet", "--grid-stride", "0.25", "--model"])
+            .args([
+                "localize-bench",
+                "--quiet",
+                "--grid-stride",
+                "0.25",
+                "--model",
+            ])
             .arg(model)
             .arg("--annotations")
             .arg(data.join("data.yaml"))
@@ -981,7 +987,8 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
     };
     let o = bench(&out.join("model"));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(b["config"]["grid"]["stride"], 0.25);
     assert_eq!(b["config"]["grid"]["shapes"], r["grid"]["shapes"]);
     let plain = d.join("plain.toml");
@@ -991,7 +998,13 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("no grid"), "{e}");
     // Out-of-range keys are refused before any work, naming the table.
-    for bad in ["sizes = 0", "sizes = 9", "stride = 0.0", "stride = 1.5", "nms_iou = 2.0"] {
+    for bad in [
+        "sizes = 0",
+        "sizes = 9",
+        "stride = 0.0",
+        "stride = 1.5",
+        "nms_iou = 2.0",
+    ] {
         let key = bad.split(' ').next().unwrap();
         let text = grid
             .lines()
@@ -1009,6 +1022,9 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
             .output()
             .unwrap();
         let e = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success() && e.contains("grid: sizes"), "{bad}: {e}");
+        assert!(
+            !o.status.success() && e.contains("grid: sizes"),
+            "{bad}: {e}"
+        );
     }
 }

@@ -27,7 +27,10 @@ pub fn is_archive(path: &Path) -> bool {
         .file_name()
         .map(|n| n.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    path.is_file() && [".tar.gz", ".tgz", ".tar"].iter().any(|s| name.ends_with(s))
+    path.is_file()
+        && [".tar.gz", ".tgz", ".tar"]
+            .iter()
+            .any(|s| name.ends_with(s))
 }
 
 /// Reads the batches of `split` (`data_batch_1` … `data_batch_5`, or `test_batch`) and the
@@ -37,7 +40,12 @@ pub fn is_archive(path: &Path) -> bool {
 /// [`Error::Format`] naming the archive (and the member) when it is not a readable tar or
 /// gzip stream, holds both forms or neither, misses a batch of the split, or holds a malformed
 /// batch; [`Error::InvalidParameter`] above the memory limit.
-pub fn load_archive(path: &Path, split: Split, size: usize, channels: usize) -> Result<Dataset<f32>> {
+pub fn load_archive(
+    path: &Path,
+    split: Split,
+    size: usize,
+    channels: usize,
+) -> Result<Dataset<f32>> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     read_archive(file, path, split, size, channels)
 }
@@ -71,7 +79,13 @@ pub fn read_archive(
     for name in &names {
         let origin = path.join(name);
         let bytes = members.files.get(name).ok_or_else(|| {
-            Error::format(path, format!("the archive has no {name} (a CIFAR-10 {} batch)", split_word(split)))
+            Error::format(
+                path,
+                format!(
+                    "the archive has no {name} (a CIFAR-10 {} batch)",
+                    split_word(split)
+                ),
+            )
         })?;
         let (l, i) = cifar::parse_batch_in(bytes, pickle, &origin, &account)?;
         cifar::check_labels(&l, classes.len(), &origin)?;
@@ -195,14 +209,12 @@ fn read_members(
         }
         let bytes = read_member(entry, size, path, &name, account)?;
         if files.insert(name.clone(), bytes).is_some() {
-            return Err(Error::format(path, format!("the archive holds {name} twice")));
+            return Err(Error::format(
+                path,
+                format!("the archive holds {name} twice"),
+            ));
         }
-        let batches = |pickle: bool| {
-            files
-                .keys()
-                .filter(|k| is_batch(k) == Some(pickle))
-                .count()
-        };
+        let batches = |pickle: bool| files.keys().filter(|k| is_batch(k) == Some(pickle)).count();
         if batches(true) == needed || batches(false) == needed {
             break; // the rest of the archive is the other split
         }
@@ -302,19 +314,33 @@ mod tests {
             }
         };
         let mut out = vec![if pickle {
-            ("batches.meta".to_string(), write::pickle_meta(&["a", "b", "c"]))
+            (
+                "batches.meta".to_string(),
+                write::pickle_meta(&["a", "b", "c"]),
+            )
         } else {
             ("batches.meta.txt".to_string(), b"a\nb\nc\n".to_vec())
         }];
         for i in 1..=5u8 {
-            out.push((format!("data_batch_{i}{suffix}"), batch(&[i % 3, (i + 1) % 3], i)));
+            out.push((
+                format!("data_batch_{i}{suffix}"),
+                batch(&[i % 3, (i + 1) % 3], i),
+            ));
         }
         out.push((format!("test_batch{suffix}"), batch(&[2, 0], 9)));
         out
     }
 
-    fn write_archive(dir: &Path, name: &str, members: &[(String, Vec<u8>)], gz: bool) -> std::path::PathBuf {
-        let refs: Vec<(&str, Vec<u8>)> = members.iter().map(|(n, b)| (n.as_str(), b.clone())).collect();
+    fn write_archive(
+        dir: &Path,
+        name: &str,
+        members: &[(String, Vec<u8>)],
+        gz: bool,
+    ) -> std::path::PathBuf {
+        let refs: Vec<(&str, Vec<u8>)> = members
+            .iter()
+            .map(|(n, b)| (n.as_str(), b.clone()))
+            .collect();
         let path = dir.join(name);
         std::fs::write(&path, archive(&refs, gz)).unwrap();
         path
@@ -351,8 +377,13 @@ mod tests {
         let mut m = members(false);
         m.retain(|(n, _)| n != "data_batch_3.bin");
         let path = write_archive(dir.path(), "c.tar.gz", &m, true);
-        let e = load_archive(&path, Split::Train, 32, 1).unwrap_err().to_string();
-        assert!(e.contains("c.tar.gz") && e.contains("data_batch_3.bin"), "{e}");
+        let e = load_archive(&path, Split::Train, 32, 1)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.tar.gz") && e.contains("data_batch_3.bin"),
+            "{e}"
+        );
         assert!(load_archive(&path, Split::Test, 32, 1).is_ok());
     }
 
@@ -360,7 +391,12 @@ mod tests {
     fn a_bad_archive_is_one_line_naming_it() {
         let dir = tempfile::tempdir().unwrap();
         let m = members(true);
-        let full = archive(&m.iter().map(|(n, b)| (n.as_str(), b.clone())).collect::<Vec<_>>(), true);
+        let full = archive(
+            &m.iter()
+                .map(|(n, b)| (n.as_str(), b.clone()))
+                .collect::<Vec<_>>(),
+            true,
+        );
         let cases: Vec<(&str, Vec<u8>)> = vec![
             ("truncated.tar.gz", full[..full.len() / 2].to_vec()),
             ("garbage.tar.gz", vec![0x1f, 0x8b, 1, 2, 3, 4, 5]),
@@ -369,14 +405,18 @@ mod tests {
         for (name, bytes) in cases {
             let path = dir.path().join(name);
             std::fs::write(&path, bytes).unwrap();
-            let e = load_archive(&path, Split::Train, 32, 1).unwrap_err().to_string();
+            let e = load_archive(&path, Split::Train, 32, 1)
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(name) && !e.contains('\n'), "{name}: {e}");
         }
         // Both forms at once are refused rather than mixed.
         let mut both = members(true);
         both.insert(1, members(false).swap_remove(1)); // data_batch_1.bin among the pickles
         let path = write_archive(dir.path(), "both.tar.gz", &both, true);
-        let e = load_archive(&path, Split::Train, 32, 1).unwrap_err().to_string();
+        let e = load_archive(&path, Split::Train, 32, 1)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("both"), "{e}");
     }
 
@@ -403,7 +443,11 @@ mod tests {
         let path = dir.path().join("links.tar");
         std::fs::write(&path, builder.into_inner().unwrap()).unwrap();
         let ds = load_archive(&path, Split::Train, 32, 1).unwrap();
-        assert_eq!(ds.class_names, cifar::CLASSES.to_vec(), "the link was followed");
+        assert_eq!(
+            ds.class_names,
+            cifar::CLASSES.to_vec(),
+            "the link was followed"
+        );
     }
 
     #[test]

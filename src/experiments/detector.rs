@@ -347,9 +347,9 @@ pub fn mining_rounds(
 mod tests {
     use super::*;
     use crate::network::activation::Transfer;
-    use crate::vision::localize::random_blocks;
     use crate::network::autoencoder::SparseAutoencoder;
     use crate::network::softmax::Softmax;
+    use crate::vision::localize::random_blocks;
     use ndarray::{Array1, Array2};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;

@@ -798,7 +798,10 @@ pub fn run(
         .flat_map(|p| p.annotations.images.iter().zip(&p.gray))
         .map(|(img, g)| labelled(img, g, &exp.classes, exp.min_object_side))
         .collect();
-    localizer.grid = exp.grid.as_ref().map(|g| grid_of(g, &all_scenes, exp.classes.len()));
+    localizer.grid = exp
+        .grid
+        .as_ref()
+        .map(|g| grid_of(g, &all_scenes, exp.classes.len()));
     let (scenes, calibration_scenes) = split_for_calibration(all_scenes, exp, calibration_seed);
     let mut data_set = training_set(exp, &objects, &scenes, &rooms, &localizer, crop_seed)?;
     if let Some(a) = &exp.augment {

@@ -13,11 +13,11 @@
 //! Discriminatively Trained Part-Based Models*, TPAMI 2010 (as in R-CNN and every evaluator
 //! since).
 
+use super::grid::GridSearch;
 use super::localize::{
     check_search, draw_block, label_at, pixel_inputs, side_range, BlockBox, BlockInputs,
     LocalizerConfig,
 };
-use super::grid::GridSearch;
 use crate::error::{Error, Result};
 use crate::eval::detection::{Rect, ScoredBox};
 use crate::figures::text::Canvas;
@@ -235,7 +235,8 @@ fn search_grid<F: Real>(
     let bytes = (blocks.len() as u64).saturating_mul(std::mem::size_of::<BoxScore>() as u64);
     crate::io::check_memory(&format!("the {} blocks of the grid", blocks.len()), bytes)?;
     let classes = net.num_classes();
-    let wanted = |c: usize| c < classes && cfg.target.is_none_or(|t| t == c) && cfg.background != Some(c);
+    let wanted =
+        |c: usize| c < classes && cfg.target.is_none_or(|t| t == c) && cfg.background != Some(c);
     let mut candidates = Vec::new();
     for chunk in blocks.chunks(cfg.batch.max(GRID_BATCH)) {
         let boxes: Vec<BlockBox> = chunk.iter().map(|(b, _)| *b).collect();
@@ -243,7 +244,11 @@ fn search_grid<F: Real>(
         for (row, &(block, class)) in p.axis_iter(Axis(0)).zip(chunk) {
             let score = row.get(class).map_or(0.0, |v| v.as_f64());
             if wanted(class) && score >= cfg.threshold {
-                candidates.push(BoxScore { block, class, score });
+                candidates.push(BoxScore {
+                    block,
+                    class,
+                    score,
+                });
             }
         }
     }

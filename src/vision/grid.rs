@@ -43,7 +43,10 @@ impl GridSearch {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidParameter(m));
         if !(self.stride > 0.0 && self.stride <= 1.0) {
-            return bad(format!("the grid stride must be in (0, 1], got {}", self.stride));
+            return bad(format!(
+                "the grid stride must be in (0, 1], got {}",
+                self.stride
+            ));
         }
         if self.shapes.iter().flatten().any(|&(w, h)| w == 0 || h == 0) {
             return bad("a grid block shape must be at least 1 pixel a side".into());
@@ -99,7 +102,9 @@ impl GridSearch {
         if all.is_empty() {
             return vec![];
         }
-        (0..n).map(|_| all[rng.random_range(0..all.len())].0).collect()
+        (0..n)
+            .map(|_| all[rng.random_range(0..all.len())].0)
+            .collect()
     }
 }
 
@@ -176,17 +181,29 @@ mod tests {
         // (120, 90): ⌈80/60⌉ + 1 = 3 columns, ⌈10/45⌉ + 1 = 2 rows.
         assert_eq!(b.len(), 81 + 3 + 6);
         assert_eq!(g.count(200, 100), b.len());
-        assert!(b[..81].iter().all(|(bb, c)| *c == 0 && (bb.w, bb.h) == (40, 20)));
+        assert!(b[..81]
+            .iter()
+            .all(|(bb, c)| *c == 0 && (bb.w, bb.h) == (40, 20)));
         assert!(b[81..].iter().all(|(_, c)| *c == 2));
-        assert!(b.iter().all(|(bb, _)| bb.x + bb.w <= 200 && bb.y + bb.h <= 100));
+        assert!(b
+            .iter()
+            .all(|(bb, _)| bb.x + bb.w <= 200 && bb.y + bb.h <= 100));
         assert_eq!(g.sides().len(), 3);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let s = g.sample(200, 100, 5, &mut rng);
         assert!(s.len() == 5 && s.iter().all(|x| b.iter().any(|(y, _)| y == x)));
         for bad in [0.0, 1.5, f64::NAN] {
-            assert!(GridSearch { stride: bad, ..g.clone() }.validate().is_err());
+            assert!(GridSearch {
+                stride: bad,
+                ..g.clone()
+            }
+            .validate()
+            .is_err());
         }
-        let none = GridSearch { shapes: vec![vec![]], stride: 0.5 };
+        let none = GridSearch {
+            shapes: vec![vec![]],
+            stride: 0.5,
+        };
         assert!(none.validate().is_err());
     }
 
