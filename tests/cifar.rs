@@ -271,4 +271,15 @@ fn flips_double_the_training_photos_from_the_flag_or_the_config_and_archives_rea
         weights(&packed),
         "the archive and its folder differ"
     );
+    // experiments/cifar10_small.toml flips from its own [data] table.
+    let small = tmp.path().join("small.toml");
+    let text = include_str!("../experiments/cifar10_small.toml")
+        .replace("features = 1600", "features = 6")
+        .replace("patches = 400000", "patches = 400");
+    assert!(text.contains("features = 6") && text.contains("patches = 400\n"));
+    std::fs::write(&small, text).unwrap();
+    let small = run(&small, &data, "small", &[]);
+    let r = json(&small.join("report.json"));
+    assert_eq!(r["train_examples"], 24, "{r}");
+    assert_eq!(r["config"]["softmax_weight_decay"], 0.1, "{r}");
 }
