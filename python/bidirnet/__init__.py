@@ -12,7 +12,9 @@ Ctrl-C stops training).
 - :func:`load`: a model directory written by ``bidirnet train`` or by ``save``;
 - :func:`load_dataset`: data read as the CLI's ``--data`` / ``--labels`` read it;
 - :func:`learn_features`: convolutional features learned without labels (``bidirnet
-  features``), for the classifier's ``features_from=``.
+  features``), for the classifier's ``features_from=``;
+- :class:`ConvFeatures`: a features directory's pooled features as a transformer, chunk by
+  chunk on a Dask cluster with the bits of one process.
 
 Every entry point that computes takes ``n_threads`` (the CLI's ``--threads``; None: the
 process's limit, :func:`thread_limit`, which threadpoolctl's ``threadpool_limits`` and the
@@ -21,6 +23,7 @@ depend on it. Fusion, the BAM and the synthetic data run on one thread.
 """
 
 from . import _native, _threads, experiments, fusion, synth, vision
+from ._conv import ConvFeatures
 from ._estimators import (
     SparseAutoencoder,
     StackedAutoencoderClassifier,
@@ -34,6 +37,7 @@ from .vision import localize
 __version__ = _native.__version__
 
 __all__ = [
+    "ConvFeatures",
     "SparseAutoencoder",
     "StackedAutoencoderClassifier",
     "load",

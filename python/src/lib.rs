@@ -33,6 +33,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+mod conv;
 mod experiments;
 mod fusion;
 mod threads;
@@ -401,7 +402,7 @@ impl Autoencoder {
     }
 }
 
-fn check_cols(got: usize, expected: usize) -> PyResult<()> {
+pub(crate) fn check_cols(got: usize, expected: usize) -> PyResult<()> {
     if got != expected {
         return Err(value_err(format!(
             "shape mismatch: inputs have {got} values but the model expects {expected}"
@@ -845,6 +846,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(learn_features, m)?)?;
+    conv::register(m)?;
     fusion::register(m)?;
     experiments::register(m)?;
     threads::register(m)?;

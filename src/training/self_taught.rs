@@ -158,6 +158,33 @@ impl PatchFeatures {
         super::features::fit_standardization(images, g, parts, observer)
     }
 
+    /// The transform for `height` × `width` images with the standardization a [`Self::fit`]
+    /// found (`feature_mean`, `feature_std`: K·g² each), rebuilt where it runs (a worker
+    /// process of a cluster): the same bits as the fitted transform.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] when the image size or the statistics do not fit.
+    pub fn with_standardization(
+        &self,
+        (height, width): (usize, usize),
+        feature_mean: Array1<f32>,
+        feature_std: Array1<f32>,
+    ) -> Result<ConvFeatures> {
+        let g = self
+            .meta
+            .config
+            .geometry(height, width, self.meta.channels)?;
+        if feature_std.iter().any(|s| !(s.is_finite() && *s >= 0.0))
+            || feature_mean.iter().any(|m| !m.is_finite())
+        {
+            return Err(Error::InvalidParameter(
+                "the standardization needs finite means and standard deviations of at least 0"
+                    .into(),
+            ));
+        }
+        ConvFeatures::new(g, self.parts(feature_mean, feature_std)).map_err(Error::InvalidParameter)
+    }
+
     /// The whitening and the filters, with the pooled features' standardization given.
     fn parts(&self, feature_mean: Array1<f32>, feature_std: Array1<f32>) -> ConvParts {
         ConvParts {
