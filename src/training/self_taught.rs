@@ -488,6 +488,26 @@ mod tests {
     }
 
     #[test]
+    fn rebuilt_from_a_fit_s_statistics_the_transform_is_the_fitted_one() {
+        let x = images(1, 9);
+        let f = learned(&x);
+        let fitted = f.fit(x.view(), (10, 12), &mut Silent).unwrap();
+        let parts = &fitted.features.parts;
+        let (mean, std) = (parts.feature_mean.clone(), parts.feature_std.clone());
+        let rebuilt = f
+            .with_standardization((10, 12), mean.clone(), std.clone())
+            .unwrap();
+        assert_eq!(rebuilt, fitted.features);
+        assert_eq!(rebuilt.transform(x.view()), fitted.train_features);
+        let mut bad = std.clone();
+        bad[0] = f32::NAN;
+        assert!(f.with_standardization((10, 12), mean.clone(), bad).is_err());
+        assert!(f
+            .with_standardization((10, 12), mean, std.slice_move(ndarray::s![1..]))
+            .is_err());
+    }
+
+    #[test]
     fn fitted_to_another_image_size_the_statistics_are_the_task_s_own() {
         let f = learned(&images(1, 9));
         let other =
