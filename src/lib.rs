@@ -12,6 +12,7 @@
 //! 0. the crate root
 //!    - [`error`]: the typed error every reader returns;
 //!    - [`io`]: atomic writes (temporary file + rename), JSON / PNG output, regular-file reads;
+//!    - [`threads`]: the one thread cap of `--threads`, the environment and Python;
 //! 1. [`kernels`] — numerical kernels
 //!    - [`kernels::real`]: the `Real` trait (f32 / f64) with its vectorized reductions;
 //!    - [`kernels::dispatch`]: which instruction set the kernels run on (`BIDIRNET_KERNELS`);
@@ -98,6 +99,7 @@ pub mod io;
 pub mod kernels;
 pub mod network;
 pub mod optim;
+pub mod threads;
 pub mod training;
 pub mod vision;
 

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 /// Layers of `src/`, bottom up: the first segment of a module path decides its layer.
 const LAYERS: &[&[&str]] = &[
-    &["error", "io"],
+    &["error", "io", "threads"],
     &["kernels"],
     &["network"],
     &["optim"],

@@ -28,7 +28,7 @@ from ._estimators import (
     load,
     load_dataset,
 )
-from ._threads import thread_limit
+from ._threads import max_threads, thread_limit
 from .vision import localize
 
 __version__ = _native.__version__
@@ -40,6 +40,7 @@ __all__ = [
     "load_dataset",
     "learn_features",
     "localize",
+    "max_threads",
     "thread_limit",
     "experiments",
     "fusion",

@@ -6,12 +6,18 @@ it), or with ``n_threads=None`` on the process's limit: ``RAYON_NUM_THREADS``, e
 they start), else every core. The controller below lets threadpoolctl read and change that
 limit, so ``threadpool_limits(1)`` limits the library as it limits BLAS and OpenMP, and
 ``threadpool_info()`` lists it (``internal_api`` "bidirnet").
+
+Every count passes one cap, :func:`max_threads` (4 x the cores, at least 1024; the CLI's
+``--threads`` has the same): an ``n_threads`` above it is a ``ValueError``, a limit above it
+from the environment or ``threadpool_limits`` is lowered to it with a ``RuntimeWarning``.
 """
 
 from __future__ import annotations
 
 import ctypes
+import os
 import numbers
+import warnings
 from typing import Optional
 
 import threadpoolctl
@@ -31,6 +37,11 @@ def check_n_threads(n_threads) -> Optional[int]:
         raise ValueError(
             f"invalid parameter: n_threads must be at least 1 (or None: every core), got {n_threads}"
         )
+    if n_threads > max_threads():
+        raise ValueError(
+            f"invalid parameter: n_threads={n_threads}: at most {max_threads()} threads "
+            f"(this machine has {os.cpu_count()} cores)"
+        )
     return int(n_threads)
 
 
@@ -49,7 +60,17 @@ class BidirnetController(threadpoolctl.LibController):
         return self.dynlib.bidirnet_get_num_threads()
 
     def set_num_threads(self, num_threads):
-        self.dynlib.bidirnet_set_num_threads(ctypes.c_int(int(num_threads)))
+        n = int(num_threads)
+        if n > max_threads():
+            # Lowered here, before C's int could wrap it.
+            warnings.warn(
+                f"threadpool_limits({n}): {n} threads is more than the cap of {max_threads()}; "
+                f"using {max_threads()}",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            n = max_threads()
+        self.dynlib.bidirnet_set_num_threads(ctypes.c_int(n))
 
     def get_version(self):
         version = getattr(self.dynlib, "bidirnet_version", None)
@@ -62,6 +83,11 @@ class BidirnetController(threadpoolctl.LibController):
 def thread_limit() -> int:
     """The process's thread limit, what ``n_threads=None`` gets."""
     return _native.thread_limit()
+
+
+def max_threads() -> int:
+    """The most threads a call may take: 4 x the cores, at least 1024."""
+    return _native.max_threads()
 
 
 threadpoolctl.register(BidirnetController)

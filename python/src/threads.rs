@@ -9,11 +9,15 @@
 //! (`bidirnet/_threads.py` registers the controller), so `threadpool_limits(1)` limits the
 //! library as it limits BLAS.
 //!
+//! Every count passes the library's one cap ([`bidirnet::threads`]): an `n_threads` above it
+//! is a `ValueError`; the environment's count, or threadpoolctl's, is lowered to it, and the
+//! next call says so once in a `RuntimeWarning`.
+//!
 //! The work runs on a pool thread while the calling thread waits without the GIL, checking
 //! Python's signals every 100 ms ([`run_interruptible`]): only the main thread can run
 //! Python's Ctrl-C handler.
 
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyRuntimeWarning, PyValueError};
 use pyo3::prelude::*;
 use std::collections::HashMap;
 use std::ffi::{c_char, c_int};
@@ -24,6 +28,19 @@ use std::time::Duration;
 /// The process's thread limit; 0 until first read.
 static LIMIT: AtomicUsize = AtomicUsize::new(0);
 
+/// The warning of a count lowered to the cap, for the next call to give Python.
+static LOWERED: Mutex<Option<String>> = Mutex::new(None);
+
+/// The environment variables of the limit, in their order.
+const VARS: [&str; 2] = ["RAYON_NUM_THREADS", "OMP_NUM_THREADS"];
+
+/// Keeps `warning` (a count lowered to the cap) for the next call to give Python.
+fn lowered(warning: Option<String>) {
+    if let Some(w) = warning {
+        *LOWERED.lock().unwrap_or_else(|e| e.into_inner()) = Some(w);
+    }
+}
+
 /// The pools built so far, by size (a pool is kept for the life of the process, so that
 /// repeated calls do not start threads again).
 static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
@@ -31,15 +48,16 @@ static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock
 /// How often the waiting thread runs Python's signal handlers.
 const SIGNAL_CHECK: Duration = Duration::from_millis(100);
 
-/// The first of `RAYON_NUM_THREADS`, `OMP_NUM_THREADS` that holds a count ≥ 1, else every
-/// core.
+/// The first of `RAYON_NUM_THREADS`, `OMP_NUM_THREADS` that holds a count ≥ 1 (lowered to
+/// the cap, its warning kept), else every core.
 fn limit_from_environment() -> usize {
-    ["RAYON_NUM_THREADS", "OMP_NUM_THREADS"]
-        .iter()
-        .filter_map(|var| std::env::var(var).ok())
-        .filter_map(|v| v.trim().parse::<usize>().ok())
-        .find(|&n| n >= 1)
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+    match bidirnet::threads::environment_limit(&VARS) {
+        Some((n, warning)) => {
+            lowered(warning);
+            n
+        }
+        None => bidirnet::threads::cores(),
+    }
 }
 
 /// The process's thread limit (what `n_threads=None` gets).
@@ -63,22 +81,38 @@ pub(crate) fn limit() -> usize {
 /// once, and would otherwise take every physical core (at most 4) in a loky or Dask worker.
 /// Nothing is set in a process that the environment does not limit.
 pub(crate) fn size_matmul_pool() {
-    let limited = ["RAYON_NUM_THREADS", "OMP_NUM_THREADS"]
-        .iter()
-        .any(|v| std::env::var_os(v).is_some());
+    let limited = VARS.iter().any(|v| std::env::var_os(v).is_some());
     if limited && std::env::var_os("MATMUL_NUM_THREADS").is_none() {
         std::env::set_var("MATMUL_NUM_THREADS", limit_from_environment().to_string());
     }
 }
 
-/// The thread count of a call: `n_threads`, or the process's limit.
-pub(crate) fn resolve(n_threads: Option<usize>) -> PyResult<usize> {
+/// The thread count of a call: `n_threads` (refused above the cap), or the process's limit
+/// (a count lowered to the cap says so once, in a `RuntimeWarning`).
+pub(crate) fn resolve(py: Python<'_>, n_threads: Option<usize>) -> PyResult<usize> {
     match n_threads {
-        None => Ok(limit()),
+        None => {
+            let n = limit();
+            let warning = LOWERED.lock().unwrap_or_else(|e| e.into_inner()).take();
+            if let Some(w) = warning {
+                let w = w.strip_prefix("warning: ").unwrap_or(&w);
+                PyErr::warn(
+                    py,
+                    &py.get_type::<PyRuntimeWarning>(),
+                    &std::ffi::CString::new(w)?,
+                    1,
+                )?;
+            }
+            Ok(n)
+        }
         Some(0) => Err(PyValueError::new_err(
             "invalid parameter: n_threads must be at least 1 (or None: every core)",
         )),
-        Some(n) => Ok(n),
+        Some(n) => {
+            bidirnet::threads::check_count(&format!("n_threads={n}"), n)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            Ok(n)
+        }
     }
 }
 
@@ -89,11 +123,7 @@ fn pool(threads: usize) -> PyResult<Arc<rayon::ThreadPool>> {
     if let Some(p) = pools.get(&threads) {
         return Ok(p.clone());
     }
-    let p = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .thread_name(|i| format!("bidirnet-{i}"))
-        .build()
-        .map_err(|e| PyValueError::new_err(format!("cannot start {threads} threads: {e}")))?;
+    let p = bidirnet::threads::pool(threads).map_err(|e| PyValueError::new_err(e.to_string()))?;
     let p = Arc::new(p);
     pools.insert(threads, p.clone());
     Ok(p)
@@ -106,7 +136,7 @@ pub(crate) fn run<T: Send>(
     n_threads: Option<usize>,
     work: impl FnOnce() -> T + Send,
 ) -> PyResult<(T, usize)> {
-    let pool = pool(resolve(n_threads)?)?;
+    let pool = pool(resolve(py, n_threads)?)?;
     Ok(py.detach(|| pool.install(|| (work(), rayon::current_num_threads()))))
 }
 
@@ -120,7 +150,7 @@ pub(crate) fn run_interruptible<T: Send>(
     stop: &AtomicBool,
     work: impl FnOnce() -> T + Send,
 ) -> PyResult<(T, usize, Option<PyErr>)> {
-    let pool = pool(resolve(n_threads)?)?;
+    let pool = pool(resolve(py, n_threads)?)?;
     let (out, raised) = py.detach(|| {
         let (done_tx, done_rx) = mpsc::channel::<()>();
         std::thread::scope(|s| {
@@ -155,10 +185,13 @@ pub extern "C" fn bidirnet_get_num_threads() -> c_int {
     c_int::try_from(limit()).unwrap_or(c_int::MAX)
 }
 
-/// threadpoolctl's `set_num_threads`: sets the process's thread limit (at least 1).
+/// threadpoolctl's `set_num_threads`: sets the process's thread limit (at least 1, at most
+/// the cap: a count above it is lowered, and the next call warns).
 #[no_mangle]
 pub extern "C" fn bidirnet_set_num_threads(n: c_int) {
     let n = usize::try_from(n).unwrap_or(1).max(1);
+    let (n, warning) = bidirnet::threads::capped(&format!("threadpool_limits({n})"), n);
+    lowered(warning);
     LIMIT.store(n, Ordering::Relaxed);
 }
 
@@ -174,7 +207,15 @@ fn thread_limit() -> usize {
     limit()
 }
 
+/// The most threads a call may take (4 × the cores, at least 1024): a larger `n_threads` is
+/// refused, a larger limit from the environment or threadpoolctl lowered to it.
+#[pyfunction]
+fn max_threads() -> usize {
+    bidirnet::threads::max_threads()
+}
+
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(thread_limit, m)?)?;
+    m.add_function(wrap_pyfunction!(max_threads, m)?)?;
     Ok(())
 }

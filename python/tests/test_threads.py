@@ -111,3 +111,49 @@ def test_grid_search_with_two_jobs_runs_each_fit_on_its_share_of_the_cores(digit
     np.testing.assert_array_equal(two.cv_results_["split0_test_accuracy"], one.cv_results_["split0_test_score"])
     np.testing.assert_array_equal(two.cv_results_["split1_test_accuracy"], one.cv_results_["split1_test_score"])
     assert two.best_params_ == one.best_params_
+
+
+def test_n_threads_beyond_the_cap_is_a_value_error_before_any_thread_starts(digits):
+    X, y = digits
+    cap = bidirnet.max_threads()
+    assert cap >= max(1024, 4 * joblib.cpu_count())
+    for bad in (10**9, 100_000, cap + 1):
+        with pytest.raises(ValueError, match=f"n_threads={bad}: at most {cap} threads"):
+            bidirnet.StackedAutoencoderClassifier(**SMALL, n_threads=bad).fit(X[:50], y[:50])
+        with pytest.raises(ValueError, match="at most"):
+            bidirnet.load_dataset("unused", n_threads=bad)
+    # Past the Python check, the native layer refuses it too.
+    ae = bidirnet.SparseAutoencoder(hidden_size=3, max_epochs=2, random_state=0).fit(X[:20])
+    with pytest.raises(ValueError, match="at most"):
+        ae._autoencoder().encode(X[:2].astype(np.float32), n_threads=10**9)
+
+
+def test_threadpool_limits_beyond_the_cap_is_lowered_with_a_warning():
+    cap = bidirnet.max_threads()
+    with pytest.warns(RuntimeWarning, match=f"more than the cap of {cap}"):
+        with threadpool_limits(limits=10**9, user_api="bidirnet"):
+            assert bidirnet.thread_limit() == cap
+
+
+def test_an_environment_limit_beyond_the_cap_is_lowered_with_one_warning():
+    code = (
+        "import warnings, numpy as np, bidirnet\n"
+        "warnings.simplefilter('always')\n"
+        "X = np.random.default_rng(0).random((20, 4))\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    bidirnet.SparseAutoencoder(hidden_size=2, max_epochs=2, random_state=0).fit(X)\n"
+        "    bidirnet.SparseAutoencoder(hidden_size=2, max_epochs=2, random_state=0).fit(X)\n"
+        "print(bidirnet.thread_limit(), bidirnet.max_threads())\n"
+        "caps = [x for x in w if issubclass(x.category, RuntimeWarning) and 'cap of' in str(x.message)]\n"
+        "print(len(caps)); print(caps[0].message)\n"
+    )
+    for var in ("RAYON_NUM_THREADS", "OMP_NUM_THREADS"):
+        env = {k: v for k, v in os.environ.items() if k not in ("RAYON_NUM_THREADS", "OMP_NUM_THREADS")}
+        env[var] = "100000"
+        out = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+        )
+        assert out.returncode == 0, out.stderr
+        limit, cap, count, message = out.stdout.splitlines()
+        assert limit == cap and count == "1", out.stdout
+        assert message.startswith(f"{var}=100000: 100000 threads is more than the cap"), message

@@ -2,7 +2,7 @@
 //! [`Resources`]), the front end between the images and the network ([`FrontEndArgs`]), and
 //! the thread pools and memory limit they set.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use bidirnet::experiments::front_end::FrontEnd;
 use bidirnet::training::features::FeatureKind;
 use std::path::PathBuf;
@@ -128,43 +128,37 @@ impl FrontEndArgs {
     }
 }
 
-/// The most worker threads `--threads` takes: a pool larger than any machine's cores only
-/// waits on itself, and starting 100 000 threads takes minutes before failing.
-const MAX_THREADS: usize = 1024;
-/// The stack each worker thread reserves (Rust's default for spawned threads, which rayon
-/// keeps), counted against the memory limit: `ulimit -v` counts it too.
-const THREAD_STACK_BYTES: u64 = 2 << 20;
-
-/// Refuses a `--threads` above [`MAX_THREADS`], or whose stacks exceed the memory limit.
-fn check_thread_count(n: usize) -> Result<()> {
-    if n > MAX_THREADS {
-        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-        bail!("--threads {n}: at most {MAX_THREADS} threads (this machine has {cores} cores)");
-    }
-    let stacks = (n as u64).saturating_mul(THREAD_STACK_BYTES);
-    bidirnet::io::check_memory(&format!("--threads {n} (the threads' stacks)"), stacks)?;
-    Ok(())
-}
-
 /// Sizes the thread pools (rayon, and the GEMM's through MATMUL_NUM_THREADS) to `threads`,
-/// or to every core.
+/// else to the environment's `RAYON_NUM_THREADS` lowered to the cap
+/// ([`bidirnet::threads`]), else to every core.
 pub fn apply_threads(threads: Option<usize>) -> Result<()> {
-    // matrixmultiply counts physical cores, rayon logical ones: give both the same count.
-    if threads.is_none() && std::env::var_os("MATMUL_NUM_THREADS").is_none() {
-        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
-        std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
-    }
-    if let Some(n) = threads {
-        if n == 0 {
-            bail!("--threads must be at least 1");
+    let n = match threads {
+        Some(n) => {
+            bidirnet::threads::check_count(&format!("--threads {n}"), n)?;
+            Some(n)
         }
-        check_thread_count(n)?;
-        // matrixmultiply reads this once, at its first threaded product.
-        std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
-            .context("cannot size the thread pool")?;
+        // rayon would start the environment's count at its first use, and panic when the
+        // system refuses it: the pool is built here, its count capped, its failure an error.
+        None => bidirnet::threads::environment_limit(&bidirnet::threads::RAYON_VARS).map(
+            |(n, warning)| {
+                if let Some(w) = warning {
+                    eprintln!("{w}");
+                }
+                n
+            },
+        ),
+    };
+    // matrixmultiply counts physical cores, rayon logical ones: give both the same count.
+    if n.is_none() && std::env::var_os("MATMUL_NUM_THREADS").is_none() {
+        let cores = bidirnet::threads::cores();
+        std::env::set_var("MATMUL_NUM_THREADS", cores.to_string());
+    }
+    if let Some(n) = n {
+        if threads.is_some() || std::env::var_os("MATMUL_NUM_THREADS").is_none() {
+            // matrixmultiply reads this once, at its first threaded product.
+            std::env::set_var("MATMUL_NUM_THREADS", n.to_string());
+        }
+        bidirnet::threads::build_global(n).context("cannot size the thread pool")?;
     }
     Ok(())
 }

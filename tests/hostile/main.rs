@@ -10,7 +10,8 @@
 //! - [`annotations`]: scene lists and annotated data sets (COCO, YOLO, Pascal VOC, IKEA);
 //! - [`images`]: training data (image folders, IDX files, `synth`);
 //! - [`configs`]: experiment configs and command-line options refused at validation;
-//! - [`readers`]: text inputs that would hang or read forever.
+//! - [`readers`]: text inputs that would hang or read forever;
+//! - [`threads`]: thread counts from the environment, capped.
 //!
 //! The binary under test is this build's, or `BIDIRNET_BIN` (to check that a test fails on
 //! an older build, [`common::bin`]); the fixtures are `tests/common`'s. Below: the helpers
@@ -26,6 +27,7 @@ mod memory;
 mod models;
 mod outputs;
 mod readers;
+mod threads;
 
 use crate::common::models::save_model;
 use crate::common::{run, s};
