@@ -1,5 +1,6 @@
 """The two estimators: shapes, dtypes and layouts, training history, pickling, bad input."""
 
+import os
 import pickle
 
 import numpy as np
@@ -259,3 +260,34 @@ def test_a_classes_file_that_does_not_match_the_model_is_ignored(digits, tmp_pat
     with pytest.warns(UserWarning, match="does not hold the model's class names"):
         loaded = bidirnet.load(tmp_path / "m")
     assert loaded.classes_.tolist() == [str(c) for c in range(10, 20)]
+
+
+def test_classes_json_is_saved_with_the_mode_of_the_other_outputs(digits, tmp_path):
+    X, y = digits
+    bidirnet.StackedAutoencoderClassifier(**SMALL).fit(X[:100], y[:100]).save(tmp_path / "m")
+    mode = lambda name: os.stat(tmp_path / "m" / name).st_mode & 0o777  # noqa: E731
+    assert mode("classes.json") == mode("model.json"), oct(mode("classes.json"))
+    assert mode("classes.json") != 0o600
+
+
+@pytest.mark.parametrize("kind", ["fifo", "dev_zero", "huge_dtype", "void_dtype", "too_large"])
+def test_a_hostile_classes_json_is_a_warning_not_a_hang_or_an_allocation(digits, tmp_path, kind):
+    X, y = digits
+    clf = bidirnet.StackedAutoencoderClassifier(**SMALL).fit(X[:100], y[:100] % 2)
+    clf.save(tmp_path / "m")
+    target = tmp_path / "m" / "classes.json"
+    target.unlink()
+    if kind == "fifo":
+        os.mkfifo(target)  # opened without O_NONBLOCK, the load blocked forever
+    elif kind == "dev_zero":
+        os.symlink("/dev/zero", target)  # read until MemoryError
+    elif kind == "huge_dtype":
+        # 70 bytes that asked numpy for 2 × 4 × 10⁹ bytes.
+        target.write_text('{"dtype": "<U1000000000", "classes": ["0", "1"]}')
+    elif kind == "void_dtype":
+        target.write_text('{"dtype": "V1000000000", "classes": [0, 1]}')
+    else:
+        target.write_bytes(b" " * (17 << 20) + b'{"dtype": "<i8", "classes": [0, 1]}')
+    with pytest.warns(UserWarning, match="classes.json cannot be read"):
+        loaded = bidirnet.load(tmp_path / "m")
+    assert loaded.classes_.tolist() == ["0", "1"]

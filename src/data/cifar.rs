@@ -259,9 +259,12 @@ fn class_names(path: &Path, format: Format) -> Result<Vec<String>> {
     };
     let pickle = format == Format::Pickle;
     let meta = dir.join(meta_name(pickle));
-    if !meta.is_file() {
+    // Present in any form (a link, dangling or not, a FIFO), it is read or refused, never
+    // passed over for the default names; a link must stay inside the data folder.
+    if std::fs::symlink_metadata(&meta).is_err() {
         return Ok(CLASSES.iter().map(|s| s.to_string()).collect());
     }
+    crate::io::resolves_inside(dir, &meta)?;
     let bytes = crate::io::read_limited(&meta, MAX_META_BYTES)?;
     let names = parse_label_names(&bytes, pickle, &meta)?;
     check_class_names(&names, dir)?;

@@ -171,3 +171,48 @@ fn pickles_that_cost_more_than_their_size_are_bounded() {
     let o = run(&train_args(s(&batch("p5", p5)), s(&out)));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+/// Fails on the old binary: `batches.meta.txt` was read through a link out of the data folder
+/// (`/etc/passwd`'s lines became the class names, written into `model.json` and printed),
+/// and a FIFO or dangling link in its place was passed over for the default names.
+#[test]
+fn cifar_meta_links_out_of_the_data_folder_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("m");
+    let data = dir.path().join("cifar-10-batches-bin");
+    fs::create_dir_all(&data).unwrap();
+    let labels: Vec<u8> = (0..4).map(|i| (i % 2) as u8).collect();
+    let images = vec![9u8; 4 * 3072];
+    let batch = bidirnet::data::cifar::write::binary(&labels, &images);
+    fs::write(data.join("test_batch.bin"), &batch).unwrap();
+    for i in 1..=5 {
+        fs::write(data.join(format!("data_batch_{i}.bin")), &batch).unwrap();
+    }
+    let meta = data.join("batches.meta.txt");
+    let outside = dir.path().join("passwd");
+    fs::write(
+        &outside,
+        "root:x:0:0:root:/root:/bin/bash\ndaemon:x:1:1::/:/bin/sh\n",
+    )
+    .unwrap();
+    std::os::unix::fs::symlink(&outside, &meta).unwrap();
+    let e = fails(&train_args(s(&data), s(&out)));
+    says(
+        &e,
+        &["batches.meta.txt", "a symbolic link out of the data folder"],
+    );
+    assert!(!e.contains("root:x"), "{e}");
+    // A dangling link is named, not replaced by the default names.
+    fs::remove_file(&meta).unwrap();
+    std::os::unix::fs::symlink(dir.path().join("absent"), &meta).unwrap();
+    let e = fails(&train_args(s(&data), s(&out)));
+    says(&e, &["batches.meta.txt"]);
+    // A link inside the folder is read.
+    fs::remove_file(&meta).unwrap();
+    fs::write(data.join("names.txt"), "cat\ndog\n").unwrap();
+    std::os::unix::fs::symlink("names.txt", &meta).unwrap();
+    let o = run(&train_args(s(&data), s(&out)));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let model = fs::read_to_string(out.join("model.json")).unwrap();
+    assert!(model.contains("\"dog\""), "{model}");
+}
