@@ -108,8 +108,9 @@ impl FrontEnd {
     /// ([`Self::apply_to_network`]).
     ///
     /// # Errors
-    /// `--features dense` or `--conv-features` beside `--features-from` (the directory
-    /// decides the front end), `--pool-grid` without it, and an unreadable directory.
+    /// `--features dense` or `--conv-features` beside `--features-from` or beside the
+    /// experiment's own `[features] from` (the directory decides the front end),
+    /// `--pool-grid` without it, and an unreadable directory.
     pub fn apply(
         &self,
         features: &mut FeaturesConfig,
@@ -125,6 +126,22 @@ impl FrontEnd {
             }
         } else if self.pool_grid.is_some() {
             return bad("--pool-grid goes with --features-from (the grid of borrowed features)");
+        } else if let Some(dir) = &features.from {
+            // The experiment borrows features already: a dense front end or another K would
+            // silently drop them.
+            let from = dir.display();
+            if self.kind == Some(FeatureKind::Dense) {
+                return Err(Error::InvalidParameter(format!(
+                    "--features dense: the experiment's [features] borrows convolutional \
+                     features (from = {from}); remove one of the two"
+                )));
+            }
+            if self.conv_features.is_some() {
+                return Err(Error::InvalidParameter(format!(
+                    "--conv-features: the borrowed features of the experiment's [features] \
+                     (from = {from}) decide K"
+                )));
+            }
         }
         match self.kind {
             Some(kind) if kind != features.kind => self.replace_kind(kind, features, decoder)?,
@@ -325,6 +342,37 @@ mod tests {
                 .unwrap_err()
                 .to_string();
             assert!(e.contains(says), "{e}");
+        }
+    }
+
+    #[test]
+    fn an_experiment_that_borrows_features_refuses_a_dense_kind_and_k() {
+        // Before: `--features dense` replaced the experiment's borrowed features silently.
+        let borrowing = FeaturesConfig {
+            kind: FeatureKind::Conv,
+            from: Some("feats".into()),
+            ..FeaturesConfig::default()
+        };
+        for (fe, says) in [
+            (
+                FrontEnd {
+                    kind: Some(FeatureKind::Dense),
+                    ..FrontEnd::default()
+                },
+                "--features dense: the experiment's [features] borrows",
+            ),
+            (
+                FrontEnd {
+                    conv_features: Some(3),
+                    ..FrontEnd::default()
+                },
+                "--conv-features: the borrowed features",
+            ),
+        ] {
+            let mut features = borrowing.clone();
+            let e = fe.apply(&mut features, &mut None).unwrap_err().to_string();
+            assert!(e.contains(says) && e.contains("feats"), "{e}");
+            assert_eq!(features, borrowing);
         }
     }
 

@@ -856,7 +856,7 @@ pub fn run(
     };
     let calibration = match &exp.calibration {
         Some(c) => {
-            let fitted = calibrate_detector(
+            let (fitted, thin) = calibrate_detector(
                 &mut trained.model,
                 exp,
                 c,
@@ -864,6 +864,9 @@ pub fn run(
                 &localizer,
                 calibration_seed,
             )?;
+            if let Some(w) = thin {
+                obs.warning(&w);
+            }
             obs.note(&format!(
                 "detector: calibrated on {} blocks of {} photos: NLL {:.3} → {:.3}, ECE {:.3} → {:.3}",
                 fitted.examples,
@@ -1286,7 +1289,7 @@ fn calibrate_detector(
     scenes: &[LabelledScene],
     localizer: &LocalizerConfig,
     seed: u64,
-) -> Result<Calibration> {
+) -> Result<(Calibration, Option<String>)> {
     if scenes.is_empty() {
         bail!("calibration: no training photo held out (too few photos for `photos`)");
     }
@@ -1302,18 +1305,57 @@ fn calibrate_detector(
         &mut rng,
     )?;
     let set = with_channels(set, model.preprocessing.channels());
+    let thin = thin_calibration(&set)?;
     let inputs = model.inputs(set.inputs.view()).into_owned();
     let optimizer = crate::optim::OptimizerConfig {
         max_iterations: c.max_iterations,
         ..Default::default()
     };
-    Ok(calibrate(
+    let fitted = calibrate(
         &mut model.network,
         inputs.view(),
         &set.labels,
         c.l2,
         &optimizer,
-    )?)
+    )?;
+    Ok((fitted, thin))
+}
+
+/// The fewest calibration blocks of a class below which the fitted map is said to be thin.
+pub const MIN_CALIBRATION_BLOCKS: usize = 10;
+
+/// Refuses a calibration set with fewer blocks than the map has parameters (2 per class:
+/// fitted on one block, it only memorizes that block's label, and the map folded into the
+/// head would skew every search); returns the warning for a class under
+/// [`MIN_CALIBRATION_BLOCKS`] blocks.
+fn thin_calibration(set: &Dataset<f32>) -> Result<Option<String>> {
+    let classes = set.class_names.len();
+    let n = set.labels.len();
+    if n < 2 * classes {
+        bail!(
+            "calibration: {n} blocks from the held-out photos, fewer than the {} parameters \
+             of the map (2 per class); hold out more photos ([calibration] photos) or drop \
+             [calibration]",
+            2 * classes
+        );
+    }
+    let mut counts = vec![0usize; classes];
+    for &l in &set.labels {
+        counts[l] += 1;
+    }
+    let (fewest, class) = counts
+        .iter()
+        .zip(&set.class_names)
+        .min_by_key(|(c, _)| **c)
+        .map(|(c, name)| (*c, name.clone()))
+        .unwrap_or_default();
+    Ok((fewest < MIN_CALIBRATION_BLOCKS).then(|| {
+        format!(
+            "warning: calibration: class {class} has {fewest} of the {n} held-out blocks \
+             (fewer than {MIN_CALIBRATION_BLOCKS}): the map folded into the head may over-fit \
+             them; hold out more photos ([calibration] photos)"
+        )
+    }))
 }
 
 /// Benches the detector on every validation source at each threshold of `[choose]`, keeps

@@ -155,6 +155,8 @@ fn assemble(
     seed: u64,
     (network, stages, before_finetune, after_finetune): Stages,
 ) -> Trained {
+    // What ran is recorded (bf16 without AMX ran f32).
+    let cfg = &cfg.as_run();
     let preprocessing = match train.image_size {
         Some((h, w)) => Preprocessing::image_with_channels(
             h,
@@ -385,8 +387,8 @@ fn through_features(
         report.test = Some(after.clone());
         report.after_finetune = Some(after);
     }
-    report.config = cfg.clone();
-    trained.model.training["config"] = serde_json::to_value(cfg)?;
+    report.config = cfg.as_run();
+    trained.model.training["config"] = serde_json::to_value(&report.config)?;
     Ok(tuned)
 }
 

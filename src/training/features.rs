@@ -202,8 +202,37 @@ impl FeaturesConfig {
                 return bad(format!("{name} must be finite and >= 0, got {v}"));
             }
         }
+        // The filters are the patch auto-encoder's random start until it iterates.
+        let learns = self.kind == FeatureKind::Conv && self.from.is_none();
+        if learns && self.dictionary.is_sparse_ae() && self.optimizer.max_iterations == 0 {
+            return bad(
+                "optimizer.max_iterations must be at least 1: 0 leaves the patch \
+                 auto-encoder's random filters"
+                    .into(),
+            );
+        }
+        if let Some(bound) = self.threshold_bound() {
+            if self.threshold >= bound {
+                return bad(format!(
+                    "threshold = {} zeroes every feature: a whitened patch answers a \
+                     unit-norm filter with less than 2·p·√(3/zca_epsilon) = {bound:.3}",
+                    self.threshold
+                ));
+            }
+        }
         self.patch_params().validate()?;
         self.optimizer.validate()
+    }
+
+    /// The soft threshold α at and above which every feature is zero, for a positive
+    /// ε = `zca_epsilon`: a contrast-normalized patch x has |x| ≤ √d (d = p²c, its variance
+    /// made 1), so
+    /// |x − μ| ≤ 2√d; the whitening's norm is at most 1/√ε (eigenvalues 1/√(λ + ε)); so
+    /// |ŵ·x̃| ≤ 2√(d/ε) ≤ 2·p·√(3/ε) for at most 3 channels. `None` without the soft threshold
+    /// or with ε = 0.
+    pub fn threshold_bound(&self) -> Option<f64> {
+        (self.encoder == Encoder::SoftThreshold && self.zca_epsilon > 0.0)
+            .then(|| 2.0 * self.patch_size as f64 * (3.0 / self.zca_epsilon).sqrt())
     }
 
     /// An upper estimate of the bytes learning and applying the features to `images` images

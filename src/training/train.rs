@@ -117,6 +117,16 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// This config as this machine runs it, for the records: `precision` becomes f32 where
+    /// AMX is absent ([`crate::kernels::linalg::runs_in`], which says so once), so that a
+    /// model never claims a bf16 run that ran f32.
+    pub fn as_run(&self) -> TrainConfig {
+        TrainConfig {
+            precision: crate::kernels::linalg::runs_in(self.precision),
+            ..self.clone()
+        }
+    }
+
     /// The auto-encoder hyper-parameters of layer `l` (0-based).
     pub fn layer_params(&self, l: usize) -> SparseAeParams {
         SparseAeParams {

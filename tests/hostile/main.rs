@@ -109,3 +109,86 @@ fn localize_args<'a>(model: &'a Path, scene: &'a Path, extra: &[&'a str]) -> Vec
     args.extend_from_slice(extra);
     args
 }
+
+/// A detector experiment on the data folder `dir`: one COCO photo (`coco/c.json`, a chair)
+/// and one room without chairs (`rooms/`), with `background`, `rooms` and `mining` as its
+/// `[sampling] background_per_scene`, `[data.rooms] blocks_per_room` and `[mining]
+/// blocks_per_scene`.
+fn tiny_detector(dir: &Path, background: &str, rooms: &str, mining: &str) -> String {
+    use std::fs;
+    crate::common::fixtures::coco_dir(dir, r#"[{"id": 1, "name": "chair"}]"#);
+    fs::create_dir_all(dir.join("rooms")).unwrap();
+    crate::common::fixtures::scene_png(&dir.join("rooms/r.png"));
+    fs::write(
+        dir.join("rooms/room_scenes.json"),
+        r#"{"r.png": {"items": ["bed"]}}"#,
+    )
+    .unwrap();
+    format!(
+        r#"name = "tiny"
+reproduces = "test"
+seed = 3
+classes = ["chair"]
+input_side = 8
+aspect_ratios = 0
+min_object_side = 8
+[data]
+[[data.train]]
+annotations = "coco/c.json"
+[[data.val]]
+annotations = "coco/c.json"
+[data.rooms]
+index = "rooms/room_scenes.json"
+folder = "rooms"
+exclude = ["chair"]
+blocks_per_room = {rooms}
+mine = true
+[sampling]
+crops_per_object = 2
+crop_jitter = 0.05
+near_misses_per_object = 1
+near_miss_offset = 0.7
+near_miss_scale = [0.6, 2.0]
+background_per_scene = {background}
+max_background_iou = 0.3
+[network]
+hidden_sizes = [4]
+sparsity_target = 0.1
+sparsity_weight = 1.0
+weight_decay = 0.001
+decoder = "logsig"
+softmax_weight_decay = 1e-3
+finetune_encoder_weight_decay = 0.0
+[network.pretrain]
+kind = "lbfgs"
+max_iterations = 2
+[network.softmax]
+kind = "lbfgs"
+max_iterations = 2
+[network.finetune]
+kind = "lbfgs"
+max_iterations = 2
+[localizer]
+threshold = 0.9
+max_blocks = 20
+min_block = 0.35
+max_block = 0.45
+batch = 64
+resample = "area"
+[mining]
+rounds = 1
+blocks_per_scene = {mining}
+threshold = 0.9
+max_negative_iou = 0.3
+min_positive_iou = 0.6
+per_scene = 2
+iterations = 2
+[choose]
+thresholds = [0.9]
+[quick]
+max_images = 2
+hidden_sizes = [4]
+max_iterations = 2
+"#
+    )
+}
