@@ -179,11 +179,16 @@ pub fn detector_dataset(
     };
     for scene in scenes {
         let (blocks, block_labels) = scene_blocks(scene, sampling, localizer, background, rng)?;
-        rows.extend(
-            extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?
-                .iter()
-                .copied(),
-        );
+        let cut = extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?;
+        // Room for them reserved fallibly: past a --max-memory above the machine's memory,
+        // an error, not an abort.
+        rows.try_reserve(cut.len()).map_err(|_| {
+            crate::Error::InvalidParameter(format!(
+                "the detector's training blocks: cannot allocate {} MiB more",
+                (cut.len() * 4) >> 20
+            ))
+        })?;
+        rows.extend(cut.iter().copied());
         labels.extend(block_labels);
     }
     let mut class_names = objects.class_names.clone();
@@ -347,9 +352,9 @@ pub fn mining_rounds(
 mod tests {
     use super::*;
     use crate::network::activation::Transfer;
-    use crate::vision::localize::random_blocks;
     use crate::network::autoencoder::SparseAutoencoder;
     use crate::network::softmax::Softmax;
+    use crate::vision::localize::random_blocks;
     use ndarray::{Array1, Array2};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;

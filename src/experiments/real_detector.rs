@@ -798,8 +798,12 @@ pub fn run(
         .flat_map(|p| p.annotations.images.iter().zip(&p.gray))
         .map(|(img, g)| labelled(img, g, &exp.classes, exp.min_object_side))
         .collect();
-    localizer.grid = exp.grid.as_ref().map(|g| grid_of(g, &all_scenes, exp.classes.len()));
+    localizer.grid = exp
+        .grid
+        .as_ref()
+        .map(|g| grid_of(g, &all_scenes, exp.classes.len()));
     let (scenes, calibration_scenes) = split_for_calibration(all_scenes, exp, calibration_seed);
+    check_blocks_memory(exp, &scenes, objects.len(), rooms.len(), config_origin)?;
     let mut data_set = training_set(exp, &objects, &scenes, &rooms, &localizer, crop_seed)?;
     if let Some(a) = &exp.augment {
         augment_positives(&mut data_set, a, augment_seed)?;
@@ -1114,6 +1118,90 @@ fn training_set(
         append_background(&mut set, &negatives, &negative_sampling, &mut rng)?;
     }
     Ok(set)
+}
+
+/// Refuses, before any block is cut, a training set whose blocks would exceed the memory
+/// limit: the `[sampling]` blocks of every photo, the product photos, their `[augment]`
+/// views, the `[data.rooms]` blocks, the `background_per_negative_photo` blocks and the
+/// blocks the `[mining]` rounds add, each `input_side²` f32 per channel (3 for borrowed
+/// features, which may be RGB) and held twice (the rows and the network's inputs), with the
+/// `[mining] blocks_per_scene` blocks of one photo classified at a time.
+fn check_blocks_memory(
+    exp: &RealDetectorExperiment,
+    scenes: &[LabelledScene],
+    products: usize,
+    rooms: usize,
+    origin: &Path,
+) -> Result<()> {
+    let n = |v: usize| v as u64;
+    let s = &exp.sampling;
+    let objects: u64 = scenes.iter().map(|sc| n(sc.objects.len())).sum();
+    let negatives = n(scenes.iter().filter(|sc| is_negative(sc)).count());
+    let positives = objects
+        .saturating_mul(n(s.crops_per_object))
+        .saturating_add(n(products));
+    let views = exp
+        .augment
+        .as_ref()
+        .map_or(0, |a| u64::from(a.flips).saturating_add(n(a.crops)));
+    let room_blocks = exp
+        .data
+        .rooms
+        .as_ref()
+        .map_or(0, |r| n(rooms).saturating_mul(n(r.blocks_per_room)));
+    let mining_scenes = n(scenes.len()).saturating_add(match &exp.data.rooms {
+        Some(r) if r.mine => n(rooms),
+        _ => 0,
+    });
+    let (mined, classified) = exp.mining.as_ref().map_or((0, 0), |m| {
+        let mined = n(m.rounds)
+            .saturating_mul(mining_scenes)
+            .saturating_mul(n(m.per_scene))
+            .saturating_mul(2);
+        (mined, n(m.blocks_per_scene))
+    });
+    let parts = [
+        (
+            "[sampling]",
+            objects
+                .saturating_mul(n(s.crops_per_object).saturating_add(n(s.near_misses_per_object)))
+                .saturating_add(n(scenes.len()).saturating_mul(n(s.background_per_scene)))
+                .saturating_add(n(products)),
+        ),
+        ("[augment]", positives.saturating_mul(views)),
+        ("[data.rooms] blocks_per_room", room_blocks),
+        (
+            "[data] background_per_negative_photo",
+            negatives.saturating_mul(n(exp.data.background_per_negative_photo)),
+        ),
+        ("[mining]", mined),
+    ];
+    let rows = parts.iter().fold(0u64, |a, (_, r)| a.saturating_add(*r));
+    let channels = if exp.features.from.is_some() { 3 } else { 1 };
+    let row_bytes = n(exp.input_side)
+        .saturating_mul(n(exp.input_side))
+        .saturating_mul(channels * 4);
+    let bytes = rows
+        .saturating_add(classified)
+        .saturating_mul(row_bytes)
+        .saturating_mul(2);
+    let (most, _) = parts
+        .iter()
+        .max_by_key(|(_, r)| *r)
+        .copied()
+        .unwrap_or_default();
+    let classified = match classified {
+        0 => String::new(),
+        c => format!(" and {c} [mining] blocks_per_scene"),
+    };
+    crate::io::check_memory(
+        &format!(
+            "{}: the detector's {rows} training blocks (the most from {most}){classified}",
+            origin.display()
+        ),
+        bytes,
+    )?;
+    Ok(())
 }
 
 /// A photo holding no box of the classes, not even one to keep clear of.

@@ -508,7 +508,10 @@ pub fn extract_blocks<F: Real>(
     let integral = (resample == Resample::Area)
         .then(|| Integral::new(scene))
         .transpose()?;
-    let mut out = vec![F::zero(); blocks.len() * side * side];
+    // Sizes from the input: reserved fallibly (an error, not an abort).
+    let n = blocks.len().saturating_mul(side.saturating_mul(side));
+    let mut out: Vec<F> = crate::io::try_with_capacity("the blocks cut from a scene", n)?;
+    out.resize(n, F::zero());
     fill(scene, integral.as_ref(), blocks, side, &mut out);
     to_matrix(out, blocks.len(), side)
 }

@@ -267,3 +267,48 @@ fn large_legal_inputs_under_ulimit_v_are_refused_not_aborted() {
         &["fusing 5000 scenes with 5000 objects", "memory limit"],
     );
 }
+
+/// Fails on the old binary: the detector's `[sampling]`, `[data.rooms]` and `[mining]`
+/// counts were never estimated, so a billion blocks were cut until the allocation aborted
+/// (here under `ulimit -v`, whose 3/4 is the memory limit).
+#[test]
+fn detector_block_counts_above_the_memory_limit_are_refused_before_any_block() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("det");
+    let cfg = dir.path().join("exp.toml");
+    let data = dir.path().join("data");
+    for (background, rooms, mining, table) in [
+        ("1000000000", "4", "20", "[sampling]"),
+        ("4", "1000000000", "20", "[data.rooms] blocks_per_room"),
+        ("4", "4", "1000000000", "[mining] blocks_per_scene"),
+    ] {
+        fs::write(&cfg, crate::tiny_detector(&data, background, rooms, mining)).unwrap();
+        let o = run_under_ulimit(
+            2_000_000,
+            &[
+                "detector",
+                "--config",
+                s(&cfg),
+                "--data",
+                s(&data),
+                "--out",
+                s(&out),
+                "--quiet",
+            ],
+        );
+        refused_up_front(&o, &["exp.toml", "the detector's", table, "memory limit"]);
+    }
+    // Sane counts train.
+    fs::write(&cfg, crate::tiny_detector(&data, "4", "4", "20")).unwrap();
+    let o = run(&[
+        "detector",
+        "--config",
+        s(&cfg),
+        "--data",
+        s(&data),
+        "--out",
+        s(&out),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
