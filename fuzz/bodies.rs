@@ -288,6 +288,52 @@ fn cifar_seed(pickle: bool) -> Vec<u8> {
     out
 }
 
+/// A pickled batch of two images (as [`cifar_seed`]) with `extra` spliced in as further
+/// dict entries (opcodes pushing a key and a value) before its closing SETITEMS.
+fn pickle_seed_with(extra: &[u8]) -> Vec<u8> {
+    use bidirnet::data::cifar::{write, IMAGE_BYTES};
+    let images: Vec<u8> = (0..2 * IMAGE_BYTES).map(|i| (i % 251) as u8).collect();
+    let mut p = write::pickle(&[3, 7], &images);
+    let end = p.len() - 2; // before SETITEMS, STOP
+    p.splice(end..end, extra.iter().copied());
+    let mut out = vec![1];
+    out.extend(p);
+    out
+}
+
+/// Lists nested 48 deep (the reader refuses more than 64) under the key `deep`.
+fn pickle_deep_seed() -> Vec<u8> {
+    let depth = 48;
+    let mut extra = b"U\x04deep".to_vec();
+    extra.extend(std::iter::repeat_n(b']', depth));
+    extra.extend(std::iter::repeat_n(b'a', depth - 1));
+    pickle_seed_with(&extra)
+}
+
+/// A 4 KiB bytes object memoized once (BINPUT) and referenced 512 times (BINGET) in a
+/// list under `filenames`: the memo shares it, never copies it.
+fn pickle_memo_seed() -> Vec<u8> {
+    let mut extra = b"U\x09filenames](B".to_vec();
+    extra.extend(4096u32.to_le_bytes());
+    extra.extend((0..4096u32).map(|i| (i % 253) as u8));
+    extra.extend(b"q\x00");
+    for _ in 0..511 {
+        extra.extend(b"h\x00");
+    }
+    extra.push(b'e');
+    pickle_seed_with(&extra)
+}
+
+/// The batch as Python 3 pickles it with `pickle.HIGHEST_PROTOCOL` (5): FRAME, MEMOIZE,
+/// BYTEARRAY8 and numpy's `_frombuffer`.
+fn pickle5_seed() -> Vec<u8> {
+    use bidirnet::data::cifar::{write, IMAGE_BYTES};
+    let images: Vec<u8> = (0..2 * IMAGE_BYTES).map(|i| (i % 239) as u8).collect();
+    let mut out = vec![1];
+    out.extend(write::pickle5(&[3, 7], &images, "u1"));
+    out
+}
+
 pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
     let images = idx_bytes(
         &[3, 2, 2],
@@ -322,6 +368,9 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
         ("csv", "fuse_trio", csv_trio()),
         ("cifar", "binary", cifar_seed(false)),
         ("cifar", "pickle", cifar_seed(true)),
+        ("cifar", "pickle_deep", pickle_deep_seed()),
+        ("cifar", "pickle_memo", pickle_memo_seed()),
+        ("cifar", "pickle5", pickle5_seed()),
         ("cifar_archive", "binary.tar.gz", cifar_archive_seed(true)),
         ("cifar_archive", "binary.tar", cifar_archive_seed(false)),
         ("annotations", "coco.json", tagged(0, COCO_SEED)),
