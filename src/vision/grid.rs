@@ -22,7 +22,7 @@
 //! Gradients for Human Detection*, CVPR 2005 (a window stride of a fraction of the window).
 
 use crate::error::{Error, Result};
-use crate::vision::localize::BlockBox;
+use crate::vision::block::BlockBox;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
