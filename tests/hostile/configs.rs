@@ -239,11 +239,13 @@ fn a_calibration_on_too_few_blocks_is_refused_and_a_thin_one_warned() {
         + "[calibration]\nphotos = 0.5\nl2 = 0.01\nmax_iterations = 5\n";
     // Two photos (the second a copy of the first), so that one is held out.
     fs::copy(data.join("coco/a.png"), data.join("coco/b.png")).unwrap();
-    let coco = fs::read_to_string(data.join("coco/c.json")).unwrap().replace(
-        r#"[{"id": 1, "file_name": "a.png", "width": 64, "height": 64}]"#,
-        r#"[{"id": 1, "file_name": "a.png", "width": 64, "height": 64},
+    let coco = fs::read_to_string(data.join("coco/c.json"))
+        .unwrap()
+        .replace(
+            r#"[{"id": 1, "file_name": "a.png", "width": 64, "height": 64}]"#,
+            r#"[{"id": 1, "file_name": "a.png", "width": 64, "height": 64},
             {"id": 2, "file_name": "b.png", "width": 64, "height": 64}]"#,
-    );
+        );
     let coco = coco.replace(
         r#"[{"image_id": 1, "category_id": 1, "bbox": [8, 8, 32, 32]}]"#,
         r#"[{"image_id": 1, "category_id": 1, "bbox": [8, 8, 32, 32]},
@@ -266,7 +268,10 @@ fn a_calibration_on_too_few_blocks_is_refused_and_a_thin_one_warned() {
         .replace("background_per_scene = 4", "background_per_scene = 0");
     fs::write(&cfg, one).unwrap();
     let e = fails(&args);
-    says(&e, &["calibration: 2 blocks", "fewer than the 4 parameters"]);
+    says(
+        &e,
+        &["calibration: 2 blocks", "fewer than the 4 parameters"],
+    );
     // 2 crops, 1 near miss, 4 background blocks: 7 blocks, 2 of the chair.
     fs::write(&cfg, &base).unwrap();
     let o = crate::common::run(&args);
