@@ -47,11 +47,13 @@ pub fn run(a: BenchArgs) -> Result<()> {
         bidirnet::io::prepare_out_file(p, &[])?;
     }
     let kernels = dispatch::selected().name();
-    println!(
+    outln!(
         "{:>20}: {kernels} (set {} to force one)",
         "kernels",
         dispatch::ENV
     );
+    // The first line the callback could not print: the run stops being shown, its error kept.
+    let mut unprinted: Option<anyhow::Error> = None;
     let results = bench::run(
         &a.only,
         a.runs,
@@ -67,15 +69,26 @@ pub fn run(a: BenchArgs) -> Result<()> {
             let fl = t
                 .evaluations
                 .map_or(fl.clone(), |e| format!("{fl}, {e} evaluations"));
-            println!(
-                "{name:>20}: median {:9.2} ms (min {:.2}, {} runs){gf}{fl}",
-                t.median_ms, t.min_ms, t.runs
-            );
-            for (stage, seconds, evaluations) in &t.stages {
-                println!("{stage:>26}: {seconds:8.2} s, {evaluations} evaluations");
+            let show = || -> Result<()> {
+                outln!(
+                    "{name:>20}: median {:9.2} ms (min {:.2}, {} runs){gf}{fl}",
+                    t.median_ms,
+                    t.min_ms,
+                    t.runs
+                );
+                for (stage, seconds, evaluations) in &t.stages {
+                    outln!("{stage:>26}: {seconds:8.2} s, {evaluations} evaluations");
+                }
+                Ok(())
+            };
+            if unprinted.is_none() {
+                unprinted = show().err();
             }
         },
     )?;
+    if let Some(e) = unprinted {
+        return Err(e);
+    }
     if let Some(p) = &a.json {
         let report = Report {
             kernels,

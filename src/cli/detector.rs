@@ -67,15 +67,15 @@ pub fn run(a: DetectorArgs) -> Result<()> {
     let mut bars = Bars::new(a.common.quiet, "");
     let summary = real_detector::run(&exp, &a.data, a.test.as_deref(), origin, &opts, &mut bars)?;
     let r = &summary.report;
-    println!(
+    outln!(
         "threshold {} (chosen on the validation photos)",
         r.chosen_threshold
     );
     for (name, summary) in (r.val.iter().map(|v| (&v.annotations, &v.summary)))
         .chain(r.test.iter().map(|t| (&t.annotations, &t.summary)))
     {
-        println!("{name}: {summary}");
+        outln!("{name}: {summary}");
     }
-    println!("results in {} ({:.0} s)", a.out.display(), r.seconds);
+    outln!("results in {} ({:.0} s)", a.out.display(), r.seconds);
     Ok(())
 }

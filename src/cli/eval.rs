@@ -40,6 +40,6 @@ pub fn run(a: EvalArgs) -> Result<()> {
     };
     let cm = evaluate::run(&evaluation, &mut Bars::new(false, ""))?;
     // The table opens with the accuracy and the number of examples.
-    print!("{}", cm.to_markdown());
+    out!("{}", cm.to_markdown());
     Ok(())
 }

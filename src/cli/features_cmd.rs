@@ -63,7 +63,7 @@ pub fn run(a: FeaturesArgs) -> Result<()> {
     };
     let mut bars = Bars::new(a.common.quiet, "");
     let (run, report) = self_taught::run(&exp, a.data, &options, &a.out, &mut bars)?;
-    println!(
+    outln!(
         "{} features of {}×{}×{} patches learned from {} images in {:.0} s",
         run.features.features,
         run.features.patch_size,
@@ -72,7 +72,7 @@ pub fn run(a: FeaturesArgs) -> Result<()> {
         report.source.images,
         report.seconds["total"]
     );
-    println!(
+    outln!(
         "features written to {} (sha256 {})",
         a.out.display(),
         report.sha256

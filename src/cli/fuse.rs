@@ -112,7 +112,7 @@ pub fn run(a: FuseArgs) -> Result<()> {
     write_json(table2_json, &outcome.table2)?;
     let md = outcome.table2.to_markdown();
     write_atomic(table2_md, md.as_bytes())?;
-    print!("{md}");
-    println!("wrote {}", a.out.display());
+    out!("{md}");
+    outln!("wrote {}", a.out.display());
     Ok(())
 }

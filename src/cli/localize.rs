@@ -123,7 +123,7 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
         json: a.json,
     };
     let text = search::localize_photo(&photo, &mut Bars::new(a.common.quiet, ""))?;
-    println!("{text}");
+    outln!("{text}");
     Ok(())
 }
 
@@ -213,6 +213,6 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
         annotated: a.annotated,
     };
     let summary = search::bench(&bench, &mut Bars::new(a.common.quiet, ""))?;
-    println!("{summary}");
+    outln!("{summary}");
     Ok(())
 }

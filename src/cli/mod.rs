@@ -1,6 +1,23 @@
 //! The `bidirnet` binary's dispatcher: one sub-command per file, each "parse, call the
 //! library, print"; what they share is in [`common`]. Names of options follow MATLAB's
-//! `trainAutoencoder` / `trainSoftmaxLayer` where one exists.
+//! `trainAutoencoder` / `trainSoftmaxLayer` where one exists. Results go to the standard
+//! output through [`outln!`] and [`out!`] alone, whose failure (a full disk, a closed pipe)
+//! is the command's error, one line on stderr, instead of `println!`'s panic.
+
+/// `println!` whose failure to write is returned (`?`) from the enclosing function as an
+/// error naming the standard output.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!($($arg)*), true)?
+    };
+}
+
+/// `print!` whose failure to write is returned, as [`outln!`].
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!($($arg)*), false)?
+    };
+}
 
 mod bench;
 mod checkpoints;
@@ -67,6 +84,21 @@ enum Command {
     Fuse(fuse::FuseArgs),
     /// Place classification helped by objects on the IKEA room photos (Table 2, chapter 5).
     Rooms(rooms::RoomsArgs),
+}
+
+/// Writes `args` (and a newline when `newline`) to the standard output and flushes it: a
+/// write that fails is an error naming the standard output, never a panic.
+pub fn write_stdout(args: std::fmt::Arguments<'_>, newline: bool) -> Result<()> {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    stdout
+        .write_fmt(args)
+        .and_then(|()| match newline {
+            true => stdout.write_all(b"\n"),
+            false => Ok(()),
+        })
+        .and_then(|()| stdout.flush())
+        .map_err(|e| anyhow::anyhow!("cannot write the results to the standard output: {e}"))
 }
 
 /// Runs one command.

@@ -108,10 +108,10 @@ pub fn run(a: OfficeArgs) -> Result<()> {
         localizer: true,
     };
     let summary = office::run(&exp, &inputs, &opts, &mut Bars::new(a.common.quiet, ""))?;
-    println!("{}", table1_markdown(&summary.table));
+    outln!("{}", table1_markdown(&summary.table));
     if let Some(r) = &summary.localizer {
-        println!("{}", bench_summary(r));
+        outln!("{}", bench_summary(r));
     }
-    println!("results in {} ({:.0} s)", a.out.display(), summary.seconds);
+    outln!("results in {} ({:.0} s)", a.out.display(), summary.seconds);
     Ok(())
 }

@@ -61,7 +61,7 @@ pub fn run(a: PocArgs) -> Result<()> {
         checkpoints: a.checkpoints.options(),
     };
     let s = poc::run(&exp, &opts, &mut Bars::new(a.common.quiet, ""))?;
-    println!(
+    outln!(
         "{}: shapes {:.1}%, patterns {:.1}%, fused shapes {:.1}%, fused patterns {:.1}% ({} test pairs, seed {seed}, {:.0} s)",
         s.experiment,
         100.0 * s.shapes_accuracy,
@@ -71,6 +71,6 @@ pub fn run(a: PocArgs) -> Result<()> {
         s.test_pairs,
         s.seconds
     );
-    println!("results in {}", a.out.display());
+    outln!("results in {}", a.out.display());
     Ok(())
 }

@@ -37,7 +37,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         false => reproduce::cifar_folder(a.cifar.as_deref(), a.quick),
     };
     let r = reproduce::run_with_cifar(a.common.seed, a.quick, cifar.as_deref(), &a.out, &mut bars)?;
-    println!("{}", report_markdown(&r));
-    println!("report in {}", a.out.join("REPORT.md").display());
+    outln!("{}", report_markdown(&r));
+    outln!("report in {}", a.out.join("REPORT.md").display());
     Ok(())
 }

@@ -58,7 +58,7 @@ pub fn run(a: RoomsArgs) -> Result<()> {
         ..RunOptions::new(a.common.seed_or(exp.seed), a.out.clone())
     };
     let report = rooms::run(&exp, &a.data, &opts, &mut Bars::new(a.common.quiet, ""))?;
-    print!("{}", table2_markdown(&report));
-    println!("results in {} ({:.0} s)", a.out.display(), report.seconds);
+    out!("{}", table2_markdown(&report));
+    outln!("results in {} ({:.0} s)", a.out.display(), report.seconds);
     Ok(())
 }

@@ -126,6 +126,6 @@ pub fn run(a: SynthArgs) -> Result<()> {
             synth::write_scenes(&a.out, &synth::generate_scenes(&cfg, a.scenes, &mut rng)?)?
         }
     };
-    println!("wrote {n} images to {}", a.out.display());
+    outln!("wrote {n} images to {}", a.out.display());
     Ok(())
 }

@@ -173,22 +173,22 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let t = trained::run(&setup, &files, &a.checkpoints.options(), &mut bars)?;
     match (&t.report.before_finetune, &t.report.after_finetune) {
         (Some(before), Some(after)) => {
-            println!(
+            outln!(
                 "test accuracy before fine-tuning: {:.2}%",
                 100.0 * before.accuracy
             );
-            println!(
+            outln!(
                 "test accuracy after fine-tuning: {:.2}%",
                 100.0 * after.accuracy
             );
         }
-        (Some(e), None) => println!("test accuracy: {:.2}%", 100.0 * e.accuracy),
-        (None, Some(e)) => println!(
+        (Some(e), None) => outln!("test accuracy: {:.2}%", 100.0 * e.accuracy),
+        (None, Some(e)) => outln!(
             "test accuracy after fine-tuning: {:.2}%",
             100.0 * e.accuracy
         ),
         (None, None) => {}
     }
-    println!("model written to {}", files.out.display());
+    outln!("model written to {}", files.out.display());
     Ok(())
 }

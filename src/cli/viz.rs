@@ -46,7 +46,7 @@ pub fn run(a: VizArgs) -> Result<()> {
             bidirnet::io::prepare_out_file(&out, &[&model])?;
             let m = Model::<f32>::load(&model)?;
             figures::weights(&m, layer, max_units, &out)?;
-            println!("wrote {}", out.display());
+            outln!("wrote {}", out.display());
             Ok(())
         }
     }

@@ -9,6 +9,8 @@
 //! - [`models`]: model folders that disagree with themselves or with the task;
 //! - [`annotations`]: scene lists and annotated data sets (COCO, YOLO, Pascal VOC, IKEA);
 //! - [`images`]: training data (image folders, IDX files, `synth`);
+//! - [`folders`]: results on a full standard output, output folders replaced whole, never
+//!   over a folder of another kind or an input, and saved only when they load;
 //! - [`configs`]: experiment configs and command-line options refused at validation;
 //! - [`readers`]: text inputs that would hang or read forever.
 //!
@@ -21,6 +23,7 @@ mod common;
 
 mod annotations;
 mod configs;
+mod folders;
 mod images;
 mod memory;
 mod models;
