@@ -549,6 +549,267 @@ pub fn prepare_out(dir: &Path, inputs: &[&Path]) -> Result<()> {
         .map_err(|e| Error::format(dir, format!("cannot write into the output folder: {e}")))
 }
 
+/// What a folder that bidirnet wrote holds, recognised by the file that only that kind has:
+/// an output of one kind is never written over a folder of another.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FolderKind {
+    /// A model directory (`model.safetensors`): `train --out`, and inside `office`, `poc`,
+    /// `detector`.
+    Model,
+    /// A features directory (`features.safetensors`): `features --out`.
+    Features,
+    /// The results of an experiment (`office`, `poc`, `detector`, …): its model folders
+    /// inside, never one itself.
+    Results,
+}
+
+impl FolderKind {
+    /// The kind `dir` holds, if it is a model or features directory; `None` for a folder
+    /// without either (new, empty, or of results).
+    pub fn of(dir: &Path) -> Option<Self> {
+        [
+            (Self::Model, crate::data::model_io::WEIGHTS_FILE),
+            (Self::Features, crate::training::self_taught::FEATURES_FILE),
+        ]
+        .into_iter()
+        .find(|(_, file)| std::fs::symlink_metadata(dir.join(file)).is_ok())
+        .map(|(kind, _)| kind)
+    }
+
+    fn describe(self) -> &'static str {
+        match self {
+            Self::Model => "a model directory (model.safetensors)",
+            Self::Features => "a features directory (features.safetensors)",
+            Self::Results => "the results of an experiment",
+        }
+    }
+}
+
+/// Refuses, before any work, to write a folder of kind `writes` over `dir` when `dir` holds
+/// a folder of another kind (`train --out` a features directory, `features --out` a model
+/// directory): the other one's files would be replaced or mixed with these.
+pub fn check_folder_kind(dir: &Path, writes: FolderKind) -> Result<()> {
+    match FolderKind::of(dir) {
+        Some(held) if held != writes => Err(Error::format(
+            dir,
+            format!(
+                "holds {}, and this command writes {}; give another folder",
+                held.describe(),
+                writes.describe()
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// An output folder written aside and swapped in whole: [`StagedFolder::begin`] makes a
+/// hidden sibling holding (as hard links, nothing copied) everything the folder holds; the run
+/// writes, replaces and removes files there; [`StagedFolder::commit`] exchanges the two in
+/// one `renameat2(RENAME_EXCHANGE)` and removes the old one. A run that fails or is killed
+/// before the commit leaves the folder as it was, every file of one run (a file elsewhere that
+/// a symbolic link of the folder points at is written through it, as before). Where no
+/// sibling can be created, the folder is written in place; where the two cannot be exchanged
+/// (a mount point, a system without `renameat2`), the staged files are moved in one by one.
+#[derive(Debug)]
+pub struct StagedFolder {
+    /// The folder as given, which errors name.
+    given: PathBuf,
+    /// The folder, symbolic links resolved: what is swapped.
+    out: PathBuf,
+    stage: PathBuf,
+    in_place: bool,
+}
+
+impl StagedFolder {
+    /// Stages the folder `out` (created empty if absent); the entries named in `skip` (at
+    /// any depth: a checkpoint the run has consumed) are left out of the new folder.
+    pub fn begin(out: &Path, skip: &[&str]) -> Result<Self> {
+        std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+        let real = out.canonicalize().map_err(|e| Error::io(out, e))?;
+        let in_place = || Self {
+            given: out.to_path_buf(),
+            out: real.clone(),
+            stage: real.clone(),
+            in_place: true,
+        };
+        if real.parent().is_none() {
+            return Ok(in_place());
+        }
+        let stage = temp_path(&real);
+        if std::fs::symlink_metadata(&stage).is_ok() {
+            let _ = std::fs::remove_dir_all(&stage);
+        }
+        if std::fs::create_dir(&stage).is_err() {
+            return Ok(in_place()); // the folder above is not ours to write in
+        }
+        let staged = Self {
+            given: out.to_path_buf(),
+            out: real.clone(),
+            stage,
+            in_place: false,
+        };
+        if let Ok(meta) = std::fs::metadata(&real) {
+            let _ = std::fs::set_permissions(&staged.stage, meta.permissions());
+        }
+        mirror(&real, &staged.stage, skip)?;
+        Ok(staged)
+    }
+
+    /// Where the run writes the folder's files.
+    pub fn path(&self) -> &Path {
+        &self.stage
+    }
+
+    /// `e` with the paths inside the staged folder named as the folder's own (where the run
+    /// wrote them is no business of its user).
+    pub fn rename_error(&self, e: anyhow::Error) -> anyhow::Error {
+        match e.downcast::<Error>() {
+            Ok(err) => self.renamed(err).into(),
+            Err(e) => e,
+        }
+    }
+
+    /// [`Self::rename_error`] of the library's own error.
+    pub fn renamed(&self, e: Error) -> Error {
+        let fix = |p: PathBuf| match p.strip_prefix(&self.stage) {
+            Ok(rest) => self.given.join(rest),
+            Err(_) => p,
+        };
+        match e {
+            Error::Io { path, source } => Error::Io {
+                path: fix(path),
+                source,
+            },
+            Error::Format { path, message } => Error::Format {
+                path: fix(path),
+                message,
+            },
+            other => other,
+        }
+    }
+
+    /// Puts the staged folder in place of the folder, and removes the old one.
+    pub fn commit(mut self) -> Result<()> {
+        if self.in_place {
+            return Ok(());
+        }
+        let old = self.stage.clone();
+        match exchange(&self.stage, &self.out) {
+            Ok(()) => {}
+            Err(_) => move_into(&self.stage, &self.out).map_err(|e| Error::io(&self.given, e))?,
+        }
+        self.in_place = true; // nothing left to clean on drop but `old`
+        let _ = std::fs::remove_dir_all(&old);
+        Ok(())
+    }
+}
+
+impl Drop for StagedFolder {
+    fn drop(&mut self) {
+        if !self.in_place {
+            let _ = std::fs::remove_dir_all(&self.stage);
+        }
+    }
+}
+
+/// Fills `dst` (an empty folder) with hard links to the entries of `src`, folders recreated,
+/// a file that cannot be linked copied; the names in `skip` left out.
+fn mirror(src: &Path, dst: &Path, skip: &[&str]) -> Result<()> {
+    let entries = std::fs::read_dir(src).map_err(|e| Error::io(src, e))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| Error::io(src, e))?;
+        let name = entry.file_name();
+        if skip.iter().any(|s| name == std::ffi::OsStr::new(s)) {
+            continue;
+        }
+        let (from, to) = (entry.path(), dst.join(&name));
+        let kind = entry.file_type().map_err(|e| Error::io(&from, e))?;
+        let done = if kind.is_dir() {
+            std::fs::create_dir(&to).map_err(|e| Error::io(&to, e))?;
+            if let Ok(meta) = std::fs::metadata(&from) {
+                let _ = std::fs::set_permissions(&to, meta.permissions());
+            }
+            mirror(&from, &to, skip)?;
+            Ok(())
+        } else {
+            std::fs::hard_link(&from, &to).or_else(|e| match kind.is_file() {
+                true => std::fs::copy(&from, &to).map(|_| ()),
+                false => copy_link(&from, &to).map_err(|_| e),
+            })
+        };
+        done.map_err(|e| Error::io(&from, e))?;
+    }
+    Ok(())
+}
+
+#[cfg(unix)]
+fn copy_link(from: &Path, to: &Path) -> std::io::Result<()> {
+    std::os::unix::fs::symlink(std::fs::read_link(from)?, to)
+}
+
+#[cfg(not(unix))]
+fn copy_link(from: &Path, _: &Path) -> std::io::Result<()> {
+    Err(std::io::Error::other(format!(
+        "cannot copy {}",
+        from.display()
+    )))
+}
+
+/// Exchanges the folders `a` and `b` at once (Linux's `renameat2(RENAME_EXCHANGE)`).
+#[cfg(target_os = "linux")]
+fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| std::ffi::CString::new(p.as_os_str().as_bytes());
+    let (ca, cb) = (c(a)?, c(b)?);
+    // SAFETY: two NUL-terminated paths this function owns, integer flags.
+    let rc = unsafe {
+        libc::renameat2(
+            libc::AT_FDCWD,
+            ca.as_ptr(),
+            libc::AT_FDCWD,
+            cb.as_ptr(),
+            libc::RENAME_EXCHANGE,
+        )
+    };
+    match rc {
+        0 => Ok(()),
+        _ => Err(std::io::Error::last_os_error()),
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn exchange(_: &Path, _: &Path) -> std::io::Result<()> {
+    Err(std::io::Error::from(std::io::ErrorKind::Unsupported))
+}
+
+/// The fallback of a swap: every entry of `stage` renamed into `out` (folders merged), then
+/// what `out` holds and `stage` did not removed.
+fn move_into(stage: &Path, out: &Path) -> std::io::Result<()> {
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(stage)? {
+        let entry = entry?;
+        let name = entry.file_name();
+        let (from, to) = (entry.path(), out.join(&name));
+        let both_dirs =
+            entry.file_type()?.is_dir() && std::fs::symlink_metadata(&to).is_ok_and(|m| m.is_dir());
+        match both_dirs {
+            true => move_into(&from, &to)?,
+            false => std::fs::rename(&from, &to)?,
+        }
+        names.push(name);
+    }
+    for entry in std::fs::read_dir(out)? {
+        let entry = entry?;
+        if !names.contains(&entry.file_name()) {
+            match entry.file_type()?.is_dir() {
+                true => std::fs::remove_dir_all(entry.path())?,
+                false => std::fs::remove_file(entry.path())?,
+            }
+        }
+    }
+    Ok(())
+}
+
 /// `path` absolute with its symbolic links resolved, also where its end does not exist yet:
 /// its nearest existing ancestor canonicalized, the missing rest appended (`..` there taken
 /// lexically, as creating the missing folders would give).

@@ -56,6 +56,7 @@ pub fn run(a: DetectorArgs) -> Result<()> {
         .flatten()
         .collect();
     bidirnet::io::prepare_out(&a.out, &inputs)?;
+    bidirnet::io::check_folder_kind(&a.out, bidirnet::io::FolderKind::Results)?;
     let opts = RunOptions {
         seed: a.common.seed_or(exp.seed),
         quick: a.quick,

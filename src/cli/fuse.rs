@@ -71,6 +71,7 @@ pub fn run(a: FuseArgs) -> Result<()> {
         anyhow::bail!("--top-k must be at least 1");
     }
     bidirnet::io::prepare_out(&a.out, &[])?;
+    bidirnet::io::check_folder_kind(&a.out, bidirnet::io::FolderKind::Results)?;
     let written = OUT_FILES.map(|name| a.out.join(name));
     let mut outputs: Vec<(&str, &std::path::Path)> =
         written.iter().map(|p| ("--out", p.as_path())).collect();

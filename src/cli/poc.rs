@@ -53,6 +53,7 @@ pub fn run(a: PocArgs) -> Result<()> {
         exp.network.precision = p;
     }
     bidirnet::io::prepare_out(&a.out, &[])?;
+    bidirnet::io::check_folder_kind(&a.out, bidirnet::io::FolderKind::Results)?;
     let seed = a.common.seed_or(exp.seed);
     let opts = RunOptions {
         seed,

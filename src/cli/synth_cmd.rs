@@ -91,6 +91,7 @@ pub fn run(a: SynthArgs) -> Result<()> {
         }
     }
     bidirnet::io::prepare_out(&a.out, &[])?;
+    bidirnet::io::check_folder_kind(&a.out, bidirnet::io::FolderKind::Results)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
     let n = match a.what {
         What::Poc => {

@@ -181,11 +181,23 @@ impl<F: Real> Model<F> {
     }
 
     /// Writes `dir/model.safetensors` (weights and description) then the `dir/model.json`
-    /// copy, each atomically.
+    /// copy, each atomically; a model that [`Model::load`] would refuse (a weight that is not
+    /// finite, a NaN standardization of borrowed features) is refused before anything is
+    /// written, by the load's own checks on the bytes about to be written.
     pub fn save(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         let weights_path = dir.join(WEIGHTS_FILE);
         let (bytes, json) = self.to_bytes(&weights_path)?;
+        if let Err(e) = Self::from_safetensors(&bytes, &weights_path) {
+            let why = match e {
+                Error::Format { message, .. } => message,
+                other => other.to_string(),
+            };
+            return Err(Error::format(
+                dir,
+                format!("not saved: the model would not load ({why})"),
+            ));
+        }
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         write_atomic(&weights_path, &bytes)?;
         write_atomic(&dir.join(META_FILE), json.as_bytes())
     }

@@ -382,6 +382,7 @@ pub fn run_with_cifar(
     }
     let inputs: Vec<&Path> = cifar.into_iter().collect();
     crate::io::prepare_out(out, &inputs)?;
+    crate::io::check_folder_kind(out, crate::io::FolderKind::Results)?;
     // Every results folder of the run, checked before the first experiment starts.
     for dir in [
         out.to_path_buf(),

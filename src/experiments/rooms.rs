@@ -958,6 +958,7 @@ pub fn run(
     exp.check()?;
     super::check_run_mode(out, quick)?;
     crate::io::prepare_out(out, &[data])?;
+    crate::io::check_folder_kind(out, crate::io::FolderKind::Results)?;
     check_data(data, exp)?;
     let mapping = ProductMapping::new(&exp.objects)?;
     let detectable = exp.detectable()?;

@@ -64,6 +64,7 @@ pub fn run(
     let run = FeaturesRun::resolve(exp, data, options)?;
     let inputs: Vec<&Path> = run.data.iter().map(PathBuf::as_path).collect();
     crate::io::prepare_out(out, &inputs)?;
+    crate::io::check_folder_kind(out, crate::io::FolderKind::Features)?;
     let report = learn_features(&run, out, observer)?;
     Ok((run, report))
 }
@@ -101,8 +102,12 @@ pub fn learn_features(
         observer,
     )?;
     let learning = clock.elapsed().as_secs_f64() - reading;
-    let sha256 = features.save(out)?;
-    conv_filters(&features.as_conv()?, 400, &out.join("filters.png"))?;
+    // Written aside and swapped in whole: never a report.json beside other tensors.
+    let staged = crate::io::StagedFolder::begin(out, &[])?;
+    let dir = staged.path();
+    let sha256 = features.save(dir).map_err(|e| staged.renamed(e))?;
+    conv_filters(&features.as_conv()?, 400, &dir.join("filters.png"))
+        .map_err(|e| staged.rename_error(e))?;
     let report = FeaturesReport {
         source: features.meta.source.clone(),
         sha256,
@@ -113,7 +118,8 @@ pub fn learn_features(
             ("total".to_string(), clock.elapsed().as_secs_f64()),
         ]),
     };
-    write_json(&out.join("report.json"), &report)?;
+    write_json(&dir.join("report.json"), &report).map_err(|e| staged.renamed(e))?;
+    staged.commit()?;
     Ok(report)
 }
 
@@ -228,11 +234,12 @@ pub fn features_used(training: &serde_json::Value) -> Option<FeaturesUsed> {
     let from = training.get("features_from")?;
     let path = from.get("path")?.as_str()?.to_string();
     let sha256 = from.get("sha256")?.as_str()?.to_string();
-    let file = Path::new(&path).join(crate::training::self_taught::FEATURES_FILE);
-    let at = match crate::io::read_regular(&file) {
-        Ok(bytes) if crate::training::self_taught::sha256_hex(&bytes) == sha256 => "unchanged",
-        Ok(_) => "changed",
-        Err(_) => "missing",
+    let bytes = from.get("bytes").and_then(|b| b.as_u64());
+    use crate::training::self_taught::{at_recorded_path, AtRecordedPath};
+    let at = match at_recorded_path(Path::new(&path), &sha256, bytes) {
+        AtRecordedPath::Unchanged => "unchanged",
+        AtRecordedPath::Changed(_) => "changed",
+        AtRecordedPath::Missing(_) => "missing",
     };
     Some(FeaturesUsed {
         recorded_path: path.clone(),

@@ -404,6 +404,14 @@ const FILTERS_DRAWN: usize = 400;
 /// that this one does not draw (no test set, no features) is removed, so that none sits
 /// next to the new model.
 pub fn save_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
+    let stage = crate::io::StagedFolder::begin(out, &[super::checkpoints::CHECKPOINT_FILE])?;
+    write_trained(t, stage.path(), title).map_err(|e| stage.rename_error(e))?;
+    stage.commit()?;
+    Ok(())
+}
+
+/// The files of [`save_trained`], into the staged folder `out`.
+fn write_trained(t: &Trained, out: &Path, title: &str) -> Result<()> {
     t.model.save(out)?;
     write_json(&out.join("report.json"), &t.report)?;
     let filters = out.join("filters.png");
@@ -565,7 +573,9 @@ pub fn run(
         .flatten()
         .map(|p| p.as_path())
         .collect();
-    crate::io::prepare_out(&files.out, &inputs)?;
+    let borrowed = setup.features.from.as_deref();
+    crate::io::prepare_out(&files.out, &[&inputs[..], borrowed.as_slice()].concat())?;
+    crate::io::check_folder_kind(&files.out, crate::io::FolderKind::Model)?;
     let clock = std::time::Instant::now();
     let (train, test) = read_train_test(setup, files)?;
     let reading = clock.elapsed().as_secs_f64();
@@ -625,6 +635,17 @@ fn read_train_test(
 fn draw_per_class(data: &Dataset<f32>, n: usize, seed: u64) -> crate::Result<Dataset<f32>> {
     if n == 0 {
         return Err(crate::Error::InvalidParameter("must be at least 1".into()));
+    }
+    // split_per_class counts its part as test examples: the message here names the draw.
+    for (class, name) in data.class_names.iter().enumerate() {
+        let count = data.labels.iter().filter(|&&l| l == class).count();
+        if count <= n {
+            return Err(crate::Error::InvalidParameter(format!(
+                "class '{}' has {count} training examples; at most {} of each class can be drawn",
+                crate::error::excerpt(name),
+                count.saturating_sub(1)
+            )));
+        }
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(0x5_0B5E7);

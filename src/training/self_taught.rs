@@ -366,36 +366,115 @@ fn parse_meta(text: Option<&str>, path: &Path) -> Result<FeaturesMeta> {
 }
 
 impl BorrowedFeatures {
-    /// What a model trained on these features records (`training.features_from`).
+    /// What a model trained on these features records (`training.features_from`): their
+    /// folder, the sha256 of their tensors file and its size in bytes.
     pub fn record(&self) -> serde_json::Value {
-        serde_json::json!({
+        let file = self.path.join(FEATURES_FILE);
+        let bytes = std::fs::metadata(&file).map(|m| m.len()).ok();
+        let mut record = serde_json::json!({
             "path": self.path.display().to_string(),
             "sha256": self.sha256,
-        })
+        });
+        if let Some(n) = bytes {
+            record["bytes"] = n.into();
+        }
+        record
+    }
+}
+
+/// The largest features file [`at_recorded_path`] hashes: K = 4096 filters of 12 × 12 × 3
+/// patches (W_zca and W) hold about 8 MiB; a file a hundred times larger is not features.
+const MAX_RECORDED_BYTES: u64 = 1 << 30;
+
+/// What the recorded path of borrowed features holds now ([`at_recorded_path`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum AtRecordedPath {
+    /// The features recorded.
+    Unchanged,
+    /// Other bytes, or another size, or no regular file: what was found.
+    Changed(String),
+    /// No features file there, or none that can be read: why.
+    Missing(String),
+}
+
+/// What `dir/features.safetensors` holds now against the `sha256` (and size in `bytes`, in
+/// models that record it) a model recorded. The file is hashed as it is read, in pieces, and
+/// not at all when its size already differs from the one recorded, or when it passes
+/// [`MAX_RECORDED_BYTES`].
+pub fn at_recorded_path(dir: &Path, sha256: &str, bytes: Option<u64>) -> AtRecordedPath {
+    let file = dir.join(FEATURES_FILE);
+    let meta = match std::fs::metadata(&file) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return AtRecordedPath::Missing(format!("{} is no longer there", file.display()))
+        }
+        Err(e) => {
+            return AtRecordedPath::Missing(format!("{} cannot be read: {e}", file.display()))
+        }
+        Ok(m) => m,
+    };
+    if !meta.is_file() {
+        let why = format!("{} is not a regular file", file.display());
+        return AtRecordedPath::Changed(why);
+    }
+    if let Some(n) = bytes.filter(|&n| n != meta.len()) {
+        return AtRecordedPath::Changed(format!("{} bytes, {n} recorded", meta.len()));
+    }
+    if meta.len() > MAX_RECORDED_BYTES {
+        let why = format!(
+            "{} MiB, too large to be features; not read",
+            meta.len() >> 20
+        );
+        return AtRecordedPath::Changed(why);
+    }
+    match sha256_of_file(&file) {
+        Ok(sum) if sum == sha256 => AtRecordedPath::Unchanged,
+        Ok(_) => AtRecordedPath::Changed("other bytes".into()),
+        Err(e) => AtRecordedPath::Missing(e.to_string()),
     }
 }
 
 /// Whether the features a model records (`training.features_from`) are still those at their
-/// path: `None` when the model borrowed none, else a line saying what was found.
+/// path: `None` when the model borrowed none, else a line saying what was found
+/// ([`at_recorded_path`]).
 pub fn check_recorded(training: &serde_json::Value) -> Option<String> {
     let from = training.get("features_from")?;
     let path = from.get("path")?.as_str()?;
     let want = from.get("sha256")?.as_str()?;
-    let file = Path::new(path).join(FEATURES_FILE);
+    let bytes = from.get("bytes").and_then(|b| b.as_u64());
     let short: String = want.chars().take(12).collect();
-    let message = match crate::io::read_regular(&file) {
-        Ok(bytes) if sha256_hex(&bytes) == want => {
-            format!("features from {path} (sha256 {short}…, unchanged)")
+    let tail = "the model carries its own copy";
+    let message = match at_recorded_path(Path::new(path), want, bytes) {
+        AtRecordedPath::Unchanged => format!("features from {path} (sha256 {short}…, unchanged)"),
+        AtRecordedPath::Changed(why) => format!(
+            "warning: the features at {path} changed since this model was trained ({why}; \
+             sha256 {short}… recorded); {tail}"
+        ),
+        AtRecordedPath::Missing(why) => {
+            format!("features from {path} (sha256 {short}…; {why}: {tail})")
         }
-        Ok(_) => format!(
-            "warning: the features at {path} changed since this model was trained \
-             (sha256 {short}… recorded); the model carries its own copy"
-        ),
-        Err(_) => format!(
-            "features from {path} (sha256 {short}…; no longer there: the model carries its own copy)"
-        ),
     };
     Some(message)
+}
+
+/// The sha256 of the regular file `path`, read in pieces of 1 MiB.
+fn sha256_of_file(path: &Path) -> Result<String> {
+    use std::io::Read;
+    let mut file = crate::io::open_regular(path)?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        match file.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => hasher.update(&buf[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(Error::io(path, e)),
+        }
+    }
+    Ok(hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
 }
 
 fn f32_bytes<'a>(values: impl Iterator<Item = &'a f32>) -> Vec<u8> {
