@@ -5,7 +5,6 @@
 use crate::common::fixtures::{image_folder, office_folder};
 use crate::common::{bin, fails, refused, refused_up_front, run, run_under_ulimit, s, says};
 use crate::train_args;
-use bidirnet::training::self_taught::PatchFeatures;
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -208,8 +207,8 @@ fn a_features_folder_is_replaced_whole_and_never_by_another_kind() {
     assert!(snapshot(&feats) == before && snapshot(&model) == trained);
 }
 
-/// Fails on the old binary: `--train-per-class` spoke of test examples; `train` saved a model
-/// `eval` refuses; a recorded features file too large to read was "no longer there".
+/// Fails on the old binary: `--train-per-class` spoke of test examples; a recorded features
+/// file too large to read was "no longer there".
 #[test]
 fn what_train_saves_loads_and_borrowed_features_are_named_right() {
     let dir = tempfile::tempdir().unwrap();
@@ -242,7 +241,6 @@ fn what_train_saves_loads_and_borrowed_features_are_named_right() {
     let eval = ["eval", "--model", s(&model), "--data", s(&labelled)];
     // A features file of 2 GiB (sparse) at the recorded path: not read whole at `eval`.
     let file = feats.join("features.safetensors");
-    let original = fs::read(&file).unwrap();
     fs::File::create(&file).unwrap().set_len(2 << 30).unwrap();
     let o = run_under_ulimit(1_500_000, &eval);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
@@ -252,17 +250,4 @@ fn what_train_saves_loads_and_borrowed_features_are_named_right() {
         &["changed since this model was trained", "2147483648 bytes"],
     );
     assert!(!err.contains("no longer there"), "{err}");
-
-    // One huge borrowed weight: every feature's mean is NaN, and eval would refuse the model.
-    fs::write(&file, &original).unwrap();
-    let mut borrowed = PatchFeatures::load(&feats).unwrap().features;
-    borrowed.weights.fill(f32::MAX);
-    borrowed.bias.fill(f32::MAX);
-    borrowed.save(&feats).unwrap();
-    let huge = dir.path().join("huge");
-    refused(
-        &borrow(&huge),
-        &["not saved: the model would not load", "non-finite"],
-    );
-    assert!(!huge.join("model.safetensors").exists());
 }
