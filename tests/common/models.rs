@@ -1,6 +1,6 @@
 //! Small random models for the CLI to load, saved as the binary under test reads them.
 
-use bidirnet::data::model_io::{Model, Preprocessing, META_KEY, WEIGHTS_FILE};
+use bidirnet::data::model_io::{Model, Preprocessing, META_FILE, META_KEY, WEIGHTS_FILE};
 use bidirnet::network::activation::Transfer;
 use bidirnet::network::autoencoder::SparseAutoencoder;
 use bidirnet::network::softmax::Softmax;
@@ -51,9 +51,13 @@ pub fn model_of(dir: &Path, name: &str, preprocessing: Preprocessing) -> PathBuf
 
 /// Saves `model` into `path` as the binary under test reads it: for an older build
 /// (`BIDIRNET_BIN`), without the description checksum it does not know, as it wrote models
-/// (the form this build still loads).
+/// (the form this build still loads). Written from [`Model::to_bytes`], without the checks
+/// of [`Model::save`]: the hostile tests save models that the load must refuse.
 pub fn save_for_bin(model: &Model<f32>, path: &Path) {
-    model.save(path).unwrap();
+    let (bytes, json) = model.to_bytes(&path.join(WEIGHTS_FILE)).unwrap();
+    fs::create_dir_all(path).unwrap();
+    fs::write(path.join(WEIGHTS_FILE), bytes).unwrap();
+    fs::write(path.join(META_FILE), json).unwrap();
     if std::env::var_os("BIDIRNET_BIN").is_none() {
         return;
     }

@@ -62,7 +62,7 @@ fn a_model_description_that_disagrees_with_its_network_is_refused() {
         features: None,
     };
     let path = dir.path().join("m");
-    model.save(&path).unwrap();
+    crate::common::models::save_for_bin(&model, &path);
     let data = image_folder(dir.path());
     let e = fails(&["eval", "--model", s(&path), "--data", s(&data)]);
     says(
