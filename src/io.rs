@@ -567,13 +567,21 @@ impl FolderKind {
     /// The kind `dir` holds, if it is a model or features directory; `None` for a folder
     /// without either (new, empty, or of results).
     pub fn of(dir: &Path) -> Option<Self> {
-        [
-            (Self::Model, crate::data::model_io::WEIGHTS_FILE),
-            (Self::Features, crate::training::self_taught::FEATURES_FILE),
-        ]
-        .into_iter()
-        .find(|(_, file)| std::fs::symlink_metadata(dir.join(file)).is_ok())
-        .map(|(kind, _)| kind)
+        [Self::Model, Self::Features]
+            .into_iter()
+            .find(|kind| std::fs::symlink_metadata(dir.join(kind.marker())).is_ok())
+    }
+
+    /// The file that only a folder of this kind holds: `model.safetensors` (the model's
+    /// `WEIGHTS_FILE`, defined from it), `features.safetensors` (the features directory's
+    /// `FEATURES_FILE`); none for results. Named here, below both, so that this module
+    /// imports neither.
+    pub const fn marker(self) -> &'static str {
+        match self {
+            Self::Model => "model.safetensors",
+            Self::Features => "features.safetensors",
+            Self::Results => "",
+        }
     }
 
     fn describe(self) -> &'static str {

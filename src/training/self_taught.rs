@@ -29,7 +29,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// The tensors file of a features directory.
-pub const FEATURES_FILE: &str = "features.safetensors";
+pub const FEATURES_FILE: &str = crate::io::FolderKind::Features.marker();
 /// Its description, for reading (the tensors file's header holds the same).
 pub const FEATURES_META_FILE: &str = "features.json";
 /// The header key of the description inside [`FEATURES_FILE`].
