@@ -148,7 +148,10 @@ fn a_training_that_fails_half_way_leaves_the_earlier_model_folder_whole() {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(1), "{err}");
     says(&err, &["confusion_after_finetune.png", "is a folder"]);
-    assert!(!err.contains(".model.tmp"), "the error names the stage: {err}");
+    assert!(
+        !err.contains(".model.tmp"),
+        "the error names the stage: {err}"
+    );
     assert!(snapshot(&out) == before, "the earlier model folder changed");
     no_stage_left(dir.path());
     // Once the way is clear, the run replaces the folder whole, and resumes as before.
@@ -192,10 +195,7 @@ fn a_features_folder_is_replaced_whole_and_never_by_another_kind() {
     };
     succeeded(&borrow(&model));
     let trained = snapshot(&model);
-    refused_up_front(
-        &borrow(&feats),
-        &["feats", "inside the input data folder"],
-    );
+    refused_up_front(&borrow(&feats), &["feats", "inside the input data folder"]);
     refused_up_front(
         &run(&train24(s(&labelled), s(&feats))),
         &["feats", "holds a features directory", "give another folder"],

@@ -12,7 +12,8 @@
 //! - [`folders`]: results on a full standard output, output folders replaced whole, never
 //!   over a folder of another kind or an input, and saved only when they load;
 //! - [`configs`]: experiment configs and command-line options refused at validation;
-//! - [`readers`]: text inputs that would hang or read forever.
+//! - [`readers`]: text inputs that would hang or read forever;
+//! - [`saves`]: a model the load would refuse is not saved (through the library).
 //!
 //! The binary under test is this build's, or `BIDIRNET_BIN` (to check that a test fails on
 //! an older build, [`common::bin`]); the fixtures are `tests/common`'s. Below: the helpers
@@ -29,6 +30,7 @@ mod memory;
 mod models;
 mod outputs;
 mod readers;
+mod saves;
 
 use crate::common::models::save_model;
 use crate::common::{run, s};
