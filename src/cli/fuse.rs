@@ -71,6 +71,7 @@ pub fn run(a: FuseArgs) -> Result<()> {
         anyhow::bail!("--top-k must be at least 1");
     }
     bidirnet::io::prepare_out(&a.out, &[])?;
+    bidirnet::io::check_folder_kind(&a.out, bidirnet::io::FolderKind::Results)?;
     let written = OUT_FILES.map(|name| a.out.join(name));
     let mut outputs: Vec<(&str, &std::path::Path)> =
         written.iter().map(|p| ("--out", p.as_path())).collect();
@@ -112,7 +113,7 @@ pub fn run(a: FuseArgs) -> Result<()> {
     write_json(table2_json, &outcome.table2)?;
     let md = outcome.table2.to_markdown();
     write_atomic(table2_md, md.as_bytes())?;
-    print!("{md}");
-    println!("wrote {}", a.out.display());
+    out!("{md}");
+    outln!("wrote {}", a.out.display());
     Ok(())
 }

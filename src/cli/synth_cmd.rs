@@ -91,6 +91,7 @@ pub fn run(a: SynthArgs) -> Result<()> {
         }
     }
     bidirnet::io::prepare_out(&a.out, &[])?;
+    bidirnet::io::check_folder_kind(&a.out, bidirnet::io::FolderKind::Results)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
     let n = match a.what {
         What::Poc => {
@@ -126,6 +127,6 @@ pub fn run(a: SynthArgs) -> Result<()> {
             synth::write_scenes(&a.out, &synth::generate_scenes(&cfg, a.scenes, &mut rng)?)?
         }
     };
-    println!("wrote {n} images to {}", a.out.display());
+    outln!("wrote {n} images to {}", a.out.display());
     Ok(())
 }

@@ -47,7 +47,7 @@ pub const FORMAT_VERSION: u32 = 3;
 /// The format of a model without convolutional features (what bidirnet wrote before 3).
 pub const DENSE_FORMAT_VERSION: u32 = 2;
 /// File names inside a model directory.
-pub const WEIGHTS_FILE: &str = "model.safetensors";
+pub const WEIGHTS_FILE: &str = crate::io::FolderKind::Model.marker();
 pub const META_FILE: &str = "model.json";
 /// The `__metadata__` key of `model.safetensors` that holds the model description (format 2).
 pub const META_KEY: &str = "bidirnet.model";
@@ -181,11 +181,23 @@ impl<F: Real> Model<F> {
     }
 
     /// Writes `dir/model.safetensors` (weights and description) then the `dir/model.json`
-    /// copy, each atomically.
+    /// copy, each atomically; a model that [`Model::load`] would refuse (a weight that is not
+    /// finite, a NaN standardization of borrowed features) is refused before anything is
+    /// written, by the load's own checks on the bytes about to be written.
     pub fn save(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         let weights_path = dir.join(WEIGHTS_FILE);
         let (bytes, json) = self.to_bytes(&weights_path)?;
+        if let Err(e) = Self::from_safetensors(&bytes, &weights_path) {
+            let why = match e {
+                Error::Format { message, .. } => message,
+                other => other.to_string(),
+            };
+            return Err(Error::format(
+                dir,
+                format!("not saved: the model would not load ({why})"),
+            ));
+        }
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         write_atomic(&weights_path, &bytes)?;
         write_atomic(&dir.join(META_FILE), json.as_bytes())
     }

@@ -9,9 +9,12 @@
 //! - [`models`]: model folders that disagree with themselves or with the task;
 //! - [`annotations`]: scene lists and annotated data sets (COCO, YOLO, Pascal VOC, IKEA);
 //! - [`images`]: training data (image folders, IDX files, `synth`);
+//! - [`folders`]: results on a full standard output, output folders replaced whole, never
+//!   over a folder of another kind or an input, and saved only when they load;
 //! - [`configs`]: experiment configs and command-line options refused at validation;
 //! - [`readers`]: text inputs that would hang or read forever;
 //! - [`threads`]: thread counts from the environment, capped.
+//! - [`saves`]: a model the load would refuse is not saved (through the library).
 //!
 //! The binary under test is this build's, or `BIDIRNET_BIN` (to check that a test fails on
 //! an older build, [`common::bin`]); the fixtures are `tests/common`'s. Below: the helpers
@@ -22,12 +25,14 @@ mod common;
 
 mod annotations;
 mod configs;
+mod folders;
 mod images;
 mod memory;
 mod models;
 mod outputs;
 mod readers;
 mod threads;
+mod saves;
 
 use crate::common::models::save_model;
 use crate::common::{run, s};
