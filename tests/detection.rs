@@ -1028,3 +1028,63 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
         );
     }
 }
+
+#[test]
+fn a_feature_pyramid_has_the_same_bits_on_one_thread_and_on_three() {
+    use bidirnet::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
+    use bidirnet::vision::conv_blocks::FeaturePyramid;
+    use bidirnet::vision::localize::BlockBox;
+    // Pseudo-random filters and scene (a fixed linear congruential sequence), 4×4 patches,
+    // K = 6, a 2×2 grid; the levels are built in parallel, each from the scene alone.
+    let mut state = 12345u64;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 33) as f32 / (1u64 << 31) as f32
+    };
+    let (d, k, grid) = (16, 6, 2);
+    let geometry = ConvGeometry {
+        image_height: 24,
+        image_width: 24,
+        channels: 1,
+        patch_size: 4,
+        stride: 2,
+        grid,
+        pooling: Pooling::Mean,
+        contrast_epsilon: 0.01,
+        encoder: Default::default(),
+        threshold: 0.0,
+        split: false,
+    };
+    let parts = ConvParts {
+        zca_mean: Array1::zeros(d),
+        zca: Array2::eye(d),
+        weights: Array2::from_shape_fn((k, d), |_| next() - 0.5),
+        bias: Array1::from_shape_fn(k, |_| next() - 0.5),
+        feature_mean: Array1::from_elem(k * grid * grid, 0.5),
+        feature_std: Array1::from_elem(k * grid * grid, 0.2),
+    };
+    let f = ConvFeatures::new(geometry, parts).unwrap();
+    let scene = GrayImage::from_fn(131, 97, |_, _| Luma([(next() * 255.0) as u8]));
+    let blocks: Vec<BlockBox> = (0..40)
+        .map(|i| BlockBox {
+            x: 3 * i,
+            y: (7 * i) % 50,
+            w: 12 + i % 9,
+            h: 14 + i % 7,
+        })
+        .collect();
+    let features = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let p = FeaturePyramid::new(&f, &scene, &[2.0, 1.4, 1.0, 0.7, 0.5]).unwrap();
+            p.pooled(&blocks).unwrap()
+        })
+    };
+    let bits = |a: Array2<f32>| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(features(1)), bits(features(3)));
+}

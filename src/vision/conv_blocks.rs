@@ -144,8 +144,8 @@ pub fn grid_scales(input_side: usize, sides: &[f64]) -> Vec<f64> {
 
 /// The bytes a scene's pyramid holds ([`FeaturePyramid::new`]): the scene's integral image
 /// (8 bytes a pixel), every level's integral images of its K maps (8 bytes a position and
-/// map), and while the largest level is computed, its pixels, patches (d values each),
-/// filter responses and maps, in f32.
+/// map), and the levels' pixels, patches (d values each), filter responses and maps, in f32,
+/// all of them at once (the levels are computed in parallel).
 pub fn pyramid_bytes(features: &ConvFeatures, (w, h): (u32, u32), scales: &[f64]) -> u64 {
     let g = &features.geometry;
     let (p, stride) = (g.patch_size as u64, g.stride.max(1) as u64);
@@ -155,7 +155,7 @@ pub fn pyramid_bytes(features: &ConvFeatures, (w, h): (u32, u32), scales: &[f64]
     let scene = (u64::from(w) + 1)
         .saturating_mul(u64::from(h) + 1)
         .saturating_mul(8);
-    let (mut held, mut largest) = (0u64, 0u64);
+    let (mut held, mut working) = (0u64, 0u64);
     for &scale in scales {
         let (lw, lh) = level_size((w, h), scale);
         let (rows, cols) = (steps(lh.into()), steps(lw.into()));
@@ -163,9 +163,9 @@ pub fn pyramid_bytes(features: &ConvFeatures, (w, h): (u32, u32), scales: &[f64]
         held = held.saturating_add(table.saturating_mul(8));
         let pixels = u64::from(lw).saturating_mul(lh.into());
         let work = pixels.saturating_add(rows.saturating_mul(cols).saturating_mul(per_position));
-        largest = largest.max(work.saturating_mul(4));
+        working = working.saturating_add(work.saturating_mul(4));
     }
-    scene.saturating_add(held).saturating_add(largest)
+    scene.saturating_add(held).saturating_add(working)
 }
 
 /// The size of the scene `(w, h)` resized by `scale` (at least one pixel a side).
@@ -265,8 +265,11 @@ impl<'a> FeaturePyramid<'a> {
             ));
         }
         let integral = Integral::new(scene)?;
+        // Each level depends on the scene alone: the same bits on every thread count. In
+        // parallel, the serial parts of a level (patches, encoder, integral images: most of
+        // a grid search's time) overlap another level's.
         let levels = scales
-            .iter()
+            .par_iter()
             .map(|&scale| level(features, scene, &integral, scale))
             .collect::<Result<Vec<_>>>()?;
         Ok(Self { features, levels })
