@@ -79,7 +79,7 @@ impl<'a> Pickle<'a> {
     pub fn kind(&self, id: Id) -> String {
         match self.get(id) {
             Obj::None => "None".into(),
-            Obj::Bool(b) => format!("{}", if *b { "True" } else { "False" }),
+            Obj::Bool(b) => (if *b { "True" } else { "False" }).into(),
             Obj::Int(v) => format!("the int {v}"),
             Obj::BigInt(n) => format!("an int of {n} digits or bytes"),
             Obj::Float(_) => "a float".into(),

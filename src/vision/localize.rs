@@ -915,6 +915,7 @@ mod tests {
             aspect_ratios: Vec::new(),
             refine: 0,
             refine_vote: false,
+            grid: None,
         }
     }
 
