@@ -31,8 +31,8 @@ mod memory;
 mod models;
 mod outputs;
 mod readers;
-mod threads;
 mod saves;
+mod threads;
 
 use crate::common::models::save_model;
 use crate::common::{run, s};
