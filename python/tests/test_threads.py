@@ -154,6 +154,7 @@ def test_an_environment_limit_beyond_the_cap_is_lowered_with_one_warning():
             [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
         )
         assert out.returncode == 0, out.stderr
-        limit, cap, count, message = out.stdout.splitlines()
+        first, count, message = out.stdout.splitlines()
+        limit, cap = first.split()
         assert limit == cap and count == "1", out.stdout
         assert message.startswith(f"{var}=100000: 100000 threads is more than the cap"), message
