@@ -92,14 +92,24 @@ pub fn scene_pyramid<'a>(
     let (w, h) = scene.dimensions();
     let smallest = (cfg.min_block * f64::from(w.min(h))).ceil();
     let scales = pyramid_scales(w, h, features.geometry.image_width, smallest, PYRAMID_STEP);
+    checked_pyramid(features, scene, &scales)
+}
+
+/// The pyramid of `scene` at `scales`, its memory checked against the limit first.
+fn checked_pyramid<'a>(
+    features: &'a ConvFeatures,
+    scene: &GrayImage,
+    scales: &[f64],
+) -> Result<FeaturePyramid<'a>> {
+    let (w, h) = scene.dimensions();
     crate::io::check_memory(
         &format!(
             "the feature pyramid of a {w} × {h} scene ({} levels)",
             scales.len()
         ),
-        pyramid_bytes(features, (w, h), &scales),
+        pyramid_bytes(features, (w, h), scales),
     )?;
-    FeaturePyramid::new(features, scene, &scales)
+    FeaturePyramid::new(features, scene, scales)
 }
 
 /// The ratio below which two grid shapes' scales share a pyramid level: `2^{1/4}`, half the
@@ -114,16 +124,8 @@ pub fn grid_pyramid<'a>(
     scene: &GrayImage,
     sides: &[f64],
 ) -> Result<FeaturePyramid<'a>> {
-    let (w, h) = scene.dimensions();
     let scales = grid_scales(features.geometry.image_width, sides);
-    crate::io::check_memory(
-        &format!(
-            "the feature pyramid of a {w} × {h} scene ({} levels)",
-            scales.len()
-        ),
-        pyramid_bytes(features, (w, h), &scales),
-    )?;
-    FeaturePyramid::new(features, scene, &scales)
+    checked_pyramid(features, scene, &scales)
 }
 
 /// The scales of [`grid_pyramid`] for an input side `input_side`.
