@@ -21,6 +21,7 @@
 //!    - [`kernels::vmath`]: vectorized f32 exp and σ(x) = 1 / (1 + e⁻ˣ);
 //!    - [`kernels::eigen`]: symmetric eigen-decomposition (Jacobi), for ZCA whitening;
 //!    - [`kernels::linalg`]: GEMM dispatch, gathers, deterministic column sums;
+//!    - [`kernels::limits`]: the machine's FMA peak and memory bandwidth, measured in process;
 //! 2. [`network`] — the models' costs and gradients
 //!    - [`network::objective`]: the `[J, ∇J] = f(θ)` contract between models and optimizers;
 //!    - [`network::activation`]: `logsig` / `purelin` and the fused bias + transfer;

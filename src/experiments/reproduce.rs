@@ -69,17 +69,6 @@ pub struct Reproduction {
     pub stages: Vec<StageTime>,
 }
 
-fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown".into())
-}
-
 fn pct(x: f64) -> String {
     format!("{:.1}%", 100.0 * x)
 }
@@ -463,7 +452,7 @@ pub fn run_with_cifar(
         seed: seed.unwrap_or(1),
         quick,
         cores: rayon::current_num_threads(),
-        cpu: cpu_model(),
+        cpu: crate::kernels::limits::cpu_model(),
         poc,
         office: office.table,
         office_conv: office_conv.table,

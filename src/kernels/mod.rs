@@ -8,12 +8,14 @@
 //! - [`precision`]: [`precision::Precision`] (f32, bf16, bf16x3); [`linalg::gemm_in`] takes it;
 //! - [`vmath`]: the vectorized f32 `exp` and σ(x) = 1 / (1 + e⁻ˣ);
 //! - [`eigen`]: symmetric eigen-decomposition (cyclic Jacobi), for ZCA whitening;
-//! - [`linalg`]: GEMM dispatch, shape checks, row gathers and deterministic column sums.
+//! - [`linalg`]: GEMM dispatch, shape checks, row gathers and deterministic column sums;
+//! - [`limits`]: the machine's f32 FMA peak and triad bandwidth, measured in process.
 
 pub mod amx;
 pub mod dispatch;
 pub mod eigen;
 pub mod gemm;
+pub mod limits;
 pub mod linalg;
 pub mod precision;
 pub mod real;
