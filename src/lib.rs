@@ -57,6 +57,7 @@
 //!    - [`training::self_taught`]: those features learned once without labels, saved, and
 //!      borrowed by other tasks (self-taught learning);
 //!    - [`training::train`]: greedy layer-wise pre-training, softmax head, fine-tuning;
+//!    - [`training::work`]: each stage's flops and bytes, its time against the machine's limits;
 //! 7. [`fusion`] — the bidirectional association
 //!    - [`fusion::bam`]: Kosko's BAM and the thesis' Algorithms 1 and 2;
 //!    - [`fusion::scores`]: scene and object scores fused and scored (Table 2);

@@ -7,7 +7,8 @@
 //! - [`dictionary`]: the other filters: spherical k-means (OMP-1) and random patches;
 //! - [`features`]: learning convolutional features (patches, ZCA, a linear-decoder SAE);
 //! - [`self_taught`]: features learned without labels, saved, and borrowed by other tasks;
-//! - [`train`]: `trainAutoencoder` → `stack` → `train`, with progress through an observer.
+//! - [`train`]: `trainAutoencoder` → `stack` → `train`, with progress through an observer;
+//! - [`work`]: each stage's flops and bytes from its sizes, against the machine's limits.
 
 pub mod calibration;
 pub mod checkpoint;
@@ -17,3 +18,4 @@ pub mod features;
 pub mod report;
 pub mod self_taught;
 pub mod train;
+pub mod work;

@@ -712,7 +712,8 @@ impl SoftmaxStage<'_> {
             optimizer: "dual_cd".to_string(),
             optimization: crate::optim::OptimReport {
                 iterations: epochs,
-                evaluations: epochs,
+                // One class' pass over the examples: Σ_c (epochs class c ran).
+                evaluations: solution.epochs.iter().sum(),
                 initial_cost: k as f64,
                 final_cost,
                 stop: match solution.epochs.contains(&max_epochs) {
