@@ -95,3 +95,93 @@ fn kmeans_and_random_patches_with_dual_cd_train_evaluate_and_repeat_across_threa
     let e = err(&[&args[..], &[s(&tmp.path().join("y"))]].concat());
     assert!(e.contains("omp") || e.contains("unknown variant"), "{e}");
 }
+
+/// report.json's `limits` and `stage_limits` on the tiny k-means run: the machine's limits
+/// measured and positive, and each stage's work the formula of `bidirnet::training::work` on
+/// the run's sizes (24×24×3 photos, 6×6 patches: 19×19 positions of D = 108, K = 8 atoms,
+/// 2K maps with the split, a 2×2 grid: 64 features); no timing is asserted.
+#[test]
+fn the_report_sets_each_stage_against_the_measured_limits() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("photos");
+    colour_folder(&data, 12, 3);
+    let (cfg, out) = (tiny_config(tmp.path(), "kmeans"), tmp.path().join("m"));
+    let args = ["train", "--config", s(&cfg), "--data", s(&data)];
+    let rest = [
+        "--test",
+        s(&data),
+        "--out",
+        s(&out),
+        "--quiet",
+        "--threads",
+        "2",
+    ];
+    ok(&[&args[..], &rest[..]].concat());
+    let r = json(&out.join("report.json"));
+    let limits = &r["limits"];
+    assert!(limits["peak_gflops"].as_f64().unwrap() > 0.0, "{limits}");
+    assert!(limits["bandwidth_gbs"].as_f64().unwrap() > 0.0, "{limits}");
+    assert!(
+        limits["peak_gflops_wall"].as_f64().unwrap() > 0.0,
+        "{limits}"
+    );
+    assert!(
+        limits["bandwidth_gbs_wall"].as_f64().unwrap() > 0.0,
+        "{limits}"
+    );
+    assert_eq!(limits["threads"], 2);
+    assert!(!limits["cpu"].as_str().unwrap().is_empty());
+    let n = r["train_examples"].as_f64().unwrap();
+    let nt = r["test_examples"].as_f64().unwrap();
+    let (p, d, k, m, feats) = (361.0, 108.0, 8.0, 16.0, 64.0);
+    let per_photo = 2.0 * p * k * d + 2.0 * 3.0 * p * d + 3.0 * p * k + 3.0 * p * m + 2.0 * p * m;
+    let photo_bytes = 4.0 * (24.0 * 24.0 * 3.0 + feats);
+    let km = &r["stages"][0]["optimization"];
+    let iterations = km["iterations"].as_f64().unwrap();
+    let updates = iterations - f64::from(u8::from(km["stop"] == "no_progress"));
+    let patches = 600.0;
+    let kmeans_flops =
+        iterations * (2.0 * patches * k * d + patches * k) + (updates + 1.0) * 4.0 * patches * d;
+    let head = &r["stages"][1]["optimization"];
+    let (epochs, class_epochs) = (
+        head["iterations"].as_f64().unwrap(),
+        head["evaluations"].as_f64().unwrap(),
+    );
+    let head_flops =
+        4.0 * n * (feats + 1.0) * class_epochs + 4.0 * n * feats + 4.0 * n * feats * 3.0;
+    let head_bytes = 4.0 * n * feats * (epochs + 3.0);
+    let want = [
+        ("encoding train", n * per_photo, n * photo_bytes),
+        ("encoding test", nt * per_photo, nt * photo_bytes),
+        ("patch features", kmeans_flops, f64::NAN),
+        ("softmax", head_flops, head_bytes),
+    ];
+    let stages = r["stage_limits"].as_object().unwrap();
+    assert_eq!(stages.len(), want.len(), "{stages:?}");
+    for (name, flops, bytes) in want {
+        let st = &stages[name];
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs();
+        assert!(close(st["flops"].as_f64().unwrap(), flops), "{name}: {st}");
+        assert!(
+            bytes.is_nan() || close(st["bytes"].as_f64().unwrap(), bytes),
+            "{name}: {st}"
+        );
+        assert_eq!(st["seconds"], r["seconds"][name], "{name}");
+        let (seconds, limit) = (
+            st["seconds"].as_f64().unwrap(),
+            st["limit_seconds"].as_f64().unwrap(),
+        );
+        assert!(
+            limit > 0.0 && close(st["ratio"].as_f64().unwrap(), seconds / limit),
+            "{name}: {st}"
+        );
+        let cpu = st["cpu_seconds"].as_f64().unwrap();
+        let want_cpu_ratio = cpu / (2.0 * limit);
+        assert!(
+            close(st["cpu_ratio"].as_f64().unwrap(), want_cpu_ratio),
+            "{name}: {st}"
+        );
+        let bound = st["bound"].as_str().unwrap();
+        assert_eq!(st["work"], st[bound], "{name}: {st}");
+    }
+}

@@ -15,6 +15,7 @@ use crate::data::Dataset;
 use crate::eval::metrics::EvalReport;
 use crate::figures::confusion_png;
 use crate::io::write_json;
+use crate::kernels::limits::MachineLimits;
 use crate::network::conv::ConvFeatures;
 use crate::network::stack::StackedNetwork;
 use crate::training::conv_finetune::{self, finetune_through_features};
@@ -22,6 +23,7 @@ use crate::training::features::{learn_conv_features, transform_with_progress, Fe
 use crate::training::train::{
     evaluate, finetune_with, pretrain_with, Checkpointing, StageReport, TrainConfig,
 };
+use crate::training::work::{stage_limits, stage_work, RunShape, StageLimit};
 use anyhow::{Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -52,6 +54,14 @@ pub struct TrainReport {
     /// The process' peak resident memory (`VmHWM` of `/proc/self/status`), where known.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub peak_memory_bytes: Option<u64>,
+    /// The machine's FMA peak and bandwidth, measured at the end of a `bidirnet train` run
+    /// with counted stages ([`crate::kernels::limits`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limits: Option<MachineLimits>,
+    /// Each counted stage's seconds beside its limit on this machine
+    /// ([`crate::training::work`]), by the names of `seconds`.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub stage_limits: BTreeMap<String, StageLimit>,
 }
 
 /// A trained model with its evaluations.
@@ -187,6 +197,8 @@ fn assemble(
         after_finetune,
         seconds: BTreeMap::new(),
         peak_memory_bytes: None,
+        limits: None,
+        stage_limits: BTreeMap::new(),
     };
     Trained { model, report }
 }
@@ -472,7 +484,9 @@ pub fn train_and_save(
     let dirs = [dir.clone()];
     ck.args.check(&dirs)?;
     let clock = std::time::Instant::now();
-    let mut trained = train_and_evaluate_with(train, test, cfg, features, seed, observer, ck)?;
+    let mut cpu = CpuClock::new(observer);
+    let mut trained = train_and_evaluate_with(train, test, cfg, features, seed, &mut cpu, ck)?;
+    let cpu_seconds = cpu.seconds;
     let report = &mut trained.report;
     for st in &report.stages {
         report.seconds.entry(st.stage.clone()).or_insert(st.seconds);
@@ -483,9 +497,127 @@ pub fn train_and_save(
         reading_seconds + clock.elapsed().as_secs_f64(),
     );
     report.peak_memory_bytes = crate::io::peak_resident_bytes();
+    set_limits(
+        &mut trained,
+        train,
+        test,
+        cfg,
+        &features.config,
+        &cpu_seconds,
+    );
     save_trained(&trained, &dir, "test").with_context(|| format!("saving {}", dir.display()))?;
     ck.args.finish(&dirs)?;
     Ok(trained)
+}
+
+/// The stages' work counted from the run's sizes and, when any is counted, the machine's
+/// limits measured (after the run, on its threads) and each such stage's time against them.
+fn set_limits(
+    trained: &mut Trained,
+    train: &Dataset<f32>,
+    test: Option<&Dataset<f32>>,
+    cfg: &TrainConfig,
+    features: &FeaturesConfig,
+    cpu_seconds: &BTreeMap<String, f64>,
+) {
+    let conv = trained.model.features.as_ref();
+    let shape = RunShape {
+        train_examples: train.len(),
+        test_examples: test.map(|t| t.len()),
+        layer_sizes: trained.model.network.layer_sizes(),
+        conv: conv.map(|c| (&c.geometry, c.n_filters())),
+        features,
+        head_solver: cfg.head_solver,
+    };
+    let work = stage_work(&shape, &trained.report.stages);
+    if work.is_empty() {
+        return;
+    }
+    let limits = crate::kernels::limits::measure();
+    let report = &mut trained.report;
+    report.stage_limits = stage_limits(&report.seconds, cpu_seconds, &work, &limits);
+    report.limits = Some(limits);
+}
+
+/// An observer that passes everything on to `inner` and takes the process' CPU seconds of
+/// each stage, from its start to its end (a stage of items from its first call to its last),
+/// by the names of the report's `seconds`.
+struct CpuClock<'a> {
+    inner: &'a mut dyn Observer,
+    started: BTreeMap<String, f64>,
+    seconds: BTreeMap<String, f64>,
+}
+
+impl<'a> CpuClock<'a> {
+    fn new(inner: &'a mut dyn Observer) -> Self {
+        CpuClock {
+            inner,
+            started: BTreeMap::new(),
+            seconds: BTreeMap::new(),
+        }
+    }
+
+    fn start(&mut self, stage: &str) {
+        if let Some(now) = crate::kernels::limits::process_cpu_seconds() {
+            self.started.insert(report_name(stage).into(), now);
+        }
+    }
+
+    fn end(&mut self, stage: &str) {
+        let name = report_name(stage);
+        let now = crate::kernels::limits::process_cpu_seconds();
+        if let (Some(t0), Some(now)) = (self.started.remove(name), now) {
+            self.seconds.insert(name.into(), now - t0);
+        }
+    }
+}
+
+/// The report's name of an observer's stage (the encodings report as items of their own
+/// names).
+fn report_name(stage: &str) -> &str {
+    match stage {
+        "encoding training images" => "encoding train",
+        "encoding test images" => "encoding test",
+        other => other,
+    }
+}
+
+impl crate::training::train::TrainObserver for CpuClock<'_> {
+    fn stage_start(&mut self, stage: &str, max_iterations: usize) {
+        self.start(stage);
+        self.inner.stage_start(stage, max_iterations);
+    }
+    fn iteration(&mut self, stage: &str, progress: &crate::optim::Progress) {
+        self.inner.iteration(stage, progress);
+    }
+    fn stage_end(&mut self, stage: &str, report: &StageReport) {
+        self.end(stage);
+        self.inner.stage_end(stage, report);
+    }
+    fn items(&mut self, stage: &str, done: usize, total: usize) {
+        if done == 0 {
+            self.start(stage);
+        }
+        if done == total {
+            self.end(stage);
+        }
+        self.inner.items(stage, done, total);
+    }
+    fn interrupted(&mut self) -> bool {
+        self.inner.interrupted()
+    }
+}
+
+impl Observer for CpuClock<'_> {
+    fn network(&mut self, network: &str) {
+        self.inner.network(network);
+    }
+    fn note(&mut self, text: &str) {
+        self.inner.note(text);
+    }
+    fn warning(&mut self, text: &str) {
+        self.inner.warning(text);
+    }
 }
 
 /// What `bidirnet train` trains: the network, its front end, the image size and channels,
