@@ -127,7 +127,7 @@ fn cpu_clock(clock: libc::clockid_t) -> Option<f64> {
     };
     // SAFETY: `t` is a valid timespec for the call to fill.
     let ok = unsafe { libc::clock_gettime(clock, &mut t) } == 0;
-    ok.then(|| t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9)
+    ok.then_some(t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9)
 }
 
 /// `run(i)` on every thread i of the pool at once, each doing `units(i)` of work: the best of
@@ -302,21 +302,19 @@ pub fn triad_gbs(len: usize) -> Option<Rate> {
     let mut b = crate::io::try_zeroed::<f32>("the triad", len).ok()?;
     let mut c = crate::io::try_zeroed::<f32>("the triad", len).ok()?;
     // Each thread's share behind a lock it alone takes; first touched by that thread.
-    let shares: Vec<std::sync::Mutex<(&mut [f32], &mut [f32], &mut [f32])>> = a
+    let shares: Vec<std::sync::Mutex<Share<'_>>> = a
         .chunks_mut(share)
         .zip(b.chunks_mut(share))
         .zip(c.chunks_mut(share))
         .map(|((a, b), c)| std::sync::Mutex::new((a, b, c)))
         .collect();
-    let on_share = |i: usize, f: &dyn Fn(&mut [f32], &mut [f32], &mut [f32])| {
+    let on_share = |i: usize, f: &dyn Fn(&mut Share<'_>)| {
         if let Some(m) = shares.get(i) {
-            let mut g = m.lock().unwrap_or_else(|e| e.into_inner());
-            let (a, b, c) = &mut *g;
-            f(a, b, c);
+            f(&mut m.lock().unwrap_or_else(|e| e.into_inner()));
         }
     };
     rayon::broadcast(|ctx| {
-        on_share(ctx.index(), &|a, b, c| {
+        on_share(ctx.index(), &|(a, b, c): &mut Share<'_>| {
             a.fill(0.0);
             b.fill(1.0);
             c.fill(2.0);
@@ -325,7 +323,9 @@ pub fn triad_gbs(len: usize) -> Option<Rate> {
     // 12 bytes an element: two reads and a write.
     let share_bytes = |i: usize| (len.saturating_sub(i * share).min(share) * 12) as f64;
     let r = rate_on_every_thread(share_bytes, |i| {
-        on_share(i, &|a, b, c| triad(a, b, c, black_box(3.0)));
+        on_share(i, &|(a, b, c): &mut Share<'_>| {
+            triad(a, b, c, black_box(3.0))
+        });
     });
     drop(shares);
     black_box(a[len / 3]);
@@ -334,6 +334,9 @@ pub fn triad_gbs(len: usize) -> Option<Rate> {
         wall: r.wall / 1e9,
     })
 }
+
+/// One thread's share of the triad's arrays a, b and c.
+type Share<'a> = (&'a mut [f32], &'a mut [f32], &'a mut [f32]);
 
 /// aᵢ = bᵢ + s·cᵢ.
 fn triad(a: &mut [f32], b: &[f32], c: &[f32], s: f32) {
