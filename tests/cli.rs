@@ -92,13 +92,17 @@ fn poc_quick_writes_every_output_and_repeats_exactly() {
     );
 }
 
-/// The fields of reports that are timings, the only ones allowed to differ between runs.
-const TIMING_FIELDS: [&str; 5] = [
+/// The fields of reports that are timings, the only ones allowed to differ between runs
+/// (`limits` and `stage_limits` are the machine's measured limits and the stages' times
+/// against them).
+const TIMING_FIELDS: [&str; 7] = [
     "seconds",
     "elapsed_ms",
     "time_ms",
     "time_ms_all",
     "peak_memory_bytes",
+    "limits",
+    "stage_limits",
 ];
 
 /// `v` without its timing fields, at any depth.

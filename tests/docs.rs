@@ -258,8 +258,8 @@ struct Figure {
     plus_minus: Option<(String, String)>,
 }
 
-const UNITS: [&str; 11] = [
-    "%", "×", "ms", "min", "s", "MiB", "MB", "GB", "KB", "GFLOP/s", "points",
+const UNITS: [&str; 12] = [
+    "%", "×", "ms", "min", "s", "MiB", "MB", "GB/s", "GB", "KB", "GFLOP/s", "points",
 ];
 
 /// `s` as a whole is a figure.
