@@ -21,6 +21,7 @@
 //!    - [`kernels::vmath`]: vectorized f32 exp and σ(x) = 1 / (1 + e⁻ˣ);
 //!    - [`kernels::eigen`]: symmetric eigen-decomposition (Jacobi), for ZCA whitening;
 //!    - [`kernels::linalg`]: GEMM dispatch, gathers, deterministic column sums;
+//!    - [`kernels::limits`]: the machine's FMA peak and memory bandwidth, measured in process;
 //! 2. [`network`] — the models' costs and gradients
 //!    - [`network::objective`]: the `[J, ∇J] = f(θ)` contract between models and optimizers;
 //!    - [`network::activation`]: `logsig` / `purelin` and the fused bias + transfer;
@@ -56,6 +57,7 @@
 //!    - [`training::self_taught`]: those features learned once without labels, saved, and
 //!      borrowed by other tasks (self-taught learning);
 //!    - [`training::train`]: greedy layer-wise pre-training, softmax head, fine-tuning;
+//!    - [`training::work`]: each stage's flops and bytes, its time against the machine's limits;
 //! 7. [`fusion`] — the bidirectional association
 //!    - [`fusion::bam`]: Kosko's BAM and the thesis' Algorithms 1 and 2;
 //!    - [`fusion::scores`]: scene and object scores fused and scored (Table 2);
