@@ -293,6 +293,43 @@ impl ConvFeatures {
         maps
     }
 
+    /// The feature maps of one image, a band of map rows at a time: `visit(y0, maps)` gets
+    /// the maps of the rows from `y0` on (positions, maps), in increasing `y0`. The values of
+    /// [`Self::maps`], without the patches, responses and maps of the whole image held at
+    /// once.
+    pub fn for_each_map_band(
+        &self,
+        image: ArrayView1<f32>,
+        visit: impl FnMut(usize, ArrayView2<f32>),
+    ) {
+        let (mh, mw) = self.geometry.map_size();
+        self.map_bands(image, band_rows(mw, self.n_filters(), mh), visit);
+    }
+
+    /// [`Self::for_each_map_band`] in bands of `rows` map rows.
+    fn map_bands(
+        &self,
+        image: ArrayView1<f32>,
+        rows: usize,
+        mut visit: impl FnMut(usize, ArrayView2<f32>),
+    ) {
+        let (mh, _) = self.geometry.map_size();
+        let (mut scratch, mut maps) = (Scratch::default(), Vec::new());
+        for y0 in (0..mh).step_by(rows.max(1)) {
+            let ys = y0..(y0 + rows).min(mh);
+            let Scratch { patches, z } = &mut scratch;
+            let patches = im2col_rows_into(image, &self.geometry, ys, patches);
+            let mut z = matrix_in(z, patches.nrows(), self.n_filters());
+            self.responses(patches, z.view_mut());
+            let mut band = matrix_in(&mut maps, z.nrows(), self.n_maps());
+            for (mut zrow, mut mrow) in z.rows_mut().into_iter().zip(band.rows_mut()) {
+                let zrow = zrow.as_slice_mut().expect("contiguous");
+                self.encode(zrow, mrow.as_slice_mut().expect("contiguous"));
+            }
+            visit(y0, band.view());
+        }
+    }
+
     /// W_f·x̂ of every patch (one a row) into `z`: the raw product, its rank-one correction
     /// and the scaling.  (patches, K)
     fn responses(&self, patches: ArrayView2<f32>, mut z: ArrayViewMut2<f32>) {
@@ -343,9 +380,7 @@ impl ConvFeatures {
             of
         };
         let (cell_y, cell_x) = (cell_of(mh), cell_of(mw));
-        // Map rows per chunk: the chunk's responses (rows·mw × K f32) stay within 8 MiB, so
-        // a small image is one GEMM call (small-m calls cost the GEMM's set-up many times).
-        let rows = ((1 << 21) / (mw * self.n_filters()).max(1)).clamp(1, mh);
+        let rows = band_rows(mw, self.n_filters(), mh);
         let mut encoded = vec![0.0f32; maps];
         for y0 in (0..mh).step_by(rows) {
             let ys = y0..(y0 + rows).min(mh);
@@ -548,6 +583,13 @@ fn im2col_rows_into<'a>(
     ArrayView2::from_shape((positions, len), out).expect("im2col: (positions, p²c)")
 }
 
+/// Map rows per band of [`ConvFeatures::pool_image`] and [`ConvFeatures::for_each_map_band`]:
+/// the band's responses (rows·mw × K f32) stay within 8 MiB, so a small image is one GEMM
+/// call (small-m calls cost the GEMM's set-up many times).
+pub fn band_rows(mw: usize, filters: usize, mh: usize) -> usize {
+    ((1 << 21) / (mw * filters).max(1)).clamp(1, mh)
+}
+
 /// One worker's reused buffers for [`ConvFeatures::pool_image`]: the patches of a chunk of
 /// map rows and their responses (every element is written before it is read).
 #[derive(Default)]
@@ -567,9 +609,25 @@ fn matrix_in(buf: &mut Vec<f32>, rows: usize, cols: usize) -> ArrayViewMut2<'_, 
 /// x ← (x − mean) / std, column by column (a zero std leaves the column at 0).
 pub fn standardize(x: &mut Array2<f32>, mean: &Array1<f32>, std: &Array1<f32>) {
     for mut row in x.rows_mut() {
-        for ((v, &m), &s) in row.iter_mut().zip(mean).zip(std) {
-            *v = if s > 0.0 { (*v - m) / s } else { 0.0 };
-        }
+        row.iter_mut()
+            .zip(mean.iter().zip(std))
+            .for_each(|(v, (&m, &s))| *v = standardized(*v, m, s));
+    }
+}
+
+/// [`standardize`] of one row.
+pub fn standardize_row(row: &mut [f32], mean: ArrayView1<f32>, std: ArrayView1<f32>) {
+    row.iter_mut()
+        .zip(mean.iter().zip(std))
+        .for_each(|(v, (&m, &s))| *v = standardized(*v, m, s));
+}
+
+/// (v − m) / s, or 0 where s = 0.
+fn standardized(v: f32, m: f32, s: f32) -> f32 {
+    if s > 0.0 {
+        (v - m) / s
+    } else {
+        0.0
     }
 }
 
@@ -713,6 +771,48 @@ mod tests {
                         g.encoder
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn map_bands_hold_the_bits_of_the_whole_images_maps() {
+        for split in [false, true] {
+            let g = ConvGeometry {
+                image_height: 23,
+                image_width: 11,
+                stride: 1,
+                encoder: if split {
+                    Encoder::SoftThreshold
+                } else {
+                    Encoder::Sigmoid
+                },
+                threshold: if split { 0.25 } else { 0.0 },
+                split,
+                ..geometry(Pooling::Sum)
+            };
+            let mut p = parts(&g, 5);
+            let pooled = 5 * g.maps_per_filter() * g.grid * g.grid;
+            p.feature_mean = Array1::zeros(pooled);
+            p.feature_std = Array1::ones(pooled);
+            let conv = ConvFeatures::new(g.clone(), p).unwrap();
+            let image = Array1::from_shape_fn(g.input_len(), |j| ((j * 13) % 29) as f32 / 29.0);
+            let whole = conv.maps(image.view());
+            let (mh, mw) = g.map_size();
+            // Bands of 1, 4 (the last one short) and all 21 map rows.
+            for rows in [1, 4, mh] {
+                let mut got = vec![];
+                conv.map_bands(image.view(), rows, |y0, band| {
+                    assert_eq!(y0 * mw, got.len() / conv.n_maps());
+                    assert!(band.nrows() <= rows * mw);
+                    got.extend(band.iter().copied());
+                });
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&got),
+                    bits(whole.as_slice().unwrap()),
+                    "bands of {rows}"
+                );
             }
         }
     }

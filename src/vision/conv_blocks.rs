@@ -40,7 +40,7 @@
 //! ([`gray_rows_as_channels`]).
 
 use crate::error::{Error, Result};
-use crate::network::conv::{cells, standardize, ConvFeatures, Pooling};
+use crate::network::conv::{band_rows, cells, standardize_row, ConvFeatures, Pooling};
 use crate::network::stack::StackedNetwork;
 use crate::vision::detect::{search_all, AllConfig, AllDetections};
 use crate::vision::localize::{
@@ -48,7 +48,7 @@ use crate::vision::localize::{
     LocalizerConfig,
 };
 use image::GrayImage;
-use ndarray::{Array1, Array2, ArrayView1};
+use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis};
 use rand::Rng;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -146,8 +146,8 @@ pub fn grid_scales(input_side: usize, sides: &[f64]) -> Vec<f64> {
 
 /// The bytes a scene's pyramid holds ([`FeaturePyramid::new`]): the scene's integral image
 /// (8 bytes a pixel), every level's integral images of its K maps (8 bytes a position and
-/// map), and the levels' pixels, patches (d values each), filter responses and maps, in f32,
-/// all of them at once (the levels are computed in parallel).
+/// map), and the levels' pixels and one band of map rows' patches (d values each), filter
+/// responses and maps, in f32, all of them at once (the levels are computed in parallel).
 pub fn pyramid_bytes(features: &ConvFeatures, (w, h): (u32, u32), scales: &[f64]) -> u64 {
     let g = &features.geometry;
     let (p, stride) = (g.patch_size as u64, g.stride.max(1) as u64);
@@ -164,7 +164,10 @@ pub fn pyramid_bytes(features: &ConvFeatures, (w, h): (u32, u32), scales: &[f64]
         let table = (rows + 1).saturating_mul(cols + 1).saturating_mul(k);
         held = held.saturating_add(table.saturating_mul(8));
         let pixels = u64::from(lw).saturating_mul(lh.into());
-        let work = pixels.saturating_add(rows.saturating_mul(cols).saturating_mul(per_position));
+        let (mh, mw) = (rows.max(1) as usize, cols as usize);
+        let band = (band_rows(mw, features.n_filters(), mh) as u64).min(rows);
+        let band = band.saturating_mul(cols);
+        let work = pixels.saturating_add(band.saturating_mul(per_position));
         working = working.saturating_add(work.saturating_mul(4));
     }
     scene.saturating_add(held).saturating_add(working)
@@ -226,6 +229,8 @@ struct Level {
 pub struct FeaturePyramid<'a> {
     features: &'a ConvFeatures,
     levels: Vec<Level>,
+    /// What a cell's mean is multiplied by (g², row-major): `n_c` under sum pooling, else 1.
+    cell_weights: Vec<f64>,
 }
 
 /// Scales `1, 1/step, 1/step², …` down to the one that brings the scene's shorter side to
@@ -274,7 +279,15 @@ impl<'a> FeaturePyramid<'a> {
             .par_iter()
             .map(|&scale| level(features, scene, &integral, scale))
             .collect::<Result<Vec<_>>>()?;
-        Ok(Self { features, levels })
+        let cell_weights = match g.pooling {
+            Pooling::Sum => crop_cell_counts(features),
+            _ => vec![1.0; g.grid * g.grid],
+        };
+        Ok(Self {
+            features,
+            levels,
+            cell_weights,
+        })
     }
 
     /// The level whose scale brings the block's size `√(w·h)` closest to `S` (in log scale;
@@ -303,26 +316,34 @@ impl<'a> FeaturePyramid<'a> {
     /// The pooled, unstandardized features of each block (layout of
     /// [`ConvFeatures::pooled`]: cell row, cell column, feature).  (blocks, K·g²)
     pub fn pooled(&self, blocks: &[BlockBox]) -> Result<Array2<f32>> {
-        let len = self.features.output_len();
-        let mut out = vec![0.0f32; blocks.len() * len];
-        // Each row depends on its block alone: the same bits on every thread count.
-        out.par_chunks_mut(len.max(1))
-            .zip(blocks.par_iter())
-            .try_for_each(|(row, b)| -> Result<()> {
-                let v = pool_block(self.level_for(b), self.features, b)?;
-                row.copy_from_slice(&v);
-                Ok(())
-            })?;
-        Array2::from_shape_vec((blocks.len(), len), out)
-            .map_err(|e| Error::Shape(format!("pooled block features: {e}")))
+        self.pool_blocks(blocks, false)
     }
 
     /// The standardized features of each block: the network's inputs.  (blocks, K·g²)
     pub fn block_features(&self, blocks: &[BlockBox]) -> Result<Array2<f32>> {
-        let mut f = self.pooled(blocks)?;
+        self.pool_blocks(blocks, true)
+    }
+
+    /// Each block's pooled features, standardized if asked, one row a
+    /// block.
+    fn pool_blocks(&self, blocks: &[BlockBox], standardized: bool) -> Result<Array2<f32>> {
+        let len = self.features.output_len();
         let p = &self.features.parts;
-        standardize(&mut f, &p.feature_mean, &p.feature_std);
-        Ok(f)
+        let (mean, std) = (p.feature_mean.view(), p.feature_std.view());
+        let mut out = Array2::zeros((blocks.len(), len));
+        // Each row depends on its block alone: the same bits on every thread count.
+        out.axis_iter_mut(Axis(0))
+            .into_par_iter()
+            .zip(blocks.par_iter())
+            .try_for_each(|(mut row, b)| -> Result<()> {
+                let row = row.as_slice_mut().expect("rows of a standard matrix");
+                pool_block(self.level_for(b), self.features, &self.cell_weights, b, row)?;
+                if standardized {
+                    standardize_row(row, mean, std);
+                }
+                Ok(())
+            })?;
+        Ok(out)
     }
 }
 
@@ -358,12 +379,18 @@ fn level(
     let mut pixels = vec![0.0f32; (w * h) as usize];
     area_resample(integral, &whole, (w as usize, h as usize), &mut pixels);
     let pixels = gray_as_channels(&pixels, g.channels); // (h, w, channels)
-    let maps = at_level.maps(ArrayView1::from(&pixels[..])); // (rows·cols, K)
+                                                        // The maps a band of rows at a time into the integral images: the level's patches and
+                                                        // maps are never held whole.
+    let mut tables = vec![0.0f64; (rows + 1) * (cols + 1) * k];
+    huge_pages(&mut tables);
+    at_level.for_each_map_band(ArrayView1::from(&pixels[..]), |y0, maps| {
+        integral_rows(&mut tables, maps, y0, cols)
+    });
     Ok(Level {
         scale,
         rows,
         cols,
-        integral: integral_images(&maps, rows, cols),
+        integral: tables,
     })
 }
 
@@ -406,26 +433,47 @@ fn crop_cell_counts(features: &ConvFeatures) -> Vec<f64> {
     counts
 }
 
-/// `I_k(i, j)` for every map, interleaved by feature.  ((rows+1)·(cols+1)·K)
-fn integral_images(maps: &Array2<f32>, rows: usize, cols: usize) -> Vec<f64> {
+/// Asks the kernel for 2 MiB pages under the whole 2 MiB spans of `v`, a large table not
+/// yet touched: one page fault where 512 were (a level's integral images are written once,
+/// and their faults were a good part of a search's time). Advice only: nothing changes if
+/// it is refused.
+#[cfg(target_os = "linux")]
+fn huge_pages(v: &mut [f64]) {
+    const HUGE: usize = 1 << 21;
+    let start = v.as_mut_ptr() as usize;
+    let end = start + std::mem::size_of_val(v);
+    let (a, b) = (start.div_ceil(HUGE) * HUGE, end / HUGE * HUGE);
+    if b > a {
+        // SAFETY: [a, b) lies inside `v`, memory this function borrows mutably; the advice
+        // changes how the pages are backed, never their contents.
+        unsafe { libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_HUGEPAGE) };
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn huge_pages(_: &mut [f64]) {}
+
+/// Rows `y0 + 1 …` of `I_k(i, j)`, every map's integral image interleaved by feature
+/// (`(rows+1)·(cols+1)·K`, row and column 0 zero), from the maps of map rows `y0 …`
+/// (positions, K), rows `0 … y0` already summed.
+fn integral_rows(sum: &mut [f64], maps: ArrayView2<f32>, y0: usize, cols: usize) {
     let k = maps.ncols();
     let stride = (cols + 1) * k;
-    let mut sum = vec![0.0f64; (rows + 1) * stride];
     let mut line = vec![0.0f64; k];
-    for i in 0..rows {
+    for (r, band_row) in maps.axis_chunks_iter(Axis(0), cols.max(1)).enumerate() {
+        let i = y0 + r;
         line.iter_mut().for_each(|v| *v = 0.0);
-        for j in 0..cols {
-            let m = maps.row(i * cols + j);
-            let (above, here) = sum.split_at_mut((i + 1) * stride);
-            let above = &above[i * stride + (j + 1) * k..][..k];
-            let here = &mut here[(j + 1) * k..][..k];
+        let (above, here) = sum.split_at_mut((i + 1) * stride);
+        let above = &above[i * stride..];
+        for (j, m) in band_row.rows().into_iter().enumerate() {
+            let a = &above[(j + 1) * k..][..k];
+            let h = &mut here[(j + 1) * k..][..k];
             for f in 0..k {
                 line[f] += f64::from(m[f]);
-                here[f] = above[f] + line[f];
+                h[f] = a[f] + line[f];
             }
         }
     }
-    sum
 }
 
 /// The positions `[lo, hi)` along one axis whose patch lies inside `[a, a + n)` pixels of the
@@ -447,7 +495,13 @@ fn positions(
 
 /// Mean of each map over each of the block's g×g cells (times the crop's `n_c` under sum
 /// pooling).
-fn pool_block(l: &Level, features: &ConvFeatures, b: &BlockBox) -> Result<Vec<f32>> {
+fn pool_block(
+    l: &Level,
+    features: &ConvFeatures,
+    weights: &[f64],
+    b: &BlockBox,
+    out: &mut [f32],
+) -> Result<()> {
     let g = &features.geometry;
     let (p, s, grid, k) = (g.patch_size, g.stride, g.grid, features.n_maps());
     let (j0, j1) = positions(b.x, b.w, l.scale, p, s, l.cols);
@@ -460,11 +514,6 @@ fn pool_block(l: &Level, features: &ConvFeatures, b: &BlockBox) -> Result<Vec<f3
     }
     let stride = (l.cols + 1) * k;
     let at = |i: usize, j: usize| &l.integral[i * stride + j * k..][..k];
-    let weights = match g.pooling {
-        Pooling::Sum => crop_cell_counts(features),
-        _ => vec![1.0; grid * grid],
-    };
-    let mut out = vec![0.0f32; k * grid * grid];
     for (cy, ys) in cells(i1 - i0, grid).enumerate() {
         for (cx, xs) in cells(j1 - j0, grid).enumerate() {
             let (ya, yb, xa, xb) = (i0 + ys.start, i0 + ys.end, j0 + xs.start, j0 + xs.end);
@@ -476,7 +525,7 @@ fn pool_block(l: &Level, features: &ConvFeatures, b: &BlockBox) -> Result<Vec<f3
             }
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 #[cfg(test)]
