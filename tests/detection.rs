@@ -1088,3 +1088,102 @@ fn a_feature_pyramid_has_the_same_bits_on_one_thread_and_on_three() {
     let bits = |a: Array2<f32>| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(features(1)), bits(features(3)));
 }
+
+#[test]
+fn threshold_searches_sharing_a_photos_pyramid_give_the_benchs_answers() {
+    use bidirnet::experiments::annotated::annotated_searches;
+    use bidirnet::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
+    let mut state = 777u64;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 33) as f32 / (1u64 << 31) as f32 - 0.5
+    };
+    // A conv model with pseudo-random filters and network: 16×16 input, 4×4 patches, K = 3.
+    let (d, k, grid) = (16, 3, 2);
+    let geometry = ConvGeometry {
+        image_height: 16,
+        image_width: 16,
+        channels: 1,
+        patch_size: 4,
+        stride: 2,
+        grid,
+        pooling: Pooling::Mean,
+        contrast_epsilon: 0.01,
+        encoder: Default::default(),
+        threshold: 0.0,
+        split: false,
+    };
+    let parts = ConvParts {
+        zca_mean: Array1::zeros(d),
+        zca: Array2::eye(d),
+        weights: Array2::from_shape_fn((k, d), |_| 4.0 * next()),
+        bias: Array1::from_shape_fn(k, |_| next()),
+        feature_mean: Array1::from_elem(k * grid * grid, 0.5),
+        feature_std: Array1::from_elem(k * grid * grid, 0.1),
+    };
+    let inputs = k * grid * grid;
+    let ae = SparseAutoencoder {
+        w1: Array2::from_shape_fn((4, inputs), |_| 2.0 * next()),
+        b1: Array1::zeros(4),
+        w2: Array2::zeros((inputs, 4)),
+        b2: Array1::zeros(inputs),
+        decoder: Transfer::Logsig,
+    };
+    let head = Softmax {
+        w: Array2::from_shape_fn((2, 4), |_| 6.0 * next()),
+        b: Array1::zeros(2),
+    };
+    let model = Model {
+        network: StackedNetwork::new(vec![ae], head).unwrap(),
+        class_names: vec!["background".into(), "bright".into()],
+        preprocessing: Preprocessing::image(16, 16, "catmull-rom"),
+        training: serde_json::json!({}),
+        features: Some(ConvFeatures::new(geometry, parts).unwrap()),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    write_data_sets(dir.path());
+    let images = dir.path().join("images/val");
+    let mut ann = read_annotations(&dir.path().join("coco.json"), Some(&images)).unwrap();
+    ann.rename_classes(&"light=bright".parse().unwrap());
+    let base = LocalizerConfig {
+        min_block: 0.3,
+        max_block: 0.5,
+        max_blocks: 60,
+        ..LocalizerConfig::default()
+    };
+    let thresholds = [0.9, 0.5, 0.1, 0.01];
+    let shared = annotated_searches(&model, &ann, &base, &thresholds, 5).unwrap();
+    let answer = |s: &bidirnet::experiments::annotated::Search| {
+        (
+            s.image.clone(),
+            s.found,
+            s.block,
+            s.correct,
+            s.iou,
+            s.blocks_tried,
+        )
+    };
+    let mut found = vec![];
+    for (t, runs) in thresholds.iter().zip(&shared) {
+        let cfg = LocalizerConfig {
+            threshold: *t,
+            ..base.clone()
+        };
+        let bench = bench_annotations(&model, &ann, &cfg, &ApSettings::default(), 5, None).unwrap();
+        let want: Vec<_> = bench.runs.iter().map(answer).collect();
+        assert_eq!(
+            runs.iter().map(answer).collect::<Vec<_>>(),
+            want,
+            "threshold {t}"
+        );
+        found.push(runs.iter().filter(|s| s.found).count());
+    }
+    // Not a degenerate model: the thresholds give different searches.
+    assert_eq!(
+        shared.iter().map(Vec::len).collect::<Vec<_>>(),
+        vec![2, 2, 2, 2]
+    );
+    assert!(found.windows(2).any(|w| w[0] != w[1]), "{found:?}");
+}

@@ -23,8 +23,9 @@ use crate::experiments::localizer::{
 };
 use crate::figures::pr_curve_png;
 use crate::io::{write_json, write_png};
+use crate::vision::conv_blocks::{localize_in_pyramid, scene_pyramid};
 use crate::vision::detect::{annotate_all, rect_of, AllConfig, BoxScore};
-use crate::vision::localize::{check_threshold, BlockBox, LocalizerConfig};
+use crate::vision::localize::{check_threshold, BlockBox, Detection, LocalizerConfig};
 use anyhow::{bail, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -236,6 +237,30 @@ fn image_searches(
     background: Option<usize>,
     seed: u64,
 ) -> Result<Vec<Search>> {
+    let mut find =
+        |c: &LocalizerConfig, rng: &mut ChaCha8Rng| model_localize(model, gray, side, c, rng);
+    let scene = Scene { img, i, truth };
+    class_searches(model, &scene, base, background, seed, &mut find)
+}
+
+/// Image `i` of an annotation set and its ground truth.
+struct Scene<'a> {
+    img: &'a AnnotatedImage,
+    i: usize,
+    truth: &'a [TruthBox],
+}
+
+/// One search a class of the model present in the scene, each by `find` (the localizer of
+/// the scene under a configuration, with the search's own generator).
+fn class_searches(
+    model: &Model<f32>,
+    scene: &Scene<'_>,
+    base: &LocalizerConfig,
+    background: Option<usize>,
+    seed: u64,
+    find: &mut dyn FnMut(&LocalizerConfig, &mut ChaCha8Rng) -> Result<Detection>,
+) -> Result<Vec<Search>> {
+    let Scene { img, i, truth } = *scene;
     let classes: BTreeSet<usize> = truth
         .iter()
         .filter(|t| !t.ignore)
@@ -248,7 +273,7 @@ fn image_searches(
             background,
             ..base.clone()
         };
-        let det = model_localize(model, gray, side, &cfg, &mut search_rng(seed, i, c as u64))?;
+        let det = find(&cfg, &mut search_rng(seed, i, c as u64))?;
         let iou = det.block.map_or(0.0, |b| {
             (truth.iter().filter(|t| t.class == c && !t.ignore))
                 .map(|t| t.rect.iou(&rect_of(&b)))
@@ -269,27 +294,50 @@ fn image_searches(
     Ok(runs)
 }
 
-/// The thesis' searches of [`bench_annotations`] alone (the same searches, the same
-/// answers for the same seed), without the AP pass: the photos holding none of the model's
-/// classes are not even read. For choosing a threshold.
+/// The thesis' searches of [`bench_annotations`] alone, at each of `thresholds` (the same
+/// searches, the same answers for the same seed), without the AP pass: one list of searches
+/// a threshold. The photos holding none of the model's classes are not even read, and a
+/// convolutional model's pyramid of a photo is built once for all its searches (their
+/// times leave it out). For choosing a threshold.
 pub fn annotated_searches(
     model: &Model<f32>,
     ann: &Annotations,
     base: &LocalizerConfig,
+    thresholds: &[f64],
     seed: u64,
-) -> Result<Vec<Search>> {
+) -> Result<Vec<Vec<Search>>> {
     let side = any_input_side(model, &ann.source)?;
     let background = background_class(model);
-    let mut runs = vec![];
+    let mut runs = vec![vec![]; thresholds.len()];
     for (i, img) in ann.images.iter().enumerate() {
         let truth = truths(model, img, background);
         if truth.iter().all(|t| t.ignore) {
             continue;
         }
         let (gray, _) = load(img, false)?;
-        runs.extend(image_searches(
-            model, img, i, &gray, &truth, base, side, background, seed,
-        )?);
+        let pyramid = match &model.features {
+            Some(f) => Some(scene_pyramid(f, &gray, base)?),
+            None => None,
+        };
+        for (t, runs) in thresholds.iter().zip(&mut runs) {
+            let cfg = LocalizerConfig {
+                threshold: *t,
+                ..base.clone()
+            };
+            let mut find = |c: &LocalizerConfig, rng: &mut ChaCha8Rng| match &pyramid {
+                Some(p) => localize_in_pyramid(&model.network, p, gray.dimensions(), c, rng)
+                    .map_err(anyhow::Error::from),
+                None => model_localize(model, &gray, side, c, rng),
+            };
+            let scene = Scene {
+                img,
+                i,
+                truth: &truth,
+            };
+            runs.extend(class_searches(
+                model, &scene, &cfg, background, seed, &mut find,
+            )?);
+        }
     }
     Ok(runs)
 }

@@ -1464,17 +1464,23 @@ fn choose_and_report(
     // threshold (the AP pass keeps every box from its own), so they alone are run for each.
     let mut best: Option<(f64, f64)> = None;
     let mut rates = vec![];
-    for &t in &thresholds {
-        let cfg = LocalizerConfig {
-            threshold: t,
-            ..localizer.clone()
-        };
-        let runs = (val.iter())
-            .map(|a| annotated_searches(model, a, &cfg, seed))
-            .collect::<Result<Vec<_>>>()
-            .context("searching the validation photos")?;
-        let searches: usize = runs.iter().map(Vec::len).sum();
-        let correct = runs.iter().flatten().filter(|r| r.correct).count();
+    // runs[source][threshold]: every threshold's searches of a photo share its pyramid.
+    obs.note(&format!(
+        "detector: searching the validation photos at {} thresholds",
+        thresholds.len()
+    ));
+    let runs = (val.iter())
+        .map(|a| annotated_searches(model, a, localizer, &thresholds, seed))
+        .collect::<Result<Vec<_>>>()
+        .context("searching the validation photos")?;
+    for (k, &t) in thresholds.iter().enumerate() {
+        let runs: Vec<&Vec<_>> = runs.iter().map(|r| &r[k]).collect();
+        let searches: usize = runs.iter().map(|r| r.len()).sum();
+        let correct = runs
+            .iter()
+            .flat_map(|r| r.iter())
+            .filter(|r| r.correct)
+            .count();
         let rate = (searches > 0).then(|| correct as f64 / searches as f64);
         obs.note(&format!(
             "detector: threshold {t}: search rate {} over {searches} validation searches",

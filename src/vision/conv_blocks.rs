@@ -196,6 +196,22 @@ pub fn localize_conv(
     search(net, scene.dimensions(), cfg, &mut inputs, start, rng)
 }
 
+/// [`localize_conv`] on a pyramid already built ([`scene_pyramid`] of the scene under a
+/// `cfg` of the same block range): the same blocks and answer for the same seed; its time
+/// leaves out the pyramid's. For many searches of one scene (every class, every threshold).
+pub fn localize_in_pyramid(
+    net: &StackedNetwork<f32>,
+    pyramid: &FeaturePyramid<'_>,
+    scene_size: (u32, u32),
+    cfg: &LocalizerConfig,
+    rng: &mut impl Rng,
+) -> Result<Detection> {
+    let start = Instant::now();
+    check_conv(net, pyramid.features, cfg)?;
+    let mut inputs = |b: &[BlockBox]| pyramid.block_features(b);
+    search(net, scene_size, cfg, &mut inputs, start, rng)
+}
+
 /// [`crate::vision::detect::localize_all`] for a model with convolutional features.
 pub fn localize_all_conv(
     net: &StackedNetwork<f32>,
