@@ -412,12 +412,74 @@ fn temp_path(path: &Path) -> PathBuf {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let suffix = format!(".tmp{}", std::process::id());
+    parent_or_dot(path).join(temp_name(&name, std::process::id()))
+}
+
+/// The name of [`temp_path`] for the final name `name` and the process `pid`.
+fn temp_name(name: &str, pid: u32) -> String {
+    let suffix = format!(".tmp{pid}");
     let mut keep = NAME_MAX.saturating_sub(1 + suffix.len()).min(name.len());
     while !name.is_char_boundary(keep) {
         keep -= 1;
     }
-    parent_or_dot(path).join(format!(".{}{suffix}", &name[..keep]))
+    format!(".{}{suffix}", &name[..keep])
+}
+
+/// The process whose [`temp_name`] for `name` the entry `entry` is, if it is one.
+fn temp_owner(entry: &str, name: &str) -> Option<u32> {
+    let (_, digits) = entry.rsplit_once(".tmp")?;
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let pid: u32 = digits.parse().ok()?;
+    (temp_name(name, pid) == entry).then_some(pid)
+}
+
+/// Whether the process `pid` may still be running (`kill(pid, 0)`: it exists, or it exists
+/// and is another user's); a pid that no process can have (0, past `i32::MAX`) counts as
+/// running, so that nothing is removed on its account.
+#[cfg(unix)]
+fn process_alive(pid: u32) -> bool {
+    let Ok(id) = libc::pid_t::try_from(pid) else {
+        return true;
+    };
+    if id <= 0 {
+        return true;
+    }
+    // SAFETY: signal 0 sends nothing; it only checks that the process exists.
+    if unsafe { libc::kill(id, 0) } == 0 {
+        return true;
+    }
+    std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+}
+
+#[cfg(not(unix))]
+fn process_alive(_: u32) -> bool {
+    true
+}
+
+/// Removes the stage folders of `out` ([`StagedFolder`]: `.<name>.tmp<pid>` beside it) that
+/// a process killed before its commit left behind: only folders (a link of that name is
+/// left alone, and nothing is followed), only of this name, only where no process `pid`
+/// runs any more. The stage of a run still going on, this process' own, is kept.
+fn remove_dead_stages(out: &Path) {
+    let (Some(name), Some(parent)) = (out.file_name(), out.parent()) else {
+        return;
+    };
+    let name = name.to_string_lossy();
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let entry_name = entry.file_name();
+        let Some(pid) = entry_name.to_str().and_then(|e| temp_owner(e, &name)) else {
+            continue;
+        };
+        let is_dir = entry.file_type().is_ok_and(|t| t.is_dir());
+        if is_dir && pid != std::process::id() && !process_alive(pid) {
+            let _ = std::fs::remove_dir_all(entry.path());
+        }
+    }
 }
 
 /// Opens `path` for reading if it is a regular file (symlinks followed).
@@ -643,6 +705,7 @@ impl StagedFolder {
         if real.parent().is_none() {
             return Ok(in_place());
         }
+        remove_dead_stages(&real);
         let stage = temp_path(&real);
         if std::fs::symlink_metadata(&stage).is_ok() {
             let _ = std::fs::remove_dir_all(&stage);
@@ -660,6 +723,11 @@ impl StagedFolder {
             let _ = std::fs::set_permissions(&staged.stage, meta.permissions());
         }
         mirror(&real, &staged.stage, skip)?;
+        stages().push((
+            staged.given.clone(),
+            staged.out.clone(),
+            staged.stage.clone(),
+        ));
         Ok(staged)
     }
 
@@ -707,6 +775,7 @@ impl StagedFolder {
             Err(_) => move_into(&self.stage, &self.out).map_err(|e| Error::io(&self.given, e))?,
         }
         self.in_place = true; // nothing left to clean on drop but `old`
+        forget_stage(&old);
         let _ = std::fs::remove_dir_all(&old);
         Ok(())
     }
@@ -715,9 +784,53 @@ impl StagedFolder {
 impl Drop for StagedFolder {
     fn drop(&mut self) {
         if !self.in_place {
+            forget_stage(&self.stage);
             let _ = std::fs::remove_dir_all(&self.stage);
         }
     }
+}
+
+/// The folders this process stages now: (the folder as given, resolved, its stage).
+type Stage = (PathBuf, PathBuf, PathBuf);
+static STAGES: std::sync::Mutex<Vec<Stage>> = std::sync::Mutex::new(Vec::new());
+
+fn stages() -> std::sync::MutexGuard<'static, Vec<Stage>> {
+    STAGES.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn forget_stage(stage: &Path) {
+    stages().retain(|(_, _, s)| s != stage);
+}
+
+/// Where the file or folder that will be `path` once a [`StagedFolder`] of this process
+/// commits is now: inside its stage (a features directory that a run learned and then
+/// borrows, under the name it will have and that its model records). Any other path is
+/// itself.
+pub fn staged_location(path: &Path) -> PathBuf {
+    let list = stages();
+    for (given, real, stage) in list.iter().rev() {
+        if let Ok(rest) = path.strip_prefix(given) {
+            return stage.join(rest);
+        }
+        if let Ok(rest) = resolved(path).as_deref().unwrap_or(path).strip_prefix(real) {
+            return stage.join(rest);
+        }
+    }
+    path.to_path_buf()
+}
+
+/// The name that `path`, inside the stage of a [`StagedFolder`] of this process, will have
+/// once it commits (the folder as given); any other path is itself.
+pub fn final_location(path: &Path) -> PathBuf {
+    let list = stages();
+    let mut path = path.to_path_buf();
+    // Innermost first: a stage inside another's stage names a path inside that one.
+    for (given, _, stage) in list.iter().rev() {
+        if let Ok(rest) = path.strip_prefix(stage) {
+            path = given.join(rest);
+        }
+    }
+    path
 }
 
 /// Fills `dst` (an empty folder) with hard links to the entries of `src`, folders recreated,
@@ -1086,6 +1199,65 @@ mod tests {
         assert!(e.contains("a FIFO that nobody reads"), "{e}");
         use std::os::unix::fs::FileTypeExt;
         assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_stage_that_a_killed_run_left_is_removed_by_the_next_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("results");
+        std::fs::create_dir(&out).unwrap();
+        std::fs::write(out.join("report.json"), b"old").unwrap();
+        // A process that ran and ended: its pid is free now.
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let dead = child.id();
+        child.wait().unwrap();
+        let stage = |pid: u32| dir.path().join(temp_name("results", pid));
+        let stale = stage(dead);
+        std::fs::create_dir_all(stale.join("model")).unwrap();
+        std::fs::write(stale.join("model/model.safetensors"), b"half").unwrap();
+        // Left alone: a live process' stage (pid 1 always runs), another output's, a file of
+        // the pattern, and a link of the pattern with what it points at.
+        let live = stage(1);
+        std::fs::create_dir(&live).unwrap();
+        let other = dir.path().join(temp_name("other", dead));
+        std::fs::create_dir(&other).unwrap();
+        let elsewhere = tempfile::tempdir().unwrap();
+        std::fs::write(elsewhere.path().join("keep"), b"k").unwrap();
+        let link = stage(dead.wrapping_add(1_000_000));
+        std::os::unix::fs::symlink(elsewhere.path(), &link).unwrap();
+        let file = stage(dead.wrapping_add(2_000_000));
+        std::fs::write(&file, b"f").unwrap();
+        let staged = StagedFolder::begin(&out, &[]).unwrap();
+        assert!(!stale.exists(), "the dead run's stage is still there");
+        for kept in [&live, &other, &file] {
+            assert!(kept.exists(), "{} removed", kept.display());
+        }
+        assert!(std::fs::symlink_metadata(&link).is_ok());
+        assert!(elsewhere.path().join("keep").exists());
+        std::fs::write(staged.path().join("report.json"), b"new").unwrap();
+        staged.commit().unwrap();
+        assert_eq!(std::fs::read(out.join("report.json")).unwrap(), b"new");
+        assert_eq!(temp_owner(&temp_name("results", 42), "results"), Some(42));
+        assert_eq!(temp_owner(".results.tmp", "results"), None);
+        assert_eq!(temp_owner(".results.tmp4x", "results"), None);
+        assert_eq!(temp_owner(".resultsX.tmp42", "results"), None);
+    }
+
+    #[test]
+    fn staged_paths_map_to_their_final_names_and_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("results");
+        let staged = StagedFolder::begin(&out, &[]).unwrap();
+        let inner = staged.path().join("self_taught/features");
+        assert_eq!(final_location(&inner), out.join("self_taught/features"));
+        assert_eq!(staged_location(&out.join("self_taught/features")), inner);
+        let other = dir.path().join("other");
+        assert_eq!(staged_location(&other), other);
+        let stage = staged.path().to_path_buf();
+        drop(staged);
+        assert!(!stage.exists());
+        assert_eq!(final_location(&inner), inner);
     }
 
     #[test]
