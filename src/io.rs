@@ -822,12 +822,22 @@ pub fn staged_location(path: &Path) -> PathBuf {
 /// The name that `path`, inside the stage of a [`StagedFolder`] of this process, will have
 /// once it commits (the folder as given); any other path is itself.
 pub fn final_location(path: &Path) -> PathBuf {
+    final_name(path, false)
+}
+
+/// [`final_location`] with the folder resolved (absolute, symbolic links resolved) instead
+/// of as given.
+pub fn final_location_resolved(path: &Path) -> PathBuf {
+    final_name(path, true)
+}
+
+fn final_name(path: &Path, resolved: bool) -> PathBuf {
     let list = stages();
     let mut path = path.to_path_buf();
     // Innermost first: a stage inside another's stage names a path inside that one.
-    for (given, _, stage) in list.iter().rev() {
+    for (given, real, stage) in list.iter().rev() {
         if let Ok(rest) = path.strip_prefix(stage) {
-            path = given.join(rest);
+            path = if resolved { real } else { given }.join(rest);
         }
     }
     path
@@ -1251,6 +1261,8 @@ mod tests {
         let staged = StagedFolder::begin(&out, &[]).unwrap();
         let inner = staged.path().join("self_taught/features");
         assert_eq!(final_location(&inner), out.join("self_taught/features"));
+        let real = out.canonicalize().unwrap().join("self_taught/features");
+        assert_eq!(final_location_resolved(&inner), real);
         assert_eq!(staged_location(&out.join("self_taught/features")), inner);
         let other = dir.path().join("other");
         assert_eq!(staged_location(&other), other);

@@ -108,11 +108,15 @@ pub fn run(a: FuseArgs) -> Result<()> {
     let outcome = evaluate(&inputs, &assoc, a.top_k)?;
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("{}: cannot create the folder", a.out.display()))?;
-    let [predictions, table2_json, table2_md] = &written;
-    write_atomic(predictions, outcome.predictions_csv().as_bytes())?;
-    write_json(table2_json, &outcome.table2)?;
+    // Written aside and swapped in whole: never new predictions beside an earlier table.
+    let staged = bidirnet::io::StagedFolder::begin(&a.out, &[])?;
+    let [predictions, table2_json, table2_md] = OUT_FILES.map(|name| staged.path().join(name));
     let md = outcome.table2.to_markdown();
-    write_atomic(table2_md, md.as_bytes())?;
+    write_atomic(&predictions, outcome.predictions_csv().as_bytes())
+        .and_then(|()| write_json(&table2_json, &outcome.table2))
+        .and_then(|()| write_atomic(&table2_md, md.as_bytes()))
+        .map_err(|e| staged.renamed(e))?;
+    staged.commit()?;
     out!("{md}");
     outln!("wrote {}", a.out.display());
     Ok(())

@@ -93,40 +93,48 @@ pub fn run(a: SynthArgs) -> Result<()> {
     bidirnet::io::prepare_out(&a.out, &[])?;
     bidirnet::io::check_folder_kind(&a.out, bidirnet::io::FolderKind::Results)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
-    let n = match a.what {
-        What::Poc => {
-            let mut cfg = experiment_or(a.config.as_deref(), || PocExperiment::builtin(1))?.data;
-            cfg.train_per_class = a.train_per_class.unwrap_or(cfg.train_per_class);
-            cfg.test_per_class = a.test_per_class.unwrap_or(cfg.test_per_class);
-            // Shapes and patterns, 9 classes each, training and test images.
-            let images = (cfg.train_per_class.saturating_add(cfg.test_per_class))
-                .saturating_mul(2 * synth::Shape::ALL.len());
-            check_images_memory(images, cfg.size, cfg.size)?;
-            synth::write_poc(&a.out, &synth::generate_poc(&cfg, &mut rng)?)?
-        }
-        What::Office => {
-            let mut cfg = office_experiment(&a)?.data.generator;
-            cfg.per_class = a.train_per_class.unwrap_or(cfg.per_class);
-            let images = cfg.per_class.saturating_mul(synth::OfficeClass::ALL.len());
-            check_images_memory(images, cfg.size, cfg.size)?;
-            synth::write_office(
-                &a.out,
-                &cfg,
-                Some(a.seed),
-                &synth::generate_office(&cfg, &mut rng)?,
-            )?
-        }
-        What::Scenes => {
-            let (width, height) = parse_size(&a.scene_size)?;
-            let cfg = synth::SceneConfig {
-                width,
-                height,
-                ..office_experiment(&a)?.detector.scenes
-            };
-            check_images_memory(a.scenes, width, height)?;
-            synth::write_scenes(&a.out, &synth::generate_scenes(&cfg, a.scenes, &mut rng)?)?
-        }
-    };
+    // Written aside and swapped in whole: a run that fails half-way leaves the folder as it was.
+    let staged = bidirnet::io::StagedFolder::begin(&a.out, &[])?;
+    let out = staged.path().to_path_buf();
+    let n = (|| -> Result<usize> {
+        Ok(match a.what {
+            What::Poc => {
+                let mut cfg =
+                    experiment_or(a.config.as_deref(), || PocExperiment::builtin(1))?.data;
+                cfg.train_per_class = a.train_per_class.unwrap_or(cfg.train_per_class);
+                cfg.test_per_class = a.test_per_class.unwrap_or(cfg.test_per_class);
+                // Shapes and patterns, 9 classes each, training and test images.
+                let images = (cfg.train_per_class.saturating_add(cfg.test_per_class))
+                    .saturating_mul(2 * synth::Shape::ALL.len());
+                check_images_memory(images, cfg.size, cfg.size)?;
+                synth::write_poc(&out, &synth::generate_poc(&cfg, &mut rng)?)?
+            }
+            What::Office => {
+                let mut cfg = office_experiment(&a)?.data.generator;
+                cfg.per_class = a.train_per_class.unwrap_or(cfg.per_class);
+                let images = cfg.per_class.saturating_mul(synth::OfficeClass::ALL.len());
+                check_images_memory(images, cfg.size, cfg.size)?;
+                synth::write_office(
+                    &out,
+                    &cfg,
+                    Some(a.seed),
+                    &synth::generate_office(&cfg, &mut rng)?,
+                )?
+            }
+            What::Scenes => {
+                let (width, height) = parse_size(&a.scene_size)?;
+                let cfg = synth::SceneConfig {
+                    width,
+                    height,
+                    ..office_experiment(&a)?.detector.scenes
+                };
+                check_images_memory(a.scenes, width, height)?;
+                synth::write_scenes(&out, &synth::generate_scenes(&cfg, a.scenes, &mut rng)?)?
+            }
+        })
+    })()
+    .map_err(|e| staged.rename_error(e))?;
+    staged.commit()?;
     outln!("wrote {n} images to {}", a.out.display());
     Ok(())
 }

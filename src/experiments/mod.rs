@@ -153,17 +153,34 @@ pub fn check_run_mode(out: &Path, quick: bool) -> Result<()> {
     }
 }
 
-/// Creates a run's output folder and writes its resolved config there
+/// Writes a run's resolved config into `dest`, the staged results folder of `opts.out`
 /// (`config.resolved.toml`, its first line the run's mode), the first thing every experiment
-/// writes.
-pub fn write_resolved_config(opts: &RunOptions, exp: &impl serde::Serialize) -> Result<()> {
-    let out = opts.out.as_path();
-    check_run_mode(out, opts.quick)?;
+/// writes; `opts.out` must not hold the results of the other mode ([`check_run_mode`]).
+pub fn write_resolved_config(
+    dest: &Path,
+    opts: &RunOptions,
+    exp: &impl serde::Serialize,
+) -> Result<()> {
+    check_run_mode(&opts.out, opts.quick)?;
+    let out = dest;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     let resolved = toml::to_string_pretty(exp).context("cannot serialize the resolved config")?;
     let text = format!("{}\n{resolved}", mode_line(opts.quick));
     write_atomic(&out.join("config.resolved.toml"), text.as_bytes())?;
     Ok(())
+}
+
+/// Runs `body` on a results folder written aside and swapped in whole
+/// ([`crate::io::StagedFolder`]): `body` writes every result under the path it is given, and
+/// the folder `out` becomes that folder only once `body` succeeded; a run that fails or is
+/// killed half-way leaves `out` as it was. The checkpoints of its model folders
+/// (`--checkpoint-every`) are the exception: they are written into `out` itself, where
+/// `--resume` finds them after a failure, and left out of the new folder.
+pub fn staged_results<T>(out: &Path, body: impl FnOnce(&Path) -> Result<T>) -> Result<T> {
+    let staged = crate::io::StagedFolder::begin(out, &[checkpoints::CHECKPOINT_FILE])?;
+    let value = body(staged.path()).map_err(|e| staged.rename_error(e))?;
+    staged.commit()?;
+    Ok(value)
 }
 
 /// Refuses a training set whose examples fall in fewer than two classes (nothing to tell

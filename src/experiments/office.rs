@@ -191,21 +191,39 @@ const NETWORKS: [&str; 2] = ["model", "detector_model"];
 
 /// Runs the office experiment into `opts.out`: Table 1, figures, and (on built-in data) the
 /// localizer and its timing; the checkpoints are deleted once every result is written.
+///
+/// The results are written aside and swapped in whole ([`super::staged_results`]).
 pub fn run(
     exp: &OfficeExperiment,
     a: &OfficeInputs,
     opts: &RunOptions,
     obs: &mut dyn Observer,
 ) -> Result<OfficeSummary> {
-    let (seed, quick, out, checkpoints) =
-        (opts.seed, opts.quick, opts.out.as_path(), &opts.checkpoints);
-    let start = Instant::now();
     if a.data.is_none() && exp.data.color {
         bail!("data.color = true (--color) needs --data: the built-in office objects are drawn in gray");
     }
-    let model_dirs = dirs(out, &NETWORKS);
-    checkpoints.check(&model_dirs)?;
-    super::write_resolved_config(opts, exp)?;
+    let model_dirs = dirs(&opts.out, &NETWORKS);
+    opts.checkpoints.check(&model_dirs)?;
+    super::check_run_mode(&opts.out, opts.quick)?;
+    let summary = super::staged_results(&opts.out, |dest| {
+        run_into(exp, a, opts, dest, &model_dirs, obs)
+    })?;
+    opts.checkpoints.finish(&model_dirs)?;
+    Ok(summary)
+}
+
+/// [`run`] into the staged folder `out`; the checkpoints in `model_dirs` (of `opts.out`).
+fn run_into(
+    exp: &OfficeExperiment,
+    a: &OfficeInputs,
+    opts: &RunOptions,
+    out: &Path,
+    model_dirs: &[std::path::PathBuf],
+    obs: &mut dyn Observer,
+) -> Result<OfficeSummary> {
+    let (seed, quick, checkpoints) = (opts.seed, opts.quick, &opts.checkpoints);
+    let start = Instant::now();
+    super::write_resolved_config(out, opts, exp)?;
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let (data_seed, split_seed, train_seed): (u64, u64, u64) =
         (master.random(), master.random(), master.random());
@@ -285,7 +303,7 @@ pub fn run(
         obs,
         &ck,
     )?;
-    save_trained(&trained, &model_dirs[0], "office")?;
+    save_trained(&trained, &out.join(NETWORKS[0]), "office")?;
     let before = trained
         .report
         .before_finetune
@@ -373,7 +391,6 @@ pub fn run(
         }
         None
     };
-    checkpoints.finish(&model_dirs)?;
     Ok(OfficeSummary {
         table,
         localizer,
@@ -503,8 +520,7 @@ fn run_detector(
             obs,
         )?;
     }
-    let model_dir = out.join("detector_model");
-    save_trained(&trained, &model_dir, "detector")?;
+    save_trained(&trained, &out.join(NETWORKS[1]), "detector")?;
     let scenes_dir = out.join("scenes");
     let test_scenes = synth::generate_scenes(
         &cfg.scenes,

@@ -84,18 +84,34 @@ const NETWORKS: [&str; 2] = ["shapes_model", "patterns_model"];
 /// Runs one proof-of-concept experiment into `opts.out` and returns its summary (also written
 /// as `summary.json`); the checkpoints (each network's in its model folder) are deleted once
 /// every result is written.
+/// The results are written aside and swapped in whole ([`super::staged_results`]).
 pub fn run(exp: &PocExperiment, opts: &RunOptions, obs: &mut dyn Observer) -> Result<PocSummary> {
-    let (seed, quick, out, checkpoints) =
-        (opts.seed, opts.quick, opts.out.as_path(), &opts.checkpoints);
+    let model_dirs = dirs(&opts.out, &NETWORKS);
+    opts.checkpoints.check(&model_dirs)?;
+    super::check_run_mode(&opts.out, opts.quick)?;
+    let summary = super::staged_results(&opts.out, |dest| {
+        run_into(exp, opts, dest, &model_dirs, obs)
+    })?;
+    opts.checkpoints.finish(&model_dirs)?;
+    Ok(summary)
+}
+
+/// [`run`] into the staged folder `out`; the checkpoints in `model_dirs` (of `opts.out`).
+fn run_into(
+    exp: &PocExperiment,
+    opts: &RunOptions,
+    out: &Path,
+    model_dirs: &[std::path::PathBuf],
+    obs: &mut dyn Observer,
+) -> Result<PocSummary> {
+    let (seed, quick, checkpoints) = (opts.seed, opts.quick, &opts.checkpoints);
     let start = Instant::now();
-    let model_dirs = dirs(out, &NETWORKS);
-    checkpoints.check(&model_dirs)?;
     let ck = |i: usize, network: &str| NetworkCheckpoints {
         args: checkpoints,
         dir: Some(model_dirs[i].clone()),
         network: network.into(),
     };
-    super::write_resolved_config(opts, exp)?;
+    super::write_resolved_config(out, opts, exp)?;
 
     // Seeds of the three random parts, drawn in a fixed order from the run's seed.
     let mut master = ChaCha8Rng::seed_from_u64(seed);
@@ -139,8 +155,8 @@ pub fn run(exp: &PocExperiment, opts: &RunOptions, obs: &mut dyn Observer) -> Re
         obs,
         &ck(1, "patterns"),
     )?;
-    save_trained(&shapes, &model_dirs[0], "shapes")?;
-    save_trained(&patterns, &model_dirs[1], "patterns")?;
+    save_trained(&shapes, &out.join(NETWORKS[0]), "shapes")?;
+    save_trained(&patterns, &out.join(NETWORKS[1]), "patterns")?;
     let fig = out.join("figures");
     for (name, t, train, test) in [
         ("shapes", &shapes, &shapes_train, &shapes_test),
@@ -231,6 +247,5 @@ pub fn run(exp: &PocExperiment, opts: &RunOptions, obs: &mut dyn Observer) -> Re
         seconds: start.elapsed().as_secs_f64(),
     };
     write_json(&out.join("summary.json"), &summary)?;
-    checkpoints.finish(&model_dirs)?;
     Ok(summary)
 }

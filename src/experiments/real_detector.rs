@@ -757,7 +757,39 @@ pub fn run(
         bail!("{}: the data folder does not exist", data.display());
     }
     check_paths(exp, data, config_origin)?;
-    super::write_resolved_config(opts, exp)?;
+    super::check_run_mode(out, opts.quick)?;
+    // Written aside and swapped in whole: never a new model beside an earlier report.json.
+    let summary = super::staged_results(out, |out| {
+        run_into(
+            exp,
+            data,
+            test,
+            config_origin,
+            opts,
+            out,
+            &model_dirs,
+            obs,
+            start,
+        )
+    })?;
+    opts.checkpoints.finish(&model_dirs)?;
+    Ok(summary)
+}
+
+/// [`run`] into the staged folder `out`; the checkpoints in `model_dirs` (of `opts.out`).
+#[allow(clippy::too_many_arguments)]
+fn run_into(
+    exp: &RealDetectorExperiment,
+    data: &Path,
+    test: Option<&Path>,
+    config_origin: &Path,
+    opts: &RunOptions,
+    out: &Path,
+    model_dirs: &[std::path::PathBuf],
+    obs: &mut dyn Observer,
+    start: Instant,
+) -> Result<RealDetectorSummary> {
+    super::write_resolved_config(out, opts, exp)?;
     let max_images = opts.quick.then_some(exp.quick.max_images);
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let (crop_seed, train_seed, mine_seed, bench_seed): (u64, u64, u64, u64) =
@@ -888,7 +920,7 @@ pub fn run(
     if let Some(g) = &localizer.grid {
         trained.model.training["grid"] = serde_json::to_value(g)?;
     }
-    save_trained(&trained, &model_dirs[0], "detector")?;
+    save_trained(&trained, &out.join("model"), "detector")?;
     let (thresholds, chosen, val) = choose_and_report(
         exp,
         &val_photos,
@@ -959,7 +991,6 @@ pub fn run(
         seconds: start.elapsed().as_secs_f64(),
     };
     write_json(&out.join("report.json"), &report)?;
-    opts.checkpoints.finish(&model_dirs)?;
     Ok(RealDetectorSummary { report, val })
 }
 

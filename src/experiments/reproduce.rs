@@ -394,6 +394,19 @@ pub fn run_with_cifar(
     ] {
         super::check_run_mode(&dir, quick)?;
     }
+    // Written aside and swapped in whole, every experiment's folder in it (each staged in
+    // turn inside): never the new poc1/ beside an earlier report.json.
+    super::staged_results(out, |out| run_into(seed, quick, cifar, out, obs))
+}
+
+/// [`run_with_cifar`] into the staged folder `out`.
+fn run_into(
+    seed: Option<u64>,
+    quick: bool,
+    cifar: Option<&Path>,
+    out: &Path,
+    obs: &mut dyn Observer,
+) -> Result<Reproduction> {
     let mut stages = Vec::new();
     let mut poc = Vec::new();
     for (test, dir) in [(1, "poc1"), (2, "poc2")] {
@@ -544,8 +557,10 @@ pub fn self_taught_row(
     ));
     let features = super::self_taught::learn_features(&run, &dir, obs)?;
     let mut borrowed = exp.clone();
+    // Borrowed under the name they have once the run's folder is in place (what the model,
+    // its report and the resolved config record), read where they are now.
     let front_end = FrontEnd {
-        features_from: Some(dir.clone()),
+        features_from: Some(crate::io::final_location(&dir)),
         ..FrontEnd::default()
     };
     let applied = front_end.apply_to_network(&mut borrowed.network, &mut borrowed.features)?;

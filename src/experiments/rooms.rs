@@ -953,7 +953,7 @@ pub fn run(
     opts: &RunOptions,
     obs: &mut dyn Observer,
 ) -> Result<RoomsReport> {
-    let (seed, quick, out) = (opts.seed, opts.quick, opts.out.as_path());
+    let (quick, out) = (opts.quick, opts.out.as_path());
     let start = Instant::now();
     exp.check()?;
     super::check_run_mode(out, quick)?;
@@ -974,7 +974,37 @@ pub fn run(
         products.len(),
         exp.folds
     ));
-    super::write_resolved_config(opts, exp)?;
+    // Written aside and swapped in whole: never new folds beside an earlier report.json.
+    super::staged_results(out, |out| {
+        run_into(
+            exp,
+            data,
+            opts,
+            out,
+            set,
+            &products,
+            &detectable,
+            obs,
+            start,
+        )
+    })
+}
+
+/// [`run`] into the staged folder `out`, once the data are read.
+#[allow(clippy::too_many_arguments)]
+fn run_into(
+    exp: &RoomsExperiment,
+    data: &Path,
+    opts: &RunOptions,
+    out: &Path,
+    set: RoomSet,
+    products: &Dataset<f32>,
+    detectable: &[usize],
+    obs: &mut dyn Observer,
+    start: Instant,
+) -> Result<RoomsReport> {
+    let (seed, quick) = (opts.seed, opts.quick);
+    super::write_resolved_config(out, opts, exp)?;
     let mut master = ChaCha8Rng::seed_from_u64(seed);
     let places: Vec<usize> = set.rooms.iter().map(|r| r.place).collect();
     let fold_of = stratified_folds(&places, exp.places.len(), exp.folds, &mut master)?;
@@ -983,8 +1013,8 @@ pub fn run(
         exp,
         scene_features: &scene_features,
         rooms: &set.rooms,
-        products: &products,
-        detectable: &detectable,
+        products,
+        detectable,
         object_names: exp.objects.iter().map(|o| o.class.clone()).collect(),
         out,
     };

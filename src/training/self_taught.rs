@@ -238,7 +238,12 @@ impl PatchFeatures {
     }
 
     /// Reads a features directory written by [`PatchFeatures::save`], checking every shape.
+    ///
+    /// A directory that a staged run of this process wrote and borrows is read where it is
+    /// now, under its final name ([`crate::io::staged_location`]).
     pub fn load(dir: &Path) -> Result<BorrowedFeatures> {
+        let named = dir;
+        let dir = &crate::io::staged_location(dir);
         let path = dir.join(FEATURES_FILE);
         not_a_model_directory(dir, &path)?;
         let len = std::fs::metadata(&path)
@@ -248,9 +253,13 @@ impl PatchFeatures {
         crate::io::check_memory(&format!("{}: the features", path.display()), bytes_needed)?;
         let bytes = crate::io::read_limited(&path, len)?;
         let features = Self::from_bytes(&bytes, &path)?;
+        let path = match dir == named {
+            true => std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf()),
+            false => crate::io::final_location_resolved(&dir.canonicalize().unwrap_or(dir.clone())),
+        };
         Ok(BorrowedFeatures {
             features,
-            path: std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf()),
+            path,
             sha256: sha256_hex(&bytes),
         })
     }
@@ -260,6 +269,7 @@ impl PatchFeatures {
     /// reads the tensors ([`Self::load`]).
     pub fn read_meta(dir: &Path) -> Result<FeaturesMeta> {
         use std::io::Read;
+        let dir = &crate::io::staged_location(dir);
         let path = dir.join(FEATURES_FILE);
         not_a_model_directory(dir, &path)?;
         let bad = |m: String| Error::format(&path, m);
