@@ -741,7 +741,24 @@ impl StagedFolder {
     pub fn rename_error(&self, e: anyhow::Error) -> anyhow::Error {
         match e.downcast::<Error>() {
             Ok(err) => self.renamed(err).into(),
-            Err(e) => e,
+            // Another error (of a crate below, with context): its one line, renamed.
+            Err(e) => {
+                let mut line = String::new();
+                for cause in e.chain().map(|c| c.to_string()) {
+                    match line.is_empty() {
+                        true => line = cause,
+                        false if line.ends_with(&cause) => {}
+                        false => line = format!("{line}: {cause}"),
+                    }
+                }
+                let stage = self.stage.display().to_string();
+                match self.in_place || !line.contains(&stage) {
+                    true => e,
+                    false => {
+                        anyhow::anyhow!(line.replace(&stage, &self.given.display().to_string()))
+                    }
+                }
+            }
         }
     }
 

@@ -65,7 +65,7 @@ fn a_full_standard_output_is_one_error_line() {
 }
 
 /// Every file under `dir` (relative name → bytes); a folder holds no bytes.
-fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Option<Vec<u8>>> {
+pub(crate) fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Option<Vec<u8>>> {
     let mut files = BTreeMap::new();
     let mut todo = vec![dir.to_path_buf()];
     while let Some(d) = todo.pop() {
@@ -84,7 +84,7 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Option<Vec<u8>>> {
 }
 
 /// No hidden stage of an output folder is left beside it.
-fn no_stage_left(parent: &Path) {
+pub(crate) fn no_stage_left(parent: &Path) {
     for entry in fs::read_dir(parent).unwrap() {
         let name = entry.unwrap().file_name();
         let name = name.to_string_lossy();
@@ -122,7 +122,7 @@ fn train24<'a>(data: &'a str, out: &'a str) -> Vec<&'a str> {
     args
 }
 
-fn succeeded(o: &Output) {
+pub(crate) fn succeeded(o: &Output) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 

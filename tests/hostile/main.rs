@@ -14,7 +14,9 @@
 //! - [`configs`]: experiment configs and command-line options refused at validation;
 //! - [`readers`]: text inputs that would hang or read forever;
 //! - [`threads`]: thread counts from the environment, capped.
-//! - [`saves`]: a model the load would refuse is not saved (through the library).
+//! - [`saves`]: a model the load would refuse is not saved (through the library);
+//! - [`results`]: results folders (`poc`, `office`, `detector`, `rooms`, `reproduce`,
+//!   `fuse`, `synth`) replaced whole or not at all.
 //!
 //! The binary under test is this build's, or `BIDIRNET_BIN` (to check that a test fails on
 //! an older build, [`common::bin`]); the fixtures are `tests/common`'s. Below: the helpers
@@ -31,6 +33,7 @@ mod memory;
 mod models;
 mod outputs;
 mod readers;
+mod results;
 mod saves;
 mod threads;
 

@@ -116,7 +116,7 @@ fn a_run_records_its_mode_in_the_resolved_config() {
         quick: true,
         ..RunOptions::new(1, dir.path().join("o"))
     };
-    write_resolved_config(&opts, &serde_json::json!({"name": "x"})).unwrap();
+    write_resolved_config(&opts.out, &opts, &serde_json::json!({"name": "x"})).unwrap();
     let text = fs::read_to_string(opts.out.join("config.resolved.toml")).unwrap();
     assert!(text.starts_with("# bidirnet run: quick\n"), "{text}");
     assert!(check_run_mode(&opts.out, true).is_ok());
