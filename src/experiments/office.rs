@@ -202,6 +202,10 @@ pub fn run(
     if a.data.is_none() && exp.data.color {
         bail!("data.color = true (--color) needs --data: the built-in office objects are drawn in gray");
     }
+    if a.data.is_none() && a.localizer {
+        // Options after the config (--detector-features, --quick) may have changed it.
+        exp.check_detector_memory("")?;
+    }
     let model_dirs = dirs(&opts.out, &NETWORKS);
     opts.checkpoints.check(&model_dirs)?;
     super::check_run_mode(&opts.out, opts.quick)?;

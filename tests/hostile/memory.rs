@@ -312,3 +312,52 @@ fn detector_block_counts_above_the_memory_limit_are_refused_before_any_block() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+/// Fails on the old binary: the office localizer's `[detector.mining] blocks_per_scene` was
+/// never estimated, so the run trained its classifier and aborted in the first mining round
+/// (here under `ulimit -v`), and a huge `[detector]` count was "the run" without its table.
+#[test]
+fn office_detector_tables_above_the_memory_limit_are_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("office.toml");
+    let out = dir.path().join("office");
+    let mining =
+        "\n[detector.mining]\nrounds = 1\nblocks_per_scene = 1000000000\nthreshold = 0.9\n\
+                  max_negative_iou = 0.3\nmin_positive_iou = 0.6\nper_scene = 3\niterations = 2\n\
+                  [detector.conv] ";
+    let cases = [
+        (
+            crate::OFFICE.replacen("\n[detector.conv] ", mining, 1),
+            "[detector.mining] blocks_per_scene",
+        ),
+        (
+            crate::OFFICE.replacen(
+                "background_per_scene = 3",
+                "background_per_scene = 1000000000",
+                1,
+            ),
+            "[detector] background_per_scene",
+        ),
+    ];
+    for (text, table) in cases {
+        assert_ne!(text, crate::OFFICE);
+        fs::write(&cfg, text).unwrap();
+        let o = run_under_ulimit(
+            4_000_000,
+            &[
+                "office",
+                "--quick",
+                "--quiet",
+                "--config",
+                s(&cfg),
+                "--out",
+                s(&out),
+            ],
+        );
+        refused_up_front(
+            &o,
+            &["office.toml", "localizer's detector", table, "memory limit"],
+        );
+        assert!(!out.join("model").exists(), "{table}: trained first");
+    }
+}

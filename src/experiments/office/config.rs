@@ -304,6 +304,77 @@ impl DetectorConfig {
 }
 
 impl DetectorConfig {
+    /// Refuses, before any work, a localizer's detector whose blocks would exceed the memory
+    /// limit, naming the table that asks for the most: the `[detector]` crops and near misses
+    /// of every object (`objects_max` a scene) and the background blocks of every training
+    /// scene, the `object_images` office images, the blocks the `[detector.mining]` rounds
+    /// add (a missed positive and a false positive per `per_scene`, at most `blocks_per_scene`
+    /// each), each `input_side²` f32 held twice (the rows and the network's inputs), with the
+    /// `blocks_per_scene` blocks of one scene classified at a time (their boxes, rows, inputs
+    /// and probabilities); the scenes' pixels besides. `self` is the resolved table
+    /// ([`Self::resolved`]); `name` prefixes the message (`"quick: "`).
+    pub fn check_memory(&self, object_images: usize, object_side: usize, name: &str) -> Result<()> {
+        let n = |v: usize| v as u64;
+        let scenes = n(self.train_scenes);
+        let objects = scenes.saturating_mul(n(self.scenes.objects_max));
+        let mined_per_scene = match &self.mining {
+            Some(m) => n(m.per_scene.min(m.blocks_per_scene)).saturating_mul(2),
+            None => 0,
+        };
+        let parts = [
+            (
+                "[detector] crops_per_object and near_misses_per_object",
+                objects.saturating_mul(
+                    n(self.crops_per_object).saturating_add(n(self.near_misses_per_object)),
+                ),
+            ),
+            (
+                "[detector] background_per_scene",
+                scenes.saturating_mul(n(self.background_per_scene)),
+            ),
+            (
+                "[detector] object_images",
+                if self.object_images {
+                    n(object_images)
+                } else {
+                    0
+                },
+            ),
+            (
+                "[detector.mining] rounds and per_scene",
+                self.mining.as_ref().map_or(0, |m| {
+                    n(m.rounds)
+                        .saturating_mul(scenes)
+                        .saturating_mul(mined_per_scene)
+                }),
+            ),
+        ];
+        let classified = self.mining.as_ref().map_or(0, |m| n(m.blocks_per_scene));
+        let rows = parts.iter().fold(0u64, |a, (_, r)| a.saturating_add(*r));
+        let side = n(self.input_side.unwrap_or(object_side));
+        let row_bytes = side.saturating_mul(side).saturating_mul(4);
+        // A classified block: its box (4 × f32) and probabilities besides its row and inputs.
+        let class_bytes = row_bytes.saturating_mul(2).saturating_add(64);
+        let pixels = u64::from(self.scenes.width) * u64::from(self.scenes.height);
+        let bytes = rows
+            .saturating_mul(row_bytes)
+            .saturating_mul(2)
+            .saturating_add(classified.saturating_mul(class_bytes))
+            .saturating_add((scenes.saturating_add(n(self.test_scenes))).saturating_mul(pixels));
+        let most = match parts.iter().max_by_key(|(_, r)| *r) {
+            Some((table, r)) if *r >= classified => format!("the most from {table}"),
+            _ => "the most from [detector.mining] blocks_per_scene".to_string(),
+        };
+        let classified = match classified {
+            0 => String::new(),
+            c => format!(" and {c} [detector.mining] blocks_per_scene classified at a time"),
+        };
+        crate::io::check_memory(
+            &format!("{name}the localizer's detector: {rows} training blocks{classified} ({most})"),
+            bytes,
+        )
+    }
+
     /// The settings the detector trains and searches with: for a conv front end,
     /// `[detector.conv]`'s `train_scenes`, `threshold`, `refine` and `refine_vote` replace
     /// `[detector]`'s; the thesis' pixels detector is `self` unchanged.
@@ -381,6 +452,18 @@ fn scenes_readable(s: &synth::SceneConfig) -> Result<()> {
 }
 
 impl OfficeExperiment {
+    /// [`DetectorConfig::check_memory`] of the resolved `[detector]`, with the built-in office
+    /// images (the detector trains on them, beside its scene blocks).
+    pub fn check_detector_memory(&self, name: &str) -> Result<()> {
+        let images = self
+            .data
+            .generator
+            .per_class
+            .saturating_mul(synth::OfficeClass::ALL.len());
+        let side = self.data.generator.size as usize;
+        self.detector.resolved()?.check_memory(images, side, name)
+    }
+
     /// An upper estimate of the bytes a run needs: the office images (f32, loaded and split)
     /// and the classifier's training, or the detector's blocks and training with the scenes,
     /// whichever is larger (they run one after the other).
@@ -479,6 +562,7 @@ impl Experiment for OfficeExperiment {
                     .map_err(|e| Error::InvalidParameter(format!("{name}{e}")))?;
             }
             exp.detector.validate()?;
+            exp.check_detector_memory(name)?;
             crate::io::check_memory(&format!("{name}the run"), exp.memory_bytes())?;
         }
         Ok(())
