@@ -566,46 +566,12 @@ def _output_mode(path: str) -> int:
         return 0o666 & ~mask
 
 
-#: The largest ``classes.json`` read (one of 1000 long class names is under 100 kB).
-MAX_CLASSES_BYTES = 16 << 20
-
-#: The widest text label ``classes.json`` may declare, in characters.
-MAX_LABEL_CHARS = 4096
-
-
-def _read_classes_record(target: str) -> dict:
-    """``classes.json``'s record, read only from a regular file of at most
-    ``MAX_CLASSES_BYTES`` (a FIFO would block, a link to ``/dev/zero`` never ends)."""
-    fd = os.open(target, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    with os.fdopen(fd, "rb") as f:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise ValueError("not a regular file")
-        if st.st_size > MAX_CLASSES_BYTES:
-            raise ValueError(f"larger than {MAX_CLASSES_BYTES >> 20} MiB")
-        data = f.read(MAX_CLASSES_BYTES + 1)
-    if len(data) > MAX_CLASSES_BYTES:
-        raise ValueError(f"larger than {MAX_CLASSES_BYTES >> 20} MiB")
-    record = json.loads(data.decode("utf-8"))
-    if not isinstance(record, dict):
-        raise ValueError("not a JSON object")
-    return record
-
-
-def _classes_array(record: dict) -> np.ndarray:
-    """The labels of a ``classes.json`` record, its dtype checked before numpy
-    allocates anything: one of the kinds ``save`` writes (integers, booleans, finite floats,
-    text), text at most ``MAX_LABEL_CHARS`` wide (a 70-byte file must not declare a 9 GB
-    array); the caller has checked their count."""
-    values, dtype = record["classes"], record["dtype"]
-    if not isinstance(values, list) or not isinstance(dtype, str) or len(dtype) > 16:
-        raise ValueError("'classes' must be a list and 'dtype' a short string")
-    dtype = np.dtype(dtype)
-    if dtype.kind not in "iubfUO" or dtype.shape != () or dtype.names is not None:
-        raise ValueError(f"dtype {dtype.str} is not one that save writes")
-    if dtype.kind == "U" and dtype.itemsize > 4 * MAX_LABEL_CHARS:
-        raise ValueError(f"dtype {dtype.str} is wider than {MAX_LABEL_CHARS} characters")
-    return np.array(values, dtype=dtype)
+def _classes_array(dtype: str, values: list) -> np.ndarray:
+    """The labels of a ``classes.json`` that the library's reader
+    (``bidirnet::data::classes``) checked: a regular file of at most 16 MiB, one of the
+    dtypes ``save`` writes (text at most 4096 characters wide, so that a 70-byte file cannot
+    declare a 9 GB array), every value of its kind and range."""
+    return np.array(values, dtype=np.dtype(dtype))
 
 
 def _read_classes(path: str, names: Sequence[str]) -> np.ndarray:
@@ -616,13 +582,13 @@ def _read_classes(path: str, names: Sequence[str]) -> np.ndarray:
     if not os.path.lexists(target):
         return np.array(names)
     try:
-        record = _read_classes_record(target)
+        dtype, values = _native.read_classes(target)
         problem = "does not hold the model's class names"
-        if isinstance(record.get("classes"), list) and len(record["classes"]) == len(names):
-            classes = _classes_array(record)
+        if len(values) == len(names):
+            classes = _classes_array(dtype, values)
             if classes.ndim == 1 and [str(c) for c in classes] == list(names):
                 return classes
-    except (OSError, ValueError, KeyError, TypeError, OverflowError) as e:
+    except (OSError, ValueError, TypeError, OverflowError) as e:
         problem = f"cannot be read ({e})"
     warnings.warn(f"{target} {problem}: classes_ are the model's class names (str)")
     return np.array(names)

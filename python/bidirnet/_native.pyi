@@ -1,6 +1,6 @@
 """Type stubs of the PyO3 module bidirnet._native (python/src/lib.rs, python/src/fusion.rs, python/src/experiments.rs)."""
 
-from typing import List, Optional, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -125,6 +125,7 @@ def load_dataset(
     path: str, labels: Optional[str] = None, size: int = 50, color: bool = False,
     n_threads: Optional[int] = None,
 ) -> Tuple[ArrayF32, npt.NDArray[np.int64], List[str], Optional[Tuple[int, int]]]: ...
+def read_classes(path: str) -> Tuple[str, List[Union[int, float, bool, str]]]: ...
 
 class Association:
     @staticmethod

@@ -834,6 +834,23 @@ fn load_dataset<'py>(
     ))
 }
 
+/// `classes.json` read and checked by the library's one reader
+/// ([`bidirnet::data::classes::read_classes`]): (its dtype, its labels as a list); a file that
+/// is not one raises `OSError` (or `ValueError` for an I/O-free refusal) in one line.
+#[pyfunction]
+fn read_classes(py: Python<'_>, path: PathBuf) -> PyResult<(String, Py<PyAny>)> {
+    use bidirnet::data::classes::Labels;
+    let r = bidirnet::data::classes::read_classes(&path).map_err(lib_err)?;
+    let labels = match r.labels {
+        Labels::Int(v) => v.into_pyobject(py)?.into_any().unbind(),
+        Labels::UInt(v) => v.into_pyobject(py)?.into_any().unbind(),
+        Labels::Bool(v) => v.into_pyobject(py)?.into_any().unbind(),
+        Labels::Float(v) => v.into_pyobject(py)?.into_any().unbind(),
+        Labels::Text(v) => v.into_pyobject(py)?.into_any().unbind(),
+    };
+    Ok((r.dtype, labels))
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -846,6 +863,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(learn_features, m)?)?;
+    m.add_function(wrap_pyfunction!(read_classes, m)?)?;
     conv::register(m)?;
     fusion::register(m)?;
     experiments::register(m)?;

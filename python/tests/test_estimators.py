@@ -270,7 +270,10 @@ def test_classes_json_is_saved_with_the_mode_of_the_other_outputs(digits, tmp_pa
     assert mode("classes.json") != 0o600
 
 
-@pytest.mark.parametrize("kind", ["fifo", "dev_zero", "huge_dtype", "void_dtype", "too_large"])
+@pytest.mark.parametrize(
+    "kind",
+    ["fifo", "dev_zero", "huge_dtype", "void_dtype", "too_large", "deep", "too_wide", "wrong_kind"],
+)
 def test_a_hostile_classes_json_is_a_warning_not_a_hang_or_an_allocation(digits, tmp_path, kind):
     X, y = digits
     clf = bidirnet.StackedAutoencoderClassifier(**SMALL).fit(X[:100], y[:100] % 2)
@@ -286,6 +289,15 @@ def test_a_hostile_classes_json_is_a_warning_not_a_hang_or_an_allocation(digits,
         target.write_text('{"dtype": "<U1000000000", "classes": ["0", "1"]}')
     elif kind == "void_dtype":
         target.write_text('{"dtype": "V1000000000", "classes": [0, 1]}')
+    elif kind == "deep":
+        # Python's json module raised RecursionError through load.
+        target.write_text('{"dtype": "<i8", "classes": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    elif kind == "too_wide":
+        # numpy cut "01" to "0", which then passed for the model's class name.
+        target.write_text('{"dtype": "<U1", "classes": ["01", "1"]}')
+    elif kind == "wrong_kind":
+        # numpy read the text "0" and "1" as the integers 0 and 1.
+        target.write_text('{"dtype": "<i8", "classes": ["0", "1"]}')
     else:
         target.write_bytes(b" " * (17 << 20) + b'{"dtype": "<i8", "classes": [0, 1]}')
     with pytest.warns(UserWarning, match="classes.json cannot be read"):

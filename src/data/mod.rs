@@ -8,6 +8,9 @@
 //! - **CIFAR-10 batches** ([`cifar::load_cifar`]), binary or pickled, in a folder or in the
 //!   `.tar.gz` archives their authors ship ([`cifar_archive::load_archive`]).
 //!
+//! Beside a model saved by the Python package, [`classes::read_classes`] reads its labels'
+//! dtype and values (`classes.json`).
+//!
 //! Every image goes through the single preprocessing [`image_to_input`]: grayscale, resize to
 //! `S×S`, scale to `[0, 1]`, flatten **row-major** (`pixel (y, x)` is feature `y·S + x`).
 //! MATLAB flattens column-major (`img(:)`); since every stage of bidirnet (training, figures)
@@ -17,6 +20,7 @@
 pub mod annotations;
 pub mod cifar;
 pub mod cifar_archive;
+pub mod classes;
 pub mod dataset;
 pub mod folder;
 pub mod idx;
