@@ -24,7 +24,7 @@ use std::path::Path;
 pub type Body = fn(&[u8]) -> bool;
 
 /// The readers under test, by target name.
-pub const TARGETS: [(&str, Body); 7] = [
+pub const TARGETS: [(&str, Body); 8] = [
     ("idx", idx),
     ("model", model),
     ("experiment", experiment),
@@ -32,7 +32,25 @@ pub const TARGETS: [(&str, Body); 7] = [
     ("annotations", annotations),
     ("cifar", cifar),
     ("cifar_archive", cifar_archive),
+    ("classes", classes),
 ];
+
+/// `classes.json` (the labels of a model the Python package saved): an accepted record must
+/// hold a dtype that `save` writes and labels of its kind.
+pub fn classes(data: &[u8]) -> bool {
+    use bidirnet::data::classes::{parse_classes, Labels, MAX_LABEL_CHARS};
+    let Ok(r) = parse_classes(data, Path::new("classes.json")) else {
+        return false;
+    };
+    assert!(r.dtype.len() >= 2 && r.labels.len() <= data.len());
+    if let Labels::Text(t) = &r.labels {
+        assert!(t.iter().all(|l| l.chars().count() <= MAX_LABEL_CHARS));
+    }
+    if let Labels::Float(f) = &r.labels {
+        assert!(f.iter().all(|v| v.is_finite()));
+    }
+    true
+}
 
 /// A CIFAR-10 batch: byte 0 even, the rest is a binary batch; odd, a pickled one.
 pub fn cifar(data: &[u8]) -> bool {
@@ -373,6 +391,12 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
         ("cifar", "pickle5", pickle5_seed()),
         ("cifar_archive", "binary.tar.gz", cifar_archive_seed(true)),
         ("cifar_archive", "binary.tar", cifar_archive_seed(false)),
+        ("classes", "int64.json", CLASSES_INT.as_bytes().to_vec()),
+        ("classes", "uint8.json", br#"{"dtype": "|u1", "classes": [250, 255]}"#.to_vec()),
+        ("classes", "float64.json", br#"{"dtype": "<f8", "classes": [1.0, 2.5, 8.0]}"#.to_vec()),
+        ("classes", "bool.json", br#"{"dtype": "|b1", "classes": [false, true]}"#.to_vec()),
+        ("classes", "text.json", CLASSES_TEXT.as_bytes().to_vec()),
+        ("classes", "object.json", br#"{"dtype": "|O", "classes": ["a", "b"]}"#.to_vec()),
         ("annotations", "coco.json", tagged(0, COCO_SEED)),
         ("annotations", "scenes.json", tagged(0, SCENES_SEED)),
         ("annotations", "voc.xml", tagged(1, VOC_SEED)),
@@ -397,6 +421,12 @@ pub fn seeds() -> Vec<(&'static str, &'static str, Vec<u8>)> {
         ),
     ]
 }
+
+/// `classes.json` as `StackedAutoencoderClassifier.save` writes it (`json.dump`), integers.
+const CLASSES_INT: &str = r#"{"dtype": "<i8", "classes": [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]}"#;
+
+/// … and text labels, one not ASCII.
+const CLASSES_TEXT: &str = r#"{"dtype": "<U4", "classes": ["cat", "dog", "\u00e9t\u00e9", "fox"]}"#;
 
 /// A valid (scene scores, object scores, labels) trio for [`csv`].
 fn csv_trio() -> Vec<u8> {
