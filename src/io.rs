@@ -741,7 +741,10 @@ impl StagedFolder {
     pub fn rename_error(&self, e: anyhow::Error) -> anyhow::Error {
         match e.downcast::<Error>() {
             Ok(err) => self.renamed(err).into(),
-            // Another error (of a crate below, with context): its one line, renamed.
+            // The library's error under a context: kept whole (its kind decides an exit
+            // status, a Python exception).
+            Err(e) if e.chain().any(|c| c.downcast_ref::<Error>().is_some()) => e,
+            // Another error (of a crate below, a message): its one line, renamed.
             Err(e) => {
                 let mut line = String::new();
                 for cause in e.chain().map(|c| c.to_string()) {
