@@ -1031,41 +1031,12 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
 
 #[test]
 fn a_feature_pyramid_has_the_same_bits_on_one_thread_and_on_three() {
-    use bidirnet::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
     use bidirnet::vision::conv_blocks::FeaturePyramid;
     use bidirnet::vision::localize::BlockBox;
     // Pseudo-random filters and scene (a fixed linear congruential sequence), 4×4 patches,
     // K = 6, a 2×2 grid; the levels are built in parallel, each from the scene alone.
-    let mut state = 12345u64;
-    let mut next = move || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (state >> 33) as f32 / (1u64 << 31) as f32
-    };
-    let (d, k, grid) = (16, 6, 2);
-    let geometry = ConvGeometry {
-        image_height: 24,
-        image_width: 24,
-        channels: 1,
-        patch_size: 4,
-        stride: 2,
-        grid,
-        pooling: Pooling::Mean,
-        contrast_epsilon: 0.01,
-        encoder: Default::default(),
-        threshold: 0.0,
-        split: false,
-    };
-    let parts = ConvParts {
-        zca_mean: Array1::zeros(d),
-        zca: Array2::eye(d),
-        weights: Array2::from_shape_fn((k, d), |_| next() - 0.5),
-        bias: Array1::from_shape_fn(k, |_| next() - 0.5),
-        feature_mean: Array1::from_elem(k * grid * grid, 0.5),
-        feature_std: Array1::from_elem(k * grid * grid, 0.2),
-    };
-    let f = ConvFeatures::new(geometry, parts).unwrap();
+    let mut next = lcg(12345);
+    let f = gray_conv(24, 6, 1.0, 0.2, &mut next);
     let scene = GrayImage::from_fn(131, 97, |_, _| Luma([(next() * 255.0) as u8]));
     let blocks: Vec<BlockBox> = (0..40)
         .map(|i| BlockBox {
@@ -1092,38 +1063,12 @@ fn a_feature_pyramid_has_the_same_bits_on_one_thread_and_on_three() {
 #[test]
 fn threshold_searches_sharing_a_photos_pyramid_give_the_benchs_answers() {
     use bidirnet::experiments::annotated::annotated_searches;
-    use bidirnet::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
-    let mut state = 777u64;
-    let mut next = move || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (state >> 33) as f32 / (1u64 << 31) as f32 - 0.5
-    };
+
     // A conv model with pseudo-random filters and network: 16×16 input, 4×4 patches, K = 3.
-    let (d, k, grid) = (16, 3, 2);
-    let geometry = ConvGeometry {
-        image_height: 16,
-        image_width: 16,
-        channels: 1,
-        patch_size: 4,
-        stride: 2,
-        grid,
-        pooling: Pooling::Mean,
-        contrast_epsilon: 0.01,
-        encoder: Default::default(),
-        threshold: 0.0,
-        split: false,
-    };
-    let parts = ConvParts {
-        zca_mean: Array1::zeros(d),
-        zca: Array2::eye(d),
-        weights: Array2::from_shape_fn((k, d), |_| 4.0 * next()),
-        bias: Array1::from_shape_fn(k, |_| next()),
-        feature_mean: Array1::from_elem(k * grid * grid, 0.5),
-        feature_std: Array1::from_elem(k * grid * grid, 0.1),
-    };
-    let inputs = k * grid * grid;
+    let mut draws = lcg(777);
+    let features = gray_conv(16, 3, 4.0, 0.1, &mut draws);
+    let mut next = move || draws() - 0.5;
+    let inputs = features.output_len();
     let ae = SparseAutoencoder {
         w1: Array2::from_shape_fn((4, inputs), |_| 2.0 * next()),
         b1: Array1::zeros(4),
@@ -1140,7 +1085,7 @@ fn threshold_searches_sharing_a_photos_pyramid_give_the_benchs_answers() {
         class_names: vec!["background".into(), "bright".into()],
         preprocessing: Preprocessing::image(16, 16, "catmull-rom"),
         training: serde_json::json!({}),
-        features: Some(ConvFeatures::new(geometry, parts).unwrap()),
+        features: Some(features),
     };
     let dir = tempfile::tempdir().unwrap();
     write_data_sets(dir.path());
@@ -1186,4 +1131,51 @@ fn threshold_searches_sharing_a_photos_pyramid_give_the_benchs_answers() {
         vec![2, 2, 2, 2]
     );
     assert!(found.windows(2).any(|w| w[0] != w[1]), "{found:?}");
+}
+
+/// A fixed linear congruential sequence in [0, 1) from `seed`.
+fn lcg(seed: u64) -> impl FnMut() -> f32 {
+    let mut state = seed;
+    move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 33) as f32 / (1u64 << 31) as f32
+    }
+}
+
+/// Gray conv features of a `side`×`side` input: 4×4 patches at stride 2, K = `k`, a 2×2
+/// mean-pooled grid, ZCA = identity; filters `scale·(u − ½)` and biases `u − ½` of
+/// `next()`'s draws `u`; every pooled feature of mean 0.5 and deviation `std`.
+fn gray_conv(
+    side: usize,
+    k: usize,
+    scale: f32,
+    std: f32,
+    next: &mut impl FnMut() -> f32,
+) -> bidirnet::network::conv::ConvFeatures {
+    use bidirnet::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
+    let (d, grid) = (16, 2);
+    let geometry = ConvGeometry {
+        image_height: side,
+        image_width: side,
+        channels: 1,
+        patch_size: 4,
+        stride: 2,
+        grid,
+        pooling: Pooling::Mean,
+        contrast_epsilon: 0.01,
+        encoder: Default::default(),
+        threshold: 0.0,
+        split: false,
+    };
+    let parts = ConvParts {
+        zca_mean: Array1::zeros(d),
+        zca: Array2::eye(d),
+        weights: Array2::from_shape_fn((k, d), |_| scale * (next() - 0.5)),
+        bias: Array1::from_shape_fn(k, |_| next() - 0.5),
+        feature_mean: Array1::from_elem(k * grid * grid, 0.5),
+        feature_std: Array1::from_elem(k * grid * grid, std),
+    };
+    ConvFeatures::new(geometry, parts).unwrap()
 }
