@@ -8,7 +8,7 @@ use anyhow::Result;
 use bidirnet::data::annotations::ClassMap;
 use bidirnet::experiments::annotated::ApSettings;
 use bidirnet::experiments::search::{self, Bench, GroundTruth, PhotoSearch};
-use bidirnet::vision::detect::AllConfig;
+use bidirnet::vision::detect::{AllConfig, Suppression};
 use bidirnet::vision::grid::GridSearch;
 use bidirnet::vision::localize::{LocalizerConfig, Resample};
 use clap::Args;
@@ -96,6 +96,17 @@ pub struct LocalizeArgs {
     /// With --all: a box overlapping a better one of its class by more than this IoU is dropped.
     #[arg(long, default_value_t = 0.5)]
     nms_iou: f64,
+    /// The most boxes kept after the suppression, best first (COCO's evaluators read 100).
+    #[arg(long, default_value_t = 100)]
+    max_detections: usize,
+    /// What an overlap above the NMS IoU does: greedy (the box goes) or linear (Soft-NMS:
+    /// its score times 1 − IoU).
+    #[arg(long, default_value = "greedy")]
+    suppression: Suppression,
+    /// Box voting: each kept box moved to the score-weighted mean of its class' candidates
+    /// overlapping it by at least this IoU.
+    #[arg(long, value_name = "IOU")]
+    vote_iou: Option<f64>,
     /// Draw the box and the time on the scene into this PNG (Figure 14).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -110,7 +121,9 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
     let all = AllConfig {
         nms_iou: a.nms_iou,
-        ..AllConfig::default()
+        max_detections: a.max_detections,
+        suppression: a.suppression,
+        vote_iou: a.vote_iou,
     };
     let photo = PhotoSearch {
         model: a.model,
@@ -153,6 +166,17 @@ pub struct LocalizeBenchArgs {
     /// IoU above which the AP pass suppresses a box overlapping a better one of its class.
     #[arg(long, default_value_t = 0.5)]
     nms_iou: f64,
+    /// The most boxes kept after the suppression, best first (COCO's evaluators read 100).
+    #[arg(long, default_value_t = 100)]
+    max_detections: usize,
+    /// What an overlap above the NMS IoU does: greedy (the box goes) or linear (Soft-NMS:
+    /// its score times 1 − IoU).
+    #[arg(long, default_value = "greedy")]
+    suppression: Suppression,
+    /// Box voting: each kept box moved to the score-weighted mean of its class' candidates
+    /// overlapping it by at least this IoU.
+    #[arg(long, value_name = "IOU")]
+    vote_iou: Option<f64>,
     /// Draw the precision-recall curves of the AP pass into this PNG.
     #[arg(long)]
     pr_curve: Option<PathBuf>,
@@ -195,7 +219,9 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
                 threshold: a.ap_threshold,
                 all: AllConfig {
                     nms_iou: a.nms_iou,
-                    ..AllConfig::default()
+                    max_detections: a.max_detections,
+                    suppression: a.suppression,
+                    vote_iou: a.vote_iou,
                 },
             },
         },

@@ -57,6 +57,7 @@ use crate::network::activation::Transfer;
 use crate::training::calibration::{calibrate, Calibration};
 use crate::training::features::FeaturesConfig;
 use crate::training::train::TrainConfig;
+use crate::vision::detect::Suppression;
 use crate::vision::grid::{class_shapes, GridSearch};
 use crate::vision::localize::{extract_blocks, BlockBox, LocalizerConfig, Resample};
 use anyhow::{bail, Context, Result};
@@ -157,6 +158,14 @@ pub struct GridConfig {
     /// 0.5 and would each stay.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub nms_iou: Option<f64>,
+    /// What an overlap above `nms_iou` does in the AP pass: `"greedy"` (the box goes, the
+    /// default) or `"linear"` (Soft-NMS: its score decayed), [`crate::vision::detect`].
+    #[serde(default)]
+    pub suppression: Suppression,
+    /// Box voting in the AP pass: each kept box moved to the score-weighted mean of the
+    /// candidates overlapping it by at least this IoU; absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vote_iou: Option<f64>,
 }
 
 impl GridConfig {
@@ -165,12 +174,13 @@ impl GridConfig {
             && (1..=8).contains(&self.aspects)
             && self.stride > 0.0
             && self.stride <= 1.0
-            && self.nms_iou.is_none_or(|v| (0.0..=1.0).contains(&v));
+            && self.nms_iou.is_none_or(|v| (0.0..=1.0).contains(&v))
+            && self.vote_iou.is_none_or(|v| v > 0.0 && v <= 1.0);
         if !ok {
             return Err(Error::InvalidParameter(format!(
-                "grid: sizes and aspects must be 1 to 8, stride in (0, 1] and nms_iou in [0, 1], \
-                 got {}, {}, {} and {:?}",
-                self.sizes, self.aspects, self.stride, self.nms_iou
+                "grid: sizes and aspects must be 1 to 8, stride in (0, 1], nms_iou in [0, 1] and \
+                 vote_iou in (0, 1], got {}, {}, {}, {:?} and {:?}",
+                self.sizes, self.aspects, self.stride, self.nms_iou, self.vote_iou
             )));
         }
         Ok(())
@@ -178,11 +188,13 @@ impl GridConfig {
 }
 
 impl RealDetectorExperiment {
-    /// The AP pass' settings: the defaults, with `[grid] nms_iou` when given.
+    /// The AP pass' settings: the defaults, with `[grid]`'s suppression when given.
     fn ap_settings(&self) -> ApSettings {
         let mut ap = ApSettings::default();
-        if let Some(v) = self.grid.as_ref().and_then(|g| g.nms_iou) {
-            ap.all.nms_iou = v;
+        if let Some(g) = &self.grid {
+            ap.all.nms_iou = g.nms_iou.unwrap_or(ap.all.nms_iou);
+            ap.all.suppression = g.suppression;
+            ap.all.vote_iou = g.vote_iou;
         }
         ap
     }

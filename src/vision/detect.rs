@@ -6,12 +6,24 @@
 //! kept exceeds `nms_iou`. The kept boxes, in decreasing score, are cut to `max_detections`
 //! (COCO's evaluators read at most 100 per image).
 //!
+//! Two options ([`AllConfig`]):
+//! - **linear Soft-NMS** (`suppression = "linear"`): an overlapping box is not dropped but
+//!   its score decayed, `s_i ← s_i·(1 − IoU(b_i, M))` when `IoU(b_i, M) > nms_iou`, each time
+//!   a box `M` of its class is kept, the next kept the best decayed score; a box whose score
+//!   falls below the threshold goes (Bodla et al., *Soft-NMS*, ICCV 2017);
+//! - **box voting** (`vote_iou = v`): each kept box is moved to the score-weighted mean
+//!   `Σ s_j·b_j / Σ s_j` of the candidates of its class (suppressed ones too, with their
+//!   scores before any decay) whose IoU with it is at least `v`, rounded to pixels (Gidaris &
+//!   Komodakis, *Object detection via a multi-region & semantic segmentation-aware CNN
+//!   model*, ICCV 2015). Its score stays its own.
+//!
 //! With a grid ([`LocalizerConfig::grid`], [`crate::vision::grid`]) the blocks are those of
 //! the grid instead, each scored for the class of its shape alone, and `max_blocks` is unused.
 //!
 //! Reference: the greedy NMS of P. Felzenszwalb et al., *Object Detection with
 //! Discriminatively Trained Part-Based Models*, TPAMI 2010 (as in R-CNN and every evaluator
-//! since).
+//! since); N. Bodla et al., *Soft-NMS: Improving Object Detection With One Line of Code*,
+//! ICCV 2017; S. Gidaris, N. Komodakis, ICCV 2015 (box voting).
 
 use super::grid::GridSearch;
 use super::localize::{
@@ -36,10 +48,17 @@ use std::time::Instant;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AllConfig {
-    /// A box whose IoU with a better-scored box of its class exceeds this is dropped.
+    /// A box whose IoU with a better-scored box of its class exceeds this is dropped (or,
+    /// under linear Soft-NMS, its score decayed).
     pub nms_iou: f64,
     /// The most boxes returned.
     pub max_detections: usize,
+    /// What an overlap above `nms_iou` does to a box.
+    pub suppression: Suppression,
+    /// Box voting: each kept box moved to the score-weighted mean of its class' candidates
+    /// overlapping it by at least this IoU, in (0, 1]; `None`: boxes stay as found.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vote_iou: Option<f64>,
 }
 
 impl Default for AllConfig {
@@ -47,8 +66,21 @@ impl Default for AllConfig {
         Self {
             nms_iou: 0.5,
             max_detections: 100,
+            suppression: Suppression::Greedy,
+            vote_iou: None,
         }
     }
+}
+
+/// What an overlap with a kept box does to a box of its class (see the [module docs](self)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Suppression {
+    /// Dropped (greedy NMS).
+    #[default]
+    Greedy,
+    /// Its score times `1 − IoU` (linear Soft-NMS).
+    Linear,
 }
 
 impl AllConfig {
@@ -62,6 +94,11 @@ impl AllConfig {
         }
         if self.max_detections == 0 {
             return Err(Error::InvalidParameter("max_detections must be ≥ 1".into()));
+        }
+        if let Some(v) = self.vote_iou.filter(|v| !(*v > 0.0 && *v <= 1.0)) {
+            return Err(Error::InvalidParameter(format!(
+                "the box voting IoU must be in (0, 1], got {v}"
+            )));
         }
         Ok(())
     }
@@ -127,6 +164,101 @@ pub fn non_maximum_suppression(
         }
     }
     kept
+}
+
+impl std::str::FromStr for Suppression {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "greedy" => Ok(Self::Greedy),
+            "linear" => Ok(Self::Linear),
+            _ => Err(format!(
+                "unknown suppression '{s}' (expected greedy or linear)"
+            )),
+        }
+    }
+}
+
+/// The boxes kept of `candidates` under `all` (see the [module docs](self)), in decreasing
+/// score, at most `all.max_detections`; under linear Soft-NMS a box whose decayed score falls
+/// below `floor` goes.
+pub fn suppress(mut candidates: Vec<BoxScore>, all: &AllConfig, floor: f64) -> Vec<BoxScore> {
+    candidates.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut kept = match all.suppression {
+        Suppression::Greedy => {
+            non_maximum_suppression(candidates.clone(), all.nms_iou, all.max_detections)
+        }
+        Suppression::Linear => {
+            soft_suppression(&candidates, all.nms_iou, all.max_detections, floor)
+        }
+    };
+    if let Some(v) = all.vote_iou {
+        for k in &mut kept {
+            k.block = voted_block(&candidates, k, v);
+        }
+    }
+    kept
+}
+
+/// Linear Soft-NMS over `sorted` (in decreasing score), class by class; each class yields
+/// its boxes in decreasing decayed score, so its first `max` are all the cut can keep.
+fn soft_suppression(sorted: &[BoxScore], nms_iou: f64, max: usize, floor: f64) -> Vec<BoxScore> {
+    let classes = sorted.iter().map(|b| b.class + 1).max().unwrap_or(0);
+    let mut kept = vec![];
+    for class in 0..classes {
+        let mut left: Vec<BoxScore> = sorted
+            .iter()
+            .filter(|b| b.class == class)
+            .copied()
+            .collect();
+        for _ in 0..max {
+            // The best decayed score; ties to the earlier (better original) box.
+            let best = (0..left.len()).fold(None, |best: Option<usize>, i| match best {
+                Some(j) if left[j].score >= left[i].score => Some(j),
+                _ => Some(i),
+            });
+            let Some(m) = best.filter(|&m| left[m].score >= floor) else {
+                break;
+            };
+            let top = left.remove(m);
+            for b in &mut left {
+                let iou = b.block.iou(&top.block);
+                if iou > nms_iou {
+                    b.score *= 1.0 - iou;
+                }
+            }
+            kept.push(top);
+        }
+    }
+    kept.sort_by(|a, b| b.score.total_cmp(&a.score));
+    kept.truncate(max);
+    kept
+}
+
+/// The score-weighted mean of the candidates of `k`'s class overlapping its block by at
+/// least `vote_iou` (`k`'s own candidate among them), rounded to pixels.
+fn voted_block(candidates: &[BoxScore], k: &BoxScore, vote_iou: f64) -> BlockBox {
+    let (mut total, mut sum) = (0.0, [0.0f64; 4]);
+    for c in candidates.iter().filter(|c| c.class == k.class) {
+        if c.block.iou(&k.block) >= vote_iou {
+            let b = &c.block;
+            let coords = [b.x, b.y, b.w, b.h].map(f64::from);
+            for (s, v) in sum.iter_mut().zip(coords) {
+                *s += c.score * v;
+            }
+            total += c.score;
+        }
+    }
+    if total <= 0.0 {
+        return k.block;
+    }
+    let [x, y, w, h] = sum.map(|s| (s / total).round().max(0.0) as u32);
+    BlockBox {
+        x,
+        y,
+        w: w.max(1),
+        h: h.max(1),
+    }
 }
 
 /// Every object of `scene` (see the [module docs](self)). Errors as [`super::localize::localize`].
@@ -207,7 +339,7 @@ pub(super) fn search_all<F: Real>(
         tried += n;
     }
     let count = candidates.len();
-    let boxes = non_maximum_suppression(candidates, all.nms_iou, all.max_detections);
+    let boxes = suppress(candidates, all, cfg.threshold);
     Ok(AllDetections {
         boxes,
         candidates: count,
@@ -254,7 +386,7 @@ fn search_grid<F: Real>(
     }
     let count = candidates.len();
     Ok(AllDetections {
-        boxes: non_maximum_suppression(candidates, all.nms_iou, all.max_detections),
+        boxes: suppress(candidates, all, cfg.threshold),
         candidates: count,
         blocks_tried: blocks.len(),
         elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
@@ -357,6 +489,74 @@ mod tests {
         .is_err());
         assert!(AllConfig {
             max_detections: 0,
+            ..AllConfig::default()
+        }
+        .validate()
+        .is_err());
+    }
+
+    #[test]
+    fn linear_soft_nms_decays_overlapping_scores_instead_of_dropping_them() {
+        let all = AllConfig {
+            nms_iou: 0.3,
+            suppression: Suppression::Linear,
+            ..AllConfig::default()
+        };
+        // x = 2 overlaps x = 0 by IoU 2/3: 0.8·(1 − 2/3) = 0.2667, below x = 6 (IoU 1/4
+        // ≤ 0.3 with x = 0: undecayed 0.7), which decays it again; class 1 is untouched.
+        let kept = suppress(
+            vec![bs(2, 0, 0.8), bs(0, 0, 0.9), bs(6, 0, 0.7), bs(2, 1, 0.6)],
+            &all,
+            0.05,
+        );
+        let got: Vec<(u32, usize, f64)> =
+            kept.iter().map(|b| (b.block.x, b.class, b.score)).collect();
+        assert_eq!(got.len(), 4);
+        assert_eq!((got[0].0, got[1].0, got[2].0), (0, 6, 2));
+        assert_eq!(got[2].1, 1);
+        // x = 2 of class 0: decayed by x = 0 (IoU 2/3), then by x = 6 (IoU 60/140 = 3/7).
+        let decayed = 0.8 * (1.0 - 2.0 / 3.0) * (1.0 - 3.0 / 7.0);
+        assert!((got[3].2 - decayed).abs() < 1e-12, "{got:?}");
+        // Decayed below the floor: gone.
+        assert_eq!(
+            suppress(vec![bs(0, 0, 0.9), bs(2, 0, 0.8)], &all, 0.3).len(),
+            1
+        );
+        // Greedy drops x = 2 (IoU 2/3 > 0.3) but keeps x = 6 (1/4).
+        let greedy = AllConfig {
+            suppression: Suppression::Greedy,
+            ..all.clone()
+        };
+        let xs: Vec<u32> = suppress(
+            vec![bs(0, 0, 0.9), bs(2, 0, 0.8), bs(6, 0, 0.7)],
+            &greedy,
+            0.05,
+        )
+        .iter()
+        .map(|b| b.block.x)
+        .collect();
+        assert_eq!(xs, vec![0, 6]);
+    }
+
+    #[test]
+    fn box_voting_moves_a_kept_box_to_the_weighted_mean_of_its_neighbours() {
+        let all = AllConfig {
+            nms_iou: 0.3,
+            vote_iou: Some(0.5),
+            ..AllConfig::default()
+        };
+        // x = 0 (0.9) and x = 3 (0.3) overlap by IoU 7/13 ≥ 0.5: the kept box moves to
+        // x = (0.9·0 + 0.3·3)/1.2 = 0.75 → 1; x = 9 (IoU 1/19 with x = 0) and class 1 do not vote.
+        let kept = suppress(
+            vec![bs(0, 0, 0.9), bs(3, 0, 0.3), bs(9, 0, 0.2), bs(1, 1, 0.6)],
+            &all,
+            0.05,
+        );
+        let got: Vec<(u32, usize, f64)> =
+            kept.iter().map(|b| (b.block.x, b.class, b.score)).collect();
+        assert_eq!(got, vec![(1, 0, 0.9), (1, 1, 0.6), (9, 0, 0.2)]);
+        assert!(AllConfig {
+            vote_iou: Some(0.0),
             ..AllConfig::default()
         }
         .validate()
