@@ -1052,7 +1052,12 @@ fn a_feature_pyramid_has_the_same_bits_on_one_thread_and_on_three() {
             .build()
             .unwrap();
         pool.install(|| {
-            let p = FeaturePyramid::new(&f, &scene, &[2.0, 1.4, 1.0, 0.7, 0.5]).unwrap();
+            let p = FeaturePyramid::new(
+                &f,
+                bidirnet::vision::scene::Scene::Gray(&scene),
+                &[2.0, 1.4, 1.0, 0.7, 0.5],
+            )
+            .unwrap();
             p.pooled(&blocks).unwrap()
         })
     };
@@ -1178,4 +1183,93 @@ fn gray_conv(
         feature_std: Array1::from_elem(k * grid * grid, std),
     };
     ConvFeatures::new(geometry, parts).unwrap()
+}
+
+/// The photos of [`write_data_sets`] in colour: red boxes on a green ground of about the same
+/// luma (89.8 and 88.6), so that colour alone tells them apart.
+fn recolour_photos(data: &Path) {
+    for name in ["a.png", "b.png", "c.png"] {
+        let path = data.join("images/val").join(name);
+        let gray = image::open(&path).unwrap().to_luma8();
+        let colour = image::RgbImage::from_fn(gray.width(), gray.height(), |x, y| {
+            match gray.get_pixel(x, y)[0] {
+                255 => image::Rgb([200, 60, 60]),
+                _ => image::Rgb([60, 100, 60]),
+            }
+        });
+        colour.save(&path).unwrap();
+    }
+}
+
+/// Convolutional features learned on the blocks (4×4 patches, stride 2, 2×2 mean pooling).
+const TINY_CONV: &str = "[features]\nkind = \"conv\"\npatch_size = 4\nstride = 2\nfeatures = 8\n\
+    grid = 2\npooling = \"mean\"\nzca_epsilon = 0.1\ncontrast_epsilon = 0.01\npatches = 2000\n\
+    sparsity_target = 0.05\nsparsity_weight = 1.0\nweight_decay = 0.003\n\
+    [features.optimizer]\nkind = \"lbfgs\"\nmax_iterations = 40\n";
+
+#[test]
+fn a_colour_detector_learns_colour_patches_and_searches_the_photos_in_colour() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let data = d.join("data");
+    write_data_sets(&data);
+    recolour_photos(&data);
+    let grid = "[grid]\nsizes = 2\naspects = 1\nstride = 0.25\nnms_iou = 0.3\n\
+                suppression = \"linear\"\nvote_iou = 0.5\n";
+    let gray_text = tiny_detector_with("", &format!("{TINY_CONV}{grid}")).replace(
+        "min_object_side = 8\n",
+        "min_object_side = 8\ndecoder = \"purelin\"\n",
+    );
+    let colour_text = gray_text.replace("input_side = 8\n", "input_side = 8\ncolor = true\n");
+    assert_ne!(gray_text, colour_text);
+    let ap = |text: &str, out: &Path| {
+        let config = d.join("c.toml");
+        std::fs::write(&config, text).unwrap();
+        run_detector(&config, &data, out, &[]);
+        let val: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("val_0.json")).unwrap())
+                .unwrap();
+        assert_eq!(val["ap"]["all"]["suppression"], "linear", "{val}");
+        assert_eq!(val["ap"]["all"]["vote_iou"], 0.5, "{val}");
+        val["per_class"][0]["ap50"].as_f64().unwrap()
+    };
+    let colour = ap(&colour_text, &d.join("colour"));
+    let gray = ap(&gray_text, &d.join("gray"));
+    // The model learned 4×4×3 patches and says it reads colour scenes; the gray one neither.
+    let model = Model::<f32>::load(&d.join("colour/model")).unwrap();
+    assert_eq!(model.training["scene_color"], true);
+    assert_eq!(model.features.as_ref().unwrap().geometry.channels, 3);
+    assert_eq!(model.preprocessing.channels(), 3);
+    let plain = Model::<f32>::load(&d.join("gray/model")).unwrap();
+    assert!(plain.training.get("scene_color").is_none());
+    assert_eq!(plain.features.as_ref().unwrap().geometry.channels, 1);
+    // Colour finds the red boxes the gray photos hardly show.
+    assert!(
+        colour >= 0.6 && colour > gray + 0.2,
+        "AP colour {colour}, gray {gray}"
+    );
+    // Colour on pixels (no conv features) is refused before any work, and so is colour
+    // with the product photos, which are read gray.
+    let dense =
+        tiny_detector_with("", "").replace("input_side = 8\n", "input_side = 8\ncolor = true\n");
+    let products = colour_text.replace("[data]\n", "[data]\nproducts = \"images\"\n");
+    for (text, says) in [
+        (dense, "color = true needs convolutional"),
+        (products, "color = true reads the annotated photos only"),
+    ] {
+        let config = d.join("refused.toml");
+        std::fs::write(&config, text).unwrap();
+        let o = command()
+            .args(["detector", "--quiet", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(d.join("refused"))
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(says), "{e}");
+        assert!(!d.join("refused").exists());
+    }
 }

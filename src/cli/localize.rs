@@ -81,7 +81,7 @@ pub struct LocalizeArgs {
     /// Model directory (its input must be a square image).
     #[arg(long)]
     model: PathBuf,
-    /// The scene image (any format; converted to grayscale).
+    /// The scene image (any format; converted to grayscale, or read in colour by a model of colour scenes).
     #[arg(long)]
     image: PathBuf,
     /// The class to look for (default: any class).

@@ -19,7 +19,8 @@ use crate::data::annotations::{AnnotatedImage, Annotations};
 use crate::data::model_io::Model;
 use crate::eval::detection::{evaluate, ClassScore, Rect, TruthBox};
 use crate::experiments::localizer::{
-    any_input_side, background_class, model_localize, model_localize_all, spread, Spread,
+    any_input_side, background_class, model_localize, model_localize_all, model_scene,
+    reads_colour_scenes, spread, Spread,
 };
 use crate::figures::pr_curve_png;
 use crate::io::{write_json, write_png};
@@ -142,8 +143,8 @@ fn truths(model: &Model<f32>, img: &AnnotatedImage, background: Option<usize>) -
         .collect()
 }
 
-/// The scene in grayscale (and in colour when it is to be drawn), its size checked against
-/// the annotation.
+/// The scene in grayscale (and in colour when it is to be drawn or the model reads colour),
+/// its size checked against the annotation.
 fn load(img: &AnnotatedImage, colour: bool) -> Result<(image::GrayImage, Option<image::RgbImage>)> {
     let decoded = crate::data::decode_image(&img.file)?;
     if (decoded.width(), decoded.height()) != (img.width, img.height) {
@@ -190,14 +191,15 @@ pub fn bench_annotations(
     let (mut runs, mut truth_lists, mut found_lists, mut all_times) =
         (vec![], vec![], vec![], vec![]);
     for (i, img) in ann.images.iter().enumerate() {
-        let (gray, rgb) = load(img, annotated.is_some())?;
+        let (gray, rgb) = load(img, annotated.is_some() || reads_colour_scenes(model))?;
+        let pixels = model_scene(model, &gray, rgb.as_ref());
         let truth = truths(model, img, background);
         runs.extend(image_searches(
-            model, img, i, &gray, &truth, base, side, background, seed,
+            model, img, i, pixels, &truth, base, side, background, seed,
         )?);
         let all = model_localize_all(
             model,
-            &gray,
+            pixels,
             side,
             &all_cfg,
             &ap.all,
@@ -230,7 +232,7 @@ fn image_searches(
     model: &Model<f32>,
     img: &AnnotatedImage,
     i: usize,
-    gray: &image::GrayImage,
+    pixels: crate::vision::scene::Scene<'_>,
     truth: &[TruthBox],
     base: &LocalizerConfig,
     side: usize,
@@ -238,7 +240,7 @@ fn image_searches(
     seed: u64,
 ) -> Result<Vec<Search>> {
     let mut find =
-        |c: &LocalizerConfig, rng: &mut ChaCha8Rng| model_localize(model, gray, side, c, rng);
+        |c: &LocalizerConfig, rng: &mut ChaCha8Rng| model_localize(model, pixels, side, c, rng);
     let scene = Scene { img, i, truth };
     class_searches(model, &scene, base, background, seed, &mut find)
 }
@@ -314,9 +316,10 @@ pub fn annotated_searches(
         if truth.iter().all(|t| t.ignore) {
             continue;
         }
-        let (gray, _) = load(img, false)?;
+        let (gray, rgb) = load(img, reads_colour_scenes(model))?;
+        let pixels = model_scene(model, &gray, rgb.as_ref());
         let pyramid = match &model.features {
-            Some(f) => Some(scene_pyramid(f, &gray, base)?),
+            Some(f) => Some(scene_pyramid(f, pixels, base)?),
             None => None,
         };
         for (t, runs) in thresholds.iter().zip(&mut runs) {
@@ -327,7 +330,7 @@ pub fn annotated_searches(
             let mut find = |c: &LocalizerConfig, rng: &mut ChaCha8Rng| match &pyramid {
                 Some(p) => localize_in_pyramid(&model.network, p, gray.dimensions(), c, rng)
                     .map_err(anyhow::Error::from),
-                None => model_localize(model, &gray, side, c, rng),
+                None => model_localize(model, pixels, side, c, rng),
             };
             let scene = Scene {
                 img,

@@ -19,6 +19,7 @@ use crate::data::model_io::Model;
 use crate::data::Dataset;
 use crate::experiments::config::{at_least_one, in_range};
 use crate::vision::localize::{extract_blocks, sample_blocks, BlockBox, LocalizerConfig, Resample};
+use crate::vision::scene::{channels_last, scene_blocks as cut_blocks, Scene};
 use anyhow::{Context, Result};
 use image::GrayImage;
 use ndarray::{Array2, Axis};
@@ -27,7 +28,8 @@ use serde::{Deserialize, Serialize};
 
 /// A training scene and the boxes and classes of the objects it holds.
 pub struct LabelledScene<'a> {
-    pub image: &'a GrayImage,
+    /// Gray, or in colour for a detector of colour scenes.
+    pub image: Scene<'a>,
     pub objects: Vec<(BlockBox, usize)>,
     /// Boxes that are no positives (objects too small to learn from, crowd regions) but
     /// that background blocks must stay clear of as of the objects.
@@ -159,9 +161,11 @@ fn resized_objects(objects: &Dataset<f32>, side: usize) -> Result<Vec<f32>> {
     Ok(rows)
 }
 
-/// The detector's training set at `side×side`: `objects` (images of the object classes, unless
-/// `with_objects` is false) + the blocks of every scene, with one more class,
-/// [`super::localizer::BACKGROUND`], after the object classes.
+/// The detector's training set at `side×side` in `channels` channels (1, or 3 channels last,
+/// [`crate::vision::scene`]: a colour scene's planes, a gray one's value in each): `objects`
+/// (gray images of the object classes, unless `with_objects` is false) + the blocks of every
+/// scene, with one more class, [`super::localizer::BACKGROUND`], after the object classes.
+#[allow(clippy::too_many_arguments)]
 pub fn detector_dataset(
     objects: &Dataset<f32>,
     with_objects: bool,
@@ -169,17 +173,19 @@ pub fn detector_dataset(
     sampling: &BlockSampling,
     localizer: &LocalizerConfig,
     side: usize,
+    channels: usize,
     rng: &mut impl Rng,
 ) -> Result<Dataset<f32>> {
     let background = objects.n_classes();
     let (mut rows, mut labels) = if with_objects {
-        (resized_objects(objects, side)?, objects.labels.clone())
+        let gray = resized_objects(objects, side)?;
+        (channels_last(&[&gray], channels), objects.labels.clone())
     } else {
         (Vec::new(), Vec::new())
     };
     for scene in scenes {
         let (blocks, block_labels) = scene_blocks(scene, sampling, localizer, background, rng)?;
-        let cut = extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?;
+        let cut = cut_blocks(scene.image, &blocks, side, channels, Resample::Area)?;
         // Room for them reserved fallibly: past a --max-memory above the machine's memory,
         // an error, not an abort.
         rows.try_reserve(cut.len()).map_err(|_| {
@@ -195,7 +201,8 @@ pub fn detector_dataset(
     class_names.push(super::localizer::BACKGROUND.to_string());
     let n = labels.len();
     Ok(Dataset {
-        inputs: Array2::from_shape_vec((n, side * side), rows).context("detector rows")?,
+        inputs: Array2::from_shape_vec((n, side * side * channels), rows)
+            .context("detector rows")?,
         labels,
         class_names,
         image_size: Some((side, side)),
@@ -210,8 +217,8 @@ pub fn detector_dataset(
 ///   that object's class is below `cfg.threshold` (missed positives), labelled with it,
 ///
 /// the `cfg.per_scene` most confident mistakes of each kind are returned, as rows of
-/// `side×side` inputs (in the detector's channels: a gray block given to each channel for an
-/// RGB model) with their labels and the network's inputs for them. `background` is the
+/// `side×side` inputs (in the detector's channels: a colour scene's planes, or a gray block
+/// given to each channel for an RGB model) with their labels and the network's inputs for them. `background` is the
 /// background class; the scenes' blocks are drawn from `rng` scene after scene. A detector
 /// with convolutional features classifies the blocks' features.
 pub fn mine_hard_blocks(
@@ -230,12 +237,7 @@ pub fn mine_hard_blocks(
     for scene in scenes {
         let (w, h) = scene.image.dimensions();
         let blocks = sample_blocks(w, h, localizer, cfg.blocks_per_scene, rng)?;
-        let gray = extract_blocks::<f32>(scene.image, &blocks, side, Resample::Area)?;
-        let x = if channels == 1 {
-            gray
-        } else {
-            crate::vision::conv_blocks::gray_rows_as_channels(gray.view(), channels)
-        };
+        let x = cut_blocks(scene.image, &blocks, side, channels, Resample::Area)?;
         let inputs = detector.inputs(x.view());
         let p = detector.network.predict_proba(inputs.view());
         let (mut negatives, mut positives) = (Vec::new(), Vec::new());
@@ -389,7 +391,7 @@ mod tests {
             h: 50,
         };
         let scene = LabelledScene {
-            image: &image,
+            image: Scene::Gray(&image),
             objects: vec![(object, 1)],
             avoid: vec![],
         };

@@ -9,6 +9,7 @@ use crate::io::{write_json, write_png};
 use crate::vision::conv_blocks::{localize_all_conv, localize_conv};
 use crate::vision::detect::{localize_all, AllConfig, AllDetections};
 use crate::vision::localize::{annotate, localize, BlockBox, Detection, LocalizerConfig};
+use crate::vision::scene::Scene;
 use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -69,25 +70,48 @@ pub fn any_input_side(model: &Model<f32>, path: &Path) -> Result<usize> {
     Ok(w)
 }
 
-/// [`localize`] for a dense model, [`localize_conv`] for one with convolutional features.
+/// Whether `model` searches scenes in colour: a detector trained on the colour photos of its
+/// scenes (`detector`'s `color = true`, recorded as `training.scene_color`). Every other
+/// model reads them gray (an RGB model of borrowed features as R = G = B).
+pub fn reads_colour_scenes(model: &Model<f32>) -> bool {
+    model.training.get(SCENE_COLOR).and_then(|v| v.as_bool()) == Some(true)
+}
+
+/// The key of `training` that marks a model of colour scenes ([`reads_colour_scenes`]).
+pub const SCENE_COLOR: &str = "scene_color";
+
+/// The scene `model` searches in a photo decoded as `gray` and, when it was, `rgb`.
+pub fn model_scene<'a>(
+    model: &Model<f32>,
+    gray: &'a image::GrayImage,
+    rgb: Option<&'a image::RgbImage>,
+) -> Scene<'a> {
+    match rgb {
+        Some(c) if reads_colour_scenes(model) => Scene::Rgb(c),
+        _ => Scene::Gray(gray),
+    }
+}
+
+/// [`localize`] for a dense model (on the scene's gray), [`localize_conv`] for one with
+/// convolutional features.
 pub fn model_localize(
     model: &Model<f32>,
-    scene: &image::GrayImage,
+    scene: Scene<'_>,
     side: usize,
     cfg: &LocalizerConfig,
     rng: &mut ChaCha8Rng,
 ) -> Result<Detection> {
     Ok(match &model.features {
         Some(f) => localize_conv(&model.network, f, scene, cfg, rng)?,
-        None => localize(&model.network, scene, side, cfg, rng)?,
+        None => localize(&model.network, &scene.gray(), side, cfg, rng)?,
     })
 }
 
-/// [`localize_all`] for a dense model, [`localize_all_conv`] for one with convolutional
-/// features.
+/// [`localize_all`] for a dense model (on the scene's gray), [`localize_all_conv`] for one
+/// with convolutional features.
 pub fn model_localize_all(
     model: &Model<f32>,
-    scene: &image::GrayImage,
+    scene: Scene<'_>,
     side: usize,
     cfg: &LocalizerConfig,
     all: &AllConfig,
@@ -95,7 +119,7 @@ pub fn model_localize_all(
 ) -> Result<AllDetections> {
     Ok(match &model.features {
         Some(f) => localize_all_conv(&model.network, f, scene, cfg, all, rng)?,
-        None => localize_all(&model.network, scene, side, cfg, all, rng)?,
+        None => localize_all(&model.network, &scene.gray(), side, cfg, all, rng)?,
     })
 }
 
@@ -248,7 +272,7 @@ pub fn bench_scenes(
             let mut rng = ChaCha8Rng::seed_from_u64(
                 seed ^ ((s as u64) << 8 | o as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );
-            let det = model_localize(model, &scene, side, &cfg, &mut rng)?;
+            let det = model_localize(model, Scene::Gray(&scene), side, &cfg, &mut rng)?;
             let truth = object_box(obj);
             let iou = det.block.as_ref().map_or(0.0, |b| b.iou(&truth));
             if let Some(dir) = annotated {

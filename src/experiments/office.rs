@@ -11,6 +11,7 @@ use super::{check_compatible, figures, load_dataset, Observer, RunOptions};
 use crate::data::{split_per_class, Dataset};
 use crate::eval::metrics::EvalReport;
 use crate::io::{write_atomic, write_json};
+use crate::vision::scene::Scene;
 use anyhow::{bail, Context, Result};
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
@@ -439,7 +440,7 @@ fn labelled(scenes: &[synth::Scene]) -> Vec<LabelledScene<'_>> {
     scenes
         .iter()
         .map(|s| LabelledScene {
-            image: &s.image,
+            image: Scene::Gray(&s.image),
             objects: s.objects.iter().map(|o| (object_box(o), o.label)).collect(),
             avoid: vec![],
         })
@@ -479,6 +480,7 @@ fn run_detector(
         &sampling(cfg),
         &cfg.localizer,
         side,
+        1,
         &mut ChaCha8Rng::seed_from_u64(crop_seed),
     )?;
     // The scenes' pixels (1200 × 320 × 240 bytes) are needed again only to mine them.

@@ -3,7 +3,9 @@
 //! photos instead of generated scenes, and scored on held-out annotated photos with
 //! [`super::annotated::bench_annotations`] (the thesis' single-target search rate and VOC AP@0.5).
 //!
-//! The training set, at `input_side × input_side` pixels, gray:
+//! The training set, at `input_side × input_side` pixels, gray (with `color = true`, the
+//! photos' colour, three channels last, for convolutional features learned on colour
+//! patches, searched in colour: [`crate::vision::scene`]):
 //! - **positives**: whole product photos of the classes (`[data] products`, one folder per
 //!   class) and `crops_per_object` jittered crops of every box of a class in the training
 //!   annotations whose shorter side is at least `min_object_side` pixels (the others, and
@@ -45,6 +47,7 @@ use super::config::{check_quick_sizes, parse, Experiment};
 use super::detector::MiningConfig;
 use super::detector::{detector_dataset, mining_rounds, BlockSampling, LabelledScene};
 use super::front_end::{borrowed_config, FrontEnd, Prepared};
+use super::localizer::SCENE_COLOR;
 use super::trained::{save_trained, train_and_evaluate_with};
 use super::{Observer, RunOptions};
 use crate::data::annotations::{
@@ -60,6 +63,7 @@ use crate::training::train::TrainConfig;
 use crate::vision::detect::Suppression;
 use crate::vision::grid::{class_shapes, GridSearch};
 use crate::vision::localize::{extract_blocks, BlockBox, LocalizerConfig, Resample};
+use crate::vision::scene::{channels_last, Scene};
 use anyhow::{bail, Context, Result};
 use image::GrayImage;
 use ndarray::{Array2, Axis};
@@ -87,6 +91,12 @@ pub struct RealDetectorExperiment {
     pub class_map: BTreeMap<String, String>,
     /// Blocks and product photos are resized to `input_side × input_side`.
     pub input_side: usize,
+    /// Train on the photos' colour (RGB, channels last) and search them in colour; the
+    /// model records it (`training.scene_color`). Needs convolutional features (learned
+    /// here, or borrowed RGB ones) and photos only (no `[data] products` or `rooms`, which
+    /// are read gray). Absent: gray.
+    #[serde(default)]
+    pub color: bool,
     /// The decoder of the network's auto-encoders; absent: `[network]`'s.
     #[serde(default)]
     pub decoder: Option<Transfer>,
@@ -407,6 +417,18 @@ impl Experiment for RealDetectorExperiment {
             }
             _ => {}
         }
+        if self.color && self.features.is_dense() {
+            return bad(
+                "color = true needs convolutional features ([features] kind = \"conv\" or from)"
+                    .into(),
+            );
+        }
+        if self.color && (self.data.products.is_some() || self.data.rooms.is_some()) {
+            return bad(
+                "color = true reads the annotated photos only: [data] products and rooms are gray"
+                    .into(),
+            );
+        }
         if self.input_side < 8 || self.input_side > 256 {
             return bad(format!(
                 "input_side must be 8 to 256, got {}",
@@ -566,10 +588,26 @@ pub struct ValSummary {
     pub summary: String,
 }
 
-/// One annotation source read, renamed to the detector's classes and decoded to gray.
+/// A training photo decoded: gray, or in colour with `color = true`.
+enum Pixels {
+    Gray(GrayImage),
+    Rgb(image::RgbImage),
+}
+
+impl Pixels {
+    fn scene(&self) -> Scene<'_> {
+        match self {
+            Pixels::Gray(g) => Scene::Gray(g),
+            Pixels::Rgb(c) => Scene::Rgb(c),
+        }
+    }
+}
+
+/// One annotation source read, renamed to the detector's classes and decoded (gray, or in
+/// colour).
 struct Photos {
     annotations: Annotations,
-    gray: Vec<GrayImage>,
+    pixels: Vec<Pixels>,
 }
 
 fn read_source(
@@ -592,25 +630,31 @@ fn read_source(
     if let Some(n) = max_images {
         annotations.images.truncate(n);
     }
-    let gray = (annotations.images.iter())
-        .map(decode_gray)
+    let pixels = (annotations.images.iter())
+        .map(|img| decode(img, exp.color))
         .collect::<Result<Vec<_>>>()?;
-    Ok(Photos { annotations, gray })
+    Ok(Photos {
+        annotations,
+        pixels,
+    })
 }
 
-fn decode_gray(img: &AnnotatedImage) -> Result<GrayImage> {
-    let g = crate::data::decode_image(&img.file)?.to_luma8();
-    if g.dimensions() != (img.width, img.height) {
+fn decode(img: &AnnotatedImage, colour: bool) -> Result<Pixels> {
+    let decoded = crate::data::decode_image(&img.file)?;
+    if (decoded.width(), decoded.height()) != (img.width, img.height) {
         bail!(
             "{}: the image is {}×{}, the annotation says {}×{}",
             img.file.display(),
-            g.width(),
-            g.height(),
+            decoded.width(),
+            decoded.height(),
             img.width,
             img.height
         );
     }
-    Ok(g)
+    Ok(match colour {
+        true => Pixels::Rgb(decoded.to_rgb8()),
+        false => Pixels::Gray(decoded.to_luma8()),
+    })
 }
 
 /// A box in whole pixels, inside the `w×h` image (at least one pixel).
@@ -629,16 +673,18 @@ fn pixel_box(b: &crate::data::annotations::LabeledBox, w: u32, h: u32) -> BlockB
 /// keep clear of (too small, crowd).
 fn labelled<'a>(
     img: &AnnotatedImage,
-    gray: &'a GrayImage,
+    pixels: &'a Pixels,
     classes: &[String],
     min_side: u32,
 ) -> LabelledScene<'a> {
+    let image = pixels.scene();
+    let (w, h) = image.dimensions();
     let (mut objects, mut avoid) = (vec![], vec![]);
     for b in &img.boxes {
         let Some(class) = classes.iter().position(|c| norm(c) == norm(&b.class)) else {
             continue;
         };
-        let pb = pixel_box(b, gray.width(), gray.height());
+        let pb = pixel_box(b, w, h);
         if b.ignore || pb.w.min(pb.h) < min_side {
             avoid.push(pb);
         } else {
@@ -646,7 +692,7 @@ fn labelled<'a>(
         }
     }
     LabelledScene {
-        image: gray,
+        image,
         objects,
         avoid,
     }
@@ -839,7 +885,7 @@ fn run_into(
     let mut localizer = exp.localizer.clone();
     localizer.aspect_ratios = aspect_ratios(&train, exp);
     let all_scenes: Vec<LabelledScene> = (train.iter())
-        .flat_map(|p| p.annotations.images.iter().zip(&p.gray))
+        .flat_map(|p| p.annotations.images.iter().zip(&p.pixels))
         .map(|(img, g)| labelled(img, g, &exp.classes, exp.min_object_side))
         .collect();
     localizer.grid = exp
@@ -869,7 +915,13 @@ fn run_into(
         calibration_scenes.len()
     ));
     let features = Prepared::load(&exp.features)?;
-    let channels = features.borrowed_channels().unwrap_or(1);
+    let channels = features.borrowed_channels().unwrap_or(scene_channels(exp));
+    if channels != scene_channels(exp) && exp.color {
+        bail!(
+            "{}: color = true needs RGB features; the borrowed ones read {channels} channel(s)",
+            config_origin.display()
+        );
+    }
     let mut data_set = with_channels(data_set, channels);
     let network = exp.trained_network();
     let ck = NetworkCheckpoints {
@@ -931,6 +983,9 @@ fn run_into(
     };
     if let Some(g) = &localizer.grid {
         trained.model.training["grid"] = serde_json::to_value(g)?;
+    }
+    if exp.color {
+        trained.model.training[SCENE_COLOR] = true.into();
     }
     save_trained(&trained, &out.join("model"), "detector")?;
     let (thresholds, chosen, val) = choose_and_report(
@@ -1128,14 +1183,17 @@ fn training_set(
     let sampling = exp.sampling.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let side = exp.input_side;
-    let mut set = detector_dataset(objects, true, scenes, &sampling, localizer, side, &mut rng)?;
+    let c = scene_channels(exp);
+    let mut set = detector_dataset(
+        objects, true, scenes, &sampling, localizer, side, c, &mut rng,
+    )?;
     // More background blocks (no product photos) of `extra` scenes, appended to the set.
     let append_background = |set: &mut Dataset<f32>,
                              extra: &[LabelledScene],
                              sampling: &BlockSampling,
                              rng: &mut ChaCha8Rng|
      -> Result<()> {
-        let more = detector_dataset(objects, false, extra, sampling, localizer, side, rng)?;
+        let more = detector_dataset(objects, false, extra, sampling, localizer, side, c, rng)?;
         set.inputs.append(Axis(0), more.inputs.view())?;
         set.labels.extend(more.labels);
         Ok(())
@@ -1220,7 +1278,11 @@ fn check_blocks_memory(
         ("[mining]", mined),
     ];
     let rows = parts.iter().fold(0u64, |a, (_, r)| a.saturating_add(*r));
-    let channels = if exp.features.from.is_some() { 3 } else { 1 };
+    let channels = if exp.color || exp.features.from.is_some() {
+        3
+    } else {
+        1
+    };
     let row_bytes = n(exp.input_side)
         .saturating_mul(n(exp.input_side))
         .saturating_mul(channels * 4);
@@ -1265,7 +1327,7 @@ fn same_scene<'a>(s: &LabelledScene<'a>) -> LabelledScene<'a> {
 fn empty_scenes(rooms: &[GrayImage]) -> Vec<LabelledScene<'_>> {
     (rooms.iter())
         .map(|image| LabelledScene {
-            image,
+            image: Scene::Gray(image),
             objects: vec![],
             avoid: vec![],
         })
@@ -1275,7 +1337,7 @@ fn empty_scenes(rooms: &[GrayImage]) -> Vec<LabelledScene<'_>> {
 /// The training photos less a `share` of them drawn with `seed` (at least one, never all),
 /// and those held out, as one annotation set (`[data] val_share`).
 fn hold_out(train: Vec<Photos>, share: f64, seed: u64) -> (Vec<Photos>, Annotations) {
-    let n: usize = train.iter().map(|p| p.gray.len()).sum();
+    let n: usize = train.iter().map(|p| p.pixels.len()).sum();
     let held = ((share * n as f64).round() as usize).clamp(1, n.saturating_sub(1).max(1));
     let mut order: Vec<usize> = (0..n).collect();
     rand::seq::SliceRandom::shuffle(&mut order[..], &mut ChaCha8Rng::seed_from_u64(seed));
@@ -1294,13 +1356,13 @@ fn hold_out(train: Vec<Photos>, share: f64, seed: u64) -> (Vec<Photos>, Annotati
     let mut flags = out.into_iter();
     let kept = (train.into_iter())
         .map(|p| {
-            let (mut images, mut gray) = (vec![], vec![]);
-            for (img, g) in p.annotations.images.into_iter().zip(p.gray) {
+            let (mut images, mut pixels) = (vec![], vec![]);
+            for (img, g) in p.annotations.images.into_iter().zip(p.pixels) {
                 match flags.next() == Some(true) {
                     true => val.images.push(img),
                     false => {
                         images.push(img);
-                        gray.push(g);
+                        pixels.push(g);
                     }
                 }
             }
@@ -1308,7 +1370,10 @@ fn hold_out(train: Vec<Photos>, share: f64, seed: u64) -> (Vec<Photos>, Annotati
                 images,
                 ..p.annotations
             };
-            Photos { annotations, gray }
+            Photos {
+                annotations,
+                pixels,
+            }
         })
         .collect();
     (kept, val)
@@ -1343,13 +1408,30 @@ fn split_for_calibration<'a>(
     (kept, calibration)
 }
 
-/// The gray `data` with each pixel given to `channels` channels (channels last).
+/// The channels of the training blocks as cut from the photos: 3 with `color`, else 1.
+fn scene_channels(exp: &RealDetectorExperiment) -> usize {
+    if exp.color {
+        3
+    } else {
+        1
+    }
+}
+
+/// The gray `data` with each pixel given to `channels` channels (channels last); `data`
+/// itself when it has them.
 fn with_channels(data: Dataset<f32>, channels: usize) -> Dataset<f32> {
-    if channels == 1 {
+    if data.channels() == channels {
         return data;
     }
     Dataset {
-        inputs: crate::vision::conv_blocks::gray_rows_as_channels(data.inputs.view(), channels),
+        inputs: Array2::from_shape_vec(
+            (data.len(), data.n_features() * channels),
+            channels_last(
+                &[data.inputs.as_slice().expect("a standard matrix")],
+                channels,
+            ),
+        )
+        .expect("the gray rows' size times the channels"),
         ..data
     }
 }
@@ -1363,10 +1445,11 @@ fn class_counts(set: &Dataset<f32>) -> BTreeMap<String, usize> {
 }
 
 /// Appends the `[augment]` views of every positive (every row not of the last class,
-/// background) of the gray `side×side` `set`: its mirror image, then `a.crops` random
+/// background) of the `side×side` `set` (every channel alike): its mirror image, then `a.crops` random
 /// crops, image after image; draws from `seed`.
 fn augment_positives(set: &mut Dataset<f32>, a: &Augmentation, seed: u64) -> Result<()> {
     let (side, _) = set.image_size.context("the detector's rows are images")?;
+    let channels = set.channels();
     let background = set.n_classes() - 1;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut rows, mut labels) = (Vec::new(), Vec::new());
@@ -1374,24 +1457,38 @@ fn augment_positives(set: &mut Dataset<f32>, a: &Augmentation, seed: u64) -> Res
         if label == background {
             continue;
         }
-        let pixels = row
-            .iter()
-            .map(|&v| (v * 255.0).round().clamp(0.0, 255.0) as u8);
-        let img = GrayImage::from_vec(side as u32, side as u32, pixels.collect())
-            .context("a positive's row")?;
-        if a.flips {
-            let flipped = image::imageops::flip_horizontal(&img);
-            rows.extend(flipped.as_raw().iter().map(|&v| f32::from(v) / 255.0));
-            labels.push(label);
-        }
+        let planes = (0..channels)
+            .map(|k| {
+                let pixels = row.iter().skip(k).step_by(channels);
+                let bytes = pixels.map(|&v| (v * 255.0).round().clamp(0.0, 255.0) as u8);
+                GrayImage::from_vec(side as u32, side as u32, bytes.collect())
+                    .context("a positive's row")
+            })
+            .collect::<Result<Vec<_>>>()?;
         let blocks: Vec<BlockBox> = (0..a.crops)
             .map(|_| random_crop(side as u32, a.crop_fraction, &mut rng))
             .collect();
-        let crops = extract_blocks::<f32>(&img, &blocks, side, Resample::Area)?;
-        rows.extend(crops.iter().copied());
-        labels.extend(std::iter::repeat_n(label, blocks.len()));
+        let mut views = vec![vec![]; channels];
+        for (plane, views) in planes.iter().zip(&mut views) {
+            if a.flips {
+                let flipped = image::imageops::flip_horizontal(plane);
+                let v = flipped.as_raw().iter().map(|&v| f32::from(v) / 255.0);
+                views.push(Array2::from_shape_vec((1, side * side), v.collect())?);
+            }
+            views.push(extract_blocks::<f32>(plane, &blocks, side, Resample::Area)?);
+        }
+        let views = (views.iter())
+            .map(|v| ndarray::concatenate(Axis(0), &v.iter().map(|m| m.view()).collect::<Vec<_>>()))
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        let n = views[0].nrows();
+        let views: Vec<&[f32]> = views
+            .iter()
+            .map(|v| v.as_slice().expect("a standard matrix"))
+            .collect();
+        rows.extend(channels_last(&views, channels));
+        labels.extend(std::iter::repeat_n(label, n));
     }
-    let extra = Array2::from_shape_vec((labels.len(), side * side), rows)?;
+    let extra = Array2::from_shape_vec((labels.len(), side * side * channels), rows)?;
     set.inputs.append(Axis(0), extra.view())?;
     set.labels.extend(labels);
     Ok(())
@@ -1433,6 +1530,7 @@ fn calibrate_detector(
         &exp.sampling,
         localizer,
         exp.input_side,
+        scene_channels(exp),
         &mut rng,
     )?;
     let set = with_channels(set, model.preprocessing.channels());

@@ -643,7 +643,7 @@ fn train_detector(
         .iter()
         .filter(|&&r| !rooms[r].objects.iter().any(|o| detectable.contains(o)))
         .map(|&r| LabelledScene {
-            image: &rooms[r].search_image,
+            image: crate::vision::scene::Scene::Gray(&rooms[r].search_image),
             objects: Vec::new(),
             avoid: Vec::new(),
         })
@@ -667,6 +667,7 @@ fn train_detector(
         &sampling,
         &exp.detector.localizer,
         side,
+        1,
         &mut ChaCha8Rng::seed_from_u64(seeds.0),
     )?;
     let trained = train_and_evaluate(

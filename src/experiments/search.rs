@@ -10,7 +10,7 @@
 use super::annotated::{annotated_summary, bench_annotations, write_annotated_bench, ApSettings};
 use super::localizer::{
     any_input_side, background_class, background_warning, bench_scenes, bench_summary, class_index,
-    load_scene, model_localize, model_localize_all, write_bench, BACKGROUND,
+    model_localize, model_localize_all, model_scene, reads_colour_scenes, write_bench, BACKGROUND,
 };
 use super::self_taught::{check_borrowed_from, features_used, FeaturesUsed};
 use super::Observer;
@@ -188,9 +188,11 @@ pub fn localize_photo(s: &PhotoSearch, obs: &mut dyn Observer) -> Result<String>
     if let Some(all) = &s.all {
         return localize_every_object(s, &model, side, &cfg, all, obs);
     }
-    let scene = load_scene(&s.image)?;
+    let decoded = crate::data::decode_image(&s.image)?;
+    let (scene, rgb) = (decoded.to_luma8(), colour_of(&model, &decoded));
     let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
-    let det = model_localize(&model, &scene, side, &cfg, &mut rng)?;
+    let pixels = model_scene(&model, &scene, rgb.as_ref());
+    let det = model_localize(&model, pixels, side, &cfg, &mut rng)?;
     // Once the search has run: an error before it stays the one line on stderr.
     if let Some(w) = background_warning(&model, &s.model) {
         obs.warning(&w);
@@ -216,6 +218,11 @@ pub fn localize_photo(s: &PhotoSearch, obs: &mut dyn Observer) -> Result<String>
     Ok(line)
 }
 
+/// The photo in colour, for a model that searches colour scenes.
+fn colour_of(model: &Model<f32>, decoded: &image::DynamicImage) -> Option<image::RgbImage> {
+    reads_colour_scenes(model).then(|| decoded.to_rgb8())
+}
+
 /// The boxes `localize --all` lists on standard output (`--json` has them all).
 const SHOWN: usize = 20;
 
@@ -229,8 +236,10 @@ fn localize_every_object(
     obs: &mut dyn Observer,
 ) -> Result<String> {
     let decoded = crate::data::decode_image(&s.image)?;
+    let (gray, rgb) = (decoded.to_luma8(), colour_of(model, &decoded));
     let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
-    let found = model_localize_all(model, &decoded.to_luma8(), side, cfg, all, &mut rng)?;
+    let pixels = model_scene(model, &gray, rgb.as_ref());
+    let found = model_localize_all(model, pixels, side, cfg, all, &mut rng)?;
     if let Some(w) = background_warning(model, &s.model) {
         obs.warning(&w);
     }

@@ -34,10 +34,10 @@
 //! mean over its own cell, the sum the training crop would give (exact for an aligned `S×S`
 //! block, as the mean is).
 //!
-//! **Colour models on gray scenes.** A model of 3-channel (RGB) features searches the gray
-//! scene as a colour image with R = G = B: each level's gray pixel is given to all three
-//! channels (channels last), as the detector's training blocks are
-//! ([`gray_rows_as_channels`]).
+//! **Colour.** A model of 3-channel (RGB) features searches a colour scene plane by plane
+//! (each level resized from each plane's summed-area table, channels last), and a gray scene
+//! as a colour image with R = G = B: each level's gray pixel is given to all three channels,
+//! as the detector's training blocks are ([`crate::vision::scene`]).
 
 use crate::error::{Error, Result};
 use crate::network::conv::{band_rows, cells, standardize_row, ConvFeatures, Pooling};
@@ -47,7 +47,7 @@ use crate::vision::localize::{
     area_resample, check_product_memory, check_target, search, BlockBox, Detection, Integral,
     LocalizerConfig,
 };
-use image::GrayImage;
+use crate::vision::scene::{channels_last, Scene};
 use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis};
 use rand::Rng;
 use rayon::prelude::*;
@@ -86,7 +86,7 @@ fn check_conv(
 /// block to `S` down to the one that brings the scene's shorter side to `S`.
 pub fn scene_pyramid<'a>(
     features: &'a ConvFeatures,
-    scene: &GrayImage,
+    scene: Scene<'_>,
     cfg: &LocalizerConfig,
 ) -> Result<FeaturePyramid<'a>> {
     let (w, h) = scene.dimensions();
@@ -98,7 +98,7 @@ pub fn scene_pyramid<'a>(
 /// The pyramid of `scene` at `scales`, its memory checked against the limit first.
 fn checked_pyramid<'a>(
     features: &'a ConvFeatures,
-    scene: &GrayImage,
+    scene: Scene<'_>,
     scales: &[f64],
 ) -> Result<FeaturePyramid<'a>> {
     let (w, h) = scene.dimensions();
@@ -121,7 +121,7 @@ pub const GRID_LEVEL_RATIO: f64 = 1.189_207_115_002_721;
 /// within [`GRID_LEVEL_RATIO`] of the last one kept (a block is read at the nearest level).
 pub fn grid_pyramid<'a>(
     features: &'a ConvFeatures,
-    scene: &GrayImage,
+    scene: Scene<'_>,
     sides: &[f64],
 ) -> Result<FeaturePyramid<'a>> {
     let scales = grid_scales(features.geometry.image_width, sides);
@@ -145,7 +145,7 @@ pub fn grid_scales(input_side: usize, sides: &[f64]) -> Vec<f64> {
 }
 
 /// The bytes a scene's pyramid holds ([`FeaturePyramid::new`]): the scene's integral image
-/// (8 bytes a pixel), every level's integral images of its K maps (8 bytes a position and
+/// (8 bytes a pixel; one a plane for a colour model), every level's integral images of its K maps (8 bytes a position and
 /// map), and the levels' pixels and one band of map rows' patches (d values each), filter
 /// responses and maps, in f32, all of them at once (the levels are computed in parallel).
 pub fn pyramid_bytes(features: &ConvFeatures, (w, h): (u32, u32), scales: &[f64]) -> u64 {
@@ -154,16 +154,22 @@ pub fn pyramid_bytes(features: &ConvFeatures, (w, h): (u32, u32), scales: &[f64]
     let k = features.n_maps() as u64;
     let per_position = (g.patch_len() + features.n_filters()) as u64 + k;
     let steps = |n: u64| if n < p { 0 } else { (n - p) / stride + 1 };
+    // A colour model: a summed-area table a plane, and each level's planes and their
+    // channels-last image.
+    let c = g.channels as u64;
     let scene = (u64::from(w) + 1)
         .saturating_mul(u64::from(h) + 1)
-        .saturating_mul(8);
+        .saturating_mul(8 * c);
+    let pixel_copies = if c > 1 { 2 * c } else { 1 };
     let (mut held, mut working) = (0u64, 0u64);
     for &scale in scales {
         let (lw, lh) = level_size((w, h), scale);
         let (rows, cols) = (steps(lh.into()), steps(lw.into()));
         let table = (rows + 1).saturating_mul(cols + 1).saturating_mul(k);
         held = held.saturating_add(table.saturating_mul(8));
-        let pixels = u64::from(lw).saturating_mul(lh.into());
+        let pixels = u64::from(lw)
+            .saturating_mul(lh.into())
+            .saturating_mul(pixel_copies);
         let (mh, mw) = (rows.max(1) as usize, cols as usize);
         let band = (band_rows(mw, features.n_filters(), mh) as u64).min(rows);
         let band = band.saturating_mul(cols);
@@ -185,7 +191,7 @@ fn level_size((w, h): (u32, u32), scale: f64) -> (u32, u32) {
 pub fn localize_conv(
     net: &StackedNetwork<f32>,
     features: &ConvFeatures,
-    scene: &GrayImage,
+    scene: Scene<'_>,
     cfg: &LocalizerConfig,
     rng: &mut impl Rng,
 ) -> Result<Detection> {
@@ -216,7 +222,7 @@ pub fn localize_in_pyramid(
 pub fn localize_all_conv(
     net: &StackedNetwork<f32>,
     features: &ConvFeatures,
-    scene: &GrayImage,
+    scene: Scene<'_>,
     cfg: &LocalizerConfig,
     all: &AllConfig,
     rng: &mut impl Rng,
@@ -273,8 +279,8 @@ pub fn pyramid_scales(
 }
 
 impl<'a> FeaturePyramid<'a> {
-    /// Computes the maps of `scene` at every scale of `scales`, for a gray model.
-    pub fn new(features: &'a ConvFeatures, scene: &GrayImage, scales: &[f64]) -> Result<Self> {
+    /// Computes the maps of `scene` at every scale of `scales`, for a gray or RGB model ([`Scene::planes`]).
+    pub fn new(features: &'a ConvFeatures, scene: Scene<'_>, scales: &[f64]) -> Result<Self> {
         let g = &features.geometry;
         if g.channels != 1 && g.channels != 3 {
             return Err(Error::InvalidParameter(format!(
@@ -287,13 +293,16 @@ impl<'a> FeaturePyramid<'a> {
                 "integral-image block features need mean or sum pooling (max pooling has no integral image)".into(),
             ));
         }
-        let integral = Integral::new(scene)?;
+        let integrals = (scene.planes(g.channels)?.iter())
+            .map(|p| Integral::new(p))
+            .collect::<Result<Vec<_>>>()?;
+        let size = scene.dimensions();
         // Each level depends on the scene alone: the same bits on every thread count. In
         // parallel, the serial parts of a level (patches, encoder, integral images: most of
         // a grid search's time) overlap another level's.
         let levels = scales
             .par_iter()
-            .map(|&scale| level(features, scene, &integral, scale))
+            .map(|&scale| level(features, size, &integrals, scale))
             .collect::<Result<Vec<_>>>()?;
         let cell_weights = match g.pooling {
             Pooling::Sum => crop_cell_counts(features),
@@ -363,15 +372,16 @@ impl<'a> FeaturePyramid<'a> {
     }
 }
 
-/// One level: the scene resized by `scale`, its maps, their integral images.
+/// One level: the scene of `size` (its planes' summed-area tables `integrals`) resized by
+/// `scale`, its maps, their integral images.
 fn level(
     features: &ConvFeatures,
-    scene: &GrayImage,
-    integral: &Integral,
+    size: (u32, u32),
+    integrals: &[Integral],
     scale: f64,
 ) -> Result<Level> {
     let g = &features.geometry;
-    let (w, h) = level_size(scene.dimensions(), scale);
+    let (w, h) = level_size(size, scale);
     let mut geometry = g.clone();
     geometry.image_height = h as usize;
     geometry.image_width = w as usize;
@@ -389,14 +399,20 @@ fn level(
     let whole = BlockBox {
         x: 0,
         y: 0,
-        w: scene.width(),
-        h: scene.height(),
+        w: size.0,
+        h: size.1,
     };
-    let mut pixels = vec![0.0f32; (w * h) as usize];
-    area_resample(integral, &whole, (w as usize, h as usize), &mut pixels);
-    let pixels = gray_as_channels(&pixels, g.channels); // (h, w, channels)
-                                                        // The maps a band of rows at a time into the integral images: the level's patches and
-                                                        // maps are never held whole.
+    let planes: Vec<Vec<f32>> = (integrals.iter())
+        .map(|integral| {
+            let mut pixels = vec![0.0f32; (w * h) as usize];
+            area_resample(integral, &whole, (w as usize, h as usize), &mut pixels);
+            pixels
+        })
+        .collect();
+    let planes: Vec<&[f32]> = planes.iter().map(Vec::as_slice).collect();
+    let pixels = channels_last(&planes, g.channels); // (h, w, channels)
+                                                     // The maps a band of rows at a time into the integral images: the level's patches and
+                                                     // maps are never held whole.
     let mut tables = vec![0.0f64; (rows + 1) * (cols + 1) * k];
     huge_pages(&mut tables);
     at_level.for_each_map_band(ArrayView1::from(&pixels[..]), |y0, maps| {
@@ -408,31 +424,6 @@ fn level(
         cols,
         integral: tables,
     })
-}
-
-/// Gray pixels as an image of `channels` channels (channels last, each channel the gray
-/// value): a gray scene as a colour model reads it.
-fn gray_as_channels(gray: &[f32], channels: usize) -> Vec<f32> {
-    if channels == 1 {
-        return gray.to_vec();
-    }
-    gray.iter()
-        .flat_map(|&v| std::iter::repeat_n(v, channels))
-        .collect()
-}
-
-/// Gray image rows `(n, S²)` as rows of `channels` channels `(n, S²·channels)`, channels
-/// last (R = G = B): the detector's training blocks for a colour model that searches gray
-/// scenes.
-pub fn gray_rows_as_channels(rows: ndarray::ArrayView2<f32>, channels: usize) -> Array2<f32> {
-    let mut out = Array2::zeros((rows.nrows(), rows.ncols() * channels));
-    for (mut o, r) in out.rows_mut().into_iter().zip(rows.rows()) {
-        for (j, &v) in r.iter().enumerate() {
-            o.slice_mut(ndarray::s![j * channels..(j + 1) * channels])
-                .fill(v);
-        }
-    }
-    out
 }
 
 /// `n_c`, the positions of each cell of the `S×S` crop (row-major over the g×g cells): what
@@ -548,7 +539,7 @@ fn pool_block(
 mod tests {
     use super::*;
     use crate::network::conv::{ConvGeometry, ConvParts};
-    use image::Luma;
+    use image::{GrayImage, Luma};
     use ndarray::Array2;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -601,7 +592,7 @@ mod tests {
     fn an_aligned_block_of_the_input_size_gives_the_crops_own_features() {
         let f = features(1);
         let scene = scene(2);
-        let pyramid = FeaturePyramid::new(&f, &scene, &[1.0]).unwrap();
+        let pyramid = FeaturePyramid::new(&f, Scene::Gray(&scene), &[1.0]).unwrap();
         // Blocks of exactly 24×24 at even (stride-aligned) positions.
         let blocks =
             [(0, 0), (10, 4), (72, 46), (30, 20)].map(|(x, y)| BlockBox { x, y, w: 24, h: 24 });
@@ -651,7 +642,7 @@ mod tests {
         };
         let f = ConvFeatures::new(geometry, parts).unwrap();
         let scene = scene(12);
-        let pyramid = FeaturePyramid::new(&f, &scene, &[1.0]).unwrap();
+        let pyramid = FeaturePyramid::new(&f, Scene::Gray(&scene), &[1.0]).unwrap();
         let blocks = [(0, 0), (12, 6), (72, 46)].map(|(x, y)| BlockBox { x, y, w: 24, h: 24 });
         let got = pyramid.pooled(&blocks).unwrap();
         let gray: Vec<f32> = (blocks.iter())
@@ -661,7 +652,8 @@ mod tests {
             })
             .collect();
         let gray = Array2::from_shape_vec((3, 576), gray).unwrap();
-        let rgb = gray_rows_as_channels(gray.view(), 3);
+        let rgb = channels_last(&[gray.as_slice().unwrap()], 3);
+        let rgb = Array2::from_shape_vec((3, 576 * 3), rgb).unwrap();
         assert_eq!(rgb.ncols(), 576 * 3);
         assert_eq!(
             rgb.row(0).iter().take(3).collect::<Vec<_>>(),
@@ -677,18 +669,40 @@ mod tests {
             scale > 0.1 && err < 1e-5 * scale.max(1.0),
             "max |integral − direct| = {err}"
         );
+        // A colour scene: each channel its own plane, the crop's colour pixels channels last.
+        let planes = [scene.clone(), self::scene(13), self::scene(14)];
+        let colour = image::RgbImage::from_fn(97, 70, |x, y| {
+            image::Rgb(planes.clone().map(|p| p.get_pixel(x, y)[0]))
+        });
+        let pyramid = FeaturePyramid::new(&f, Scene::Rgb(&colour), &[1.0]).unwrap();
+        let got = pyramid.pooled(&blocks).unwrap();
+        let crops: Vec<f32> = (blocks.iter())
+            .flat_map(|b| {
+                let crop = image::imageops::crop_imm(&colour, b.x, b.y, 24, 24).to_image();
+                crop.into_raw().into_iter().map(|v| f32::from(v) / 255.0)
+            })
+            .collect();
+        let direct = f.pooled(Array2::from_shape_vec((3, 576 * 3), crops).unwrap().view());
+        let err = (&got - &direct)
+            .mapv(f32::abs)
+            .fold(0.0f32, |a, &v| a.max(v));
+        let scale = direct.iter().fold(0.0f32, |a, &v| a.max(v.abs()));
+        assert!(
+            scale > 0.1 && err < 1e-5 * scale.max(1.0),
+            "colour: max |integral − direct| = {err}"
+        );
         // Max pooling is still refused.
         let mut g = f.geometry.clone();
         g.pooling = Pooling::Max;
         let max = ConvFeatures::new(g, f.parts.clone()).unwrap();
-        assert!(FeaturePyramid::new(&max, &scene, &[1.0]).is_err());
+        assert!(FeaturePyramid::new(&max, Scene::Gray(&scene), &[1.0]).is_err());
     }
 
     #[test]
     fn any_block_equals_the_cell_means_of_the_full_resolution_maps() {
         let f = features(3);
         let scene = scene(4);
-        let pyramid = FeaturePyramid::new(&f, &scene, &[1.0]).unwrap();
+        let pyramid = FeaturePyramid::new(&f, Scene::Gray(&scene), &[1.0]).unwrap();
         // The level's maps, computed directly (grid 1, unit statistics).
         let mut g = f.geometry.clone();
         (g.image_height, g.image_width, g.grid) = (70, 97, 1);
@@ -781,7 +795,14 @@ mod tests {
             min_block: 0.5,
             ..LocalizerConfig::default()
         };
-        let det = localize_conv(&net, &f, &big, &cfg, &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
+        let det = localize_conv(
+            &net,
+            &f,
+            Scene::Gray(&big),
+            &cfg,
+            &mut ChaCha8Rng::seed_from_u64(4),
+        )
+        .unwrap();
         assert!(!det.found && det.blocks_tried == 50 && det.best.is_some());
         let first = random_blocks(97, 70, &cfg, 50, &mut ChaCha8Rng::seed_from_u64(4)).unwrap();
         assert!(first.contains(&det.best.unwrap().0));
@@ -792,7 +813,7 @@ mod tests {
         let all = localize_all_conv(
             &net,
             &f,
-            &big,
+            Scene::Gray(&big),
             &low,
             &AllConfig::default(),
             &mut ChaCha8Rng::seed_from_u64(4),
@@ -804,7 +825,7 @@ mod tests {
         let mut g = f.geometry.clone();
         g.pooling = Pooling::Max;
         let max = ConvFeatures::new(g, f.parts.clone()).unwrap();
-        assert!(localize_conv(&net, &max, &big, &cfg, &mut rng).is_err());
+        assert!(localize_conv(&net, &max, Scene::Gray(&big), &cfg, &mut rng).is_err());
         let other = features(1);
         let mut parts = other.parts.clone();
         parts.feature_mean = Array1::zeros(4 * 4);
@@ -813,7 +834,7 @@ mod tests {
         parts.bias = parts.bias.slice(ndarray::s![..4]).to_owned();
         let narrow = ConvFeatures::new(other.geometry.clone(), parts).unwrap();
         assert!(matches!(
-            localize_conv(&net, &narrow, &big, &cfg, &mut rng),
+            localize_conv(&net, &narrow, Scene::Gray(&big), &cfg, &mut rng),
             Err(Error::Shape(_))
         ));
     }
@@ -826,9 +847,12 @@ mod tests {
         assert!(scales.windows(2).all(|w| w[0] / w[1] <= 2f64.sqrt() + 1e-9));
         let f = features(5);
         let big = GrayImage::from_pixel(200, 150, Luma([90]));
-        let pyramid =
-            FeaturePyramid::new(&f, &big, &pyramid_scales(200, 150, 24, 30.0, 2f64.sqrt()))
-                .unwrap();
+        let pyramid = FeaturePyramid::new(
+            &f,
+            Scene::Gray(&big),
+            &pyramid_scales(200, 150, 24, 30.0, 2f64.sqrt()),
+        )
+        .unwrap();
         // A 96×96 block is read at the scale nearest 24/96 = 0.25, a 96×60 one at the scale
         // nearest 24/√(96·60) = 0.316.
         let at = |w, h| pyramid.level_for(&BlockBox { x: 0, y: 0, w, h }).scale;

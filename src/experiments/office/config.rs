@@ -198,6 +198,9 @@ pub struct DetectorConv {
     /// This detector's localizer threshold; absent: `[detector.localizer] threshold`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub threshold: Option<f64>,
+    /// This detector's `max_background_iou`; absent: `[detector]`'s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_background_iou: Option<f64>,
     pub features: FeaturesConfig,
 }
 
@@ -376,13 +379,14 @@ impl DetectorConfig {
     }
 
     /// The settings the detector trains and searches with: for a conv front end,
-    /// `[detector.conv]`'s `train_scenes`, `threshold`, `refine` and `refine_vote` replace
-    /// `[detector]`'s; the thesis' pixels detector is `self` unchanged.
+    /// `[detector.conv]`'s `train_scenes`, `threshold`, `max_background_iou`, `refine` and
+    /// `refine_vote` replace `[detector]`'s; the thesis' pixels detector is `self` unchanged.
     pub fn resolved(&self) -> Result<DetectorConfig> {
         let mut d = self.clone();
         if let Some(c) = self.conv_front_end()? {
             d.train_scenes = c.train_scenes.unwrap_or(d.train_scenes);
             d.localizer.threshold = c.threshold.unwrap_or(d.localizer.threshold);
+            d.max_background_iou = c.max_background_iou.unwrap_or(d.max_background_iou);
             d.localizer.refine = c.refine;
             d.localizer.refine_vote = c.refine_vote;
         }
@@ -421,6 +425,9 @@ impl DetectorConv {
         }
         if let Some(t) = self.threshold {
             crate::vision::localize::check_threshold("detector.conv.threshold", t)?;
+        }
+        if let Some(v) = self.max_background_iou {
+            in_range("detector.conv.max_background_iou", v, 0.0, 1.0)?;
         }
         if self.refine_vote && self.refine == 0 {
             return Err(Error::InvalidParameter(
