@@ -662,6 +662,18 @@ mod tests {
         // --quick sizes the conv detector's own scenes too.
         let quick = conv.clone().quick();
         assert_eq!(quick.detector.resolved().unwrap().train_scenes, 10);
+        // Its own max_background_iou replaces [detector]'s (0.3) for it alone.
+        assert_eq!(conv.detector.resolved().unwrap().max_background_iou, 0.3);
+        let own = |s: &str| {
+            to_conv(s).replacen(
+                "threshold = 0.95 ",
+                "max_background_iou = 0.45\nthreshold = 0.95 ",
+                1,
+            )
+        };
+        let looser = exp(&own).unwrap();
+        assert_eq!(looser.detector.resolved().unwrap().max_background_iou, 0.45);
+        assert_eq!(looser.detector.max_background_iou, 0.3);
         for (from, to, says) in [
             (
                 "train_scenes = 2400",
@@ -674,6 +686,11 @@ mod tests {
                 "detector.conv.threshold",
             ),
             ("refine = 64 ", "refine = 0 ", "refine_vote needs refine"),
+            (
+                "threshold = 0.95 ",
+                "max_background_iou = 1.5\nthreshold = 0.95 ",
+                "detector.conv.max_background_iou",
+            ),
         ] {
             let e = exp(&|s| to_conv(s).replacen(from, to, 1))
                 .unwrap_err()
