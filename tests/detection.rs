@@ -1027,6 +1027,27 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
             "{bad}: {e}"
         );
     }
+    // So are a voting IoU of 0 and an unknown suppression, in one line naming them.
+    for (bad, says) in [
+        ("vote_iou = 0.0", "vote_iou in (0, 1]"),
+        ("suppression = \"soft\"", "suppression"),
+    ] {
+        std::fs::write(&config, tiny_detector_with("", &format!("{grid}{bad}\n"))).unwrap();
+        let o = command()
+            .args(["detector", "--quiet", "--config"])
+            .arg(&config)
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(d.join("refused"))
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && e.contains(says) && e.trim().lines().count() == 1,
+            "{bad}: {e}"
+        );
+    }
 }
 
 #[test]
