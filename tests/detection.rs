@@ -658,6 +658,26 @@ fn run_detector(
     serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
 }
 
+/// The standard error of a `detector` run of the config `text` on `data` that must fail
+/// before any work (its output folder `d/refused` never made).
+fn refused_detector(d: &Path, data: &Path, text: &str) -> String {
+    let config = d.join("refused.toml");
+    std::fs::write(&config, text).unwrap();
+    let o = command()
+        .args(["detector", "--quiet", "--config"])
+        .arg(&config)
+        .arg("--data")
+        .arg(data)
+        .arg("--out")
+        .arg(d.join("refused"))
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(!d.join("refused").exists(), "{e}");
+    e
+}
+
 #[test]
 fn detector_augments_positives_and_takes_more_background_from_photos_without_boxes() {
     let dir = tempfile::tempdir().unwrap();
@@ -686,26 +706,11 @@ fn detector_augments_positives_and_takes_more_background_from_photos_without_box
     let bg = |v: &serde_json::Value| v["training_images"]["background"].as_u64().unwrap();
     assert_eq!(bg(&r), bg(&base) + 7);
     // A bad crop fraction is refused before any work, naming the key.
-    let bad = d.join("bad.toml");
-    std::fs::write(
-        &bad,
-        tiny_detector_with(
-            "",
-            "[augment]\nflips = true\ncrops = 1\ncrop_fraction = 1.5\n",
-        ),
-    )
-    .unwrap();
-    let o = command()
-        .args(["detector", "--quiet", "--config"])
-        .arg(&bad)
-        .arg("--data")
-        .arg(&data)
-        .arg("--out")
-        .arg(d.join("bad"))
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    let bad = tiny_detector_with(
+        "",
+        "[augment]\nflips = true\ncrops = 1\ncrop_fraction = 1.5\n",
+    );
+    let stderr = refused_detector(d, &data, &bad);
     assert!(stderr.contains("crop_fraction"), "{stderr}");
 }
 
@@ -927,18 +932,8 @@ fn detector_trains_on_voc_splits_and_scores_the_test_photos() {
             "val_share of the training ones",
         ),
     ] {
-        std::fs::write(&config, text).unwrap();
-        let o = command()
-            .args(["detector", "--quiet", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(d.join("refused"))
-            .output()
-            .unwrap();
-        let e = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success() && e.contains(says), "{e}");
+        let e = refused_detector(d, &data, &text);
+        assert!(e.contains(says), "{e}");
     }
 }
 
@@ -1011,40 +1006,17 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
             .map(|l| if l.starts_with(key) { bad } else { l })
             .collect::<Vec<_>>()
             .join("\n");
-        std::fs::write(&config, tiny_detector_with("", &text)).unwrap();
-        let o = command()
-            .args(["detector", "--quiet", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(d.join("refused"))
-            .output()
-            .unwrap();
-        let e = String::from_utf8_lossy(&o.stderr);
-        assert!(
-            !o.status.success() && e.contains("grid: sizes"),
-            "{bad}: {e}"
-        );
+        let e = refused_detector(d, &data, &tiny_detector_with("", &text));
+        assert!(e.contains("grid: sizes"), "{bad}: {e}");
     }
     // So are a voting IoU of 0 and an unknown suppression, in one line naming them.
     for (bad, says) in [
         ("vote_iou = 0.0", "vote_iou in (0, 1]"),
         ("suppression = \"soft\"", "suppression"),
     ] {
-        std::fs::write(&config, tiny_detector_with("", &format!("{grid}{bad}\n"))).unwrap();
-        let o = command()
-            .args(["detector", "--quiet", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(d.join("refused"))
-            .output()
-            .unwrap();
-        let e = String::from_utf8_lossy(&o.stderr);
+        let e = refused_detector(d, &data, &tiny_detector_with("", &format!("{grid}{bad}\n")));
         assert!(
-            !o.status.success() && e.contains(says) && e.trim().lines().count() == 1,
+            e.contains(says) && e.trim().lines().count() == 1,
             "{bad}: {e}"
         );
     }
@@ -1278,19 +1250,7 @@ fn a_colour_detector_learns_colour_patches_and_searches_the_photos_in_colour() {
         (dense, "color = true needs convolutional"),
         (products, "color = true reads the annotated photos only"),
     ] {
-        let config = d.join("refused.toml");
-        std::fs::write(&config, text).unwrap();
-        let o = command()
-            .args(["detector", "--quiet", "--config"])
-            .arg(&config)
-            .arg("--data")
-            .arg(&data)
-            .arg("--out")
-            .arg(d.join("refused"))
-            .output()
-            .unwrap();
-        let e = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success() && e.contains(says), "{e}");
-        assert!(!d.join("refused").exists());
+        let e = refused_detector(d, &data, &text);
+        assert!(e.contains(says), "{e}");
     }
 }

@@ -76,6 +76,34 @@ impl LocalizerArgs {
     }
 }
 
+/// How the every-object search keeps its boxes, beyond the NMS IoU.
+#[derive(Args, Debug)]
+pub struct SuppressionArgs {
+    /// The most boxes kept after the suppression, best first (COCO's evaluators read 100).
+    #[arg(long, default_value_t = 100)]
+    max_detections: usize,
+    /// What an overlap above the NMS IoU does: greedy (the box goes) or linear (Soft-NMS:
+    /// its score times 1 − IoU).
+    #[arg(long, default_value = "greedy")]
+    suppression: Suppression,
+    /// Box voting: each kept box moved to the score-weighted mean of its class' candidates
+    /// overlapping it by at least this IoU.
+    #[arg(long, value_name = "IOU")]
+    vote_iou: Option<f64>,
+}
+
+impl SuppressionArgs {
+    /// These settings, the NMS IoU at its default.
+    fn config(&self) -> AllConfig {
+        AllConfig {
+            max_detections: self.max_detections,
+            suppression: self.suppression,
+            vote_iou: self.vote_iou,
+            ..AllConfig::default()
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct LocalizeArgs {
     /// Model directory (its input must be a square image).
@@ -96,17 +124,8 @@ pub struct LocalizeArgs {
     /// With --all: a box overlapping a better one of its class by more than this IoU is dropped.
     #[arg(long, default_value_t = 0.5)]
     nms_iou: f64,
-    /// The most boxes kept after the suppression, best first (COCO's evaluators read 100).
-    #[arg(long, default_value_t = 100)]
-    max_detections: usize,
-    /// What an overlap above the NMS IoU does: greedy (the box goes) or linear (Soft-NMS:
-    /// its score times 1 − IoU).
-    #[arg(long, default_value = "greedy")]
-    suppression: Suppression,
-    /// Box voting: each kept box moved to the score-weighted mean of its class' candidates
-    /// overlapping it by at least this IoU.
-    #[arg(long, value_name = "IOU")]
-    vote_iou: Option<f64>,
+    #[command(flatten)]
+    suppression: SuppressionArgs,
     /// Draw the box and the time on the scene into this PNG (Figure 14).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -121,9 +140,7 @@ pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
     let all = AllConfig {
         nms_iou: a.nms_iou,
-        max_detections: a.max_detections,
-        suppression: a.suppression,
-        vote_iou: a.vote_iou,
+        ..a.suppression.config()
     };
     let photo = PhotoSearch {
         model: a.model,
@@ -166,17 +183,8 @@ pub struct LocalizeBenchArgs {
     /// IoU above which the AP pass suppresses a box overlapping a better one of its class.
     #[arg(long, default_value_t = 0.5)]
     nms_iou: f64,
-    /// The most boxes kept after the suppression, best first (COCO's evaluators read 100).
-    #[arg(long, default_value_t = 100)]
-    max_detections: usize,
-    /// What an overlap above the NMS IoU does: greedy (the box goes) or linear (Soft-NMS:
-    /// its score times 1 − IoU).
-    #[arg(long, default_value = "greedy")]
-    suppression: Suppression,
-    /// Box voting: each kept box moved to the score-weighted mean of its class' candidates
-    /// overlapping it by at least this IoU.
-    #[arg(long, value_name = "IOU")]
-    vote_iou: Option<f64>,
+    #[command(flatten)]
+    suppression: SuppressionArgs,
     /// Draw the precision-recall curves of the AP pass into this PNG.
     #[arg(long)]
     pr_curve: Option<PathBuf>,
@@ -219,9 +227,7 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
                 threshold: a.ap_threshold,
                 all: AllConfig {
                     nms_iou: a.nms_iou,
-                    max_detections: a.max_detections,
-                    suppression: a.suppression,
-                    vote_iou: a.vote_iou,
+                    ..a.suppression.config()
                 },
             },
         },

@@ -659,16 +659,16 @@ mod tests {
             rgb.row(0).iter().take(3).collect::<Vec<_>>(),
             vec![&gray[[0, 0]]; 3]
         );
-        let direct = f.pooled(rgb.view());
-        let err = (&got - &direct)
-            .mapv(f32::abs)
-            .fold(0.0f32, |a, &v| a.max(v));
-        let scale = direct.iter().fold(0.0f32, |a, &v| a.max(v.abs()));
         // Sums of up to 36 positions: the f32 rounding of the maps, relative to the largest.
-        assert!(
-            scale > 0.1 && err < 1e-5 * scale.max(1.0),
-            "max |integral − direct| = {err}"
-        );
+        let agree = |got: &Array2<f32>, direct: &Array2<f32>, what: &str| {
+            let err = (got - direct).mapv(f32::abs).fold(0.0f32, |a, &v| a.max(v));
+            let scale = direct.iter().fold(0.0f32, |a, &v| a.max(v.abs()));
+            assert!(
+                scale > 0.1 && err < 1e-5 * scale.max(1.0),
+                "{what}: max |integral − direct| = {err}"
+            );
+        };
+        agree(&got, &f.pooled(rgb.view()), "gray");
         // A colour scene: each channel its own plane, the crop's colour pixels channels last.
         let planes = [scene.clone(), self::scene(13), self::scene(14)];
         let colour = image::RgbImage::from_fn(97, 70, |x, y| {
@@ -683,14 +683,7 @@ mod tests {
             })
             .collect();
         let direct = f.pooled(Array2::from_shape_vec((3, 576 * 3), crops).unwrap().view());
-        let err = (&got - &direct)
-            .mapv(f32::abs)
-            .fold(0.0f32, |a, &v| a.max(v));
-        let scale = direct.iter().fold(0.0f32, |a, &v| a.max(v.abs()));
-        assert!(
-            scale > 0.1 && err < 1e-5 * scale.max(1.0),
-            "colour: max |integral − direct| = {err}"
-        );
+        agree(&got, &direct, "colour");
         // Max pooling is still refused.
         let mut g = f.geometry.clone();
         g.pooling = Pooling::Max;
