@@ -183,6 +183,9 @@ impl std::str::FromStr for Suppression {
 /// score, at most `all.max_detections`; under linear Soft-NMS a box whose decayed score falls
 /// below `floor` goes.
 pub fn suppress(mut candidates: Vec<BoxScore>, all: &AllConfig, floor: f64) -> Vec<BoxScore> {
+    if all.suppression == Suppression::Greedy && all.vote_iou.is_none() {
+        return non_maximum_suppression(candidates, all.nms_iou, all.max_detections);
+    }
     candidates.sort_by(|a, b| b.score.total_cmp(&a.score));
     let mut kept = match all.suppression {
         Suppression::Greedy => {
