@@ -303,7 +303,8 @@ impl ConvFeatures {
         visit: impl FnMut(usize, ArrayView2<f32>),
     ) {
         let (mh, mw) = self.geometry.map_size();
-        self.map_bands(image, band_rows(mw, self.n_filters(), mh), visit);
+        let per_position = self.geometry.patch_len() + self.n_filters() + self.n_maps();
+        self.map_bands(image, map_band_rows(mw, per_position, mh), visit);
     }
 
     /// [`Self::for_each_map_band`] in bands of `rows` map rows.
@@ -583,11 +584,19 @@ fn im2col_rows_into<'a>(
     ArrayView2::from_shape((positions, len), out).expect("im2col: (positions, p²c)")
 }
 
-/// Map rows per band of [`ConvFeatures::pool_image`] and [`ConvFeatures::for_each_map_band`]:
-/// the band's responses (rows·mw × K f32) stay within 8 MiB, so a small image is one GEMM
+/// Map rows per band of [`ConvFeatures::pool_image`]: the band's responses (rows·mw × K f32) stay within 8 MiB, so a small image is one GEMM
 /// call (small-m calls cost the GEMM's set-up many times).
 pub fn band_rows(mw: usize, filters: usize, mh: usize) -> usize {
     ((1 << 21) / (mw * filters).max(1)).clamp(1, mh)
+}
+
+/// Map rows per band of [`ConvFeatures::for_each_map_band`] (a large scene's maps, band by
+/// band): the band's patches, responses and maps (`per_position` f32 a position) stay within
+/// 2 MiB, near the cache, and one band's buffers serve the next. Bands of 8 MiB of
+/// responses, as [`band_rows`], cost a pyramid search of a 640×480 colour photo a third of
+/// its time in the first touches of fresh pages and in copies to memory (issue #33).
+pub fn map_band_rows(mw: usize, per_position: usize, mh: usize) -> usize {
+    ((1 << 19) / (mw * per_position).max(1)).clamp(1, mh)
 }
 
 /// One worker's reused buffers for [`ConvFeatures::pool_image`]: the patches of a chunk of

@@ -40,7 +40,7 @@
 //! as the detector's training blocks are ([`crate::vision::scene`]).
 
 use crate::error::{Error, Result};
-use crate::network::conv::{band_rows, cells, standardize_row, ConvFeatures, Pooling};
+use crate::network::conv::{cells, map_band_rows, standardize_row, ConvFeatures, Pooling};
 use crate::network::stack::StackedNetwork;
 use crate::vision::detect::{search_all, AllConfig, AllDetections};
 use crate::vision::localize::{
@@ -171,7 +171,7 @@ pub fn pyramid_bytes(features: &ConvFeatures, (w, h): (u32, u32), scales: &[f64]
             .saturating_mul(lh.into())
             .saturating_mul(pixel_copies);
         let (mh, mw) = (rows.max(1) as usize, cols as usize);
-        let band = (band_rows(mw, features.n_filters(), mh) as u64).min(rows);
+        let band = (map_band_rows(mw, per_position as usize, mh) as u64).min(rows);
         let band = band.saturating_mul(cols);
         let work = pixels.saturating_add(band.saturating_mul(per_position));
         working = working.saturating_add(work.saturating_mul(4));
