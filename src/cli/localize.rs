@@ -10,7 +10,7 @@ use bidirnet::experiments::annotated::ApSettings;
 use bidirnet::experiments::search::{self, Bench, GroundTruth, PhotoSearch};
 use bidirnet::vision::detect::{AllConfig, Suppression};
 use bidirnet::vision::grid::GridSearch;
-use bidirnet::vision::localize::{LocalizerConfig, Resample};
+use bidirnet::vision::localize::{LocalizerConfig, Resample, Stop};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -47,6 +47,10 @@ pub struct LocalizerArgs {
     /// threshold (box voting) instead of the most probable one.
     #[arg(long, requires = "refine")]
     refine_vote: bool,
+    /// When a search stops: first (the first block reaching the threshold, the thesis) or
+    /// best (the most probable of all --max-blocks blocks, if it reaches the threshold).
+    #[arg(long, default_value = "first")]
+    stop: Stop,
     /// Every object (--all, the AP pass) on the model's dense grid of per-class block shapes
     /// (a `detector` model with [grid]), blocks this fraction of their side apart.
     #[arg(long, value_name = "FRACTION")]
@@ -68,6 +72,7 @@ impl LocalizerArgs {
             aspect_ratios: self.aspect_ratios.clone(),
             refine: self.refine,
             refine_vote: self.refine_vote,
+            stop: self.stop,
             grid: (self.grid_stride).map(|stride| GridSearch {
                 shapes: vec![],
                 stride,

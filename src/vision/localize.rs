@@ -30,6 +30,11 @@
 //! be decided differently. Without a hit the search stops after `max_blocks` blocks with
 //! `found = false`; [`Detection::best`] is always the most probable block seen (first on ties).
 //!
+//! [`Stop::Best`] changes the rule: every one of the `max_blocks` blocks is classified, and
+//! the answer is the most probable of them (first in draw order on ties) if it reaches the
+//! threshold. The first block above a high threshold is often a part of the object or a
+//! block twice its size; the most probable of 2000 is more often the object itself.
+//!
 //! # Resampling
 //!
 //! - [`Resample::Exact`]: `crop_imm` then [`crate::data::image_to_input`] — bit-for-bit the
@@ -100,6 +105,51 @@ impl std::str::FromStr for Resample {
     }
 }
 
+/// When a search stops ([`LocalizerConfig::stop`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stop {
+    /// At the first block, in draw order, that reaches the threshold (the thesis).
+    #[default]
+    First,
+    /// After all `max_blocks` blocks: the most probable one, if it reaches the threshold.
+    Best,
+}
+
+impl Stop {
+    /// The lowercase name (as in configs and on the command line).
+    pub fn name(self) -> &'static str {
+        match self {
+            Stop::First => "first",
+            Stop::Best => "best",
+        }
+    }
+
+    /// For `skip_serializing_if`: the thesis' rule writes no key.
+    pub fn is_first(&self) -> bool {
+        *self == Stop::First
+    }
+}
+
+impl std::fmt::Display for Stop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Stop {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        match s {
+            "first" => Ok(Stop::First),
+            "best" => Ok(Stop::Best),
+            _ => Err(format!(
+                "unknown stopping rule '{s}' (expected first or best)"
+            )),
+        }
+    }
+}
+
 /// The settings of [`localize`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -137,6 +187,10 @@ pub struct LocalizerConfig {
     /// instead of the most probable one; its probability is theirs, averaged.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub refine_vote: bool,
+    /// When the search stops: at the first block reaching the threshold (the thesis) or
+    /// after `max_blocks` blocks, at the most probable (see the [module docs](self)).
+    #[serde(default, skip_serializing_if = "Stop::is_first")]
+    pub stop: Stop,
     /// The every-object search ([`crate::vision::detect::localize_all`]) and the training
     /// blocks of a detector on a dense grid of per-class block shapes
     /// ([`crate::vision::grid`]) instead of random blocks; `None`: random blocks.
@@ -162,6 +216,7 @@ impl Default for LocalizerConfig {
             aspect_ratios: Vec::new(),
             refine: 0,
             refine_vote: false,
+            stop: Stop::First,
             grid: None,
         }
     }
@@ -523,8 +578,9 @@ pub(super) fn search<F: Real>(
     let range = side_range(w, h, cfg)?;
     let mut blocks = Vec::with_capacity(cfg.batch.min(cfg.max_blocks));
     let mut best: Option<(BlockBox, usize, f64)> = None;
+    let mut hit = None;
     let mut tried = 0;
-    while tried < cfg.max_blocks {
+    'search: while tried < cfg.max_blocks {
         let n = cfg.batch.min(cfg.max_blocks - tried);
         blocks.clear();
         blocks.extend((0..n).map(|_| draw_block(w, h, range, &cfg.aspect_ratios, rng)));
@@ -550,28 +606,35 @@ pub(super) fn search<F: Real>(
             if best.is_none_or(|(_, _, bp)| prob > bp) {
                 best = Some((*b, class, prob));
             }
-            if prob >= cfg.threshold {
-                let (block, probability, extra) =
-                    refine(net, (w, h), cfg, inputs, (*b, class, prob), rng)?;
-                return Ok(Detection {
-                    found: true,
-                    block: Some(block),
-                    class: Some(class),
-                    probability,
-                    blocks_tried: tried + i + 1 + extra,
-                    elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
-                    best,
-                });
+            if cfg.stop == Stop::First && prob >= cfg.threshold {
+                hit = Some((*b, class, prob));
+                tried += i + 1;
+                break 'search;
             }
         }
         tried += n;
     }
+    if cfg.stop == Stop::Best {
+        hit = best.filter(|&(_, _, p)| p >= cfg.threshold);
+    }
+    let Some(hit) = hit else {
+        return Ok(Detection {
+            found: false,
+            block: None,
+            class: None,
+            probability: 0.0,
+            blocks_tried: tried,
+            elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
+            best,
+        });
+    };
+    let (block, probability, extra) = refine(net, (w, h), cfg, inputs, hit, rng)?;
     Ok(Detection {
-        found: false,
-        block: None,
-        class: None,
-        probability: 0.0,
-        blocks_tried: tried,
+        found: true,
+        block: Some(block),
+        class: Some(hit.1),
+        probability,
+        blocks_tried: tried + extra,
         elapsed_ms: start.elapsed().as_secs_f64() * 1e3,
         best,
     })
@@ -875,6 +938,7 @@ mod tests {
             aspect_ratios: Vec::new(),
             refine: 0,
             refine_vote: false,
+            stop: Stop::First,
             grid: None,
         }
     }
@@ -1025,6 +1089,62 @@ mod tests {
             let hits: Vec<usize> = (0..seq.len()).filter(|&i| p[[i, 1]] >= 0.9).collect();
             assert_eq!(hits, vec![det.blocks_tried - 1]);
         }
+    }
+
+    #[test]
+    fn stopping_at_the_best_answers_the_most_probable_of_all_blocks() {
+        let (scene, _) = scene_with_square(90, 40, 48);
+        let net = bright_net();
+        // One batch of all 300 blocks: the probabilities below are those the search saw.
+        let cfg = LocalizerConfig {
+            stop: Stop::Best,
+            max_blocks: 300,
+            batch: 300,
+            ..bright_cfg()
+        };
+        let run = |cfg: &LocalizerConfig| {
+            localize(&net, &scene, SIDE, cfg, &mut ChaCha8Rng::seed_from_u64(1)).unwrap()
+        };
+        let det = run(&cfg);
+        assert!(det.found, "{det:?}");
+        assert_eq!(det.blocks_tried, 300);
+        let seq = random_blocks(160, 120, &cfg, 300, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let x: Array2<f32> = extract_blocks(&scene, &seq, SIDE, cfg.resample).unwrap();
+        let p = net.predict_proba(x.view());
+        let most = (0..300).fold(0, |m, i| if p[[i, 1]] > p[[m, 1]] { i } else { m });
+        assert_eq!(det.block, Some(seq[most]));
+        assert_eq!(det.probability, f64::from(p[[most, 1]]));
+        // Several blocks reach the threshold, and the thesis' rule answers the first of them.
+        let hits: Vec<usize> = (0..300).filter(|&i| p[[i, 1]] >= 0.9).collect();
+        assert!(
+            hits.len() >= 2 && hits[0] != most,
+            "{hits:?}, most probable {most}"
+        );
+        let first = run(&LocalizerConfig {
+            stop: Stop::First,
+            ..cfg.clone()
+        });
+        assert_eq!(
+            (first.block, first.blocks_tried),
+            (Some(seq[hits[0]]), hits[0] + 1)
+        );
+        // The refinement starts from the most probable block; none reaching the threshold
+        // is no answer after every block.
+        let refined = run(&LocalizerConfig {
+            refine: 16,
+            ..cfg.clone()
+        });
+        assert!(refined.found && refined.probability >= det.probability);
+        assert_eq!(refined.blocks_tried, 316);
+        let never = run(&LocalizerConfig {
+            threshold: 1.0,
+            ..cfg.clone()
+        });
+        assert!(!never.found && never.block.is_none());
+        assert_eq!(never.best.unwrap().0, seq[most]);
+        assert_eq!("best".parse::<Stop>(), Ok(Stop::Best));
+        let e = "last".parse::<Stop>().unwrap_err();
+        assert!(e.contains("first or best"), "{e}");
     }
 
     #[test]

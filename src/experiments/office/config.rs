@@ -10,7 +10,7 @@ use crate::experiments::detector::{yes, MiningConfig};
 use crate::experiments::front_end::FrontEnd;
 use crate::training::features::{FeatureKind, FeaturesConfig};
 use crate::training::train::TrainConfig;
-use crate::vision::localize::LocalizerConfig;
+use crate::vision::localize::{LocalizerConfig, Stop};
 use serde::{Deserialize, Serialize};
 
 const OFFICE: &str = include_str!("../../../experiments/office.toml");
@@ -192,6 +192,9 @@ pub struct DetectorConv {
     /// Box voting in the refinement ([`LocalizerConfig::refine_vote`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub refine_vote: bool,
+    /// The search's stopping rule for this detector ([`LocalizerConfig::stop`]).
+    #[serde(default, skip_serializing_if = "Stop::is_first")]
+    pub stop: Stop,
     /// This detector's training scenes; absent: `[detector] train_scenes`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub train_scenes: Option<usize>,
@@ -379,8 +382,8 @@ impl DetectorConfig {
     }
 
     /// The settings the detector trains and searches with: for a conv front end,
-    /// `[detector.conv]`'s `train_scenes`, `threshold`, `max_background_iou`, `refine` and
-    /// `refine_vote` replace `[detector]`'s; the thesis' pixels detector is `self` unchanged.
+    /// `[detector.conv]`'s `train_scenes`, `threshold`, `max_background_iou`, `refine`,
+    /// `refine_vote` and `stop` replace `[detector]`'s; the thesis' pixels detector is `self` unchanged.
     pub fn resolved(&self) -> Result<DetectorConfig> {
         let mut d = self.clone();
         if let Some(c) = self.conv_front_end()? {
@@ -389,6 +392,7 @@ impl DetectorConfig {
             d.max_background_iou = c.max_background_iou.unwrap_or(d.max_background_iou);
             d.localizer.refine = c.refine;
             d.localizer.refine_vote = c.refine_vote;
+            d.localizer.stop = c.stop;
         }
         Ok(d)
     }
@@ -648,16 +652,19 @@ mod tests {
         let to_conv = |s: &str| s.replace("features = \"pixels\"", "features = \"conv\"");
         let key = |d: &DetectorConfig| {
             let l = &d.localizer;
-            (d.train_scenes, l.threshold, l.refine, l.refine_vote)
+            (d.train_scenes, l.threshold, l.refine, l.refine_vote, l.stop)
         };
         let pixels = OfficeExperiment::builtin().unwrap().detector;
-        assert_eq!(key(&pixels.resolved().unwrap()), (1200, 0.9, 0, false));
+        assert_eq!(
+            key(&pixels.resolved().unwrap()),
+            (1200, 0.9, 0, false, Stop::First)
+        );
         let text = |d: &DetectorConfig| toml::to_string(d).unwrap();
         assert_eq!(text(&pixels.resolved().unwrap()), text(&pixels));
         let conv = exp(&to_conv).unwrap();
         assert_eq!(
             key(&conv.detector.resolved().unwrap()),
-            (2400, 0.95, 64, true)
+            (2400, 0.95, 64, true, Stop::Best)
         );
         // --quick sizes the conv detector's own scenes too.
         let quick = conv.clone().quick();
@@ -686,6 +693,7 @@ mod tests {
                 "detector.conv.threshold",
             ),
             ("refine = 64 ", "refine = 0 ", "refine_vote needs refine"),
+            ("stop = \"best\"", "stop = \"last\"", "`first` or `best`"),
             (
                 "threshold = 0.95 ",
                 "max_background_iou = 1.5\nthreshold = 0.95 ",
