@@ -986,6 +986,36 @@ fn a_grid_detector_records_its_class_shapes_and_localize_bench_searches_its_grid
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(b["config"]["grid"]["stride"], 0.25);
     assert_eq!(b["config"]["grid"]["shapes"], r["grid"]["shapes"]);
+    assert_eq!(b["ap"]["all"]["nms_iou"], 0.3, "{b}");
+    // Without the flags: the model's grid at its own stride and its AP pass' suppression,
+    // recorded beside the grid; a flag given replaces the record's value alone.
+    assert_eq!(model.training["suppression"]["nms_iou"], 0.3);
+    let defaults = command()
+        .args([
+            "localize-bench",
+            "--quiet",
+            "--max-detections",
+            "7",
+            "--model",
+        ])
+        .arg(out.join("model"))
+        .arg("--annotations")
+        .arg(data.join("data.yaml"))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        defaults.status.success(),
+        "{}",
+        String::from_utf8_lossy(&defaults.stderr)
+    );
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(b["config"]["grid"], r["grid"], "{b}");
+    assert_eq!(b["ap"]["all"]["nms_iou"], 0.3, "{b}");
+    assert_eq!(b["ap"]["all"]["max_detections"], 7, "{b}");
+    assert_eq!(b["ap"]["all"]["suppression"], "greedy", "{b}");
     let plain = d.join("plain.toml");
     std::fs::write(&plain, TINY_DETECTOR).unwrap();
     run_detector(&plain, &data, &d.join("plain"), &[]);

@@ -6,9 +6,8 @@ use super::progress::Bars;
 use super::Common;
 use anyhow::Result;
 use bidirnet::data::annotations::ClassMap;
-use bidirnet::experiments::annotated::ApSettings;
 use bidirnet::experiments::search::{self, Bench, GroundTruth, PhotoSearch};
-use bidirnet::vision::detect::{AllConfig, Suppression};
+use bidirnet::vision::detect::{AllChoices, Suppression};
 use bidirnet::vision::grid::GridSearch;
 use bidirnet::vision::localize::{LocalizerConfig, Resample, Stop};
 use clap::Args;
@@ -52,7 +51,8 @@ pub struct LocalizerArgs {
     #[arg(long, default_value = "first")]
     stop: Stop,
     /// Every object (--all, the AP pass) on the model's dense grid of per-class block shapes
-    /// (a `detector` model with [grid]), blocks this fraction of their side apart.
+    /// (a `detector` model with [grid]), blocks this fraction of their side apart (default:
+    /// the model's stride; a model without a grid searches random blocks).
     #[arg(long, value_name = "FRACTION")]
     grid_stride: Option<f64>,
 }
@@ -81,30 +81,40 @@ impl LocalizerArgs {
     }
 }
 
-/// How the every-object search keeps its boxes, beyond the NMS IoU.
+/// How the every-object search keeps its boxes; each one left out is the model's (a
+/// `detector` model records its AP pass'), else the default.
 #[derive(Args, Debug)]
 pub struct SuppressionArgs {
-    /// The most boxes kept after the suppression, best first (COCO's evaluators read 100).
-    #[arg(long, default_value_t = 100)]
-    max_detections: usize,
+    /// A box overlapping a better one of its class by more than this IoU is dropped (or its
+    /// score decayed) (default: the model's, else 0.5).
+    #[arg(long)]
+    nms_iou: Option<f64>,
+    /// The most boxes kept after the suppression, best first (COCO's evaluators read 100)
+    /// (default: the model's, else 100).
+    #[arg(long)]
+    max_detections: Option<usize>,
     /// What an overlap above the NMS IoU does: greedy (the box goes) or linear (Soft-NMS:
-    /// its score times 1 − IoU).
-    #[arg(long, default_value = "greedy")]
-    suppression: Suppression,
+    /// its score times 1 − IoU) (default: the model's, else greedy).
+    #[arg(long)]
+    suppression: Option<Suppression>,
     /// Box voting: each kept box moved to the score-weighted mean of its class' candidates
-    /// overlapping it by at least this IoU.
-    #[arg(long, value_name = "IOU")]
+    /// overlapping it by at least this IoU (default: the model's, else none).
+    #[arg(long, value_name = "IOU", conflicts_with = "no_vote")]
     vote_iou: Option<f64>,
+    /// No box voting, even where the model's record has it.
+    #[arg(long)]
+    no_vote: bool,
 }
 
 impl SuppressionArgs {
-    /// These settings, the NMS IoU at its default.
-    fn config(&self) -> AllConfig {
-        AllConfig {
+    /// The settings given.
+    fn choices(&self) -> AllChoices {
+        AllChoices {
+            nms_iou: self.nms_iou,
             max_detections: self.max_detections,
             suppression: self.suppression,
             vote_iou: self.vote_iou,
-            ..AllConfig::default()
+            no_vote: self.no_vote,
         }
     }
 }
@@ -122,13 +132,10 @@ pub struct LocalizeArgs {
     target: Option<String>,
     #[command(flatten)]
     localizer: LocalizerArgs,
-    /// Every object: classify all --max-blocks blocks, keep those reaching --threshold,
-    /// suppress overlaps per class (non-maximum suppression).
+    /// Every object: classify all --max-blocks blocks (or the model's grid), keep those
+    /// reaching --threshold, suppress overlaps per class (non-maximum suppression).
     #[arg(long)]
     all: bool,
-    /// With --all: a box overlapping a better one of its class by more than this IoU is dropped.
-    #[arg(long, default_value_t = 0.5)]
-    nms_iou: f64,
     #[command(flatten)]
     suppression: SuppressionArgs,
     /// Draw the box and the time on the scene into this PNG (Figure 14).
@@ -143,16 +150,12 @@ pub struct LocalizeArgs {
 
 pub fn run_localize(a: LocalizeArgs) -> Result<()> {
     a.common.apply_threads()?;
-    let all = AllConfig {
-        nms_iou: a.nms_iou,
-        ..a.suppression.config()
-    };
     let photo = PhotoSearch {
         model: a.model,
         image: a.image,
         target: a.target,
         localizer: a.localizer.config(),
-        all: a.all.then_some(all),
+        all: a.all.then(|| a.suppression.choices()),
         seed: a.common.seed_or(1),
         out: a.out,
         json: a.json,
@@ -185,9 +188,6 @@ pub struct LocalizeBenchArgs {
     /// Lowest score of a box in the AP pass (every object of every image).
     #[arg(long, default_value_t = 0.05)]
     ap_threshold: f64,
-    /// IoU above which the AP pass suppresses a box overlapping a better one of its class.
-    #[arg(long, default_value_t = 0.5)]
-    nms_iou: f64,
     #[command(flatten)]
     suppression: SuppressionArgs,
     /// Draw the precision-recall curves of the AP pass into this PNG.
@@ -228,13 +228,8 @@ pub fn run_bench(a: LocalizeBenchArgs) -> Result<()> {
             path,
             images: a.images,
             class_map: a.class_map,
-            ap: ApSettings {
-                threshold: a.ap_threshold,
-                all: AllConfig {
-                    nms_iou: a.nms_iou,
-                    ..a.suppression.config()
-                },
-            },
+            ap_threshold: a.ap_threshold,
+            all: a.suppression.choices(),
         },
         (None, None) => unreachable!("clap requires --scenes or --annotations"),
     };

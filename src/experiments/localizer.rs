@@ -80,6 +80,22 @@ pub fn reads_colour_scenes(model: &Model<f32>) -> bool {
 /// The key of `training` that marks a model of colour scenes ([`reads_colour_scenes`]).
 pub const SCENE_COLOR: &str = "scene_color";
 
+/// The key of `training` where a `detector` model records its AP pass' suppression
+/// ([`recorded_suppression`]).
+pub const SUPPRESSION: &str = "suppression";
+
+/// The every-object suppression `model` was scored with (`training.suppression`, recorded by
+/// `detector`); `None` for a model without the record.
+pub fn recorded_suppression(model: &Model<f32>) -> Result<Option<AllConfig>> {
+    let Some(v) = model.training.get(SUPPRESSION) else {
+        return Ok(None);
+    };
+    let all: AllConfig =
+        serde_json::from_value(v.clone()).context("the model's training.suppression")?;
+    all.validate().context("the model's training.suppression")?;
+    Ok(Some(all))
+}
+
 /// The scene `model` searches in a photo decoded as `gray` and, when it was, `rgb`.
 pub fn model_scene<'a>(
     model: &Model<f32>,

@@ -47,7 +47,7 @@ use super::config::{check_quick_sizes, parse, Experiment};
 use super::detector::MiningConfig;
 use super::detector::{detector_dataset, mining_rounds, BlockSampling, LabelledScene};
 use super::front_end::{borrowed_config, FrontEnd, Prepared};
-use super::localizer::SCENE_COLOR;
+use super::localizer::{SCENE_COLOR, SUPPRESSION};
 use super::trained::{save_trained, train_and_evaluate_with};
 use super::{Observer, RunOptions};
 use crate::data::annotations::{
@@ -984,6 +984,8 @@ fn run_into(
     if let Some(g) = &localizer.grid {
         trained.model.training["grid"] = serde_json::to_value(g)?;
     }
+    // What `localize --all` and `localize-bench` default to on this model.
+    trained.model.training[SUPPRESSION] = serde_json::to_value(&exp.ap_settings().all)?;
     if exp.color {
         trained.model.training[SCENE_COLOR] = true.into();
     }

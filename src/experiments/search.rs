@@ -10,7 +10,8 @@
 use super::annotated::{annotated_summary, bench_annotations, write_annotated_bench, ApSettings};
 use super::localizer::{
     any_input_side, background_class, background_warning, bench_scenes, bench_summary, class_index,
-    model_localize, model_localize_all, model_scene, reads_colour_scenes, write_bench, BACKGROUND,
+    model_localize, model_localize_all, model_scene, reads_colour_scenes, recorded_suppression,
+    write_bench, BACKGROUND,
 };
 use super::self_taught::{check_borrowed_from, features_used, FeaturesUsed};
 use super::Observer;
@@ -19,7 +20,9 @@ use crate::data::model_io::Model;
 use crate::error::excerpt;
 use crate::io::{write_json, write_png};
 use crate::training::self_taught::check_recorded;
-use crate::vision::detect::{annotate_all, candidate_bytes, most_candidates, AllConfig};
+use crate::vision::detect::{
+    annotate_all, candidate_bytes, most_candidates, AllChoices, AllConfig,
+};
 use crate::vision::grid::GridSearch;
 use crate::vision::localize::{annotate, product_bytes, BlockBox, Detection, LocalizerConfig};
 use anyhow::{bail, Result};
@@ -40,8 +43,9 @@ pub struct PhotoSearch {
     pub target: Option<String>,
     /// The search; its `target` and `background` are the model's, set here.
     pub localizer: LocalizerConfig,
-    /// Every object instead of the first block reaching the threshold (`--all`).
-    pub all: Option<AllConfig>,
+    /// Every object instead of the first block reaching the threshold (`--all`), with the
+    /// suppression given (the rest the model's record, else the defaults).
+    pub all: Option<AllChoices>,
     pub seed: u64,
     /// The photo with the boxes drawn.
     pub out: Option<PathBuf>,
@@ -149,18 +153,21 @@ fn target_class(model: &Model<f32>, target: Option<&str>) -> Result<Option<usize
     Ok(Some(t))
 }
 
-/// The grid of `cfg` (`--grid-stride`) with the model's block shapes (`training.grid` of a
-/// `detector` model with `[grid]`; refused for another model); `None` without one.
+/// The model's grid of block shapes (`training.grid` of a `detector` model with `[grid]`),
+/// at the stride of `cfg` (`--grid-stride`) when given, else at its own; `None` for a model
+/// without one (and `--grid-stride` refused for it).
 fn model_grid(model: &Model<f32>, cfg: &LocalizerConfig) -> Result<Option<GridSearch>> {
-    let Some(g) = &cfg.grid else {
-        return Ok(None);
-    };
     let Some(recorded) = model.training.get("grid") else {
-        bail!("--grid-stride: the model has no grid (train it with `detector` and a [grid] table)");
+        if cfg.grid.is_some() {
+            bail!("--grid-stride: the model has no grid (train it with `detector` and a [grid] table)");
+        }
+        return Ok(None);
     };
     let mut grid: GridSearch = serde_json::from_value(recorded.clone())
         .map_err(|e| anyhow::anyhow!("the model's grid: {e}"))?;
-    grid.stride = g.stride;
+    if let Some(g) = &cfg.grid {
+        grid.stride = g.stride;
+    }
     Ok(Some(grid))
 }
 
@@ -185,8 +192,10 @@ pub fn localize_photo(s: &PhotoSearch, obs: &mut dyn Observer) -> Result<String>
     };
     cfg.validate()?;
     check_batch_memory(&model, &cfg, s.all.is_some())?;
-    if let Some(all) = &s.all {
-        return localize_every_object(s, &model, side, &cfg, all, obs);
+    if let Some(choices) = &s.all {
+        let all = choices.resolve(recorded_suppression(&model)?.as_ref());
+        all.validate()?;
+        return localize_every_object(s, &model, side, &cfg, &all, obs);
     }
     let decoded = crate::data::decode_image(&s.image)?;
     let (scene, rgb) = (decoded.to_luma8(), colour_of(&model, &decoded));
@@ -304,7 +313,9 @@ pub enum GroundTruth {
         /// Class synonyms, annotation name = model name.
         class_map: Option<ClassMap>,
         /// The AP pass: every box above this score, of every object of every image.
-        ap: ApSettings,
+        ap_threshold: f64,
+        /// The AP pass' suppression given (the rest the model's record, else the defaults).
+        all: AllChoices,
     },
 }
 
@@ -377,11 +388,16 @@ pub fn bench(b: &Bench, obs: &mut dyn Observer) -> Result<String> {
     match &b.truth {
         GroundTruth::Scenes(dir) => inputs.push(dir),
         GroundTruth::Annotations {
-            path, images, ap, ..
+            path,
+            images,
+            ap_threshold,
+            all,
+            ..
         } => {
+            ap_settings(&model, *ap_threshold, all)?;
             // The AP pass keeps every box above its threshold.
             let cfg = LocalizerConfig {
-                threshold: ap.threshold,
+                threshold: *ap_threshold,
                 ..base.clone()
             };
             check_batch_memory(&model, &cfg, true)?;
@@ -409,6 +425,14 @@ pub fn bench(b: &Bench, obs: &mut dyn Observer) -> Result<String> {
     }
     write_bench(&report, b.json.as_deref(), b.histogram.as_deref())?;
     Ok(bench_summary(&report))
+}
+
+/// The AP pass' settings: the suppression given, the rest the model's record (else the
+/// defaults), checked.
+fn ap_settings(model: &Model<f32>, threshold: f64, all: &AllChoices) -> Result<ApSettings> {
+    let all = all.resolve(recorded_suppression(model)?.as_ref());
+    all.validate()?;
+    Ok(ApSettings { threshold, all })
 }
 
 /// Refuses a class map that renames to a name the model has no class of (a typo, or the
@@ -442,7 +466,8 @@ fn bench_annotated(
         path,
         images,
         class_map,
-        ap,
+        ap_threshold,
+        all,
     } = &b.truth
     else {
         unreachable!("called on annotations only")
@@ -474,7 +499,8 @@ fn bench_annotated(
     if let Some(dir) = &b.annotated {
         crate::io::prepare_out(dir, &inputs)?;
     }
-    let mut report = bench_annotations(model, &ann, base, ap, b.seed, b.annotated.as_deref())?;
+    let ap = ap_settings(model, *ap_threshold, all)?;
+    let mut report = bench_annotations(model, &ann, base, &ap, b.seed, b.annotated.as_deref())?;
     report.features = features;
     if let Some(w) = background_warning(model, &b.model) {
         obs.warning(&w);

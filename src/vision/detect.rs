@@ -72,6 +72,35 @@ impl Default for AllConfig {
     }
 }
 
+/// The settings of an every-object search as a user gives them (`localize --all`,
+/// `localize-bench --annotations`): each one left out is the model's recorded one (a
+/// `detector` model's AP pass), else [`AllConfig::default`]'s.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct AllChoices {
+    pub nms_iou: Option<f64>,
+    pub max_detections: Option<usize>,
+    pub suppression: Option<Suppression>,
+    pub vote_iou: Option<f64>,
+    /// No box voting, even where the model's record has it.
+    pub no_vote: bool,
+}
+
+impl AllChoices {
+    /// The settings given, the others from `recorded` or the defaults.
+    pub fn resolve(&self, recorded: Option<&AllConfig>) -> AllConfig {
+        let base = recorded.cloned().unwrap_or_default();
+        AllConfig {
+            nms_iou: self.nms_iou.unwrap_or(base.nms_iou),
+            max_detections: self.max_detections.unwrap_or(base.max_detections),
+            suppression: self.suppression.unwrap_or(base.suppression),
+            vote_iou: match self.no_vote {
+                true => None,
+                false => self.vote_iou.or(base.vote_iou),
+            },
+        }
+    }
+}
+
 /// What an overlap with a kept box does to a box of its class (see the [module docs](self)).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
