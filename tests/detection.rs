@@ -1182,21 +1182,9 @@ fn gray_conv(
     std: f32,
     next: &mut impl FnMut() -> f32,
 ) -> bidirnet::network::conv::ConvFeatures {
-    use bidirnet::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
+    use bidirnet::network::conv::{ConvFeatures, ConvGeometry, ConvParts};
     let (d, grid) = (16, 2);
-    let geometry = ConvGeometry {
-        image_height: side,
-        image_width: side,
-        channels: 1,
-        patch_size: 4,
-        stride: 2,
-        grid,
-        pooling: Pooling::Mean,
-        contrast_epsilon: 0.01,
-        encoder: Default::default(),
-        threshold: 0.0,
-        split: false,
-    };
+    let geometry = ConvGeometry::mean_pooled((side, side, 1), 4, 2, grid);
     let parts = ConvParts {
         zca_mean: Array1::zeros(d),
         zca: Array2::eye(d),

@@ -10,7 +10,7 @@ use crate::kernels::linalg::{gemm_in, runs_in};
 use crate::kernels::precision::Precision;
 use crate::network::activation::Transfer;
 use crate::network::autoencoder::{SparseAeObjective, SparseAeParams, SparseAutoencoder};
-use crate::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
+use crate::network::conv::{ConvFeatures, ConvGeometry, ConvParts};
 use crate::network::inference::PackedNetwork;
 use crate::network::objective::Objective;
 use crate::network::softmax::{Softmax, SoftmaxObjective};
@@ -188,19 +188,7 @@ fn gemm_2048(runs: usize, rng: &mut ChaCha8Rng, precision: Precision) -> Result<
 const CONV_IMAGES: usize = 32;
 
 fn conv_features(runs: usize, rng: &mut ChaCha8Rng, _: Precision) -> Result<Timing> {
-    let g = ConvGeometry {
-        image_height: 64,
-        image_width: 64,
-        channels: 3,
-        patch_size: 8,
-        stride: 1,
-        grid: 2,
-        pooling: Pooling::Mean,
-        contrast_epsilon: 0.01,
-        encoder: Default::default(),
-        threshold: 0.0,
-        split: false,
-    };
+    let g = ConvGeometry::mean_pooled((64, 64, 3), 8, 1, 2);
     let (d, k) = (g.patch_len(), 400);
     let parts = ConvParts {
         zca_mean: uniform(1, d, rng).row(0).to_owned(),

@@ -108,6 +108,30 @@ pub struct ConvGeometry {
 }
 
 impl ConvGeometry {
+    /// Sigmoid maps of p×p patches at stride s of `(height, width, channels)` images,
+    /// mean-pooled over g×g cells, with ε_c = 0.01 (the `[features]` default): the
+    /// localizer's kind of front end.
+    pub fn mean_pooled(
+        (image_height, image_width, channels): (usize, usize, usize),
+        patch_size: usize,
+        stride: usize,
+        grid: usize,
+    ) -> Self {
+        Self {
+            image_height,
+            image_width,
+            channels,
+            patch_size,
+            stride,
+            grid,
+            pooling: Pooling::Mean,
+            contrast_epsilon: 0.01,
+            encoder: Encoder::Sigmoid,
+            threshold: 0.0,
+            split: false,
+        }
+    }
+
     /// p²c, the length of a patch.
     pub fn patch_len(&self) -> usize {
         self.patch_size * self.patch_size * self.channels
@@ -646,17 +670,8 @@ mod tests {
 
     fn geometry(pooling: Pooling) -> ConvGeometry {
         ConvGeometry {
-            image_height: 9,
-            image_width: 7,
-            channels: 2,
-            patch_size: 3,
-            stride: 2,
-            grid: 2,
             pooling,
-            contrast_epsilon: 0.01,
-            encoder: Default::default(),
-            threshold: 0.0,
-            split: false,
+            ..ConvGeometry::mean_pooled((9, 7, 2), 3, 2, 2)
         }
     }
 

@@ -548,19 +548,7 @@ mod tests {
     fn features(seed: u64) -> ConvFeatures {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (d, k, grid) = (16, 5, 2);
-        let geometry = ConvGeometry {
-            image_height: 24,
-            image_width: 24,
-            channels: 1,
-            patch_size: 4,
-            stride: 2,
-            grid,
-            pooling: Pooling::Mean,
-            contrast_epsilon: 0.01,
-            encoder: Default::default(),
-            threshold: 0.0,
-            split: false,
-        };
+        let geometry = ConvGeometry::mean_pooled((24, 24, 1), 4, 2, grid);
         let parts = ConvParts {
             zca_mean: Array1::zeros(d),
             zca: Array2::eye(d),

@@ -5,7 +5,7 @@
 use bidirnet::data::model_io::{Model, Preprocessing, META_FILE, WEIGHTS_FILE};
 use bidirnet::network::activation::Transfer;
 use bidirnet::network::autoencoder::SparseAutoencoder;
-use bidirnet::network::conv::{ConvFeatures, ConvGeometry, ConvParts, Pooling};
+use bidirnet::network::conv::{ConvFeatures, ConvGeometry, ConvParts};
 use bidirnet::network::softmax::Softmax;
 use bidirnet::network::stack::StackedNetwork;
 use ndarray::{Array1, Array2};
@@ -32,19 +32,7 @@ fn dense(rng: &mut ChaCha8Rng) -> Model<f32> {
 fn a_model_the_load_would_refuse_is_not_saved() {
     let rng = &mut ChaCha8Rng::seed_from_u64(9);
     // Borrowed features: 4×4 gray images, 2×2 patches, 2 filters pooled over one cell.
-    let geometry = ConvGeometry {
-        image_height: 4,
-        image_width: 4,
-        channels: 1,
-        patch_size: 2,
-        stride: 2,
-        grid: 1,
-        pooling: Pooling::Mean,
-        contrast_epsilon: 0.01,
-        encoder: Default::default(),
-        threshold: 0.0,
-        split: false,
-    };
+    let geometry = ConvGeometry::mean_pooled((4, 4, 1), 2, 2, 1);
     let parts = ConvParts {
         zca_mean: Array1::zeros(4),
         zca: Array2::eye(4),
