@@ -608,8 +608,9 @@ fn im2col_rows_into<'a>(
     ArrayView2::from_shape((positions, len), out).expect("im2col: (positions, p²c)")
 }
 
-/// Map rows per band of [`ConvFeatures::pool_image`]: the band's responses (rows·mw × K f32) stay within 8 MiB, so a small image is one GEMM
-/// call (small-m calls cost the GEMM's set-up many times).
+/// Map rows per band of [`ConvFeatures::pool_image`]: the band's responses (rows·mw × K f32)
+/// stay within 8 MiB, so a small image is one GEMM call (small-m calls cost the GEMM's set-up
+/// many times).
 pub fn band_rows(mw: usize, filters: usize, mh: usize) -> usize {
     ((1 << 21) / (mw * filters).max(1)).clamp(1, mh)
 }

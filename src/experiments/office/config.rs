@@ -383,7 +383,8 @@ impl DetectorConfig {
 
     /// The settings the detector trains and searches with: for a conv front end,
     /// `[detector.conv]`'s `train_scenes`, `threshold`, `max_background_iou`, `refine`,
-    /// `refine_vote` and `stop` replace `[detector]`'s; the thesis' pixels detector is `self` unchanged.
+    /// `refine_vote` and `stop` replace `[detector]`'s; the thesis' pixels detector is `self`
+    /// unchanged.
     pub fn resolved(&self) -> Result<DetectorConfig> {
         let mut d = self.clone();
         if let Some(c) = self.conv_front_end()? {
