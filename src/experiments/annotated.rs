@@ -143,9 +143,8 @@ fn truths(model: &Model<f32>, img: &AnnotatedImage, background: Option<usize>) -
         .collect()
 }
 
-/// The scene in grayscale (and in colour when it is to be drawn or the model reads colour),
-/// its size checked against the annotation.
-fn load(img: &AnnotatedImage, colour: bool) -> Result<(image::GrayImage, Option<image::RgbImage>)> {
+/// The photo of `img` decoded, its size checked against the annotation.
+pub(super) fn decode_checked(img: &AnnotatedImage) -> Result<image::DynamicImage> {
     let decoded = crate::data::decode_image(&img.file)?;
     if (decoded.width(), decoded.height()) != (img.width, img.height) {
         bail!(
@@ -157,6 +156,13 @@ fn load(img: &AnnotatedImage, colour: bool) -> Result<(image::GrayImage, Option<
             img.height
         );
     }
+    Ok(decoded)
+}
+
+/// The scene in grayscale (and in colour when it is to be drawn or the model reads colour),
+/// its size checked against the annotation.
+fn load(img: &AnnotatedImage, colour: bool) -> Result<(image::GrayImage, Option<image::RgbImage>)> {
+    let decoded = decode_checked(img)?;
     Ok((decoded.to_luma8(), colour.then(|| decoded.to_rgb8())))
 }
 

@@ -640,17 +640,7 @@ fn read_source(
 }
 
 fn decode(img: &AnnotatedImage, colour: bool) -> Result<Pixels> {
-    let decoded = crate::data::decode_image(&img.file)?;
-    if (decoded.width(), decoded.height()) != (img.width, img.height) {
-        bail!(
-            "{}: the image is {}×{}, the annotation says {}×{}",
-            img.file.display(),
-            decoded.width(),
-            decoded.height(),
-            img.width,
-            img.height
-        );
-    }
+    let decoded = super::annotated::decode_checked(img)?;
     Ok(match colour {
         true => Pixels::Rgb(decoded.to_rgb8()),
         false => Pixels::Gray(decoded.to_luma8()),
@@ -1280,10 +1270,10 @@ fn check_blocks_memory(
         ("[mining]", mined),
     ];
     let rows = parts.iter().fold(0u64, |a, (_, r)| a.saturating_add(*r));
-    let channels = if exp.color || exp.features.from.is_some() {
+    let channels = if exp.features.from.is_some() {
         3
     } else {
-        1
+        scene_channels(exp) as u64
     };
     let row_bytes = n(exp.input_side)
         .saturating_mul(n(exp.input_side))

@@ -385,6 +385,7 @@ pub fn bench(b: &Bench, obs: &mut dyn Observer) -> Result<String> {
     base.validate()?;
     check_batch_memory(&model, &base, false)?;
     let mut inputs: Vec<&Path> = vec![b.model.as_path()];
+    let mut ap = None;
     match &b.truth {
         GroundTruth::Scenes(dir) => inputs.push(dir),
         GroundTruth::Annotations {
@@ -394,7 +395,7 @@ pub fn bench(b: &Bench, obs: &mut dyn Observer) -> Result<String> {
             all,
             ..
         } => {
-            ap_settings(&model, *ap_threshold, all)?;
+            ap = Some(ap_settings(&model, *ap_threshold, all)?);
             // The AP pass keeps every box above its threshold.
             let cfg = LocalizerConfig {
                 threshold: *ap_threshold,
@@ -408,9 +409,11 @@ pub fn bench(b: &Bench, obs: &mut dyn Observer) -> Result<String> {
     for p in b.json.iter().chain(&b.histogram).chain(&b.pr_curve) {
         crate::io::prepare_out_file(p, &inputs)?;
     }
-    let scenes = match &b.truth {
-        GroundTruth::Scenes(dir) => dir,
-        GroundTruth::Annotations { .. } => return bench_annotated(b, &model, &base, features, obs),
+    if let Some(ap) = &ap {
+        return bench_annotated(b, &model, &base, ap, features, obs);
+    }
+    let GroundTruth::Scenes(scenes) = &b.truth else {
+        unreachable!("annotations have their AP settings")
     };
     if b.pr_curve.is_some() {
         bail!("--pr-curve goes with --annotations, not --scenes");
@@ -459,6 +462,7 @@ fn bench_annotated(
     b: &Bench,
     model: &Model<f32>,
     base: &LocalizerConfig,
+    ap: &ApSettings,
     features: Option<FeaturesUsed>,
     obs: &mut dyn Observer,
 ) -> Result<String> {
@@ -466,8 +470,7 @@ fn bench_annotated(
         path,
         images,
         class_map,
-        ap_threshold,
-        all,
+        ..
     } = &b.truth
     else {
         unreachable!("called on annotations only")
@@ -499,8 +502,7 @@ fn bench_annotated(
     if let Some(dir) = &b.annotated {
         crate::io::prepare_out(dir, &inputs)?;
     }
-    let ap = ap_settings(model, *ap_threshold, all)?;
-    let mut report = bench_annotations(model, &ann, base, &ap, b.seed, b.annotated.as_deref())?;
+    let mut report = bench_annotations(model, &ann, base, ap, b.seed, b.annotated.as_deref())?;
     report.features = features;
     if let Some(w) = background_warning(model, &b.model) {
         obs.warning(&w);
